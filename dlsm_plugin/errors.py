@@ -1,0 +1,36 @@
+"""Errors raised by the Python layer before any kernel runs."""
+
+from __future__ import annotations
+
+
+class SceneError(ValueError):
+    """A scene, CLI or API value is wrong.
+
+    The message always names the key, the value given and what is allowed, e.g.
+    ``material.poisson_ratio = 0.5: allowed -1 < value < 0.5``.
+    """
+
+    def __init__(self, key: str, value: object, allowed: str):
+        self.key = key
+        self.value = value
+        self.allowed = allowed
+        super().__init__(f"{key} = {value!r}: {allowed}")
+
+
+def require_range(key: str, value: float, lo: float | None = None, hi: float | None = None,
+                  lo_open: bool = True, hi_open: bool = True) -> float:
+    """Check ``lo < value < hi`` (open or closed ends) and return ``float(value)``."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise SceneError(key, value, "must be a number") from None
+    if v != v or v in (float("inf"), float("-inf")):
+        raise SceneError(key, value, "must be a finite number")
+    lo_s = "" if lo is None else f"{lo:g} {'<' if lo_open else '<='} "
+    hi_s = "" if hi is None else f" {'<' if hi_open else '<='} {hi:g}"
+    allowed = f"allowed {lo_s}value{hi_s}"
+    if lo is not None and (v <= lo if lo_open else v < lo):
+        raise SceneError(key, value, allowed)
+    if hi is not None and (v >= hi if hi_open else v > hi):
+        raise SceneError(key, value, allowed)
+    return v

@@ -1,0 +1,158 @@
+"""Joints by the virtual joint plane method (paper Eqs 5-6, in the series form of docs/theory.md).
+
+A bond whose segment crosses a joint plane (inside the joint's polygon, if it has one) is cut:
+it leaves the rock bonds (and the strain fits), takes the joint normal n as its direction and
+becomes a pair spring
+
+    f_i = kn_b ((u_j - u_i).n) n + ks_b ((u_j - u_i) - ((u_j - u_i).n) n).
+
+The cut bonds over the joint area A must reproduce the displacement-discontinuity law
+sigma = kn [u_n], tau = ks [u_s]. A cut bond spans a joint plus rock of thickness l* = |dx.n|
+(the mapped bond length, Eq 5): the rock layer the bond replaced has compliance l*/M in normal
+strain (M = lambda + 2G, the constrained modulus of a plane P wave) and l*/G in shear. With
+A_b = A w_b / sum(w_b) the bond's share of the joint area (w_b the bond's boundary weight),
+
+    kn_b = A_b / (1/kn + l*/M),        ks_b = A_b / (1/ks + l*/G).
+
+For kn << M/l* this is the paper's kn_b = kn A / n_cut (Eq 5 with l* read as the conversion of a
+strain-based bond law); for kn -> infinity the cut bonds give back the intact layer stiffness
+M/l*, so very stiff joints converge to intact rock. Several joints cutting one bond add their
+compliances in series.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import SceneError
+from .particles import PairBonds
+
+
+def _plane_frame(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    a = np.eye(3)[np.argmin(np.abs(normal))]
+    t1 = np.cross(normal, a)
+    t1 /= np.linalg.norm(t1)
+    return t1, np.cross(normal, t1)
+
+
+def _clip(poly: np.ndarray, normal: np.ndarray, offset: float) -> np.ndarray:
+    """Keep the part of a planar polygon with x.normal <= offset (Sutherland-Hodgman)."""
+    out = []
+    k = len(poly)
+    for i in range(k):
+        a, b = poly[i], poly[(i + 1) % k]
+        da, db = a @ normal - offset, b @ normal - offset
+        if da <= 0:
+            out.append(a)
+        if da * db < 0:
+            out.append(a + (b - a) * (da / (da - db)))
+    return np.array(out) if out else np.zeros((0, 3))
+
+
+def polygon_area(poly: np.ndarray) -> float:
+    if len(poly) < 3:
+        return 0.0
+    s = np.zeros(3)
+    for i in range(len(poly)):
+        s += np.cross(poly[i], poly[(i + 1) % len(poly)])
+    return 0.5 * float(np.linalg.norm(s))
+
+
+def joint_polygon_in_box(joint, box) -> np.ndarray:
+    """The joint's surface inside the box: its polygon (or its whole plane) clipped to the box."""
+    p0 = np.asarray(joint.point, float)
+    n = np.asarray(joint.normal, float)
+    if joint.polygon is not None:
+        poly = np.array(joint.polygon, float)
+    else:
+        t1, t2 = _plane_frame(n)
+        big = 4.0 * float(np.linalg.norm(box.size)) + float(np.linalg.norm(p0 - 0.5 * (box.bounds[0] + box.bounds[1])))
+        poly = np.array([p0 + big * (sx * t1 + sy * t2) for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+    lo, hi = box.bounds
+    for axis in range(3):
+        e = np.eye(3)[axis]
+        poly = _clip(poly, e, hi[axis])
+        if len(poly):
+            poly = _clip(poly, -e, -lo[axis])
+    return poly
+
+
+def _in_polygon(points: np.ndarray, poly: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """Points (already in the polygon's plane) inside the convex-or-not planar polygon."""
+    t1, t2 = _plane_frame(normal)
+    P = np.stack([poly @ t1, poly @ t2], axis=1)
+    x, y = points @ t1, points @ t2
+    inside = np.zeros(len(points), dtype=bool)
+    k = len(P)
+    for i in range(k):
+        (x1, y1), (x2, y2) = P[i], P[(i + 1) % k]
+        cond = (y1 > y) != (y2 > y)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xc = x1 + (y - y1) * (x2 - x1) / (y2 - y1)
+        inside ^= cond & (x < xc)
+    return inside
+
+
+def cut_bonds(lattice, joints, material, domain) -> tuple[np.ndarray | None, PairBonds]:
+    """Find the bonds the joints cut; return the rock-bond mask (CSR entries) and joint pair bonds."""
+    if not joints:
+        return None, PairBonds.empty()
+    rows = lattice.rows()
+    cols = lattice.neighbours
+    upper = rows < cols                    # one CSR entry per unique bond
+    bi, bj = rows[upper], cols[upper]
+    w = lattice.bond_weight[upper]
+    X = lattice.positions
+    nb = bi.size
+    comp_n = np.zeros(nb)                  # summed joint compliances 1/kn [m/Pa]
+    comp_s = np.zeros(nb)
+    normal = np.zeros((nb, 3))
+    area = np.zeros(nb)
+    cut_any = np.zeros(nb, dtype=bool)
+    for k, jt in enumerate(joints):
+        n = np.asarray(jt.normal, float)
+        p0 = np.asarray(jt.point, float)
+        si = (X[bi] - p0) @ n
+        sj = (X[bj] - p0) @ n
+        cut = (si >= 0) != (sj >= 0)
+        idx = np.flatnonzero(cut)
+        if idx.size and jt.polygon is not None:
+            t = si[idx] / (si[idx] - sj[idx])
+            xs = X[bi[idx]] + t[:, None] * (X[bj[idx]] - X[bi[idx]])
+            idx = idx[_in_polygon(xs, np.array(jt.polygon, float), n)]
+        if idx.size == 0:
+            raise SceneError(f"joints[{k}]", {"point": list(jt.point), "normal": list(jt.normal)},
+                             "cuts no bond of the lattice (is it inside the domain?)")
+        A = polygon_area(joint_polygon_in_box(jt, domain)) if hasattr(domain, "size") else None
+        if A is None or A <= 0:
+            # bulk density of cut bonds per area on this lattice: sum over bond families |dx.n| / d^3
+            A = float(np.sum(w[idx])) * lattice.diameter**3 / _crossings_per_cell(lattice, n)
+        share = A * w[idx] / np.sum(w[idx])
+        first = ~cut_any[idx]
+        normal[idx[first]] = n
+        area[idx[first]] = share[first]
+        comp_n[idx] += 1.0 / jt.kn
+        comp_s[idx] += np.inf if jt.ks == 0 else 1.0 / jt.ks
+        cut_any[idx] = True
+    c = np.flatnonzero(cut_any)
+    lstar = np.abs(np.einsum("ij,ij->i", X[bj[c]] - X[bi[c]], normal[c]))
+    kn_b = area[c] / (comp_n[c] + lstar / material.p_modulus)
+    ks_b = area[c] / (comp_s[c] + lstar / material.G)
+    # rock mask over CSR entries: drop both directions of every cut bond
+    key = np.minimum(rows, cols) * lattice.n_particles + np.maximum(rows, cols)
+    cut_keys = bi[c] * lattice.n_particles + bj[c]
+    rock_mask = ~np.isin(key, cut_keys)
+    order = np.argsort(np.concatenate([bi[c], bj[c]]), kind="stable")
+    pi = np.concatenate([bi[c], bj[c]])[order]
+    pj = np.concatenate([bj[c], bi[c]])[order]
+    pn = np.concatenate([normal[c], normal[c]])[order]
+    pairs = PairBonds(i=pi.astype(np.int64), j=pj.astype(np.int64), normal=np.ascontiguousarray(pn),
+                      kn=np.concatenate([kn_b, kn_b])[order], ks=np.concatenate([ks_b, ks_b])[order])
+    return rock_mask, pairs
+
+
+def _crossings_per_cell(lattice, n: np.ndarray) -> float:
+    from .lattice import CUBIC_OFFSETS
+
+    dx = (CUBIC_OFFSETS * lattice.diameter) @ lattice.rotation.T
+    return 0.5 * float(np.sum(np.abs(dx @ n)))

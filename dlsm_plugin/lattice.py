@@ -1,0 +1,193 @@
+"""Particle lattices: simple cubic with 6 face + 12 edge neighbours (alpha = 15/d in bulk).
+
+The lattice fills a domain (anything with ``contains`` and ``bounds``); it may be rotated about z
+(Table 1 of the paper). Particles sit on lattice nodes, so a box face that falls on a lattice
+plane carries particles; every particle owns the part of its cube cell (side d, lattice axes)
+that lies inside the domain (tributary volume: a face particle of a box gets 1/2, an edge 1/4, a
+corner 1/8), and every bond the part of the cube around its midpoint that lies inside (a bond in
+a box face gets 1/2). These weights make the lattice carry exactly the continuum stress at
+flat faces (see docs/theory.md, "Boundary weights").
+
+Particles are ordered along a Morton (Z-order) curve of their lattice indices so neighbours are
+close in memory; neighbour lists are CSR (each bond appears in both particles' rows).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import SceneError, require_range
+
+#: Neighbour offsets of the simple cubic 6 + 12 lattice, in units of d.
+CUBIC_OFFSETS = np.array(
+    [o for o in itertools.product((-1, 0, 1), repeat=3) if 0 < sum(map(abs, o)) <= 2], dtype=np.int64
+)
+
+_SUBSAMPLES = 4  # per axis, for the volume fractions of boundary cells
+
+
+@dataclass
+class Lattice:
+    """Particles and bonds of a lattice (plain arrays, SI units).
+
+    Attributes:
+        positions: (n, 3) reference positions [m].
+        volume: (n,) tributary volumes [m^3].
+        grid_index: (n, 3) integer lattice coordinates.
+        indptr, neighbours: CSR neighbour lists (int64), both directions of each bond.
+        bond_weight: (nnz,) fraction of the bond's cell inside the domain (1 in bulk).
+        diameter: particle diameter = lattice spacing d [m].
+        rotation: (3, 3) rotation from lattice axes to global axes.
+        global_id: (n,) stable ids (equal to the index on one rank; kept for MPI partitioning).
+    """
+
+    positions: np.ndarray
+    volume: np.ndarray
+    grid_index: np.ndarray
+    indptr: np.ndarray
+    neighbours: np.ndarray
+    bond_weight: np.ndarray
+    diameter: float
+    rotation: np.ndarray
+    global_id: np.ndarray
+
+    @property
+    def n_particles(self) -> int:
+        return self.positions.shape[0]
+
+    @property
+    def n_bonds(self) -> int:
+        """Unique bonds (each is stored twice in the CSR lists)."""
+        return self.neighbours.shape[0] // 2
+
+    def rows(self) -> np.ndarray:
+        """(nnz,) owning particle of every CSR entry."""
+        return np.repeat(np.arange(self.n_particles), np.diff(self.indptr))
+
+    def bond_vectors(self) -> np.ndarray:
+        """(nnz, 3) reference vectors x_j - x_i of every CSR entry."""
+        return self.positions[self.neighbours] - self.positions[self.rows()]
+
+    def alpha(self) -> float:
+        """Geometry coefficient sum(l_i^2)/V over the real bonds (weighted) and volume (Eq 3)."""
+        l2 = np.einsum("ij,ij->i", self.bond_vectors(), self.bond_vectors())
+        return float(0.5 * np.sum(self.bond_weight * l2) / np.sum(self.volume))
+
+
+def rotation_z(deg: float) -> np.ndarray:
+    a = math.radians(deg)
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def morton_order(ijk: np.ndarray) -> np.ndarray:
+    """Permutation sorting integer coordinates along a Z-order curve (21 bits per axis)."""
+    key = np.zeros(ijk.shape[0], dtype=np.uint64)
+    shifted = (ijk - ijk.min(axis=0)).astype(np.uint64)
+    for bit in range(21):
+        for axis in range(3):
+            key |= ((shifted[:, axis] >> np.uint64(bit)) & np.uint64(1)) << np.uint64(3 * bit + axis)
+    return np.argsort(key, kind="stable")
+
+
+def cell_fraction(domain, centres: np.ndarray, d: float, rotation: np.ndarray) -> np.ndarray:
+    """Fraction of the cube (side d, lattice axes) around each centre that lies in ``domain``.
+
+    Cells whose 8 corners are inside count as full (exact for convex domains); the others are
+    sampled at 4^3 sub-cell centres, which is exact for faces on lattice planes.
+    """
+    frac = np.ones(len(centres))
+    corners = np.array(list(itertools.product((-0.5, 0.5), repeat=3))) * d @ rotation.T
+    inside = np.ones(len(centres), dtype=bool)
+    for c in corners:
+        inside &= domain.contains(centres + c)
+    todo = np.flatnonzero(~inside)
+    if todo.size:
+        s = (np.arange(_SUBSAMPLES) + 0.5) / _SUBSAMPLES - 0.5
+        sub = np.array(list(itertools.product(s, s, s))) * d @ rotation.T
+        for start in range(0, todo.size, 65536):
+            idx = todo[start:start + 65536]
+            pts = centres[idx, None, :] + sub[None, :, :]
+            frac[idx] = domain.contains(pts.reshape(-1, 3)).reshape(len(idx), -1).mean(axis=1)
+    return frac
+
+
+def cubic_lattice(domain, diameter: float, rotation_deg: float = 0.0, origin=None) -> Lattice:
+    """Fill ``domain`` with a simple cubic 6+12 lattice of spacing ``diameter``.
+
+    Args:
+        domain: object with ``bounds`` and ``contains(points)``.
+        diameter: particle diameter d = lattice spacing [m].
+        rotation_deg: rotation of the lattice axes about z [deg].
+        origin: a lattice node [m]; default the domain's min corner.
+    """
+    d = require_range("lattice.diameter", diameter, 0.0, None)
+    rot = rotation_z(require_range("lattice.rotation_deg", rotation_deg, -360.0, 360.0))
+    lo, hi = domain.bounds
+    origin = lo if origin is None else np.asarray(origin, float)
+    corners = np.array(list(itertools.product(*zip(lo, hi))))
+    local = (corners - origin) @ rot  # corners in lattice coordinates
+    imin = np.floor(local.min(axis=0) / d - 1e-9).astype(np.int64)
+    imax = np.ceil(local.max(axis=0) / d + 1e-9).astype(np.int64)
+    shape = imax - imin + 1
+    n_grid = int(np.prod(shape))
+    if n_grid > 400_000_000:
+        raise SceneError("lattice.diameter", diameter, f"gives {n_grid:.3g} lattice nodes; allowed at most 4e8")
+    tol = 1e-9 * d
+    ijk_all = []
+    # Build the candidate nodes slab by slab to keep memory bounded.
+    gi, gj = np.meshgrid(np.arange(imin[0], imax[0] + 1), np.arange(imin[1], imax[1] + 1), indexing="ij")
+    for k in range(imin[2], imax[2] + 1):
+        ijk = np.stack([gi.ravel(), gj.ravel(), np.full(gi.size, k)], axis=1)
+        x = origin + (ijk * d) @ rot.T
+        keep = domain.contains(x, tol=tol) if _accepts_tol(domain) else domain.contains(x)
+        ijk_all.append(ijk[keep])
+    ijk = np.concatenate(ijk_all)
+    if ijk.shape[0] == 0:
+        raise SceneError("lattice.diameter", diameter, "no lattice node falls inside the domain; use a smaller d")
+    ijk = ijk[morton_order(ijk)]
+    positions = origin + (ijk * d) @ rot.T
+    n = ijk.shape[0]
+
+    # Dense lookup grid from lattice index to particle index.
+    base = ijk.min(axis=0)
+    ext = ijk.max(axis=0) - base + 1
+    lookup = np.full(tuple(ext), -1, dtype=np.int64)
+    rel = ijk - base
+    lookup[rel[:, 0], rel[:, 1], rel[:, 2]] = np.arange(n)
+    cand = rel[:, None, :] + CUBIC_OFFSETS[None, :, :]
+    ok = np.all((cand >= 0) & (cand < ext), axis=2)
+    nb = np.full(ok.shape, -1, dtype=np.int64)
+    c = cand[ok]
+    nb[ok] = lookup[c[:, 0], c[:, 1], c[:, 2]]
+    has = nb >= 0
+    counts = has.sum(axis=1)
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(counts, out=indptr[1:])
+    neighbours = nb[has]
+    rows = np.repeat(np.arange(n), counts)
+
+    frac = cell_fraction(domain, positions, d, rot)
+    volume = d**3 * frac
+    # A bond's midpoint cell lies in the hull of its end cells: only bonds touching a partial
+    # cell can be partial (exact for convex domains).
+    bond_weight = np.ones(neighbours.shape[0])
+    edge = np.flatnonzero((frac[rows] < 1.0) | (frac[neighbours] < 1.0))
+    if edge.size:
+        mid = 0.5 * (positions[rows[edge]] + positions[neighbours[edge]])
+        bond_weight[edge] = cell_fraction(domain, mid, d, rot)
+    return Lattice(positions=positions, volume=volume, grid_index=ijk, indptr=indptr,
+                   neighbours=neighbours, bond_weight=bond_weight, diameter=d, rotation=rot,
+                   global_id=np.arange(n, dtype=np.int64))
+
+
+def _accepts_tol(domain) -> bool:
+    import inspect
+    try:
+        return "tol" in inspect.signature(domain.contains).parameters
+    except (TypeError, ValueError):
+        return False

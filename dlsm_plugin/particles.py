@@ -1,0 +1,175 @@
+"""The DLSM particle region: lattice + material -> spring constants, masses and kernel arrays.
+
+Implements the :class:`~dlsm_plugin.region.Region` interface (lumped mass, dashpots, fixed dofs,
+internal force, source force, stable step) so the one integrator advances it.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import kernels
+from .lattice import Lattice
+from .material import Material
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class PairBonds:
+    """Joint bonds (virtual joint plane): one row per direction of each cut bond."""
+
+    i: np.ndarray        # (m,) int64 owning particle
+    j: np.ndarray        # (m,) int64 partner
+    normal: np.ndarray   # (m, 3) joint normal
+    kn: np.ndarray       # (m,) normal stiffness [N/m]
+    ks: np.ndarray       # (m,) shear stiffness [N/m]
+
+    @classmethod
+    def empty(cls) -> "PairBonds":
+        z = np.zeros(0, dtype=np.int64)
+        return cls(z, z.copy(), np.zeros((0, 3)), np.zeros(0), np.zeros(0))
+
+    @property
+    def n_bonds(self) -> int:
+        return self.i.shape[0] // 2
+
+
+@dataclass
+class SourceTerm:
+    """Force F_i(t) = amplitude_i * direction * pulse(t) on a set of particles."""
+
+    particles: np.ndarray   # (k,) int64
+    weights: np.ndarray     # (k,) N per unit of pulse value (e.g. 2 Z A_i for a velocity pulse)
+    direction: np.ndarray   # (3,) unit vector of the applied force
+    pulse: object           # callable v_in(t)
+
+
+class ParticleRegion:
+    """DLSM region. Build with :func:`particle_region`; arrays are plain numpy."""
+
+    def __init__(self, lattice: Lattice, material_of: np.ndarray, materials: list[Material],
+                 pairs: PairBonds | None = None, rock_mask: np.ndarray | None = None):
+        self.lattice = lattice
+        self.materials = materials
+        self.material_of = material_of.astype(np.int32)
+        n = lattice.n_particles
+        self.n_particles = n
+        self.n_dof = 3 * n
+        self.X = np.ascontiguousarray(lattice.positions)
+        rho = np.array([m.rho for m in materials])[self.material_of]
+        self.mass3 = rho * lattice.volume                      # (n,) kg
+        self.mass = np.repeat(self.mass3, 3)                    # (3n,)
+        self.damping = np.zeros(self.n_dof)
+        self.fixed = np.zeros(self.n_dof, dtype=bool)
+        self.sources: list[SourceTerm] = []
+        # rock bonds: all lattice bonds except those cut by joints (rock_mask False)
+        rows = lattice.rows()
+        keep = np.ones(lattice.neighbours.shape[0], bool) if rock_mask is None else rock_mask
+        counts = np.bincount(rows[keep], minlength=n)
+        self.indptr = np.zeros(n + 1, dtype=np.int64)
+        np.cumsum(counts, out=self.indptr[1:])
+        self.nbr = lattice.neighbours[keep].astype(np.int32)
+        w = lattice.bond_weight[keep]
+        # alpha = sum(l^2)/V (Eq 3) of the intact lattice: joint-cut bonds still count.
+        self.alpha = lattice.alpha()
+        kn_mat = np.zeros(len(materials))
+        ks_mat = np.zeros(len(materials))
+        for k, m in enumerate(materials):
+            kn_mat[k], ks_mat[k] = m.spring_constants(self.alpha)
+        mi = self.material_of[rows[keep]]
+        mj = self.material_of[lattice.neighbours[keep]]
+        # a bond between two materials: two half-springs in series for kn, mean for ks
+        kn_b = 2.0 * kn_mat[mi] * kn_mat[mj] / (kn_mat[mi] + kn_mat[mj])
+        ks_b = 0.5 * (ks_mat[mi] + ks_mat[mj])
+        self.kn = (w * kn_b).astype(np.float32)
+        self.ks = (w * ks_b).astype(np.float32)
+        self.pairs = PairBonds.empty() if pairs is None else pairs
+        self.Ainv = np.zeros((n, 6))
+        kernels.inverse_fit_matrices(self.X, self.indptr, self.nbr, self.Ainv)
+        if not np.all(np.isfinite(self.Ainv)):
+            bad = int(np.flatnonzero(~np.isfinite(self.Ainv).all(axis=1))[0])
+            raise ValueError(f"particle {bad} at {self.X[bad]} has too few bonds for a strain fit")
+        self.eps = np.zeros((n, 6))
+        self.Q = np.zeros((n, 9))
+
+    # Region interface ---------------------------------------------------------------------
+    def internal_force(self, u: np.ndarray, f: np.ndarray) -> None:
+        u2 = u.reshape(-1, 3)
+        f2 = f.reshape(-1, 3)
+        kernels.strain_and_normal_forces(u2, self.X, self.indptr, self.nbr, self.kn, self.Ainv, self.eps, f2)
+        kernels.shear_stress_pass(self.eps, self.X, self.indptr, self.nbr, self.ks, self.Ainv, self.Q)
+        kernels.add_shear_forces(self.Q, self.X, self.indptr, self.nbr, f2)
+        if self.pairs.i.size:
+            p = self.pairs
+            kernels.pair_forces(u2, p.i, p.j, p.normal, p.kn, p.ks, f2)
+
+    def external_force(self, t: float, f: np.ndarray) -> None:
+        f2 = f.reshape(-1, 3)
+        for s in self.sources:
+            value = float(s.pulse(t))
+            if value != 0.0:
+                f2[s.particles] += (s.weights * value)[:, None] * s.direction[None, :]
+
+    def stable_dt(self, iterations: int = 200, rtol: float = 1e-4, seed: int = 0) -> float:
+        """2/omega_max from power iteration on M^-1/2 K M^-1/2 (includes joint bonds)."""
+        lam = max_eigenvalue(self, iterations=iterations, rtol=rtol, seed=seed)
+        return 2.0 / np.sqrt(lam)
+
+    # Convenience ----------------------------------------------------------------------------
+    def stress(self, particles: np.ndarray | None = None) -> np.ndarray:
+        """Cauchy stress (k, 6) (xx,yy,zz,yz,xz,xy) [Pa] from the last computed strain."""
+        idx = np.arange(self.n_particles) if particles is None else np.asarray(particles)
+        eps = self.eps[idx]
+        lam = np.array([m.lame_lambda for m in self.materials])[self.material_of[idx]]
+        mu = np.array([m.G for m in self.materials])[self.material_of[idx]]
+        tr = eps[:, 0] + eps[:, 1] + eps[:, 2]
+        s = 2.0 * mu[:, None] * eps
+        s[:, :3] += (lam * tr)[:, None]
+        return s
+
+    def potential_energy(self, u: np.ndarray) -> float:
+        f = np.empty_like(u)
+        self.internal_force(u, f)
+        return -0.5 * float(np.dot(u, f))
+
+    def kinetic_energy(self, v: np.ndarray) -> float:
+        return 0.5 * float(np.dot(self.mass * v, v))
+
+
+def max_eigenvalue(region, iterations: int = 200, rtol: float = 1e-4, seed: int = 0) -> float:
+    """Largest eigenvalue of M^-1 K on the free dofs by power iteration (Rayleigh quotient).
+
+    Works on the symmetric form B = M^-1/2 K M^-1/2; the start vector mixes a random field with
+    the lattice's alternating (+,-) mode, which the top of the spectrum is made of. The result is
+    raised by 2 % to cover the power method's approach from below.
+    """
+    rng = np.random.default_rng(seed)
+    free = ~region.fixed & (region.mass > 0)
+    s = np.zeros(region.n_dof)
+    s[free] = 1.0 / np.sqrt(region.mass[free])
+    x = rng.standard_normal(region.n_dof)
+    if hasattr(region, "X"):
+        parity = np.sign(np.cos(np.pi * np.round(region.X / region.lattice.diameter).sum(axis=1)))
+        x += 2.0 * np.repeat(parity, 3)
+    x[~free] = 0.0
+    x /= np.linalg.norm(x)
+    f = np.zeros(region.n_dof)
+    lam_old = 0.0
+    lam = 0.0
+    for k in range(iterations):
+        region.internal_force(s * x, f)
+        y = -s * f              # B x
+        y[~free] = 0.0
+        lam = float(np.dot(x, y))
+        ny = np.linalg.norm(y)
+        if ny == 0.0:
+            break
+        x = y / ny
+        if k > 10 and abs(lam - lam_old) < rtol * lam:
+            break
+        lam_old = lam
+    return 1.02 * lam
