@@ -24,6 +24,13 @@ from .geometry import FACES
 from .particles import ParticleRegion, SourceTerm
 
 BOUNDARY_KINDS = ("free", "roller", "fixed", "viscous")
+#: Component-wise holds, e.g. "fixed-yz" holds u_y and u_z and leaves u_x free (a plane S wave
+#: polarised along x needs this on the faces normal to x).
+COMPONENT_KINDS = tuple(f"fixed-{c}" for c in ("x", "y", "z", "xy", "xz", "yz"))
+
+
+def is_boundary_kind(kind) -> bool:
+    return kind in BOUNDARY_KINDS or kind in COMPONENT_KINDS
 
 
 @dataclass(frozen=True)
@@ -55,10 +62,14 @@ def _dof_frame(normal: np.ndarray) -> np.ndarray:
 
 def apply_boundary(region: ParticleRegion, layer: FaceLayer, kind: str, key: str) -> None:
     """Add one face condition to the region's fixed dofs and dashpots."""
-    if kind not in BOUNDARY_KINDS:
-        raise SceneError(key, kind, f"allowed: {', '.join(BOUNDARY_KINDS)}")
+    if not is_boundary_kind(kind):
+        raise SceneError(key, kind, f"allowed: {', '.join(BOUNDARY_KINDS + COMPONENT_KINDS)}")
     axis = int(np.argmax(np.abs(layer.normal)))
     if kind == "free":
+        return
+    if kind.startswith("fixed-"):
+        for c in kind[6:]:
+            region.fixed[3 * layer.particles + "xyz".index(c)] = True
         return
     if kind in ("roller", "fixed"):
         if kind == "fixed":
@@ -100,4 +111,4 @@ def add_plane_wave_source(region: ParticleRegion, layer: FaceLayer, pulse, quant
     return term
 
 
-__all__ = ["FACES", "BOUNDARY_KINDS", "FaceLayer", "face_layer", "apply_boundary", "add_plane_wave_source"]
+__all__ = ["FACES", "BOUNDARY_KINDS", "COMPONENT_KINDS", "is_boundary_kind", "FaceLayer", "face_layer", "apply_boundary", "add_plane_wave_source"]

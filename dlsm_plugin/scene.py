@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .boundaries import BOUNDARY_KINDS
+from .boundaries import BOUNDARY_KINDS, COMPONENT_KINDS, is_boundary_kind
 from .errors import SceneError, require_range
 from .geometry import FACES, Box
 from .material import Material
@@ -164,8 +164,8 @@ def parse_scene(data: dict, base_dir: Path | None = None, path: str | None = Non
     boundaries = {}
     for face in FACES:
         kindb = bnd.get(face, "free")
-        if kindb not in BOUNDARY_KINDS:
-            raise SceneError(f"boundaries.{face}", kindb, f"allowed: {', '.join(BOUNDARY_KINDS)}")
+        if not is_boundary_kind(kindb):
+            raise SceneError(f"boundaries.{face}", kindb, f"allowed: {', '.join(BOUNDARY_KINDS + COMPONENT_KINDS)}")
         boundaries[face] = kindb
 
     source = None
@@ -195,7 +195,7 @@ def parse_scene(data: dict, base_dir: Path | None = None, path: str | None = Non
                 raise SceneError("source.polarization", pol, "'p', or a vector with a component along the face")
             pol = tuple(polv / np.linalg.norm(polv))
         source = Source(face=face, pulse=pulse, quantity=quantity, polarization=pol)
-        if boundaries[face] in ("roller", "fixed"):
+        if boundaries[face] not in ("free", "viscous"):
             raise SceneError(f"boundaries.{face}", boundaries[face], "the source face must be viscous or free (it absorbs)")
         boundaries[face] = "viscous"
 

@@ -1,0 +1,29 @@
+"""The dolfinx FEM side of dlsm-plugin.
+
+Importing this package is cheap: :mod:`coupling.fem` (which imports dolfinx, mpi4py and
+compiles forms) is loaded only when one of its names is first used, e.g.
+``from coupling import FEMRegion`` or ``import coupling.fem``.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+_FEM_NAMES = (
+    "FEMMesh", "FEMRegion", "PlaneWaveSource", "FieldWriter", "ColumnResult",
+    "box_mesh", "mesh_from_gmsh", "run_fem_column", "BOX_FACES", "BOUNDARY_KINDS",
+)
+
+__all__ = list(_FEM_NAMES)
+
+
+def __getattr__(name: str):
+    if name in _FEM_NAMES:
+        return getattr(importlib.import_module(".fem", __name__), name)
+    if name == "fem":
+        return importlib.import_module(".fem", __name__)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(list(globals()) + list(_FEM_NAMES) + ["fem"])
