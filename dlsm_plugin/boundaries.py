@@ -23,7 +23,7 @@ from .errors import SceneError
 from .geometry import FACES
 from .particles import ParticleRegion, SourceTerm
 
-BOUNDARY_KINDS = ("free", "roller", "fixed", "viscous")
+BOUNDARY_KINDS = ("free", "roller", "fixed", "viscous", "periodic")
 #: Component-wise holds, e.g. "fixed-yz" holds u_y and u_z and leaves u_x free (a plane S wave
 #: polarised along x needs this on the faces normal to x).
 COMPONENT_KINDS = tuple(f"fixed-{c}" for c in ("x", "y", "z", "xy", "xz", "yz"))
@@ -42,7 +42,7 @@ class FaceLayer:
 
 def face_layer(region: ParticleRegion, domain, face: str) -> FaceLayer:
     d = region.lattice.diameter
-    dist = domain.face_distance(face, region.X)
+    dist = domain.face_distance(face, region.X[: region.n_owned])
     idx = np.flatnonzero(dist < 0.5 * d * (1.0 - 1e-9))
     if idx.size == 0:
         raise SceneError(f"boundaries.{face}", face, "no particle lies on this face")
@@ -65,7 +65,7 @@ def apply_boundary(region: ParticleRegion, layer: FaceLayer, kind: str, key: str
     if not is_boundary_kind(kind):
         raise SceneError(key, kind, f"allowed: {', '.join(BOUNDARY_KINDS + COMPONENT_KINDS)}")
     axis = int(np.argmax(np.abs(layer.normal)))
-    if kind == "free":
+    if kind in ("free", "periodic"):   # periodic sides are made by the lattice (ghost images)
         return
     if kind.startswith("fixed-"):
         for c in kind[6:]:

@@ -94,40 +94,42 @@ def _in_polygon(points: np.ndarray, poly: np.ndarray, normal: np.ndarray) -> np.
 
 
 def cut_bonds(lattice, joints, material, domain) -> tuple[np.ndarray | None, PairBonds]:
-    """Find the bonds the joints cut; return the rock-bond mask (CSR entries) and joint pair bonds."""
+    """Find the bonds the joints cut; return the rock-bond mask (CSR entries) and joint pair bonds.
+
+    Works per CSR entry of the owned particles: an owned-owned bond has two entries, a bond to a
+    periodic ghost has two entries too (one in each owner's row), so sums over entries count every
+    physical bond twice.
+    """
     if not joints:
         return None, PairBonds.empty()
     rows = lattice.rows()
     cols = lattice.neighbours
-    upper = rows < cols                    # one CSR entry per unique bond
-    bi, bj = rows[upper], cols[upper]
-    w = lattice.bond_weight[upper]
+    w = lattice.bond_weight
     X = lattice.positions
-    nb = bi.size
-    comp_n = np.zeros(nb)                  # summed joint compliances 1/kn [m/Pa]
-    comp_s = np.zeros(nb)
-    normal = np.zeros((nb, 3))
-    area = np.zeros(nb)
-    cut_any = np.zeros(nb, dtype=bool)
+    ne = rows.size
+    comp_n = np.zeros(ne)                  # summed joint compliances 1/kn [m/Pa]
+    comp_s = np.zeros(ne)
+    normal = np.zeros((ne, 3))
+    area = np.zeros(ne)
+    cut_any = np.zeros(ne, dtype=bool)
     for k, jt in enumerate(joints):
         n = np.asarray(jt.normal, float)
         p0 = np.asarray(jt.point, float)
-        si = (X[bi] - p0) @ n
-        sj = (X[bj] - p0) @ n
-        cut = (si >= 0) != (sj >= 0)
-        idx = np.flatnonzero(cut)
+        si = (X[rows] - p0) @ n
+        sj = (X[cols] - p0) @ n
+        idx = np.flatnonzero((si >= 0) != (sj >= 0))
         if idx.size and jt.polygon is not None:
             t = si[idx] / (si[idx] - sj[idx])
-            xs = X[bi[idx]] + t[:, None] * (X[bj[idx]] - X[bi[idx]])
+            xs = X[rows[idx]] + t[:, None] * (X[cols[idx]] - X[rows[idx]])
             idx = idx[_in_polygon(xs, np.array(jt.polygon, float), n)]
         if idx.size == 0:
             raise SceneError(f"joints[{k}]", {"point": list(jt.point), "normal": list(jt.normal)},
                              "cuts no bond of the lattice (is it inside the domain?)")
-        A = polygon_area(joint_polygon_in_box(jt, domain)) if hasattr(domain, "size") else None
-        if A is None or A <= 0:
+        A = polygon_area(joint_polygon_in_box(jt, domain)) if hasattr(domain, "size") else 0.0
+        if A <= 0:
             # bulk density of cut bonds per area on this lattice: sum over bond families |dx.n| / d^3
-            A = float(np.sum(w[idx])) * lattice.diameter**3 / _crossings_per_cell(lattice, n)
-        share = A * w[idx] / np.sum(w[idx])
+            A = 0.5 * float(np.sum(w[idx])) * lattice.diameter**3 / _crossings_per_cell(lattice, n)
+        share = A * w[idx] / (0.5 * np.sum(w[idx]))
         first = ~cut_any[idx]
         normal[idx[first]] = n
         area[idx[first]] = share[first]
@@ -135,20 +137,12 @@ def cut_bonds(lattice, joints, material, domain) -> tuple[np.ndarray | None, Pai
         comp_s[idx] += np.inf if jt.ks == 0 else 1.0 / jt.ks
         cut_any[idx] = True
     c = np.flatnonzero(cut_any)
-    lstar = np.abs(np.einsum("ij,ij->i", X[bj[c]] - X[bi[c]], normal[c]))
+    lstar = np.abs(np.einsum("ij,ij->i", X[cols[c]] - X[rows[c]], normal[c]))
     kn_b = area[c] / (comp_n[c] + lstar / material.p_modulus)
     ks_b = area[c] / (comp_s[c] + lstar / material.G)
-    # rock mask over CSR entries: drop both directions of every cut bond
-    key = np.minimum(rows, cols) * lattice.n_particles + np.maximum(rows, cols)
-    cut_keys = bi[c] * lattice.n_particles + bj[c]
-    rock_mask = ~np.isin(key, cut_keys)
-    order = np.argsort(np.concatenate([bi[c], bj[c]]), kind="stable")
-    pi = np.concatenate([bi[c], bj[c]])[order]
-    pj = np.concatenate([bj[c], bi[c]])[order]
-    pn = np.concatenate([normal[c], normal[c]])[order]
-    pairs = PairBonds(i=pi.astype(np.int64), j=pj.astype(np.int64), normal=np.ascontiguousarray(pn),
-                      kn=np.concatenate([kn_b, kn_b])[order], ks=np.concatenate([ks_b, ks_b])[order])
-    return rock_mask, pairs
+    pairs = PairBonds(i=rows[c].astype(np.int64), j=cols[c].astype(np.int64), normal=np.ascontiguousarray(normal[c]),
+                      kn=kn_b, ks=ks_b)
+    return ~cut_any, pairs
 
 
 def _crossings_per_cell(lattice, n: np.ndarray) -> float:

@@ -43,6 +43,9 @@ class Lattice:
         diameter: particle diameter = lattice spacing d [m].
         rotation: (3, 3) rotation from lattice axes to global axes.
         global_id: (n,) stable ids (equal to the index on one rank; kept for MPI partitioning).
+        n_owned: particles [0, n_owned) are owned; the rest are ghosts (periodic images now, halo
+            particles of other ranks under MPI later) with empty CSR rows and zero volume.
+        ghost_master: (n - n_owned,) owned particle each ghost copies its state from.
     """
 
     positions: np.ndarray
@@ -54,18 +57,27 @@ class Lattice:
     diameter: float
     rotation: np.ndarray
     global_id: np.ndarray
+    n_owned: int = -1
+    ghost_master: np.ndarray = None
+
+    def __post_init__(self):
+        if self.n_owned < 0:
+            self.n_owned = self.positions.shape[0]
+        if self.ghost_master is None:
+            self.ghost_master = np.zeros(0, dtype=np.int64)
 
     @property
     def n_particles(self) -> int:
+        """All particles, ghosts included (the array length)."""
         return self.positions.shape[0]
 
     @property
     def n_bonds(self) -> int:
-        """Unique bonds (each is stored twice in the CSR lists)."""
+        """Physical bonds (each has an entry in both owners' rows; a bond to a ghost too)."""
         return self.neighbours.shape[0] // 2
 
     def rows(self) -> np.ndarray:
-        """(nnz,) owning particle of every CSR entry."""
+        """(nnz,) owning particle of every CSR entry (ghost rows are empty)."""
         return np.repeat(np.arange(self.n_particles), np.diff(self.indptr))
 
     def bond_vectors(self) -> np.ndarray:
@@ -73,10 +85,21 @@ class Lattice:
         return self.positions[self.neighbours] - self.positions[self.rows()]
 
     def alpha(self) -> float:
-        """Geometry coefficient sum(l_i^2)/V over the real bonds (weighted) and volume (Eq 3)."""
-        l2 = np.einsum("ij,ij->i", self.bond_vectors(), self.bond_vectors())
-        return float(0.5 * np.sum(self.bond_weight * l2) / np.sum(self.volume))
+        """Geometry coefficient sum(l_i^2)/V (Eq 3) of the lattice's real bonds and volume.
 
+        Taken over the particles with complete neighbourhoods (each owns half of every bond it
+        has, and its whole cell), so ragged boundary cells of rotated lattices do not bias the
+        bulk springs; for a box-aligned lattice it equals the global weighted value 15/d.
+        """
+        n = self.n_owned
+        bv = self.bond_vectors()
+        l2 = np.einsum("ij,ij->i", bv, bv)
+        count = np.diff(self.indptr)[:n]
+        full = (count == count.max()) & (self.volume[:n] >= self.diameter**3 * (1 - 1e-12))
+        if not full.any():
+            return float(0.5 * np.sum(self.bond_weight * l2) / np.sum(self.volume[:n]))
+        per_particle = np.bincount(self.rows(), weights=0.5 * l2, minlength=self.n_particles)[:n]
+        return float(per_particle[full].sum() / (full.sum() * self.diameter**3))
 
 def rotation_z(deg: float) -> np.ndarray:
     a = math.radians(deg)
@@ -116,7 +139,54 @@ def cell_fraction(domain, centres: np.ndarray, d: float, rotation: np.ndarray) -
     return frac
 
 
-def cubic_lattice(domain, diameter: float, rotation_deg: float = 0.0, origin=None) -> Lattice:
+class _Periodic:
+    """The domain seen by cell fractions: unbounded along periodic axes."""
+
+    def __init__(self, domain, periodic):
+        self.domain, self.periodic = domain, np.asarray(periodic, bool)
+        lo, hi = domain.bounds
+        self.mid = 0.5 * (lo + hi)
+
+    def contains(self, points, tol=0.0):
+        p = np.array(points, float, copy=True)
+        p[..., self.periodic] = self.mid[self.periodic]
+        return self.domain.contains(p, tol=tol) if _accepts_tol(self.domain) else self.domain.contains(p)
+
+
+def lattice_period(size: float, axis: int, d: float, rotation: np.ndarray, key: str) -> np.ndarray:
+    """Integer lattice vector of the period ``size`` along global ``axis``; error if not one."""
+    e = np.zeros(3)
+    e[axis] = size
+    p = rotation.T @ e / d
+    pi = np.round(p)
+    if np.abs(p - pi).max() > 1e-6:
+        raise SceneError(key, size, "a periodic side must be a lattice period: for rotation theta about z, "
+                         "width = d sqrt(a^2 + b^2) with tan(theta) = b/a integers (see lattice.periodic_width)")
+    return pi.astype(np.int64)
+
+
+def periodic_width(rotation_deg: float, d: float, max_cells: int = 64) -> tuple[float, float]:
+    """Smallest x-period of a lattice rotated about z by about ``rotation_deg``: (width, exact angle).
+
+    Uses the best rational approximation b/a of tan(theta) with a + b <= max_cells.
+    """
+    t = math.tan(math.radians(rotation_deg))
+    best = None
+    for a in range(1, max_cells + 1):
+        b = round(t * a)
+        if b < 0 or a + b > max_cells:
+            continue
+        err = abs(math.degrees(math.atan2(b, a)) - rotation_deg)
+        if best is None or err < best[0] - 1e-9:
+            best = (err, a, b)
+    _, a, b = best
+    g = math.gcd(a, b) or 1
+    a, b = a // g, b // g
+    return d * math.hypot(a, b), math.degrees(math.atan2(b, a))
+
+
+def cubic_lattice(domain, diameter: float, rotation_deg: float = 0.0, origin=None,
+                  periodic=(False, False, False)) -> Lattice:
     """Fill ``domain`` with a simple cubic 6+12 lattice of spacing ``diameter``.
 
     Args:
@@ -124,11 +194,16 @@ def cubic_lattice(domain, diameter: float, rotation_deg: float = 0.0, origin=Non
         diameter: particle diameter d = lattice spacing [m].
         rotation_deg: rotation of the lattice axes about z [deg].
         origin: a lattice node [m]; default the domain's min corner.
+        periodic: per global axis, whether the box is periodic there (its side must be a lattice
+            period); bonds across it go to ghost images of the particles on the other side.
     """
     d = require_range("lattice.diameter", diameter, 0.0, None)
     rot = rotation_z(require_range("lattice.rotation_deg", rotation_deg, -360.0, 360.0))
+    periodic = np.asarray(periodic, bool)
     lo, hi = domain.bounds
     origin = lo if origin is None else np.asarray(origin, float)
+    periods = [lattice_period(hi[a] - lo[a], a, d, rot, f"domain.box ({'xyz'[a]} side, periodic)")
+               for a in range(3) if periodic[a]]
     corners = np.array(list(itertools.product(*zip(lo, hi))))
     local = (corners - origin) @ rot  # corners in lattice coordinates
     imin = np.floor(local.min(axis=0) / d - 1e-9).astype(np.int64)
@@ -145,6 +220,8 @@ def cubic_lattice(domain, diameter: float, rotation_deg: float = 0.0, origin=Non
         ijk = np.stack([gi.ravel(), gj.ravel(), np.full(gi.size, k)], axis=1)
         x = origin + (ijk * d) @ rot.T
         keep = domain.contains(x, tol=tol) if _accepts_tol(domain) else domain.contains(x)
+        for a in np.flatnonzero(periodic):       # half-open [lo, hi) along periodic axes
+            keep &= x[:, a] < hi[a] - tol
         ijk_all.append(ijk[keep])
     ijk = np.concatenate(ijk_all)
     if ijk.shape[0] == 0:
@@ -159,30 +236,62 @@ def cubic_lattice(domain, diameter: float, rotation_deg: float = 0.0, origin=Non
     lookup = np.full(tuple(ext), -1, dtype=np.int64)
     rel = ijk - base
     lookup[rel[:, 0], rel[:, 1], rel[:, 2]] = np.arange(n)
+
+    def find(c):
+        ok = np.all((c >= 0) & (c < ext), axis=-1)
+        out = np.full(c.shape[:-1], -1, dtype=np.int64)
+        cc = c[ok]
+        out[ok] = lookup[cc[:, 0], cc[:, 1], cc[:, 2]]
+        return out
+
     cand = rel[:, None, :] + CUBIC_OFFSETS[None, :, :]
-    ok = np.all((cand >= 0) & (cand < ext), axis=2)
-    nb = np.full(ok.shape, -1, dtype=np.int64)
-    c = cand[ok]
-    nb[ok] = lookup[c[:, 0], c[:, 1], c[:, 2]]
+    nb = find(cand)
+    ghost_master = np.zeros(0, dtype=np.int64)
+    ghost_ijk = np.zeros((0, 3), dtype=np.int64)
+    if periods:
+        shifts = [np.zeros(3, np.int64)]
+        for p in periods:
+            shifts = [s + m * p for s in shifts for m in (-1, 0, 1)]
+        miss = np.argwhere(nb < 0)
+        master = np.full(len(miss), -1, dtype=np.int64)
+        cm = cand[miss[:, 0], miss[:, 1]]
+        for s in shifts:
+            if not s.any():
+                continue
+            todo = master < 0
+            master[todo] = find(cm[todo] + s)
+        hit = master >= 0
+        miss, master, cm = miss[hit], master[hit], cm[hit]
+        keys, first, inverse = np.unique(cm, axis=0, return_index=True, return_inverse=True)
+        ghost_ijk = keys + base
+        ghost_master = master[first]
+        nb[miss[:, 0], miss[:, 1]] = n + inverse.ravel()
     has = nb >= 0
     counts = has.sum(axis=1)
-    indptr = np.zeros(n + 1, dtype=np.int64)
-    np.cumsum(counts, out=indptr[1:])
+    n_total = n + ghost_master.size
+    indptr = np.zeros(n_total + 1, dtype=np.int64)
+    np.cumsum(counts, out=indptr[1:n + 1])
+    indptr[n + 1:] = indptr[n]
     neighbours = nb[has]
     rows = np.repeat(np.arange(n), counts)
+    all_ijk = np.concatenate([ijk, ghost_ijk])
+    all_pos = origin + (all_ijk * d) @ rot.T
 
-    frac = cell_fraction(domain, positions, d, rot)
-    volume = d**3 * frac
+    frac_domain = _Periodic(domain, periodic) if periods else domain
+    frac = cell_fraction(frac_domain, positions, d, rot)
+    volume = np.concatenate([d**3 * frac, np.zeros(ghost_master.size)])
     # A bond's midpoint cell lies in the hull of its end cells: only bonds touching a partial
     # cell can be partial (exact for convex domains).
+    frac_all = np.concatenate([frac, frac[ghost_master]])
     bond_weight = np.ones(neighbours.shape[0])
-    edge = np.flatnonzero((frac[rows] < 1.0) | (frac[neighbours] < 1.0))
+    edge = np.flatnonzero((frac_all[rows] < 1.0) | (frac_all[neighbours] < 1.0))
     if edge.size:
-        mid = 0.5 * (positions[rows[edge]] + positions[neighbours[edge]])
-        bond_weight[edge] = cell_fraction(domain, mid, d, rot)
-    return Lattice(positions=positions, volume=volume, grid_index=ijk, indptr=indptr,
+        mid = 0.5 * (all_pos[rows[edge]] + all_pos[neighbours[edge]])
+        bond_weight[edge] = cell_fraction(frac_domain, mid, d, rot)
+    gid = np.concatenate([np.arange(n, dtype=np.int64), ghost_master])
+    return Lattice(positions=all_pos, volume=volume, grid_index=all_ijk, indptr=indptr,
                    neighbours=neighbours, bond_weight=bond_weight, diameter=d, rotation=rot,
-                   global_id=np.arange(n, dtype=np.int64))
+                   global_id=gid, n_owned=n, ghost_master=ghost_master)
 
 
 def _accepts_tol(domain) -> bool:

@@ -35,6 +35,7 @@ class PairBonds:
 
     @property
     def n_bonds(self) -> int:
+        """Physical joint bonds (each has one entry in each owner's row)."""
         return self.i.shape[0] // 2
 
 
@@ -58,6 +59,8 @@ class ParticleRegion:
         self.material_of = material_of.astype(np.int32)
         n = lattice.n_particles
         self.n_particles = n
+        self.n_owned = lattice.n_owned
+        self.ghost_master = lattice.ghost_master
         self.n_dof = 3 * n
         self.X = np.ascontiguousarray(lattice.positions)
         rho = np.array([m.rho for m in materials])[self.material_of]
@@ -65,6 +68,7 @@ class ParticleRegion:
         self.mass = np.repeat(self.mass3, 3)                    # (3n,)
         self.damping = np.zeros(self.n_dof)
         self.fixed = np.zeros(self.n_dof, dtype=bool)
+        self.fixed[3 * self.n_owned:] = True     # ghosts copy their master's state (see _halo)
         self.sources: list[SourceTerm] = []
         # rock bonds: all lattice bonds except those cut by joints (rock_mask False)
         rows = lattice.rows()
@@ -90,18 +94,27 @@ class ParticleRegion:
         self.pairs = PairBonds.empty() if pairs is None else pairs
         self.Ainv = np.zeros((n, 6))
         kernels.inverse_fit_matrices(self.X, self.indptr, self.nbr, self.Ainv)
+        self._halo(self.Ainv)
         if not np.all(np.isfinite(self.Ainv)):
             bad = int(np.flatnonzero(~np.isfinite(self.Ainv).all(axis=1))[0])
             raise ValueError(f"particle {bad} at {self.X[bad]} has too few bonds for a strain fit")
         self.eps = np.zeros((n, 6))
         self.Q = np.zeros((n, 9))
 
+    def _halo(self, a: np.ndarray) -> None:
+        """Ghost rows take their master's values (periodic images now; the MPI halo exchange later)."""
+        if self.ghost_master.size:
+            a[self.n_owned:] = a[self.ghost_master]
+
     # Region interface ---------------------------------------------------------------------
     def internal_force(self, u: np.ndarray, f: np.ndarray) -> None:
         u2 = u.reshape(-1, 3)
         f2 = f.reshape(-1, 3)
+        self._halo(u2)
         kernels.strain_and_normal_forces(u2, self.X, self.indptr, self.nbr, self.kn, self.Ainv, self.eps, f2)
+        self._halo(self.eps)
         kernels.shear_stress_pass(self.eps, self.X, self.indptr, self.nbr, self.ks, self.Ainv, self.Q)
+        self._halo(self.Q)
         kernels.add_shear_forces(self.Q, self.X, self.indptr, self.nbr, f2)
         if self.pairs.i.size:
             p = self.pairs

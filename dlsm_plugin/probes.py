@@ -30,7 +30,7 @@ class ProbeSet:
 
 def build_probes(region, probes, axis: int = 1) -> ProbeSet:
     """Resolve scene probes to particle sets; ``axis`` is the plane normal for plane averages."""
-    X = region.X
+    X = region.X[: region.n_owned]
     d = region.lattice.diameter
     names, parts, weights = [], [], []
     for k, p in enumerate(probes):

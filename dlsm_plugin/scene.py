@@ -167,6 +167,11 @@ def parse_scene(data: dict, base_dir: Path | None = None, path: str | None = Non
         if not is_boundary_kind(kindb):
             raise SceneError(f"boundaries.{face}", kindb, f"allowed: {', '.join(BOUNDARY_KINDS + COMPONENT_KINDS)}")
         boundaries[face] = kindb
+    for axis in "xyz":
+        lo_k, hi_k = boundaries[f"{axis}min"], boundaries[f"{axis}max"]
+        if (lo_k == "periodic") != (hi_k == "periodic"):
+            raise SceneError(f"boundaries.{axis}min" if lo_k != "periodic" else f"boundaries.{axis}max",
+                             lo_k if lo_k != "periodic" else hi_k, f"must be 'periodic' like its opposite face {axis}min/{axis}max")
 
     source = None
     if "source" in data:

@@ -39,13 +39,14 @@ class RunResult:
 
 def build_region(scene: Scene) -> ParticleRegion:
     """Lattice, joints, material, boundaries and source of a scene (no time stepping)."""
-    lattice = cubic_lattice(scene.domain, scene.diameter, scene.rotation_deg)
+    periodic = tuple(scene.boundaries.get(f"{a}min") == "periodic" for a in "xyz")
+    lattice = cubic_lattice(scene.domain, scene.diameter, scene.rotation_deg, periodic=periodic)
     rock_mask, pairs = cut_bonds(lattice, scene.joints, scene.material, scene.domain)
     region = ParticleRegion(lattice, np.zeros(lattice.n_particles, np.int32), [scene.material],
                             pairs=pairs, rock_mask=rock_mask)
     layers = {}
     for face, kind in scene.boundaries.items():
-        if kind == "free":
+        if kind in ("free", "periodic"):
             continue
         layers[face] = face_layer(region, scene.domain, face)
         apply_boundary(region, layers[face], kind, f"boundaries.{face}")
@@ -109,7 +110,8 @@ class Simulation:
         steps = self.n_steps
         summary = {
             "dlsm_plugin_version": __version__,
-            "n_particles": region.n_particles,
+            "n_particles": region.n_owned,
+            "n_ghosts": region.n_particles - region.n_owned,
             "n_bonds": int(region.nbr.shape[0] // 2 + region.pairs.n_bonds),
             "n_joint_bonds": int(region.pairs.n_bonds),
             "dt": self.dt,
@@ -119,7 +121,7 @@ class Simulation:
             "wall_time_s": wall,
             "build_time_s": self.build_time,
             "dt_estimate_time_s": self.dt_time,
-            "particle_steps_per_s": region.n_particles * steps / wall if wall > 0 else float("nan"),
+            "particle_steps_per_s": region.n_owned * steps / wall if wall > 0 else float("nan"),
             "alpha": region.alpha,
             "kn": float(np.max(region.kn)) if region.kn.size else 0.0,
             "diameter": self.scene.diameter,

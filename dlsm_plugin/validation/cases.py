@@ -1,0 +1,102 @@
+"""Scene builders for the seed paper's validation cases (Zhu et al. 2011, section 4).
+
+All cases are plane P waves along -y in the paper's rock, entering through an absorbing ymax face.
+"Model only what a scene needs": a normally incident plane wave is uniform across the column, so
+the column is periodic in x and z and one lattice period wide: one particle per lattice plane for
+an aligned lattice, and the smallest exact period d sqrt(a^2 + b^2) (tan theta = b/a) for a lattice
+rotated about z (Table 1), which also removes the ragged side faces a rotated lattice has in a
+roller box. Joints are placed halfway between lattice planes (where the cut bonds' compliance sits).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..lattice import periodic_width
+from ..material import PAPER_ROCK
+
+F_PAPER = 20e3          # Hz, the joint cases' half-sine
+LR_PAPER = 1.0 / 420.0  # d / wavelength in the joint cases
+D_PAPER = 0.5e-3        # m, particle diameter of the paper
+
+
+def material_table(m=PAPER_ROCK) -> dict:
+    return {"density": m.rho, "youngs_modulus": m.E, "poisson_ratio": m.nu}
+
+
+def snap(y: float, d: float, half: bool = False) -> float:
+    """Nearest lattice plane (or mid-plane) to y."""
+    return (math.floor(y / d) + 0.5) * d if half else round(y / d) * d
+
+
+@dataclass(frozen=True)
+class ColumnLayout:
+    """Positions along the column (m): probes, joints, box length."""
+
+    length: float
+    joints: tuple[float, ...]
+    incident_probe: float
+    transmitted_probe: float
+
+
+def jointed_layout(n_joints: int, spacing: float, d: float, margin: float = 0.05,
+                   incident_gap: float = 0.1) -> ColumnLayout:
+    """ymin=0 | margin | transmitted probe | margin | joints (top first) | gap | incident probe | margin | source."""
+    y_tr = snap(margin, d)
+    y_last = snap(y_tr + margin, d, half=True)
+    joints = tuple(y_last + k * snap(spacing, d) for k in range(n_joints))
+    y_inc = snap(joints[-1] + incident_gap, d)
+    length = snap(y_inc + margin, d)
+    return ColumnLayout(length, joints, y_inc, y_tr)
+
+
+def column_scene(length: float, d: float, pulse: dict, duration: float, probes: dict,
+                 joints=(), kn: float = 0.0, rotation_deg: float = 0.0) -> dict:
+    """A periodic column along y, one lattice period wide, source on ymax, viscous ymin."""
+    w, rotation_deg = periodic_width(rotation_deg, d)
+    scene = {
+        "material": material_table(),
+        "lattice": {"kind": "cubic", "diameter": d, "rotation_deg": rotation_deg},
+        "domain": {"box": [[0.0, 0.0, 0.0], [w, length, d]]},
+        "source": {"face": "ymax", "quantity": "velocity", "amplitude": 1.0, **pulse},
+        "boundaries": {"ymin": "viscous", "xmin": "periodic", "xmax": "periodic", "zmin": "periodic", "zmax": "periodic"},
+        "probes": [{"name": n, "point": [w / 2, y, d / 2], "average": "plane"} for n, y in probes.items()],
+        "time": {"duration": duration, "safety": 0.8},
+    }
+    if joints:
+        scene["joints"] = [{"point": [0.0, y, 0.0], "normal": [0.0, 1.0, 0.0], "kn": kn, "ks": kn} for y in joints]
+    return scene
+
+
+def intact_scene(lr: float, d: float = D_PAPER, length: float = 0.4, n_probes: int = 7,
+                 pulse: str = "half-sine") -> tuple[dict, dict]:
+    """The paper's Fig 4 column (0.4 m, d = 0.5 mm); the frequency sets lr = d / wavelength."""
+    Cp = PAPER_ROCK.Cp
+    f = lr * Cp / d
+    L = snap(length, d)
+    ys = {f"p{k + 1}": snap(L * (n_probes - k) / (n_probes + 1), d) for k in range(n_probes)}
+    dur = (L - min(ys.values())) / Cp + (0.5 if pulse == "half-sine" else 1.0) / f + 2 * d / Cp
+    return column_scene(L, d, {"pulse": pulse, "frequency": f}, dur, ys), {"frequency": f, "probes": ys, "length": L}
+
+
+def jointed_scene(kn: float, n_joints: int = 1, spacing: float = 0.0, lr: float = LR_PAPER,
+                  rotation_deg: float = 0.0, tail_pulses: float = 1.5):
+    """Half-sine at 20 kHz across ``n_joints`` joints of stiffness ``kn`` (Pa/m)."""
+    Cp = PAPER_ROCK.Cp
+    wavelength = Cp / F_PAPER
+    d = lr * wavelength
+    lay = jointed_layout(n_joints, spacing if n_joints > 1 else 0.0, d)
+    pulse_dur = 0.5 / F_PAPER
+    dur = (lay.length - lay.transmitted_probe) / Cp + (1.0 + tail_pulses) * pulse_dur
+    probes = {"incident": lay.incident_probe, "transmitted": lay.transmitted_probe}
+    scene = column_scene(lay.length, d, {"pulse": "half-sine", "frequency": F_PAPER}, dur, probes,
+                         joints=lay.joints[::-1], kn=kn, rotation_deg=rotation_deg)
+    return scene, {"layout": lay, "d": d}
+
+
+def stiffness_for_Kn(Kn: float, frequency: float = F_PAPER) -> float:
+    """kn (Pa/m) for a normalised stiffness Kn = kn / (omega Z)."""
+    return Kn * 2.0 * np.pi * frequency * PAPER_ROCK.Z
