@@ -1,0 +1,104 @@
+"""Virtual joint plane (Eqs 5-6, series form): the displacement-discontinuity law, statically."""
+
+import numpy as np
+import pytest
+
+from dlsm_plugin import SceneError
+from dlsm_plugin.lattice import periodic_width
+from dlsm_plugin.material import PAPER_ROCK
+from dlsm_plugin.scene import parse_scene
+from dlsm_plugin.simulation import build_region
+
+from conftest import column_scene, stiffness_matrix
+
+M, G = PAPER_ROCK.p_modulus, PAPER_ROCK.G
+
+
+def periodic_column(n_cells, d, rotation, joints):
+    w, angle = periodic_width(rotation, d, max_cells=24)
+    s = column_scene(length=n_cells * d, d=d, joints=joints, rotation=angle)
+    s["domain"]["box"] = [[0, 0, 0], [w, n_cells * d, d]]
+    s["boundaries"] = {"xmin": "periodic", "xmax": "periodic", "zmin": "periodic", "zmax": "periodic"}
+    del s["source"]
+    return build_region(parse_scene(s)), w
+
+
+def column_compliance(region, w, d, L, component):
+    """Push the top layer (within d/2 of y = L) by 1 um along ``component``, hold the bottom layer;
+    return delta / sigma (m/Pa) from the reaction."""
+    K = stiffness_matrix(region)
+    n = region.n_owned
+    X = region.X[:n]
+    top = np.flatnonzero(X[:, 1] > L - 0.5 * d)
+    bottom = np.flatnonzero(X[:, 1] < 0.5 * d)
+    own = np.arange(3 * n)
+    fixed = np.zeros(3 * n, bool)
+    fixed[3 * top[:, None] + np.arange(3)] = True
+    fixed[3 * bottom[:, None] + np.arange(3)] = True
+    up = np.zeros(3 * n)
+    up[3 * top + component] = 1e-6
+    Ko = K[np.ix_(own, own)]
+    free = ~fixed
+    u = up.copy()
+    u[free] = np.linalg.solve(Ko[np.ix_(free, free)], -Ko[np.ix_(free, fixed)] @ up[fixed])
+    sigma = (Ko @ u)[3 * top + component].sum() / (w * d)
+    # the held layers are lattice planes: the loaded length is their distance
+    length = X[top, 1].mean() - X[bottom, 1].mean()
+    return 1e-6 / sigma, length
+
+
+@pytest.mark.parametrize("ratio", [1e-2, 1.0, 1e2, 1e4])
+def test_normal_and_shear_compliance_add_in_series(ratio):
+    # kn_j = ratio * M / d: from a soft joint to one 10^4 times stiffer than the rock layer it replaces.
+    # A joint must add exactly 1/kn_j to the column's compliance L/M; a bond law without the
+    # replaced layer (kn_b = kn_j A / n_cut) would be d/M too stiff, 10 % of this 10-cell column.
+    d, n_cells = 1e-3, 10
+    kn = ratio * M / d
+    ks = ratio * G / d
+    joint = {"point": [0, 4.5 * d, 0], "normal": [0, 1, 0], "kn": kn, "ks": ks}
+    region, w = periodic_column(n_cells, d, 0.0, [joint])
+    comp_n, L = column_compliance(region, w, d, n_cells * d, 1)
+    comp_s, _ = column_compliance(region, w, d, n_cells * d, 0)
+    # abs=0: compliances are ~1e-13 m/Pa, below pytest.approx's default absolute tolerance
+    assert comp_n == pytest.approx(L / M + 1 / kn, rel=1e-9, abs=0)
+    assert comp_s == pytest.approx(L / G + 1 / ks, rel=1e-9, abs=0)
+
+
+@pytest.mark.parametrize("rotation", [15.0, 30.0, 45.0])
+@pytest.mark.parametrize("ratio", [0.01, 1.0])
+def test_law_on_rotated_lattices(rotation, ratio):
+    # The plane y = 7.3 d cuts bonds of many lengths l* on a rotated lattice; each bond carries its
+    # own series compliance and an equal share of the area. Particles next to the plane then carry
+    # slightly different forces than the rock bonds they lost, which adds a fixed compliance of
+    # (0.3 ... 0.5) d/M (measured: 0.37 at 15 deg, 0.50 at 45 deg), as if the joint were half a
+    # lattice layer thicker. The bound 0.6 d/M is that measured offset with margin; relative to the
+    # joint it is 0.6 kn d / M: 0.3 % for the paper's Table 1 joint at lr = 1/420 (kn d / M = 5e-3).
+    d, n_cells = 1e-3, 16
+    kn = ratio * M / d
+    joint = {"point": [0, 7.3 * d, 0], "normal": [0, 1, 0], "kn": kn, "ks": kn}
+    region, w = periodic_column(n_cells, d, rotation, [joint])
+    intact, _ = periodic_column(n_cells, d, rotation, [])
+    comp_j, _ = column_compliance(region, w, d, n_cells * d, 1)
+    comp_0, _ = column_compliance(intact, w, d, n_cells * d, 1)
+    extra = (comp_j - comp_0 - 1 / kn) / (d / M)
+    assert 0.0 <= extra < 0.6, extra
+
+
+def test_joint_that_cuts_no_bond_is_refused():
+    s = column_scene(length=0.02, d=1e-3, joints=[{"point": [0, 0.5, 0], "normal": [0, 1, 0], "kn": 1e12}])
+    with pytest.raises(SceneError, match="cuts no bond"):
+        build_region(parse_scene(s))
+
+
+def test_finite_joint_cuts_only_inside_its_polygon():
+    d = 1e-3
+    s = column_scene(length=0.01, width_cells=8, d=d)
+    del s["source"]
+    s["joints"] = [{"point": [0, 0.0045, 0], "normal": [0, 1, 0], "kn": 1e12,
+                    "polygon": [[0.002, 0.0045, 0.002], [0.006, 0.0045, 0.002], [0.006, 0.0045, 0.006], [0.002, 0.0045, 0.006]]}]
+    region = build_region(parse_scene(s))
+    mid = 0.5 * (region.X[region.pairs.i] + region.X[region.pairs.j])
+    assert region.pairs.n_bonds > 0
+    assert np.all((mid[:, 0] > 0.002 - d) & (mid[:, 0] < 0.006 + d) & (mid[:, 2] > 0.002 - d) & (mid[:, 2] < 0.006 + d))
+    # 4 x 4 mm of joint: about 5 cut bonds per d^2 (one face and four edge bonds per column)
+    assert region.pairs.n_bonds == pytest.approx(5 * 16, rel=0.3)
