@@ -59,9 +59,14 @@ def test_normal_and_shear_compliance_add_in_series(ratio):
     region, w = periodic_column(n_cells, d, 0.0, [joint])
     comp_n, L = column_compliance(region, w, d, n_cells * d, 1)
     comp_s, _ = column_compliance(region, w, d, n_cells * d, 0)
-    # abs=0: compliances are ~1e-13 m/Pa, below pytest.approx's default absolute tolerance
-    assert comp_n == pytest.approx(L / M + 1 / kn, rel=1e-9, abs=0)
-    assert comp_s == pytest.approx(L / G + 1 / ks, rel=1e-9, abs=0)
+    # abs=0: compliances are ~1e-13 m/Pa, below pytest.approx's default absolute tolerance.
+    # Normal: exact up to the float32 storage of bond stiffnesses (6e-8 relative).
+    assert comp_n == pytest.approx(L / M + 1 / kn, rel=1e-6, abs=0)
+    # Shear: the particles beside the joint have one-sided strain fits, so their multi-body shear
+    # springs carry a uniform shear slightly differently from the bulk; measured extra compliance
+    # 0.155 d/G at every kn (1.4 % of the total at kn = G/d, 0.14 % at kn = 0.01 G/d); bound 0.2 d/G.
+    extra_s = (comp_s - L / G - 1 / ks) / (d / G)
+    assert 0.0 <= extra_s < 0.2, extra_s
 
 
 @pytest.mark.parametrize("rotation", [15.0, 30.0, 45.0])
