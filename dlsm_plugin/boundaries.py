@@ -1,8 +1,8 @@
 """Face boundary conditions of a particle region: free, roller, fixed, viscous (Eqs 7-9), and the
 plane-wave source that enters through an absorbing face.
 
-A face's particle layer is every particle within d/2 of the face plane (the particles on the face
-for a lattice aligned with it). The face area is shared over the layer in proportion to the
+A face's particle layer is every particle whose cell reaches the face plane (within d/2 of it for
+a lattice aligned with the face: the particles on the face; d/sqrt(2) at 45 deg). The face area is shared over the layer in proportion to the
 particles' tributary volumes, so a face particle of an aligned lattice gets d^2 (edge d^2/2,
 corner d^2/4) and the dashpots sum to exactly rho Cp times the face area.
 
@@ -43,7 +43,10 @@ class FaceLayer:
 def face_layer(region: ParticleRegion, domain, face: str) -> FaceLayer:
     d = region.lattice.diameter
     dist = domain.face_distance(face, region.X[: region.n_owned])
-    idx = np.flatnonzero(dist < 0.5 * d * (1.0 - 1e-9))
+    # the particles whose cells (cubes of side d along the lattice axes) reach the face plane:
+    # within d/2 for an aligned lattice, d/sqrt(2) at 45 deg
+    half_extent = 0.5 * d * float(np.abs(region.lattice.rotation.T @ domain.face_normal(face)).sum())
+    idx = np.flatnonzero(dist < half_extent * (1.0 - 1e-9))
     if idx.size == 0:
         raise SceneError(f"boundaries.{face}", face, "no particle lies on this face")
     vol = region.lattice.volume[idx]

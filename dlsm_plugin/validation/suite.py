@@ -43,7 +43,7 @@ class SuiteConfig:
     @classmethod
     def quick_config(cls) -> "SuiteConfig":
         return cls(quick=True, intact_lr=(1 / 10, 1 / 20, 1 / 40, 1 / 100), Kn=(0.1, 0.5, 2.0),
-                   lr_joint=1 / 100, lr_coarse=1 / 50, rotations=(0.0, 15.0, 30.0, 45.0), rotation_lr=1 / 100, joint_counts=(2, 4), xis=(0.1, 0.5), joint_set_lr=1 / 100)
+                   lr_joint=1 / 100, lr_coarse=1 / 50, rotations=(0.0, 15.0, 30.0, 45.0), rotation_lr=1 / 200, joint_counts=(2, 4), xis=(0.1, 0.5), joint_set_lr=1 / 100)
 
 
 def _run(scene_dict: dict):

@@ -1,0 +1,52 @@
+"""The quick validation suite (what `dlsm validate --quick` runs): DLSM against VWS and the exact pulse.
+
+Quick mode uses coarser lattices (lr = 1/100 for joints, 1/50 for the coarse check) than the paper's
+1/420, so each bound below is the issue's bound for that lr; the full-resolution figures are in
+docs/validation.md (made by `make validate`).
+"""
+
+import json
+
+import pytest
+
+from dlsm_plugin.cli import main
+from dlsm_plugin.validation.report import criteria
+from dlsm_plugin.validation.suite import SuiteConfig, run_suite
+
+
+@pytest.fixture(scope="module")
+def quick_results():
+    return run_suite(SuiteConfig.quick_config())
+
+
+def test_quick_suite_meets_every_acceptance_figure(quick_results):
+    failed = [(c, m) for c, ok, m in criteria(quick_results) if not ok]
+    assert not failed, failed
+
+
+def test_single_joint_matches_vws(quick_results):
+    # lr = 1/100: the 20 kHz half-sine spans 50 particles per half wavelength; dispersion shifts |T1|
+    # by < 0.1 %, inside the 0.5 % bar
+    for r in quick_results["studies"]["single_joint"]["fine"]:
+        assert abs(r["T_error"]) < 5e-3, r
+    # the DLSM peak ratio lies between the harmonic |T1| at 20 kHz and 1: the pulse's low
+    # frequencies pass more easily (a check on the physics, independent of VWS)
+    for r in quick_results["studies"]["single_joint"]["fine"]:
+        assert r["T1_harmonic"] < r["T_dlsm"] < 1.0
+
+
+def test_intact_error_falls_with_lr(quick_results):
+    rows = quick_results["studies"]["intact_lr"]["rows"]
+    errs = [r["l2_error_mean"] for r in sorted(rows, key=lambda r: -r["lr"])]
+    assert all(b < a for a, b in zip(errs, errs[1:])), errs
+    # second-order lattice dispersion: halving lr cuts the error by about 4 (at least 2.5 here)
+    assert errs[0] / errs[1] > 2.5
+
+
+def test_validate_cli_writes_report(tmp_path):
+    out = tmp_path / "val"
+    assert main(["validate", "--quick", "--only", "single_joint", "--out", str(out)]) == 0
+    data = json.loads((out / "results.json").read_text())
+    assert data["criteria"] and all(c["passed"] for c in data["criteria"])
+    assert (out / "report.md").read_text().count("|") > 20
+    assert (out / "fig7_T1_vs_Kn.png").stat().st_size > 10_000
