@@ -1,0 +1,51 @@
+"""Every example scene runs through `dlsm run` and checks its key number."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dlsm_plugin import vws
+from dlsm_plugin.cli import main
+from dlsm_plugin.io import read_probes_h5
+from dlsm_plugin.material import PAPER_ROCK
+from dlsm_plugin.pulses import HalfSine
+from dlsm_plugin.scene import load_scene
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def run_example(name, tmp_path):
+    out = tmp_path / name
+    assert main(["run", str(EXAMPLES / f"{name}.toml"), "--out", str(out), "--quiet"]) == 0
+    return read_probes_h5(out / "probes.h5"), json.loads((out / "summary.json").read_text())
+
+
+def test_intact_column_example(tmp_path):
+    (t, probes), summary = run_example("intact_column", tmp_path)
+    for key in ("n_particles", "n_bonds", "dt", "n_steps", "wall_time_s", "particle_steps_per_s"):
+        assert key in summary
+    assert probes["far"]["velocity"].shape == (t.size, 3)
+    # lr = 1/420: the exact pulse arrives undistorted (lattice dispersion ~1e-4 over 0.35 m)
+    v = -probes["far"]["velocity"][:, 1]
+    exact = HalfSine(20e3)(t - 0.35 / PAPER_ROCK.Cp)
+    assert np.linalg.norm(v - exact) / np.linalg.norm(exact) < 5e-3
+
+
+def _peak_ratio(t, probes, t_incident):
+    vi = -probes["incident"]["velocity"][:, 1]
+    vt = -probes["transmitted"]["velocity"][:, 1]
+    return vt.max() / vi[t < t_incident].max()
+
+
+@pytest.mark.parametrize("name,tol", [("single_joint", 5e-3), ("joint_set", 1e-2), ("rotated_lattice", 1e-2)])
+def test_jointed_examples_match_vws(name, tol, tmp_path):
+    # the issue's bars at lr ~ 1/420: |T1| within 0.5 %, |TN| and rotated lattices within 1 %
+    (t, probes), _ = run_example(name, tmp_path)
+    scene = load_scene(EXAMPLES / f"{name}.toml")
+    ymax = scene.domain.hi[1]
+    ys = sorted((j.point[1] for j in scene.joints), reverse=True)
+    T_dlsm = _peak_ratio(t, probes, (ymax - 0.5 * (ys[0] + scene.probes[0].point[1])) / PAPER_ROCK.Cp + 25e-6)
+    T_vws = vws.transmitted_transient(HalfSine(20e3), 1e-8, scene.joints[0].kn, [ymax - y for y in ys]).T
+    assert T_dlsm == pytest.approx(T_vws, rel=tol)
