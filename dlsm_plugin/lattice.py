@@ -134,8 +134,11 @@ def cell_fraction(domain, centres: np.ndarray, d: float, rotation: np.ndarray) -
         sub = np.array(list(itertools.product(s, s, s))) * d @ rotation.T
         for start in range(0, todo.size, 65536):
             idx = todo[start:start + 65536]
-            pts = centres[idx, None, :] + sub[None, :, :]
-            frac[idx] = domain.contains(pts.reshape(-1, 3)).reshape(len(idx), -1).mean(axis=1)
+            pts = (centres[idx, None, :] + sub[None, :, :]).reshape(-1, 3)
+            # sub-points on a face (45 deg lattices put some exactly there) count as inside,
+            # whatever the last bit of their coordinates: equivalent cells get equal fractions
+            hit = domain.contains(pts, tol=1e-9 * d) if _accepts_tol(domain) else domain.contains(pts)
+            frac[idx] = hit.reshape(len(idx), -1).mean(axis=1)
     return frac
 
 
