@@ -189,7 +189,7 @@ def periodic_width(rotation_deg: float, d: float, max_cells: int = 64) -> tuple[
 
 
 def cubic_lattice(domain, diameter: float, rotation_deg: float = 0.0, origin=None,
-                  periodic=(False, False, False)) -> Lattice:
+                  periodic=(False, False, False), jitter: float = 0.0, seed: int = 0) -> Lattice:
     """Fill ``domain`` with a simple cubic 6+12 lattice of spacing ``diameter``.
 
     Args:
@@ -199,6 +199,10 @@ def cubic_lattice(domain, diameter: float, rotation_deg: float = 0.0, origin=Non
         origin: a lattice node [m]; default the domain's min corner.
         periodic: per global axis, whether the box is periodic there (its side must be a lattice
             period); bonds across it go to ghost images of the particles on the other side.
+        jitter: an irregular packing: every particle moved by up to ``jitter`` d along each axis
+            (uniform, seeded by ``seed``), keeping the 6+12 topology; particles whose cells are
+            cut by the boundary move only along it, so faces stay flat. Eqs 1-3 then hold only on
+            average (alpha from the real bond lengths); tests measure the E and nu error.
     """
     d = require_range("lattice.diameter", diameter, 0.0, None)
     rot = rotation_z(require_range("lattice.rotation_deg", rotation_deg, -360.0, 360.0))
@@ -291,6 +295,17 @@ def cubic_lattice(domain, diameter: float, rotation_deg: float = 0.0, origin=Non
     if edge.size:
         mid = 0.5 * (all_pos[rows[edge]] + all_pos[neighbours[edge]])
         bond_weight[edge] = cell_fraction(frac_domain, mid, d, rot)
+    if jitter:
+        jitter = require_range("lattice.jitter", jitter, 0.0, 0.3, lo_open=False, hi_open=False)
+        rng = np.random.default_rng(seed)
+        move = rng.uniform(-jitter * d, jitter * d, size=(n, 3))
+        if not periods:
+            # faces stay flat: a particle whose cell is cut moves only along the faces it lies on
+            lo_, hi_ = domain.bounds
+            on_face = (np.abs(positions - lo_) < 1e-9 * d) | (np.abs(positions - hi_) < 1e-9 * d)
+            move[on_face] = 0.0
+        positions = positions + move
+        all_pos = np.concatenate([positions, positions[ghost_master] + (all_pos[n:] - all_pos[ghost_master])])
     gid = np.concatenate([np.arange(n, dtype=np.int64), ghost_master])
     return Lattice(positions=all_pos, volume=volume, grid_index=all_ijk, indptr=indptr,
                    neighbours=neighbours, bond_weight=bond_weight, diameter=d, rotation=rot,
