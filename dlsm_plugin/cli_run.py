@@ -1,4 +1,10 @@
-"""``dlsm run SCENE.toml --out DIR``: writes DIR/probes.h5 and DIR/summary.json."""
+"""``dlsm run SCENE.toml --out DIR``: writes DIR/probes.h5 and DIR/summary.json.
+
+Also DIR/fields.xdmf (+ DIR/fields/*.h5) with ``[output] fields_every``, DIR/joints.vtu when the
+scene has joints, and DIR/checkpoint.npz when the run is interrupted (SIGINT, SIGTERM: exit code
+130 / 143 after the probes so far are flushed) or every ``[output] checkpoint_every`` steps.
+``--resume`` continues from the checkpoint and gives the same probes as an uninterrupted run.
+"""
 
 from __future__ import annotations
 
@@ -14,20 +20,53 @@ def add_parser(sub):
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--force", action="store_true", help="overwrite an existing output folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted run from DIR/checkpoint.npz")
     return p
 
 
 def run(args) -> int:
+    try:
+        return _run(args)
+    except KeyboardInterrupt:        # Ctrl-C while building (the time loop handles it itself)
+        import sys
+
+        print("interrupted before the time loop: nothing to resume", file=sys.stderr)
+        return 130
+
+
+def _run(args) -> int:
     from .scene import load_scene
     from .simulation import Simulation, write_run
 
+    from .checkpoint import CHECKPOINT_NAME, read_checkpoint
+    from .output import write_joints_mesh
+
     out = Path(args.out)
-    if out.exists() and any(out.iterdir()) and not args.force:
-        raise SceneError("--out", str(out), "exists and is not empty; pass --force to overwrite")
+    resume = getattr(args, "resume", False)
+    if out.exists() and not out.is_dir():
+        raise SceneError("--out", str(out), "is a file; give a folder")
+    if resume:
+        read_checkpoint(out / CHECKPOINT_NAME)        # a clear error before any work if there is none
+    elif out.exists() and any(out.iterdir()) and not args.force:
+        raise SceneError("--out", str(out), "exists and is not empty; pass --force to overwrite "
+                                            "(or --resume to continue an interrupted run)")
     scene = load_scene(args.scene)
     sim = Simulation(scene)
-    result = sim.run(progress=None if not args.quiet else False)
+    if resume:
+        sim.restore(out / CHECKPOINT_NAME)
+    out.mkdir(parents=True, exist_ok=True)
+    if scene.joints:
+        write_joints_mesh(out / "joints.vtu", scene, sim.region)
+    result = sim.run(progress=None if not args.quiet else False, out=out, handle_signals=True)
     write_run(result, out, scene)
+    if result.interrupted:
+        import sys
+
+        print(f"interrupted at step {result.summary['steps_done']} of {result.summary['n_steps']}: "
+              f"probes flushed, checkpoint in {out / CHECKPOINT_NAME}; continue with --resume",
+              file=sys.stderr)
+        return 128 + result.signum if result.signum else 1
+    (out / CHECKPOINT_NAME).unlink(missing_ok=True)
     s = result.summary
     if not args.quiet:
         print(json.dumps({k: s[k] for k in ("n_particles", "n_bonds", "dt", "n_steps", "wall_time_s",

@@ -93,8 +93,13 @@ def _in_polygon(points: np.ndarray, poly: np.ndarray, normal: np.ndarray) -> np.
     return inside
 
 
-def cut_bonds(lattice, joints, material, domain) -> tuple[np.ndarray | None, PairBonds]:
+def cut_bonds(lattice, joints, material, domain, material_of=None, materials=None) -> tuple[np.ndarray | None, PairBonds]:
     """Find the bonds the joints cut; return the rock-bond mask (CSR entries) and joint pair bonds.
+
+    A joint with a ``surface`` (a planar gmsh physical surface, looked up in ``domain``) cuts only
+    the bonds whose segment crosses one of its triangles, and its area A is the surface's real
+    area. With ``material_of`` and ``materials`` (heterogeneous rock), the rock layer a cut bond
+    replaces is half in each end's material: l*/M -> l*/2 (1/M_i + 1/M_j), likewise for G.
 
     Works per CSR entry of the owned particles: an owned-owned bond has two entries, a bond to a
     periodic ghost has two entries too (one in each owner's row), so sums over entries count every
@@ -122,10 +127,19 @@ def cut_bonds(lattice, joints, material, domain) -> tuple[np.ndarray | None, Pai
             t = si[idx] / (si[idx] - sj[idx])
             xs = X[rows[idx]] + t[:, None] * (X[cols[idx]] - X[rows[idx]])
             idx = idx[_in_polygon(xs, np.array(jt.polygon, float), n)]
+        surface = getattr(jt, "surface", "")
+        if idx.size and surface:
+            idx = idx[domain.segments_cross(surface, X[rows[idx]], X[cols[idx]], p0, n)]
         if idx.size == 0:
+            if surface:
+                raise SceneError(f"joints[{k}].surface", surface, "cuts no bond of the lattice (a joint smaller "
+                                 f"than the particle spacing d = {lattice.diameter:g} m, or outside the volumes?)")
             raise SceneError(f"joints[{k}]", {"point": list(jt.point), "normal": list(jt.normal)},
                              "cuts no bond of the lattice (is it inside the domain?)")
-        A = polygon_area(joint_polygon_in_box(jt, domain)) if hasattr(domain, "size") else 0.0
+        if surface:
+            A = domain.surface_area(surface)
+        else:
+            A = polygon_area(joint_polygon_in_box(jt, domain)) if hasattr(domain, "size") else 0.0
         if A <= 0:
             # bulk density of cut bonds per area on this lattice: sum over bond families |dx.n| / d^3
             A = 0.5 * float(np.sum(w[idx])) * lattice.diameter**3 / _crossings_per_cell(lattice, n)
@@ -138,8 +152,17 @@ def cut_bonds(lattice, joints, material, domain) -> tuple[np.ndarray | None, Pai
         cut_any[idx] = True
     c = np.flatnonzero(cut_any)
     lstar = np.abs(np.einsum("ij,ij->i", X[cols[c]] - X[rows[c]], normal[c]))
-    kn_b = area[c] / (comp_n[c] + lstar / material.p_modulus)
-    ks_b = area[c] / (comp_s[c] + lstar / material.G)
+    if material_of is not None and materials is not None and len(materials) > 1:
+        inv_M = np.array([1.0 / m.p_modulus for m in materials])
+        inv_G = np.array([1.0 / m.G for m in materials])
+        mi, mj = material_of[rows[c]], material_of[cols[c]]
+        rock_n = 0.5 * lstar * (inv_M[mi] + inv_M[mj])
+        rock_s = 0.5 * lstar * (inv_G[mi] + inv_G[mj])
+    else:
+        m0 = material if materials is None or material_of is None else materials[0]
+        rock_n, rock_s = lstar / m0.p_modulus, lstar / m0.G
+    kn_b = area[c] / (comp_n[c] + rock_n)
+    ks_b = area[c] / (comp_s[c] + rock_s)
     pairs = PairBonds(i=rows[c].astype(np.int64), j=cols[c].astype(np.int64), normal=np.ascontiguousarray(normal[c]),
                       kn=kn_b, ks=ks_b)
     return ~cut_any, pairs

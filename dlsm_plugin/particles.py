@@ -70,6 +70,9 @@ class ParticleRegion:
         self.fixed = np.zeros(self.n_dof, dtype=bool)
         self.fixed[3 * self.n_owned:] = True     # ghosts copy their master's state (see _halo)
         self.sources: list[SourceTerm] = []
+        # extra per-particle forces, each called as term(t, f) (adds into the flat f), e.g. the
+        # explicit off-diagonal dashpot of an inclined viscous surface (gmsh_geometry.OffDiagonalDashpot)
+        self.force_terms: list = []
         # rock bonds: all lattice bonds except those cut by joints (rock_mask False)
         rows = lattice.rows()
         keep = np.ones(lattice.neighbours.shape[0], bool) if rock_mask is None else rock_mask
@@ -126,6 +129,8 @@ class ParticleRegion:
             value = float(s.pulse(t))
             if value != 0.0:
                 f2[s.particles] += (s.weights * value)[:, None] * s.direction[None, :]
+        for term in self.force_terms:
+            term(t, f)
 
     def stable_dt(self, iterations: int = 200, rtol: float = 1e-4, seed: int = 0) -> float:
         """2/omega_max from power iteration on M^-1/2 K M^-1/2 (includes joint bonds)."""

@@ -35,12 +35,19 @@ class RunResult:
     probes: dict
     summary: dict
     region: ParticleRegion = field(repr=False)
+    interrupted: bool = False          # stopped early (signal or stop_after_steps); a checkpoint was written
+    signum: int | None = None          # the signal that stopped it, if any
 
 
 def build_region(scene: Scene) -> ParticleRegion:
     """Lattice, joints, material, boundaries and source of a scene (no time stepping)."""
+    if getattr(scene, "geometry", None) is not None:
+        from .gmsh_geometry import build_gmsh_region
+
+        return build_gmsh_region(scene)
     periodic = tuple(scene.boundaries.get(f"{a}min") == "periodic" for a in "xyz")
-    lattice = cubic_lattice(scene.domain, scene.diameter, scene.rotation_deg, periodic=periodic)
+    lattice = cubic_lattice(scene.domain, scene.diameter, scene.rotation_deg, periodic=periodic,
+                            origin=getattr(scene, "lattice_origin", None))
     rock_mask, pairs = cut_bonds(lattice, scene.joints, scene.material, scene.domain)
     region = ParticleRegion(lattice, np.zeros(lattice.n_particles, np.int32), [scene.material],
                             pairs=pairs, rock_mask=rock_mask)
@@ -57,9 +64,24 @@ def build_region(scene: Scene) -> ParticleRegion:
 
 
 class Simulation:
-    """A scene's model, integrator and probes; :meth:`run` advances to ``time.duration``."""
+    """A scene's model, integrator and probes; :meth:`run` advances to ``time.duration``.
+
+    A scene with a ``[fem]`` section gives a :class:`coupling.coupled_simulation.CoupledSimulation`
+    instead (same attributes and ``run``; coupling and dolfinx are imported only then).
+    """
+
+    def __new__(cls, scene: Scene, region: ParticleRegion | None = None):
+        if cls is Simulation and getattr(scene, "fem", None) is not None:
+            from coupling.coupled_simulation import CoupledSimulation
+            return CoupledSimulation(scene, region)
+        return super().__new__(cls)
 
     def __init__(self, scene: Scene, region: ParticleRegion | None = None):
+        self.reduction = {"reduced": False, "factor": 1.0}
+        if region is None and scene.reduce:
+            from .reduction import reduce_scene
+
+            scene, self.reduction = reduce_scene(scene)
         self.scene = scene
         t0 = _time.perf_counter()
         self.region = build_region(scene) if region is None else region
@@ -77,36 +99,108 @@ class Simulation:
         else:
             self.dt = dt_max
         self.n_steps = int(math.ceil(scene.time.duration / self.dt - 1e-9))
-        axis = "xyz".index(scene.source.face[0]) if scene.source is not None else 1
+        axis = scene.source.axis() if scene.source is not None else 1
         self.probe_set = build_probes(self.region, scene.probes, axis=axis)
         every = scene.time.record_every
         self.recorder = ProbeRecorder(self.probe_set, self.n_steps // every + 1)
         self.integrator = CentralDifference(self.region, self.dt)
+        self.bind_force_terms()
+        self._field_state = None       # field snapshots already on disk (set by restore)
+        self._first_step = 0
 
-    def run(self, progress: bool | None = None) -> RunResult:
+    def bind_force_terms(self) -> None:
+        """Give velocity-dependent force terms (inclined dashpots) the integrator's v array."""
+        for term in getattr(self.region, "force_terms", ()):
+            if hasattr(term, "bind"):
+                term.bind(self.integrator)
+
+    def restore(self, path: str | Path) -> None:
+        """Continue from a checkpoint (``DIR/checkpoint.npz``) written by an interrupted run."""
+        from .checkpoint import restore
+
+        ck = restore(self, path)
+        self._field_state = {"steps": ck["field_steps"].tolist(), "times": ck["field_times"].tolist()}
+        self._first_step = self.integrator.step_index
+
+    def save_checkpoint(self, out: str | Path, fields=None) -> Path:
+        """``out/checkpoint.npz`` and the probes so far (``out/probes.h5``, ``out/summary.json``)."""
+        from .checkpoint import CHECKPOINT_NAME, write_checkpoint
+
+        out = Path(out)
+        path = write_checkpoint(out / CHECKPOINT_NAME, self, None if fields is None else fields.state())
+        write_run(self._result(float("nan"), interrupted=True, steps_run=0), out, self.scene)
+        return path
+
+    def run(self, progress: bool | None = None, out: str | Path | None = None,
+            stop_after_steps: int | None = None, handle_signals: bool = False) -> RunResult:
+        """Advance to ``time.duration`` (from the restored step, after :meth:`restore`).
+
+        Args:
+            progress: progress bar on stderr (None: only when stderr is a terminal). It appears
+                once a run has taken 2 s, with steps/s and the ETA.
+            out: output folder for field snapshots (``[output] fields_every``), periodic
+                checkpoints (``[output] checkpoint_every``) and the checkpoint of an interrupted run.
+            stop_after_steps: stop after this many steps of this call, as if interrupted.
+            handle_signals: SIGINT / SIGTERM stop the run after the current step (the CLI sets it).
+        """
+        from .checkpoint import StopRequest
+
         integ, rec, region = self.integrator, self.recorder, self.region
         every = self.scene.time.record_every
         idx = self.probe_set.all_particles
         u2 = integ.u.reshape(-1, 3)
         v2 = integ.v.reshape(-1, 3)
+        out = None if out is None else Path(out)
+        fields = None
+        if out is not None and self.scene.output.fields_every > 0:
+            from .output import FieldWriter
+
+            fields = FieldWriter(out, region, self.scene.output.fields, self.scene.output.fields_every,
+                                 state=self._field_state)
+        ckpt_every = self.scene.output.checkpoint_every if out is not None else 0
+        first = integ.step_index
+        stop_at = self.n_steps if stop_after_steps is None else min(self.n_steps, first + int(stop_after_steps))
         show = sys.stderr.isatty() if progress is None else progress
         t_start = _time.perf_counter()
         last = t_start
-        for n in range(integ.step_index, self.n_steps):
-            integ.compute_force()
-            if n % every == 0:
-                u_p, v_before = u2[idx].copy(), v2[idx].copy()
-                stress = region.stress(idx)
-                integ.advance()
-                rec.record(n * self.dt, u_p, v_before, v2[idx], stress)
-            else:
-                integ.advance()
-            if show and _time.perf_counter() - last > 0.5:
-                last = _time.perf_counter()
-                _progress(n + 1, self.n_steps, last - t_start)
+        interrupted = False
+        with StopRequest(handle_signals) as stop:
+            for n in range(first, self.n_steps):
+                if n >= stop_at or stop.signum is not None:
+                    interrupted = True
+                    break
+                integ.compute_force()
+                snap = fields is not None and fields.due(n)
+                if snap:
+                    u_n, v_before_all = u2.copy(), v2.copy()
+                if n % every == 0:
+                    u_p, v_before = u2[idx].copy(), v2[idx].copy()
+                    stress = region.stress(idx)
+                    integ.advance()
+                    rec.record(n * self.dt, u_p, v_before, v2[idx], stress)
+                else:
+                    integ.advance()
+                if snap:
+                    fields.write(n, n * self.dt, u_n, 0.5 * (v_before_all + v2))
+                if ckpt_every and (n + 1) % ckpt_every == 0 and n + 1 < self.n_steps:
+                    self.save_checkpoint(out, fields)
+                if show and _time.perf_counter() - last > 0.5:
+                    last = _time.perf_counter()
+                    if last - t_start > 2.0:
+                        _progress(n + 1, self.n_steps, last - t_start, done=n + 1 - first)
         wall = _time.perf_counter() - t_start
-        if show:
-            _progress(self.n_steps, self.n_steps, wall, end=True)
+        steps_run = integ.step_index - first
+        if show and wall > 2.0:
+            _progress(integ.step_index, self.n_steps, wall, end=True, done=steps_run)
+        if interrupted and out is not None:
+            from .checkpoint import CHECKPOINT_NAME, write_checkpoint
+
+            write_checkpoint(out / CHECKPOINT_NAME, self, None if fields is None else fields.state())
+        self._field_state = None if fields is None else fields.state()
+        return self._result(wall, interrupted, steps_run, stop.signum)
+
+    def _result(self, wall: float, interrupted: bool, steps_run: int, signum: int | None = None) -> RunResult:
+        rec, region = self.recorder, self.region
         steps = self.n_steps
         summary = {
             "dlsm_plugin_version": __version__,
@@ -121,16 +215,22 @@ class Simulation:
             "wall_time_s": wall,
             "build_time_s": self.build_time,
             "dt_estimate_time_s": self.dt_time,
-            "particle_steps_per_s": region.n_owned * steps / wall if wall > 0 else float("nan"),
+            "particle_steps_per_s": region.n_owned * steps_run / wall if wall > 0 else float("nan"),
             "alpha": region.alpha,
+            "reduction": self.reduction,
             "kn": float(np.max(region.kn)) if region.kn.size else 0.0,
             "diameter": self.scene.diameter,
+            "completed": not interrupted and self.integrator.step_index >= steps,
+            "steps_done": self.integrator.step_index,
         }
-        return RunResult(rec.time[:rec.count].copy(), rec.as_dict(), summary, region)
+        if self._first_step:
+            summary["resumed_from_step"] = self._first_step
+        return RunResult(rec.time[:rec.count].copy(), rec.as_dict(), summary, region, interrupted, signum)
 
 
-def _progress(n, total, elapsed, end=False):
-    rate = n / elapsed if elapsed > 0 else 0.0
+def _progress(n, total, elapsed, end=False, done=None):
+    """One line ``[####....] n/total steps  rate steps/s  ETA`` (rate over the ``done`` steps of this call)."""
+    rate = (n if done is None else done) / elapsed if elapsed > 0 else 0.0
     eta = (total - n) / rate if rate > 0 else float("inf")
     width = 30
     fill = int(width * n / total) if total else width
@@ -157,5 +257,12 @@ def write_run(result: RunResult, out: str | Path, scene: Scene) -> None:
         probes[p.name]["point"] = p.point
     attrs = {"dlsm_plugin_version": __version__, "units": "SI",
              "scene": json.dumps(scene.raw, default=str) if scene.raw else ""}
+    # the scene file itself, and how far the run got (a flushed, interrupted run says so)
+    if scene.path and Path(scene.path).is_file():
+        attrs["scene_toml"] = Path(scene.path).read_text()
+        attrs["scene_path"] = str(Path(scene.path).resolve())
+    for key in ("dt", "n_steps", "steps_done", "completed", "diameter", "n_particles"):
+        if key in result.summary:
+            attrs[key] = result.summary[key]
     write_probes_h5(out / "probes.h5", result.time, probes, attrs)
     write_json(out / "summary.json", result.summary)
