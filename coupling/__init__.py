@@ -1,8 +1,12 @@
-"""The dolfinx FEM side of dlsm-plugin.
+"""The dolfinx FEM side of dlsm-plugin and its coupling to the particles.
 
 Importing this package is cheap: :mod:`coupling.fem` (which imports dolfinx, mpi4py and
 compiles forms) is loaded only when one of its names is first used, e.g.
 ``from coupling import FEMRegion`` or ``import coupling.fem``.
+
+Coupling (:mod:`coupling.interface`): ``couple(particle_region, fem_region)`` returns a
+:class:`CoupledRegion` for the one central-difference integrator; a scene with a ``[fem]``
+section builds it through :mod:`coupling.model` (``dlsm run`` does this).
 """
 
 from __future__ import annotations
@@ -14,16 +18,20 @@ _FEM_NAMES = (
     "box_mesh", "mesh_from_gmsh", "run_fem_column", "BOX_FACES", "BOUNDARY_KINDS",
 )
 
-__all__ = list(_FEM_NAMES)
+_INTERFACE_NAMES = ("CoupledRegion", "Interface", "couple", "find_interface")
+
+__all__ = list(_FEM_NAMES) + list(_INTERFACE_NAMES)
 
 
 def __getattr__(name: str):
     if name in _FEM_NAMES:
         return getattr(importlib.import_module(".fem", __name__), name)
+    if name in _INTERFACE_NAMES:
+        return getattr(importlib.import_module(".interface", __name__), name)
     if name == "fem":
         return importlib.import_module(".fem", __name__)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def __dir__():
-    return sorted(list(globals()) + list(_FEM_NAMES) + ["fem"])
+    return sorted(list(globals()) + list(_FEM_NAMES) + list(_INTERFACE_NAMES) + ["fem"])

@@ -205,6 +205,8 @@ class FEMRegion:
             HRZ-lumped Q2 bricks are the order-2 spectral element (GLL weights) and accurate;
             HRZ-lumped P2 tets are positive but less accurate per dof than P1 (measured in a
             plane-wave column), so prefer P1 tets or Q1/Q2 bricks for wave references.
+        space: optional: the caller's own vector Lagrange space (block size 3) on ``fmesh.mesh``;
+            its degree then replaces ``degree``.
 
     Attributes:
         n_dof, mass, damping, fixed: the Region arrays (owned dofs, blocked x, y, z per node).
@@ -215,7 +217,8 @@ class FEMRegion:
 
     def __init__(self, fmesh: FEMMesh, material, *, degree: int = 1,
                  boundaries: Mapping[str, str] | None = None,
-                 sources: Sequence[PlaneWaveSource] = (), lumping: str = "auto"):
+                 sources: Sequence[PlaneWaveSource] = (), lumping: str = "auto",
+                 space: fem.FunctionSpace | None = None):
         t0 = time.perf_counter()
         self.fmesh = fmesh
         msh = fmesh.mesh
@@ -223,6 +226,10 @@ class FEMRegion:
         self.comm = msh.comm
         if msh.topology.dim != 3 or msh.geometry.dim != 3:
             raise SceneError("fem.mesh", f"tdim={msh.topology.dim}", "a 3D volume mesh is required")
+        if space is not None:   # the user's own vector Lagrange space on this mesh
+            if space.mesh is not msh or space.dofmap.index_map_bs != 3:
+                raise SceneError("fem.space", space, "must be a 3-vector Lagrange space on fmesh.mesh")
+            degree = int(space.element.basix_element.degree)
         if degree not in (1, 2):
             raise SceneError("fem.degree", degree, "allowed 1 or 2")
         self.degree = int(degree)
@@ -235,7 +242,7 @@ class FEMRegion:
         self._fdim = tdim - 1
         msh.topology.create_connectivity(self._fdim, tdim)
 
-        self.V = fem.functionspace(msh, ("Lagrange", self.degree, (3,)))
+        self.V = fem.functionspace(msh, ("Lagrange", self.degree, (3,))) if space is None else space
         imap = self.V.dofmap.index_map
         self.n_nodes = imap.size_local
         self.n_dof = 3 * self.n_nodes
@@ -571,6 +578,55 @@ class FEMRegion:
         rows = np.repeat(np.arange(3), nodes.size)
         cols = np.concatenate([3 * nodes + k for k in range(3)])
         return sp.csr_matrix((np.full(cols.size, 1.0 / n_all), (rows, cols)), shape=(3, self.n_dof))
+
+    def stress_operator(self, points) -> sp.csr_matrix:
+        """Stress matrix S (6 n_points x n_dof): ``(S @ u).reshape(-1, 6)`` is the Cauchy stress
+        (xx, yy, zz, yz, xz, xy) [Pa] at the points (the gradient in the first cell found, so
+        one-sided on element faces). Serial only.
+        """
+        if self._parallel:
+            raise NotImplementedError("stress_operator is serial for now")
+        pts = np.atleast_2d(np.asarray(points, dtype=float))
+        msh = self.mesh
+        tree = dgeom.bb_tree(msh, msh.topology.dim)
+        hits = dgeom.compute_colliding_cells(msh, dgeom.compute_collisions_points(tree, pts), pts)
+        cmap = msh.geometry.cmaps[0]
+        gdofs = msh.geometry.dofmaps[0]
+        belem = self.V.element.basix_element
+        Q = self._lam.function_space
+        voigt = ((0, 0), (1, 1), (2, 2), (1, 2), (0, 2), (0, 1))
+        rows, cols, vals = [], [], []
+        for i, p in enumerate(pts):
+            cells = hits.links(i)
+            if len(cells) == 0:
+                raise SceneError("probe.points", p.tolist(), "lies outside the FEM mesh")
+            c = int(cells[0])
+            geo = msh.geometry.x[gdofs[c]]
+            X = cmap.pull_back(p.reshape(1, 3), geo)
+            dX = 1e-3 * np.eye(3)   # the map is polynomial of degree <= 2 per axis: central
+            J = np.column_stack([(cmap.push_forward(X + e, geo) - cmap.push_forward(X - e, geo))[0] / 2e-3
+                                 for e in dX])          # differences are exact
+            dphi = belem.tabulate(1, X)[1:4, 0, :, 0]    # (3, n) d/dX
+            grad = np.linalg.solve(J.T, dphi)            # (3, n) d/dx
+            nodes = self.V.dofmap.cell_dofs(c)
+            q = Q.dofmap.cell_dofs(c)[0]
+            lam, mu = float(self._lam.x.array[q]), float(self._mu.x.array[q])
+            # eps_ab = (du_a/dx_b + du_b/dx_a)/2 = sum_n (u_n,a grad_b + u_n,b grad_a)/2
+            E = np.zeros((6, 3, nodes.size))            # eps(voigt) per (component, node)
+            for r, (a, b) in enumerate(voigt):
+                E[r, a] += 0.5 * grad[b]
+                E[r, b] += 0.5 * grad[a]
+            S = 2.0 * mu * E
+            S[:3] += lam * (grad[None, :, :] * 1.0)     # lambda tr(eps) on the normal stresses
+            for r in range(6):
+                for k in range(3):
+                    rows.append(np.full(nodes.size, 6 * i + r))
+                    cols.append(3 * nodes + k)
+                    vals.append(S[r, k])
+        St = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                           shape=(6 * len(pts), self.n_dof))
+        St.eliminate_zeros()
+        return St
 
     # ---------------------------------------------------------------- output
     def functions(self) -> tuple[fem.Function, fem.Function]:

@@ -1,0 +1,330 @@
+"""Scenes and measurements of the coupled FEM-DLSM model (used by tests/test_coupling.py and
+benchmarks/coupling_study.py).
+
+* :func:`sandwich_column` - FEM | DLSM | FEM plane-wave column (roller sides).
+* :func:`interface_reflection` - spurious reflection at both interfaces of an intact sandwich,
+  measured against an all-FEM column with the same h and dt (the difference is what the
+  interfaces send back).
+* :func:`jointed_run` - the paper's jointed columns (dlsm_plugin.validation.cases) with FEM
+  outside a DLSM core around the joints (or around each joint), |T| against VWS.
+* :func:`patch_scene` - a 3D block with a square velocity source on part of one face, for
+  DLSM-versus-FEM waveforms at several distances and angles.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from dlsm_plugin import vws
+from dlsm_plugin.material import PAPER_ROCK
+from dlsm_plugin.pulses import HalfSine, Ricker
+from dlsm_plugin.validation import cases
+
+CP = PAPER_ROCK.Cp
+
+
+def material_table(m=PAPER_ROCK) -> dict:
+    return {"density": m.rho, "youngs_modulus": m.E, "poisson_ratio": m.nu}
+
+
+def column(length: float, d: float, width: float, frequency: float, duration: float, probes: dict,
+           pulse: str = "half-sine", joints=(), kn: float = 0.0) -> dict:
+    """A roller column along y (source on ymax, viscous ymin) as a scene dict."""
+    s = {
+        "material": material_table(),
+        "lattice": {"kind": "cubic", "diameter": d},
+        "domain": {"box": [[0.0, 0.0, 0.0], [width, length, width]]},
+        "source": {"face": "ymax", "quantity": "velocity", "pulse": pulse, "frequency": frequency, "amplitude": 1.0},
+        "boundaries": {"ymin": "viscous", "xmin": "roller", "xmax": "roller", "zmin": "roller", "zmax": "roller"},
+        "probes": [{"name": n, "point": [width / 2, y, width / 2], "average": "plane"} for n, y in probes.items()],
+        "time": {"duration": duration, "safety": 0.8},
+    }
+    if joints:
+        s["joints"] = [{"point": [0.0, y, 0.0], "normal": [0.0, 1.0, 0.0], "kn": kn, "ks": kn} for y in joints]
+    return s
+
+
+def fem_layers(width: float, length: float, h: float, particle_slabs, cell: str = "hexahedron",
+               degree: int = 1, hy: float | None = None) -> dict:
+    """A ``[fem]`` table: FEM everywhere along the column except the given particle slabs.
+
+    Args:
+        particle_slabs: ``[(y0, y1), ...]`` ranges (on the grid of ``hy``) kept as particles.
+        h: in-plane element size (the column width must be a multiple); hy: along y (default h).
+    """
+    hy = h if hy is None else hy
+    cuts = [0.0]
+    for y0, y1 in sorted(particle_slabs):
+        cuts += [y0, y1]
+    cuts.append(length)
+    regions = [{"box": [[0.0, a, 0.0], [width, b, width]]} for a, b in zip(cuts[::2], cuts[1::2]) if b > a + 1e-12]
+    return {"h": [h, hy, h], "cell": cell, "degree": degree, "regions": regions}
+
+
+def _run(scene: dict):
+    from dlsm_plugin.scene import parse_scene
+    from dlsm_plugin.simulation import Simulation
+
+    t0, c0 = time.perf_counter(), time.process_time()
+    sim = Simulation(parse_scene(scene))
+    t1, c1 = time.perf_counter(), time.process_time()
+    r = sim.run(progress=False)
+    r.summary["setup_s"] = t1 - t0
+    r.summary["total_wall_s"] = time.perf_counter() - t0
+    # CPU time of this process: on a shared machine it moves much less with the others' load
+    r.summary["loop_cpu_s"] = time.process_time() - c1
+    r.summary["total_cpu_s"] = time.process_time() - c0
+    return sim, r
+
+
+# --------------------------------------------------------------------------------------------
+# Spurious reflection of an intact FEM | DLSM | FEM column
+# --------------------------------------------------------------------------------------------
+@dataclass
+class Reflection:
+    h_over_d: int
+    pulse_d: float
+    R_fem_to_dlsm: float      # max |reflected| / max |incident|, first interface (FEM above DLSM)
+    R_dlsm_to_fem: float      # second interface (DLSM above FEM), seen after crossing the first
+    dt: float
+    wall_s: float
+
+
+def interface_reflection(h_over_d: int, pulse_d: float = 20.0, d: float = 1e-3, cell: str = "hexahedron",
+                         degree: int = 1, pulse: str = "half-sine", core_d: int = 40) -> Reflection:
+    """Spurious reflection at the two interfaces of an intact sandwich column.
+
+    The pulse (a half-sine ``pulse_d`` lattice spacings long) enters through ymax in the upper FEM
+    layer; the probe sits 20 d above the first interface. The reference is an all-FEM column with
+    the same mesh and step, so the difference at the probe is exactly what comes back from the
+    interfaces: first from FEM -> DLSM, then, 2 core / Cp later, from DLSM -> FEM.
+    """
+    h = h_over_d * d
+    top = bottom = 40 * d
+    core = core_d * d
+    L = top + core + bottom
+    a = 20 * d
+    f = CP / (2 * pulse_d * d)
+    y_probe = bottom + core + a
+    t_first = (L - y_probe + 2 * a) / CP
+    t_second = t_first + 2 * core / CP
+    duration = t_second + (pulse_d + 10) * d / CP
+    scene = column(L, d, h, f, duration, {"top": y_probe}, pulse=pulse)
+    scene["fem"] = fem_layers(h, L, h, [(bottom, bottom + core)], cell, degree)
+    sim, r = _run(scene)
+    ref = column(L, d, h, f, duration, {"top": y_probe}, pulse=pulse)
+    ref["fem"] = {"h": h, "cell": cell, "degree": degree, "regions": [{"box": [[0, 0, 0], [h, L, h]]}]}
+    ref["time"]["dt"] = sim.dt
+    _, r0 = _run(ref)
+    n = min(r.time.size, r0.time.size)
+    t = r.time[:n]
+    diff = -(r.probes["top"]["velocity"][:n, 1] - r0.probes["top"]["velocity"][:n, 1])
+    inc = float(np.abs(r0.probes["top"]["velocity"][:n, 1]).max())
+    guard = 5 * d / CP
+    w1 = (t >= t_first - guard) & (t < t_second - guard)
+    w2 = t >= t_second - guard
+    return Reflection(h_over_d, pulse_d, float(np.abs(diff[w1]).max() / inc), float(np.abs(diff[w2]).max() / inc),
+                      sim.dt, r.summary["wall_time_s"])
+
+
+# --------------------------------------------------------------------------------------------
+# Jointed columns against VWS
+# --------------------------------------------------------------------------------------------
+@dataclass
+class JointedResult:
+    T: float
+    T_vws: float
+    T_error: float
+    time: np.ndarray
+    v_transmitted: np.ndarray
+    v_vws: np.ndarray
+    summary: dict
+    layout: object
+    d: float
+
+    @property
+    def waveform_l2(self) -> float:
+        return float(np.linalg.norm(self.v_transmitted - self.v_vws) / np.linalg.norm(self.v_vws))
+
+    def l2_against(self, other: "JointedResult") -> float:
+        """Relative L2 difference of the transmitted waveform against ``other``'s (on its times)."""
+        v = np.interp(other.time, self.time, self.v_transmitted)
+        return float(np.linalg.norm(v - other.v_transmitted) / np.linalg.norm(other.v_transmitted))
+
+
+def jointed_scene(kn: float, n_joints: int = 1, spacing: float = 0.0, lr: float = cases.LR_PAPER,
+                  coupling: str | None = "core", h_over_d: int = 1, hy_over_d: int | None = None,
+                  margin_d: int = 10, cell: str = "hexahedron", tail_pulses: float = 1.5) -> tuple[dict, dict]:
+    """The paper's jointed column (layout of ``dlsm_plugin.validation.cases.jointed_layout``) with
+    roller sides, one element wide, and FEM outside the particles.
+
+    Args:
+        coupling: ``None`` (all DLSM, same column as the coupled one), ``"core"`` (DLSM from ``margin_d`` below the lowest to
+            ``margin_d`` above the highest joint) or ``"joints"`` (a DLSM slab of +-``margin_d``
+            around each joint, FEM between them too).
+        h_over_d: element size in the cross-section (= column width) / d.
+        hy_over_d: element size along the column / d (default h_over_d).
+    """
+    wavelength = CP / cases.F_PAPER
+    d = lr * wavelength
+    lay = cases.jointed_layout(n_joints, spacing if n_joints > 1 else 0.0, d)
+    w = h_over_d * d
+    hy = (hy_over_d or h_over_d) * d
+    L = math.ceil(lay.length / hy - 1e-9) * hy   # the same column for every coupling choice
+    dur = (L - lay.transmitted_probe) / CP + (1.0 + tail_pulses) * 0.5 / cases.F_PAPER
+    probes = {"incident": lay.incident_probe, "transmitted": lay.transmitted_probe}
+    scene = column(L, d, w, cases.F_PAPER, dur, probes, joints=lay.joints[::-1], kn=kn)
+    if coupling is not None:
+        js = sorted(lay.joints)
+        groups = [(js[0], js[-1])] if coupling == "core" else [(y, y) for y in js]
+        slabs = [(math.floor((a - margin_d * d) / hy + 1e-9) * hy, math.ceil((b + margin_d * d) / hy - 1e-9) * hy)
+                 for a, b in groups]
+        scene["fem"] = fem_layers(w, L, w, slabs, cell, hy=hy)
+    return scene, {"layout": lay, "d": d, "length": L}
+
+
+def jointed_run(kn: float, n_joints: int = 1, spacing: float = 0.0, lr: float = cases.LR_PAPER,
+                **kw) -> JointedResult:
+    """Run :func:`jointed_scene`; |T| = peak transmitted / peak incident, against VWS."""
+    scene, info = jointed_scene(kn, n_joints, spacing, lr, **kw)
+    lay, L = info["layout"], info["length"]
+    _, r = _run(scene)
+    v_inc = -r.probes["incident"]["velocity"][:, 1]
+    v_tr = -r.probes["transmitted"]["velocity"][:, 1]
+    # as dlsm_plugin.validation.suite: the incident probe sees the incident pulse first
+    t_split = (L - lay.incident_probe) / CP + 0.5 / cases.F_PAPER + 0.2 * (lay.incident_probe - max(lay.joints)) / CP
+    inc_peak = float(np.abs(v_inc[r.time < t_split]).max())
+    T = float(np.abs(v_tr).max()) / inc_peak
+    ys = sorted(lay.joints, reverse=True)
+    pos = np.array([L - y for y in ys])
+    ref = vws.transmitted_transient(HalfSine(cases.F_PAPER), r.time[1] - r.time[0], kn, pos, PAPER_ROCK,
+                                    observe_offset=ys[-1] - lay.transmitted_probe, t_end=r.time[-1] + 1e-12)
+    v_ref = np.interp(r.time - pos[0] / CP, ref.time, ref.transmitted, left=0.0, right=0.0)
+    return JointedResult(T, ref.T, T / ref.T - 1.0, r.time, v_tr, v_ref, r.summary, lay, info["d"])
+
+
+# --------------------------------------------------------------------------------------------
+# 3D patch source: DLSM against FEM
+# --------------------------------------------------------------------------------------------
+def patch_scene(d: float, n: int = 36, depth: int = 36, patch: int = 16, pulse_d: float = 40.0,
+                probes=None, pulse: str = "half-sine", radii=(10, 20), angles=(0, 30, 45)) -> tuple[dict, dict]:
+    """A quarter of a block with a square velocity source centred on its ymax face.
+
+    The block is ``n d x depth d x n d``; xmin and zmin are the symmetry planes (rollers) through
+    the centre of the source patch (``patch d`` square in the full model, so ``patch/2`` here);
+    the other faces and the rest of ymax are viscous (Lysmer). The source is the plane-wave
+    traction 2 Z v_in(t) on the patch only (:mod:`coupling.sources`), so it is not in the scene
+    dict. Probes lie in the diagonal plane x = z at the given distances (in d) from the patch
+    centre and angles from the -y axis, snapped to lattice nodes.
+
+    Args:
+        pulse_d: half-sine length (or Ricker peak wavelength) in d. The S waves the patch edges
+            radiate are Cs/Cp = 0.53 times shorter, so keep pulse_d >= 40 for both models to agree.
+    """
+    W, H = n * d, depth * d
+    # half-sine: pulse_d d long; Ricker: peak wavelength pulse_d d
+    f = CP / (2 * pulse_d * d) if pulse == "half-sine" else CP / (pulse_d * d)
+    src = HalfSine(f) if pulse == "half-sine" else Ricker(f)
+    if probes is None:
+        probes = {}
+        for r_d in radii:
+            for ang in angles:
+                a = math.radians(ang)
+                p = np.array([math.sin(a) / math.sqrt(2), 0.0, math.sin(a) / math.sqrt(2)]) * r_d * d
+                p[1] = H - r_d * d * math.cos(a)
+                probes[f"r{r_d}_a{ang}"] = [float(x) for x in (np.round(p / d) * d)]
+    r_far = max(np.linalg.norm(np.asarray(p) - np.array([0.0, H, 0.0])) for p in probes.values())
+    t_end = r_far / PAPER_ROCK.Cs + src.duration
+    s = {
+        "material": material_table(),
+        "lattice": {"kind": "cubic", "diameter": d},
+        "domain": {"box": [[0.0, 0.0, 0.0], [W, H, W]]},
+        "boundaries": {"xmin": "roller", "zmin": "roller", "xmax": "viscous", "zmax": "viscous",
+                       "ymin": "viscous", "ymax": "viscous"},
+        "probes": [{"name": k, "point": v} for k, v in probes.items()],
+        "time": {"duration": t_end, "safety": 0.8},
+    }
+    half = 0.5 * patch * d
+    return s, {"frequency": f, "pulse": src, "patch": ((0.0, 0.0), (half, half)), "probes": probes}
+
+
+@dataclass
+class PatchComparison:
+    names: list
+    points: dict
+    time: np.ndarray
+    v_dlsm: np.ndarray          # (n_t, k, 3)
+    v_fem: np.ndarray
+    l2: dict                    # probe -> relative L2 of the velocity vector, DLSM vs FEM
+    peak: dict                  # probe -> max |v| (FEM)
+    sizes: dict
+    wall: dict
+
+
+def _record(integ, n_steps, P):
+    """Velocities P @ v at whole steps (mean of the half steps around t_n), (n_steps, k, 3)."""
+    k = P.shape[0] // 3
+    out = np.zeros((n_steps, k, 3))
+    for n in range(n_steps):
+        integ.compute_force()
+        vb = P @ integ.v
+        integ.advance()
+        out[n] = (0.5 * (vb + P @ integ.v)).reshape(k, 3)
+    return out
+
+
+def patch_comparison(d: float = 1e-3, n: int = 36, depth: int = 36, patch: int = 16, pulse_d: float = 40.0,
+                     fem_h_over_d: float = 1.0, cell: str = "hexahedron", degree: int = 1,
+                     pulse: str = "half-sine", **scene_kw) -> PatchComparison:
+    """DLSM and FEM on the same intact block with a square patch source (see :func:`patch_scene`).
+
+    Both run at the same step (0.8 of the smaller critical step); probes are the nearest particle
+    and the FE interpolant at the same points (lattice nodes).
+    """
+    import scipy.sparse as sp
+
+    from dlsm_plugin.integrator import CentralDifference
+    from dlsm_plugin.scene import parse_scene
+    from dlsm_plugin.simulation import build_region
+
+    from . import fem as cf
+    from .interface import CoupledRegion
+    from .sources import add_particle_patch_source, fem_patch_force
+
+    s, info = patch_scene(d, n, depth, patch, pulse_d, pulse=pulse, **scene_kw)
+    scene = parse_scene(s)
+    pulse = info["pulse"]
+    names = list(info["probes"])
+    pts = np.array([info["probes"][k] for k in names])
+    t0 = time.perf_counter()
+    P = build_region(scene)
+    add_particle_patch_source(P, scene.domain, "ymax", info["patch"], pulse)
+    t1 = time.perf_counter()
+    fmesh = cf.box_mesh((scene.domain.lo, scene.domain.hi), fem_h_over_d * d, cell=cell)
+    F = cf.FEMRegion(fmesh, scene.material, degree=degree,
+                     boundaries={k: scene.boundaries[k] for k in cf.BOX_FACES})
+    C = CoupledRegion(None, F)
+    dofs, vals = fem_patch_force(F, scene.domain, "ymax", info["patch"], scene.material.Z)
+    C.add_force(pulse, dofs, vals)
+    t2 = time.perf_counter()
+    dt = 0.8 * min(P.stable_dt(), C.stable_dt())
+    n_steps = int(math.ceil(scene.time.duration / dt))
+    near = [int(np.argmin(np.sum((P.X - p) ** 2, axis=1))) for p in pts]
+    rows = np.arange(3 * len(near))
+    cols = np.concatenate([[3 * i, 3 * i + 1, 3 * i + 2] for i in near])
+    Pp = sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(rows.size, P.n_dof))
+    Pf = C.fem_rows(F.probe_operator(pts))
+    t3 = time.perf_counter()
+    vd = _record(CentralDifference(P, dt), n_steps, Pp)
+    t4 = time.perf_counter()
+    vf = _record(CentralDifference(C, dt), n_steps, Pf)
+    t5 = time.perf_counter()
+    l2 = {k: float(np.linalg.norm(vd[:, i] - vf[:, i]) / np.linalg.norm(vf[:, i])) for i, k in enumerate(names)}
+    peak = {k: float(np.abs(vf[:, i]).max()) for i, k in enumerate(names)}
+    return PatchComparison(names, info["probes"], dt * np.arange(n_steps), vd, vf, l2, peak,
+                           {"n_particles": P.n_particles, "n_fem_nodes": F.n_nodes, "n_steps": n_steps, "dt": dt},
+                           {"dlsm_build_s": t1 - t0, "fem_build_s": t2 - t1, "dlsm_run_s": t4 - t3, "fem_run_s": t5 - t4})
