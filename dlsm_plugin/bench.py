@@ -3,8 +3,9 @@
 Paths: ``csr`` (the general run kernels, :func:`dlsm_plugin.kernels.internal_force_csr`, the
 default), ``stencil`` (the regular-lattice fast path, :mod:`dlsm_plugin.kernels_stencil`) and
 ``rows`` (the simple per-row kernels, the baseline). Each figure is a median over repeats of a
-full step, measured next to a STREAM-like triad on arrays of the same size so that it can be read
-as a fraction of what the memory system allows; compile times come from fresh subprocesses
+full step; a STREAM-like triad on three arrays of 3n doubles (the size of u, v, f) is timed right
+before and after each path's steps, and the step's modelled DRAM traffic
+(:data:`BYTES_PER_PARTICLE`) is given as a fraction of it; compile times come from fresh subprocesses
 (cold: an empty NUMBA_CACHE_DIR; cached: a second start on that cache).
 
 The box is built directly (the arrays ParticleRegion would hold for ``cubic_lattice`` of a box:
@@ -252,24 +253,38 @@ class _Step:
 
 
 def measure_path(path: str, box: BoxArrays, threads=(1, 2), repeats: int = 11) -> dict:
-    """Steps/s and per-pass medians of one path for each thread count (same process)."""
+    """Steps/s and per-pass medians of one path for each thread count (same process).
+
+    A triad on 3 arrays of 3n doubles is timed right before and right after each thread count's
+    steps (the machine may be shared), and the step's model traffic is given as a fraction of it.
+    """
     import numba
 
     s = _Step(path, box)
     s.step()                                      # compile / warm
-    out = {"path": path, "setup_s": s.setup_s, "plan": s.info, "threads": {}}
+    out = {"path": path, "setup_s": s.setup_s, "plan": s.info, "threads": {},
+           "bytes_per_particle_step_model": BYTES_PER_PARTICLE[path]}
     nmax = numba.config.NUMBA_NUM_THREADS
     for t in threads:
         if t > nmax:
             continue
         numba.set_num_threads(t)
+        bw0 = triad_bandwidth(3 * box.n)
         step = _timeit(s.step, repeats)
         passes = {k: _timeit(fn, repeats)["median_s"] for k, fn in s.passes.items()}
+        bw1 = triad_bandwidth(3 * box.n)
+        gbs_triad = 0.5 * (bw0["GB_per_s"] + bw1["GB_per_s"])
+        rate = box.n / step["median_s"]
+        gbs = rate * BYTES_PER_PARTICLE[path] / 1e9
         out["threads"][str(t)] = {
             "step_median_s": step["median_s"], "step_min_s": step["min_s"],
-            "particle_steps_per_s": box.n / step["median_s"],
+            "particle_steps_per_s": rate,
             "particle_steps_per_s_best": box.n / step["min_s"],
             "pass_median_s": passes,
+            "triad_GB_per_s": [bw0["GB_per_s"], bw1["GB_per_s"]],
+            "model_GB_per_s": gbs,
+            "fraction_of_triad": gbs / gbs_triad,
+            "bandwidth_limit_particle_steps_per_s": gbs_triad * 1e9 / BYTES_PER_PARTICLE[path],
         }
     numba.set_num_threads(nmax)
     ts = sorted(out["threads"], key=int)
@@ -321,25 +336,13 @@ def run_bench(n_particles: int = 1_000_000, paths=("csr",), threads=(1, 2), repe
     build_s = time.perf_counter() - t
     res = {"n_particles": box.n, "box": list(shape), "dtype": "float64", "build_s": build_s,
            "machine": _machine(), "numba_threads_max": numba.config.NUMBA_NUM_THREADS}
-    bw = {}
-    for t_ in threads:
-        if t_ > numba.config.NUMBA_NUM_THREADS:
-            continue
-        numba.set_num_threads(t_)
-        bw[str(t_)] = triad_bandwidth(3 * box.n)
-    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
-    res["triad"] = bw
     res["paths"] = {}
     for p in paths:
-        r = measure_path(p, box, threads=threads, repeats=repeats)
-        r["bytes_per_particle_step_model"] = BYTES_PER_PARTICLE[p]
-        for t_, tr in r["threads"].items():
-            if t_ in bw:
-                gbs = tr["particle_steps_per_s"] * BYTES_PER_PARTICLE[p] / 1e9
-                tr["model_GB_per_s"] = gbs
-                tr["fraction_of_triad"] = gbs / bw[t_]["GB_per_s"]
-                tr["bandwidth_limit_particle_steps_per_s"] = bw[t_]["GB_per_s"] * 1e9 / BYTES_PER_PARTICLE[p]
-        res["paths"][p] = r
+        res["paths"][p] = measure_path(p, box, threads=threads, repeats=repeats)
+    res["triad"] = {t_: {"array_MB": 8 * 3 * box.n / 1e6,
+                         "GB_per_s": float(np.median([g for r in res["paths"].values()
+                                                      for g in r["threads"][t_]["triad_GB_per_s"]]))}
+                    for t_ in res["paths"][paths[0]]["threads"]}
     if compile_check:
         res["compile"] = compile_times(paths)
     main = res["paths"][paths[0]]
@@ -348,4 +351,5 @@ def run_bench(n_particles: int = 1_000_000, paths=("csr",), threads=(1, 2), repe
     res["threads"] = [int(t_) for t_ in main["threads"]]
     res["particle_steps_per_s"] = main["threads"][tmax]["particle_steps_per_s"]
     res["pass_median_s"] = main["threads"][tmax]["pass_median_s"]
+    res["fraction_of_triad"] = main["threads"][tmax]["fraction_of_triad"]
     return res

@@ -16,7 +16,12 @@ the structure of the lattice:
   have their own classes (scalar loop);
 * the three passes are fused in a wavefront over z-planes: pass A on plane k+1, B on k, C on
   k-1, with strain, Q and the normal force in per-thread rings of 3 planes, so only u is read
-  and f written per step (each thread owns a slab of planes and recomputes 2 halo planes).
+  and f written per step (each thread owns a slab of planes and recomputes the 2 + 1 halo
+  planes of passes A and B at each slab boundary).
+
+Use: ``st = stencil_plan_from_region(region)`` (or :func:`stencil_plan` from CSR arrays);
+``U = st.to_grid(u)``, ``F = st.field()``; ``st.force(U, F)``; ``st.update(U, V, F, A, B, dt)``;
+``st.from_grid(F)``. ``st.internal_force(u, f)`` does the conversions both ways (for tests).
 
 Stiffnesses are read from the CSR arrays the converter is given (so they equal the CSR path's
 values bit for bit) and checked to be a pure function of the class.
