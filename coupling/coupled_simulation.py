@@ -15,7 +15,6 @@ nearest node plane. Velocities are recorded at whole steps, v[n] = (v[n-1/2] + v
 from __future__ import annotations
 
 import logging
-import math
 import sys
 import time as _time
 from dataclasses import dataclass, field
@@ -28,7 +27,7 @@ from dlsm_plugin import __version__
 from dlsm_plugin.errors import SceneError
 from dlsm_plugin.integrator import CentralDifference
 from dlsm_plugin.probes import build_probes
-from dlsm_plugin.simulation import RunResult
+from dlsm_plugin.simulation import RunResult, choose_step
 
 from .model import CoupledModel, build_coupled
 
@@ -125,16 +124,7 @@ class CoupledSimulation:
         t0 = _time.perf_counter()
         self.dt_critical = self.region.stable_dt()
         self.dt_time = _time.perf_counter() - t0
-        dt_max = scene.time.safety * self.dt_critical
-        if scene.time.dt is not None:
-            if scene.time.dt > self.dt_critical:
-                raise SceneError("time.dt", scene.time.dt,
-                                 f"exceeds the critical step {self.dt_critical:.6g} s of this coupled model "
-                                 f"(allowed: 0 < dt <= {self.dt_critical:.6g} s; with safety {scene.time.safety}: {dt_max:.6g} s)")
-            self.dt = scene.time.dt
-        else:
-            self.dt = dt_max
-        self.n_steps = int(math.ceil(scene.time.duration / self.dt - 1e-9))
+        self.dt, self.n_steps = choose_step(scene.time, self.dt_critical, "this coupled model")
         axis = scene.source.axis() if scene.source is not None else 1
         self.probes = build_coupled_probes(self.model, scene.probes, axis)
         self.integrator = CentralDifference(self.region, self.dt)

@@ -63,6 +63,21 @@ def build_region(scene: Scene) -> ParticleRegion:
     return region
 
 
+
+def choose_step(time_control, dt_critical: float, what: str = "this model") -> tuple[float, int]:
+    """The step (safety x dt_critical, or the user's dt if it is stable) and the number of steps."""
+    dt_max = time_control.safety * dt_critical
+    if time_control.dt is not None:
+        if time_control.dt > dt_critical:
+            raise SceneError("time.dt", time_control.dt,
+                             f"exceeds the critical step {dt_critical:.6g} s of {what} "
+                             f"(allowed: 0 < dt <= {dt_critical:.6g} s; with safety {time_control.safety}: {dt_max:.6g} s)")
+        dt = time_control.dt
+    else:
+        dt = dt_max
+    return dt, int(math.ceil(time_control.duration / dt - 1e-9))
+
+
 class Simulation:
     """A scene's model, integrator and probes; :meth:`run` advances to ``time.duration``.
 
@@ -89,16 +104,7 @@ class Simulation:
         t0 = _time.perf_counter()
         self.dt_critical = self.region.stable_dt()
         self.dt_time = _time.perf_counter() - t0
-        dt_max = scene.time.safety * self.dt_critical
-        if scene.time.dt is not None:
-            if scene.time.dt > self.dt_critical:
-                raise SceneError("time.dt", scene.time.dt,
-                                 f"exceeds the critical step {self.dt_critical:.6g} s of this model "
-                                 f"(allowed: 0 < dt <= {self.dt_critical:.6g} s; with safety {scene.time.safety}: {dt_max:.6g} s)")
-            self.dt = scene.time.dt
-        else:
-            self.dt = dt_max
-        self.n_steps = int(math.ceil(scene.time.duration / self.dt - 1e-9))
+        self.dt, self.n_steps = choose_step(scene.time, self.dt_critical)
         axis = scene.source.axis() if scene.source is not None else 1
         self.probe_set = build_probes(self.region, scene.probes, axis=axis)
         every = scene.time.record_every
