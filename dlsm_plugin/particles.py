@@ -95,14 +95,22 @@ class ParticleRegion:
         self.kn = (w * kn_b).astype(np.float32)
         self.ks = (w * ks_b).astype(np.float32)
         self.pairs = PairBonds.empty() if pairs is None else pairs
-        self.Ainv = np.zeros((n, 6))
-        kernels.inverse_fit_matrices(self.X, self.indptr, self.nbr, self.Ainv)
-        self._halo(self.Ainv)
-        if not np.all(np.isfinite(self.Ainv)):
-            bad = int(np.flatnonzero(~np.isfinite(self.Ainv).all(axis=1))[0])
+        self.rebuild_plan()
+
+    def rebuild_plan(self) -> None:
+        """Compile the rock bonds into the fast CSR run kernels (call again after changing
+        ``kn``, ``ks``, ``nbr`` or ``indptr``). Costs about 3 s per 1e6 particles."""
+        self._plan = kernels.plan_region(self)
+        self.Ainv = self._plan.Ainv
+        owned = self.Ainv[: self.n_owned]
+        if not np.all(np.isfinite(owned)):
+            bad = int(np.flatnonzero(~np.isfinite(owned).all(axis=1))[0])
             raise ValueError(f"particle {bad} at {self.X[bad]} has too few bonds for a strain fit")
-        self.eps = np.zeros((n, 6))
-        self.Q = np.zeros((n, 9))
+
+    @property
+    def eps(self) -> np.ndarray:
+        """(n, 6) strain (xx,yy,zz,yz,xz,xy) of the last force evaluation (local fit, caller order)."""
+        return self._plan.strain()
 
     def _halo(self, a: np.ndarray) -> None:
         """Ghost rows take their master's values (periodic images now; the MPI halo exchange later)."""
@@ -113,12 +121,8 @@ class ParticleRegion:
     def internal_force(self, u: np.ndarray, f: np.ndarray) -> None:
         u2 = u.reshape(-1, 3)
         f2 = f.reshape(-1, 3)
-        self._halo(u2)
-        kernels.strain_and_normal_forces(u2, self.X, self.indptr, self.nbr, self.kn, self.Ainv, self.eps, f2)
-        self._halo(self.eps)
-        kernels.shear_stress_pass(self.eps, self.X, self.indptr, self.nbr, self.ks, self.Ainv, self.Q)
-        self._halo(self.Q)
-        kernels.add_shear_forces(self.Q, self.X, self.indptr, self.nbr, f2)
+        self._halo(u2)          # ghost images (read by joint pair bonds and outputs)
+        kernels.internal_force_csr(u2, f2, self._plan)
         if self.pairs.i.size:
             p = self.pairs
             kernels.pair_forces(u2, p.i, p.j, p.normal, p.kn, p.ks, f2)
@@ -141,7 +145,7 @@ class ParticleRegion:
     def stress(self, particles: np.ndarray | None = None) -> np.ndarray:
         """Cauchy stress (k, 6) (xx,yy,zz,yz,xz,xy) [Pa] from the last computed strain."""
         idx = np.arange(self.n_particles) if particles is None else np.asarray(particles)
-        eps = self.eps[idx]
+        eps = self._plan.strain(idx)
         lam = np.array([m.lame_lambda for m in self.materials])[self.material_of[idx]]
         mu = np.array([m.G for m in self.materials])[self.material_of[idx]]
         tr = eps[:, 0] + eps[:, 1] + eps[:, 2]
