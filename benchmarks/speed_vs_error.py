@@ -1,13 +1,25 @@
-"""Speed against error: wall time against error for DLSM and the dolfinx FEM, lr = 1/10 ... 1/420.
+"""Speed against error: wall time against error for DLSM, the dolfinx FEM and coupled DLSM-FEM,
+lr = 1/10 ... 1/420.
 
 Two error measures, both against exact answers:
   intact  relative L2 of the transmitted 20 kHz half-sine after 1.25 wavelengths of travel
-          against the exact delayed pulse (DLSM and FEM P1/P2 tets, Q1 hexes);
-  T1      |T1| across one joint (kn = 400 GPa/m) against VWS (DLSM).
+          against the exact delayed pulse (DLSM, FEM P1/P2 tets, Q1 hexes, coupled);
+  T1      |T1| across one joint (kn = 400 GPa/m) against VWS (DLSM, coupled); one reference for
+          both, the VWS answer sampled at 1e-8 s (2500 samples per pulse).
 Every model is the cheapest exact one for a plane wave: a DLSM column one lattice period wide
 (periodic sides), a FEM column one element wide with roller sides.
 
-    .venv/bin/python benchmarks/speed_vs_error.py --out docs/img [--quick]
+Coupled rows (Q1 hexes at h = d, roller column one element wide, so 2 x 2 particles per lattice
+plane in the DLSM band where the all-DLSM column has one; interface particles are not counted as
+unknowns, they follow the FE nodes):
+  coupled |T1|    coupling.studies.jointed_run, coupling="core": DLSM only within 10 d of the
+                  joint, FEM above and below (the paper's layout, cases.jointed_layout);
+  coupled intact  FEM | DLSM band of 20 d halfway between source and probe | FEM.
+They start at lr = 1/20: at lr = 1/10 the column is only 12-16 d long and the 20 d DLSM band
+would leave no FEM (at 1/20 the |T1| column is 24 d, 4 d of it FEM). None is expensive (build
+and run at lr = 1/420 take under 1 s), so no finer lr is left out.
+
+    .venv/bin/python benchmarks/speed_vs_error.py --out docs/img [--quick] [--no-fem] [--no-coupled]
 
 writes speed_vs_error.json and pareto.png, and prints the cheapest lr for 1 % and 0.1 % error.
 """
@@ -36,21 +48,39 @@ F = 20e3
 CP = PAPER_ROCK.Cp
 LAM = CP / F
 TRAVEL = 1.25 * LAM
+KN = 400e9              # Pa/m, the |T1| joint
+BAND_D = 10             # coupled rows: DLSM within BAND_D d of the joint (or of the band's middle)
+
+
+def intact_layout(h):
+    """Column length, probe height and duration of the intact case on a grid of spacing h."""
+    n = round((TRAVEL + 0.3 * LAM) / h)
+    L = n * h
+    y_probe = L - round(TRAVEL / h) * h
+    return L, y_probe, (L - y_probe) / CP + 0.6 / F
+
+
+def intact_error(t, v, L, y_probe):
+    """Relative L2 of v(t) against the exact half-sine delayed by (L - y_probe) / Cp."""
+    exact = HalfSine(F)(t - (L - y_probe) / CP)
+    return float(np.linalg.norm(v - exact) / np.linalg.norm(exact))
+
+
+def vws_t1(distance):
+    """|T1| of VWS for the 400 GPa/m joint, ``distance`` below the source, sampled at 1e-8 s."""
+    return vws.transmitted_transient(HalfSine(F), 1e-8, KN, [distance]).T
 
 
 def dlsm_intact(lr):
     d = lr * LAM
-    n = round((TRAVEL + 0.3 * LAM) / d)
-    L = n * d
-    y_probe = L - round(TRAVEL / d) * d
-    s = cases.column_scene(L, d, {"pulse": "half-sine", "frequency": F}, (L - y_probe) / CP + 0.6 / F, {"p": y_probe})
+    L, y_probe, dur = intact_layout(d)
+    s = cases.column_scene(L, d, {"pulse": "half-sine", "frequency": F}, dur, {"p": y_probe})
     t0 = time.perf_counter()
     sim = Simulation(parse_scene(s))
     r = sim.run(progress=False)
     wall = time.perf_counter() - t0
     v = -r.probes["p"]["velocity"][:, 1]
-    exact = HalfSine(F)(r.time - (L - y_probe) / CP)
-    return {"error": float(np.linalg.norm(v - exact) / np.linalg.norm(exact)), "wall_s": wall,
+    return {"error": intact_error(r.time, v, L, y_probe), "wall_s": wall,
             "unknowns": 3 * r.summary["n_particles"], "steps": r.summary["n_steps"]}
 
 
@@ -61,9 +91,7 @@ def fem_intact(lr, cell, degree):
     from dlsm_plugin.integrator import CentralDifference
 
     h = lr * LAM * degree            # element size: nodes lr * lambda apart
-    n = round((TRAVEL + 0.3 * LAM) / h)
-    L = n * h
-    y_probe = L - round(TRAVEL / h) * h
+    L, y_probe, dur = intact_layout(h)
     t0 = time.perf_counter()
     fm = box_mesh(((0, 0, 0), (h, L, h)), (h, h, h), cell=cell)
     region = FEMRegion(fm, PAPER_ROCK, degree=degree,
@@ -71,7 +99,7 @@ def fem_intact(lr, cell, degree):
                        sources=[PlaneWaveSource("ymax", HalfSine(F), "P")])
     P = region.plane_probe_operator("y", y_probe)[1]
     dt = 0.9 * region.stable_dt()
-    steps = int(np.ceil(((L - y_probe) / CP + 0.6 / F) / dt))
+    steps = int(np.ceil(dur / dt))
     integ = CentralDifference(region, dt)
     v = np.empty(steps)
     v_prev = np.zeros(region.n_dof)
@@ -81,13 +109,11 @@ def fem_intact(lr, cell, degree):
         v_prev[:] = integ.v
     wall = time.perf_counter() - t0
     t = dt * np.arange(steps)       # v[n] = (v[n-1/2] + v[n+1/2]) / 2 at t[n] = n dt
-    exact = HalfSine(F)(t - (L - y_probe) / CP)
-    return {"error": float(np.linalg.norm(v - exact) / np.linalg.norm(exact)), "wall_s": wall,
-            "unknowns": int(region.n_dof), "steps": steps}
+    return {"error": intact_error(t, v, L, y_probe), "wall_s": wall, "unknowns": int(region.n_dof), "steps": steps}
 
 
 def dlsm_t1(lr):
-    s, info = cases.jointed_scene(400e9, lr=lr)
+    s, info = cases.jointed_scene(KN, lr=lr)
     t0 = time.perf_counter()
     r = Simulation(parse_scene(s)).run(progress=False)
     wall = time.perf_counter() - t0
@@ -96,9 +122,44 @@ def dlsm_t1(lr):
     vt = -r.probes["transmitted"]["velocity"][:, 1]
     t_split = (lay.length - lay.incident_probe) / CP + 0.5 / F + 0.02 / CP
     T = vt.max() / vi[r.time < t_split].max()
-    T_ref = vws.transmitted_transient(HalfSine(F), 1e-8, 400e9, [lay.length - lay.joints[0]]).T
+    T_ref = vws_t1(lay.length - lay.joints[0])
     return {"error": float(abs(T / T_ref - 1)), "T": float(T), "T_vws": float(T_ref), "wall_s": wall,
             "unknowns": 3 * r.summary["n_particles"], "steps": r.summary["n_steps"]}
+
+
+def _coupled_size(summary):
+    # unknowns: particle and FE dofs less the interface particles' (slaved to the FE nodes)
+    return {"unknowns": summary["n_dof"] - 3 * summary["n_interface_particles"], "steps": summary["n_steps"],
+            "n_particles": summary["n_particles"], "n_fem_nodes": summary["n_fem_nodes"]}
+
+
+def coupled_t1(lr):
+    """|T1| of the coupled jointed column (coupling.studies.jointed_run), DLSM within BAND_D d of the joint."""
+    from coupling.studies import jointed_run
+
+    r = jointed_run(KN, lr=lr, coupling="core", margin_d=BAND_D)
+    # jointed_run's own T_vws is sampled at the run's step (0.4 % high at lr = 1/20); use the
+    # DLSM row's reference so that both rows are measured against the same answer
+    T_ref = vws_t1(r.layout.length - r.layout.joints[0])
+    # total_wall_s: time.perf_counter() around building and running, as in the rows above
+    return {"error": float(abs(r.T / T_ref - 1)), "T": r.T, "T_vws": float(T_ref), "wall_s": r.summary["total_wall_s"],
+            **_coupled_size(r.summary)}
+
+
+def coupled_intact(lr):
+    """The intact case through FEM | DLSM band 2 BAND_D d long, halfway between source and probe | FEM."""
+    from coupling.studies import column, fem_layers
+
+    d = lr * LAM
+    L, y_probe, dur = intact_layout(d)
+    mid = round(0.5 * (L + y_probe) / d)
+    s = column(L, d, d, F, dur, {"p": y_probe})
+    s["fem"] = fem_layers(d, L, d, [((mid - BAND_D) * d, (mid + BAND_D) * d)])
+    t0 = time.perf_counter()
+    r = Simulation(parse_scene(s)).run(progress=False)
+    wall = time.perf_counter() - t0
+    v = -r.probes["p"]["velocity"][:, 1]
+    return {"error": intact_error(r.time, v, L, y_probe), "wall_s": wall, **_coupled_size(r.summary)}
 
 
 def cheapest(rows, target):
@@ -110,16 +171,20 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", default="docs/img")
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--no-fem", action="store_true")
+    ap.add_argument("--no-fem", action="store_true", help="skip the FEM-only rows")
+    ap.add_argument("--no-coupled", action="store_true", help="skip the coupled DLSM-FEM rows")
     args = ap.parse_args(argv)
     lrs = [1 / 10, 1 / 20, 1 / 40, 1 / 60, 1 / 100, 1 / 200, 1 / 420]
     fem_lrs = [1 / 10, 1 / 20, 1 / 40, 1 / 60, 1 / 100, 1 / 200]
     if args.quick:
         lrs, fem_lrs = [1 / 10, 1 / 20, 1 / 40], [1 / 10, 1 / 20]
+    coupled_lrs = [lr for lr in lrs if lr <= 1 / 20]     # at 1/10 the DLSM band fills the column
     methods = {"DLSM intact": [], "DLSM |T1|": []}
     dlsm_intact(1 / 10), dlsm_t1(1 / 10)          # warm up: load the compiled kernels first
     if not args.no_fem:
         fem_intact(1 / 10, "tetrahedron", 1)      # and dolfinx's compiled forms
+    if not args.no_coupled:
+        coupled_t1(1 / 20), coupled_intact(1 / 20)   # and the coupled path's (hex forms, interface)
     for lr in lrs:
         methods["DLSM intact"].append({"lr": lr, **dlsm_intact(lr)})
         methods["DLSM |T1|"].append({"lr": lr, **dlsm_t1(lr)})
@@ -127,6 +192,10 @@ def main(argv=None):
     if not args.no_fem:
         for name, cell, deg in (("FEM P1 tet", "tetrahedron", 1), ("FEM Q1 hex", "hexahedron", 1), ("FEM P2 tet", "tetrahedron", 2)):
             methods[name] = [{"lr": lr, **fem_intact(lr, cell, deg)} for lr in fem_lrs]
+            print(f"{name}: {methods[name]}", file=sys.stderr)
+    if not args.no_coupled:
+        for name, run in (("coupled |T1|", coupled_t1), ("coupled intact", coupled_intact)):
+            methods[name] = [{"lr": lr, **run(lr)} for lr in coupled_lrs]
             print(f"{name}: {methods[name]}", file=sys.stderr)
     summary = {}
     for name, rows in methods.items():
@@ -145,7 +214,8 @@ def main(argv=None):
 
     fig, ax = plt.subplots(figsize=(6, 4.2))
     for name, rows in methods.items():
-        ax.loglog([r["wall_s"] for r in rows], [max(r["error"], 1e-7) for r in rows], "o-" if "DLSM" in name else "s--", label=name)
+        style = "o-" if name.startswith("DLSM") else "^-." if name.startswith("coupled") else "s--"
+        ax.loglog([r["wall_s"] for r in rows], [max(r["error"], 1e-7) for r in rows], style, label=name)
         for r in rows:
             ax.annotate(f"1/{round(1 / r['lr'])}", (r["wall_s"], max(r["error"], 1e-7)), fontsize=6, alpha=0.7)
     ax.axhline(1e-2, color="grey", lw=0.8, ls=":")

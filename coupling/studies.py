@@ -1,10 +1,10 @@
 """Scenes and measurements of the coupled FEM-DLSM model (used by tests/test_coupling.py and
 benchmarks/coupling_study.py).
 
-* :func:`sandwich_column` - FEM | DLSM | FEM plane-wave column (roller sides).
+* :func:`sandwich_column` - FEM | DLSM | FEM plane-wave column (roller sides) as a scene dict.
 * :func:`interface_reflection` - spurious reflection at both interfaces of an intact sandwich,
   measured against an all-FEM column with the same h and dt (the difference is what the
-  interfaces send back).
+  interfaces send back; :func:`reflection_ratios` for runs of one's own).
 * :func:`jointed_run` - the paper's jointed columns (dlsm_plugin.validation.cases) with FEM
   outside a DLSM core around the joints (or around each joint), |T| against VWS.
 * :func:`patch_scene` - a 3D block with a square velocity source on part of one face, for
@@ -84,24 +84,19 @@ def _run(scene: dict):
 # --------------------------------------------------------------------------------------------
 # Spurious reflection of an intact FEM | DLSM | FEM column
 # --------------------------------------------------------------------------------------------
-@dataclass
-class Reflection:
-    h_over_d: int
-    pulse_d: float
-    R_fem_to_dlsm: float      # max |reflected| / max |incident|, first interface (FEM above DLSM)
-    R_dlsm_to_fem: float      # second interface (DLSM above FEM), seen after crossing the first
-    dt: float
-    wall_s: float
+def sandwich_column(h_over_d: int, pulse_d: float = 20.0, d: float = 1e-3, cell: str = "hexahedron",
+                    degree: int = 1, pulse: str = "half-sine", core_d: int = 40,
+                    all_fem: bool = False) -> tuple[dict, dict]:
+    """FEM | DLSM | FEM intact plane-wave column (roller sides, one element of h = ``h_over_d`` d wide).
 
+    FEM 40 d above and below a DLSM core ``core_d`` d long; a half-sine ``pulse_d`` lattice
+    spacings long enters through ymax (viscous ymin); a plane probe "top" 20 d above the upper
+    interface. ``all_fem``: the same column with FEM everywhere (the reference).
 
-def interface_reflection(h_over_d: int, pulse_d: float = 20.0, d: float = 1e-3, cell: str = "hexahedron",
-                         degree: int = 1, pulse: str = "half-sine", core_d: int = 40) -> Reflection:
-    """Spurious reflection at the two interfaces of an intact sandwich column.
-
-    The pulse (a half-sine ``pulse_d`` lattice spacings long) enters through ymax in the upper FEM
-    layer; the probe sits 20 d above the first interface. The reference is an all-FEM column with
-    the same mesh and step, so the difference at the probe is exactly what comes back from the
-    interfaces: first from FEM -> DLSM, then, 2 core / Cp later, from DLSM -> FEM.
+    Returns:
+        The scene and ``{"t_first", "t_second", "t_end", "frequency", "length"}``: the times (s)
+        the probe sees the reflection from the first interface (FEM -> DLSM) and from the second
+        (DLSM -> FEM, 2 core / Cp later), and the end of that window (the scene's duration).
     """
     h = h_over_d * d
     top = bottom = 40 * d
@@ -114,21 +109,60 @@ def interface_reflection(h_over_d: int, pulse_d: float = 20.0, d: float = 1e-3, 
     t_second = t_first + 2 * core / CP
     duration = t_second + (pulse_d + 10) * d / CP
     scene = column(L, d, h, f, duration, {"top": y_probe}, pulse=pulse)
-    scene["fem"] = fem_layers(h, L, h, [(bottom, bottom + core)], cell, degree)
+    scene["fem"] = fem_layers(h, L, h, [] if all_fem else [(bottom, bottom + core)], cell, degree)
+    return scene, {"t_first": t_first, "t_second": t_second, "t_end": duration, "frequency": f, "length": L}
+
+
+@dataclass
+class Reflection:
+    h_over_d: int
+    pulse_d: float
+    R_fem_to_dlsm: float      # max |reflected| / max |incident|, first interface (FEM above DLSM)
+    R_dlsm_to_fem: float      # second interface (DLSM above FEM), seen after crossing the first
+    dt: float
+    wall_s: float
+
+
+def reflection_ratios(t: np.ndarray, v: np.ndarray, v_ref: np.ndarray, times: dict,
+                      d: float = 1e-3) -> tuple[float, float]:
+    """(FEM -> DLSM, DLSM -> FEM) spurious reflection seen by the sandwich column's probe.
+
+    Args:
+        t, v: record times and the probe's velocity along y in the coupled column.
+        v_ref: the same in the all-FEM reference run at the same step; compared over the
+            reference's length (the coupled run may go on longer).
+        times: the window times from :func:`sandwich_column`.
+
+    Returns:
+        max |v - v_ref| / max |v_ref| in the window of each interface's reflection.
+    """
+    n = min(v.size, v_ref.size)
+    t = t[:n]
+    diff = np.abs(v[:n] - v_ref[:n])
+    inc = float(np.abs(v_ref[:n]).max())
+    guard = 5 * d / CP
+    w1 = (t >= times["t_first"] - guard) & (t < times["t_second"] - guard)
+    w2 = t >= times["t_second"] - guard
+    return float(diff[w1].max() / inc), float(diff[w2].max() / inc)
+
+
+def interface_reflection(h_over_d: int, pulse_d: float = 20.0, d: float = 1e-3, cell: str = "hexahedron",
+                         degree: int = 1, pulse: str = "half-sine", core_d: int = 40) -> Reflection:
+    """Spurious reflection at the two interfaces of an intact sandwich column (:func:`sandwich_column`).
+
+    The pulse enters through ymax in the upper FEM layer; the probe sits 20 d above the first
+    interface. The reference is an all-FEM column with the same mesh and step, so the difference
+    at the probe is exactly what comes back from the interfaces: first from FEM -> DLSM, then,
+    2 core / Cp later, from DLSM -> FEM (:func:`reflection_ratios`).
+    """
+    kw = dict(d=d, cell=cell, degree=degree, pulse=pulse, core_d=core_d)
+    scene, times = sandwich_column(h_over_d, pulse_d, **kw)
     sim, r = _run(scene)
-    ref = column(L, d, h, f, duration, {"top": y_probe}, pulse=pulse)
-    ref["fem"] = {"h": h, "cell": cell, "degree": degree, "regions": [{"box": [[0, 0, 0], [h, L, h]]}]}
+    ref, _ = sandwich_column(h_over_d, pulse_d, all_fem=True, **kw)
     ref["time"]["dt"] = sim.dt
     _, r0 = _run(ref)
-    n = min(r.time.size, r0.time.size)
-    t = r.time[:n]
-    diff = -(r.probes["top"]["velocity"][:n, 1] - r0.probes["top"]["velocity"][:n, 1])
-    inc = float(np.abs(r0.probes["top"]["velocity"][:n, 1]).max())
-    guard = 5 * d / CP
-    w1 = (t >= t_first - guard) & (t < t_second - guard)
-    w2 = t >= t_second - guard
-    return Reflection(h_over_d, pulse_d, float(np.abs(diff[w1]).max() / inc), float(np.abs(diff[w2]).max() / inc),
-                      sim.dt, r.summary["wall_time_s"])
+    R1, R2 = reflection_ratios(r.time, r.probes["top"]["velocity"][:, 1], r0.probes["top"]["velocity"][:, 1], times, d)
+    return Reflection(h_over_d, pulse_d, R1, R2, sim.dt, r.summary["wall_time_s"])
 
 
 # --------------------------------------------------------------------------------------------

@@ -183,3 +183,91 @@ def test_hundred_thousand_steps_bounded_energy():
     Hs = np.array(Hs)
     print(f"1e5 steps at 0.95 dt_crit: energy drift {np.abs(Hs / Hs[0] - 1).max():.2e}")
     assert np.abs(Hs / Hs[0] - 1).max() < 1e-6
+
+
+def test_coupled_interface_at_h_4d_long_run():
+    # FEM | DLSM | FEM intact roller column (coupling.studies.sandwich_column): Q1 hexes at h = 4 d
+    # 40 d above and below a 40 d DLSM core, a 20 d half-sine of 1 m/s entering through ymax, viscous
+    # ymin; the automatic step, run for 130 transit times (>= 2e4 steps)
+    pytest.importorskip("dolfinx_solver")
+    import time
+
+    import numba
+
+    from coupling.studies import _record, interface_reflection, reflection_ratios, sandwich_column
+
+    t_start = time.perf_counter()
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)        # a small model on a shared 2-core machine (as tests/test_coupling.py)
+    try:
+        scene, times = sandwich_column(4, pulse_d=20.0, d=D)
+        assert "dt" not in scene["time"]
+        L = times["length"]
+        scene["time"]["duration"] = 130 * L / PAPER_ROCK.Cp
+        sim = Simulation(parse_scene(scene))
+        R, integ, dt = sim.region, sim.integrator, sim.dt
+        assert sim.n_steps >= 20_000 and dt == pytest.approx(0.8 * sim.dt_critical, rel=1e-12)
+        # the energy a plane-wave source puts in: Z A int v_in^2 dt = Z A T / 2 (half-sine of duration T)
+        T_pulse = 20.0 * D / PAPER_ROCK.Cp
+        E_in = PAPER_ROCK.Z * (4 * D) ** 2 * T_pulse / 2
+        f = np.zeros(R.n_dof)
+        chunk = 10
+        t_loop = time.perf_counter()
+        rec, t_H, H = [], [], []
+        v_max = 0.0
+        while integ.step_index < sim.n_steps:
+            rec.append(_record(integ, min(chunk, sim.n_steps - integ.step_index), sim.probes.P))
+            v_max = max(v_max, float(np.abs(integ.v).max()))
+            if not np.all(np.isfinite(integ.v)) or v_max > 1e3:
+                break                                        # blown up: stop before overflow
+            # shadow energy H[n-1/2] of the state (u[n], v[n-1/2]): u[n-1] = u[n] - dt v[n-1/2]
+            R.internal_force(integ.u, f)
+            H.append(shadow_energy(R.mass, integ.v, integ.u - dt * integ.v, f))
+            t_H.append(integ.step_index * dt)
+        t_loop = time.perf_counter() - t_loop
+        v_top = np.concatenate(rec)[:, 0, 1]
+        ref, _ = sandwich_column(4, pulse_d=20.0, d=D, all_fem=True)
+        ref["time"]["dt"] = dt
+        r0 = Simulation(parse_scene(ref)).run(progress=False)
+        R1, R2 = reflection_ratios(dt * np.arange(v_top.size), v_top, r0.probes["top"]["velocity"][:, 1], times, D)
+        long_pulse = interface_reflection(4, pulse_d=80.0, d=D)
+    finally:
+        numba.set_num_threads(threads)
+    t_H, H = np.array(t_H), np.array(H) / E_in
+    after = t_H > T_pulse + dt                        # the source has stopped
+    i_in = np.argmin(np.abs(t_H - 30 * D / PAPER_ROCK.Cp))   # pulse all in, not yet at the core (40 d down)
+    wall = time.perf_counter() - t_start
+    print(f"coupled h = 4 d: {integ.step_index} steps, dt={dt:.3e} s (dt_crit {sim.dt_critical:.3e}), "
+          f"reflection FEM->DLSM {100 * R1:.2f} % DLSM->FEM {100 * R2:.2f} % (80 d pulse "
+          f"{100 * long_pulse.R_fem_to_dlsm:.2f} % / {100 * long_pulse.R_dlsm_to_fem:.2f} %), max |v| {v_max:.4f} m/s, "
+          f"energy/E_in {H[i_in]:.4f} (pulse in), {H[np.argmin(np.abs(t_H - 3 * L / PAPER_ROCK.Cp))]:.2e} (3 transits), "
+          f"{H[-1]:.2e} (end), max rise {np.diff(H[after]).max():+.1e}; {wall:.1f} s ({t_loop:.1f} s long run)")
+    # no blow-up: the incident wave is 1 m/s; Q1 at h = 4 d carries the 20 d half-sine on only 5
+    # elements and its dispersion makes the slope jumps ring, overshooting by 9-14 % (measured:
+    # 8.7 % in this run's FEM layers checked at every step, 7.9 % sampled every 10 steps as here;
+    # 14 % in the all-FEM column at its own step); the interfaces add at most their reflection
+    # (< 6 %, below); 1.2 m/s covers both, a blow-up passes it by orders of magnitude
+    assert integ.step_index == sim.n_steps and np.all(np.isfinite(v_top))
+    assert v_max < 1.2 and np.abs(v_top).max() < 1.2
+    # energy: the source face (traction 2 Z v_in, dashpot Z) puts into a face of impedance Z' the
+    # share 4 Z Z' / (Z + Z')^2 <= 1 of the plane wave's Z A T / 2 (all of it when Z' = Z); the Q1
+    # face's Z' differs from Z only at the pulse's high frequencies (measured 0.65 % short)
+    assert 0.98 < H[i_in] < 1.0
+    # then nothing feeds the system and the dashpots only take energy out: with the symmetric
+    # coupled stiffness central differences change H only by -dt v.C v <= 0 (round-off of H: ~1e-13)
+    assert np.diff(H[after]).max() < 1e-12
+    # after 130 transits everything the plane wave carried has left through ymin and ymax; a
+    # spurious reflection kept between the interfaces or sent back by a dashpot would hold
+    # >= R^2 ~ 1e-3 of it. Left (measured 2e-9): lattice motion above the h = 4 d mesh's top
+    # frequency, which the FEM cannot carry away (trapped in the core, it is hardly damped)
+    assert H[-1] < 1e-6
+    # spurious reflection: same density on both sides, so each Fourier component reflects by
+    # roughly half the mismatch of the phase velocities, (1 - sin(kh/2) / (kh/2)) / 2 for lumped
+    # Q1 along a plane-wave column (the lattice, a chain of planes 4x finer, is 16x closer to Cp):
+    # 0.8 % at the half-sine's main wavelength (40 d = 10 h), 3.2 % at twice its frequency, 7 % at
+    # three times, which its slope jumps still feed (spectrum ~ 1/f^2); the peak reflection is
+    # that mix (measured 3.4 % / 3.7 %): 6 % bars an interface defect on top of it. A mismatch of
+    # dispersion goes as (kh)^2: the 80 d pulse (kh 4x smaller) must reflect more than 4x less
+    # (measured 0.4 %, 8-9x less), which a first-order defect of the interface (~ kh) would not
+    assert R1 < 0.06 and R2 < 0.06
+    assert long_pulse.R_fem_to_dlsm < R1 / 4 and long_pulse.R_dlsm_to_fem < R2 / 4
