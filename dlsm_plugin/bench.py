@@ -1,6 +1,6 @@
 """Kernel benchmark: full DLSM steps (strain, forces, update; float64) on a box lattice.
 
-Paths: ``csr`` (the general run kernels, :func:`dlsm_plugin.kernels.internal_force_csr`, the
+Paths: ``csr`` (the general run kernels, :func:`dlsm_plugin.csr_plan.internal_force_csr`, the
 default), ``stencil`` (the regular-lattice fast path, :mod:`dlsm_plugin.kernels_stencil`) and
 ``rows`` (the simple per-row kernels, the baseline). Each figure is a median over repeats of a
 full step; a STREAM-like triad on three arrays of 3n doubles (the size of u, v, f) is timed right
@@ -167,6 +167,7 @@ class _Step:
     """One path's state and its step / pass callables."""
 
     def __init__(self, path: str, box: BoxArrays, seed: int = 0):
+        from . import csr_plan as CP
         from . import kernels as K
 
         self.path = path
@@ -182,7 +183,7 @@ class _Step:
         self.dt = dt
         t0 = time.perf_counter()
         if path == "csr":
-            from .kernels import lattice_order, plan_csr
+            from .csr_plan import lattice_order, plan_csr
             self.plan = plan_csr(box.X, box.indptr, box.nbr, box.kn, box.ks, order=lattice_order(box.grid_index))
             self.u, self.v, self.f, self.a, self.b = u, np.zeros(3 * n), np.zeros(3 * n), a, b
             p = self.plan
@@ -190,12 +191,12 @@ class _Step:
             f2 = self.f.reshape(-1, 3)
             self.passes = {
                 "gather": lambda: K.gather_soa(u2, p.perm, p.U),
-                "strain": lambda: K.runs_strain(p.U, p.run_start, p.run_stop, p.sp, p.sm, p.st, p.T, p.ra, p.E, p.F),
-                "shear": lambda: K.runs_shear(p.E, p.run_start, p.run_stop, p.sp, p.mb, p.sb, p.T, p.ra, p.Q),
-                "force": lambda: K.runs_force(p.Q, p.F, p.run_start, p.run_stop, p.sp, p.sm, p.st, p.T, p.rz, p.perm, f2),
+                "strain": lambda: CP.strain_pass(p),
+                "shear": lambda: CP.shear_pass(p),
+                "force": lambda: CP.force_pass(p, f2),
                 "update": self._update_flat,
             }
-            self.force = lambda: K.internal_force_csr(self.u, self.f, p)
+            self.force = lambda: CP.internal_force_csr(self.u, self.f, p)
             self.info = p.describe()
         elif path == "stencil":
             from .kernels_stencil import stencil_plan

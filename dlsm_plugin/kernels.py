@@ -43,11 +43,13 @@ Importing this module switches off LLVM's loop strength reduction for the proces
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
 
 import llvmlite.binding as _llvm
 import numpy as np
-from numba import njit, prange
+from numba import njit
+from numba.core import compiler as _numba_compiler
+
+from . import workers
 
 # LLVM's loop strength reduction turns the ~50-160 address streams of the run and stencil loops
 # into as many pointer induction variables (spilled to the stack, reloaded on every use) and
@@ -56,7 +58,22 @@ from numba import njit, prange
 if os.environ.get("DLSM_KEEP_LSR", "") in ("", "0"):
     _llvm.set_option("", "-disable-lsr")
 
-_OPTS = dict(parallel=True, fastmath=True, cache=True, nogil=True)
+# Step kernels are serial loops over an item range [lo, hi) that release the GIL; the Python
+# functions of the same name without the underscore split the items over threads (workers.py:
+# prange kernels compile ~3x slower, which made a cold start 10-14 s).
+# They are compiled with noalias array arguments (as Numba does for a prange body it has proved
+# alias-free): LLVM then vectorizes the run loops without runtime overlap checks, which it
+# otherwise cannot do for ~50 address streams (4x slower). Callers never pass overlapping arrays.
+class _NoAliasCompiler(_numba_compiler.Compiler):
+    """Numba's standard pipeline with the ``noalias`` flag on (array arguments do not overlap)."""
+
+    def __init__(self, typingctx, targetctx, library, args, return_type, flags, locals):
+        flags = flags.copy()
+        flags.noalias = True
+        super().__init__(typingctx, targetctx, library, args, return_type, flags, locals)
+
+
+_CHUNK = dict(fastmath=True, cache=True, nogil=True, pipeline_class=_NoAliasCompiler)
 # per-slot pieces: compiled once, inlined by LLVM (numba-level inlining of many call sites is slow)
 _PT = dict(fastmath=True, forceinline=True, no_cpython_wrapper=True, cache=True)
 
@@ -68,11 +85,10 @@ NSLOT = 9
 # Row kernels (the simple scalar path; any CSR, any order)
 # ---------------------------------------------------------------------------------------------
 
-@njit(**_OPTS)
-def strain_and_normal_forces(u, X, indptr, nbr, kn, Ainv, eps, f):
+@njit(**_CHUNK)
+def _strain_and_normal_forces(u, X, indptr, nbr, kn, Ainv, eps, f, lo, hi):
     """Pass A: local strain eps_i (least squares) and normal bond forces f_i (overwritten)."""
-    n = u.shape[0]
-    for i in prange(n):
+    for i in range(lo, hi):
         ui0 = u[i, 0]
         ui1 = u[i, 1]
         ui2 = u[i, 2]
@@ -129,11 +145,15 @@ def strain_and_normal_forces(u, X, indptr, nbr, kn, Ainv, eps, f):
         f[i, 2] = f2
 
 
-@njit(**_OPTS)
-def shear_stress_pass(eps, X, indptr, nbr, ks, Ainv, Q):
+def strain_and_normal_forces(u, X, indptr, nbr, kn, Ainv, eps, f):
+    """Pass A of the row kernels over all particles (threads: :mod:`workers`)."""
+    workers.run_items(_strain_and_normal_forces, u.shape[0], u, X, indptr, nbr, kn, Ainv, eps, f)
+
+
+@njit(**_CHUNK)
+def _shear_stress_pass(eps, X, indptr, nbr, ks, Ainv, Q, lo, hi):
     """Pass B: Q_i = S_i A_i^-1 with S_i = sum_j (ks l^2 / 2) sym(w (x) n), w = P eps_ij n."""
-    n = eps.shape[0]
-    for i in prange(n):
+    for i in range(lo, hi):
         e0 = eps[i, 0]
         e1 = eps[i, 1]
         e2 = eps[i, 2]
@@ -189,11 +209,15 @@ def shear_stress_pass(eps, X, indptr, nbr, ks, Ainv, Q):
         Q[i, 8] = s02 * a02 + s12 * a12 + s22 * a22
 
 
-@njit(**_OPTS)
-def add_shear_forces(Q, X, indptr, nbr, f):
+def shear_stress_pass(eps, X, indptr, nbr, ks, Ainv, Q):
+    """Pass B of the row kernels over all particles."""
+    workers.run_items(_shear_stress_pass, eps.shape[0], eps, X, indptr, nbr, ks, Ainv, Q)
+
+
+@njit(**_CHUNK)
+def _add_shear_forces(Q, X, indptr, nbr, f, lo, hi):
     """Pass C: f_i += sum_j (Q_i + Q_j) dx_ij, the exact -dU_shear/du_i."""
-    n = Q.shape[0]
-    for i in prange(n):
+    for i in range(lo, hi):
         xi0 = X[i, 0]
         xi1 = X[i, 1]
         xi2 = X[i, 2]
@@ -220,7 +244,12 @@ def add_shear_forces(Q, X, indptr, nbr, f):
         f[i, 2] += f2
 
 
-@njit(**_OPTS)
+def add_shear_forces(Q, X, indptr, nbr, f):
+    """Pass C of the row kernels over all particles."""
+    workers.run_items(_add_shear_forces, Q.shape[0], Q, X, indptr, nbr, f)
+
+
+@njit(**_CHUNK)
 def pair_forces(u, pair_i, pair_j, normal, kn, ks, f):
     """Joint bonds (virtual joint plane, Eqs 5-6): f_i += kn (du.n) n + ks (du - (du.n) n).
 
@@ -246,11 +275,10 @@ def pair_forces(u, pair_i, pair_j, normal, kn, ks, f):
         f[i, 2] += a * n2 + b * (d2 - dn * n2)
 
 
-@njit(**_OPTS)
-def inverse_fit_matrices(X, indptr, nbr, Ainv):
+@njit(**_CHUNK)
+def _inverse_fit_matrices(X, indptr, nbr, Ainv, lo, hi):
     """A_i = sum_j dx (x) dx over the strain-fit neighbours; store A_i^-1 as (xx,yy,zz,yz,xz,xy)."""
-    n = X.shape[0]
-    for i in prange(n):
+    for i in range(lo, hi):
         a00 = a11 = a22 = a12 = a02 = a01 = 0.0
         for e in range(indptr[i], indptr[i + 1]):
             j = nbr[e]
@@ -277,21 +305,36 @@ def inverse_fit_matrices(X, indptr, nbr, Ainv):
         Ainv[i, 5] = c01 / det
 
 
-@njit(**_OPTS)
-def central_difference_update(u, v, f, a, b, dt):
+def inverse_fit_matrices(X, indptr, nbr, Ainv):
+    """A_i^-1 of every particle (nan rows where A_i is singular)."""
+    workers.run_items(_inverse_fit_matrices, X.shape[0], X, indptr, nbr, Ainv)
+
+
+@njit(**_CHUNK)
+def _central_difference_update(u, v, f, a, b, dt, lo, hi):
     """v = a v + b f; u += dt v (flat arrays; a, b fold mass, dashpot and fixed dofs)."""
-    n = u.shape[0]
-    for k in prange(n):
+    for k in range(lo, hi):
         vk = a[k] * v[k] + b[k] * f[k]
         v[k] = vk
         u[k] += dt * vk
 
 
-@njit(**_OPTS)
-def stream_triad(a, b, c, s):
+def central_difference_update(u, v, f, a, b, dt):
+    """v = a v + b f; u += dt v over all dofs (flat arrays)."""
+    workers.run_items(_central_difference_update, u.shape[0], u, v, f, a, b, dt,
+                      min_per_thread=workers.MIN_STREAM_PER_THREAD)
+
+
+@njit(**_CHUNK)
+def _stream_triad(a, b, c, s, lo, hi):
     """a = b + s c (the STREAM triad; the bandwidth probe of ``dlsm bench``)."""
-    for k in prange(a.shape[0]):
+    for k in range(lo, hi):
         a[k] = b[k] + s * c[k]
+
+
+def stream_triad(a, b, c, s):
+    """a = b + s c over all entries (the bandwidth probe, threaded like the step kernels)."""
+    workers.run_items(_stream_triad, a.shape[0], a, b, c, s, min_per_thread=workers.MIN_STREAM_PER_THREAD)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -385,13 +428,13 @@ _Z6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 _Z12 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
-@njit(**_OPTS)
-def runs_strain(U, r0, r1, sp, sm, st, T, ra, E, F):
+@njit(**_CHUNK)
+def _runs_strain(U, r0, r1, sp, sm, st, T, ra, E, F, lo, hi):
     """Pass A over runs: strain E (6, n) and normal forces F (3, n) from U (3, n)."""
     U0 = U[0]
     U1 = U[1]
     U2 = U[2]
-    for r in prange(r0.shape[0]):
+    for r in range(lo, hi):
         i0 = np.uint64(r0[r])
         m = r1[r] - r0[r]
         s = NSLOT * r
@@ -442,8 +485,8 @@ def runs_strain(U, r0, r1, sp, sm, st, T, ra, E, F):
             F[2, i] = g[11]
 
 
-@njit(**_OPTS)
-def runs_shear(E, r0, r1, sp, mb, sb, T, ra, Q):
+@njit(**_CHUNK)
+def _runs_shear(E, r0, r1, sp, mb, sb, T, ra, Q, lo, hi):
     """Pass B over runs: Q (9, n) = S A^-1 from the strain E (6, n)."""
     E0 = E[0]
     E1 = E[1]
@@ -451,7 +494,7 @@ def runs_shear(E, r0, r1, sp, mb, sb, T, ra, Q):
     E3 = E[3]
     E4 = E[4]
     E5 = E[5]
-    for r in prange(r0.shape[0]):
+    for r in range(lo, hi):
         i0 = np.uint64(r0[r])
         m = r1[r] - r0[r]
         s = NSLOT * r
@@ -500,13 +543,13 @@ def runs_shear(E, r0, r1, sp, mb, sb, T, ra, Q):
             Q[8, i] = s02 * a02 + s12 * a12 + s22 * a22
 
 
-@njit(**_OPTS)
-def runs_force(Q, F, r0, r1, sp, sm, st, T, rz, perm, f):
+@njit(**_CHUNK)
+def _runs_force(Q, F, r0, r1, sp, sm, st, T, rz, perm, f, lo, hi):
     """Pass C over runs: f[perm[i]] = F_i + sum_slots (Q_+ - Q_-) dx + 2 Q_i sum_j dx (f (n, 3)).
 
     The total goes to F first (a unit-stride SIMD loop), then to f in the caller's order.
     """
-    for r in prange(r0.shape[0]):
+    for r in range(lo, hi):
         i0 = np.uint64(r0[r])
         m = r1[r] - r0[r]
         s = NSLOT * r
@@ -547,10 +590,10 @@ def runs_force(Q, F, r0, r1, sp, sm, st, T, rz, perm, f):
             f[p, 2] = F[2, i]
 
 
-@njit(**_OPTS)
-def rows_strain(U, rows, ip, nb, et, T, ra, E, F):
+@njit(**_CHUNK)
+def _rows_strain(U, rows, ip, nb, et, T, ra, E, F, lo, hi):
     """Pass A for the fallback rows (internal CSR ip/nb/et of rows ``rows``; ra (k, 6))."""
-    for k in prange(rows.shape[0]):
+    for k in range(lo, hi):
         i = rows[k]
         u0 = U[0, i]
         u1 = U[1, i]
@@ -602,10 +645,10 @@ def rows_strain(U, rows, ip, nb, et, T, ra, E, F):
         F[2, i] = f2
 
 
-@njit(**_OPTS)
-def rows_shear(E, rows, ip, nb, et, T, ra, Q):
+@njit(**_CHUNK)
+def _rows_shear(E, rows, ip, nb, et, T, ra, Q, lo, hi):
     """Pass B for the fallback rows."""
-    for k in prange(rows.shape[0]):
+    for k in range(lo, hi):
         i = rows[k]
         e0 = E[0, i]
         e1 = E[1, i]
@@ -664,10 +707,10 @@ def rows_shear(E, rows, ip, nb, et, T, ra, Q):
         Q[8, i] = s02 * a02 + s12 * a12 + s22 * a22
 
 
-@njit(**_OPTS)
-def rows_force(Q, F, rows, ip, nb, et, T, perm, f):
+@njit(**_CHUNK)
+def _rows_force(Q, F, rows, ip, nb, et, T, perm, f, lo, hi):
     """Pass C for the fallback rows: f[perm[i]] = F_i + sum_j (Q_i + Q_j) dx."""
-    for k in prange(rows.shape[0]):
+    for k in range(lo, hi):
         i = rows[k]
         q0 = Q[0, i]
         q1 = Q[1, i]
@@ -696,487 +739,26 @@ def rows_force(Q, F, rows, ip, nb, et, T, perm, f):
         f[p, 2] = f2
 
 
-@njit(**_OPTS)
-def gather_soa(u, perm, U):
+@njit(**_CHUNK)
+def _gather_soa(u, perm, U, lo, hi):
     """U[c, i] = u[perm[i], c] (u (n, 3) caller order -> U (3, >= n) plan order)."""
-    n = perm.shape[0]
-    for i in prange(n):
+    for i in range(lo, hi):
         p = perm[i]
         U[0, i] = u[p, 0]
         U[1, i] = u[p, 1]
         U[2, i] = u[p, 2]
 
 
-@njit(**_OPTS)
-def copy_columns(A, dst, src):
+def gather_soa(u, perm, U):
+    """U[c, i] = u[perm[i], c] for every particle."""
+    workers.run_items(_gather_soa, perm.shape[0], u, perm, U)
+
+
+@njit(**_CHUNK)
+def _copy_columns(A, dst, src, lo, hi):
     """A[:, dst[k]] = A[:, src[k]] (ghost images take their master's values)."""
-    for k in prange(dst.shape[0]):
+    for k in range(lo, hi):
         d = dst[k]
         s = src[k]
         for c in range(A.shape[0]):
             A[c, d] = A[c, s]
-
-
-# ---------------------------------------------------------------------------------------------
-# Plan construction
-# ---------------------------------------------------------------------------------------------
-
-@njit(cache=True)
-def _build_runs(ip, nb, et, opp, n, nslot):
-    """Pair slots of every row, cut into runs of equal consecutive rows.
-
-    Rows with more than ``nslot`` slots (or > 64 entries) go to the fallback list and end runs.
-    Returns (starts, stops, slot +offset, -offset, type, lone flag, fallback rows).
-    """
-    starts = np.empty(n, np.int64)
-    stops = np.empty(n, np.int64)
-    s_p = np.zeros(n * nslot + 1, np.int64)
-    s_m = np.zeros(n * nslot + 1, np.int64)
-    s_t = np.zeros(n * nslot + 1, np.int64)
-    s_1 = np.zeros(n * nslot + 1, np.bool_)
-    slow = np.empty(n, np.int64)
-    cp = np.zeros(nslot, np.int64)
-    cm = np.zeros(nslot, np.int64)
-    ct = np.zeros(nslot, np.int64)
-    c1 = np.zeros(nslot, np.bool_)
-    used = np.zeros(64, np.bool_)
-    nr = 0
-    ns = 0
-    open_run = False
-    for i in range(n):
-        a = ip[i]
-        b = ip[i + 1]
-        k = 0
-        ok = b - a <= 64
-        if ok:
-            for e in range(a, b):
-                used[e - a] = False
-            for e in range(a, b):
-                if used[e - a]:
-                    continue
-                used[e - a] = True
-                if k >= nslot:
-                    ok = False
-                    break
-                cp[k] = nb[e] - i
-                cm[k] = 0
-                ct[k] = et[e]
-                c1[k] = True
-                o = opp[et[e]]
-                if o >= 0:
-                    for e2 in range(e + 1, b):
-                        if not used[e2 - a] and et[e2] == o:
-                            used[e2 - a] = True
-                            cm[k] = nb[e2] - i
-                            c1[k] = False
-                            break
-                k += 1
-        if not ok:
-            slow[ns] = i
-            ns += 1
-            open_run = False
-            continue
-        for kk in range(k, nslot):
-            cp[kk] = 0
-            cm[kk] = 0
-            ct[kk] = 0
-            c1[kk] = False
-        same = open_run
-        if same:
-            base = (nr - 1) * nslot
-            for kk in range(nslot):
-                if (s_p[base + kk] != cp[kk] or s_m[base + kk] != cm[kk] or s_t[base + kk] != ct[kk]
-                        or s_1[base + kk] != c1[kk]):
-                    same = False
-                    break
-        if same:
-            stops[nr - 1] = i + 1
-        else:
-            base = nr * nslot
-            for kk in range(nslot):
-                s_p[base + kk] = cp[kk]
-                s_m[base + kk] = cm[kk]
-                s_t[base + kk] = ct[kk]
-                s_1[base + kk] = c1[kk]
-            starts[nr] = i
-            stops[nr] = i + 1
-            nr += 1
-            open_run = True
-    m = nr * nslot
-    return (starts[:nr].copy(), stops[:nr].copy(), s_p[:m].copy(), s_m[:m].copy(), s_t[:m].copy(),
-            s_1[:m].copy(), slow[:ns].copy())
-
-
-def _fit_inverse(A):
-    """A (k, 6) as (xx,yy,zz,yz,xz,xy) -> A^-1 in the same layout (nan where singular)."""
-    a00, a11, a22, a12, a02, a01 = (A[:, c] for c in range(6))
-    c00 = a11 * a22 - a12 * a12
-    c01 = a02 * a12 - a01 * a22
-    c02 = a01 * a12 - a02 * a11
-    det = a00 * c00 + a01 * c01 + a02 * c02
-    with np.errstate(divide="ignore", invalid="ignore"):
-        det = np.where(det == 0.0, np.nan, det)
-        out = np.stack([c00 / det, (a00 * a22 - a02 * a02) / det, (a00 * a11 - a01 * a01) / det,
-                        (a01 * a02 - a00 * a12) / det, c02 / det, c01 / det], axis=1)
-    return out
-
-
-@njit(cache=True)
-def _row_fit(ip, et, T, rows):
-    """A = sum dx dx (6) and s = sum dx (3) of each listed internal row, summed in entry order."""
-    k = rows.shape[0]
-    A = np.zeros((k, 6))
-    S = np.zeros((k, 3))
-    for r in range(k):
-        i = rows[r]
-        for e in range(ip[i], ip[i + 1]):
-            t = et[e]
-            x0 = T[t, 0]
-            x1 = T[t, 1]
-            x2 = T[t, 2]
-            A[r, 0] += x0 * x0
-            A[r, 1] += x1 * x1
-            A[r, 2] += x2 * x2
-            A[r, 3] += x1 * x2
-            A[r, 4] += x0 * x2
-            A[r, 5] += x0 * x1
-            S[r, 0] += x0
-            S[r, 1] += x1
-            S[r, 2] += x2
-    return A, S
-
-
-@dataclass
-class CSRPlan:
-    """Everything the run kernels need, plus the work arrays (see :func:`plan_csr`).
-
-    ``mode`` is "runs" (the fast kernels) or "rows" (irregular packings with too many distinct
-    bond vectors: the scalar row kernels on the caller's arrays).
-    """
-
-    mode: str
-    n: int
-    perm: np.ndarray          # (n,) uint64: plan index -> caller index
-    pinv: np.ndarray          # (n,) int64: caller index -> plan index
-    T: np.ndarray             # (2 nt, 6) bond types; rows nt.. have halved shear constants
-    run_start: np.ndarray     # (nr,) int64
-    run_stop: np.ndarray      # (nr,) int64 (runs need not tile: fallback rows sit between)
-    sp: np.ndarray            # (nr*NSLOT,) uint64
-    sm: np.ndarray            # (nr*NSLOT,) uint64
-    st: np.ndarray            # (nr*NSLOT,) int64
-    mb: np.ndarray            # (nr*NSLOT,) uint64
-    sb: np.ndarray            # (nr*NSLOT,) int64
-    ra: np.ndarray            # (nr, 6) A^-1 per run
-    rz: np.ndarray            # (nr, 3) 2 sum dx per run
-    slow_rows: np.ndarray     # (k,) int64 plan indices of the fallback rows
-    slow_ip: np.ndarray       # (k+1,) int64
-    slow_nb: np.ndarray       # (m,) int64
-    slow_et: np.ndarray       # (m,) int64
-    slow_ra: np.ndarray       # (k, 6)
-    ghost: np.ndarray         # (g,) int64 plan indices of ghost images
-    master: np.ndarray        # (g,) int64 plan indices of their masters
-    Ainv: np.ndarray          # (n, 6) caller order (nan for rows without a fit: empty/singular)
-    U: np.ndarray             # work: (3, m) displacement, plan order ("rows": unused)
-    E: np.ndarray             # work: (6, m) strain, plan order ("rows": (n, 6) caller order)
-    Q: np.ndarray             # work: (9, m) S A^-1, plan order ("rows": (n, 9))
-    F: np.ndarray             # work: (3, m) normal forces, plan order
-    rows_args: tuple = ()     # "rows": (X, indptr, nbr, kn, ks)
-
-    @property
-    def n_runs(self) -> int:
-        return self.run_start.shape[0]
-
-    @property
-    def n_fallback(self) -> int:
-        return self.slow_rows.shape[0]
-
-    def strain(self, particles=None) -> np.ndarray:
-        """(k, 6) strain of the last force evaluation for ``particles`` (caller indices; default all)."""
-        idx = np.arange(self.n) if particles is None else np.asarray(particles)
-        if self.mode == "rows":
-            return self.E[idx]
-        return np.ascontiguousarray(self.E[:, self.pinv[idx]].T)
-
-    def describe(self) -> dict:
-        lens = self.run_stop - self.run_start
-        return {"mode": self.mode, "n": self.n, "bond_types": max(0, self.T.shape[0] // 2 - 1),
-                "runs": int(lens.size), "mean_run": float(lens.mean()) if lens.size else 0.0,
-                "fallback_rows": int(self.n_fallback)}
-
-
-def soa_stride(n: int) -> int:
-    """Row length >= n for (k, n) work arrays whose rows start 64 B apart modulo 4 KiB.
-
-    Rows a multiple of 4 KiB apart (n = 40^3, 2^k, ...) put every component of a particle in
-    the same L1 set and make loads alias stores: pass C then runs ~30 % slower.
-    """
-    return int(n + ((8 - n) % 512))
-
-
-def lattice_order(grid_index: np.ndarray, n_owned: int | None = None) -> np.ndarray:
-    """Permutation (plan index -> particle) putting a lattice in x-fastest order, ghosts last.
-
-    With it each x-row of a box is one run of the fast kernels (Morton order gives runs of
-    one particle: correct, about 4x slower).
-    """
-    gi = np.asarray(grid_index)
-    n = gi.shape[0]
-    no = n if n_owned is None else int(n_owned)
-    own = np.lexsort((gi[:no, 0], gi[:no, 1], gi[:no, 2]))
-    gh = no + np.lexsort((gi[no:, 0], gi[no:, 1], gi[no:, 2]))
-    return np.concatenate([own, gh]).astype(np.int64)
-
-
-@njit(cache=True)
-def _mix(h, x):
-    z = (h ^ x) * np.uint64(0x9E3779B97F4A7C15)
-    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-    return z ^ (z >> np.uint64(31))
-
-
-@njit(cache=True)
-def _entry_key(X, nbr, kn, ks, i, e, q, out):
-    j = nbr[e]
-    for c in range(3):
-        v = X[j, c] - X[i, c]
-        if q > 0.0:
-            v = np.round(v / q) * q
-        out[c] = 0.0 if v == 0.0 else v          # -0.0 -> 0.0
-    out[3] = np.float64(kn[e])
-    out[4] = np.float64(ks[e])
-
-
-@njit(cache=True)
-def _plan_entries(X, indptr, nbr, kn, ks, perm, pinv, ip, q):
-    """Plan-order neighbour index and a 64-bit hash of (dx, kn, ks) of every plan entry."""
-    n = perm.shape[0]
-    nnz = ip[n]
-    nb = np.empty(nnz, np.int64)
-    h = np.empty(nnz, np.uint64)
-    key = np.empty(5)
-    for a in range(n):
-        i = perm[a]
-        off = indptr[i] - ip[a]
-        for e in range(ip[a], ip[a + 1]):
-            ec = e + off
-            nb[e] = pinv[nbr[ec]]
-            _entry_key(X, nbr, kn, ks, i, ec, q, key)
-            hv = np.uint64(0x243F6A8885A308D3)
-            bits = key.view(np.uint64)
-            for c in range(5):
-                hv = _mix(hv, bits[c])
-            h[e] = hv
-    return nb, h
-
-
-@njit(cache=True)
-def _entry_types_check(X, indptr, nbr, kn, ks, perm, ip, et, rep_key, q):
-    """True if every entry's key equals its type's representative key (no hash collision)."""
-    n = perm.shape[0]
-    key = np.empty(5)
-    for a in range(n):
-        i = perm[a]
-        off = indptr[i] - ip[a]
-        for e in range(ip[a], ip[a + 1]):
-            _entry_key(X, nbr, kn, ks, i, e + off, q, key)
-            t = et[e]
-            for c in range(5):
-                if key[c] != rep_key[t, c]:
-                    return False
-    return True
-
-
-def _bond_types(X, indptr, nbr, kn, ks, perm, pinv, ip, q):
-    """(plan neighbour index, type id per entry (0-based), unique keys (nt, 5): dx, kn, ks)."""
-    nb, h = _plan_entries(X, indptr, nbr, kn, ks, perm, pinv, ip, q)
-    _, first, et = np.unique(h, return_index=True, return_inverse=True)
-    et = et.reshape(-1).astype(np.int64)
-    a_of = np.searchsorted(ip, first, side="right") - 1      # representative entry of each type
-    i_of = perm[a_of]
-    ec = first + (indptr[i_of] - ip[a_of])
-    dx = X[nbr[ec]] - X[i_of]
-    if q > 0.0:
-        dx = np.round(dx / q) * q
-    rep = np.column_stack([dx, np.asarray(kn, np.float64)[ec], np.asarray(ks, np.float64)[ec]])
-    rep[rep == 0.0] = 0.0
-    if not _entry_types_check(X, indptr, nbr, kn, ks, perm, ip, et, rep, q):   # pragma: no cover
-        raise RuntimeError("bond-type hash collision")
-    return nb, et, rep
-
-
-def _rows_plan(X, indptr, nbr, kn, ks, ghost, master) -> CSRPlan:
-    n = X.shape[0]
-    z = np.zeros(0, np.int64)
-    zu = np.zeros(0, np.uint64)
-    nbr32 = np.ascontiguousarray(nbr, dtype=np.int32)
-    Ainv = np.zeros((n, 6))
-    inverse_fit_matrices(X, indptr, nbr32, Ainv)
-    if ghost.size:
-        Ainv[ghost] = Ainv[master]
-    ident = np.arange(n)
-    return CSRPlan(mode="rows", n=n, perm=ident.astype(np.uint64), pinv=ident, T=np.zeros((0, 6)),
-                   run_start=z, run_stop=z, sp=zu, sm=zu, st=z, mb=zu, sb=z, ra=np.zeros((0, 6)),
-                   rz=np.zeros((0, 3)), slow_rows=z, slow_ip=np.zeros(1, np.int64), slow_nb=z,
-                   slow_et=z, slow_ra=np.zeros((0, 6)), ghost=ghost, master=master, Ainv=Ainv,
-                   U=np.zeros((0, 0)), E=np.zeros((n, 6)), Q=np.zeros((n, 9)), F=np.zeros((0, 0)),
-                   rows_args=(X, indptr, nbr32, np.ascontiguousarray(kn), np.ascontiguousarray(ks)))
-
-
-def plan_csr(X, indptr, nbr, kn, ks, order=None, ghost_master=None, n_owned=None,
-             snap: float = 2.0**-42, max_types: int | None = None) -> CSRPlan:
-    """Compile a CSR bond list into run-kernel arrays.
-
-    Args:
-        X: (n, 3) reference positions; indptr (n+1,), nbr (nnz,): CSR rows (caller order);
-        kn, ks: (nnz,) bond stiffnesses per entry (as in :func:`strain_and_normal_forces`).
-        order: optional permutation (plan index -> caller index), e.g. :func:`lattice_order`.
-        ghost_master, n_owned: periodic ghost images [n_owned, n) copy their master's strain
-            and Q between the passes (their rows must be empty).
-        snap: bond vectors are rounded to multiples of ``snap`` x (a power of 2 >= the largest
-            |dx| component) before they are grouped into types, so the round-off of rotated or
-            offset lattices does not split one direction into many types (0: exact grouping).
-        max_types: above this many bond types (irregular packings) the plan falls back to the
-            row kernels (default max(4096, nnz/16)).
-    The physics is that of the row kernels; A^-1 is refitted from the bond types.
-    """
-    X = np.ascontiguousarray(X, dtype=np.float64)
-    n = X.shape[0]
-    indptr = np.asarray(indptr, np.int64)
-    nbr_in = nbr
-    nbr = np.asarray(nbr, np.int64)
-    kn = np.ascontiguousarray(kn)
-    ks = np.ascontiguousarray(ks)
-    nnz = int(indptr[-1])
-    if ghost_master is not None and len(ghost_master):
-        ghost_c = np.arange(int(n_owned), n, dtype=np.int64)
-        master_c = np.asarray(ghost_master, np.int64)
-    else:
-        ghost_c = np.zeros(0, np.int64)
-        master_c = np.zeros(0, np.int64)
-    perm = np.arange(n, dtype=np.int64) if order is None else np.asarray(order, np.int64)
-    pinv = np.empty(n, np.int64)
-    pinv[perm] = np.arange(n)
-    cnt = np.diff(indptr)[perm]
-    ip = np.zeros(n + 1, np.int64)
-    np.cumsum(cnt, out=ip[1:])
-    q = 0.0
-    if snap and nnz:
-        k = min(nnz, 1 << 16)
-        rows = np.searchsorted(indptr, np.arange(k), side="right") - 1
-        lmax = float(np.abs(X[nbr[:k]] - X[rows]).max())
-        if lmax > 0:
-            q = float(2.0 ** np.ceil(np.log2(lmax)) * snap)
-    nb, et, uniq = _bond_types(X, indptr, nbr, kn, ks, perm, pinv, ip, q)
-    limit = max(4096, nnz // 16) if max_types is None else int(max_types)
-    if uniq.shape[0] > limit:
-        return _rows_plan(X, indptr, nbr_in, kn, ks, ghost_c, master_c)
-    et += 1
-    nt = uniq.shape[0] + 1
-    l2 = np.einsum("ij,ij->i", uniq[:, :3], uniq[:, :3])
-    T = np.zeros((2 * nt, 6))
-    T[1:nt, 0:3] = uniq[:, 0:3]
-    T[1:nt, 3] = uniq[:, 3] / l2
-    T[1:nt, 4] = 0.5 * uniq[:, 4]
-    T[1:nt, 5] = 0.5 * uniq[:, 4] / l2
-    T[nt:, :] = T[:nt, :]
-    T[nt:, 4:6] *= 0.5                         # a lone bond counted as a pair with itself
-    # opposite type (-dx, same constants), -1 if none
-    neg = uniq.copy()
-    neg[:, :3] *= -1.0
-    neg[neg == 0.0] = 0.0
-    both, inv = np.unique(np.concatenate([uniq, neg]), axis=0, return_inverse=True)
-    inv = inv.reshape(-1)
-    rev = np.full(both.shape[0], -1, np.int64)
-    rev[inv[: uniq.shape[0]]] = np.arange(uniq.shape[0]) + 1
-    opp = np.full(nt, -1, np.int64)
-    opp[1:] = rev[inv[uniq.shape[0]:]]
-
-    starts, stops, s_p, s_m, s_t, s_1, slow = _build_runs(ip, nb, et, opp, n, NSLOT)
-    sp = s_p.astype(np.uint64)                 # two's complement offsets
-    sm = s_m.astype(np.uint64)
-    sb = np.where(s_1, s_t + nt, s_t)
-    mb = np.where(s_1, s_p, s_m).astype(np.uint64)
-    A_run, S_run = _row_fit(ip, et, T, starts)
-    A_slow, _ = _row_fit(ip, et, T, slow)
-    ra = _fit_inverse(A_run)
-    empty = (ip[starts + 1] - ip[starts]) == 0
-    ra[empty] = 0.0                            # ghost rows: zero strain and Q (then copied)
-    slow_ra = _fit_inverse(A_slow)
-    rz = 2.0 * S_run
-    scnt = ip[slow + 1] - ip[slow]             # fallback rows, compact CSR
-    sip = np.zeros(slow.size + 1, np.int64)
-    np.cumsum(scnt, out=sip[1:])
-    sidx = np.repeat(ip[slow] - sip[:-1], scnt) + np.arange(int(sip[-1]))
-    lens = stops - starts                      # per-particle A^-1 in caller order
-    first = np.cumsum(lens) - lens
-    members = np.repeat(starts - first, lens) + np.arange(int(lens.sum()))
-    Ainv_plan = np.full((n, 6), np.nan)
-    Ainv_plan[members] = np.repeat(np.where(empty[:, None], np.nan, ra), lens, axis=0)
-    Ainv_plan[slow] = slow_ra
-    Ainv = np.empty_like(Ainv_plan)
-    Ainv[perm] = Ainv_plan
-    if ghost_c.size:
-        Ainv[ghost_c] = Ainv[master_c]
-    m = soa_stride(n)
-    return CSRPlan(
-        mode="runs", n=n, perm=perm.astype(np.uint64), pinv=pinv, T=T, run_start=starts,
-        run_stop=stops, sp=sp, sm=sm, st=s_t, mb=mb, sb=sb, ra=ra, rz=rz, slow_rows=slow,
-        slow_ip=sip, slow_nb=nb[sidx].copy(), slow_et=et[sidx].copy(), slow_ra=slow_ra,
-        ghost=pinv[ghost_c], master=pinv[master_c], Ainv=Ainv,
-        U=np.zeros((3, m)), E=np.zeros((6, m)), Q=np.zeros((9, m)), F=np.zeros((3, m)))
-
-
-def plan_region(region, order: str | np.ndarray | None = "lattice", **kw) -> CSRPlan:
-    """:func:`plan_csr` of a ParticleRegion's rock bonds (joint pair bonds stay separate).
-
-    ``order="lattice"`` runs the kernels in x-fastest lattice order (:func:`lattice_order` of the
-    lattice's grid index), whatever order the region stores its particles in.
-    """
-    if isinstance(order, str):
-        if order != "lattice":
-            raise ValueError(f"order must be 'lattice', None or a permutation, not {order!r}")
-        order = lattice_order(region.lattice.grid_index, getattr(region, "n_owned", None))
-    return plan_csr(region.X, region.indptr, region.nbr, region.kn, region.ks, order=order,
-                    ghost_master=getattr(region, "ghost_master", None),
-                    n_owned=getattr(region, "n_owned", None), **kw)
-
-
-def internal_force_csr(u: np.ndarray, f: np.ndarray, plan: CSRPlan) -> None:
-    """f = -K u of the rock bonds (flat (3n,) or (n, 3) arrays, caller order), one call.
-
-    Ghost images get their master's displacement, strain and Q inside; f of ghosts is zero.
-    The strain of this evaluation stays in the plan (see :meth:`CSRPlan.strain`).
-    """
-    u2 = u.reshape(-1, 3)
-    f2 = f.reshape(-1, 3)
-    p = plan
-    if p.mode == "rows":
-        X, indptr, nbr, kn, ks = p.rows_args
-        if p.ghost.size:
-            u2 = u2.copy()
-            u2[p.ghost] = u2[p.master]
-        strain_and_normal_forces(u2, X, indptr, nbr, kn, p.Ainv, p.E, f2)
-        if p.ghost.size:
-            p.E[p.ghost] = p.E[p.master]
-        shear_stress_pass(p.E, X, indptr, nbr, ks, p.Ainv, p.Q)
-        if p.ghost.size:
-            p.Q[p.ghost] = p.Q[p.master]
-        add_shear_forces(p.Q, X, indptr, nbr, f2)
-        return
-    gather_soa(u2, p.perm, p.U)
-    if p.ghost.size:
-        copy_columns(p.U, p.ghost, p.master)
-    runs_strain(p.U, p.run_start, p.run_stop, p.sp, p.sm, p.st, p.T, p.ra, p.E, p.F)
-    if p.slow_rows.size:
-        rows_strain(p.U, p.slow_rows, p.slow_ip, p.slow_nb, p.slow_et, p.T, p.slow_ra, p.E, p.F)
-    if p.ghost.size:
-        copy_columns(p.E, p.ghost, p.master)
-    runs_shear(p.E, p.run_start, p.run_stop, p.sp, p.mb, p.sb, p.T, p.ra, p.Q)
-    if p.slow_rows.size:
-        rows_shear(p.E, p.slow_rows, p.slow_ip, p.slow_nb, p.slow_et, p.T, p.slow_ra, p.Q)
-    if p.ghost.size:
-        copy_columns(p.Q, p.ghost, p.master)
-    runs_force(p.Q, p.F, p.run_start, p.run_stop, p.sp, p.sm, p.st, p.T, p.rz, p.perm, f2)
-    if p.slow_rows.size:
-        rows_force(p.Q, p.F, p.slow_rows, p.slow_ip, p.slow_nb, p.slow_et, p.T, p.perm, f2)

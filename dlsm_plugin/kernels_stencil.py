@@ -33,11 +33,12 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
-from .kernels import central_difference_update, soa_stride
+from . import workers
+from .csr_plan import soa_stride
+from .kernels import _CHUNK, central_difference_update
 
-_OPTS = dict(parallel=True, fastmath=True, cache=True, nogil=True)
 # inline="always" matters beyond call overhead: inlined into the prange body, the loops get the
 # parfor's noalias array arguments, so LLVM vectorizes them without runtime alias checks (as
 # separate functions they need hundreds of checks and stay scalar).
@@ -302,8 +303,8 @@ def _zero_slot(A, t, slot, pl):
             A[t, c, b + q] = 0.0
 
 
-@njit(**_OPTS)
-def stencil_force(U, F, nx, ny, nz, nxp, d, C, rcls, xcls, slabs, ER, FR, QR):
+@njit(**_CHUNK)
+def _stencil_force(U, F, nx, ny, nz, nxp, d, C, rcls, xcls, slabs, ER, FR, QR, lo, hi):
     """F = -K U on the padded grid (U, F: (3, >= (nz+2)(ny+2)nxp)).
 
     One parallel loop over z-slabs; in its slab [k0, k1) each thread runs a wavefront over
@@ -318,7 +319,7 @@ def stencil_force(U, F, nx, ny, nz, nxp, d, C, rcls, xcls, slabs, ER, FR, QR):
     U0 = U[0]
     U1 = U[1]
     U2 = U[2]
-    for t in prange(slabs.shape[0] - 1):
+    for t in range(lo, hi):
         k0 = slabs[t]
         k1 = slabs[t + 1]
         for s in range(k0 - 3, k1 + 1):
@@ -342,28 +343,44 @@ def stencil_force(U, F, nx, ny, nz, nxp, d, C, rcls, xcls, slabs, ER, FR, QR):
                              kc % 3, (kc + 1) % 3, F)
 
 
+def stencil_force(U, F, nx, ny, nz, nxp, d, C, rcls, xcls, slabs, ER, FR, QR):
+    """F = -K U on the padded grid: one z-slab per thread (:mod:`workers`)."""
+    cost = np.diff(slabs) * (ny * nx)
+    workers.run(_stencil_force, workers.Chunks(cost), U, F, nx, ny, nz, nxp, d, C, rcls, xcls, slabs, ER, FR, QR)
+
+
 def stencil_update(u, v, f, a, b, dt):
     """v = a v + b f; u += dt v on (k, m) grid fields (a = b = 0 on ghost cells keeps them 0)."""
     central_difference_update(u.reshape(-1), v.reshape(-1), f.reshape(-1), a.reshape(-1),
                               b.reshape(-1), dt)
 
 
-@njit(**_OPTS)
-def scatter_to_grid(a, idx, G):
+@njit(**_CHUNK)
+def _scatter_to_grid(a, idx, G, lo, hi):
     """G[c, idx[p]] = a[p, c] (a (n, 3) particle order -> grid)."""
-    for p in prange(idx.shape[0]):
+    for p in range(lo, hi):
         q = idx[p]
         for c in range(a.shape[1]):
             G[c, q] = a[p, c]
 
 
-@njit(**_OPTS)
-def gather_from_grid(G, idx, a):
+def scatter_to_grid(a, idx, G):
+    """G[c, idx[p]] = a[p, c] for every particle."""
+    workers.run_items(_scatter_to_grid, idx.shape[0], a, idx, G)
+
+
+@njit(**_CHUNK)
+def _gather_from_grid(G, idx, a, lo, hi):
     """a[p, c] = G[c, idx[p]]."""
-    for p in prange(idx.shape[0]):
+    for p in range(lo, hi):
         q = idx[p]
         for c in range(a.shape[1]):
             a[p, c] = G[c, q]
+
+
+def gather_from_grid(G, idx, a):
+    """a[p, c] = G[c, idx[p]] for every particle."""
+    workers.run_items(_gather_from_grid, idx.shape[0], G, idx, a)
 
 
 # ---------------------------------------------------------------------------------------------

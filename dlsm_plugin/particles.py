@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import kernels
+from . import csr_plan, kernels
 from .lattice import Lattice
 from .material import Material
 
@@ -100,7 +100,7 @@ class ParticleRegion:
     def rebuild_plan(self) -> None:
         """Compile the rock bonds into the fast CSR run kernels (call again after changing
         ``kn``, ``ks``, ``nbr`` or ``indptr``). Costs about 3 s per 1e6 particles."""
-        self._plan = kernels.plan_region(self)
+        self._plan = csr_plan.plan_region(self)
         self.Ainv = self._plan.Ainv
         owned = self.Ainv[: self.n_owned]
         if not np.all(np.isfinite(owned)):
@@ -122,7 +122,7 @@ class ParticleRegion:
         u2 = u.reshape(-1, 3)
         f2 = f.reshape(-1, 3)
         self._halo(u2)          # ghost images (read by joint pair bonds and outputs)
-        kernels.internal_force_csr(u2, f2, self._plan)
+        csr_plan.internal_force_csr(u2, f2, self._plan)
         if self.pairs.i.size:
             p = self.pairs
             kernels.pair_forces(u2, p.i, p.j, p.normal, p.kn, p.ks, f2)

@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from dlsm_plugin import csr_plan as CP
 from dlsm_plugin import kernels as K
 from dlsm_plugin import kernels_stencil as S
 from dlsm_plugin import reference as ref
@@ -40,12 +41,12 @@ def box():
 
 @pytest.fixture(scope="module")
 def plan(box):
-    return K.plan_region(box)
+    return CP.plan_region(box)
 
 
 def _force(plan, u):
     f = np.zeros_like(u)
-    K.internal_force_csr(u, f, plan)
+    CP.internal_force_csr(u, f, plan)
     return f
 
 
@@ -107,7 +108,7 @@ def test_forces_sum_to_zero_and_K_is_symmetric(box, plan):
 
 def test_uniform_strain_has_no_interior_force():
     R = _region((7, 7, 7))
-    P = K.plan_region(R)
+    P = CP.plan_region(R)
     eps = np.array([[1.0, 0.3, -0.2], [0.3, -0.5, 0.1], [-0.2, 0.1, 0.7]]) * 1e-4
     u = (R.X @ eps.T).reshape(-1)
     f = _force(P, u).reshape(-1, 3)
@@ -139,7 +140,7 @@ def test_plan_matches_row_kernels(kind):
     else:
         R = _region((5, 6, 7))
     # an irregular packing has one bond type per entry: force the row-kernel fallback here
-    P = K.plan_region(R, order=None if kind == "morton" else "lattice",
+    P = CP.plan_region(R, order=None if kind == "morton" else "lattice",
                       max_types=64 if kind == "jitter" else None)
     assert P.mode == ("rows" if kind == "jitter" else "runs")
     rng = np.random.default_rng(4)
