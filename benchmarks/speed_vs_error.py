@@ -1,9 +1,11 @@
 """Speed against error: wall time against error for DLSM, the dolfinx FEM and coupled DLSM-FEM,
-lr = 1/10 ... 1/420.
+lr = 1/10 ... 1/420 (the intact DLSM row on to 1/2520, where it reaches 0.1 %).
 
 Two error measures, both against exact answers:
   intact  relative L2 of the transmitted 20 kHz half-sine after 1.25 wavelengths of travel
-          against the exact delayed pulse (DLSM, FEM P1/P2 tets, Q1 hexes, coupled);
+          against the exact delayed pulse (DLSM, FEM P1/P2 tets, Q1/Q2 hexes, coupled); also
+          for a smooth Ricker wavelet (peak 10 kHz; DLSM and FEM Q1), whose error shows the
+          schemes' order where the half-sine's kinks cap it (INTACT_PULSES);
   T1      |T1| across one joint (kn = 400 GPa/m) against VWS (DLSM, coupled); one reference for
           both, the VWS answer sampled at 1e-8 s (2500 samples per pulse).
 Every model is the cheapest exact one for a plane wave: a DLSM column one lattice period wide
@@ -22,6 +24,7 @@ and run at lr = 1/420 take under 1 s), so no finer lr is left out.
     .venv/bin/python benchmarks/speed_vs_error.py --out docs/img [--quick] [--no-fem] [--no-coupled]
 
 writes speed_vs_error.json and pareto.png, and prints the cheapest lr for 1 % and 0.1 % error.
+Each wall time is the median of 3 runs where a run takes under 2 s (one run otherwise).
 """
 
 from __future__ import annotations
@@ -39,7 +42,7 @@ import numpy as np  # noqa: E402
 
 from dlsm_plugin import vws  # noqa: E402
 from dlsm_plugin.material import PAPER_ROCK  # noqa: E402
-from dlsm_plugin.pulses import HalfSine  # noqa: E402
+from dlsm_plugin.pulses import HalfSine, Ricker  # noqa: E402
 from dlsm_plugin.scene import parse_scene  # noqa: E402
 from dlsm_plugin.simulation import Simulation  # noqa: E402
 from dlsm_plugin.validation import cases  # noqa: E402
@@ -52,17 +55,25 @@ KN = 400e9              # Pa/m, the |T1| joint
 BAND_D = 10             # coupled rows: DLSM within BAND_D d of the joint (or of the band's middle)
 
 
-def intact_layout(h):
+#: intact-case pulses: scene keys, the pulse, its length. The paper's half-sine has kinks at both
+#: ends (spectrum ~ omega^-2 up to the grid's cut-off), so its L2 error converges only as
+#: lr^0.5-1 for every method; the smooth Ricker (peak F/2, a similar band) shows the schemes'
+#: own second order.
+INTACT_PULSES = {"half-sine": ({"pulse": "half-sine", "frequency": F}, HalfSine(F), 0.5 / F),
+                 "ricker": ({"pulse": "ricker", "frequency": F / 2}, Ricker(F / 2), 6.0 / F)}
+
+
+def intact_layout(h, pulse="half-sine"):
     """Column length, probe height and duration of the intact case on a grid of spacing h."""
     n = round((TRAVEL + 0.3 * LAM) / h)
     L = n * h
     y_probe = L - round(TRAVEL / h) * h
-    return L, y_probe, (L - y_probe) / CP + 0.6 / F
+    return L, y_probe, (L - y_probe) / CP + INTACT_PULSES[pulse][2] + 0.1 / F
 
 
-def intact_error(t, v, L, y_probe):
-    """Relative L2 of v(t) against the exact half-sine delayed by (L - y_probe) / Cp."""
-    exact = HalfSine(F)(t - (L - y_probe) / CP)
+def intact_error(t, v, L, y_probe, pulse="half-sine"):
+    """Relative L2 of v(t) against the exact pulse delayed by (L - y_probe) / Cp."""
+    exact = INTACT_PULSES[pulse][1](t - (L - y_probe) / CP)
     return float(np.linalg.norm(v - exact) / np.linalg.norm(exact))
 
 
@@ -71,32 +82,32 @@ def vws_t1(distance):
     return vws.transmitted_transient(HalfSine(F), 1e-8, KN, [distance]).T
 
 
-def dlsm_intact(lr):
+def dlsm_intact(lr, pulse="half-sine"):
     d = lr * LAM
-    L, y_probe, dur = intact_layout(d)
-    s = cases.column_scene(L, d, {"pulse": "half-sine", "frequency": F}, dur, {"p": y_probe})
+    L, y_probe, dur = intact_layout(d, pulse)
+    s = cases.column_scene(L, d, dict(INTACT_PULSES[pulse][0]), dur, {"p": y_probe})
     t0 = time.perf_counter()
     sim = Simulation(parse_scene(s))
     r = sim.run(progress=False)
     wall = time.perf_counter() - t0
     v = -r.probes["p"]["velocity"][:, 1]
-    return {"error": intact_error(r.time, v, L, y_probe), "wall_s": wall,
+    return {"error": intact_error(r.time, v, L, y_probe, pulse), "wall_s": wall,
             "unknowns": 3 * r.summary["n_particles"], "steps": r.summary["n_steps"]}
 
 
-def fem_intact(lr, cell, degree):
+def fem_intact(lr, cell, degree, pulse="half-sine"):
     import dolfinx_solver  # noqa: F401
 
     from coupling.fem import FEMRegion, PlaneWaveSource, box_mesh
     from dlsm_plugin.integrator import CentralDifference
 
     h = lr * LAM * degree            # element size: nodes lr * lambda apart
-    L, y_probe, dur = intact_layout(h)
+    L, y_probe, dur = intact_layout(h, pulse)
     t0 = time.perf_counter()
     fm = box_mesh(((0, 0, 0), (h, L, h)), (h, h, h), cell=cell)
     region = FEMRegion(fm, PAPER_ROCK, degree=degree,
                        boundaries={"xmin": "roller", "xmax": "roller", "zmin": "roller", "zmax": "roller", "ymin": "viscous"},
-                       sources=[PlaneWaveSource("ymax", HalfSine(F), "P")])
+                       sources=[PlaneWaveSource("ymax", INTACT_PULSES[pulse][1], "P")])
     P = region.plane_probe_operator("y", y_probe)[1]
     dt = 0.9 * region.stable_dt()
     steps = int(np.ceil(dur / dt))
@@ -109,7 +120,8 @@ def fem_intact(lr, cell, degree):
         v_prev[:] = integ.v
     wall = time.perf_counter() - t0
     t = dt * np.arange(steps)       # v[n] = (v[n-1/2] + v[n+1/2]) / 2 at t[n] = n dt
-    return {"error": intact_error(t, v, L, y_probe), "wall_s": wall, "unknowns": int(region.n_dof), "steps": steps}
+    return {"error": intact_error(t, v, L, y_probe, pulse), "wall_s": wall, "unknowns": int(region.n_dof),
+            "steps": steps}
 
 
 def dlsm_t1(lr):
@@ -167,6 +179,22 @@ def cheapest(rows, target):
     return min(ok, key=lambda r: r["wall_s"]) if ok else None
 
 
+#: FEM rows: name, cell, degree. HRZ-lumped Q2 bricks are the order-2 spectral element (GLL);
+#: HRZ-lumped P2 tets are positive but less accurate per dof than P1 (coupling/fem.py).
+FEM_ROWS = (("FEM P1 tet", "tetrahedron", 1), ("FEM Q1 hex", "hexahedron", 1),
+            ("FEM P2 tet", "tetrahedron", 2), ("FEM Q2 hex", "hexahedron", 2))
+
+
+def median_wall(run, *args, budget_s: float = 2.0, repeats: int = 3) -> dict:
+    """run(*args) once, and again up to ``repeats`` times in all while it takes under ``budget_s``;
+    the row of the median wall time (errors are identical: the runs are deterministic)."""
+    rows = [run(*args)]
+    while len(rows) < repeats and rows[-1]["wall_s"] < budget_s:
+        rows.append(run(*args))
+    rows.sort(key=lambda r: r["wall_s"])
+    return {**rows[len(rows) // 2], "repeats": len(rows)}
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", default="docs/img")
@@ -175,9 +203,12 @@ def main(argv=None):
     ap.add_argument("--no-coupled", action="store_true", help="skip the coupled DLSM-FEM rows")
     args = ap.parse_args(argv)
     lrs = [1 / 10, 1 / 20, 1 / 40, 1 / 60, 1 / 100, 1 / 200, 1 / 420]
-    fem_lrs = [1 / 10, 1 / 20, 1 / 40, 1 / 60, 1 / 100, 1 / 200]
+    fem_lrs = lrs
+    # the intact L2 of a half-sine (kinks at both ends: a spectrum ~ omega^-2 reaching the
+    # lattice's cut-off) converges only as lr^0.5 at fine lr, so 0.1 % needs lr beyond 1/420
+    intact_beyond = [1 / 840, 1 / 1680, 1 / 2520]
     if args.quick:
-        lrs, fem_lrs = [1 / 10, 1 / 20, 1 / 40], [1 / 10, 1 / 20]
+        lrs, fem_lrs, intact_beyond = [1 / 10, 1 / 20, 1 / 40], [1 / 10, 1 / 20], []
     coupled_lrs = [lr for lr in lrs if lr <= 1 / 20]     # at 1/10 the DLSM band fills the column
     methods = {"DLSM intact": [], "DLSM |T1|": []}
     dlsm_intact(1 / 10), dlsm_t1(1 / 10)          # warm up: load the compiled kernels first
@@ -185,17 +216,22 @@ def main(argv=None):
         fem_intact(1 / 10, "tetrahedron", 1)      # and dolfinx's compiled forms
     if not args.no_coupled:
         coupled_t1(1 / 20), coupled_intact(1 / 20)   # and the coupled path's (hex forms, interface)
-    for lr in lrs:
-        methods["DLSM intact"].append({"lr": lr, **dlsm_intact(lr)})
-        methods["DLSM |T1|"].append({"lr": lr, **dlsm_t1(lr)})
+    for lr in lrs + intact_beyond:
+        methods["DLSM intact"].append({"lr": lr, **median_wall(dlsm_intact, lr)})
         print(f"lr=1/{round(1 / lr)}: DLSM intact {methods['DLSM intact'][-1]}", file=sys.stderr)
+    methods["DLSM intact, Ricker"] = [{"lr": lr, **median_wall(dlsm_intact, lr, "ricker")} for lr in lrs]
+    for lr in lrs:
+        methods["DLSM |T1|"].append({"lr": lr, **median_wall(dlsm_t1, lr)})
+        print(f"lr=1/{round(1 / lr)}: DLSM |T1| {methods['DLSM |T1|'][-1]}", file=sys.stderr)
     if not args.no_fem:
-        for name, cell, deg in (("FEM P1 tet", "tetrahedron", 1), ("FEM Q1 hex", "hexahedron", 1), ("FEM P2 tet", "tetrahedron", 2)):
-            methods[name] = [{"lr": lr, **fem_intact(lr, cell, deg)} for lr in fem_lrs]
+        for name, cell, deg in FEM_ROWS:
+            methods[name] = [{"lr": lr, **median_wall(fem_intact, lr, cell, deg)} for lr in fem_lrs]
             print(f"{name}: {methods[name]}", file=sys.stderr)
+        methods["FEM Q1 hex, Ricker"] = [{"lr": lr, **median_wall(fem_intact, lr, "hexahedron", 1, "ricker")}
+                                         for lr in fem_lrs]
     if not args.no_coupled:
         for name, run in (("coupled |T1|", coupled_t1), ("coupled intact", coupled_intact)):
-            methods[name] = [{"lr": lr, **run(lr)} for lr in coupled_lrs]
+            methods[name] = [{"lr": lr, **median_wall(run, lr)} for lr in coupled_lrs]
             print(f"{name}: {methods[name]}", file=sys.stderr)
     summary = {}
     for name, rows in methods.items():

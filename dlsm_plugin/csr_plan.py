@@ -101,7 +101,8 @@ def _build_runs(ip, nb, et, opp, n, nslot):
 
     A slot is a bond and, if the row has it, its opposite (type ``opp``); the earlier entry of
     the two owns the slot. Rows with more than ``nslot`` slots, more than 64 entries or a
-    repeated bond vector go to the fallback list and end runs.
+    repeated bond vector go to the fallback list and end runs; rows without entries (periodic
+    ghost images, which take their master's values) are in neither.
     Returns (starts, stops, slot +offset, -offset, type, lone flag, fallback rows).
     """
     cnt = np.diff(ip)
@@ -150,7 +151,7 @@ def _build_runs(ip, nb, et, opp, n, nslot):
     M[orow[pf], rank[pf]] = nb[partner[oi[pf]]] - orow[pf]
     Tt[orow, rank] = et[oi]
     L[orow, rank] = ~pf
-    fast = ~slow
+    fast = ~slow & (cnt > 0)                   # rows without bonds (ghost images) are in no run
     same = np.zeros(n, bool)
     if n > 1:
         same[1:] = fast[1:] & fast[:-1]
@@ -234,6 +235,7 @@ class CSRPlan:
     rows_args: tuple = ()     # "rows": (X, indptr, nbr, kn, ks)
     run_chunks: workers.Chunks | None = None    # runs split over threads by particle count
     slow_chunks: workers.Chunks | None = None   # fallback rows split over threads
+    idle: np.ndarray | None = None   # caller indices of rows without bonds (ghosts): f = 0 there
 
     @property
     def n_runs(self) -> int:
@@ -375,8 +377,6 @@ def plan_csr(X, indptr, nbr, kn, ks, order=None, ghost_master=None, n_owned=None
     A_run, S_run = _row_fit(ip, et, T, starts)
     A_slow, _ = _row_fit(ip, et, T, slow)
     ra = _fit_inverse(A_run)
-    empty = (ip[starts + 1] - ip[starts]) == 0
-    ra[empty] = 0.0                            # ghost rows: zero strain and Q (then copied)
     slow_ra = _fit_inverse(A_slow)
     rz = 2.0 * S_run
     scnt = ip[slow + 1] - ip[slow]             # fallback rows, compact CSR
@@ -387,7 +387,7 @@ def plan_csr(X, indptr, nbr, kn, ks, order=None, ghost_master=None, n_owned=None
     first = np.cumsum(lens) - lens
     members = np.repeat(starts - first, lens) + np.arange(int(lens.sum()))
     Ainv_plan = np.full((n, 6), np.nan)
-    Ainv_plan[members] = np.repeat(np.where(empty[:, None], np.nan, ra), lens, axis=0)
+    Ainv_plan[members] = np.repeat(ra, lens, axis=0)
     Ainv_plan[slow] = slow_ra
     Ainv = np.empty_like(Ainv_plan)
     Ainv[perm] = Ainv_plan
@@ -400,7 +400,8 @@ def plan_csr(X, indptr, nbr, kn, ks, order=None, ghost_master=None, n_owned=None
         slow_ip=sip, slow_nb=nb[sidx].copy(), slow_et=et[sidx].copy(), slow_ra=slow_ra,
         ghost=pinv[ghost_c], master=pinv[master_c], Ainv=Ainv,
         U=np.zeros((3, m)), E=np.zeros((6, m)), Q=np.zeros((9, m)), F=np.zeros((3, m)),
-        run_chunks=workers.Chunks(stops - starts), slow_chunks=workers.Chunks(int(slow.size)))
+        run_chunks=workers.Chunks(stops - starts), slow_chunks=workers.Chunks(int(slow.size)),
+        idle=np.sort(perm[np.diff(ip) == 0]).astype(np.int64))
 
 
 def plan_region(region, order: str | np.ndarray | None = "lattice", **kw) -> CSRPlan:
@@ -450,6 +451,12 @@ def internal_force_csr(u: np.ndarray, f: np.ndarray, plan: CSRPlan) -> None:
     if p.ghost.size:
         _copy_columns(p.Q, p.ghost, p.master, 0, p.ghost.shape[0])
     force_pass(p, f2)
+    if p.idle is not None and p.idle.size:
+        lo, hi = int(p.idle[0]), int(p.idle[-1]) + 1
+        if hi - lo == p.idle.size:               # ghosts: the contiguous tail
+            f2[lo:hi] = 0.0
+        else:
+            f2[p.idle] = 0.0
 
 
 def strain_pass(p: CSRPlan) -> None:

@@ -115,7 +115,7 @@ class ParticleRegion:
     def _halo(self, a: np.ndarray) -> None:
         """Ghost rows take their master's values (periodic images now; the MPI halo exchange later)."""
         if self.ghost_master.size:
-            a[self.n_owned:] = a[self.ghost_master]
+            np.take(a, self.ghost_master, axis=0, out=a[self.n_owned:])
 
     # Region interface ---------------------------------------------------------------------
     def internal_force(self, u: np.ndarray, f: np.ndarray) -> None:
