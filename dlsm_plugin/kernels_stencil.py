@@ -36,7 +36,7 @@ import numpy as np
 from numba import njit
 
 from . import workers
-from .csr_plan import soa_stride
+from .csr_plan import _hash_words, soa_stride
 from .kernels import _CHUNK, central_difference_update
 
 # inline="always" matters beyond call overhead: inlined into the prange body, the loops get the
@@ -384,7 +384,8 @@ def gather_from_grid(G, idx, a):
 
 
 # ---------------------------------------------------------------------------------------------
-# Plan: CSR lattice -> padded grid, classes, rings
+# Plan: CSR lattice -> padded grid, classes, rings (plain NumPy, so a cold start compiles only
+# the step kernels; per-entry work in chunks of _PLAN_ROWS particles)
 # ---------------------------------------------------------------------------------------------
 
 #: the 9 pair directions (+ side); bond 2k is +PAIRS[k], bond 2k+1 is -PAIRS[k]
@@ -395,97 +396,95 @@ DIRS[0::2] = PAIRS
 DIRS[1::2] = -PAIRS
 
 
-def _dir_map() -> np.ndarray:
-    m = np.full(27, -1, np.int64)
-    for k, o in enumerate(DIRS):
-        m[(o[0] + 1) * 9 + (o[1] + 1) * 3 + (o[2] + 1)] = k
-    return m
+def _dir_codes(gi0: np.ndarray, ext) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Integer code of every grid point (gi0 = grid index - box corner) and the 18 direction codes.
+
+    code[q] - code[p] is a mixed-radix number whose digits are the offsets gi[q] - gi[p] (each
+    in [-ext, ext], radix 2 ext + 1), so it equals the code of DIRS[k] exactly when the offset
+    is DIRS[k]. Returns (code (n,), sorted direction codes (18,), their direction numbers (18,)).
+    """
+    s1 = 2 * int(ext[0]) + 1
+    s2 = s1 * (2 * int(ext[1]) + 1)
+    code = gi0[:, 0] + s1 * gi0[:, 1] + s2 * gi0[:, 2]
+    vals = DIRS @ np.array([1, s1, s2], np.int64)
+    order = np.argsort(vals)
+    return code, vals[order], order
 
 
-@njit(cache=True)
-def _row_dirs(p, gi, indptr, nbr, kn, ks, dmap, kn18, ks18, pr18):
-    """Fill the 18-direction stiffness and presence of particle p's CSR row; False if not a lattice row."""
-    for k in range(18):
-        kn18[k] = 0.0
-        ks18[k] = 0.0
-        pr18[k] = 0.0
-    for e in range(indptr[p], indptr[p + 1]):
-        q = nbr[e]
-        o0 = gi[q, 0] - gi[p, 0]
-        o1 = gi[q, 1] - gi[p, 1]
-        o2 = gi[q, 2] - gi[p, 2]
-        if abs(o0) > 1 or abs(o1) > 1 or abs(o2) > 1:
-            return False
-        k = dmap[(o0 + 1) * 9 + (o1 + 1) * 3 + (o2 + 1)]
-        if k < 0 or pr18[k] != 0.0:
-            return False
-        kn18[k] = np.float64(kn[e])
-        ks18[k] = np.float64(ks[e])
-        pr18[k] = 1.0
-    return True
+def _dirs_of(diff: np.ndarray, sv: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """Direction number (0..17) of each code difference, -1 where it is not a 6+12 bond."""
+    j = np.minimum(np.searchsorted(sv, diff), sv.shape[0] - 1)
+    return np.where(sv[j] == diff, order[j], -1)
 
 
-@njit(cache=True)
-def _class_hash(gi, indptr, nbr, kn, ks, dmap):
-    n = gi.shape[0]
-    h = np.empty(n, np.uint64)
-    kn18 = np.empty(18)
-    ks18 = np.empty(18)
-    pr18 = np.empty(18)
-    ok = True
-    for p in range(n):
-        if not _row_dirs(p, gi, indptr, nbr, kn, ks, dmap, kn18, ks18, pr18):
-            ok = False
-            break
-        hv = np.uint64(0x243F6A8885A308D3)
-        for arr in (kn18, ks18, pr18):
-            bits = arr.view(np.uint64)
-            for k in range(18):
-                z = (hv ^ bits[k]) * np.uint64(0x9E3779B97F4A7C15)
-                z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-                hv = z ^ (z >> np.uint64(31))
-        h[p] = hv
-    return h, ok
+_PLAN_ROWS = 1 << 12                  # particles per chunk of the per-entry arrays (L2-sized)
+_SEED1 = np.uint64(0x243F6A8885A308D3)
+_SEED2 = np.uint64(0x13198A2E03707344)
+_NOT_LATTICE = "stencil path: a CSR entry is not a 6+12 lattice bond"
 
 
-@njit(cache=True)
-def _class_rows(reps, gi, indptr, nbr, kn, ks, dmap):
+def _class_keys(gi0, ext, code, sv, order, indptr, nbr, kn, ks):
+    """Per particle: two independent 64-bit hashes of its (direction, kn, ks) bond set, and a flag
+    for particles that do not bond to exactly their in-box grid neighbours (or have NaN stiffness).
+
+    The hash of a particle is the (wrapping) sum of the hashes of its entries' (direction, kn bits,
+    ks bits): a direction occurs at most once per row, so two particles get the same sum when
+    they have the same 18 stiffness pairs and presences. Entries are processed in chunks of
+    _PLAN_ROWS rows. Raises ValueError if an entry is not a 6+12 bond or a row repeats one.
+    """
+    n = gi0.shape[0]
+    cnt_all = np.diff(indptr)
+    if n and int(cnt_all.max()) > 18:             # > 18 entries: one repeats or is no lattice bond
+        raise ValueError(_NOT_LATTICE)
+    h = np.zeros(n, np.uint64)
+    h2 = np.zeros(n, np.uint64)
+    bad = np.zeros(n, bool)
+    for p0 in range(0, n, _PLAN_ROWS):
+        p1 = min(n, p0 + _PLAN_ROWS)
+        e0, e1 = int(indptr[p0]), int(indptr[p1])
+        cnt = cnt_all[p0:p1]
+        # bonds to exactly the in-box neighbours: present ones are in the box (they are particles),
+        # so it is enough that the row has as many (distinct) bonds as in-box directions
+        s = [(g > 0).astype(np.int64) + (g < e - 1) for g, e in zip(gi0[p0:p1].T, ext)]
+        inside = s[0] + s[1] + s[2] + s[0] * s[1] + s[0] * s[2] + s[1] * s[2]
+        bad[p0:p1] = cnt != inside
+        if e1 == e0:
+            continue
+        k = _dirs_of(code[nbr[e0:e1]] - np.repeat(code[p0:p1], cnt), sv, order)
+        if np.any(k < 0):
+            raise ValueError(_NOT_LATTICE)
+        lr = np.repeat(np.arange(p1 - p0), cnt)
+        if np.bincount(lr * 18 + k, minlength=18 * (p1 - p0)).max() > 1:
+            raise ValueError(_NOT_LATTICE)
+        knf = np.asarray(kn[e0:e1], np.float64)
+        ksf = np.asarray(ks[e0:e1], np.float64)
+        w = np.empty((e1 - e0, 3), np.uint64)
+        w[:, 0] = k
+        w[:, 1] = knf.view(np.uint64)
+        w[:, 2] = ksf.view(np.uint64)
+        nan = np.isnan(knf) | np.isnan(ksf)          # NaN != its class row in an exact check
+        if nan.any():
+            bad[p0:p1] |= np.bincount(lr, weights=nan, minlength=p1 - p0) > 0
+        has = cnt > 0
+        off = (indptr[p0:p1] - e0)[has]
+        h[p0:p1][has] = np.add.reduceat(_hash_words(w, _SEED1), off)
+        h2[p0:p1][has] = np.add.reduceat(_hash_words(w[:, ::-1], _SEED2), off)
+    return h, h2, bad
+
+
+def _class_rows(reps, code, sv, order, indptr, nbr, kn, ks) -> np.ndarray:
+    """(m, 54) rows kn(18), ks(18), presence(18) of the particles ``reps``."""
     m = reps.shape[0]
     out = np.zeros((m, 54))
-    kn18 = np.empty(18)
-    ks18 = np.empty(18)
-    pr18 = np.empty(18)
-    for r in range(m):
-        _row_dirs(reps[r], gi, indptr, nbr, kn, ks, dmap, kn18, ks18, pr18)
-        for k in range(18):
-            out[r, k] = kn18[k]
-            out[r, 18 + k] = ks18[k]
-            out[r, 36 + k] = pr18[k]
+    cnt = indptr[reps + 1] - indptr[reps]
+    off = np.cumsum(cnt) - cnt
+    e = np.repeat(indptr[reps] - off, cnt) + np.arange(int(cnt.sum()))
+    r = np.repeat(np.arange(m), cnt)
+    k = _dirs_of(code[nbr[e]] - code[reps[r]], sv, order)
+    out[r, k] = np.asarray(kn[e], np.float64)
+    out[r, 18 + k] = np.asarray(ks[e], np.float64)
+    out[r, 36 + k] = 1.0
     return out
-
-
-@njit(cache=True)
-def _check_classes(cls, rows, gi, indptr, nbr, kn, ks, dmap, dirs, lo, ext):
-    """-1 if every particle equals its class row and has a bond to exactly its grid neighbours,
-    else the first particle that does not."""
-    n = gi.shape[0]
-    kn18 = np.empty(18)
-    ks18 = np.empty(18)
-    pr18 = np.empty(18)
-    for p in range(n):
-        _row_dirs(p, gi, indptr, nbr, kn, ks, dmap, kn18, ks18, pr18)
-        c = cls[p]
-        for k in range(18):
-            if kn18[k] != rows[c, k] or ks18[k] != rows[c, 18 + k] or pr18[k] != rows[c, 36 + k]:
-                return p
-            inside = True
-            for a in range(3):
-                v = gi[p, a] + dirs[k, a]
-                if v < lo[a] or v >= lo[a] + ext[a]:
-                    inside = False
-            if inside != (pr18[k] != 0.0):
-                return p
-    return -1
 
 
 def _class_constants(rows: np.ndarray, d: float) -> np.ndarray:
@@ -589,18 +588,24 @@ def stencil_plan(X, grid_index, indptr, nbr, kn, ks, diameter, n_threads: int | 
     if dev > 1e-9 * d * max(nx, ny, nz):
         raise ValueError(f"stencil path: positions are not an axis-aligned grid of spacing d (dev {dev:g})")
     indptr = np.asarray(indptr, np.int64)
-    nbr = np.asarray(nbr, np.int64)
-    kn = np.ascontiguousarray(kn)
-    ks = np.ascontiguousarray(ks)
-    dmap = _dir_map()
-    h, ok = _class_hash(gi, indptr, nbr, kn, ks, dmap)
-    if not ok:
-        raise ValueError("stencil path: a CSR entry is not a 6+12 lattice bond")
-    _, reps, cls = np.unique(h, return_index=True, return_inverse=True)
-    cls = cls.reshape(-1).astype(np.int64)
-    rows = _class_rows(reps.astype(np.int64), gi, indptr, nbr, kn, ks, dmap)
-    bad = _check_classes(cls, rows, gi, indptr, nbr, kn, ks, dmap, DIRS, lo, ext)
-    if bad >= 0:
+    nbr = np.asarray(nbr)
+    kn = np.asarray(kn)
+    ks = np.asarray(ks)
+    gi0 = gi - lo
+    code, sv, order = _dir_codes(gi0, ext)
+    h, h2, bad_p = _class_keys(gi0, ext, code, sv, order, indptr, nbr, kn, ks)
+    # classes: particles with equal hash; a second, independent hash must agree within each
+    srt = np.sort(h)
+    uh = srt[np.concatenate([[True], srt[1:] != srt[:-1]])]
+    cls = np.searchsorted(uh, h).astype(np.int64)
+    reps = np.empty(uh.shape[0], np.int64)
+    reps[cls] = np.arange(n)                    # one particle of each class
+    if not np.array_equal(h2, h2[reps][cls]):    # pragma: no cover
+        raise RuntimeError("stencil path: bond-class hash collision")
+    rows = _class_rows(reps, code, sv, order, indptr, nbr, kn, ks)
+    bad_list = np.flatnonzero(bad_p)
+    if bad_list.size:
+        bad = int(bad_list[0])
         raise ValueError(f"stencil path: particle {bad} at {X[bad]} has bonds the box stencil cannot "
                          "represent (joints, holes or mixed stiffnesses along a row)")
     C = _class_constants(rows, d)
