@@ -62,9 +62,11 @@ def _run(args) -> int:
     if result.interrupted:
         import sys
 
+        ckpt = out / CHECKPOINT_NAME
+        tail = (f"checkpoint in {ckpt}; continue with --resume" if ckpt.exists()
+                else "no checkpoint (coupled [fem] scenes cannot be resumed yet): rerun to finish")
         print(f"interrupted at step {result.summary['steps_done']} of {result.summary['n_steps']}: "
-              f"probes flushed, checkpoint in {out / CHECKPOINT_NAME}; continue with --resume",
-              file=sys.stderr)
+              f"probes flushed, {tail}", file=sys.stderr)
         return 128 + result.signum if result.signum else 1
     (out / CHECKPOINT_NAME).unlink(missing_ok=True)
     s = result.summary

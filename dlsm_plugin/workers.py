@@ -21,9 +21,9 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 #: below this much work per extra thread (in cost units: particles of a force pass), stay serial
-MIN_ITEMS_PER_THREAD = 16384
+MIN_ITEMS_PER_THREAD = 4096
 #: the same for streaming loops over array entries (a few flops each: the update, the triad)
-MIN_STREAM_PER_THREAD = 262144
+MIN_STREAM_PER_THREAD = 65536
 
 _pool: ThreadPoolExecutor | None = None
 _pool_size = 0
