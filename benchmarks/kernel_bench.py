@@ -63,7 +63,7 @@ def plot(rows, path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    fig, ax = plt.subplots(figsize=(7.4, 4.4))
     series = {}
     for r in rows:
         for p, pr in r["paths"].items():
@@ -73,15 +73,16 @@ def plot(rows, path) -> None:
                 s["rate"].append(tr["particle_steps_per_s"] / 1e6)
                 s["bound"].append(tr["bandwidth_limit_particle_steps_per_s"] / 1e6)
     for (p, t), s in sorted(series.items()):
-        line, = ax.semilogx(s["n"], s["rate"], "o-", label=f"{p}, {t} thread{'s' if t != '1' else ''}")
+        line, = ax.loglog(s["n"], s["rate"], "o-" if t != "1" else "o--",
+                          label=f"{p}, {t} thread{'s' if t != '1' else ''}")
         if t == max(tt for pp, tt in series if pp == p):
-            ax.semilogx(s["n"], s["bound"], ":", color=line.get_color(), lw=1,
-                        label=f"{p}: triad bound, {t} threads")
+            ax.loglog(s["n"], s["bound"], ":", color=line.get_color(), lw=1,
+                      label=f"{p}: triad bound, {t} threads")
     ax.set_xlabel("particles")
     ax.set_ylabel("M particle-steps/s (full step, float64)")
     ax.set_title("DLSM step throughput against size (2-core machine)")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
     fig.savefig(path, dpi=110, bbox_inches="tight")
 
 

@@ -201,7 +201,11 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--no-fem", action="store_true", help="skip the FEM-only rows")
     ap.add_argument("--no-coupled", action="store_true", help="skip the coupled DLSM-FEM rows")
+    ap.add_argument("--replot", action="store_true", help="only redraw OUT/pareto.png from OUT/speed_vs_error.json")
     args = ap.parse_args(argv)
+    if args.replot:
+        plot(json.loads((Path(args.out) / "speed_vs_error.json").read_text())["methods"], Path(args.out) / "pareto.png")
+        return 0
     lrs = [1 / 10, 1 / 20, 1 / 40, 1 / 60, 1 / 100, 1 / 200, 1 / 420]
     fem_lrs = lrs
     # the intact L2 of a half-sine (kinks at both ends: a spectrum ~ omega^-2 reaching the
@@ -243,12 +247,19 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
     (out / "speed_vs_error.json").write_text(json.dumps({"methods": methods, "cheapest": summary,
                                                           "machine": os.uname().nodename, "cpus": os.cpu_count()}, indent=2))
+    plot(methods, out / "pareto.png")
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
+def plot(methods: dict, path) -> None:
+    """The Pareto plot: error against wall time, one line per method, lr labels."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 4.2))
+    fig, ax = plt.subplots(figsize=(7.6, 4.8))
     for name, rows in methods.items():
         style = "o-" if name.startswith("DLSM") else "^-." if name.startswith("coupled") else "s--"
         ax.loglog([r["wall_s"] for r in rows], [max(r["error"], 1e-7) for r in rows], style, label=name)
@@ -260,10 +271,8 @@ def main(argv=None):
     ax.set_ylabel("relative error")
     ax.set_title("Speed against error (labels: lr = d/lambda or h/lambda)")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.savefig(out / "pareto.png", dpi=110, bbox_inches="tight")
-    print(json.dumps(summary, indent=2))
-    return 0
+    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
+    fig.savefig(path, dpi=110, bbox_inches="tight")
 
 
 if __name__ == "__main__":
