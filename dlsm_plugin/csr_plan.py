@@ -20,7 +20,7 @@ from .kernels import (NSLOT, _copy_columns, _rows_force, _rows_shear, _rows_stra
 _GOLD = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
 _M2 = np.uint64(0x94D049BB133111EB)
-_CHUNK_ROWS = 1 << 16
+_CHUNK_ROWS = 4096          # plan rows per chunk: the chunk's keys (~3 MB) stay in cache
 _K = [np.uint64(k) for k in (0xD6E8FEB86659FD93, 0xA0761D6478BD642F, 0xE7037ED1A0B428DB,
                                0x8EBC6AF09C88C6E3, 0x589965CC75374CC3)]
 
@@ -35,15 +35,14 @@ def _mix(h, x):
 
 def _entry_keys(X, nbr, kn, ks, rows, src, q):
     """(k, 5) keys (dx snapped to multiples of q, kn, ks) of caller entries ``src`` of rows ``rows``."""
-    dx = X[nbr[src]] - X[rows]
+    key = np.empty((5, src.shape[0]))          # component-major: contiguous columns of the view
+    np.subtract(X[nbr[src]], X[rows], out=key[:3].T)
     if q > 0.0:
-        dx = np.round(dx / q) * q
-    key = np.empty((src.shape[0], 5))
-    key[:, :3] = dx
-    key[:, 3] = kn[src]
-    key[:, 4] = ks[src]
+        np.multiply(np.round(key[:3] / q), q, out=key[:3])
+    key[3] = kn[src]
+    key[4] = ks[src]
     key[key == 0.0] = 0.0                      # -0.0 -> 0.0
-    return key
+    return key.T
 
 
 def _plan_chunks(indptr, perm, ip):
@@ -96,6 +95,54 @@ def _bond_types(X, indptr, nbr, kn, ks, perm, pinv, ip, q):
     return nb, et, rep
 
 
+def _row_slots(ip, nb, et, opp, nt, r0, r1, slow, P, M, Tt, L):
+    """Pair slots of rows [r0, r1) into P, M, Tt, L (n, nslot); marks rows that fit none in ``slow``."""
+    nslot = P.shape[1]
+    cnt = np.diff(ip[r0:r1 + 1])
+    e0 = int(ip[r0])
+    nnz = int(ip[r1]) - e0
+    row = np.repeat(np.arange(r1 - r0, dtype=np.int64), cnt)        # chunk-local row
+    e = np.arange(nnz, dtype=np.int64)                               # chunk-local entry
+    t = et[e0:e0 + nnz]
+    # a bond and its opposite (type opp[t]) share the key (row, min(t, opp t)): after one sort
+    # the two entries of a pair slot are neighbours (the entry index rides in the low 6 bits)
+    o = opp[t]
+    pid = np.where(o >= 0, np.minimum(t, o), t)
+    rs = slow[r0:r1]
+    start = ip[r0:r1] - e0
+    sk = np.sort(((row * nt + pid) << 6) | np.where(rs[row], 0, e - start[row]))
+    grp = sk >> 6
+    se = start[grp // nt] + (sk & 63)             # entry of each sorted key
+    same_next = np.zeros(nnz, bool)
+    same_next[:-1] = grp[1:] == grp[:-1]
+    triple = same_next[:-1] & same_next[1:]
+    if triple.any():
+        rs[row[se[:-1][triple]]] = True           # three bonds on one axis: not a slot pattern
+    pair = np.flatnonzero(same_next)
+    a, b = se[pair], se[pair + 1]                  # a < b (sorted by local index)
+    bad = t[a] == t[b]                             # a repeated bond vector
+    if bad.any():
+        rs[row[a[bad]]] = True
+    partner = np.full(nnz, -1, np.int64)
+    partner[a] = b
+    owner = np.ones(nnz, bool)
+    owner[b] = False
+    nsl = np.bincount(row[owner], minlength=r1 - r0)
+    rs |= nsl > nslot
+    oi = np.flatnonzero(owner)
+    orow = row[oi]
+    rank = np.arange(oi.size) - (np.cumsum(nsl) - nsl)[orow]
+    keep = ~rs[orow]
+    oi, orow, rank = oi[keep], orow[keep], rank[keep]
+    grow = orow + r0
+    nbl = nb[e0:e0 + nnz]
+    P[grow, rank] = nbl[oi] - grow
+    pf = partner[oi] >= 0
+    M[grow[pf], rank[pf]] = nbl[partner[oi[pf]]] - grow[pf]
+    Tt[grow, rank] = t[oi]
+    L[grow, rank] = ~pf
+
+
 def _build_runs(ip, nb, et, opp, n, nslot):
     """Pair slots of every row, cut into runs of equal consecutive rows.
 
@@ -106,51 +153,14 @@ def _build_runs(ip, nb, et, opp, n, nslot):
     Returns (starts, stops, slot +offset, -offset, type, lone flag, fallback rows).
     """
     cnt = np.diff(ip)
-    nnz = int(ip[-1])
-    row = np.repeat(np.arange(n, dtype=np.int64), cnt)
-    e = np.arange(nnz, dtype=np.int64)
     slow = cnt > 64
-    # a bond and its opposite (type opp[t]) share the key (row, min(t, opp t)): after one sort
-    # the two entries of a pair slot are neighbours (the entry index rides in the low 6 bits)
     nt = int(max(et.max(initial=0), opp.max(initial=0))) + 1
-    o = opp[et]
-    pid = np.where(o >= 0, np.minimum(et, o), et)
-    local = e - ip[row]
-    sk = np.sort(((row * nt + pid) << 6) | np.where(slow[row], 0, local))
-    grp = sk >> 6
-    se = ip[grp // nt] + (sk & 63)                  # entry of each sorted key
-    same_next = np.zeros(nnz, bool)
-    same_next[:-1] = grp[1:] == grp[:-1]
-    triple = same_next[:-1] & same_next[1:]
-    if triple.any():
-        slow[row[se[:-1][triple]]] = True        # three bonds on one axis: not a slot pattern
-    pair = np.flatnonzero(same_next)
-    a, b = se[pair], se[pair + 1]                  # a < b (sorted by local index)
-    bad = et[a] == et[b]                           # a repeated bond vector
-    if bad.any():
-        slow[row[a[bad]]] = True
-    partner = np.full(nnz, -1, np.int64)
-    partner[a] = b
-    owner = np.ones(nnz, bool)
-    owner[b] = False
-    found = partner >= 0
-    nsl = np.bincount(row[owner], minlength=n)
-    slow |= nsl > nslot
-    oi = np.flatnonzero(owner)
-    orow = row[oi]
-    ostart = np.cumsum(nsl) - nsl
-    rank = np.arange(oi.size) - ostart[orow]
-    keep = ~slow[orow]
-    oi, orow, rank = oi[keep], orow[keep], rank[keep]
     P = np.zeros((n, nslot), np.int64)
     M = np.zeros((n, nslot), np.int64)
     Tt = np.zeros((n, nslot), np.int64)
     L = np.zeros((n, nslot), bool)
-    P[orow, rank] = nb[oi] - orow
-    pf = found[oi]
-    M[orow[pf], rank[pf]] = nb[partner[oi[pf]]] - orow[pf]
-    Tt[orow, rank] = et[oi]
-    L[orow, rank] = ~pf
+    for r0 in range(0, n, _CHUNK_ROWS):
+        _row_slots(ip, nb, et, opp, nt, r0, min(n, r0 + _CHUNK_ROWS), slow, P, M, Tt, L)
     fast = ~slow & (cnt > 0)                   # rows without bonds (ghost images) are in no run
     same = np.zeros(n, bool)
     if n > 1:
