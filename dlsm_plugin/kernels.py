@@ -313,7 +313,7 @@ def inverse_fit_matrices(X, indptr, nbr, Ainv):
 @njit(**_CHUNK)
 def _central_difference_update(u, v, f, a, b, dt, lo, hi):
     """v = a v + b f; u += dt v (flat arrays; a, b fold mass, dashpot and fixed dofs)."""
-    for k in range(lo, hi):
+    for k in range(np.uint64(lo), np.uint64(hi)):   # unsigned: no wraparound check
         vk = a[k] * v[k] + b[k] * f[k]
         v[k] = vk
         u[k] += dt * vk
@@ -328,7 +328,7 @@ def central_difference_update(u, v, f, a, b, dt):
 @njit(**_CHUNK)
 def _stream_triad(a, b, c, s, lo, hi):
     """a = b + s c (the STREAM triad; the bandwidth probe of ``dlsm bench``)."""
-    for k in range(lo, hi):
+    for k in range(np.uint64(lo), np.uint64(hi)):   # unsigned: no wraparound check
         a[k] = b[k] + s * c[k]
 
 
@@ -742,7 +742,7 @@ def _rows_force(Q, F, rows, ip, nb, et, T, perm, f, lo, hi):
 @njit(**_CHUNK)
 def _gather_soa(u, perm, U, lo, hi):
     """U[c, i] = u[perm[i], c] (u (n, 3) caller order -> U (3, >= n) plan order)."""
-    for i in range(lo, hi):
+    for i in range(np.uint64(lo), np.uint64(hi)):   # unsigned: no wraparound check
         p = perm[i]
         U[0, i] = u[p, 0]
         U[1, i] = u[p, 1]
@@ -757,7 +757,7 @@ def gather_soa(u, perm, U):
 @njit(**_CHUNK)
 def _copy_columns(A, dst, src, lo, hi):
     """A[:, dst[k]] = A[:, src[k]] (ghost images take their master's values)."""
-    for k in range(lo, hi):
+    for k in range(np.uint64(lo), np.uint64(hi)):   # unsigned: no wraparound check
         d = dst[k]
         s = src[k]
         for c in range(A.shape[0]):

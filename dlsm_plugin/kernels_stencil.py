@@ -358,7 +358,7 @@ def stencil_update(u, v, f, a, b, dt):
 @njit(**_CHUNK)
 def _scatter_to_grid(a, idx, G, lo, hi):
     """G[c, idx[p]] = a[p, c] (a (n, 3) particle order -> grid)."""
-    for p in range(lo, hi):
+    for p in range(np.uint64(lo), np.uint64(hi)):   # unsigned: no wraparound check
         q = idx[p]
         for c in range(a.shape[1]):
             G[c, q] = a[p, c]
@@ -372,7 +372,7 @@ def scatter_to_grid(a, idx, G):
 @njit(**_CHUNK)
 def _gather_from_grid(G, idx, a, lo, hi):
     """a[p, c] = G[c, idx[p]]."""
-    for p in range(lo, hi):
+    for p in range(np.uint64(lo), np.uint64(hi)):   # unsigned: no wraparound check
         q = idx[p]
         for c in range(a.shape[1]):
             a[p, c] = G[c, q]
