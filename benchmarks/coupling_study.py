@@ -118,36 +118,14 @@ def vws_study(args) -> dict:
 
 
 def energy(args) -> dict:
-    from dlsm_plugin.integrator import CentralDifference, shadow_energy
     from dlsm_plugin.scene import parse_scene
 
     from coupling.model import build_coupled
 
     rows = []
     for cell, h in (("hexahedron", 1), ("hexahedron", 2), ("tetrahedron", 2)):
-        s = studies.column(12e-3, 1e-3, 8e-3, 1.0, 1.0, {})
-        s["boundaries"] = {}
-        del s["source"]
-        s["fem"] = {"h": h * 1e-3, "cell": cell, "regions": [{"box": [[0, 0, 0], [8e-3, 6e-3, 8e-3]]}]}
-        m = build_coupled(parse_scene(s))
-        R = m.region
-        c = np.array([4e-3, 6e-3, 4e-3])
-
-        def bump(X):
-            return (1e-6 * np.exp(-np.sum((X - c) ** 2, axis=1) / (3e-3) ** 2)[:, None] * np.array([1.0, 0.5, -0.3])).ravel()
-
-        integ = CentralDifference(R, 0.8 * R.stable_dt())
-        integ.u[:] = np.concatenate([bump(m.particles.X), bump(m.fem.node_coordinates)])
-        integ.u[R.fixed] = 0.0
-        f_next = np.zeros(R.n_dof)
-        H = np.zeros(10_000)
-        integ.compute_force()
-        for n in range(H.size):
-            u_n = integ.u.copy()
-            integ.advance()
-            R.internal_force(integ.u, f_next)
-            H[n] = shadow_energy(R.mass, integ.v, u_n, f_next)
-            integ.f[:] = f_next
+        m = build_coupled(parse_scene(studies.free_block(width=8, length=12, fem_y=6, h=h, cell=cell)))
+        H = studies.energy_history(m, [4e-3, 6e-3, 4e-3], 3e-3)
         drift = float(np.abs(H / H[0] - 1).max())
         rows.append({"cell": cell, "h_over_d": h, "steps": H.size, "max_relative_drift": drift})
         print(f"  {cell} h = {h} d: max |H/H0 - 1| over 10^4 steps = {drift:.2e}")

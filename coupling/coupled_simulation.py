@@ -27,7 +27,7 @@ from dlsm_plugin import __version__
 from dlsm_plugin.errors import SceneError
 from dlsm_plugin.integrator import CentralDifference
 from dlsm_plugin.probes import build_probes
-from dlsm_plugin.simulation import RunResult, choose_step
+from dlsm_plugin.simulation import RunResult, StepLoop, choose_step
 
 from .model import CoupledModel, build_coupled
 
@@ -140,8 +140,6 @@ class CoupledSimulation:
         (:class:`coupling.output.CoupledFieldWriter`). A stop (signal or ``stop_after_steps``)
         flushes the probes so far; coupled runs write no checkpoint.
         """
-        from dlsm_plugin.checkpoint import StopRequest
-
         scene, integ, region, pr = self.scene, self.integrator, self.region, self.probes
         every = scene.time.record_every
         n_rec = self.n_steps // every + 1
@@ -157,20 +155,13 @@ class CoupledSimulation:
             writer = CoupledFieldWriter(region, Path(out) / "fields", scene.output.fields_every,
                                         scene.output.fields, engine=self.model.spec.engine)
         first = integ.step_index
-        stop_at = self.n_steps if stop_after_steps is None else min(self.n_steps, first + int(stop_after_steps))
-        show = sys.stderr.isatty() if progress is None else progress
         region.time_particles = region.time_fem = 0.0
         count = 0
-        interrupted = False
-        t_start = _time.perf_counter()
-        last = t_start
+        loop = StepLoop(integ, self.n_steps, stop_after_steps, handle_signals, progress,
+                        lambda n_done, elapsed: _progress(n_done, self.n_steps, elapsed))
         try:
-            with StopRequest(handle_signals) as stop:
-                for n in range(first, self.n_steps):
-                    if n >= stop_at or stop.signum is not None:
-                        interrupted = True
-                        break
-                    integ.compute_force()
+            with loop:
+                for n in loop:
                     if writer is not None:
                         writer.maybe_write(n, n * self.dt, integ.u, integ.v)
                     if n % every == 0 and count < n_rec:
@@ -183,21 +174,18 @@ class CoupledSimulation:
                         count += 1
                     else:
                         integ.advance()
-                    if show and _time.perf_counter() - last > 0.5:
-                        last = _time.perf_counter()
-                        _progress(n + 1, self.n_steps, last - t_start)
         finally:
             paths = writer.close() if writer is not None else {}
-        wall = _time.perf_counter() - t_start
-        if show:
+        wall = _time.perf_counter() - loop.t_start
+        if loop.show:
             sys.stderr.write("\n")
         probes = {name: {"velocity": V[:count, i], "displacement": U[:count, i], "stress": Sig[:count, i]}
                   for i, name in enumerate(pr.names)}
         summary = self._summary(wall, integ.step_index - first,
                                 {key: f"fields/{Path(v).name}" for key, v in paths.items()})
-        summary["completed"] = not interrupted and integ.step_index >= self.n_steps
+        summary["completed"] = not loop.interrupted and integ.step_index >= self.n_steps
         summary["steps_done"] = integ.step_index
-        return CoupledRunResult(t_rec[:count].copy(), probes, summary, region, interrupted, stop.signum,
+        return CoupledRunResult(t_rec[:count].copy(), probes, summary, region, loop.interrupted, loop.signum,
                                 model=self.model)
 
     def _stress(self, z: np.ndarray) -> np.ndarray:

@@ -9,6 +9,8 @@ benchmarks/coupling_study.py).
   outside a DLSM core around the joints (or around each joint), |T| against VWS.
 * :func:`patch_scene` - a 3D block with a square velocity source on part of one face, for
   DLSM-versus-FEM waveforms at several distances and angles.
+* :func:`free_block`, :func:`energy_history` - a closed coupled block and the discrete energy
+  central differences conserve in it.
 """
 
 from __future__ import annotations
@@ -63,6 +65,46 @@ def fem_layers(width: float, length: float, h: float, particle_slabs, cell: str 
     cuts.append(length)
     regions = [{"box": [[0.0, a, 0.0], [width, b, width]]} for a, b in zip(cuts[::2], cuts[1::2]) if b > a + 1e-12]
     return {"h": [h, hy, h], "cell": cell, "degree": degree, "regions": regions}
+
+
+def free_block(width: int = 8, length: int = 16, fem_y: int = 8, h: int = 1, cell: str = "hexahedron",
+               degree: int = 1, d: float = 1e-3) -> dict:
+    """A free block ``width x length x width`` d (no source) as a scene dict: FEM (h = ``h`` d)
+    below y = ``fem_y`` d, particles above."""
+    s = column(length * d, d, width * d, 1.0, 1.0, {})
+    s["boundaries"] = {}
+    del s["source"]
+    s["fem"] = {"h": h * d, "cell": cell, "degree": degree,
+                "regions": [{"box": [[0, 0, 0], [width * d, fem_y * d, width * d]]}]}
+    return s
+
+
+def energy_history(model, centre, radius: float, n_steps: int = 10_000) -> np.ndarray:
+    """The discrete energy H[n] (:func:`dlsm_plugin.integrator.shadow_energy`) of a closed coupled
+    model over ``n_steps`` steps of 0.8 dt_crit, from rest at a smooth displacement: a Gaussian
+    bump (1 um peak, width ``radius`` m, along (1, 0.5, -0.3)) at ``centre``.
+    """
+    from dlsm_plugin.integrator import CentralDifference, shadow_energy
+
+    R = model.region
+    c = np.asarray(centre)
+
+    def bump(X):
+        return (1e-6 * np.exp(-np.sum((X - c) ** 2, axis=1) / radius ** 2)[:, None] * np.array([1.0, 0.5, -0.3])).ravel()
+
+    integ = CentralDifference(R, 0.8 * R.stable_dt())
+    integ.u[:] = np.concatenate([bump(model.particles.X), bump(model.fem.node_coordinates)])
+    integ.u[R.fixed] = 0.0
+    f_next = np.zeros(R.n_dof)
+    H = np.zeros(n_steps)
+    integ.compute_force()
+    for n in range(H.size):
+        u_n = integ.u.copy()
+        integ.advance()
+        R.internal_force(integ.u, f_next)
+        H[n] = shadow_energy(R.mass, integ.v, u_n, f_next)
+        integ.f[:] = f_next
+    return H
 
 
 def _run(scene: dict):

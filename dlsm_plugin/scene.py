@@ -208,44 +208,19 @@ def parse_scene(data: dict, base_dir: Path | None = None, path: str | None = Non
             raise SceneError(f"boundaries.{axis}min" if lo_k != "periodic" else f"boundaries.{axis}max",
                              lo_k if lo_k != "periodic" else hi_k, f"must be 'periodic' like its opposite face {axis}min/{axis}max")
 
-    source = None
-    if "source" in data:
-        s = data["source"]
-        _check_keys("source", s, SECTIONS["source"])
-        if "surface" in s:
-            raise SceneError("source.surface", s["surface"], "names a gmsh surface: it needs [geometry]; "
-                                                             f"a box scene uses source.face ({', '.join(FACES)})")
-        face = _require("source", s, "face")
-        if not isinstance(face, str) or face not in FACES:
-            raise SceneError("source.face", face, f"allowed: {', '.join(FACES)}")
-        pulse, quantity = _parse_pulse(s, base_dir)
-        pol = _polarization(s.get("polarization", "p"), np.eye(3)["xyz".index(face[0])])
-        source = Source(face=face, pulse=pulse, quantity=quantity, polarization=pol)
-        if boundaries[face] not in ("free", "viscous"):
-            raise SceneError(f"boundaries.{face}", boundaries[face], "the source face must be viscous or free (it absorbs)")
-        boundaries[face] = "viscous"
-
+    source = _parse_source(data, base_dir, boundaries, "face", _box_source_face)
     probes = _parse_probes(data, box, lambda p: box.contains(p[None, :], tol=1e-12 * max(box.size))[0],
                            f"must lie inside domain.box {[list(box.lo), list(box.hi)]}")
     time_control = _parse_time(data)
 
     joints = []
-    jlist = data.get("joints", [])
-    if not isinstance(jlist, list):
-        raise SceneError("joints", jlist, "must be an array of tables [[joints]]")
-    for k, j in enumerate(jlist):
-        key = f"joints[{k}]"
-        _check_keys(key, j, SECTIONS["joints"])
+    for k, key, j in _joint_tables(data):
         if "surface" in j:
             raise SceneError(f"{key}.surface", j["surface"], "names a gmsh surface: it needs [geometry]; "
                                                               "a box scene gives point, normal (and polygon)")
-        point = _vec3(f"{key}.point", _require(key, j, "point"))
-        normal = np.asarray(_vec3(f"{key}.normal", _require(key, j, "normal")))
-        if np.linalg.norm(normal) == 0:
-            raise SceneError(f"{key}.normal", [float(x) for x in normal], "must be a non-zero vector")
-        normal = tuple(float(x) for x in normal / np.linalg.norm(normal))
-        kn = require_range(f"{key}.kn", _require(key, j, "kn"), 0.0, None)
-        ks = require_range(f"{key}.ks", j.get("ks", kn), 0.0, None, lo_open=False)
+        point, normal = _joint_plane(key, j)
+        normal = tuple(float(x) for x in normal)
+        kn, ks = _joint_stiffness(key, j)
         poly = j.get("polygon")
         if poly is not None:
             if not isinstance(poly, list) or len(poly) < 3:
@@ -318,6 +293,79 @@ def _parse_time(data: dict) -> TimeControl:
         dt = require_range("time.dt", dt, 0.0, None)
     rec = _int_at_least("time.record_every", t.get("record_every", 1), 1)
     return TimeControl(duration, safety, dt, rec)
+
+
+def _parse_source(data: dict, base_dir: Path, boundaries: dict, where: str, locate) -> Source | None:
+    """[source] -> Source (None without one), for both kinds of scene; its boundary becomes viscous.
+
+    ``locate(table)`` checks where the source stands and returns its boundary name, the inward
+    normal and the Source fields that place it; ``where`` ("face", "surface") names it in errors.
+    """
+    if "source" not in data:
+        return None
+    s = data["source"]
+    _check_keys("source", s, SECTIONS["source"])
+    bname, inward, place = locate(s)
+    pulse, quantity = _parse_pulse(s, base_dir)
+    pol = _polarization(s.get("polarization", "p"), inward)
+    if boundaries.get(bname, "free") not in ("free", "viscous"):
+        raise SceneError(f"boundaries.{bname}", boundaries[bname], f"the source {where} must be viscous or free (it absorbs)")
+    boundaries[bname] = "viscous"
+    return Source(pulse=pulse, quantity=quantity, polarization=pol, **place)
+
+
+def _box_source_face(s: dict):
+    """``locate`` of :func:`_parse_source` in a box scene: source.face."""
+    if "surface" in s:
+        raise SceneError("source.surface", s["surface"], "names a gmsh surface: it needs [geometry]; "
+                                                         f"a box scene uses source.face ({', '.join(FACES)})")
+    face = _require("source", s, "face")
+    if not isinstance(face, str) or face not in FACES:
+        raise SceneError("source.face", face, f"allowed: {', '.join(FACES)}")
+    return face, np.eye(3)["xyz".index(face[0])], {"face": face}
+
+
+def _gmsh_source_surface(dom, s: dict):
+    """``locate`` of :func:`_parse_source` in a gmsh scene: source.surface, a planar outer face."""
+    from .gmsh_geometry import check_name
+
+    if "face" in s:
+        raise SceneError("source.face", s["face"], "a gmsh scene names a physical surface: source.surface = '<name>'")
+    sname = check_name(dom, "source.surface", _require("source", s, "surface"), "surface")
+    plane = dom.surface_plane(sname)
+    if plane is None:
+        raise SceneError("source.surface", sname, "must be a planar surface (a plane-wave source)")
+    if dom.on_boundary_fraction(sname) < 0.5:
+        raise SceneError("source.surface", sname, "must be an outer face of the volumes")
+    outward = _outward(dom, sname, plane[1])
+    return sname, -outward, {"face": "", "surface": sname, "normal": tuple(outward)}
+
+
+def _joint_tables(data: dict):
+    """The [[joints]] tables as ``(k, "joints[k]", table)``, keys checked."""
+    jlist = data.get("joints", [])
+    if not isinstance(jlist, list):
+        raise SceneError("joints", jlist, "must be an array of tables [[joints]]")
+    for k, j in enumerate(jlist):
+        key = f"joints[{k}]"
+        _check_keys(key, j, SECTIONS["joints"])
+        yield k, key, j
+
+
+def _joint_plane(key: str, j: dict):
+    """A joint's point and unit normal (an array) from its point and normal keys."""
+    point = _vec3(f"{key}.point", _require(key, j, "point"))
+    normal = np.asarray(_vec3(f"{key}.normal", _require(key, j, "normal")))
+    if np.linalg.norm(normal) == 0:
+        raise SceneError(f"{key}.normal", [float(x) for x in normal], "must be a non-zero vector")
+    return point, normal / np.linalg.norm(normal)
+
+
+def _joint_stiffness(key: str, j: dict) -> tuple[float, float]:
+    """A joint's kn and ks in Pa/m (ks defaults to kn)."""
+    kn = require_range(f"{key}.kn", _require(key, j, "kn"), 0.0, None)
+    ks = require_range(f"{key}.ks", j.get("ks", kn), 0.0, None, lo_open=False)
+    return kn, ks
 
 
 def _parse_output(data: dict) -> Output:
@@ -409,41 +457,15 @@ def _parse_gmsh_scene(data: dict, base_dir: Path, path, material, d, rot, kind, 
             raise SceneError(key, kindb, f"surface '{sname}' lies inside the volumes, not on their boundary")
         boundaries[sname] = kindb
 
-    source = None
-    if "source" in data:
-        s = data["source"]
-        _check_keys("source", s, SECTIONS["source"])
-        if "face" in s:
-            raise SceneError("source.face", s["face"], "a gmsh scene names a physical surface: source.surface = '<name>'")
-        sname = check_name(dom, "source.surface", _require("source", s, "surface"), "surface")
-        plane = dom.surface_plane(sname)
-        if plane is None:
-            raise SceneError("source.surface", sname, "must be a planar surface (a plane-wave source)")
-        if dom.on_boundary_fraction(sname) < 0.5:
-            raise SceneError("source.surface", sname, "must be an outer face of the volumes")
-        pulse, quantity = _parse_pulse(s, base_dir)
-        outward = _outward(dom, sname, plane[1])
-        pol = _polarization(s.get("polarization", "p"), -outward)
-        source = Source(face="", pulse=pulse, quantity=quantity, polarization=pol, surface=sname,
-                        normal=tuple(outward))
-        if boundaries.get(sname, "free") not in ("free", "viscous"):
-            raise SceneError(f"boundaries.{sname}", boundaries[sname], "the source surface must be viscous or free (it absorbs)")
-        boundaries[sname] = "viscous"
-
+    source = _parse_source(data, base_dir, boundaries, "surface", lambda s: _gmsh_source_surface(dom, s))
     tol = 1e-9 * d
     probes = _parse_probes(data, dom, lambda p: bool(dom.contains(p[None, :], tol=tol)[0]),
                            "lies outside every physical volume of the gmsh model")
     time_control = _parse_time(data)
 
     joints = []
-    jlist = data.get("joints", [])
-    if not isinstance(jlist, list):
-        raise SceneError("joints", jlist, "must be an array of tables [[joints]]")
-    for k, j in enumerate(jlist):
-        key = f"joints[{k}]"
-        _check_keys(key, j, SECTIONS["joints"])
-        kn = require_range(f"{key}.kn", _require(key, j, "kn"), 0.0, None)
-        ks = require_range(f"{key}.ks", j.get("ks", kn), 0.0, None, lo_open=False)
+    for k, key, j in _joint_tables(data):
+        kn, ks = _joint_stiffness(key, j)
         name = j.get("name", j.get("surface", f"joint{k}"))
         if not isinstance(name, str):
             raise SceneError(f"{key}.name", name, "must be a string")
@@ -457,13 +479,10 @@ def _parse_gmsh_scene(data: dict, base_dir: Path, path, material, d, rot, kind, 
                 raise SceneError(f"{key}.surface", sname, "a joint must be a planar surface")
             joints.append(Joint(tuple(map(float, plane[0])), tuple(map(float, plane[1])), kn, ks, None, name, sname))
             continue
-        point = _vec3(f"{key}.point", _require(key, j, "point"))
-        normal = np.asarray(_vec3(f"{key}.normal", _require(key, j, "normal")))
-        if np.linalg.norm(normal) == 0:
-            raise SceneError(f"{key}.normal", [float(x) for x in normal], "must be a non-zero vector")
+        point, normal = _joint_plane(key, j)
         if "polygon" in j:
             raise SceneError(f"{key}.polygon", j["polygon"], "with [geometry] give a finite joint as a gmsh surface")
-        joints.append(Joint(point, tuple(normal / np.linalg.norm(normal)), kn, ks, None, name))
+        joints.append(Joint(point, tuple(normal), kn, ks, None, name))
 
     return Scene(material=material, diameter=d, domain=dom, source=source, boundaries=boundaries, probes=probes,
                  time=time_control, rotation_deg=rot, lattice_kind=kind, joints=tuple(joints),

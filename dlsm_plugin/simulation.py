@@ -78,6 +78,52 @@ def choose_step(time_control, dt_critical: float, what: str = "this model") -> t
     return dt, int(math.ceil(time_control.duration / dt - 1e-9))
 
 
+class StepLoop:
+    """The time loop's control, shared by :meth:`Simulation.run` and the coupled run.
+
+    ``with StepLoop(...) as loop: for n in loop: <advance step n>`` hands out the steps ``first``
+    (``integ.step_index``) to ``n_steps - 1``, each with its forces computed. It stops early after
+    ``stop_after_steps`` steps or, with ``handle_signals``, on SIGINT / SIGTERM: then ``interrupted``
+    is true (``signum``: the signal). ``show`` is ``progress`` (None: whether stderr is a terminal);
+    when true, ``report(n + 1, elapsed)`` runs after a step at most every 0.5 s.
+    """
+
+    def __init__(self, integ, n_steps: int, stop_after_steps: int | None = None, handle_signals: bool = False,
+                 progress: bool | None = None, report=None):
+        from .checkpoint import StopRequest
+
+        self.integ, self.n_steps, self.report = integ, n_steps, report
+        self.first = integ.step_index
+        self.stop_at = n_steps if stop_after_steps is None else min(n_steps, self.first + int(stop_after_steps))
+        self.show = sys.stderr.isatty() if progress is None else progress
+        self.interrupted = False
+        self.t_start = _time.perf_counter()
+        self._stop = StopRequest(handle_signals)
+
+    @property
+    def signum(self) -> int | None:
+        return self._stop.signum
+
+    def __enter__(self) -> StepLoop:
+        self._stop.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        return self._stop.__exit__(*exc)
+
+    def __iter__(self):
+        last = self.t_start
+        for n in range(self.first, self.n_steps):
+            if n >= self.stop_at or self._stop.signum is not None:
+                self.interrupted = True
+                return
+            self.integ.compute_force()
+            yield n
+            if self.show and self.report is not None and _time.perf_counter() - last > 0.5:
+                last = _time.perf_counter()
+                self.report(n + 1, last - self.t_start)
+
+
 class Simulation:
     """A scene's model, integrator and probes; :meth:`run` advances to ``time.duration``.
 
@@ -149,8 +195,6 @@ class Simulation:
             stop_after_steps: stop after this many steps of this call, as if interrupted.
             handle_signals: SIGINT / SIGTERM stop the run after the current step (the CLI sets it).
         """
-        from .checkpoint import StopRequest
-
         integ, rec, region = self.integrator, self.recorder, self.region
         every = self.scene.time.record_every
         idx = self.probe_set.all_particles
@@ -165,17 +209,13 @@ class Simulation:
                                  state=self._field_state)
         ckpt_every = self.scene.output.checkpoint_every if out is not None else 0
         first = integ.step_index
-        stop_at = self.n_steps if stop_after_steps is None else min(self.n_steps, first + int(stop_after_steps))
-        show = sys.stderr.isatty() if progress is None else progress
-        t_start = _time.perf_counter()
-        last = t_start
-        interrupted = False
-        with StopRequest(handle_signals) as stop:
-            for n in range(first, self.n_steps):
-                if n >= stop_at or stop.signum is not None:
-                    interrupted = True
-                    break
-                integ.compute_force()
+
+        def report(n_done, elapsed):
+            if elapsed > 2.0:
+                _progress(n_done, self.n_steps, elapsed, done=n_done - first)
+
+        with StepLoop(integ, self.n_steps, stop_after_steps, handle_signals, progress, report) as loop:
+            for n in loop:
                 snap = fields is not None and fields.due(n)
                 if snap:
                     u_n, v_before_all = u2.copy(), v2.copy()
@@ -190,20 +230,16 @@ class Simulation:
                     fields.write(n, n * self.dt, u_n, 0.5 * (v_before_all + v2))
                 if ckpt_every and (n + 1) % ckpt_every == 0 and n + 1 < self.n_steps:
                     self.save_checkpoint(out, fields)
-                if show and _time.perf_counter() - last > 0.5:
-                    last = _time.perf_counter()
-                    if last - t_start > 2.0:
-                        _progress(n + 1, self.n_steps, last - t_start, done=n + 1 - first)
-        wall = _time.perf_counter() - t_start
+        wall = _time.perf_counter() - loop.t_start
         steps_run = integ.step_index - first
-        if show and wall > 2.0:
+        if loop.show and wall > 2.0:
             _progress(integ.step_index, self.n_steps, wall, end=True, done=steps_run)
-        if interrupted and out is not None:
+        if loop.interrupted and out is not None:
             from .checkpoint import CHECKPOINT_NAME, write_checkpoint
 
             write_checkpoint(out / CHECKPOINT_NAME, self, None if fields is None else fields.state())
         self._field_state = None if fields is None else fields.state()
-        return self._result(wall, interrupted, steps_run, stop.signum)
+        return self._result(wall, loop.interrupted, steps_run, loop.signum)
 
     def _result(self, wall: float, interrupted: bool, steps_run: int, signum: int | None = None) -> RunResult:
         rec, region = self.recorder, self.region

@@ -24,8 +24,9 @@ import pytest
 pytest.importorskip("dolfinx_solver")
 
 from conftest import column_scene  # noqa: E402
+from coupling.studies import energy_history, free_block  # noqa: E402
 from dlsm_plugin.errors import SceneError  # noqa: E402
-from dlsm_plugin.integrator import CentralDifference, shadow_energy  # noqa: E402
+from dlsm_plugin.integrator import CentralDifference  # noqa: E402
 from dlsm_plugin.material import PAPER_ROCK  # noqa: E402
 from dlsm_plugin.scene import parse_scene  # noqa: E402
 from dlsm_plugin.simulation import Simulation  # noqa: E402
@@ -45,17 +46,6 @@ def _one_numba_thread():
     numba.set_num_threads(1)
     yield
     numba.set_num_threads(n)
-
-
-def _block(width=8, length=16, fem_y=8, h=1, cell="hexahedron", degree=1) -> dict:
-    """A free block, FEM below y = fem_y d, particles above (no source)."""
-    s = column_scene(length=length * D, width_cells=width, d=D)
-    s["boundaries"] = {}
-    del s["source"]
-    s["time"] = {"duration": 1.0}
-    s["fem"] = {"h": h * D, "cell": cell, "degree": degree,
-                "regions": [{"box": [[0, 0, 0], [width * D, fem_y * D, width * D]]}]}
-    return s
 
 
 def _model(scene_dict):
@@ -119,7 +109,7 @@ def test_rotated_lattice_and_joints_in_fem_are_refused():
 # ------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("h, coincident", [(1, 81), (2, 25), (4, 9)])
 def test_interface_is_found_and_mass_is_conserved(h, coincident):
-    m = _model(_block(h=h))
+    m = _model(free_block(h=h))
     itf = m.region.interface
     assert itf.n_particles == 81                 # the 9 x 9 lattice plane y = 8 d
     assert itf.coincident == coincident          # every (h/d)-th particle sits on an FE node
@@ -137,7 +127,7 @@ def test_uniform_strain_leaves_no_interface_force(cell, h):
     # particle side, consistent nodal forces on the FE side, N^T moving the in-between particles'
     # forces): the interface nodes are in equilibrium. (Near the outer edges the lattice itself
     # leaves a small residual, so look at the interface away from them.)
-    m = _model(_block(width=16, h=h, cell=cell))
+    m = _model(free_block(width=16, h=h, cell=cell))
     R = m.region
     E = np.array([[1.0, 0.3, -0.2], [0.1, -0.5, 0.4], [0.2, 0.0, 0.7]]) * 1e-4
     u = np.concatenate([(m.particles.X @ E.T).ravel(), (m.fem.node_coordinates @ E.T).ravel()])
@@ -154,25 +144,7 @@ def test_uniform_strain_leaves_no_interface_force(cell, h):
 def test_closed_coupled_system_conserves_energy():
     # free block, FE below, particles above, h = 2 d (the multi-point constraint is active),
     # no dashpots or sources; a smooth initial displacement; 10^4 steps at 0.8 dt_crit
-    m = _model(_block(width=6, length=8, fem_y=4, h=2))
-    R = m.region
-    c = np.array([3e-3, 4e-3, 3e-3])
-
-    def bump(X):
-        return (1e-6 * np.exp(-np.sum((X - c) ** 2, axis=1) / (2e-3) ** 2)[:, None] * np.array([1.0, 0.5, -0.3])).ravel()
-
-    integ = CentralDifference(R, 0.8 * R.stable_dt())
-    integ.u[:] = np.concatenate([bump(m.particles.X), bump(m.fem.node_coordinates)])
-    integ.u[R.fixed] = 0.0
-    f_next = np.zeros(R.n_dof)
-    H = np.zeros(10_000)
-    integ.compute_force()
-    for n in range(H.size):
-        u_n = integ.u.copy()
-        integ.advance()
-        R.internal_force(integ.u, f_next)
-        H[n] = shadow_energy(R.mass, integ.v, u_n, f_next)
-        integ.f[:] = f_next
+    H = energy_history(_model(free_block(width=6, length=8, fem_y=4, h=2)), [3e-3, 4e-3, 3e-3], 2e-3)
     assert H[0] > 0
     assert np.abs(H / H[0] - 1).max() < 1e-3      # the issue's bar
     assert np.abs(H / H[0] - 1).max() < 1e-9      # symmetric K_z: exact to round-off
@@ -180,7 +152,7 @@ def test_closed_coupled_system_conserves_energy():
 
 @pytest.mark.parametrize("h, cell, degree", [(1, "hexahedron", 1), (2, "tetrahedron", 1), (2, "hexahedron", 2)])
 def test_stable_step_bound_agrees_with_power_iteration(h, cell, degree):
-    m = _model(_block(width=4, length=8, fem_y=4, h=h, cell=cell, degree=degree))
+    m = _model(free_block(width=4, length=8, fem_y=4, h=h, cell=cell, degree=degree))
     R = m.region
     bound, power = R.stable_dt("bound"), R.stable_dt("power")
     # power iteration approaches lambda_max from below and adds 2 %: dt_power ~ 0.99 dt_true;
@@ -190,7 +162,7 @@ def test_stable_step_bound_agrees_with_power_iteration(h, cell, degree):
 
 
 def test_integration_blows_up_just_above_the_critical_step():
-    m = _model(_block(width=4, length=8, fem_y=4, h=2))
+    m = _model(free_block(width=4, length=8, fem_y=4, h=2))
     R = m.region
     rng = np.random.default_rng(1)
     dt_true = R.stable_dt("power") * math.sqrt(1.02)   # undo the power iteration's 2 % margin
