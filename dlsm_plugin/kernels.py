@@ -18,9 +18,9 @@ Two implementations of the same force live here:
 
 * the *row kernels* ``strain_and_normal_forces`` / ``shear_stress_pass`` / ``add_shear_forces``:
   one scalar loop per CSR row (simple, any order; ~3-4 M particle-steps/s on 2 cores);
-* the *run kernels* behind :func:`plan_csr` / :func:`plan_region` and :func:`internal_force_csr`,
-  the fast general path (~25 M particle-steps/s for 10^6 particles on 2 cores, see
-  docs/performance.md). A plan compresses the CSR into
+* the *run kernels* behind :mod:`dlsm_plugin.csr_plan` (``plan_csr`` / ``plan_region``, then
+  ``internal_force_csr``), the fast general path that runs use (~25-29 M particle-steps/s for
+  10^6 particles on 2 quiet cores, see docs/performance.md). A plan compresses the CSR into
 
   - a **bond-type table** ``T`` (dx, kn/l^2, ks/2, ks/(2 l^2)): one row per distinct bond, so
     the kernels read no per-entry floats and divide nothing;
@@ -29,7 +29,7 @@ Two implementations of the same force live here:
     2 eps_i + eps_+ + eps_- (half the flops); a lone bond is a slot whose partner is the
     particle itself. A row of the 6+12 lattice is 9 slots (interior and boundary alike);
   - **runs**: consecutive particles whose rows are the same list of (index offset, type)
-    slots. In lattice order (x fastest, :func:`lattice_order`) a box's x-row is one run, so the
+    slots. In lattice order (x fastest, ``csr_plan.lattice_order``) a box's x-row is one run, so the
     loop over a run's particles is SIMD along x with unit-stride loads, 9 slots unrolled;
   - rows that do not fit (more than 9 slots) go to per-row scalar kernels; an irregular packing
     (a type per entry) falls back to the row kernels altogether (``plan.mode == "rows"``).
@@ -37,6 +37,8 @@ Two implementations of the same force live here:
   The internal state is structure-of-arrays (U (3, n), strain (6, n), Q (9, n)) in the plan's
   particle order; u and f stay (n, 3) in the caller's order, permuted on the way in and out.
 
+Every step kernel is a serial loop over an item range [lo, hi) (``_name``); the function of the
+same name without the underscore runs it over all items on :mod:`dlsm_plugin.workers`' threads.
 Importing this module switches off LLVM's loop strength reduction for the process (see below).
 """
 

@@ -39,9 +39,9 @@ from . import workers
 from .csr_plan import _hash_words, soa_stride
 from .kernels import _CHUNK, central_difference_update
 
-# inline="always" matters beyond call overhead: inlined into the prange body, the loops get the
-# parfor's noalias array arguments, so LLVM vectorizes them without runtime alias checks (as
-# separate functions they need hundreds of checks and stay scalar).
+# inline="always" matters beyond call overhead: inlined into the slab loop, the loops get the
+# kernel's noalias array arguments (kernels._CHUNK), so LLVM vectorizes them without runtime
+# alias checks (as separate functions they need hundreds of checks and stay scalar).
 _INL = dict(fastmath=True, inline="always")
 # point pieces: compiled once, inlined by LLVM (numba-level inlining of dozens of call sites is slow)
 _PT = dict(fastmath=True, forceinline=True, no_cpython_wrapper=True, cache=True)
@@ -240,8 +240,8 @@ def _cst(C, k):
 
 
 # ---------------------------------------------------------------------------------------------
-# plane stages (inlined into the parallel slab loop: no array views are made inside it, so
-# numba gives the loop body noalias arrays and LLVM vectorizes the x-loops without runtime
+# plane stages (inlined into the slab loop: no array views are made inside it, so the
+# loop body keeps the kernel's noalias arrays and LLVM vectorizes the x-loops without runtime
 # alias checks); the two x-end particles of a row run the same point code in scalar form.
 # ---------------------------------------------------------------------------------------------
 
@@ -307,7 +307,7 @@ def _zero_slot(A, t, slot, pl):
 def _stencil_force(U, F, nx, ny, nz, nxp, d, C, rcls, xcls, slabs, ER, FR, QR, lo, hi):
     """F = -K U on the padded grid (U, F: (3, >= (nz+2)(ny+2)nxp)).
 
-    One parallel loop over z-slabs; in its slab [k0, k1) each thread runs a wavefront over
+    A loop over z-slabs [lo, hi) (one chunk per thread); in its slab [k0, k1) a thread runs a wavefront over
     planes: step s does pass A on plane s+1, B on plane s, C on plane s-1, keeping strain,
     normal force and Q in its own rings of three planes (ER[t] (6, 3 pl), FR[t] (3, 3 pl),
     QR[t] (9, 3 pl); ghost entries stay zero). B is needed on [k0-1, k1] and A on
