@@ -99,10 +99,9 @@ class ParticleRegion:
 
     def rebuild_plan(self) -> None:
         """Compile the rock bonds into the fast CSR run kernels (call again after changing
-        ``kn``, ``ks``, ``nbr`` or ``indptr``). Costs about 3 s per 1e6 particles."""
+        ``kn``, ``ks``, ``nbr`` or ``indptr``). NumPy; about 5 s per 1e6 particles."""
         self._plan = csr_plan.plan_region(self)
-        self.Ainv = self._plan.Ainv
-        owned = self.Ainv[: self.n_owned]
+        owned = self._plan.Ainv[: self.n_owned]
         if not np.all(np.isfinite(owned)):
             bad = int(np.flatnonzero(~np.isfinite(owned).all(axis=1))[0])
             raise ValueError(f"particle {bad} at {self.X[bad]} has too few bonds for a strain fit")
