@@ -54,8 +54,11 @@ def test_plan_structure(box, plan):
     info = plan.describe()
     assert info["mode"] == "runs" and info["fallback_rows"] == 0
     assert info["runs"] == 3 * 6 * 7                   # each x-row: 2 ends + 1 interior run
+    # A^-1 of the plan (refitted from bond types) against the row kernels' fit of the raw CSR;
     # bond vectors are snapped at 2^-42 (the plan has exact zeros where the region has round-off)
-    np.testing.assert_allclose(plan.Ainv, box.Ainv, rtol=0, atol=1e-12 * np.abs(box.Ainv).max())
+    ref = np.zeros((box.n_particles, 6))
+    K.inverse_fit_matrices(box.X, box.indptr, box.nbr, ref)
+    np.testing.assert_allclose(plan.Ainv, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
 
 
 def test_run_and_row_kernels_match_reference(box, plan):
