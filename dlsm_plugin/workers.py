@@ -9,8 +9,8 @@ pool of Python threads (the kernels release the GIL). Small models run on the ca
 below :data:`MIN_ITEMS_PER_THREAD` work items a thread costs more than it saves (and an idle OpenMP
 pool spinning on a shared machine cannot slow them down).
 
-The thread count is Numba's (``NUMBA_NUM_THREADS``, ``numba.set_num_threads``), so one setting
-governs these kernels and Numba's remaining ``prange`` ones.
+The thread count is Numba's (``NUMBA_NUM_THREADS``, ``numba.set_num_threads``), so the usual
+Numba setting governs these kernels.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
 
+import numba
 import numpy as np
 
 #: below this much work per extra thread (in cost units: particles of a force pass), stay serial
@@ -43,15 +44,7 @@ if hasattr(os, "register_at_fork"):
 
 def n_threads() -> int:
     """Threads the step kernels may use (Numba's current setting)."""
-    return max(1, int(_get_num_threads()))
-
-
-def _get_num_threads() -> int:
-    global _get_num_threads
-    from numba.np.ufunc.parallel import get_num_threads
-
-    _get_num_threads = get_num_threads          # resolve once; the call itself is cheap
-    return get_num_threads()
+    return max(1, int(numba.get_num_threads()))
 
 
 def _executor(k: int) -> ThreadPoolExecutor:
