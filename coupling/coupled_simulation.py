@@ -27,6 +27,7 @@ from dlsm_plugin import __version__
 from dlsm_plugin.errors import SceneError
 from dlsm_plugin.integrator import CentralDifference
 from dlsm_plugin.probes import build_probes
+from dlsm_plugin.run_guard import finite_records
 from dlsm_plugin.simulation import RunResult, StepLoop, choose_step
 
 from .model import CoupledModel, build_coupled
@@ -138,7 +139,8 @@ class CoupledSimulation:
 
         With ``out`` and ``[output] fields_every``, both regions' fields go to ``out/fields``
         (:class:`coupling.output.CoupledFieldWriter`). A stop (signal or ``stop_after_steps``)
-        flushes the probes so far; coupled runs write no checkpoint.
+        flushes the probes so far; coupled runs write no checkpoint. A run that goes wrong
+        (:mod:`dlsm_plugin.run_guard`) stops there with ``result.failure`` set (particle or FE node).
         """
         scene, integ, region, pr = self.scene, self.integrator, self.region, self.probes
         every = scene.time.record_every
@@ -158,7 +160,8 @@ class CoupledSimulation:
         region.time_particles = region.time_fem = 0.0
         count = 0
         loop = StepLoop(integ, self.n_steps, stop_after_steps, handle_signals, progress,
-                        lambda n_done, elapsed: _progress(n_done, self.n_steps, elapsed))
+                        lambda n_done, elapsed: _progress(n_done, self.n_steps, elapsed),
+                        dt_critical=self.dt_critical)
         try:
             with loop:
                 for n in loop:
@@ -179,14 +182,19 @@ class CoupledSimulation:
         wall = _time.perf_counter() - loop.t_start
         if loop.show:
             sys.stderr.write("\n")
+        if loop.failure is not None:
+            count = finite_records(count, U, V, Sig)
+            log.info("%s", loop.failure.message())
         probes = {name: {"velocity": V[:count, i], "displacement": U[:count, i], "stress": Sig[:count, i]}
                   for i, name in enumerate(pr.names)}
         summary = self._summary(wall, integ.step_index - first,
                                 {key: f"fields/{Path(v).name}" for key, v in paths.items()})
-        summary["completed"] = not loop.interrupted and integ.step_index >= self.n_steps
+        summary["completed"] = not loop.interrupted and loop.failure is None and integ.step_index >= self.n_steps
         summary["steps_done"] = integ.step_index
+        if loop.failure is not None:
+            summary["failure"] = loop.failure.as_dict()
         return CoupledRunResult(t_rec[:count].copy(), probes, summary, region, loop.interrupted, loop.signum,
-                                model=self.model)
+                                loop.failure, model=self.model)
 
     def _stress(self, z: np.ndarray) -> np.ndarray:
         pr, region = self.probes, self.region

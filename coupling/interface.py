@@ -314,6 +314,28 @@ class CoupledRegion:
         keep = ~self.fixed[dofs]
         self._sources.append((pulse, dofs[keep], values[keep]))
 
+    def source_dofs(self) -> list[tuple[Callable, np.ndarray, np.ndarray]] | None:
+        """(pulse, dofs, values) of every source over z, folded as the forces are (the force is
+        ``pulse(t) * values`` on ``dofs``); None when the FE part does not list its sources."""
+        if not hasattr(self.fem, "source_forces"):
+            return None
+        n3 = self.n_p3
+        dense = []
+        for s in self.particles.sources if n3 else ():
+            b = np.zeros(self.n_dof)
+            b[:n3].reshape(-1, 3)[s.particles] += (s.weights[:, None] * s.direction[None, :])
+            self.fold(b)
+            dense.append((s.pulse, b))
+        for pulse, values in self.fem.source_forces:
+            b = np.zeros(self.n_dof)
+            b[n3:] = values
+            dense.append((pulse, b))
+        for pulse, dofs, values in self._sources:
+            b = np.zeros(self.n_dof)
+            np.add.at(b, dofs, values)
+            dense.append((pulse, b))
+        return [(pulse, np.flatnonzero(b), b[b != 0.0]) for pulse, b in dense]
+
     # ---------------------------------------------------------------- Region protocol
     def internal_force(self, u: np.ndarray, f: np.ndarray) -> None:
         """Overwrite f with T^T f_int(T u)."""

@@ -15,9 +15,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from dlsm_plugin.boundaries import COMPONENT_KINDS, FaceLayer, add_plane_wave_source, apply_boundary
+from dlsm_plugin.errors import SceneError
 from dlsm_plugin.geometry import Box, face_axis_side
 from dlsm_plugin.joints import cut_bonds
 from dlsm_plugin.lattice import cubic_lattice
+from dlsm_plugin.memory import check_fits, estimate_run_memory
+from dlsm_plugin.stability import check_scene_region
 from dlsm_plugin.particles import ParticleRegion
 
 from . import fem as cf
@@ -166,8 +169,15 @@ def build_particles(scene, pdomain) -> ParticleRegion:
     # joint areas: the joints lie in the particle cells (checked by parse_fem), so their surface
     # inside the domain box is their surface inside the particle region
     rock_mask, pairs = cut_bonds(lattice, scene.joints, scene.material, scene.domain)
-    return ParticleRegion(lattice, np.zeros(lattice.n_particles, np.int32), [scene.material],
-                          pairs=pairs, rock_mask=rock_mask)
+    try:
+        return ParticleRegion(lattice, np.zeros(lattice.n_particles, np.int32), [scene.material],
+                              pairs=pairs, rock_mask=rock_mask, shear=scene.shear)
+    except ValueError as exc:
+        if isinstance(exc, SceneError):
+            raise
+        from dlsm_plugin.simulation import coarse_lattice_error
+
+        raise coarse_lattice_error(scene, exc) from None
 
 
 # --------------------------------------------------------------------------------------------
@@ -179,6 +189,7 @@ def build_coupled(scene) -> CoupledModel:
 
     spec: FEMSpec = scene.fem
     domain = scene.domain
+    check_fits(estimate_run_memory(scene))      # before building: refuse what cannot fit
     times = {}
     t0 = time.perf_counter()
     fem_cells = spec.fem_cells(domain)
@@ -194,6 +205,7 @@ def build_coupled(scene) -> CoupledModel:
             layer = outer_face_layer(particles, domain, face)
             if layer is not None:
                 apply_boundary(particles, layer, kind, f"boundaries.{face}")
+        particles.update_formulation()   # held dofs can certify paper particles beside them (hybrid)
         if scene.source is not None:
             layer = outer_face_layer(particles, domain, scene.source.face)
             if layer is not None:
@@ -242,6 +254,7 @@ def build_coupled(scene) -> CoupledModel:
         region = CoupledRegion(particles, fem_region, itf)
     else:
         region = CoupledRegion(None, fem_region)
+    check_scene_region(scene, region)     # shear = "paper" with nu > 0.25: refuse an indefinite K
     times["interface_s"] = time.perf_counter() - t0
     log.info("coupled model: %d particles, %d FE nodes, %d interface particles",
              region.n_particles, region.n_nodes, region.interface.n_particles)

@@ -115,6 +115,10 @@ def _run(scene: dict):
     sim = Simulation(parse_scene(scene))
     t1, c1 = time.perf_counter(), time.process_time()
     r = sim.run(progress=False)
+    if r.failure is not None:
+        from dlsm_plugin.errors import RunFailed
+
+        raise RunFailed(r.failure)
     r.summary["setup_s"] = t1 - t0
     r.summary["total_wall_s"] = time.perf_counter() - t0
     # CPU time of this process: on a shared machine it moves much less with the others' load

@@ -46,6 +46,7 @@ class BoxArrays:
     kn: np.ndarray           # (nnz,) float32
     ks: np.ndarray           # (nnz,) float32
     mass3: np.ndarray        # (n,) kg
+    vol: np.ndarray          # (n,) volumetric stiffness lambda_v V_i [N m] (zeros for nu <= 0.25)
 
     @property
     def n(self) -> int:
@@ -60,11 +61,12 @@ def box_shape(n_particles: int) -> tuple[int, int, int]:
     return (a, b, c)
 
 
-def box_arrays(shape, d: float = 1e-3, material=None, order: str = "morton") -> BoxArrays:
+def box_arrays(shape, d: float = 1e-3, material=None, order: str = "morton",
+               shear: str = "paper") -> BoxArrays:
     """ParticleRegion arrays of a box of shape (nx, ny, nz) particles, spacing d.
 
     ``order``: "morton" (as :func:`dlsm_plugin.lattice.cubic_lattice` stores them) or "lattice"
-    (x fastest).
+    (x fastest); ``shear``: "paper" (the lattice of the hybrid default's bulk) or "volumetric".
     """
     from .lattice import CUBIC_OFFSETS, morton_order
     from .material import PAPER_ROCK
@@ -94,13 +96,13 @@ def box_arrays(shape, d: float = 1e-3, material=None, order: str = "morton") -> 
     face = (g == 0) | (g == ext - 1)                              # (n, 3)
     zero = CUBIC_OFFSETS[None, :, :] == 0                         # (1, 18, 3)
     w = np.prod(np.where(zero & face[:, None, :], 0.5, 1.0), axis=2)[ok]
-    kn0, ks0 = mat.spring_constants(15.0 / d)
+    kn0, ks0, lv0 = mat.lattice_constants(15.0 / d, shear)
     kn_b = 2.0 * kn0 * kn0 / (kn0 + kn0)
     ks_b = 0.5 * (ks0 + ks0)
     frac = np.prod(np.where(face, 0.5, 1.0), axis=1)
     return BoxArrays(shape=(nx, ny, nz), d=d, X=(g * d).astype(np.float64), grid_index=g,
                      indptr=indptr, nbr=nb[ok].astype(np.int32), kn=(w * kn_b).astype(np.float32),
-                     ks=(w * ks_b).astype(np.float32), mass3=mat.rho * d**3 * frac)
+                     ks=(w * ks_b).astype(np.float32), mass3=mat.rho * d**3 * frac, vol=lv0 * d**3 * frac)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -184,7 +186,8 @@ class _Step:
         t0 = time.perf_counter()
         if path == "csr":
             from .csr_plan import lattice_order, plan_csr
-            self.plan = plan_csr(box.X, box.indptr, box.nbr, box.kn, box.ks, order=lattice_order(box.grid_index))
+            self.plan = plan_csr(box.X, box.indptr, box.nbr, box.kn, box.ks, order=lattice_order(box.grid_index),
+                                 vol=box.vol)
             self.u, self.v, self.f, self.a, self.b = u, np.zeros(3 * n), np.zeros(3 * n), a, b
             p = self.plan
             u2 = self.u.reshape(-1, 3)
@@ -200,7 +203,7 @@ class _Step:
             self.info = p.describe()
         elif path == "stencil":
             from .kernels_stencil import stencil_plan
-            st = stencil_plan(box.X, box.grid_index, box.indptr, box.nbr, box.kn, box.ks, box.d)
+            st = stencil_plan(box.X, box.grid_index, box.indptr, box.nbr, box.kn, box.ks, box.d, vol=box.vol)
             self.plan = st
             self.u = st.to_grid(u)
             self.v = st.field()
@@ -217,6 +220,7 @@ class _Step:
             self.nbr = box.nbr
             self.kn = box.kn
             self.ks = box.ks
+            self.vol = np.ascontiguousarray(box.vol)
             self.Ainv = np.zeros((n, 6))
             K.inverse_fit_matrices(box.X, box.indptr, box.nbr, self.Ainv)
             self.eps = np.zeros((n, 6))
@@ -227,7 +231,8 @@ class _Step:
             self.passes = {
                 "strain+normal": lambda: K.strain_and_normal_forces(u2, self.X, self.indptr, self.nbr, self.kn,
                                                                     self.Ainv, self.eps, f2),
-                "shear": lambda: K.shear_stress_pass(self.eps, self.X, self.indptr, self.nbr, self.ks, self.Ainv, self.Q),
+                "shear": lambda: K.shear_stress_pass(self.eps, self.X, self.indptr, self.nbr, self.ks, self.vol,
+                                                        self.Ainv, self.Q),
                 "force": lambda: K.add_shear_forces(self.Q, self.X, self.indptr, self.nbr, f2),
                 "update": self._update_flat,
             }

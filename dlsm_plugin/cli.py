@@ -1,7 +1,8 @@
 """Command line: ``dlsm run | vws | validate | bench | plot``. Thin over the library.
 
 Each command lives in its own module ``cli_<name>.py`` with ``add_parser(subparsers)`` and
-``run(args) -> int``; errors in user input (:class:`SceneError`) print one line and exit 2.
+``run(args) -> int``; errors in user input (:class:`SceneError`) print one line and exit 2, a run
+that went wrong (:class:`~dlsm_plugin.errors.RunFailed`, e.g. inside ``dlsm validate``) exits 3.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import os
 import sys
 
 from . import __version__
-from .errors import SceneError
+from .errors import RunFailed, SceneError
 
 COMMANDS = ("run", "vws", "validate", "bench", "plot")
 
@@ -46,6 +47,9 @@ def main(argv: list[str] | None = None) -> int:
     except SceneError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except RunFailed as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 3
 
 
 if __name__ == "__main__":

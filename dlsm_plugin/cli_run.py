@@ -4,6 +4,9 @@ Also DIR/fields.xdmf (+ DIR/fields/*.h5) with ``[output] fields_every``, DIR/joi
 scene has joints, and DIR/checkpoint.npz when the run is interrupted (SIGINT, SIGTERM: exit code
 130 / 143 after the probes so far are flushed) or every ``[output] checkpoint_every`` steps.
 ``--resume`` continues from the checkpoint and gives the same probes as an uninterrupted run.
+A run that goes wrong (non-finite values, energy the sources cannot have given:
+:mod:`dlsm_plugin.run_guard`) stops, writes its probes so far and summary["failure"], keeps the
+last periodic checkpoint, says where on stderr and exits 3.
 """
 
 from __future__ import annotations
@@ -59,6 +62,9 @@ def _run(args) -> int:
         write_joints_mesh(out / "joints.vtu", scene, sim.region)
     result = sim.run(progress=None if not args.quiet else False, out=out, handle_signals=True)
     write_run(result, out, scene)
+    if result.failure is not None:
+        _report_failure(result, out / CHECKPOINT_NAME)
+        return 3
     if result.interrupted:
         import sys
 
@@ -74,3 +80,19 @@ def _run(args) -> int:
         print(json.dumps({k: s[k] for k in ("n_particles", "n_bonds", "dt", "n_steps", "wall_time_s",
                                               "particle_steps_per_s")}))
     return 0
+
+
+def _report_failure(result, ckpt: Path) -> None:
+    """One line on stderr: where the run failed, how far the probes go, which checkpoint is left."""
+    import sys
+
+    import numpy as np
+
+    dt = result.summary["dt"]
+    probes = (f"probes up to step {round(result.time[-1] / dt)}" if len(result.time) else "no probe records")
+    if ckpt.exists():
+        with np.load(ckpt) as z:
+            kept = f"checkpoint of step {int(z['step_index'])} kept in {ckpt}"
+    else:
+        kept = "no checkpoint"
+    print(f"{result.failure.message()}; {probes} written to {ckpt.parent}; {kept}", file=sys.stderr)

@@ -13,8 +13,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import workers
-from .kernels import (NSLOT, _copy_columns, _rows_force, _rows_shear, _rows_strain, _runs_force,
-                      _runs_shear, _runs_strain, add_shear_forces, gather_soa, inverse_fit_matrices,
+from .kernels import (NSLOT, _copy_columns, _local_stiffness, _rows_force, _rows_shear, _rows_strain,
+                      _runs_force, _runs_shear, _runs_strain, _runs_volumetric, add_shear_forces, gather_soa,
+                      inverse_fit_matrices,
                       shear_stress_pass, strain_and_normal_forces)
 
 _GOLD = np.uint64(0x9E3779B97F4A7C15)
@@ -246,6 +247,11 @@ class CSRPlan:
     run_chunks: workers.Chunks | None = None    # runs split over threads by particle count
     slow_chunks: workers.Chunks | None = None   # fallback rows split over threads
     idle: np.ndarray | None = None   # caller indices of rows without bonds (ghosts): f = 0 there
+    CV: np.ndarray | None = None     # volumetric c_i = lambda_v V_i, plan order ("rows": caller order)
+    has_shear: bool = True           # some bond has ks != 0 (else pass B is the streaming volumetric one)
+    loc_idx: np.ndarray | None = None   # (k,) particles with one-sided shear shares (plan order; "rows": caller)
+    loc_C: np.ndarray | None = None     # (k, 36) their S += C eps matrices
+    loc_A: np.ndarray | None = None     # (k, 6) their A^-1
 
     @property
     def n_runs(self) -> int:
@@ -292,7 +298,7 @@ def lattice_order(grid_index: np.ndarray, n_owned: int | None = None) -> np.ndar
     return np.concatenate([own, gh]).astype(np.int64)
 
 
-def _rows_plan(X, indptr, nbr, kn, ks, ghost, master) -> CSRPlan:
+def _rows_plan(X, indptr, nbr, kn, ks, cv, ghost, master) -> CSRPlan:
     n = X.shape[0]
     z = np.zeros(0, np.int64)
     zu = np.zeros(0, np.uint64)
@@ -307,16 +313,19 @@ def _rows_plan(X, indptr, nbr, kn, ks, ghost, master) -> CSRPlan:
                    rz=np.zeros((0, 3)), slow_rows=z, slow_ip=np.zeros(1, np.int64), slow_nb=z,
                    slow_et=z, slow_ra=np.zeros((0, 6)), ghost=ghost, master=master, Ainv=Ainv,
                    U=np.zeros((0, 0)), E=np.zeros((n, 6)), Q=np.zeros((n, 9)), F=np.zeros((0, 0)),
-                   rows_args=(X, indptr, nbr32, np.ascontiguousarray(kn), np.ascontiguousarray(ks)))
+                   rows_args=(X, indptr, nbr32, np.ascontiguousarray(kn), np.ascontiguousarray(ks)),
+                   CV=np.ascontiguousarray(cv, np.float64), has_shear=bool(np.any(ks != 0)))
 
 
 def plan_csr(X, indptr, nbr, kn, ks, order=None, ghost_master=None, n_owned=None,
-             snap: float = 2.0**-42, max_types: int | None = None) -> CSRPlan:
+             snap: float = 2.0**-42, max_types: int | None = None, vol=None, one_sided=None) -> CSRPlan:
     """Compile a CSR bond list into run-kernel arrays.
 
     Args:
         X: (n, 3) reference positions; indptr (n+1,), nbr (nnz,): CSR rows (caller order);
         kn, ks: (nnz,) bond stiffnesses per entry (as in :func:`strain_and_normal_forces`).
+        vol: (n,) volumetric stiffness c_i = lambda_v V_i of each particle [N m] (None: zeros).
+        one_sided: (particle (k,), kappa (k,), dx (k, 3)) one-sided shear shares (hybrid formulation).
         order: optional permutation (plan index -> caller index), e.g. :func:`lattice_order`.
         ghost_master, n_owned: periodic ghost images [n_owned, n) copy their master's strain
             and Q between the passes (their rows must be empty).
@@ -334,6 +343,7 @@ def plan_csr(X, indptr, nbr, kn, ks, order=None, ghost_master=None, n_owned=None
     nbr = np.asarray(nbr, np.int64)
     kn = np.ascontiguousarray(kn)
     ks = np.ascontiguousarray(ks)
+    cv = np.zeros(n) if vol is None else np.asarray(vol, np.float64)
     nnz = int(indptr[-1])
     if ghost_master is not None and len(ghost_master):
         ghost_c = np.arange(int(n_owned), n, dtype=np.int64)
@@ -357,7 +367,7 @@ def plan_csr(X, indptr, nbr, kn, ks, order=None, ghost_master=None, n_owned=None
     nb, et, uniq = _bond_types(X, indptr, nbr, kn, ks, perm, pinv, ip, q)
     limit = max(4096, nnz // 16) if max_types is None else int(max_types)
     if uniq.shape[0] > limit:
-        return _rows_plan(X, indptr, nbr_in, kn, ks, ghost_c, master_c)
+        return _with_local(_rows_plan(X, indptr, nbr_in, kn, ks, cv, ghost_c, master_c), one_sided)
     et += 1
     nt = uniq.shape[0] + 1
     l2 = np.einsum("ij,ij->i", uniq[:, :3], uniq[:, :3])
@@ -404,14 +414,30 @@ def plan_csr(X, indptr, nbr, kn, ks, order=None, ghost_master=None, n_owned=None
     if ghost_c.size:
         Ainv[ghost_c] = Ainv[master_c]
     m = soa_stride(n)
-    return CSRPlan(
+    CV = np.zeros(m)
+    CV[:n] = cv[perm]
+    return _with_local(CSRPlan(
         mode="runs", n=n, perm=perm.astype(np.uint64), pinv=pinv, T=T, run_start=starts,
         run_stop=stops, sp=sp, sm=sm, st=s_t, mb=mb, sb=sb, ra=ra, rz=rz, slow_rows=slow,
         slow_ip=sip, slow_nb=nb[sidx].copy(), slow_et=et[sidx].copy(), slow_ra=slow_ra,
         ghost=pinv[ghost_c], master=pinv[master_c], Ainv=Ainv,
         U=np.zeros((3, m)), E=np.zeros((6, m)), Q=np.zeros((9, m)), F=np.zeros((3, m)),
         run_chunks=workers.Chunks(stops - starts), slow_chunks=workers.Chunks(int(slow.size)),
-        idle=np.sort(perm[np.diff(ip) == 0]).astype(np.int64))
+        idle=np.sort(perm[np.diff(ip) == 0]).astype(np.int64), CV=CV, has_shear=bool(np.any(ks != 0))),
+        one_sided)
+
+
+def _with_local(plan: CSRPlan, one_sided) -> CSRPlan:
+    """Attach the one-sided shear shares (S_i += C_i eps_i) to a plan."""
+    from .formulation import one_sided_matrices
+
+    if one_sided is None or len(one_sided[0]) == 0:
+        return plan
+    parts, C = one_sided_matrices(*one_sided)
+    plan.loc_A = np.ascontiguousarray(plan.Ainv[parts])
+    plan.loc_idx = parts if plan.mode == "rows" else plan.pinv[parts].astype(np.int64)
+    plan.loc_C = np.ascontiguousarray(C)
+    return plan
 
 
 def plan_region(region, order: str | np.ndarray | None = "lattice", **kw) -> CSRPlan:
@@ -425,6 +451,7 @@ def plan_region(region, order: str | np.ndarray | None = "lattice", **kw) -> CSR
             raise ValueError(f"order must be 'lattice', None or a permutation, not {order!r}")
         order = lattice_order(region.lattice.grid_index, getattr(region, "n_owned", None))
     return plan_csr(region.X, region.indptr, region.nbr, region.kn, region.ks, order=order,
+                    vol=getattr(region, "vol_stiffness", None), one_sided=getattr(region, "one_sided", None),
                     ghost_master=getattr(region, "ghost_master", None),
                     n_owned=getattr(region, "n_owned", None), **kw)
 
@@ -446,7 +473,9 @@ def internal_force_csr(u: np.ndarray, f: np.ndarray, plan: CSRPlan) -> None:
         strain_and_normal_forces(u2, X, indptr, nbr, kn, p.Ainv, p.E, f2)
         if p.ghost.size:
             p.E[p.ghost] = p.E[p.master]
-        shear_stress_pass(p.E, X, indptr, nbr, ks, p.Ainv, p.Q)
+        shear_stress_pass(p.E, X, indptr, nbr, ks, p.CV, p.Ainv, p.Q)
+        if p.loc_idx is not None:
+            _local_stiffness(p.E.T, p.loc_idx, p.loc_C, p.loc_A, p.Q.T, 0, p.loc_idx.shape[0])
         if p.ghost.size:
             p.Q[p.ghost] = p.Q[p.master]
         add_shear_forces(p.Q, X, indptr, nbr, f2)
@@ -458,6 +487,8 @@ def internal_force_csr(u: np.ndarray, f: np.ndarray, plan: CSRPlan) -> None:
     if p.ghost.size:
         _copy_columns(p.E, p.ghost, p.master, 0, p.ghost.shape[0])
     shear_pass(p)
+    if p.loc_idx is not None:
+        _local_stiffness(p.E, p.loc_idx, p.loc_C, p.loc_A, p.Q, 0, p.loc_idx.shape[0])
     if p.ghost.size:
         _copy_columns(p.Q, p.ghost, p.master, 0, p.ghost.shape[0])
     force_pass(p, f2)
@@ -478,11 +509,15 @@ def strain_pass(p: CSRPlan) -> None:
 
 
 def shear_pass(p: CSRPlan) -> None:
-    """Pass B of a "runs" plan: Q = S A^-1 from the strain E."""
-    workers.run(_runs_shear, p.run_chunks, p.E, p.run_start, p.run_stop, p.sp, p.mb, p.sb, p.T, p.ra, p.Q)
+    """Pass B of a "runs" plan: Q = S A^-1 from the strain E (streaming when no bond has ks != 0)."""
+    if p.has_shear:
+        workers.run(_runs_shear, p.run_chunks, p.E, p.run_start, p.run_stop, p.sp, p.mb, p.sb, p.T, p.ra,
+                    p.CV, p.Q)
+    else:
+        workers.run(_runs_volumetric, p.run_chunks, p.E, p.run_start, p.run_stop, p.ra, p.CV, p.Q)
     if p.slow_rows.size:
         workers.run(_rows_shear, p.slow_chunks, p.E, p.slow_rows, p.slow_ip, p.slow_nb, p.slow_et, p.T,
-                    p.slow_ra, p.Q)
+                    p.slow_ra, p.CV, p.Q)
 
 
 def force_pass(p: CSRPlan, f2: np.ndarray) -> None:

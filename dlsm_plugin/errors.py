@@ -1,4 +1,4 @@
-"""Errors raised by the Python layer before any kernel runs."""
+"""Errors raised by the Python layer before any kernel runs, and :class:`RunFailed` after."""
 
 from __future__ import annotations
 
@@ -15,6 +15,15 @@ class SceneError(ValueError):
         self.value = value
         self.allowed = allowed
         super().__init__(f"{key} = {value!r}: {allowed}")
+
+
+class RunFailed(RuntimeError):
+    """A run its guard stopped (:mod:`dlsm_plugin.run_guard`), raised where a failed run cannot be
+    reported otherwise (``dlsm validate``); ``failure`` is the :class:`~dlsm_plugin.run_guard.RunFailure`."""
+
+    def __init__(self, failure):
+        self.failure = failure
+        super().__init__(failure.message())
 
 
 def require_range(key: str, value: float, lo: float | None = None, hi: float | None = None,

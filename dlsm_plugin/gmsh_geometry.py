@@ -428,14 +428,17 @@ class GmshDomain:
         return dist, normal
 
     def segments_cross(self, name: str, a: np.ndarray, b: np.ndarray, point: np.ndarray,
-                       normal: np.ndarray) -> np.ndarray:
+                       normal: np.ndarray, tol: float = 0.0) -> np.ndarray:
         """Which segments a-b cross the planar surface ``name`` (through its triangles, not the plane).
 
-        A segment crosses when its ends lie on opposite sides of the plane (an end on the plane
-        counts as the + side, as for plane joints) and the crossing point lies in a triangle.
+        A segment crosses when its ends lie on opposite sides of the plane (an end within ``tol``
+        of the plane counts as on it, and on the plane as the + side, as for plane joints) and the
+        crossing point lies in a triangle.
         """
         sa = (a - point) @ normal
         sb = (b - point) @ normal
+        sa[np.abs(sa) <= tol] = 0.0
+        sb[np.abs(sb) <= tol] = 0.0
         cut = np.flatnonzero((sa >= 0) != (sb >= 0))
         hit = np.zeros(len(a), bool)
         if cut.size == 0:
@@ -850,7 +853,8 @@ def build_gmsh_region(scene):
 
     dom: GmshDomain = scene.geometry
     d = scene.diameter
-    lattice = cubic_lattice(dom, d, scene.rotation_deg, origin=scene.lattice_origin)
+    lattice = cubic_lattice(dom, d, scene.rotation_deg, origin=scene.lattice_origin, jitter=scene.jitter,
+                            seed=scene.jitter_seed)
     if lattice.ghost_master.size == 0:
         lattice = prune_lattice(lattice)
     vid = dom.locate(lattice.positions, tol=1e-9 * d)
@@ -871,7 +875,8 @@ def build_gmsh_region(scene):
     rock_mask, pairs = cut_bonds(lattice, scene.joints, scene.material, dom, material_of=material_of,
                                  materials=materials)
     try:
-        region = ParticleRegion(lattice, material_of, materials, pairs=pairs, rock_mask=rock_mask)
+        region = ParticleRegion(lattice, material_of, materials, pairs=pairs, rock_mask=rock_mask,
+                                shear=scene.shear)
     except ValueError as exc:
         raise SceneError("lattice.diameter", d, f"leaves a particle without a 3D bond star ({exc}); "
                                                 "try another d or lattice.origin") from None
@@ -887,6 +892,7 @@ def build_gmsh_region(scene):
         for part in dom.surface_parts(name):
             layer = surface_layer(region, dom, part, f"boundaries.{name}")
             apply_surface_boundary(region, layer, kind, f"boundaries.{name}")
+    region.update_formulation()      # held dofs can certify paper particles beside them (hybrid)
     if scene.source is not None:
         name = scene.source.surface
         layer = surface_layer(region, dom, name, "source.surface")

@@ -27,6 +27,9 @@ import numpy as np
 from .errors import SceneError
 from .particles import PairBonds
 
+#: A particle within ON_PLANE d of a joint's plane is on it (see :func:`cut_bonds`).
+ON_PLANE = 1e-9
+
 
 def _plane_frame(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     a = np.eye(3)[np.argmin(np.abs(normal))]
@@ -104,6 +107,12 @@ def cut_bonds(lattice, joints, material, domain, material_of=None, materials=Non
     Works per CSR entry of the owned particles: an owned-owned bond has two entries, a bond to a
     periodic ghost has two entries too (one in each owner's row), so sums over entries count every
     physical bond twice.
+
+    Particles on a joint's plane (within ``ON_PLANE`` d): a point/normal joint through particle
+    centres (inside its polygon) is refused, naming ``joints[k].point`` (move it by d/2); a gmsh
+    surface joint keeps them on the + side of its normal (``GmshDomain.surface_plane`` points it
+    along +x, +y or +z, its largest component), so the bonds from them to the - side are cut,
+    whatever the round-off of the mesh.
     """
     if not joints:
         return None, PairBonds.empty()
@@ -117,19 +126,24 @@ def cut_bonds(lattice, joints, material, domain, material_of=None, materials=Non
     normal = np.zeros((ne, 3))
     area = np.zeros(ne)
     cut_any = np.zeros(ne, dtype=bool)
+    tol = ON_PLANE * lattice.diameter
     for k, jt in enumerate(joints):
         n = np.asarray(jt.normal, float)
         p0 = np.asarray(jt.point, float)
-        si = (X[rows] - p0) @ n
-        sj = (X[cols] - p0) @ n
+        s = (X - p0) @ n                   # signed distance of every particle to the plane
+        on = np.abs(s) <= tol
+        surface = getattr(jt, "surface", "")
+        if on.any() and not surface:
+            _refuse_on_plane(k, jt, X, on, lattice.diameter)
+        s[on] = 0.0                        # on the plane: the + side, whatever the round-off
+        si, sj = s[rows], s[cols]
         idx = np.flatnonzero((si >= 0) != (sj >= 0))
         if idx.size and jt.polygon is not None:
             t = si[idx] / (si[idx] - sj[idx])
             xs = X[rows[idx]] + t[:, None] * (X[cols[idx]] - X[rows[idx]])
             idx = idx[_in_polygon(xs, np.array(jt.polygon, float), n)]
-        surface = getattr(jt, "surface", "")
         if idx.size and surface:
-            idx = idx[domain.segments_cross(surface, X[rows[idx]], X[cols[idx]], p0, n)]
+            idx = idx[domain.segments_cross(surface, X[rows[idx]], X[cols[idx]], p0, n, tol=tol)]
         if idx.size == 0:
             if surface:
                 raise SceneError(f"joints[{k}].surface", surface, "cuts no bond of the lattice (a joint smaller "
@@ -166,6 +180,19 @@ def cut_bonds(lattice, joints, material, domain, material_of=None, materials=Non
     pairs = PairBonds(i=rows[c].astype(np.int64), j=cols[c].astype(np.int64), normal=np.ascontiguousarray(normal[c]),
                       kn=kn_b, ks=ks_b)
     return ~cut_any, pairs
+
+
+def _refuse_on_plane(k: int, jt, X: np.ndarray, on: np.ndarray, d: float) -> None:
+    """A point/normal joint through particle centres (inside its polygon, if it has one) is refused."""
+    idx = np.flatnonzero(on)
+    if jt.polygon is not None:
+        idx = idx[_in_polygon(X[idx], np.array(jt.polygon, float), np.asarray(jt.normal, float))]
+    if idx.size:
+        raise SceneError(f"joints[{k}].point", list(jt.point),
+                         f"puts the joint plane through {idx.size} particle centres (e.g. "
+                         f"{[float(f'{c:.6g}') for c in X[idx[0]]]}, within {ON_PLANE:g} d of the plane), whose side "
+                         f"round-off would decide; move the joint off the lattice plane, e.g. by d/2 = {0.5 * d:g} m "
+                         "along its normal (halfway between lattice planes, as in the validated scenes)")
 
 
 def _crossings_per_cell(lattice, n: np.ndarray) -> float:

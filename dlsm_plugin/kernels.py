@@ -10,8 +10,10 @@ The multi-body shear spring is written as a potential (docs/theory.md, "Multi-bo
     eps_i = sym( sum_j (u_j - u_i) (x) dx_ij  A_i^-1 ),   A_i = sum_j dx_ij (x) dx_ij
     U = sum_bonds 1/2 kn (du.n)^2 + 1/2 ks l^2 |P (eps_ij n)|^2,  eps_ij = (eps_i + eps_j)/2
 
-(P = I - n n), and the forces are exactly -dU/du, so K is symmetric and central differences
-conserve energy. For a uniform strain the shear displacement l P eps n is the paper's
+(P = I - n n), plus, in the volumetric formulation (nu > 0.25, docs/theory.md), the per-particle
+energy 1/2 c_i (tr eps_i)^2 with c_i = lambda_v V_i (array ``cv``; ks = 0 there). The forces are
+exactly -dU/du, so K is symmetric and central differences conserve energy. Both energies enter
+the forces through Q_i = S_i A_i^-1, S_i = dU/d eps_i (the shear sum, plus c_i tr(eps_i) I). For a uniform strain the shear displacement l P eps n is the paper's
 local-strain shear spring and Eqs 1-2 give the exact E and nu for every nu.
 
 Two implementations of the same force live here:
@@ -153,8 +155,8 @@ def strain_and_normal_forces(u, X, indptr, nbr, kn, Ainv, eps, f):
 
 
 @njit(**_CHUNK)
-def _shear_stress_pass(eps, X, indptr, nbr, ks, Ainv, Q, lo, hi):
-    """Pass B: Q_i = S_i A_i^-1 with S_i = sum_j (ks l^2 / 2) sym(w (x) n), w = P eps_ij n."""
+def _shear_stress_pass(eps, X, indptr, nbr, ks, cv, Ainv, Q, lo, hi):
+    """Pass B: Q_i = S_i A_i^-1, S_i = sum_j (ks l^2 / 2) sym(w (x) n) + cv_i tr(eps_i) I, w = P eps_ij n."""
     for i in range(lo, hi):
         e0 = eps[i, 0]
         e1 = eps[i, 1]
@@ -194,6 +196,10 @@ def _shear_stress_pass(eps, X, indptr, nbr, ks, Ainv, Q, lo, hi):
             s12 += h * 0.5 * (w1 * x2 + w2 * x1)
             s02 += h * 0.5 * (w0 * x2 + w2 * x0)
             s01 += h * 0.5 * (w0 * x1 + w1 * x0)
+        c = cv[i] * (e0 + e1 + e2)
+        s00 += c
+        s11 += c
+        s22 += c
         a00 = Ainv[i, 0]
         a11 = Ainv[i, 1]
         a22 = Ainv[i, 2]
@@ -211,9 +217,9 @@ def _shear_stress_pass(eps, X, indptr, nbr, ks, Ainv, Q, lo, hi):
         Q[i, 8] = s02 * a02 + s12 * a12 + s22 * a22
 
 
-def shear_stress_pass(eps, X, indptr, nbr, ks, Ainv, Q):
-    """Pass B of the row kernels over all particles."""
-    workers.run_items(_shear_stress_pass, eps.shape[0], eps, X, indptr, nbr, ks, Ainv, Q)
+def shear_stress_pass(eps, X, indptr, nbr, ks, cv, Ainv, Q):
+    """Pass B of the row kernels over all particles (``cv``: (n,) volumetric c_i, zeros if none)."""
+    workers.run_items(_shear_stress_pass, eps.shape[0], eps, X, indptr, nbr, ks, cv, Ainv, Q)
 
 
 @njit(**_CHUNK)
@@ -488,8 +494,8 @@ def _runs_strain(U, r0, r1, sp, sm, st, T, ra, E, F, lo, hi):
 
 
 @njit(**_CHUNK)
-def _runs_shear(E, r0, r1, sp, mb, sb, T, ra, Q, lo, hi):
-    """Pass B over runs: Q (9, n) = S A^-1 from the strain E (6, n)."""
+def _runs_shear(E, r0, r1, sp, mb, sb, T, ra, CV, Q, lo, hi):
+    """Pass B over runs: Q (9, n) = S A^-1 from the strain E (6, n) (S: shear sum + CV tr(E) I)."""
     E0 = E[0]
     E1 = E[1]
     E2 = E[2]
@@ -528,9 +534,10 @@ def _runs_shear(E, r0, r1, sp, mb, sb, T, ra, Q, lo, hi):
             a = _shear_slot(E0, E1, E2, E3, E4, E5, i, e, c7, a)
             a = _shear_slot(E0, E1, E2, E3, E4, E5, i, e, c8, a)
             # S = sum (ks/2) sym(w l (x) dx): b was 4x the bond strain -> diag / 4 * 2, offdiag / 8 * 2
-            s00 = 0.5 * a[0]
-            s11 = 0.5 * a[1]
-            s22 = 0.5 * a[2]
+            c = CV[i] * (E0[i] + E1[i] + E2[i])
+            s00 = 0.5 * a[0] + c
+            s11 = 0.5 * a[1] + c
+            s22 = 0.5 * a[2] + c
             s12 = 0.25 * a[3]
             s02 = 0.25 * a[4]
             s01 = 0.25 * a[5]
@@ -543,6 +550,67 @@ def _runs_shear(E, r0, r1, sp, mb, sb, T, ra, Q, lo, hi):
             Q[6, i] = s02 * a00 + s12 * a01 + s22 * a02
             Q[7, i] = s02 * a01 + s12 * a11 + s22 * a12
             Q[8, i] = s02 * a02 + s12 * a12 + s22 * a22
+
+
+@njit(**_CHUNK)
+def _runs_volumetric(E, r0, r1, ra, CV, Q, lo, hi):
+    """Pass B over runs without shear springs (ks = 0): Q_i = CV_i tr(E_i) A^-1 (streaming)."""
+    for r in range(lo, hi):
+        i0 = np.uint64(r0[r])
+        m = r1[r] - r0[r]
+        a00 = ra[r, 0]
+        a11 = ra[r, 1]
+        a22 = ra[r, 2]
+        a12 = ra[r, 3]
+        a02 = ra[r, 4]
+        a01 = ra[r, 5]
+        for q in range(m):
+            i = i0 + np.uint64(q)
+            c = CV[i] * (E[0, i] + E[1, i] + E[2, i])
+            Q[0, i] = c * a00
+            Q[1, i] = c * a01
+            Q[2, i] = c * a02
+            Q[3, i] = c * a01
+            Q[4, i] = c * a11
+            Q[5, i] = c * a12
+            Q[6, i] = c * a02
+            Q[7, i] = c * a12
+            Q[8, i] = c * a22
+
+
+@njit(**_CHUNK)
+def _local_stiffness(E, idx, C, Ai, Q, lo, hi):
+    """Q_i += (C_k eps_i) A_i^-1 for listed particles i = idx[k] (one-sided shear shares of the
+    hybrid formulation; C (k, 36) Voigt 6x6 row-major, Ai (k, 6) A^-1; E (6, n), Q (9, n))."""
+    for k in range(lo, hi):
+        i = idx[k]
+        e0 = E[0, i]
+        e1 = E[1, i]
+        e2 = E[2, i]
+        e3 = E[3, i]
+        e4 = E[4, i]
+        e5 = E[5, i]
+        s00 = C[k, 0] * e0 + C[k, 1] * e1 + C[k, 2] * e2 + C[k, 3] * e3 + C[k, 4] * e4 + C[k, 5] * e5
+        s11 = C[k, 6] * e0 + C[k, 7] * e1 + C[k, 8] * e2 + C[k, 9] * e3 + C[k, 10] * e4 + C[k, 11] * e5
+        s22 = C[k, 12] * e0 + C[k, 13] * e1 + C[k, 14] * e2 + C[k, 15] * e3 + C[k, 16] * e4 + C[k, 17] * e5
+        s12 = C[k, 18] * e0 + C[k, 19] * e1 + C[k, 20] * e2 + C[k, 21] * e3 + C[k, 22] * e4 + C[k, 23] * e5
+        s02 = C[k, 24] * e0 + C[k, 25] * e1 + C[k, 26] * e2 + C[k, 27] * e3 + C[k, 28] * e4 + C[k, 29] * e5
+        s01 = C[k, 30] * e0 + C[k, 31] * e1 + C[k, 32] * e2 + C[k, 33] * e3 + C[k, 34] * e4 + C[k, 35] * e5
+        a00 = Ai[k, 0]
+        a11 = Ai[k, 1]
+        a22 = Ai[k, 2]
+        a12 = Ai[k, 3]
+        a02 = Ai[k, 4]
+        a01 = Ai[k, 5]
+        Q[0, i] += s00 * a00 + s01 * a01 + s02 * a02
+        Q[1, i] += s00 * a01 + s01 * a11 + s02 * a12
+        Q[2, i] += s00 * a02 + s01 * a12 + s02 * a22
+        Q[3, i] += s01 * a00 + s11 * a01 + s12 * a02
+        Q[4, i] += s01 * a01 + s11 * a11 + s12 * a12
+        Q[5, i] += s01 * a02 + s11 * a12 + s12 * a22
+        Q[6, i] += s02 * a00 + s12 * a01 + s22 * a02
+        Q[7, i] += s02 * a01 + s12 * a11 + s22 * a12
+        Q[8, i] += s02 * a02 + s12 * a12 + s22 * a22
 
 
 @njit(**_CHUNK)
@@ -648,8 +716,8 @@ def _rows_strain(U, rows, ip, nb, et, T, ra, E, F, lo, hi):
 
 
 @njit(**_CHUNK)
-def _rows_shear(E, rows, ip, nb, et, T, ra, Q, lo, hi):
-    """Pass B for the fallback rows."""
+def _rows_shear(E, rows, ip, nb, et, T, ra, CV, Q, lo, hi):
+    """Pass B for the fallback rows (shear sum + CV tr(E) I)."""
     for k in range(lo, hi):
         i = rows[k]
         e0 = E[0, i]
@@ -692,6 +760,10 @@ def _rows_shear(E, rows, ip, nb, et, T, ra, Q, lo, hi):
         s12 *= 0.25
         s02 *= 0.25
         s01 *= 0.25
+        c = CV[i] * (e0 + e1 + e2)
+        s00 += c
+        s11 += c
+        s22 += c
         a00 = ra[k, 0]
         a11 = ra[k, 1]
         a22 = ra[k, 2]

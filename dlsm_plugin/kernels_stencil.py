@@ -47,12 +47,14 @@ _INL = dict(fastmath=True, inline="always")
 _PT = dict(fastmath=True, forceinline=True, no_cpython_wrapper=True, cache=True)
 
 # Constants table columns (one row per class): kn of the 18 bonds (pair k: + side 2k, - side
-# 2k+1), K = ks d^2 / 4 of the 18 bonds, A^-1 (xx,yy,zz,yz,xz,xy), s = sum_j dx_ij.
+# 2k+1), K = ks d^2 / 4 of the 18 bonds, A^-1 (xx,yy,zz,yz,xz,xy), s = sum_j dx_ij, and the
+# volumetric stiffness c = lambda_v V of the class's particles (volumetric formulation).
 C_KN = 0
 C_K = 18
 C_AI = 36
 C_S = 42
-NCONST = 45
+C_CV = 45
+NCONST = 46
 _U1 = np.uint64(1)
 
 
@@ -177,9 +179,10 @@ def _b_point(ER, t, R, i, cst, QR, w):
     s = _b_pair(ER, t, R[1] + i + _U1, R[7] + i - _U1, e, 1.0, 0.0, -1.0, 0.5, cst[30], cst[31], s)
     s = _b_pair(ER, t, R[8] + i, R[0] + i, e, 0.0, 1.0, 1.0, 0.5, cst[32], cst[33], s)
     s = _b_pair(ER, t, R[2] + i, R[6] + i, e, 0.0, 1.0, -1.0, 0.5, cst[34], cst[35], s)
-    s00 = s[0]
-    s11 = s[1]
-    s22 = s[2]
+    cv = cst[45] * (e[0] + e[1] + e[2])
+    s00 = s[0] + cv
+    s11 = s[1] + cv
+    s22 = s[2] + cv
     s12 = s[3]
     s02 = s[4]
     s01 = s[5]
@@ -236,7 +239,8 @@ def _cst(C, k):
             C[k, 9], C[k, 10], C[k, 11], C[k, 12], C[k, 13], C[k, 14], C[k, 15], C[k, 16], C[k, 17],
             C[k, 18], C[k, 19], C[k, 20], C[k, 21], C[k, 22], C[k, 23], C[k, 24], C[k, 25], C[k, 26],
             C[k, 27], C[k, 28], C[k, 29], C[k, 30], C[k, 31], C[k, 32], C[k, 33], C[k, 34], C[k, 35],
-            C[k, 36], C[k, 37], C[k, 38], C[k, 39], C[k, 40], C[k, 41], C[k, 42], C[k, 43], C[k, 44])
+            C[k, 36], C[k, 37], C[k, 38], C[k, 39], C[k, 40], C[k, 41], C[k, 42], C[k, 43], C[k, 44],
+            C[k, 45])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -567,10 +571,12 @@ class StencilPlan:
         f.reshape(self.n, 3)[:] = self.from_grid(F)
 
 
-def stencil_plan(X, grid_index, indptr, nbr, kn, ks, diameter, n_threads: int | None = None) -> StencilPlan:
+def stencil_plan(X, grid_index, indptr, nbr, kn, ks, diameter, n_threads: int | None = None,
+                 vol=None) -> StencilPlan:
     """Build the stencil plan of a box-aligned 6+12 lattice from its CSR arrays.
 
-    ``kn``/``ks`` are the per-entry stiffnesses of the CSR path (e.g. ParticleRegion.kn/ks);
+    ``kn``/``ks`` are the per-entry stiffnesses of the CSR path (e.g. ParticleRegion.kn/ks) and
+    ``vol`` the per-particle volumetric stiffness (ParticleRegion.vol_stiffness; None: zeros);
     they are taken over as they are. Raises ValueError if the particles do not fill a box of
     the grid, the lattice is rotated, or the bonds are not the complete 6+12 set of the box.
     """
@@ -609,6 +615,10 @@ def stencil_plan(X, grid_index, indptr, nbr, kn, ks, diameter, n_threads: int | 
         raise ValueError(f"stencil path: particle {bad} at {X[bad]} has bonds the box stencil cannot "
                          "represent (joints, holes or mixed stiffnesses along a row)")
     C = _class_constants(rows, d)
+    cv = np.zeros(n) if vol is None else np.asarray(vol, np.float64)
+    C[:, C_CV] = cv[reps]
+    if not np.array_equal(cv, cv[reps][cls]):
+        raise ValueError("stencil path: the volumetric stiffness is not a function of the bond class")
     if not np.all(np.isfinite(C)):
         raise ValueError("stencil path: a particle has too few bonds for a strain fit")
     nxp = nx + 2
@@ -644,6 +654,10 @@ def stencil_plan_from_region(region, n_threads: int | None = None) -> StencilPla
         raise ValueError("stencil path: the region has joint bonds; use the CSR path")
     if getattr(region, "n_owned", region.n_particles) != region.n_particles:
         raise ValueError("stencil path: the region has periodic ghosts; use the CSR path")
+    one = getattr(region, "one_sided", None)
+    if one is not None and len(one[0]):
+        raise ValueError("stencil path: the region has one-sided shear shares (hybrid formulation with "
+                         "paper and volumetric particles); use the CSR path or [lattice] shear = 'paper'")
     lat = region.lattice
     return stencil_plan(region.X, lat.grid_index, region.indptr, region.nbr, region.kn, region.ks,
-                        lat.diameter, n_threads=n_threads)
+                        lat.diameter, n_threads=n_threads, vol=getattr(region, "vol_stiffness", None))

@@ -11,6 +11,14 @@ Symbols (defined once here, used everywhere):
     alpha lattice geometry coefficient sum(l_i^2)/V [1/m]    (Eq 3)
     kn    bond normal stiffness 3E/(alpha(1-2nu)) [N/m]       (Eq 1)
     ks    bond shear stiffness 3(1-4nu)E/(alpha(1+nu)(1-2nu)) [N/m] (Eq 2; < 0 for nu > 0.25)
+    lambda_v  volumetric modulus of the split formulation [Pa]: lambda - G for nu > 0.25, else 0
+
+Two formulations of the lattice (``[lattice] shear``, docs/theory.md "A formulation that cannot
+go unstable"): ``"volumetric"`` (default) and ``"paper"``. They are the same for nu <= 0.25 (Eqs
+1-2, ks >= 0). For nu > 0.25 the paper's ks < 0 makes K indefinite wherever a neighbourhood is
+incomplete; ``"volumetric"`` instead gives the bonds Eqs 1-2 of the Cauchy solid with the same G
+(nu' = 0.25: kn = 15 G / alpha, ks = 0) and the rest of lambda, lambda - G > 0, to a per-particle
+energy 1/2 lambda_v V_i (tr eps_i)^2. Every term is then a square with a non-negative factor.
 """
 
 from __future__ import annotations
@@ -19,6 +27,11 @@ import math
 from dataclasses import dataclass
 
 from .errors import require_range
+
+#: Lattice formulations (``[lattice] shear``, see ``formulation.py``): the default hybrid and the
+#: volumetric split (positive semi-definite by construction), and the paper's Eqs 1-2 for every nu
+#: (indefinite models refused; see ``stability.py``).
+SHEAR_FORMULATIONS = ("hybrid", "volumetric", "paper")
 
 
 @dataclass(frozen=True)
@@ -96,6 +109,20 @@ class Material:
         kn = 3.0 * E / (alpha * (1.0 - 2.0 * nu))
         ks = 3.0 * (1.0 - 4.0 * nu) * E / (alpha * (1.0 + nu) * (1.0 - 2.0 * nu))
         return kn, ks
+
+    def lattice_constants(self, alpha: float, shear: str = "volumetric") -> tuple[float, float, float]:
+        """(kn [N/m], ks [N/m], lambda_v [Pa]) of the lattice formulation ``shear``.
+
+        ``"paper"``, or nu <= 0.25: Eqs 1-2 and lambda_v = 0. ``"volumetric"`` with nu > 0.25:
+        Eqs 1-2 of (E' = 2.5 G, nu' = 0.25), i.e. kn = 15 G / alpha and ks = 0, plus the volumetric
+        modulus lambda_v = lambda - G, so a uniform strain still has the energy of (E, nu).
+        """
+        if shear not in ("paper", "volumetric"):
+            raise ValueError(f"lattice_constants: shear = {shear!r} (per-particle choices: formulation.py)")
+        if shear == "paper" or self.nu <= 0.25:
+            kn, ks = self.spring_constants(alpha)
+            return kn, ks, 0.0
+        return 15.0 * self.G / alpha, 0.0, self.lame_lambda - self.G
 
 
 #: The seed paper's rock (Zhu et al. 2011, section 4.1).

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import csr_plan, kernels
+from .formulation import DEFAULT_SHEAR, bond_constants
 from .lattice import Lattice
 from .material import Material
 
@@ -53,8 +54,10 @@ class ParticleRegion:
     """DLSM region. Build with :func:`particle_region`; arrays are plain numpy."""
 
     def __init__(self, lattice: Lattice, material_of: np.ndarray, materials: list[Material],
-                 pairs: PairBonds | None = None, rock_mask: np.ndarray | None = None):
+                 pairs: PairBonds | None = None, rock_mask: np.ndarray | None = None,
+                 shear: str = DEFAULT_SHEAR):
         self.lattice = lattice
+        self.shear = shear
         self.materials = materials
         self.material_of = material_of.astype(np.int32)
         n = lattice.n_particles
@@ -80,26 +83,39 @@ class ParticleRegion:
         self.indptr = np.zeros(n + 1, dtype=np.int64)
         np.cumsum(counts, out=self.indptr[1:])
         self.nbr = lattice.neighbours[keep].astype(np.int32)
-        w = lattice.bond_weight[keep]
         # alpha = sum(l^2)/V (Eq 3) of the intact lattice: joint-cut bonds still count.
         self.alpha = lattice.alpha()
-        kn_mat = np.zeros(len(materials))
-        ks_mat = np.zeros(len(materials))
-        for k, m in enumerate(materials):
-            kn_mat[k], ks_mat[k] = m.spring_constants(self.alpha)
-        mi = self.material_of[rows[keep]]
-        mj = self.material_of[lattice.neighbours[keep]]
-        # a bond between two materials: two half-springs in series for kn, mean for ks
-        kn_b = 2.0 * kn_mat[mi] * kn_mat[mj] / (kn_mat[mi] + kn_mat[mj])
-        ks_b = 0.5 * (ks_mat[mi] + ks_mat[mj])
-        self.kn = (w * kn_b).astype(np.float32)
-        self.ks = (w * ks_b).astype(np.float32)
+        self._keep = keep
+        self._set_constants(bond_constants(lattice, keep, self.material_of, materials, self.alpha, shear))
         self.pairs = PairBonds.empty() if pairs is None else pairs
         self.rebuild_plan()
 
+    def _set_constants(self, bc) -> None:
+        self.kn = bc.kn
+        self.ks = bc.ks
+        # volumetric energy 1/2 lambda_v V_i (tr eps_i)^2 per particle: lambda_v V_i [N m] (float64)
+        self.vol_stiffness = bc.vol
+        self.paper_particle = bc.paper
+        # one-sided shear shares (hybrid: paper particles beside volumetric ones), S_i += C_i eps_i
+        self.one_sided = (bc.one_i, bc.one_kappa, bc.one_dx)
+
+    def update_formulation(self) -> bool:
+        """Re-decide the hybrid's paper particles with the held dofs now in ``fixed`` (call after
+        the boundaries are applied: a roller face holds dofs, which can certify stars beside it);
+        rebuilds the plan if anything changed. Returns whether it did."""
+        if self.shear != "hybrid":
+            return False
+        bc = bond_constants(self.lattice, self._keep, self.material_of, self.materials, self.alpha,
+                            self.shear, fixed=self.fixed)
+        if np.array_equal(bc.paper, self.paper_particle):
+            return False
+        self._set_constants(bc)
+        self.rebuild_plan()
+        return True
+
     def rebuild_plan(self) -> None:
         """Compile the rock bonds into the fast CSR run kernels (call again after changing
-        ``kn``, ``ks``, ``nbr`` or ``indptr``). NumPy; about 5 s per 1e6 particles."""
+        ``kn``, ``ks``, ``vol_stiffness``, ``one_sided``, ``nbr`` or ``indptr``). NumPy; about 5 s per 1e6 particles."""
         self._plan = csr_plan.plan_region(self)
         owned = self._plan.Ainv[: self.n_owned]
         if not np.all(np.isfinite(owned)):

@@ -30,7 +30,7 @@ def reduce_scene(scene):
     info = {"reduced": False, "factor": 1.0}
     if scene.source is None or getattr(scene, "geometry", None) is not None or getattr(scene, "fem", None) is not None:
         return scene, info
-    if getattr(scene, "materials", None) or scene.output.fields_every:
+    if getattr(scene, "materials", None) or scene.output.fields_every or scene.jitter:
         return scene, info
     axis = "xyz".index(scene.source.face[0])
     normal = np.eye(3)[axis]

@@ -7,8 +7,9 @@ strains (n, 6) as xx, yy, zz, yz, xz, xy. Written from the formulation, not from
     eps_i = sym( sum_j (u_j - u_i) (x) dx_ij  A_i^-1 ),       A_i = sum_j dx_ij (x) dx_ij
     U(u)  = sum_bonds 1/2 kn (du.n)^2 + 1/2 ks l^2 |P (eps_ij n)|^2,   eps_ij = (eps_i + eps_j)/2
 
-with P = I - n n, and the force f = -dU/du assembled by the chain rule through eps:
-f_i = sum_j kn (du.n) n + sum_j (Q_i + Q_j) dx_ij with Q_i = (dU_shear/d eps_i) A_i^-1.
+with P = I - n n, plus the volumetric energy sum_i 1/2 cv_i (tr eps_i)^2 (cv_i = lambda_v V_i; the
+volumetric formulation of docs/theory.md), and the force f = -dU/du assembled by the chain rule
+through eps: f_i = sum_j kn (du.n) n + sum_j (Q_i + Q_j) dx_ij with Q_i = (dU/d eps_i) A_i^-1.
 Everything is vectorized over CSR entries; memory is O(nnz), fine for tests up to ~10^5 bonds.
 """
 
@@ -69,8 +70,9 @@ def strain(X, indptr, nbr, u) -> np.ndarray:
     return to_voigt(0.5 * (H + np.swapaxes(H, 1, 2)))
 
 
-def energy(X, indptr, nbr, kn, ks, u) -> float:
-    """U(u) = sum_bonds 1/2 kn (du.n)^2 + 1/2 ks l^2 |P eps_b n|^2 (each bond once)."""
+def energy(X, indptr, nbr, kn, ks, u, cv=None, one_sided=None) -> float:
+    """U(u) = sum_bonds 1/2 kn (du.n)^2 + 1/2 ks l^2 |P eps_b n|^2 (each bond once) + sum_i 1/2 cv_i tr(eps_i)^2
+    + sum_one-sided (kappa/4) |P eps_i dx|^2 (``one_sided`` = (particle, kappa, dx) arrays)."""
     X = np.asarray(X, float)
     u = np.asarray(u, float).reshape(-1, 3)
     rows = _rows(indptr)
@@ -85,11 +87,18 @@ def energy(X, indptr, nbr, kn, ks, u) -> float:
     kn = np.asarray(kn, float)
     ks = np.asarray(ks, float)
     per_entry = 0.5 * kn * np.einsum("ia,ia->i", du, nrm) ** 2 + 0.5 * ks * l2 * np.einsum("ia,ia->i", w, w)
-    return float(0.5 * per_entry.sum())                               # every bond has 2 entries
+    vol = 0.0 if cv is None else 0.5 * float(np.dot(cv, np.trace(eps, axis1=1, axis2=2) ** 2))
+    if one_sided is not None and len(one_sided[0]):
+        i, kappa, dxo = one_sided
+        l2o = np.einsum("ij,ij->i", dxo, dxo)
+        t = np.einsum("iab,ib->ia", eps[i], dxo)
+        w = t - (np.einsum("ia,ia->i", t, dxo) / l2o)[:, None] * dxo    # P eps_i dx
+        vol += float(np.sum(0.25 * kappa * np.einsum("ia,ia->i", w, w)))
+    return float(0.5 * per_entry.sum()) + vol                         # every bond has 2 entries
 
 
-def internal_force(X, indptr, nbr, kn, ks, u) -> np.ndarray:
-    """f = -dU/du (n, 3) of the rock bonds."""
+def internal_force(X, indptr, nbr, kn, ks, u, cv=None, one_sided=None) -> np.ndarray:
+    """f = -dU/du (n, 3) of the rock bonds (and the volumetric energy, given ``cv``)."""
     X = np.asarray(X, float)
     u = np.asarray(u, float).reshape(-1, 3)
     n = X.shape[0]
@@ -109,11 +118,20 @@ def internal_force(X, indptr, nbr, kn, ks, u) -> np.ndarray:
     w = t - (np.einsum("ia,ia->i", t, dx) / l2)[:, None] * dx
     M = 0.5 * ks[:, None, None] * w[:, :, None] * dx[:, None, :]
     S = _row_sum(rows, 0.5 * (M + np.swapaxes(M, 1, 2)), n)
+    if cv is not None:                      # dU_v/d eps_i = cv_i tr(eps_i) I
+        S += (np.asarray(cv, float) * np.trace(eps, axis1=1, axis2=2))[:, None, None] * np.eye(3)
+    if one_sided is not None and len(one_sided[0]):   # dU/d eps_i = (kappa/2) sym((P eps_i dx) (x) dx)
+        i, kappa, dxo = one_sided
+        l2o = np.einsum("ij,ij->i", dxo, dxo)
+        t = np.einsum("iab,ib->ia", eps[i], dxo)
+        w = t - (np.einsum("ia,ia->i", t, dxo) / l2o)[:, None] * dxo
+        Mo = 0.5 * np.asarray(kappa)[:, None, None] * w[:, :, None] * dxo[:, None, :]
+        np.add.at(S, i, 0.5 * (Mo + np.swapaxes(Mo, 1, 2)))
     Q = np.einsum("iab,ibc->iac", S, Ainv)
     fs = _row_sum(rows, np.einsum("iab,ib->ia", Q[rows] + Q[nbr], dx), n)
     return fn + fs
 
 
-def stiffness_apply(X, indptr, nbr, kn, ks, u) -> np.ndarray:
+def stiffness_apply(X, indptr, nbr, kn, ks, u, cv=None, one_sided=None) -> np.ndarray:
     """K u = -f(u) (the model is linear)."""
-    return -internal_force(X, indptr, nbr, kn, ks, u)
+    return -internal_force(X, indptr, nbr, kn, ks, u, cv, one_sided)

@@ -22,7 +22,7 @@ from .pulses import PULSES, make_pulse
 
 SECTIONS = {
     "material": {"density", "youngs_modulus", "poisson_ratio", "name"},
-    "lattice": {"kind", "diameter", "rotation_deg", "origin"},
+    "lattice": {"kind", "diameter", "rotation_deg", "origin", "shear", "jitter", "seed"},
     "domain": {"box", "reduce"},
     "source": {"face", "surface", "quantity", "pulse", "frequency", "amplitude", "cycles", "file", "delay",
                "polarization"},
@@ -112,6 +112,9 @@ class Scene:
     path: str | None = None
     raw: dict | None = field(default=None, repr=False, compare=False)
     reduce: bool = True              # [domain] reduce: shrink periodic plane-wave columns (reduction.py)
+    shear: str = "hybrid"            # [lattice] shear: the lattice formulation (formulation.py)
+    jitter: float = 0.0              # [lattice] jitter: irregular packing, particles moved by up to jitter d
+    jitter_seed: int = 0             # [lattice] seed of the jitter
 
     def with_(self, **changes) -> "Scene":
         return replace(self, **changes)
@@ -178,9 +181,10 @@ def parse_scene(data: dict, base_dir: Path | None = None, path: str | None = Non
     d = require_range("lattice.diameter", _require("lattice", lat, "diameter"), 0.0, None)
     rot = require_range("lattice.rotation_deg", lat.get("rotation_deg", 0.0), -360.0, 360.0)
     origin = _vec3("lattice.origin", lat["origin"]) if "origin" in lat else None
+    lattice_opts = _lattice_options(lat)
 
     if gmsh_scene:
-        return _parse_gmsh_scene(data, base_dir, path, material, d, rot, kind, origin)
+        return replace(_parse_gmsh_scene(data, base_dir, path, material, d, rot, kind, origin), **lattice_opts)
 
     dom = data["domain"]
     _check_keys("domain", dom, SECTIONS["domain"])
@@ -209,7 +213,9 @@ def parse_scene(data: dict, base_dir: Path | None = None, path: str | None = Non
                              lo_k if lo_k != "periodic" else hi_k, f"must be 'periodic' like its opposite face {axis}min/{axis}max")
 
     source = _parse_source(data, base_dir, boundaries, "face", _box_source_face)
-    probes = _parse_probes(data, box, lambda p: box.contains(p[None, :], tol=1e-12 * max(box.size))[0],
+    # a probe outside the box by round-off (1e-9 d, or 1e-12 of the largest side) is on its face
+    probe_tol = max(1e-9 * d, 1e-12 * max(box.size))
+    probes = _parse_probes(data, box, lambda p: box.contains(p[None, :], tol=probe_tol)[0],
                            f"must lie inside domain.box {[list(box.lo), list(box.hi)]}")
     time_control = _parse_time(data)
 
@@ -230,6 +236,9 @@ def parse_scene(data: dict, base_dir: Path | None = None, path: str | None = Non
 
     fem = None
     if "fem" in data:   # coupled FEM-DLSM scene (coupling/scene_fem.py, imported only here)
+        if lattice_opts["jitter"]:
+            raise SceneError("lattice.jitter", lattice_opts["jitter"], "must be 0 with a [fem] section (the "
+                             "interface particles sit on finite-element nodes)")
         from coupling.scene_fem import parse_fem
         fem = parse_fem(data["fem"], domain=box, diameter=d, rotation_deg=rot, joints=joints,
                         boundaries=boundaries, lattice_origin=origin)
@@ -237,7 +246,24 @@ def parse_scene(data: dict, base_dir: Path | None = None, path: str | None = Non
     return Scene(material=material, diameter=d, domain=box, source=source, boundaries=boundaries,
                  probes=probes, time=time_control, rotation_deg=rot,
                  lattice_kind=kind, joints=tuple(joints), output=_parse_output(data), lattice_origin=origin,
-                 fem=fem, path=path, raw=data, reduce=reduce)
+                 fem=fem, path=path, raw=data, reduce=reduce, **lattice_opts)
+
+
+def _lattice_options(lat: dict) -> dict:
+    """[lattice] shear, jitter, seed -> the Scene fields ``shear``, ``jitter``, ``jitter_seed``."""
+    from .material import SHEAR_FORMULATIONS
+
+    shear = lat.get("shear", "hybrid")
+    if shear not in SHEAR_FORMULATIONS:
+        raise SceneError("lattice.shear", shear, f"allowed: {', '.join(repr(x) for x in SHEAR_FORMULATIONS)} "
+                         "('hybrid' and 'volumetric' are stable for every nu; 'paper' is the seed paper's Eqs 1-2)")
+    jitter = require_range("lattice.jitter", lat.get("jitter", 0.0), 0.0, 0.3, lo_open=False, hi_open=False)
+    seed = lat.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise SceneError("lattice.seed", seed, "must be a whole number >= 0")
+    if "seed" in lat and not jitter:
+        raise SceneError("lattice.seed", seed, "seeds the jitter: give lattice.jitter > 0 too")
+    return {"shear": shear, "jitter": jitter, "jitter_seed": seed}
 
 
 def _material(key: str, table) -> Material:
@@ -356,9 +382,16 @@ def _joint_plane(key: str, j: dict):
     """A joint's point and unit normal (an array) from its point and normal keys."""
     point = _vec3(f"{key}.point", _require(key, j, "point"))
     normal = np.asarray(_vec3(f"{key}.normal", _require(key, j, "normal")))
-    if np.linalg.norm(normal) == 0:
+    if not np.any(normal):
         raise SceneError(f"{key}.normal", [float(x) for x in normal], "must be a non-zero vector")
-    return point, normal / np.linalg.norm(normal)
+    return point, _unit(normal)
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    """A non-zero vector's direction, without overflow or underflow: scaled by its largest
+    component first ([1e200, 1e200, 0] and [1e-200, 1e-200, 0] are both [0.7071, 0.7071, 0])."""
+    v = v / np.abs(v).max()
+    return v / np.linalg.norm(v)
 
 
 def _joint_stiffness(key: str, j: dict) -> tuple[float, float]:
@@ -406,10 +439,13 @@ def _polarization(pol, inward_normal: np.ndarray):
     if isinstance(pol, str) and pol == "p":
         return "p"
     polv = np.asarray(_vec3("source.polarization", pol))
-    polv = polv - np.dot(polv, inward_normal) * inward_normal
-    if np.linalg.norm(polv) < 1e-12 * max(1.0, float(np.abs(polv).max())):
+    if not np.any(polv):
         raise SceneError("source.polarization", pol, "'p', or a vector with a component along the face")
-    return tuple(polv / np.linalg.norm(polv))
+    polv = _unit(polv)
+    polv = polv - np.dot(polv, inward_normal) * inward_normal
+    if np.linalg.norm(polv) < 1e-12:
+        raise SceneError("source.polarization", pol, "'p', or a vector with a component along the face")
+    return tuple(_unit(polv))
 
 
 def _parse_gmsh_scene(data: dict, base_dir: Path, path, material, d, rot, kind, origin) -> Scene:

@@ -22,8 +22,10 @@ from .errors import SceneError
 from .integrator import CentralDifference
 from .joints import cut_bonds
 from .lattice import cubic_lattice
+from .memory import check_fits, estimate_run_memory
 from .particles import ParticleRegion
 from .probes import ProbeRecorder, build_probes
+from .run_guard import RunFailure, RunGuard, finite_records
 from .scene import Scene
 
 log = logging.getLogger(__name__)
@@ -37,26 +39,53 @@ class RunResult:
     region: ParticleRegion = field(repr=False)
     interrupted: bool = False          # stopped early (signal or stop_after_steps); a checkpoint was written
     signum: int | None = None          # the signal that stopped it, if any
+    failure: RunFailure | None = None  # the run went wrong and stopped there (no checkpoint of it)
 
 
 def build_region(scene: Scene) -> ParticleRegion:
-    """Lattice, joints, material, boundaries and source of a scene (no time stepping)."""
+    """Lattice, joints, material, boundaries and source of a scene (no time stepping).
+
+    A ``[lattice] shear = "paper"`` model with nu > 0.25 is refused if its K is indefinite
+    (:func:`dlsm_plugin.stability.check_definite`)."""
+    from .stability import check_scene_region
+
     if getattr(scene, "geometry", None) is not None:
         from .gmsh_geometry import build_gmsh_region
 
-        return build_gmsh_region(scene)
+        return check_scene_region(scene, build_gmsh_region(scene))
+    return check_scene_region(scene, _build_box_region(scene))
+
+
+def coarse_lattice_error(scene: Scene, exc: Exception) -> SceneError:
+    """The error for a lattice too coarse for its box (a particle without a 3D bond star, e.g. a
+    lattice as wide as the box at 45 deg): name the two keys to change."""
+    box = [list(scene.domain.lo), list(scene.domain.hi)]
+    return SceneError("lattice.diameter", scene.diameter,
+                      f"is too coarse for domain.box = {box} at lattice.rotation_deg = {scene.rotation_deg:g} "
+                      f"({exc}); use a smaller lattice.diameter or a larger domain.box")
+
+
+def _build_box_region(scene: Scene) -> ParticleRegion:
+    """The particle region of a box scene (lattice, joints, faces, source)."""
     periodic = tuple(scene.boundaries.get(f"{a}min") == "periodic" for a in "xyz")
     lattice = cubic_lattice(scene.domain, scene.diameter, scene.rotation_deg, periodic=periodic,
-                            origin=getattr(scene, "lattice_origin", None))
+                            origin=getattr(scene, "lattice_origin", None), jitter=scene.jitter,
+                            seed=scene.jitter_seed)
     rock_mask, pairs = cut_bonds(lattice, scene.joints, scene.material, scene.domain)
-    region = ParticleRegion(lattice, np.zeros(lattice.n_particles, np.int32), [scene.material],
-                            pairs=pairs, rock_mask=rock_mask)
+    try:
+        region = ParticleRegion(lattice, np.zeros(lattice.n_particles, np.int32), [scene.material],
+                                pairs=pairs, rock_mask=rock_mask, shear=scene.shear)
+    except ValueError as exc:
+        if isinstance(exc, SceneError):
+            raise
+        raise coarse_lattice_error(scene, exc) from None
     layers = {}
     for face, kind in scene.boundaries.items():
         if kind in ("free", "periodic"):
             continue
         layers[face] = face_layer(region, scene.domain, face)
         apply_boundary(region, layers[face], kind, f"boundaries.{face}")
+    region.update_formulation()      # held dofs can certify paper particles beside them (hybrid)
     if scene.source is not None:
         layer = layers.get(scene.source.face) or face_layer(region, scene.domain, scene.source.face)
         add_plane_wave_source(region, layer, scene.source.pulse, scene.source.quantity, scene.source.polarization)
@@ -86,13 +115,20 @@ class StepLoop:
     ``stop_after_steps`` steps or, with ``handle_signals``, on SIGINT / SIGTERM: then ``interrupted``
     is true (``signum``: the signal). ``show`` is ``progress`` (None: whether stderr is a terminal);
     when true, ``report(n + 1, elapsed)`` runs after a step at most every 0.5 s.
+
+    With ``dt_critical`` a :class:`~dlsm_plugin.run_guard.RunGuard` watches the run (every
+    ``CHECK_EVERY`` steps, on :meth:`sound` and after the last step): on trouble the loop stops at
+    that step with ``failure`` set (a :class:`~dlsm_plugin.run_guard.RunFailure`; not ``interrupted``).
     """
 
     def __init__(self, integ, n_steps: int, stop_after_steps: int | None = None, handle_signals: bool = False,
-                 progress: bool | None = None, report=None):
+                 progress: bool | None = None, report=None, dt_critical: float | None = None):
         from .checkpoint import StopRequest
 
         self.integ, self.n_steps, self.report = integ, n_steps, report
+        self.guard = None if dt_critical is None else RunGuard(integ, dt_critical, n_steps)
+        self.failure = None
+        self._checked = (-1, False)             # (steps, thorough) of the last check
         self.first = integ.step_index
         self.stop_at = n_steps if stop_after_steps is None else min(n_steps, self.first + int(stop_after_steps))
         self.show = sys.stderr.isatty() if progress is None else progress
@@ -111,17 +147,29 @@ class StepLoop:
     def __exit__(self, *exc):
         return self._stop.__exit__(*exc)
 
+    def sound(self, thorough: bool = True) -> bool:
+        """Whether the state now passes the guard (true without one); records the failure if not."""
+        steps = self.integ.step_index
+        if self.guard is not None and self.failure is None and self._checked < (steps, thorough):
+            self._checked = (steps, thorough)
+            self.failure = self.guard.check(steps, thorough)
+        return self.failure is None
+
     def __iter__(self):
         last = self.t_start
+        every = self.guard.every if self.guard is not None else 0
         for n in range(self.first, self.n_steps):
             if n >= self.stop_at or self._stop.signum is not None:
-                self.interrupted = True
+                self.interrupted = self.sound()     # a failed state is a failure, not a checkpoint
                 return
             self.integ.compute_force()
             yield n
+            if every and (self.failure is not None or ((n + 1) % every == 0 and not self.sound(False))):
+                return
             if self.show and self.report is not None and _time.perf_counter() - last > 0.5:
                 last = _time.perf_counter()
                 self.report(n + 1, last - self.t_start)
+        self.sound()
 
 
 class Simulation:
@@ -144,6 +192,8 @@ class Simulation:
 
             scene, self.reduction = reduce_scene(scene)
         self.scene = scene
+        if region is None:
+            check_fits(estimate_run_memory(scene))      # before building: refuse what cannot fit
         t0 = _time.perf_counter()
         self.region = build_region(scene) if region is None else region
         self.build_time = _time.perf_counter() - t0
@@ -154,6 +204,7 @@ class Simulation:
         axis = scene.source.axis() if scene.source is not None else 1
         self.probe_set = build_probes(self.region, scene.probes, axis=axis)
         every = scene.time.record_every
+        check_fits(estimate_run_memory(scene, self.n_steps, self.region.n_owned, built=True))   # exact step count
         self.recorder = ProbeRecorder(self.probe_set, self.n_steps // every + 1)
         self.integrator = CentralDifference(self.region, self.dt)
         self.bind_force_terms()
@@ -194,6 +245,10 @@ class Simulation:
                 checkpoints (``[output] checkpoint_every``) and the checkpoint of an interrupted run.
             stop_after_steps: stop after this many steps of this call, as if interrupted.
             handle_signals: SIGINT / SIGTERM stop the run after the current step (the CLI sets it).
+
+        A run that goes wrong (:mod:`dlsm_plugin.run_guard`) stops at that step with
+        ``result.failure`` set and ``summary["completed"]`` false; the probes keep their finite
+        records and no checkpoint is written of that state (an earlier periodic one stays).
         """
         integ, rec, region = self.integrator, self.recorder, self.region
         every = self.scene.time.record_every
@@ -214,7 +269,8 @@ class Simulation:
             if elapsed > 2.0:
                 _progress(n_done, self.n_steps, elapsed, done=n_done - first)
 
-        with StepLoop(integ, self.n_steps, stop_after_steps, handle_signals, progress, report) as loop:
+        with StepLoop(integ, self.n_steps, stop_after_steps, handle_signals, progress, report,
+                      dt_critical=self.dt_critical) as loop:
             for n in loop:
                 snap = fields is not None and fields.due(n)
                 if snap:
@@ -228,7 +284,7 @@ class Simulation:
                     integ.advance()
                 if snap:
                     fields.write(n, n * self.dt, u_n, 0.5 * (v_before_all + v2))
-                if ckpt_every and (n + 1) % ckpt_every == 0 and n + 1 < self.n_steps:
+                if ckpt_every and (n + 1) % ckpt_every == 0 and n + 1 < self.n_steps and loop.sound():
                     self.save_checkpoint(out, fields)
         wall = _time.perf_counter() - loop.t_start
         steps_run = integ.step_index - first
@@ -239,9 +295,13 @@ class Simulation:
 
             write_checkpoint(out / CHECKPOINT_NAME, self, None if fields is None else fields.state())
         self._field_state = None if fields is None else fields.state()
-        return self._result(wall, loop.interrupted, steps_run, loop.signum)
+        if loop.failure is not None:
+            rec.count = finite_records(rec.count, rec.velocity, rec.displacement, rec.stress)
+            log.info("%s", loop.failure.message())
+        return self._result(wall, loop.interrupted, steps_run, loop.signum, loop.failure)
 
-    def _result(self, wall: float, interrupted: bool, steps_run: int, signum: int | None = None) -> RunResult:
+    def _result(self, wall: float, interrupted: bool, steps_run: int, signum: int | None = None,
+                failure: RunFailure | None = None) -> RunResult:
         rec, region = self.recorder, self.region
         steps = self.n_steps
         summary = {
@@ -262,12 +322,14 @@ class Simulation:
             "reduction": self.reduction,
             "kn": float(np.max(region.kn)) if region.kn.size else 0.0,
             "diameter": self.scene.diameter,
-            "completed": not interrupted and self.integrator.step_index >= steps,
+            "completed": not interrupted and failure is None and self.integrator.step_index >= steps,
             "steps_done": self.integrator.step_index,
         }
         if self._first_step:
             summary["resumed_from_step"] = self._first_step
-        return RunResult(rec.time[:rec.count].copy(), rec.as_dict(), summary, region, interrupted, signum)
+        if failure is not None:
+            summary["failure"] = failure.as_dict()
+        return RunResult(rec.time[:rec.count].copy(), rec.as_dict(), summary, region, interrupted, signum, failure)
 
 
 def _progress(n, total, elapsed, end=False, done=None):

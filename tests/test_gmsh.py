@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from dlsm_plugin.cli import main
+from dlsm_plugin.errors import SceneError
 from dlsm_plugin.gmsh_geometry import load_domain
 from dlsm_plugin.lattice import cubic_lattice
 from dlsm_plugin.material import PAPER_ROCK, Material
@@ -158,6 +159,35 @@ def test_finite_joint_cuts_only_the_bonds_through_its_triangles(tilt):
     del bx["joints"][0]["polygon"]
     cut_p, _ = _cut_set(build_region(parse_scene(bx)))
     assert cut_g < cut_p and len(cut_g) < 0.15 * len(cut_p)
+
+
+def test_gmsh_joint_through_particle_centres_keeps_them_on_its_plus_side():
+    # the joint surface y = 15 d holds a plane of lattice nodes (within the mesh's round-off): they
+    # count on its + side (+y), so it cuts what a box joint at y = 14.75 d cuts; a point/normal
+    # joint on that plane is refused
+    d, size, h = 1e-3, 0.03, 0.015
+    x0, x1 = 0.0104, 0.0196                       # edges 0.4 d from the nodes: the same bonds either way
+    gm = {
+        "geometry": _builder("block_with_joint", size=size, joint=[x0, x1, x0, x1], height=h),
+        "material": ROCK, "lattice": {"diameter": d, "origin": [0, 0, 0]},
+        "joints": [{"surface": "joint", "kn": 1e12, "ks": 5e11}], "time": {"duration": 1e-6},
+    }
+    y = h - 0.25 * d
+    poly = [[x0, y, x0], [x1, y, x0], [x1, y, x1], [x0, y, x1]]
+    bx = {"material": ROCK, "lattice": {"diameter": d}, "domain": {"box": [[0, 0, 0], [size] * 3]},
+          "joints": [{"point": [0.015, y, 0.015], "normal": [0, 1, 0], "kn": 1e12, "ks": 5e11, "polygon": poly}],
+          "time": {"duration": 1e-6}}
+    region = build_region(parse_scene(gm))
+    cut_g, pg = _cut_set(region)
+    cut_b, pb = _cut_set(build_region(parse_scene(bx)))
+    assert cut_g == cut_b and len(cut_g) > 100
+    assert np.sort(pg.kn) == pytest.approx(np.sort(pb.kn), rel=1e-9)
+    assert np.all(np.maximum(region.X[pg.i, 1], region.X[pg.j, 1]) == pytest.approx(h))   # the + side: y = h
+    bx["joints"][0]["point"][1] = h
+    for v in bx["joints"][0]["polygon"]:
+        v[1] = h
+    with pytest.raises(SceneError, match=r"joints\[0\]\.point = .*through 81 particle centres"):
+        build_region(parse_scene(bx))
 
 
 # --- inclined faces: the 3x3 dashpot --------------------------------------------------------------

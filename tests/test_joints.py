@@ -14,9 +14,10 @@ from conftest import column_scene, stiffness_matrix
 M, G = PAPER_ROCK.p_modulus, PAPER_ROCK.G
 
 
-def periodic_column(n_cells, d, rotation, joints):
+def periodic_column(n_cells, d, rotation, joints, shear="hybrid"):
     w, angle = periodic_width(rotation, d, max_cells=24)
     s = column_scene(length=n_cells * d, d=d, joints=joints, rotation=angle)
+    s["lattice"]["shear"] = shear
     s["domain"]["box"] = [[0, 0, 0], [w, n_cells * d, d]]
     s["boundaries"] = {"xmin": "periodic", "xmax": "periodic", "zmin": "periodic", "zmax": "periodic"}
     del s["source"]
@@ -47,8 +48,9 @@ def column_compliance(region, w, d, L, component):
     return 1e-6 / sigma, length
 
 
+@pytest.mark.parametrize("shear", ["hybrid", "paper", "volumetric"])
 @pytest.mark.parametrize("ratio", [1e-2, 1.0, 1e2, 1e4])
-def test_normal_and_shear_compliance_add_in_series(ratio):
+def test_normal_and_shear_compliance_add_in_series(ratio, shear):
     # kn_j = ratio * M / d: from a soft joint to one 10^4 times stiffer than the rock layer it replaces.
     # A joint must add exactly 1/kn_j to the column's compliance L/M; a bond law without the
     # replaced layer (kn_b = kn_j A / n_cut) would be d/M too stiff, 10 % of this 10-cell column.
@@ -56,17 +58,23 @@ def test_normal_and_shear_compliance_add_in_series(ratio):
     kn = ratio * M / d
     ks = ratio * G / d
     joint = {"point": [0, 4.5 * d, 0], "normal": [0, 1, 0], "kn": kn, "ks": ks}
-    region, w = periodic_column(n_cells, d, 0.0, [joint])
+    region, w = periodic_column(n_cells, d, 0.0, [joint], shear)
     comp_n, L = column_compliance(region, w, d, n_cells * d, 1)
     comp_s, _ = column_compliance(region, w, d, n_cells * d, 0)
     # abs=0: compliances are ~1e-13 m/Pa, below pytest.approx's default absolute tolerance.
     # Normal: exact up to the float32 storage of bond stiffnesses (6e-8 relative).
     assert comp_n == pytest.approx(L / M + 1 / kn, rel=1e-6, abs=0)
-    # Shear: the particles beside the joint have one-sided strain fits, so their multi-body shear
-    # springs carry a uniform shear slightly differently from the bulk; measured extra compliance
-    # 0.155 d/G at every kn (1.4 % of the total at kn = G/d, 0.14 % at kn = 0.01 G/d); bound 0.2 d/G.
+    # Shear, paper's formulation: the particles beside the joint have one-sided strain fits, so their
+    # multi-body shear springs carry a uniform shear slightly differently from the bulk; measured
+    # extra compliance 0.155 d/G at every kn (1.4 % of the total at kn = G/d); bound 0.2 d/G. The
+    # hybrid certifies those particles here (nu = 0.2987): the same. Volumetric: their shear is in
+    # the springs alone (ks = 0) and the replaced layer's volumetric energy is not counted twice
+    # (formulation.volumetric_fraction), so the law is exact: float32 again
     extra_s = (comp_s - L / G - 1 / ks) / (d / G)
-    assert 0.0 <= extra_s < 0.2, extra_s
+    if shear != "volumetric":
+        assert 0.0 <= extra_s < 0.2, extra_s
+    else:
+        assert comp_s == pytest.approx(L / G + 1 / ks, rel=1e-6, abs=0), extra_s
 
 
 @pytest.mark.parametrize("rotation", [15.0, 30.0, 45.0])

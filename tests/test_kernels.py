@@ -20,23 +20,39 @@ from dlsm_plugin.particles import ParticleRegion
 D = 1e-3
 
 
-def _region(shape=(5, 6, 7), d=D, **lat) -> ParticleRegion:
+def _region(shape=(5, 6, 7), d=D, shear="volumetric", **lat) -> ParticleRegion:
     box = Box((0.0, 0.0, 0.0), tuple((s - 1) * d for s in shape))
     L = cubic_lattice(box, d, **lat)
-    return ParticleRegion(L, np.zeros(L.n_particles, int), [PAPER_ROCK])
+    return ParticleRegion(L, np.zeros(L.n_particles, int), [PAPER_ROCK], shear=shear)
 
 
 def _arrays(R):
     return R.X, R.indptr, R.nbr, R.kn, R.ks
 
 
+def _ref_force(R, u):
+    return ref.internal_force(*_arrays(R), u, R.vol_stiffness, R.one_sided).reshape(-1)
+
+
+def _ref_energy(R, u):
+    return ref.energy(*_arrays(R), u, R.vol_stiffness, R.one_sided)
+
+
 def _rel(a, b):
     return float(np.abs(np.asarray(a) - np.asarray(b)).max() / np.abs(np.asarray(b)).max())
 
 
-@pytest.fixture(scope="module")
-def box():
-    return _region()
+# every lattice formulation (the paper's rock has nu = 0.2987 > 0.25, so they differ): the
+# volumetric one (ks = 0, per-particle volumetric energy), the paper's (ks < 0 shear springs) and the
+# hybrid (paper particles inside, volumetric ones in the two layers at the faces, one-sided shares
+# between them); a box of 7 x 8 x 9 has paper particles
+@pytest.fixture(scope="module", params=["hybrid", "volumetric", "paper"])
+def box(request):
+    R = _region((7, 8, 9), shear=request.param)
+    assert (R.vol_stiffness.max() > 0) == (request.param != "paper")
+    assert (np.abs(R.ks).max() > 0) == (request.param != "volumetric")
+    assert (len(R.one_sided[0]) > 0) == (request.param == "hybrid")
+    return R
 
 
 @pytest.fixture(scope="module")
@@ -52,8 +68,17 @@ def _force(plan, u):
 
 def test_plan_structure(box, plan):
     info = plan.describe()
-    assert info["mode"] == "runs" and info["fallback_rows"] == 0
-    assert info["runs"] == 3 * 6 * 7                   # each x-row: 2 ends + 1 interior run
+    assert info["mode"] == "runs"
+    if box.shear == "hybrid":
+        # a particle beside the paper/volumetric boundary can have opposite bonds of different kn
+        # (no pair slot): only such rows are fallback rows
+        P = box.paper_particle
+        rows = np.repeat(np.arange(box.n_particles), np.diff(box.indptr))
+        mixed = np.bincount(rows, weights=P[rows] != P[box.nbr], minlength=box.n_particles) > 0
+        assert info["fallback_rows"] > 0 and np.all(mixed[plan.perm[plan.slow_rows].astype(np.int64)])
+    else:
+        assert info["fallback_rows"] == 0
+        assert info["runs"] == 3 * 8 * 9               # each x-row: 2 ends + 1 interior run
     # A^-1 of the plan (refitted from bond types) against the row kernels' fit of the raw CSR;
     # bond vectors are snapped at 2^-42 (the plan has exact zeros where the region has round-off)
     ref = np.zeros((box.n_particles, 6))
@@ -64,7 +89,7 @@ def test_plan_structure(box, plan):
 def test_run_and_row_kernels_match_reference(box, plan):
     rng = np.random.default_rng(1)
     u = rng.standard_normal(box.n_dof) * 1e-6
-    f_ref = ref.internal_force(*_arrays(box), u).reshape(-1)
+    f_ref = _ref_force(box, u)
     assert _rel(_force(plan, u), f_ref) < 1e-12
     f_row = np.zeros_like(u)
     box.internal_force(u, f_row)                        # the region's (row-kernel) path
@@ -84,10 +109,10 @@ def test_force_is_minus_energy_gradient(box, plan):
         um = u.copy()
         up[i] += h
         um[i] -= h
-        g[k] = (ref.energy(*_arrays(box), up) - ref.energy(*_arrays(box), um)) / (2 * h)
+        g[k] = (_ref_energy(box, up) - _ref_energy(box, um)) / (2 * h)
     assert np.abs(-g - f[dofs]).max() / np.abs(f).max() < 1e-6
     # and the energy is -1/2 u.f for this linear model
-    assert abs(ref.energy(*_arrays(box), u) + 0.5 * u @ f) < 1e-10 * abs(ref.energy(*_arrays(box), u))
+    assert abs(_ref_energy(box, u) + 0.5 * u @ f) < 1e-10 * abs(_ref_energy(box, u))
 
 
 def test_rigid_motions_give_no_force(box, plan):
@@ -122,26 +147,27 @@ def test_uniform_strain_has_no_interior_force():
                                rtol=1e-10, atol=1e-18)
 
 
+@pytest.mark.parametrize("shear", ["hybrid", "volumetric", "paper"])
 @pytest.mark.parametrize("kind", ["morton", "periodic", "joint", "materials", "rotated", "jitter"])
-def test_plan_matches_row_kernels(kind):
+def test_plan_matches_row_kernels(kind, shear):
     if kind == "periodic":
-        R = _region((5, 6, 5), periodic=(True, False, True))
+        R = _region((5, 6, 5), shear=shear, periodic=(True, False, True))
     elif kind == "rotated":
-        R = _region((6, 6, 4), rotation_deg=30.0)
+        R = _region((6, 6, 4), shear=shear, rotation_deg=30.0)
     elif kind == "jitter":
-        R = _region((5, 5, 5), jitter=0.1)
+        R = _region((5, 5, 5), shear=shear, jitter=0.1)
     elif kind in ("joint", "materials"):
         box = Box((0.0, 0.0, 0.0), (5 * D, 4 * D, 4 * D))
         L = cubic_lattice(box, D)
         X, rows, nb = L.positions, L.rows(), L.neighbours
         if kind == "joint":
             cut = (X[rows, 0] < 2.5 * D) != (X[nb, 0] < 2.5 * D)
-            R = ParticleRegion(L, np.zeros(L.n_particles, int), [PAPER_ROCK], rock_mask=~cut)
-        else:
-            other = Material(density=2500.0, youngs_modulus=50e9, poisson_ratio=0.25)
-            R = ParticleRegion(L, (X[:, 1] > 2 * D).astype(int), [PAPER_ROCK, other])
+            R = ParticleRegion(L, np.zeros(L.n_particles, int), [PAPER_ROCK], rock_mask=~cut, shear=shear)
+        else:   # nu = 0.2 beside 0.2987: shear springs (ks > 0) and volumetric particles in one model
+            other = Material(density=2500.0, youngs_modulus=50e9, poisson_ratio=0.2)
+            R = ParticleRegion(L, (X[:, 1] > 2 * D).astype(int), [PAPER_ROCK, other], shear=shear)
     else:
-        R = _region((5, 6, 7))
+        R = _region((5, 6, 7), shear=shear)
     # an irregular packing has one bond type per entry: force the row-kernel fallback here
     P = CP.plan_region(R, order=None if kind == "morton" else "lattice",
                       max_types=64 if kind == "jitter" else None)
@@ -156,10 +182,14 @@ def test_plan_matches_row_kernels(kind):
     assert _rel(f[own], f0[own]) < tol
     assert np.all(f[3 * R.n_owned:] == 0.0)
     if kind != "periodic":
-        assert _rel(f, ref.internal_force(*_arrays(R), u).reshape(-1)) < tol
+        assert _rel(f, _ref_force(R, u)) < tol
 
 
 def test_stencil_equals_csr(box, plan):
+    if box.shear == "hybrid":
+        with pytest.raises(ValueError, match="one-sided"):
+            S.stencil_plan_from_region(box)
+        return
     st = S.stencil_plan_from_region(box, n_threads=2)
     rng = np.random.default_rng(5)
     u = rng.standard_normal(box.n_dof) * 1e-6
@@ -180,7 +210,8 @@ def test_stencil_equals_csr(box, plan):
     ghost[st.idx] = False
     assert np.all(U[:, ghost] == 0.0)
     v_ref = 1e-12 * f_csr
-    np.testing.assert_allclose(st.from_grid(V).reshape(-1), v_ref, rtol=1e-12, atol=1e-30)
+    # round-off relative to the largest force (the stencil sums in another order than the CSR path)
+    np.testing.assert_allclose(st.from_grid(V).reshape(-1), v_ref, rtol=1e-12, atol=1e-12 * np.abs(v_ref).max())
 
 
 def test_stencil_rejects_what_it_cannot_represent():
@@ -199,7 +230,7 @@ def test_bench_box_is_the_region_of_a_box():
     from dlsm_plugin import bench
 
     shape = (5, 6, 7)
-    R = _region(shape)
+    R = _region(shape, shear="paper")
     B = bench.box_arrays(shape, D)
     np.testing.assert_array_equal(B.grid_index, R.lattice.grid_index - R.lattice.grid_index.min(axis=0))
     np.testing.assert_array_equal(B.indptr, R.indptr)
@@ -208,6 +239,7 @@ def test_bench_box_is_the_region_of_a_box():
     np.testing.assert_array_equal(B.kn, R.kn)
     np.testing.assert_array_equal(B.ks, R.ks)
     np.testing.assert_allclose(B.mass3, R.mass3, rtol=1e-15)
+    np.testing.assert_allclose(B.vol, R.vol_stiffness, rtol=1e-15)
 
 
 def test_cli_bench_prints_one_json_object(capsys):

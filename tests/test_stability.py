@@ -53,21 +53,58 @@ def test_poisson_ratio_matrix(nu):
           f"Cp error {100 * err:+.3f} %, peak {vb.max():.4f}")
     assert np.all(np.isfinite(vb)) and np.abs(vb).max() < 1.1     # no blow-up
     assert abs(err) < 1e-2
-    # the bulk 6+12 lattice's top frequency is 12 kn/m for every nu, so dt_crit <= sqrt(m / 3 kn);
-    # the half-mass face particles on the source face ring a little higher (measured 5 % at nu = 0)
-    bulk = np.sqrt(mat.rho * D**3 / (3 * sim.region.kn.max()))
-    assert 0.85 * bulk < sim.dt_critical <= bulk
+    # dt_crit against the complete lattice's 2 / omega_max (Fourier symbol): the hybrid column is the
+    # paper's lattice inside where nu <= 0.36 (certified) and volumetric at its two ends and above.
+    # The half-mass face particles of the end faces ring higher: 5 % at nu = 0 (springs); at high nu
+    # the volumetric face layer more, since its one-sided tr(eps) sees the face mode that the bulk's
+    # central difference does not (measured dt_crit / bulk 0.76 at nu = 0.45, 0.71 at 0.49)
+    from dlsm_plugin.stability import bulk_critical_step, bulk_star_certified
+
+    forms = ["volumetric"] + (["paper"] if bulk_star_certified(mat)[0] else [])
+    bulk = min(bulk_critical_step(mat, D, f) for f in forms)
+    print(f"nu={nu}: dt_crit / bulk Fourier value {sim.dt_critical / bulk:.3f}")
+    assert (0.85 if nu < 0.4 else 0.65) * bulk < sim.dt_critical <= 1.001 * bulk
 
 
-@pytest.mark.parametrize("nu", [0.45, 0.49])
-def test_near_incompressible_block_recovers_E_and_nu(nu):
-    mat = Material(2000.0, 10e9, nu)
-    lat = cubic_lattice(Box((0, 0, 0), (4.0, 4.0, 4.0)), 1.0)
-    region = ParticleRegion(lat, np.zeros(lat.n_particles, int), [mat])
+def _block_moduli(region, L):
+    """(E, nu) of a block [0, L]^3 from its static uniaxial-strain response (K solved densely)."""
     K = stiffness_matrix(region)
+    X = region.X
+    on = lambda a, v: np.flatnonzero(np.abs(X[:, a] - v) < 1e-9)   # noqa: E731
+    A, e = L * L, 1e-4
+    fixed = np.zeros(region.n_dof, bool)
+    for a in range(3):
+        fixed[3 * on(a, 0.0) + a] = fixed[3 * on(a, L) + a] = True
+    up = np.zeros(region.n_dof)
+    up[3 * on(1, L) + 1] = -e * L
+    free = ~fixed
+    u = up.copy()
+    u[free] = np.linalg.solve(K[np.ix_(free, free)], -K[np.ix_(free, fixed)] @ up[fixed])
+    R = K @ u
+    Mm = -R[3 * on(1, L) + 1].sum() / A / e
+    lam = -R[3 * on(0, L) + 0].sum() / A / e
+    G = (Mm - lam) / 2
+    return G * (3 * lam + 2 * G) / (lam + G), lam / (2 * (lam + G)), K
+
+
+@pytest.mark.parametrize("shear", ["hybrid", "volumetric"])
+@pytest.mark.parametrize("nu", [0.3, 0.45, 0.49])
+def test_near_incompressible_block_recovers_E_and_nu(nu, shear):
+    # a 5 d cube, uniaxial strain with rollers: the constrained modulus and the lateral stress give
+    # lambda and G, hence E and nu. A uniform strain has exactly the energy of (E, nu) in the bulk
+    # and at flat faces (boundary weights, per-particle shares); where paper particles meet
+    # volumetric ones near edges and corners their one-sided fits spread the surface traction a
+    # little differently, an O(d^2 / L^2) effect (measured at 5 d: E -1.4e-4 hybrid at nu = 0.3,
+    # -1e-6 volumetric, -1.3e-5 at nu >= 0.45 where both are volumetric; nu within 2e-5)
+    mat = Material(2000.0, 10e9, nu)
+    lat = cubic_lattice(Box((0, 0, 0), (5.0, 5.0, 5.0)), 1.0)
+    region = ParticleRegion(lat, np.zeros(lat.n_particles, int), [mat], shear=shear)
+    E, nu_m, K = _block_moduli(region, 5.0)
+    print(f"nu = {nu}, {shear}: E {E / mat.E - 1:+.2e}, nu {nu_m - nu:+.2e}")
+    assert E == pytest.approx(mat.E, rel=1e-3) and nu_m == pytest.approx(nu, abs=2e-4)
     w = np.linalg.eigvalsh(K)
-    # positive semi-definite up to the 6 rigid modes
-    assert w[6] > 0 and w[:6].min() > -1e-9 * w[-1]
+    # positive semi-definite, free block: exactly 6 rigid modes at zero (round-off 1e-15 of the top)
+    assert np.all(w[:6] > -1e-12 * w[-1]) and w[6] > 1e-6 * w[-1]
 
 
 @pytest.mark.parametrize("Kn", [1e-3, 1e-2, 1e-1, 1.0, 10.0, 1e2, 1e3])
@@ -96,8 +133,9 @@ def test_joint_stiffness_matrix(Kn):
     print(f"Kn={Kn:g}: dt={sim.dt:.3e} s, |T| DLSM {T:.5f} VWS {T_ref:.5f}, error {T - T_ref:+.2e} ({100 * (T / T_ref - 1):+.3f} %)")
     assert np.all(np.isfinite(vt)) and np.abs(vt).max() <= 1.01
     # lr = 1/100: the half-sine's peak itself drifts by up to 0.23 % over the column (lattice dispersion,
-    # docs/validation.md Fig 5 table), which is all that is left as Kn -> infinity; 0.1 % more for the joint
-    assert abs(T - T_ref) < 1e-3 + 2.5e-3 * T_ref
+    # docs/validation.md Fig 5 table), which is all that is left as Kn -> infinity; 0.1 % more for the
+    # joint. Relative at every Kn (T = 2e-3 at Kn = 1e-3)
+    assert abs(T / T_ref - 1) < 3.5e-3
 
 
 @pytest.mark.parametrize("rotation", [0.0, 15.0, 30.0, 45.0])
@@ -124,31 +162,17 @@ def test_joint_at_angle_to_the_lattice(rotation):
     assert T == pytest.approx(T_ref, rel=1e-2)   # Table 1's bar (at lr = 1/420 it is met to 0.14 %)
 
 
-def test_irregular_packing_elastic_constants_and_stability():
-    # particles moved by up to 0.15 d (6+12 topology kept): Eqs 1-3 hold only on average
-    mat = Material(2000.0, 10e9, 0.25)
+@pytest.mark.parametrize("nu_target", [0.25, 0.3, 0.49])
+def test_irregular_packing_elastic_constants_and_stability(nu_target):
+    # particles moved by up to 0.15 d (6+12 topology kept): Eqs 1-3 hold only on average (measured
+    # E -4.7 % at nu = 0.25); at nu > 0.25 the packing is volumetric (no exact lattice star to certify)
+    mat = Material(2000.0, 10e9, nu_target)
     lat = cubic_lattice(Box((0, 0, 0), (6.0, 6.0, 6.0)), 1.0, jitter=0.15, seed=3)
     region = ParticleRegion(lat, np.zeros(lat.n_particles, int), [mat])
-    K = stiffness_matrix(region)
-    X = region.X
-    on = lambda a, v: np.flatnonzero(np.abs(X[:, a] - v) < 1e-9)   # noqa: E731
-    L, A, e = 6.0, 36.0, 1e-4
-    fixed = np.zeros(region.n_dof, bool)
-    for a in range(3):
-        fixed[3 * on(a, 0.0) + a] = fixed[3 * on(a, L) + a] = True
-    up = np.zeros(region.n_dof)
-    up[3 * on(1, L) + 1] = -e * L
-    free = ~fixed
-    u = up.copy()
-    u[free] = np.linalg.solve(K[np.ix_(free, free)], -K[np.ix_(free, fixed)] @ up[fixed])
-    R = K @ u
-    Mm = -R[3 * on(1, L) + 1].sum() / A / e
-    lam = -R[3 * on(0, L) + 0].sum() / A / e
-    G = (Mm - lam) / 2
-    E = G * (3 * lam + 2 * G) / (lam + G)
-    nu = lam / (2 * (lam + G))
-    print(f"irregular packing (jitter 0.15 d): E error {100 * (E / mat.E - 1):+.2f} %, nu {nu:.4f} (target 0.25), alpha d = {lat.alpha():.3f}")
-    assert abs(E / mat.E - 1) < 0.1 and abs(nu - 0.25) < 0.05
+    E, nu, K = _block_moduli(region, 6.0)
+    print(f"irregular packing (jitter 0.15 d): E error {100 * (E / mat.E - 1):+.2f} %, nu {nu:.4f} (target {nu_target}), alpha d = {lat.alpha():.3f}")
+    assert abs(E / mat.E - 1) < 0.1 and abs(nu - nu_target) < 0.05
+    assert np.linalg.eigvalsh(K)[0] > -1e-12 * np.abs(K).max()      # positive semi-definite
     # stable with the automatic step over 2000 steps, energy conserved (K stays symmetric)
     integ = CentralDifference(region, 0.8 * region.stable_dt())
     integ.u[:] = 1e-6 * np.random.default_rng(0).standard_normal(region.n_dof)
@@ -271,3 +295,79 @@ def test_coupled_interface_at_h_4d_long_run():
     # (measured 0.4 %, 8-9x less), which a first-order defect of the interface (~ kh) would not
     assert R1 < 0.06 and R2 < 0.06
     assert long_pulse.R_fem_to_dlsm < R1 / 4 and long_pulse.R_dlsm_to_fem < R2 / 4
+
+
+# --- the stability matrix: hard small models (dlsm_plugin.validation.stability_matrix) -------------
+
+from dlsm_plugin.validation import stability_matrix as SM  # noqa: E402
+
+
+@pytest.mark.parametrize("nu", [0.3, 0.49])
+@pytest.mark.parametrize("case", list(SM.CASES))
+def test_stability_matrix_cell(case, nu):
+    # the default formulation: K positive semi-definite (round-off 1e-15 of the top eigenvalue) and
+    # 1e4 undamped steps at 0.8 dt_crit from a random displacement keep KE <= 2.78 H (a stable
+    # mode's bound) with H conserved to round-off; an indefinite K grows without bound instead
+    r = SM.cell(SM.CASES[case](nu))
+    print(f"{case}, nu = {nu}: {r}")
+    assert r["min_ratio"] > -1e-12
+    assert r["ke_over_H"] <= SM.KE_BOUND and r["H_drift"] < 1e-9
+
+
+@pytest.mark.parametrize("case", ["free faces, 30 deg lattice", "soft joint 1e-3 M/d, free faces",
+                                  "irregular packing (jitter 0.15 d)"])
+def test_paper_formulation_is_refused_where_indefinite(case):
+    from dlsm_plugin.errors import SceneError
+
+    s = SM.CASES[case](0.49)
+    assert SM.cell(s, "paper", steps=0)["min_ratio"] < -1e-4       # the review's cases: -4e-4 ... -4e-2
+    s["lattice"]["shear"] = "paper"
+    with pytest.raises(SceneError, match="lattice.shear"):
+        Simulation(parse_scene(s))
+
+
+def test_stability_matrix_coupled_interface():
+    pytest.importorskip("dolfinx_solver")
+    r = SM.cell(SM.coupled_case(0.49), steps=10_000)
+    print(f"coupled FEM | particles | FEM, nu = 0.49: {r}")
+    assert r["min_ratio"] > -1e-12 and r["ke_over_H"] <= SM.KE_BOUND and r["H_drift"] < 1e-9
+
+
+def _review_scene(nu, rotation, joints=(), shear="hybrid"):
+    """The outside review's hard cases: an 8 x 30 x 8 d box, free sides, a 1 m/s half-sine P wave
+    from ymax (40 d long), viscous ymin, 150 transit times (> 5000 steps)."""
+    mat = Material(2500.0, 30e9, nu)
+    s = {"material": {"density": mat.rho, "youngs_modulus": mat.E, "poisson_ratio": nu},
+         "lattice": {"kind": "cubic", "diameter": D, "rotation_deg": rotation, "shear": shear},
+         "domain": {"box": [[0, 0, 0], [8 * D, 30 * D, 8 * D]]},
+         "source": {"face": "ymax", "pulse": "half-sine", "frequency": mat.Cp / (40 * D)},
+         "boundaries": {"ymin": "viscous"},
+         "probes": [{"name": "mid", "point": [4 * D, 15 * D, 4 * D], "average": "plane"}],
+         "time": {"duration": 150 * 30 * D / mat.Cp}}
+    if joints:
+        s["joints"] = [dict(j, kn=j["kn"] * mat.p_modulus / D, ks=j["kn"] * mat.p_modulus / D) for j in joints]
+    return s
+
+
+REVIEW = {"nu 0.45, 30 deg lattice, free sides": (0.45, 30.0, ()),
+          "nu 0.49, soft joint, aligned": (0.49, 0.0, ({"point": [0, 15.5 * D, 0], "normal": [0, 1, 0], "kn": 1e-3},)),
+          "nu 0.47, 45 deg lattice, joint": (0.47, 45.0, ({"point": [0, 15.3 * D, 0], "normal": [0, 1, 0], "kn": 1.0},))}
+
+
+@pytest.mark.parametrize("case", list(REVIEW))
+def test_review_hard_scenes_run_bounded(case):
+    # with the paper's formulation these grew to |v| = 1e36 ... 1e302 m/s within a few thousand
+    # steps (and reported success); now: refused with shear = "paper", bounded by default
+    from dlsm_plugin.errors import SceneError
+
+    nu, rot, joints = REVIEW[case]
+    with pytest.raises(SceneError, match="lattice.shear"):
+        Simulation(parse_scene(_review_scene(nu, rot, joints, shear="paper")))
+    sim = Simulation(parse_scene(_review_scene(nu, rot, joints)))
+    r = sim.run(progress=False)
+    v = r.probes["mid"]["velocity"]
+    print(f"{case}: {sim.n_steps} steps, max |v| at mid {np.abs(v).max():.3f} m/s, completed {r.summary['completed']}")
+    assert sim.n_steps > 5000 and r.summary["completed"] and r.failure is None
+    # a 1 m/s plane wave: the plane-averaged velocity stays near 1 m/s (free sides let the column
+    # bulge, reflections off the free ymin-side corners add < 1 m/s); a blow-up passes it by far
+    assert np.all(np.isfinite(v)) and np.abs(v).max() < 2.0

@@ -36,11 +36,17 @@ def test_single_joint_matches_vws(quick_results):
 
 
 def test_intact_error_falls_with_lr(quick_results):
-    rows = quick_results["studies"]["intact_lr"]["rows"]
-    errs = [r["l2_error_mean"] for r in sorted(rows, key=lambda r: -r["lr"])]
+    rows = sorted(quick_results["studies"]["intact_lr"]["rows"], key=lambda r: -r["lr"])
+    errs = [r["l2_error_mean"] for r in rows]
     assert all(b < a for a, b in zip(errs, errs[1:])), errs
-    # second-order lattice dispersion: halving lr cuts the error by about 4 (at least 2.5 here)
-    assert errs[0] / errs[1] > 2.5
+    # convergence order from the two finest lr (1/40, 1/100; at 1/10 the pulse is destroyed, 62 %):
+    # the phase error is second order in lr, but the half-sine's kinks (spectrum ~ 1/f^2) put its
+    # L2 error at about lr^1.5 (measured 1.5-1.6 over 1/40 ... 1/420, docs/validation.md); a first-
+    # order defect (a boundary, the source) would give <= 1
+    import math
+
+    order = math.log(errs[-2] / errs[-1]) / math.log(rows[-2]["lr"] / rows[-1]["lr"])
+    assert order > 1.3, (order, errs)
 
 
 def test_validate_cli_writes_report(tmp_path):

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import vws
+from ..errors import RunFailed
 from ..material import PAPER_ROCK
 from ..pulses import HalfSine, make_pulse
 from ..scene import parse_scene
@@ -50,6 +51,8 @@ def _run(scene_dict: dict):
     sim = Simulation(parse_scene(scene_dict))
     t0 = time.perf_counter()
     r = sim.run(progress=False)
+    if r.failure is not None:         # a study of a run that went wrong is no pass
+        raise RunFailed(r.failure)
     r.summary["total_wall_s"] = time.perf_counter() - t0 + sim.build_time + sim.dt_time
     return r
 

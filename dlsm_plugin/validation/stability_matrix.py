@@ -1,0 +1,143 @@
+"""The stability matrix: hard small models, their smallest eigenvalues and 1e4-step energy.
+
+Each *case* is a small scene (a 6 d cube unless stated) built for a Poisson's ratio; :func:`cell`
+builds its model, finds the smallest eigenvalues of B = M^-1/2 K M^-1/2 (dense: the models have
+<= 3000 free dofs) and runs 1e4 undamped central-difference steps from a random displacement
+(every mode excited) at 0.8 dt_crit. Bounded means: the kinetic energy never exceeds the
+discrete energy H[1/2] by more than 1 / (1 - 0.8^2) = 2.78 (the largest KE/H of a stable mode at
+0.8 dt_crit), and H is conserved. An indefinite K makes KE grow without bound.
+
+Used by tests/test_stability.py (a subset) and ``benchmarks/stability_matrix.py`` (the table of
+docs/validation.md).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+D = 1e-3
+N = 6                      # cells per side of the cube cases
+
+
+def _material(nu: float) -> dict:
+    return {"density": 2500.0, "youngs_modulus": 30e9, "poisson_ratio": nu}
+
+
+def _cube(nu: float, rot: float = 0.0, faces: dict | None = None, joints=(), lattice=None) -> dict:
+    s = {"material": _material(nu), "lattice": {"kind": "cubic", "diameter": D, "rotation_deg": rot},
+         "domain": {"box": [[0.0, 0.0, 0.0], [N * D, N * D, N * D]], "reduce": False},
+         "boundaries": {f: "free" for f in ("xmin", "xmax", "ymin", "ymax", "zmin", "zmax")},
+         "time": {"duration": 1e-5}}
+    s["boundaries"].update(faces or {})
+    s["lattice"].update(lattice or {})
+    if joints:
+        s["joints"] = [dict(j) for j in joints]
+    return s
+
+
+def _M_over_d(nu: float) -> float:
+    E = 30e9
+    return E * (1 - nu) / ((1 + nu) * (1 - 2 * nu)) / D
+
+
+def _joint(nu, factor, normal=(0.0, 1.0, 0.0), point=(0.0, 3.5 * D, 0.0), polygon=None):
+    k = factor * _M_over_d(nu)
+    j = {"point": list(point), "normal": list(normal), "kn": k, "ks": k}
+    if polygon is not None:
+        j["polygon"] = polygon
+    return j
+
+
+#: name -> scene builder (nu -> scene dict)
+CASES = {
+    "free faces": lambda nu: _cube(nu),
+    "free faces, 30 deg lattice": lambda nu: _cube(nu, rot=30.0),
+    "fixed / roller / viscous / periodic faces": lambda nu: _cube(
+        nu, faces={"xmin": "fixed", "xmax": "roller", "ymin": "viscous", "zmin": "periodic", "zmax": "periodic"}),
+    "soft joint 1e-3 M/d, free faces": lambda nu: _cube(nu, joints=[_joint(nu, 1e-3)]),
+    "stiff joint 1e3 M/d, 45 deg lattice": lambda nu: _cube(nu, rot=45.0, joints=[_joint(nu, 1e3, point=(0, 3.3 * D, 0))]),
+    "oblique joint (normal 1,1,0), M/d": lambda nu: _cube(
+        nu, joints=[_joint(nu, 1.0, normal=(1.0, 1.0, 0.0), point=(3.3 * D, 3.0 * D, 0.0))]),
+    "finite joint, 15 deg lattice": lambda nu: _cube(nu, rot=15.0, joints=[_joint(
+        nu, 1e-2, point=(0, 3.4 * D, 0), polygon=[[1.2 * D, 3.4 * D, 1.2 * D], [4.8 * D, 3.4 * D, 1.2 * D],
+                                                   [4.8 * D, 3.4 * D, 4.8 * D], [1.2 * D, 3.4 * D, 4.8 * D]])]),
+    "irregular packing (jitter 0.15 d)": lambda nu: _cube(nu, lattice={"jitter": 0.15, "seed": 1}),
+}
+
+
+def coupled_case(nu: float) -> dict:
+    """FEM | particles | FEM roller column (Q1 at h = 2 d), the coupled interface case."""
+    from coupling.studies import sandwich_column
+
+    s, _ = sandwich_column(2, pulse_d=20.0, d=D, core_d=8)
+    s["material"] = _material(nu)
+    s.pop("source", None)
+    s["boundaries"]["ymin"] = "free"
+    s["probes"] = []
+    return s
+
+
+def build(scene_dict: dict, shear: str = "hybrid"):
+    """The region of a case (the paper's formulation is built without its refusal, to be measured)."""
+    from ..scene import parse_scene
+    from ..simulation import Simulation, _build_box_region
+
+    s = {**scene_dict, "lattice": {**scene_dict["lattice"], "shear": shear}}
+    scene = parse_scene(s)
+    if scene.fem is not None:          # coupled: built as a run builds it (the paper's form is checked there)
+        return Simulation(scene).region
+    return _build_box_region(scene)
+
+
+def energy_run(region, steps: int = 10_000, safety: float = 0.8, seed: int = 0) -> dict:
+    """Undamped central differences from a random displacement: max KE / H[1/2] and the drift of H."""
+    from ..integrator import CentralDifference, shadow_energy
+
+    region.damping[:] = 0.0                 # undamped: H must be conserved exactly
+    dt = safety * region.stable_dt()
+    integ = CentralDifference(region, dt)
+    rng = np.random.default_rng(seed)
+    free = ~region.fixed & (region.mass > 0)
+    integ.u[free] = 1e-9 * rng.standard_normal(int(free.sum()))
+    f_next = np.zeros(region.n_dof)
+    integ.compute_force()
+    u0 = integ.u.copy()
+    integ.advance()
+    region.internal_force(integ.u, f_next)
+    H0 = shadow_energy(region.mass, integ.v, u0, f_next)
+    integ.f[:] = f_next
+    ke_max = 0.0
+    for n in range(1, steps):
+        if n % 50 == 0:
+            ke = 0.5 * float(np.dot(region.mass * integ.v, integ.v))
+            if not np.isfinite(ke) or ke > 1e6 * H0:
+                return {"ke_over_H": float("inf"), "H_drift": float("inf"), "steps": n, "dt": dt}
+            ke_max = max(ke_max, ke)
+        un = integ.u.copy() if n == steps - 1 else None
+        integ.advance()
+        region.internal_force(integ.u, integ.f)
+    H = shadow_energy(region.mass, integ.v, un, integ.f)
+    return {"ke_over_H": ke_max / H0, "H_drift": abs(H / H0 - 1.0), "steps": steps, "dt": dt}
+
+
+def cell(scene_dict: dict, shear: str = "hybrid", steps: int = 10_000) -> dict:
+    """Smallest eigenvalue ratio, and (if not indefinite) the energy run, of one case."""
+    from ..stability import extreme_eigenvalues
+
+    t0 = time.perf_counter()
+    region = build(scene_dict, shear)
+    w, lmax = extreme_eigenvalues(region, k=1, dense_below=3500)
+    out = {"shear": shear, "n_particles": int(getattr(region, "n_owned", region.n_dof // 3)),
+           "min_ratio": float(w[0] / lmax)}
+    if hasattr(region, "paper_particle"):
+        out["paper_particles"] = int(region.paper_particle[: region.n_owned].sum())
+    out.update(energy_run(region, steps) if steps else {})
+    out["wall_s"] = time.perf_counter() - t0
+    return out
+
+
+#: the largest KE / H[1/2] of a stable mode at 0.8 dt_crit: 1 / (1 - (omega dt / 2)^2) with
+#: omega dt / 2 <= 0.8 (dt_crit is 2 / omega_max lowered by the 1 % of its power-iteration margin)
+KE_BOUND = 1.0 / (1.0 - 0.8**2)
