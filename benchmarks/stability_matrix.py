@@ -23,7 +23,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     cases = dict(SM.CASES)
     if not args.no_coupled:
-        cases["coupled FEM | particles | FEM (Q1, h = 2 d)"] = SM.coupled_case
+        cases["coupled FEM / particles / FEM (Q1, h = 2 d)"] = SM.coupled_case
     lines = ["| case | nu | hybrid: min eig ratio | paper particles | max KE / H | H drift | paper: min eig ratio |",
              "|---|---|---|---|---|---|---|"]
     t0 = time.perf_counter()
@@ -34,7 +34,7 @@ def main(argv=None) -> int:
                 p = f"{SM.cell(build(nu), 'paper', steps=0)['min_ratio']:.1e}"
             except Exception as exc:          # the coupled paper model is refused while building
                 p = f"refused ({type(exc).__name__})"
-            lines.append(f"| {name} | {nu} | {h['min_ratio']:.1e} | {h.get('paper_particles', '-')}/{h['n_particles']} "
+            lines.append(f"| {name} | {nu} | {h['min_ratio']:.1e} | {h['paper_particles']}/{h['n_particles']} "
                          f"| {h['ke_over_H']:.3f} | {h['H_drift']:.1e} | {p} |")
             print(lines[-1], flush=True)
     out = Path(args.out)

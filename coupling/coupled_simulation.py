@@ -230,6 +230,8 @@ class CoupledSimulation:
             "fem_cell": self.model.spec.cell,
             "fem_regions": [[list(b.lo), list(b.hi)] for b in self.model.spec.regions],
             "alpha": p.alpha if p is not None else None,
+            "shear": p.shear if p is not None else None,
+            "paper_particles": int(np.count_nonzero(p.paper_particle[: p.n_owned])) if p is not None else 0,
             "fields": paths,
         })
         return s

@@ -171,7 +171,7 @@ def build_particles(scene, pdomain) -> ParticleRegion:
     rock_mask, pairs = cut_bonds(lattice, scene.joints, scene.material, scene.domain)
     try:
         return ParticleRegion(lattice, np.zeros(lattice.n_particles, np.int32), [scene.material],
-                              pairs=pairs, rock_mask=rock_mask, shear=scene.shear)
+                              pairs=pairs, rock_mask=rock_mask, shear=scene.shear, defer_formulation=True)
     except ValueError as exc:
         if isinstance(exc, SceneError):
             raise

@@ -876,7 +876,7 @@ def build_gmsh_region(scene):
                                  materials=materials)
     try:
         region = ParticleRegion(lattice, material_of, materials, pairs=pairs, rock_mask=rock_mask,
-                                shear=scene.shear)
+                                shear=scene.shear, defer_formulation=True)
     except ValueError as exc:
         raise SceneError("lattice.diameter", d, f"leaves a particle without a 3D bond star ({exc}); "
                                                 "try another d or lattice.origin") from None

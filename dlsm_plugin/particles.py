@@ -55,7 +55,7 @@ class ParticleRegion:
 
     def __init__(self, lattice: Lattice, material_of: np.ndarray, materials: list[Material],
                  pairs: PairBonds | None = None, rock_mask: np.ndarray | None = None,
-                 shear: str = DEFAULT_SHEAR):
+                 shear: str = DEFAULT_SHEAR, defer_formulation: bool = False):
         self.lattice = lattice
         self.shear = shear
         self.materials = materials
@@ -86,9 +86,13 @@ class ParticleRegion:
         # alpha = sum(l^2)/V (Eq 3) of the intact lattice: joint-cut bonds still count.
         self.alpha = lattice.alpha()
         self._keep = keep
-        self._set_constants(bond_constants(lattice, keep, self.material_of, materials, self.alpha, shear))
+        # defer_formulation: the builder calls update_formulation() once the boundaries are on, so
+        # the hybrid's per-star certificate runs once (here only the bulk certificate)
+        self._set_constants(bond_constants(lattice, keep, self.material_of, materials, self.alpha, shear,
+                                           certify_stars=not defer_formulation))
         self.pairs = PairBonds.empty() if pairs is None else pairs
-        self.rebuild_plan()
+        self._check_fits()
+        self._plan = None                 # built on first use (self.plan)
 
     def _set_constants(self, bc) -> None:
         self.kn = bc.kn
@@ -110,12 +114,32 @@ class ParticleRegion:
         if np.array_equal(bc.paper, self.paper_particle):
             return False
         self._set_constants(bc)
-        self.rebuild_plan()
+        self._plan = None
         return True
 
+    def _check_fits(self) -> None:
+        """Every owned particle's rock bonds span 3D (its least-squares strain fit exists)."""
+        rows = np.repeat(np.arange(self.n_particles), np.diff(self.indptr))
+        dx = self.X[self.nbr] - self.X[rows]
+        A = np.zeros((self.n_particles, 3, 3))
+        np.add.at(A, rows, dx[:, :, None] * dx[:, None, :])
+        det = np.linalg.det(A[: self.n_owned])
+        scale = self.lattice.diameter ** 6
+        bad = np.flatnonzero(~(np.abs(det) > 1e-9 * scale))
+        if bad.size:
+            b = int(bad[0])
+            raise ValueError(f"particle {b} at {self.X[b]} has too few bonds for a strain fit")
+
+    @property
+    def plan(self):
+        """The CSR run-kernel plan of the rock bonds (built on first use; NumPy, ~5 s per 1e6 particles)."""
+        if self._plan is None:
+            self.rebuild_plan()
+        return self._plan
+
     def rebuild_plan(self) -> None:
-        """Compile the rock bonds into the fast CSR run kernels (call again after changing
-        ``kn``, ``ks``, ``vol_stiffness``, ``one_sided``, ``nbr`` or ``indptr``). NumPy; about 5 s per 1e6 particles."""
+        """Compile the rock bonds into the fast CSR run kernels now (call again after changing
+        ``kn``, ``ks``, ``vol_stiffness``, ``one_sided``, ``nbr`` or ``indptr``)."""
         self._plan = csr_plan.plan_region(self)
         owned = self._plan.Ainv[: self.n_owned]
         if not np.all(np.isfinite(owned)):
@@ -125,7 +149,7 @@ class ParticleRegion:
     @property
     def eps(self) -> np.ndarray:
         """(n, 6) strain (xx,yy,zz,yz,xz,xy) of the last force evaluation (local fit, caller order)."""
-        return self._plan.strain()
+        return self.plan.strain()
 
     def _halo(self, a: np.ndarray) -> None:
         """Ghost rows take their master's values (periodic images now; the MPI halo exchange later)."""
@@ -137,7 +161,7 @@ class ParticleRegion:
         u2 = u.reshape(-1, 3)
         f2 = f.reshape(-1, 3)
         self._halo(u2)          # ghost images (read by joint pair bonds and outputs)
-        csr_plan.internal_force_csr(u2, f2, self._plan)
+        csr_plan.internal_force_csr(u2, f2, self.plan)
         if self.pairs.i.size:
             p = self.pairs
             kernels.pair_forces(u2, p.i, p.j, p.normal, p.kn, p.ks, f2)
@@ -160,7 +184,7 @@ class ParticleRegion:
     def stress(self, particles: np.ndarray | None = None) -> np.ndarray:
         """Cauchy stress (k, 6) (xx,yy,zz,yz,xz,xy) [Pa] from the last computed strain."""
         idx = np.arange(self.n_particles) if particles is None else np.asarray(particles)
-        eps = self._plan.strain(idx)
+        eps = self.plan.strain(idx)
         lam = np.array([m.lame_lambda for m in self.materials])[self.material_of[idx]]
         mu = np.array([m.G for m in self.materials])[self.material_of[idx]]
         tr = eps[:, 0] + eps[:, 1] + eps[:, 2]

@@ -74,7 +74,7 @@ def _build_box_region(scene: Scene) -> ParticleRegion:
     rock_mask, pairs = cut_bonds(lattice, scene.joints, scene.material, scene.domain)
     try:
         region = ParticleRegion(lattice, np.zeros(lattice.n_particles, np.int32), [scene.material],
-                                pairs=pairs, rock_mask=rock_mask, shear=scene.shear)
+                                pairs=pairs, rock_mask=rock_mask, shear=scene.shear, defer_formulation=True)
     except ValueError as exc:
         if isinstance(exc, SceneError):
             raise
@@ -319,6 +319,8 @@ class Simulation:
             "dt_estimate_time_s": self.dt_time,
             "particle_steps_per_s": region.n_owned * steps_run / wall if wall > 0 else float("nan"),
             "alpha": region.alpha,
+            "shear": region.shear,                 # the lattice formulation; its paper particles:
+            "paper_particles": int(np.count_nonzero(region.paper_particle[: region.n_owned])),
             "reduction": self.reduction,
             "kn": float(np.max(region.kn)) if region.kn.size else 0.0,
             "diameter": self.scene.diameter,

@@ -176,7 +176,71 @@ def bulk_star_certified(material) -> tuple[bool, float]:
     return _CERT[key]
 
 
-def star_certified(lattice, keep, centres, kn_v, ks, held, chunk: int = 1024) -> np.ndarray:
+def star_certified(lattice, keep, centres, kn_v, ks, held, chunk: int = 8192) -> np.ndarray:
+    """(k,) bool: is the star form Phi of each particle in ``centres`` positive semi-definite?
+
+    Stars on the exact lattice (no jitter) whose nodes, bonds, weights, held dofs and constants
+    agree have the same form: they are grouped by that signature first and one of each group is
+    solved (:func:`_star_forms_certified`, which describes the form).
+    """
+    from .csr_plan import _mix
+
+    centres = np.asarray(centres, np.int64)
+    n = lattice.n_particles
+    keep = np.asarray(keep, bool)
+    rows = lattice.rows()[keep]
+    nb = lattice.neighbours[keep]
+    w = lattice.bond_weight[keep]
+    gi = lattice.grid_index
+    d = lattice.diameter
+    out = np.zeros(centres.size, bool)
+    if not centres.size:
+        return out
+    ip = np.zeros(n + 1, np.int64)
+    np.cumsum(np.bincount(rows, minlength=n), out=ip[1:])
+    slot = np.arange(rows.size) - ip[rows]
+    inexact = np.abs((lattice.positions[nb] - lattice.positions[rows])
+                     - (gi[nb] - gi[rows]) * d @ lattice.rotation.T).max(axis=1) > 1e-9 * d
+    # per particle, its rock row by slot: lattice offset code + 27 x bond weight (-1: no entry)
+    table = np.full((n, 18), -1.0)
+    table[rows, slot] = ((gi[nb] - gi[rows] + 1) * np.array([1, 3, 9])).sum(axis=1) + 27.0 * w
+    exact = np.bincount(rows[inexact], minlength=n)[centres] == 0
+    sig_h = np.zeros((centres.size, 2), np.uint64)
+    rng = np.random.default_rng(20261216)
+    mult = rng.integers(1, 2**63, size=(2, 19 * 18 + 57 + 2), dtype=np.uint64) | np.uint64(1)
+    for c0 in range(0, centres.size, chunk):
+        cs = centres[c0:c0 + chunk]
+        m = cs.size
+        nodes = np.full((m, 19), -1, np.int64)
+        nodes[:, 0] = cs
+        deg = ip[cs + 1] - ip[cs]
+        for k in range(18):
+            has = deg > k
+            nodes[has, k + 1] = nb[ip[cs[has]] + k]
+        rowsig = np.where((nodes >= 0)[:, :, None], table[np.maximum(nodes, 0)], -2.0)   # (m, 19, 18)
+        hv = held[3 * np.maximum(nodes, 0)[:, :, None] + np.arange(3)] & (nodes >= 0)[:, :, None]
+        sig = np.concatenate([rowsig.reshape(m, -1), hv.reshape(m, -1).astype(float),
+                              kn_v[cs][:, None], ks[cs][:, None]], axis=1)
+        bits = np.ascontiguousarray(sig + 0.0).view(np.uint64)
+        with np.errstate(over="ignore"):
+            for r in range(2):                     # two independent hashes: mix each word, then sum
+                sig_h[c0:c0 + m, r] = _mix(bits, mult[r][None, :]).sum(axis=1, dtype=np.uint64)
+    ex = np.flatnonzero(exact)
+    if ex.size:
+        key = sig_h[ex, 0]
+        _, first, inv = np.unique(key, return_index=True, return_inverse=True)
+        inv = inv.reshape(-1)
+        if not np.array_equal(sig_h[ex, 1], sig_h[ex[first], 1][inv]):    # pragma: no cover
+            raise RuntimeError("star signature hash collision")
+        res = _star_forms_certified(lattice, keep, centres[ex[first]], kn_v, ks, held)
+        out[ex] = res[inv]
+    rest = np.flatnonzero(~exact)
+    if rest.size:
+        out[rest] = _star_forms_certified(lattice, keep, centres[rest], kn_v, ks, held)
+    return out
+
+
+def _star_forms_certified(lattice, keep, centres, kn_v, ks, held, chunk: int = 1024) -> np.ndarray:
     """(k,) bool: is the star form Phi of each particle in ``centres`` positive semi-definite?
 
     Phi_s = sum_{rock bonds b among s and its rock neighbours} (1 / c_b) 1/2 kn_v w_b (du . n)^2

@@ -281,7 +281,7 @@ def test_memory_estimate_matches_a_built_model(side, rotation):
                          "domain": {"box": [[0, 0, 0], [side] * 3]}, "time": {"duration": 1e-6}})
     region = build_region(scene)
     seen, kept = set(), 5 * 8 * region.n_dof
-    for obj in (region.lattice, region, region._plan):
+    for obj in (region.lattice, region, region.plan):
         for v in vars(obj).values():
             if isinstance(v, np.ndarray) and id(v) not in seen and (v.base is None or id(v.base) not in seen):
                 seen.add(id(v))

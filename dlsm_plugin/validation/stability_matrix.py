@@ -129,10 +129,9 @@ def cell(scene_dict: dict, shear: str = "hybrid", steps: int = 10_000) -> dict:
     t0 = time.perf_counter()
     region = build(scene_dict, shear)
     w, lmax = extreme_eigenvalues(region, k=1, dense_below=3500)
-    out = {"shear": shear, "n_particles": int(getattr(region, "n_owned", region.n_dof // 3)),
-           "min_ratio": float(w[0] / lmax)}
-    if hasattr(region, "paper_particle"):
-        out["paper_particles"] = int(region.paper_particle[: region.n_owned].sum())
+    part = getattr(region, "particles", region)       # a coupled region's particle part
+    out = {"shear": shear, "n_particles": int(part.n_owned), "min_ratio": float(w[0] / lmax),
+           "paper_particles": int(part.paper_particle[: part.n_owned].sum())}
     out.update(energy_run(region, steps) if steps else {})
     out["wall_s"] = time.perf_counter() - t0
     return out
