@@ -94,10 +94,35 @@ def scene_materials(scene) -> list:
 
 
 def check_scene_region(scene, region):
-    """``region`` after :func:`check_definite` where the scene's formulation needs it."""
+    """``region`` after :func:`check_definite` where the scene's formulation needs it.
+
+    The paper's formulation is first put to the star certificate with its own springs
+    (:func:`paper_stars_certified`, cheap); only if some star fails is the spectrum computed."""
     if needs_check(getattr(scene, "shear", "hybrid"), scene_materials(scene)):
-        check_definite(region)
+        part = getattr(region, "particles", region)          # the particle part of a coupled region
+        if part is None or not paper_stars_certified(part):
+            check_definite(region)
     return region
+
+
+def paper_stars_certified(region) -> bool:
+    """Whether every star of a ``shear = "paper"`` particle region passes the star certificate
+    with the paper's own springs (then U >= 0 by the decomposition of docs/theory.md)."""
+    lat = region.lattice
+    if not hasattr(region, "_keep"):
+        return False
+    mats = region.materials
+    kn_p = np.array([m.lattice_constants(region.alpha, "paper")[0] for m in mats])[region.material_of]
+    ks_p = np.array([m.lattice_constants(region.alpha, "paper")[1] for m in mats])[region.material_of]
+    if np.all(ks_p >= 0):
+        return True
+    held = np.asarray(region.fixed, bool).copy()
+    held[3 * region.n_owned:] = False
+    centres = np.flatnonzero(ks_p[: region.n_owned] < 0)
+    if centres.size > 2_000_000:
+        return False
+    # the kernels give mixed-material bonds the series kn; a star's certificate uses its centre's
+    return bool(np.all(star_certified(lat, region._keep, centres, kn_p, ks_p, held)))
 
 
 # ---------------------------------------------------------------------------------------------
