@@ -22,6 +22,7 @@ def main(argv=None) -> int:
     ap.add_argument("--no-coupled", action="store_true")
     args = ap.parse_args(argv)
     cases = dict(SM.CASES)
+    cases["gmsh cylinder, curved free mantle, 20 deg lattice"] = SM.gmsh_case
     if not args.no_coupled:
         cases["coupled FEM / particles / FEM (Q1, h = 2 d)"] = SM.coupled_case
     lines = ["| case | nu | hybrid: min eig ratio | paper particles | max KE / H | H drift | paper: min eig ratio |",

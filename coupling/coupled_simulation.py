@@ -126,6 +126,10 @@ class CoupledSimulation:
         self.dt_critical = self.region.stable_dt()
         self.dt_time = _time.perf_counter() - t0
         self.dt, self.n_steps = choose_step(scene.time, self.dt_critical, "this coupled model")
+        from dlsm_plugin.memory import check_fits, estimate_run_memory
+
+        # the exact step count is known now: refuse probe records that cannot be held (before run())
+        check_fits(estimate_run_memory(scene, self.n_steps, self.region.n_particles, built=True))
         axis = scene.source.axis() if scene.source is not None else 1
         self.probes = build_coupled_probes(self.model, scene.probes, axis)
         self.integrator = CentralDifference(self.region, self.dt)

@@ -326,6 +326,14 @@ def test_paper_formulation_is_refused_where_indefinite(case):
         Simulation(parse_scene(s))
 
 
+@pytest.mark.parametrize("nu", [0.3, 0.49])
+def test_stability_matrix_gmsh_cylinder(nu):
+    pytest.importorskip("gmsh")
+    r = SM.cell(SM.gmsh_case(nu))
+    print(f"gmsh cylinder, nu = {nu}: {r}")
+    assert r["min_ratio"] > -1e-12 and r["ke_over_H"] <= SM.KE_BOUND and r["H_drift"] < 1e-9
+
+
 def test_stability_matrix_coupled_interface():
     pytest.importorskip("dolfinx_solver")
     r = SM.cell(SM.coupled_case(0.49), steps=10_000)

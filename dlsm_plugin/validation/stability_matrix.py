@@ -67,6 +67,17 @@ CASES = {
 }
 
 
+def gmsh_case(nu: float) -> dict:
+    """A gmsh cylinder (radius 3.5 d, length 7 d, curved free mantle, a 20 deg lattice), the
+    curved-surface case."""
+    from pathlib import Path
+
+    return {"geometry": {"builder": f"{Path(__file__).with_name('gmsh_cases.py')}:cylinder",
+                         "parameters": {"radius": 3.5 * D, "length": 7 * D}},
+            "material": _material(nu), "lattice": {"kind": "cubic", "diameter": D, "rotation_deg": 20.0},
+            "time": {"duration": 1e-5}}
+
+
 def coupled_case(nu: float) -> dict:
     """FEM | particles | FEM roller column (Q1 at h = 2 d), the coupled interface case."""
     from coupling.studies import sandwich_column
@@ -88,6 +99,10 @@ def build(scene_dict: dict, shear: str = "hybrid"):
     scene = parse_scene(s)
     if scene.fem is not None:          # coupled: built as a run builds it (the paper's form is checked there)
         return Simulation(scene).region
+    if scene.geometry is not None:
+        from ..gmsh_geometry import build_gmsh_region
+
+        return build_gmsh_region(scene)
     return _build_box_region(scene)
 
 
