@@ -8,10 +8,10 @@ nu <= 0.25, where Eqs 1-2 give ks >= 0 and every term is a square:
 * ``"volumetric"``: for nu > 0.25 the bonds carry the Cauchy solid of the same G (kn = 15 G / alpha,
   ks = 0) and every particle the volumetric energy 1/2 lambda_v V_i (tr eps_i)^2, lambda_v = lambda - G.
 * ``"hybrid"`` (default): the paper's form on *paper particles*, the volumetric form on the others.
-  A particle is a paper particle when its material's bulk star is certified (``stability.
-  bulk_star_certified``: nu up to about 0.36) and its neighbourhood is complete two bonds deep
-  (18 exact lattice bonds at full weight, the same for each neighbour, one material). Each end of
-  a bond carries half of it with its own formulation:
+  A particle is a paper particle when its star form is certified positive semi-definite on its free
+  dofs (``stability.star_certified``; a particle complete two bonds deep has the bulk star,
+  certified once per material, up to nu of about 0.36). Each end of a bond carries half of it
+  with its own formulation:
 
       kn_b = w (kn_i + kn_j) / 2                       (kn_i: kn_paper or kn_volumetric of particle i)
       shear: both ends paper -> the paper's bond term 1/2 ks l^2 |P eps_ij n|^2 (ks the bond's)

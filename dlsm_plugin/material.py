@@ -13,12 +13,12 @@ Symbols (defined once here, used everywhere):
     ks    bond shear stiffness 3(1-4nu)E/(alpha(1+nu)(1-2nu)) [N/m] (Eq 2; < 0 for nu > 0.25)
     lambda_v  volumetric modulus of the split formulation [Pa]: lambda - G for nu > 0.25, else 0
 
-Two formulations of the lattice (``[lattice] shear``, docs/theory.md "A formulation that cannot
-go unstable"): ``"volumetric"`` (default) and ``"paper"``. They are the same for nu <= 0.25 (Eqs
-1-2, ks >= 0). For nu > 0.25 the paper's ks < 0 makes K indefinite wherever a neighbourhood is
-incomplete; ``"volumetric"`` instead gives the bonds Eqs 1-2 of the Cauchy solid with the same G
-(nu' = 0.25: kn = 15 G / alpha, ks = 0) and the rest of lambda, lambda - G > 0, to a per-particle
-energy 1/2 lambda_v V_i (tr eps_i)^2. Every term is then a square with a non-negative factor.
+Lattice formulations (``[lattice] shear``, formulation.py and docs/theory.md "A formulation that
+cannot go unstable"): :meth:`Material.lattice_constants` gives the two building blocks, the
+paper's Eqs 1-2 and, for nu > 0.25, the volumetric split (the bonds carry the Cauchy solid of the
+same G, nu' = 0.25: kn = 15 G / alpha, ks = 0; the rest of lambda, lambda - G > 0, is a per-particle
+energy 1/2 lambda_v V_i (tr eps_i)^2). The default hybrid uses the paper's where a star
+certificate proves it safe and the split elsewhere.
 """
 
 from __future__ import annotations
