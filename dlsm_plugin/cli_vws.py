@@ -22,7 +22,7 @@ import numpy as np
 from . import vws
 from .errors import SceneError, require_range
 from .material import PAPER_ROCK, Material
-from .pulses import PULSES, make_pulse
+from .pulses import make_pulse, pulse_names
 
 #: Default samples per period 1/f of the pulse frequency (1000 per half-sine): the peak ratio of
 #: the paper's Table 1 case changes by < 1e-6 between 2000 and 8000 samples per period.
@@ -40,7 +40,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--xi", type=float, default=None, help="joint spacing / incident wavelength")
     p.add_argument("--spacing", type=float, default=None, help="joint spacing (m), instead of --xi")
     p.add_argument("--frequency", type=float, default=None, help="pulse frequency (Hz)")
-    p.add_argument("--pulse", default="half-sine", choices=list(PULSES), help="incident pulse")
+    p.add_argument("--pulse", default="half-sine", help=f"incident pulse ({', '.join(pulse_names())})")
     p.add_argument("--pulse-file", default=None, help="CSV (time, value) for --pulse tabulated")
     p.add_argument("--amplitude", type=float, default=1.0, help="pulse amplitude (m/s), default 1")
     p.add_argument("--cycles", type=float, default=1.0, help="cycles of the sine pulse, default 1")

@@ -2,8 +2,10 @@
 
 Every pulse is a frozen dataclass with ``__call__(t) -> ndarray`` (same units as ``amplitude``,
 m/s for a velocity source or Pa for a stress source) and ``duration`` (s, the support; 0 outside
-``[0, duration]`` except the Ricker wavelet, which decays smoothly). Look one up with
-:func:`make_pulse` by name; an unknown name is refused with the list of known ones.
+``[0, duration]`` except the Ricker wavelet, which decays smoothly). They are registered by name in
+the entry-point group ``dlsm_plugin.pulses`` (pyproject.toml; a plugin package adds its own the
+same way, see :mod:`dlsm_plugin.registry`). Look one up with :func:`make_pulse`; an unknown name is
+refused with the list of known ones.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import registry
 from .errors import SceneError, require_range
 
 
@@ -27,6 +30,10 @@ class HalfSine:
     @property
     def duration(self) -> float:
         return 0.5 / self.frequency
+
+    @classmethod
+    def from_params(cls, frequency=None, amplitude=1.0, key="source", **_):
+        return cls(need_frequency("half-sine", frequency, key), amplitude)
 
     def __call__(self, t):
         t = np.asarray(t, dtype=float)
@@ -45,6 +52,11 @@ class SineCycles:
     @property
     def duration(self) -> float:
         return self.cycles / self.frequency
+
+    @classmethod
+    def from_params(cls, frequency=None, amplitude=1.0, cycles=1.0, key="source", **_):
+        return cls(need_frequency("sine", frequency, key), amplitude,
+                   require_range(f"{key}.cycles", cycles, 0.0, None))
 
     def __call__(self, t):
         t = np.asarray(t, dtype=float)
@@ -72,6 +84,12 @@ class Ricker:
     def duration(self) -> float:
         return 2.0 * self.t0
 
+    @classmethod
+    def from_params(cls, frequency=None, amplitude=1.0, delay=None, key="source", **_):
+        f = need_frequency("ricker", frequency, key)
+        return cls(f, amplitude, None if delay is None else require_range(f"{key}.delay", delay, 0.0, None,
+                                                                          lo_open=False))
+
     def __call__(self, t):
         tau = np.pi * self.frequency * (np.asarray(t, dtype=float) - self.t0)
         return self.amplitude * (1.0 - 2.0 * tau**2) * np.exp(-(tau**2))
@@ -93,6 +111,12 @@ class Tabulated:
     @property
     def duration(self) -> float:
         return float(self.times[-1])
+
+    @classmethod
+    def from_params(cls, file=None, amplitude=1.0, key="source", **_):
+        if file is None:
+            raise SceneError(f"{key}.file", None, "a tabulated pulse needs file = 'pulse.csv'")
+        return cls.from_csv(file, amplitude=amplitude, key=f"{key}.file")
 
     def __call__(self, t):
         t = np.asarray(t, dtype=float)
@@ -121,25 +145,27 @@ class Tabulated:
         return cls(times=tuple(arr[:, 0]), values=tuple(arr[:, 1]), amplitude=amplitude)
 
 
-PULSES = {"half-sine": HalfSine, "sine": SineCycles, "ricker": Ricker, "tabulated": Tabulated}
+def pulse_names() -> list[str]:
+    """Every registered pulse name (group ``dlsm_plugin.pulses``, see :mod:`dlsm_plugin.registry`)."""
+    return registry.names(registry.PULSES)
 
 
 def make_pulse(name: str, frequency: float | None = None, amplitude: float = 1.0,
                cycles: float = 1.0, file: str | None = None, delay: float | None = None,
                key: str = "source"):
-    """Build a registered pulse by name, validating its parameters."""
-    if name not in PULSES:
-        raise SceneError(f"{key}.pulse", name, f"known pulses: {', '.join(PULSES)}")
+    """Build a registered pulse by name (its class's ``from_params``), validating its parameters.
+
+    A pulse class registered in ``dlsm_plugin.pulses`` is a frozen dataclass with ``duration`` and
+    ``__call__(t)``, and a classmethod ``from_params(frequency, amplitude, cycles, file, delay, key)``
+    that checks what it needs (errors name ``key.<parameter>``)."""
+    cls = registry.get(registry.PULSES, name, f"{key}.pulse")
     amplitude = require_range(f"{key}.amplitude", amplitude)
-    if name == "tabulated":
-        if file is None:
-            raise SceneError(f"{key}.file", None, "a tabulated pulse needs file = 'pulse.csv'")
-        return Tabulated.from_csv(file, amplitude=amplitude, key=f"{key}.file")
+    return cls.from_params(frequency=frequency, amplitude=amplitude, cycles=cycles, file=file, delay=delay,
+                           key=key)
+
+
+def need_frequency(name: str, frequency, key: str) -> float:
+    """The pulse's frequency, > 0 Hz (an error naming ``key.frequency`` otherwise)."""
     if frequency is None:
         raise SceneError(f"{key}.frequency", None, f"pulse '{name}' needs a frequency > 0 (Hz)")
-    f = require_range(f"{key}.frequency", frequency, 0.0, None)
-    if name == "half-sine":
-        return HalfSine(f, amplitude)
-    if name == "sine":
-        return SineCycles(f, amplitude, require_range(f"{key}.cycles", cycles, 0.0, None))
-    return Ricker(f, amplitude, None if delay is None else require_range(f"{key}.delay", delay, 0.0, None, lo_open=False))
+    return require_range(f"{key}.frequency", frequency, 0.0, None)

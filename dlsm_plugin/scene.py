@@ -18,7 +18,7 @@ from .boundaries import BOUNDARY_KINDS, COMPONENT_KINDS, is_boundary_kind
 from .errors import SceneError, require_range
 from .geometry import FACES, Box
 from .material import Material
-from .pulses import PULSES, make_pulse
+from .pulses import make_pulse
 
 SECTIONS = {
     "material": {"density", "youngs_modulus", "poisson_ratio", "name"},
@@ -422,9 +422,7 @@ def _parse_pulse(s: dict, base_dir: Path):
     quantity = s.get("quantity", "velocity")
     if not isinstance(quantity, str) or quantity not in ("velocity", "stress"):
         raise SceneError("source.quantity", quantity, "allowed: velocity, stress")
-    pname = s.get("pulse", "half-sine")
-    if not isinstance(pname, str) or pname not in PULSES:
-        raise SceneError("source.pulse", pname, f"allowed: {', '.join(PULSES)}")
+    pname = s.get("pulse", "half-sine")         # a registered pulse (make_pulse refuses others)
     file = s.get("file")
     if file is not None:
         if not isinstance(file, str):
