@@ -165,16 +165,12 @@ def volumetric_fraction(lattice, keep) -> np.ndarray:
     cut = ~np.asarray(keep, bool)
     if not cut.any():
         return frac
+    from .lattice import fit_matrices
+
     rows = lattice.rows()
-    dx = lattice.positions[lattice.neighbours] - lattice.positions[rows]
-    outer = np.einsum("ma,mb->mab", dx, dx).reshape(-1, 9)
-    A_all = np.zeros((n, 9))
-    A_cut = np.zeros((n, 9))
-    np.add.at(A_all, rows, outer)
-    np.add.at(A_cut, rows[cut], outer[cut])
-    has = np.flatnonzero(np.abs(A_cut).sum(axis=1) > 0)
-    Aa = A_all[has].reshape(-1, 3, 3)
-    Ac = A_cut[has].reshape(-1, 3, 3)
+    has = np.unique(rows[cut])
+    Aa = fit_matrices(lattice.positions, rows, lattice.neighbours, n)[has]
+    Ac = fit_matrices(lattice.positions, rows[cut], lattice.neighbours[cut], n)[has]
     ok = np.abs(np.linalg.det(Aa)) > 0
     lam = np.zeros(has.size)
     if ok.any():

@@ -681,15 +681,12 @@ def prune_lattice(lattice):
 
     Returns the lattice itself when nothing is dropped, else a new one (ids renumbered).
     """
-    from .lattice import Lattice
+    from .lattice import Lattice, fit_matrices
 
     lat = lattice
     for _ in range(10):
         rows = lat.rows()
-        dx = lat.bond_vectors()
-        A = np.zeros((lat.n_particles, 3, 3))
-        np.add.at(A, rows, dx[:, :, None] * dx[:, None, :])
-        det = np.linalg.det(A)
+        det = np.linalg.det(fit_matrices(lat.positions, rows, lat.neighbours, lat.n_particles))
         bad = det <= 1e-9 * lat.diameter**6
         if not bad.any():
             return lat

@@ -101,6 +101,16 @@ class Lattice:
         per_particle = np.bincount(self.rows(), weights=0.5 * l2, minlength=self.n_particles)[:n]
         return float(per_particle[full].sum() / (full.sum() * self.diameter**3))
 
+def fit_matrices(positions: np.ndarray, rows: np.ndarray, neighbours: np.ndarray, n: int) -> np.ndarray:
+    """(n, 3, 3) A_i = sum_j dx_ij (x) dx_ij over the listed entries (the least-squares strain fit)."""
+    dx = positions[neighbours] - positions[rows]
+    A = np.empty((n, 3, 3))
+    for a in range(3):
+        for b in range(a, 3):
+            A[:, a, b] = A[:, b, a] = np.bincount(rows, weights=dx[:, a] * dx[:, b], minlength=n)
+    return A
+
+
 def rotation_z(deg: float) -> np.ndarray:
     a = math.radians(deg)
     c, s = math.cos(a), math.sin(a)

@@ -13,7 +13,7 @@ import numpy as np
 
 from . import csr_plan, kernels
 from .formulation import DEFAULT_SHEAR, bond_constants
-from .lattice import Lattice
+from .lattice import Lattice, fit_matrices
 from .material import Material
 
 log = logging.getLogger(__name__)
@@ -120,10 +120,7 @@ class ParticleRegion:
     def _check_fits(self) -> None:
         """Every owned particle's rock bonds span 3D (its least-squares strain fit exists)."""
         rows = np.repeat(np.arange(self.n_particles), np.diff(self.indptr))
-        dx = self.X[self.nbr] - self.X[rows]
-        A = np.zeros((self.n_particles, 3, 3))
-        np.add.at(A, rows, dx[:, :, None] * dx[:, None, :])
-        det = np.linalg.det(A[: self.n_owned])
+        det = np.linalg.det(fit_matrices(self.X, rows, self.nbr, self.n_particles)[: self.n_owned])
         scale = self.lattice.diameter ** 6
         bad = np.flatnonzero(~(np.abs(det) > 1e-9 * scale))
         if bad.size:
