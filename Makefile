@@ -1,5 +1,5 @@
 # Two commands do everything on a fresh machine:
-#   make test      create .venv (Python >= 3.12), install the package, run pytest
+#   make test      create .venv (Python >= 3.12), install the package, lint (ruff check), run pytest
 #   make validate  the main job: the validation suite and its report under results/validation
 VENV ?= .venv
 PY := $(VENV)/bin/python
@@ -18,6 +18,7 @@ $(STAMP): pyproject.toml
 env: $(STAMP)
 
 test: $(STAMP)
+	$(VENV)/bin/ruff check dlsm_plugin coupling tests benchmarks examples
 	$(PY) -m pytest -q
 
 validate: $(STAMP)

@@ -43,7 +43,7 @@ from pathlib import Path
 import dolfinx_solver  # noqa: F401  (must be imported before dolfinx / petsc4py)
 
 import basix  # noqa: F401
-import dolfinx
+import dolfinx  # noqa: F401  (after dolfinx_solver: loads the real-PETSc build)
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla

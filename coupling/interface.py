@@ -163,7 +163,7 @@ def find_interface(particles, fem, tol: float | None = None) -> Interface:
     belem = fem.V.element.basix_element
     rows, cols, vals = [], [], []
     X = _clip_reference(Xref[hit], cell_type)
-    for r, (k, c) in enumerate(zip(hit, cells_of[hit])):
+    for r, c in enumerate(cells_of[hit]):
         phi = belem.tabulate(0, X[r:r + 1])[0, 0, :, 0]
         nodes = fem.V.dofmap.cell_dofs(int(c))
         keep = np.abs(phi) > 1e-10

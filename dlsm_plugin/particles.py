@@ -7,7 +7,7 @@ internal force, source force, stable step) so the one integrator advances it.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 

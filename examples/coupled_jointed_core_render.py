@@ -57,7 +57,7 @@ def render(out: Path, fraction: float = 0.62) -> Path:
                                                      "position_x": 0.86, "position_y": 0.25})
     pl.add_mesh(pts, scalars="|v| (m/s)", cmap="viridis", clim=clim, point_size=7,
                 render_points_as_spheres=True, show_scalar_bar=False)
-    for name, tri, _, _ in joint_surfaces(scene):
+    for _name, tri, _, _ in joint_surfaces(scene):
         surf = pv.PolyData(tri.reshape(-1, 3), np.hstack([np.full((len(tri), 1), 3), np.arange(3 * len(tri)).reshape(-1, 3)]))
         pl.add_mesh(surf.clip(normal=(0, 0, 1), origin=(0, 0, zcut), invert=True), color="#dddddd", opacity=0.6)
     pl.add_text(f"FEM block (Q1, h = 2 d) around a DLSM core with 3 joints\n"

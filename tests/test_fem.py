@@ -249,10 +249,10 @@ def test_probe_operator_interpolates(cell, degree):
     r = cf.FEMRegion(cf.box_mesh(((0, 0, 0), (1, 2, 1)), 0.5, cell), PAPER_ROCK, degree=degree)
     x = r.node_coordinates
     pts = np.array([[0.3, 0.7, 0.2], [0.9, 1.95, 0.55], [1.0, 0.0, 1.0]])
-    if degree == 1:
-        field = lambda p: np.column_stack([p[:, 0] + 2 * p[:, 1], -p[:, 2], 3 * p[:, 0] - p[:, 1] + 1])
-    else:
-        field = lambda p: np.column_stack([p[:, 0] * p[:, 1], p[:, 2] ** 2, p[:, 0] - p[:, 1] ** 2])
+    def field(p):
+        if degree == 1:
+            return np.column_stack([p[:, 0] + 2 * p[:, 1], -p[:, 2], 3 * p[:, 0] - p[:, 1] + 1])
+        return np.column_stack([p[:, 0] * p[:, 1], p[:, 2] ** 2, p[:, 0] - p[:, 1] ** 2])
     P = r.probe_operator(pts)
     assert P.shape == (9, r.n_dof)
     assert np.allclose((P @ field(x).ravel()).reshape(-1, 3), field(pts), atol=1e-12)

@@ -1,12 +1,10 @@
 """Model only what a scene needs: a periodic plane-wave column reduced to one lattice period."""
 
 import time
-from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from dlsm_plugin.geometry import Box
 from dlsm_plugin.lattice import periodic_width
 from dlsm_plugin.reduction import reduce_scene
 from dlsm_plugin.scene import parse_scene

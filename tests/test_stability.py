@@ -179,7 +179,7 @@ def test_irregular_packing_elastic_constants_and_stability(nu_target):
     f_next = np.zeros(region.n_dof)
     integ.compute_force()
     H0 = None
-    for n in range(2000):
+    for _ in range(2000):
         u_n = integ.u.copy()
         integ.advance()
         region.internal_force(integ.u, f_next)
@@ -195,7 +195,6 @@ def test_hundred_thousand_steps_bounded_energy():
     region = ParticleRegion(lat, np.zeros(lat.n_particles, int), [mat])
     integ = CentralDifference(region, 0.95 * region.stable_dt())
     integ.u[:] = 1e-6 * np.random.default_rng(1).standard_normal(region.n_dof)   # every mode excited
-    f_next = np.zeros(region.n_dof)
     integ.compute_force()
     Hs = []
     for n in range(100_000):

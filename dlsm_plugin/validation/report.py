@@ -184,7 +184,7 @@ def write_report(results: dict, out: Path) -> Path:
                   f"{r['n_particles']} | {r['n_steps']} | {r['wall_s']:.2f} |" for r in st["intact_lr"]["rows"]]
     if "single_joint" in st:
         lines += ["", "## Fig 7: |T1| against Kn", "", "![](fig7_T1_vs_Kn.png)", ""]
-        for label, rows in st["single_joint"].items():
+        for rows in st["single_joint"].values():
             if not rows:
                 continue
             lines += [f"lr = 1/{round(1 / rows[0]['lr'])}:", "", "| Kn | kn (GPa/m) | DLSM | VWS | error | harmonic |T1| | wall (s) |",

@@ -12,14 +12,14 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from .. import vws
 from ..errors import RunFailed
 from ..material import PAPER_ROCK
-from ..pulses import HalfSine, make_pulse
+from ..pulses import HalfSine
 from ..scene import parse_scene
 from ..simulation import Simulation
 from . import cases
