@@ -169,8 +169,10 @@ class CoupledSimulation:
         try:
             with loop:
                 for n in loop:
-                    if writer is not None:
-                        writer.maybe_write(n, n * self.dt, integ.u, integ.v)
+                    # every output at t = n dt has u[n] and v[n] = (v[n-1/2] + v[n+1/2]) / 2
+                    snap = writer is not None and writer.due(n)
+                    if snap:
+                        u_n, v_before = integ.u.copy(), integ.v.copy()
                     if n % every == 0 and count < n_rec:
                         U[count] = (pr.P @ integ.u).reshape(k, 3)
                         v_b = pr.P @ integ.v
@@ -181,6 +183,8 @@ class CoupledSimulation:
                         count += 1
                     else:
                         integ.advance()
+                    if snap:
+                        writer.maybe_write(n, n * self.dt, u_n, 0.5 * (v_before + integ.v))
         finally:
             paths = writer.close() if writer is not None else {}
         wall = _time.perf_counter() - loop.t_start

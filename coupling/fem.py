@@ -843,12 +843,14 @@ def run_fem_column(pulse, *, length: float, h: float, material: Material = PAPER
     t0 = time.perf_counter()
     try:
         for n in range(n_steps):
+            due = writer is not None and n % output_every == 0
+            u_n, v_before = (integ.u.copy(), integ.v.copy()) if due else (None, None)
             integ.step()
             U[n] = sign * (P @ integ.u)
             Vv[n] = sign * (P @ integ.v)
             E[n] = region.kinetic_energy(integ.v) - 0.5 * float(np.dot(integ.u, _fint(region, integ.u)))
-            if writer is not None:
-                writer.maybe_write(n + 1, integ.t, integ.u, integ.v)
+            if due:                     # fields of step n at t = n dt: u[n], v[n] = (v[n-1/2] + v[n+1/2]) / 2
+                writer.write(n * dt, u_n, 0.5 * (v_before + integ.v))
     finally:
         path = writer.close() if writer is not None else None
     wall = time.perf_counter() - t0

@@ -86,8 +86,13 @@ class CoupledFieldWriter:
         self._up = np.zeros(region.n_p3)
         self._vp = np.zeros(region.n_p3)
 
+    def due(self, step: int) -> bool:
+        return step % self.every == 0
+
     def maybe_write(self, step: int, t: float, u: np.ndarray, v: np.ndarray) -> bool:
-        if step % self.every:
+        """Write the fields of step ``step`` at time t = step dt: u[n] and v[n] (the whole-step
+        velocity (v[n-1/2] + v[n+1/2]) / 2, as every output of a run)."""
+        if not self.due(step):
             return False
         r = self.region
         self.fem_writer.write(t, r.fem_part(u), r.fem_part(v))

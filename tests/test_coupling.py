@@ -348,3 +348,34 @@ def test_dlsm_matches_refined_fem_on_a_3d_patch_source(record_property):
     r = patch_comparison(D, n=24, depth=24, patch=12, pulse_d=32.0, fem_h_over_d=0.5, radii=(8,))
     record_property("l2", r.l2)
     assert max(r.l2.values()) < 0.03, r.l2
+
+
+def test_coupled_fields_and_probes_share_one_velocity_convention(tmp_path):
+    # every output at t = n dt holds u[n] and v[n] = (v[n-1/2] + v[n+1/2]) / 2: the particle fields
+    # of a coupled run (every 4 steps) against its particle probe (every step), to round-off. (The
+    # fields once held v[n-1/2] under t = n dt: half a step early, 5 % of v here.)
+    import re
+    import tomllib
+
+    import meshio
+
+    scene_file = tmp_path / "coupled.toml"
+    scene_file.write_text(COUPLED_TOML)
+    data = tomllib.loads(COUPLED_TOML)
+    data["time"]["duration"] = 6e-6
+    scene = parse_scene(data, base_dir=tmp_path)
+    sim = Simulation(scene)
+    r = sim.run(progress=False, out=tmp_path / "out")
+    assert r.summary["completed"]
+    p = sim.model.particles
+    probe = np.argmin(np.linalg.norm(p.X - np.array(data["probes"][0]["point"]), axis=1))
+    pvd = (tmp_path / "out" / "fields" / "particles.pvd").read_text()
+    frames = [(float(t), f) for t, f in re.findall(r'timestep="([^"]+)" part="0" file="([^"]+)"', pvd)]
+    assert len(frames) >= 5
+    v_probe = r.probes["mid"]["velocity"]
+    scale = np.abs(v_probe).max()
+    assert scale > 0.1
+    for t, f in frames:
+        n = int(round(t / sim.dt))
+        vf = meshio.read(tmp_path / "out" / "fields" / f).point_data["velocity"][probe]
+        assert np.abs(vf - v_probe[n]).max() <= 1e-9 * scale, (n, vf, v_probe[n])
