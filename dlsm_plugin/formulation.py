@@ -76,7 +76,7 @@ def complete_neighbourhoods(lattice, keep: np.ndarray) -> np.ndarray:
 
 def paper_particles(lattice, keep, material_of, materials: list[Material], shear: str,
                     fixed: np.ndarray | None = None, alpha: float | None = None,
-                    max_stars: int = 200_000, certify_stars: bool = True) -> np.ndarray:
+                    max_stars: int = 200_000) -> np.ndarray:
     """(n,) bool: which particles carry the paper's form (see the module docstring).
 
     Hybrid: a particle is a paper particle when its star form (stability.star_forms) is positive
@@ -108,7 +108,7 @@ def paper_particles(lattice, keep, material_of, materials: list[Material], shear
     paper = low_nu | (certified & deep)
     cand = np.flatnonzero(certified & ~deep & ~mixed & ~low_nu)
     cand = cand[cand < lattice.n_owned]
-    if certify_stars and 0 < cand.size <= max_stars:
+    if 0 < cand.size <= max_stars:
         a = 15.0 / lattice.diameter if alpha is None else alpha
         kn_v = np.array([m.lattice_constants(a, "volumetric")[0] for m in materials])
         ks_p = np.array([m.lattice_constants(a, "paper")[1] for m in materials])
@@ -122,7 +122,7 @@ def paper_particles(lattice, keep, material_of, materials: list[Material], shear
 
 
 def bond_constants(lattice, keep, material_of, materials: list[Material], alpha: float,
-                   shear: str, fixed: np.ndarray | None = None, certify_stars: bool = True) -> BondConstants:
+                   shear: str, fixed: np.ndarray | None = None) -> BondConstants:
     """kn, ks per rock entry, the volumetric stiffness per particle and the one-sided terms."""
     check_shear(shear)
     m = len(materials)
@@ -130,8 +130,7 @@ def bond_constants(lattice, keep, material_of, materials: list[Material], alpha:
     for k, mat in enumerate(materials):
         kn_p[k], ks_p[k], _ = mat.lattice_constants(alpha, "paper")
         kn_v[k], _, lv[k] = mat.lattice_constants(alpha, "volumetric")
-    paper = paper_particles(lattice, keep, material_of, materials, shear, fixed, alpha,
-                            certify_stars=certify_stars)
+    paper = paper_particles(lattice, keep, material_of, materials, shear, fixed, alpha)
     rows = lattice.rows()[keep]
     nb = lattice.neighbours[keep]
     w = lattice.bond_weight[keep]

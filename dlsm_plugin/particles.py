@@ -86,10 +86,11 @@ class ParticleRegion:
         # alpha = sum(l^2)/V (Eq 3) of the intact lattice: joint-cut bonds still count.
         self.alpha = lattice.alpha()
         self._keep = keep
-        # defer_formulation: the builder calls update_formulation() once the boundaries are on, so
-        # the hybrid's per-star certificate runs once (here only the bulk certificate)
-        self._set_constants(bond_constants(lattice, keep, self.material_of, materials, self.alpha, shear,
-                                           certify_stars=not defer_formulation))
+        # defer_formulation: the builder calls update_formulation() once the boundaries are on, and
+        # the bond constants (the hybrid's per-star certificate with them) are made once, there
+        self.paper_particle = None
+        if not defer_formulation:
+            self._set_constants(bond_constants(lattice, keep, self.material_of, materials, self.alpha, shear))
         self.pairs = PairBonds.empty() if pairs is None else pairs
         self._check_fits()
         self._plan = None                 # built on first use (self.plan)
@@ -104,14 +105,15 @@ class ParticleRegion:
         self.one_sided = (bc.one_i, bc.one_kappa, bc.one_dx)
 
     def update_formulation(self) -> bool:
-        """Re-decide the hybrid's paper particles with the held dofs now in ``fixed`` (call after
-        the boundaries are applied: a roller face holds dofs, which can certify stars beside it);
-        rebuilds the plan if anything changed. Returns whether it did."""
-        if self.shear != "hybrid":
+        """Make (or re-decide) the bond constants with the held dofs now in ``fixed``: call after the
+        boundaries are applied (a roller face holds dofs, which can certify the hybrid's stars beside
+        it; a region built with ``defer_formulation`` has no constants before). Drops the plan if
+        anything changed; returns whether it did."""
+        if self.paper_particle is not None and self.shear != "hybrid":
             return False
         bc = bond_constants(self.lattice, self._keep, self.material_of, self.materials, self.alpha,
                             self.shear, fixed=self.fixed)
-        if np.array_equal(bc.paper, self.paper_particle):
+        if self.paper_particle is not None and np.array_equal(bc.paper, self.paper_particle):
             return False
         self._set_constants(bc)
         self._plan = None
@@ -130,6 +132,8 @@ class ParticleRegion:
     @property
     def plan(self):
         """The CSR run-kernel plan of the rock bonds (built on first use; NumPy, ~5 s per 1e6 particles)."""
+        if self.paper_particle is None:
+            raise RuntimeError("ParticleRegion(defer_formulation=True): call update_formulation() first")
         if self._plan is None:
             self.rebuild_plan()
         return self._plan

@@ -34,6 +34,33 @@ def column_scene(length=0.2, width_cells=1, d=1e-3, frequency=None, wavelength_d
     return scene
 
 
+def write_toml(path, data: dict) -> None:
+    """A scene dict (tables, arrays of tables, numbers, strings, lists) as a TOML file, checked by re-reading."""
+    import tomllib
+    from pathlib import Path
+
+    def val(v):
+        if isinstance(v, str):
+            return '"' + v + '"'
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, (list, tuple)):
+            return "[" + ", ".join(val(x) for x in v) + "]"
+        return repr(float(v)) if isinstance(v, float) else str(v)
+
+    lines = []
+    for sec, table in data.items():
+        if isinstance(table, list):
+            for row in table:
+                lines.append(f"[[{sec}]]")
+                lines += [f"{k} = {val(v)}" for k, v in row.items()]
+        else:
+            lines.append(f"[{sec}]")
+            lines += [f"{k} = {val(v)}" for k, v in table.items()]
+    Path(path).write_text("\n".join(lines) + "\n")
+    tomllib.loads(Path(path).read_text())
+
+
 def stiffness_matrix(region) -> np.ndarray:
     """Dense K (K u = -f_int(u)) of a small region, column by column."""
     n = region.n_dof

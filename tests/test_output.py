@@ -16,7 +16,7 @@ from dlsm_plugin.output import FieldWriter, read_fields, write_joints_mesh
 from dlsm_plugin.scene import load_scene, parse_scene
 from dlsm_plugin.simulation import Simulation, _progress, build_region
 
-from conftest import column_scene
+from conftest import column_scene, write_toml
 
 HERE = Path(__file__).parent
 
@@ -25,10 +25,8 @@ def _scene_file(tmp_path, **output):
     s = column_scene(length=0.03, d=1e-3, probes=[("near", 0.02)],
                      joints=[{"point": [0.0, 0.0155, 0.0], "normal": [0.0, 1.0, 0.0], "kn": 5e12, "ks": 2e12}])
     s["output"] = {"fields_every": 20, "fields": ["displacement", "velocity", "strain", "stress"], **output}
-    from test_resume import _write_toml
-
     path = tmp_path / "column.toml"
-    _write_toml(path, s)
+    write_toml(path, s)
     return path
 
 

@@ -14,7 +14,7 @@ from dlsm_plugin.pulses import HalfSine, make_pulse
 from dlsm_plugin.scene import parse_scene
 from dlsm_plugin.simulation import Simulation
 
-from conftest import column_scene
+from conftest import column_scene, write_toml
 
 PLUGIN = Path(__file__).resolve().parents[1] / "examples" / "plugin_pulse" / "dlsm_example_pulse" / "__init__.py"
 
@@ -75,17 +75,8 @@ def test_installed_plugin_is_found_by_its_entry_point(tmp_path):
                     "--no-index", "--target", str(target), str(plugin)], check=True)
     s = column_scene(length=0.02, d=1e-3, probes=[("far", 0.005)])
     s["source"]["pulse"] = "gaussian"
-    lines = []                                      # the scene dict as a TOML file
-    for sec, table in s.items():
-        if isinstance(table, list):
-            for t in table:
-                lines.append(f"[[{sec}]]")
-                lines += [f"{k} = {json.dumps(v)}" for k, v in t.items()]
-        else:
-            lines.append(f"[{sec}]")
-            lines += [f"{k} = {json.dumps(v)}" for k, v in table.items()]
     scene = tmp_path / "g.toml"
-    scene.write_text("\n".join(lines) + "\n")
+    write_toml(scene, s)
     env = dict(os.environ, PYTHONPATH=str(target))
     cli = [sys.executable, "-c", "import sys; from dlsm_plugin.cli import main; sys.exit(main(sys.argv[1:]))"]
     r = subprocess.run(cli + ["run", str(scene), "--out", str(tmp_path / "out"), "--quiet"], env=env,

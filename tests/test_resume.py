@@ -8,7 +8,6 @@ import signal
 import subprocess
 import sys
 import time
-import tomllib
 from pathlib import Path
 
 import h5py
@@ -20,7 +19,7 @@ from dlsm_plugin.io import read_probes_h5
 from dlsm_plugin.scene import parse_scene
 from dlsm_plugin.simulation import Simulation, write_run
 
-from conftest import column_scene
+from conftest import column_scene, write_toml
 
 HERE = Path(__file__).parent
 
@@ -121,29 +120,6 @@ def test_periodic_checkpoints(tmp_path):
     assert int(ck["step_index"]) == 50                         # the interruption's, after the periodic ones
 
 
-def _write_toml(path: Path, data: dict) -> None:
-    def val(v):
-        if isinstance(v, str):
-            return '"' + v + '"'
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, (list, tuple)):
-            return "[" + ", ".join(val(x) for x in v) + "]"
-        return repr(float(v)) if isinstance(v, float) else str(v)
-
-    lines = []
-    for sec, table in data.items():
-        if isinstance(table, list):
-            for row in table:
-                lines.append(f"[[{sec}]]")
-                lines += [f"{k} = {val(v)}" for k, v in row.items()]
-        else:
-            lines.append(f"[{sec}]")
-            lines += [f"{k} = {val(v)}" for k, v in table.items()]
-    path.write_text("\n".join(lines) + "\n")
-    tomllib.loads(path.read_text())
-
-
 def test_sigint_to_a_subprocess_then_resume(tmp_path):
     """SIGINT during ``dlsm run``: exit 130, probes flushed, checkpoint; ``--resume`` == uninterrupted."""
     s = column_scene(length=0.1, d=1e-3, probes=[("mid", 0.05)])
@@ -152,7 +128,7 @@ def test_sigint_to_a_subprocess_then_resume(tmp_path):
     s["time"]["record_every"] = 20
     s["output"] = {"checkpoint_every": 200}
     scene_path = tmp_path / "column.toml"
-    _write_toml(scene_path, s)
+    write_toml(scene_path, s)
     out = tmp_path / "cut"
     env = dict(os.environ, NUMBA_THREADING_LAYER="omp")
     proc = subprocess.Popen([sys.executable, "-m", "dlsm_plugin.cli", "run", str(scene_path), "--out", str(out), "--quiet"],
