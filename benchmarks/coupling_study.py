@@ -37,8 +37,8 @@ CP = PAPER_ROCK.Cp
 
 
 def fem_column(args) -> dict:
-    from dlsm_plugin.scene import parse_scene
-    from dlsm_plugin.simulation import Simulation
+    from dlsm_plugin.scene.parse import parse_scene
+    from dlsm_plugin.solver.simulation import Simulation
 
     f = 20e3
     lam = CP / f
@@ -118,7 +118,7 @@ def vws_study(args) -> dict:
 
 
 def energy(args) -> dict:
-    from dlsm_plugin.scene import parse_scene
+    from dlsm_plugin.scene.parse import parse_scene
 
     from coupling.model import build_coupled
 

@@ -14,8 +14,8 @@ import time
 
 import numpy as np
 
-from dlsm_plugin.scene import parse_scene
-from dlsm_plugin.simulation import Simulation
+from dlsm_plugin.scene.parse import parse_scene
+from dlsm_plugin.solver.simulation import Simulation
 
 
 def scene(n: int, shear: str, d: float = 1e-3) -> dict:

@@ -4,7 +4,7 @@
     .venv/bin/python benchmarks/kernel_bench.py --sizes 1000,10000,100000,1000000,4000000 \
         --paths csr,stencil --no-compile --out docs/img/kernel_bench.json --plot docs/img/kernel_bench.png
 
-Each row is `dlsm bench` (dlsm_plugin.bench.run_bench) for one size: medians over --repeats
+Each row is `dlsm bench` (dlsm_plugin.validation.bench.run_bench) for one size: medians over --repeats
 full steps (strain, forces, update; float64), next to a STREAM triad of the same size. Small
 models get more steps (at least 2e6 particle-steps per figure, up to 2001 steps) so that their
 medians are not a handful of microsecond timings. ``--plot``: throughput against size per path
@@ -31,7 +31,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=None, help="write all results to this JSON file")
     ap.add_argument("--plot", default=None, help="write throughput against size to this PNG")
     a = ap.parse_args(argv)
-    from dlsm_plugin.bench import run_bench
+    from dlsm_plugin.validation.bench import run_bench
 
     rows = []
     for n in (int(s) for s in a.sizes.split(",")):

@@ -40,11 +40,11 @@ os.environ.setdefault("NUMBA_THREADING_LAYER", "omp")
 
 import numpy as np  # noqa: E402
 
-from dlsm_plugin import vws  # noqa: E402
+from dlsm_plugin.analytic import vws  # noqa: E402
 from dlsm_plugin.material import PAPER_ROCK  # noqa: E402
-from dlsm_plugin.pulses import HalfSine, Ricker  # noqa: E402
-from dlsm_plugin.scene import parse_scene  # noqa: E402
-from dlsm_plugin.simulation import Simulation  # noqa: E402
+from dlsm_plugin.sources.pulses import HalfSine, Ricker  # noqa: E402
+from dlsm_plugin.scene.parse import parse_scene  # noqa: E402
+from dlsm_plugin.solver.simulation import Simulation  # noqa: E402
 from dlsm_plugin.validation import cases  # noqa: E402
 
 F = 20e3
@@ -99,7 +99,7 @@ def fem_intact(lr, cell, degree, pulse="half-sine"):
     import dolfinx_solver  # noqa: F401
 
     from coupling.fem import FEMRegion, PlaneWaveSource, box_mesh
-    from dlsm_plugin.integrator import CentralDifference
+    from dlsm_plugin.solver.integrator import CentralDifference
 
     h = lr * LAM * degree            # element size: nodes lr * lambda apart
     L, y_probe, dur = intact_layout(h, pulse)

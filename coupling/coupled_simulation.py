@@ -1,7 +1,7 @@
-"""Run a scene with a ``[fem]`` section: the coupled counterpart of :class:`dlsm_plugin.simulation.Simulation`.
+"""Run a scene with a ``[fem]`` section: the coupled counterpart of :class:`dlsm_plugin.solver.simulation.Simulation`.
 
-``dlsm_plugin.simulation.Simulation(scene)`` returns a :class:`CoupledSimulation` when ``scene.fem``
-is set, so ``dlsm run``, :func:`dlsm_plugin.simulation.run_scene` and ``write_run`` work unchanged:
+``dlsm_plugin.solver.simulation.Simulation(scene)`` returns a :class:`CoupledSimulation` when ``scene.fem``
+is set, so ``dlsm run``, :func:`dlsm_plugin.solver.simulation.run_scene` and ``write_run`` work unchanged:
 probes.h5 has the same layout, summary.json reports both regions (sizes and time in each), and
 the field output (``[output] fields_every``) goes to ``out/fields`` (FEM: dolfinx VTX/XDMF,
 particles: VTU + PVD). Checkpoints and ``--resume`` are not available for coupled scenes yet.
@@ -25,10 +25,10 @@ import scipy.sparse as sp
 
 from dlsm_plugin import __version__
 from dlsm_plugin.errors import SceneError
-from dlsm_plugin.integrator import CentralDifference
-from dlsm_plugin.probes import build_probes
-from dlsm_plugin.run_guard import finite_records
-from dlsm_plugin.simulation import RunResult, StepLoop, choose_step
+from dlsm_plugin.solver.integrator import CentralDifference
+from dlsm_plugin.solver.probes import build_probes
+from dlsm_plugin.solver.run_guard import finite_records
+from dlsm_plugin.solver.simulation import RunResult, StepLoop, choose_step
 
 from .model import CoupledModel, build_coupled
 
@@ -37,7 +37,7 @@ log = logging.getLogger(__name__)
 
 @dataclass
 class CoupledRunResult(RunResult):
-    """:class:`dlsm_plugin.simulation.RunResult` plus the coupled model."""
+    """:class:`dlsm_plugin.solver.simulation.RunResult` plus the coupled model."""
 
     model: CoupledModel | None = field(default=None, repr=False)
 
@@ -109,7 +109,7 @@ def _mean_rows(A: sp.csr_matrix, block: int) -> sp.csr_matrix:
 class CoupledSimulation:
     """A ``[fem]`` scene's coupled model, integrator and probes; :meth:`run` to ``time.duration``.
 
-    Attributes mirror :class:`dlsm_plugin.simulation.Simulation`: ``region`` (the
+    Attributes mirror :class:`dlsm_plugin.solver.simulation.Simulation`: ``region`` (the
     :class:`coupling.interface.CoupledRegion`), ``dt``, ``dt_critical``, ``n_steps``,
     ``integrator``; plus ``model`` (:class:`coupling.model.CoupledModel`).
     """
@@ -126,7 +126,7 @@ class CoupledSimulation:
         self.dt_critical = self.region.stable_dt()
         self.dt_time = _time.perf_counter() - t0
         self.dt, self.n_steps = choose_step(scene.time, self.dt_critical, "this coupled model")
-        from dlsm_plugin.memory import check_fits, estimate_run_memory
+        from dlsm_plugin.solver.memory import check_fits, estimate_run_memory
 
         # the exact step count is known now: refuse probe records that cannot be held (before run())
         check_fits(estimate_run_memory(scene, self.n_steps, self.region.n_particles, built=True))
@@ -139,12 +139,12 @@ class CoupledSimulation:
 
     def run(self, progress: bool | None = None, out: str | Path | None = None,
             stop_after_steps: int | None = None, handle_signals: bool = False) -> CoupledRunResult:
-        """Advance to the scene's duration (arguments as :meth:`dlsm_plugin.simulation.Simulation.run`).
+        """Advance to the scene's duration (arguments as :meth:`dlsm_plugin.solver.simulation.Simulation.run`).
 
         With ``out`` and ``[output] fields_every``, both regions' fields go to ``out/fields``
         (:class:`coupling.output.CoupledFieldWriter`). A stop (signal or ``stop_after_steps``)
         flushes the probes so far; coupled runs write no checkpoint. A run that goes wrong
-        (:mod:`dlsm_plugin.run_guard`) stops there with ``result.failure`` set (particle or FE node).
+        (:mod:`dlsm_plugin.solver.run_guard`) stops there with ``result.failure`` set (particle or FE node).
         """
         scene, integ, region, pr = self.scene, self.integrator, self.region, self.probes
         every = scene.time.record_every

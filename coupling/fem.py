@@ -1,8 +1,8 @@
 """Explicit elastodynamic FEM region on a dolfinx 0.11 mesh, for the one central-difference loop.
 
-The region offers what :class:`dlsm_plugin.region.Region` asks (lumped mass, diagonal dashpot,
+The region offers what :class:`dlsm_plugin.regions.base.Region` asks (lumped mass, diagonal dashpot,
 fixed dofs, -K u, source forces, critical step) so the DLSM particles and this FEM mesh run under
-the same :class:`dlsm_plugin.integrator.CentralDifference` integrator (formulation.md sections 3, 6).
+the same :class:`dlsm_plugin.solver.integrator.CentralDifference` integrator (formulation.md sections 3, 6).
 
 Discretisation (linear elasticity, sigma = lambda tr(eps) I + 2 G eps):
 
@@ -54,7 +54,7 @@ from dolfinx import mesh as dmesh
 from mpi4py import MPI
 
 from dlsm_plugin.errors import SceneError
-from dlsm_plugin.integrator import CentralDifference
+from dlsm_plugin.solver.integrator import CentralDifference
 from dlsm_plugin.material import PAPER_ROCK, Material
 
 log = logging.getLogger(__name__)
@@ -178,7 +178,7 @@ class PlaneWaveSource:
 
     Attributes:
         face: face name.
-        pulse: incident particle velocity v_in(t) [m/s] (e.g. dlsm_plugin.pulses.HalfSine).
+        pulse: incident particle velocity v_in(t) [m/s] (e.g. dlsm_plugin.sources.pulses.HalfSine).
         wave: ``"P"`` (traction 2 rho Cp v_in along the inward normal) or ``"S"`` (2 rho Cs v_in
             along ``direction``).
         direction: S only, the polarisation: a vector tangential to the face (normalised here).
@@ -191,7 +191,7 @@ class PlaneWaveSource:
 
 
 class FEMRegion:
-    """Linear-elastic explicit FEM region implementing :class:`dlsm_plugin.region.Region`.
+    """Linear-elastic explicit FEM region implementing :class:`dlsm_plugin.regions.base.Region`.
 
     Args:
         fmesh: the mesh and its named faces (:func:`box_mesh`, :func:`mesh_from_gmsh`).
@@ -792,7 +792,7 @@ def run_fem_column(pulse, *, length: float, h: float, material: Material = PAPER
     """FEM-only plane P-wave column: source on ymax, absorbing ymin, rollers on the four sides.
 
     The box is ``[0, w] x [0, length] x [0, w]`` with w = width_cells * h. Runs
-    :class:`~dlsm_plugin.integrator.CentralDifference` at ``dt_factor * stable_dt``.
+    :class:`~dlsm_plugin.solver.integrator.CentralDifference` at ``dt_factor * stable_dt``.
 
     Args:
         pulse: incident particle velocity v_in(t) [m/s] (with ``.duration`` unless t_end given).

@@ -14,7 +14,7 @@ q = T z onto all particle and node displacements, the coupled model is
     C_z = C_fem + N^T c_p (dashpots lumped the same way).
 
 K_z is symmetric, so central differences conserve the discrete energy exactly
-(:func:`dlsm_plugin.integrator.shadow_energy` over the coupled arrays). When every interface
+(:func:`dlsm_plugin.solver.integrator.shadow_energy` over the coupled arrays). When every interface
 particle coincides with a node (h = d) T is a selection: interface particles ARE the FE nodes, their
 masses (half tributary volume + FE lumped mass) and forces are summed. With a coarser FE face
 (h = 2d, 4d, ...) the in-between particles follow the FE face and give their force and mass back
@@ -45,7 +45,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from dlsm_plugin.errors import SceneError
-from dlsm_plugin.particles import max_eigenvalue
+from dlsm_plugin.regions.particles import max_eigenvalue
 
 log = logging.getLogger(__name__)
 
@@ -102,7 +102,7 @@ def find_interface(particles, fem, tol: float | None = None) -> Interface:
     """Interface particles: the lattice's boundary particles that lie on the FEM mesh.
 
     Args:
-        particles: a :class:`dlsm_plugin.particles.ParticleRegion`.
+        particles: a :class:`dlsm_plugin.regions.particles.ParticleRegion`.
         fem: a :class:`coupling.fem.FEMRegion` (anything with ``mesh``, ``V``, ``n_nodes``).
         tol: distance [m] within which a particle counts as on the FE mesh (default 1e-6 d).
 
@@ -189,14 +189,14 @@ def find_interface(particles, fem, tol: float | None = None) -> Interface:
 # Coupled region
 # --------------------------------------------------------------------------------------------
 class CoupledRegion:
-    """A particle region and an FEM region as one :class:`dlsm_plugin.region.Region`.
+    """A particle region and an FEM region as one :class:`dlsm_plugin.regions.base.Region`.
 
     Unknowns: ``z = [u_particles (3 n_p), u_nodes (3 n_nodes)]``. The interface particles' entries
     of the particle block are not unknowns (fixed, zero mass; their displacement is N u_nodes, see
     :meth:`particle_displacement`).
 
     Args:
-        particles: the DLSM :class:`~dlsm_plugin.particles.ParticleRegion`, or None (FEM only).
+        particles: the DLSM :class:`~dlsm_plugin.regions.particles.ParticleRegion`, or None (FEM only).
         fem: the FEM region (:class:`coupling.fem.FEMRegion` or anything with the Region arrays,
             ``internal_force``, ``external_force``, ``stable_dt`` and ``n_nodes``).
         interface: from :func:`find_interface` (found here when None).
@@ -423,7 +423,7 @@ def couple(particles, fem, tol: float | None = None) -> CoupledRegion:
     """Couple a particle region and an FEM region that touch on faces (interface found here).
 
     Args:
-        particles: :class:`dlsm_plugin.particles.ParticleRegion` whose domain ends on the FE
+        particles: :class:`dlsm_plugin.regions.particles.ParticleRegion` whose domain ends on the FE
             boundary (interface particles carry face weights there).
         fem: :class:`coupling.fem.FEMRegion` on a mesh that ends on the particle domain.
         tol: on-mesh tolerance [m] (default 1e-6 d).

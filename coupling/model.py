@@ -14,14 +14,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dlsm_plugin.boundaries import COMPONENT_KINDS, FaceLayer, add_plane_wave_source, apply_boundary
+from dlsm_plugin.boundaries.faces import COMPONENT_KINDS, FaceLayer, add_plane_wave_source, apply_boundary
 from dlsm_plugin.errors import SceneError
-from dlsm_plugin.geometry import Box, face_axis_side
-from dlsm_plugin.joints import cut_bonds
-from dlsm_plugin.lattice import cubic_lattice
-from dlsm_plugin.memory import check_fits, estimate_run_memory
-from dlsm_plugin.stability import check_scene_region
-from dlsm_plugin.particles import ParticleRegion
+from dlsm_plugin.geometry.box import Box, face_axis_side
+from dlsm_plugin.joints.cut import cut_bonds
+from dlsm_plugin.lattice.cubic import cubic_lattice
+from dlsm_plugin.solver.memory import check_fits, estimate_run_memory
+from dlsm_plugin.regions.stability import check_scene_region
+from dlsm_plugin.regions.particles import ParticleRegion
 
 from . import fem as cf
 from .interface import CoupledRegion, find_interface
@@ -175,7 +175,7 @@ def build_particles(scene, pdomain) -> ParticleRegion:
     except ValueError as exc:
         if isinstance(exc, SceneError):
             raise
-        from dlsm_plugin.simulation import coarse_lattice_error
+        from dlsm_plugin.solver.simulation import coarse_lattice_error
 
         raise coarse_lattice_error(scene, exc) from None
 

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dlsm_plugin.errors import SceneError, require_range
-from dlsm_plugin.geometry import Box
+from dlsm_plugin.geometry.box import Box
 
 FEM_KEYS = {"regions", "h", "cell", "degree", "lumping", "engine"}
 REGION_KEYS = {"box", "name"}
@@ -197,7 +197,7 @@ def parse_fem(table: dict, *, domain: Box, diameter: float, rotation_deg: float 
 
 
 def _check_joints(joints, boxes, names, domain: Box, key: str) -> None:
-    from dlsm_plugin.joints import joint_polygon_in_box, polygon_area
+    from dlsm_plugin.joints.cut import joint_polygon_in_box, polygon_area
 
     shrink = 1e-9 * float(domain.size.max())
     for k, jt in enumerate(joints):

@@ -6,7 +6,7 @@ waves coming back are absorbed there. Both discretisations take the exact share 
 
 * a particle on the face owns the square of side d around it (clipped to the face); its force
   is 2 Z v_in times the part of that square inside the patch (the rest of
-  :func:`dlsm_plugin.boundaries.add_plane_wave_source` is reused unchanged);
+  :func:`dlsm_plugin.boundaries.faces.add_plane_wave_source` is reused unchanged);
 * an FE node gets 2 Z v_in times the integral of its basis function over the patch facets
   (a dolfinx facet form; the patch edges must lie on element edges).
 """
@@ -15,9 +15,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from dlsm_plugin.boundaries import FaceLayer, add_plane_wave_source
+from dlsm_plugin.boundaries.faces import FaceLayer, add_plane_wave_source
 from dlsm_plugin.errors import SceneError
-from dlsm_plugin.geometry import face_axis_side
+from dlsm_plugin.geometry.box import face_axis_side
 
 
 def _in_plane_axes(face: str) -> tuple[int, int, int]:
@@ -30,8 +30,8 @@ def patch_layer(region, domain, face: str, patch) -> FaceLayer:
     """Face particles of ``region`` with their area inside ``patch``.
 
     Args:
-        region: a :class:`dlsm_plugin.particles.ParticleRegion` on an aligned lattice.
-        domain: the :class:`dlsm_plugin.geometry.Box` whose face carries the patch.
+        region: a :class:`dlsm_plugin.regions.particles.ParticleRegion` on an aligned lattice.
+        domain: the :class:`dlsm_plugin.geometry.box.Box` whose face carries the patch.
         face: face name (``"ymax"``...).
         patch: ``((a0, b0), (a1, b1))``: the rectangle in the face's two in-plane axes (x, y, z
             order without the normal axis) [m].
@@ -59,7 +59,7 @@ def patch_layer(region, domain, face: str, patch) -> FaceLayer:
 
 
 def add_particle_patch_source(region, domain, face: str, patch, pulse, quantity: str = "velocity"):
-    """Add the patch source to a particle region (a :class:`dlsm_plugin.particles.SourceTerm`)."""
+    """Add the patch source to a particle region (a :class:`dlsm_plugin.regions.particles.SourceTerm`)."""
     return add_plane_wave_source(region, patch_layer(region, domain, face, patch), pulse, quantity)
 
 

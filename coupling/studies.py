@@ -21,9 +21,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dlsm_plugin import vws
+from dlsm_plugin.analytic import vws
 from dlsm_plugin.material import PAPER_ROCK
-from dlsm_plugin.pulses import HalfSine, Ricker
+from dlsm_plugin.sources.pulses import HalfSine, Ricker
 from dlsm_plugin.validation import cases
 
 CP = PAPER_ROCK.Cp
@@ -80,11 +80,11 @@ def free_block(width: int = 8, length: int = 16, fem_y: int = 8, h: int = 1, cel
 
 
 def energy_history(model, centre, radius: float, n_steps: int = 10_000) -> np.ndarray:
-    """The discrete energy H[n] (:func:`dlsm_plugin.integrator.shadow_energy`) of a closed coupled
+    """The discrete energy H[n] (:func:`dlsm_plugin.solver.integrator.shadow_energy`) of a closed coupled
     model over ``n_steps`` steps of 0.8 dt_crit, from rest at a smooth displacement: a Gaussian
     bump (1 um peak, width ``radius`` m, along (1, 0.5, -0.3)) at ``centre``.
     """
-    from dlsm_plugin.integrator import CentralDifference, shadow_energy
+    from dlsm_plugin.solver.integrator import CentralDifference, shadow_energy
 
     R = model.region
     c = np.asarray(centre)
@@ -108,8 +108,8 @@ def energy_history(model, centre, radius: float, n_steps: int = 10_000) -> np.nd
 
 
 def _run(scene: dict):
-    from dlsm_plugin.scene import parse_scene
-    from dlsm_plugin.simulation import Simulation
+    from dlsm_plugin.scene.parse import parse_scene
+    from dlsm_plugin.solver.simulation import Simulation
 
     t0, c0 = time.perf_counter(), time.process_time()
     sim = Simulation(parse_scene(scene))
@@ -367,9 +367,9 @@ def patch_comparison(d: float = 1e-3, n: int = 36, depth: int = 36, patch: int =
     """
     import scipy.sparse as sp
 
-    from dlsm_plugin.integrator import CentralDifference
-    from dlsm_plugin.scene import parse_scene
-    from dlsm_plugin.simulation import build_region
+    from dlsm_plugin.solver.integrator import CentralDifference
+    from dlsm_plugin.scene.parse import parse_scene
+    from dlsm_plugin.solver.simulation import build_region
 
     from . import fem as cf
     from .interface import CoupledRegion

@@ -18,8 +18,8 @@ class SceneError(ValueError):
 
 
 class RunFailed(RuntimeError):
-    """A run its guard stopped (:mod:`dlsm_plugin.run_guard`), raised where a failed run cannot be
-    reported otherwise (``dlsm validate``); ``failure`` is the :class:`~dlsm_plugin.run_guard.RunFailure`."""
+    """A run its guard stopped (:mod:`dlsm_plugin.solver.run_guard`), raised where a failed run cannot be
+    reported otherwise (``dlsm validate``); ``failure`` is the :class:`~dlsm_plugin.solver.run_guard.RunFailure`."""
 
     def __init__(self, failure):
         self.failure = failure

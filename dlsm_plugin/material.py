@@ -26,7 +26,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .errors import require_range
+from dlsm_plugin.errors import require_range
 
 #: Lattice formulations (``[lattice] shear``, see ``formulation.py``): the default hybrid and the
 #: volumetric split (positive semi-definite by construction), and the paper's Eqs 1-2 for every nu

@@ -7,8 +7,8 @@ by declaring it in its own pyproject.toml, e.g.
     gaussian = "my_package.pulses:Gaussian"
 
 and a scene then names it (``[source] pulse = "gaussian"``). An unknown name is refused with the
-known names listed. Groups in use: ``dlsm_plugin.pulses`` (a pulse class with a ``from_params``
-classmethod, see :mod:`dlsm_plugin.pulses`).
+known names listed. Groups in use: ``dlsm_plugin.sources.pulses`` (a pulse class with a ``from_params``
+classmethod, see :mod:`dlsm_plugin.sources.pulses`).
 
 :func:`register` adds a part for this process only (tests, notebooks): the registry's test hook.
 """
@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from importlib.metadata import entry_points
 
-from .errors import SceneError
+from dlsm_plugin.errors import SceneError
 
 PULSES = "dlsm_plugin.pulses"
 

@@ -26,16 +26,16 @@ from dolfinx import fem, mesh  # noqa: E402
 from mpi4py import MPI  # noqa: E402
 
 from coupling import FEMMesh, FEMRegion, PlaneWaveSource, couple  # noqa: E402
-from dlsm_plugin import vws  # noqa: E402
-from dlsm_plugin.boundaries import apply_boundary, face_layer  # noqa: E402
-from dlsm_plugin.geometry import Box  # noqa: E402
-from dlsm_plugin.integrator import CentralDifference  # noqa: E402
-from dlsm_plugin.joints import cut_bonds  # noqa: E402
-from dlsm_plugin.lattice import cubic_lattice  # noqa: E402
+from dlsm_plugin.analytic import vws  # noqa: E402
+from dlsm_plugin.boundaries.faces import apply_boundary, face_layer  # noqa: E402
+from dlsm_plugin.geometry.box import Box  # noqa: E402
+from dlsm_plugin.solver.integrator import CentralDifference  # noqa: E402
+from dlsm_plugin.joints.cut import cut_bonds  # noqa: E402
+from dlsm_plugin.lattice.cubic import cubic_lattice  # noqa: E402
 from dlsm_plugin.material import Material  # noqa: E402
-from dlsm_plugin.particles import ParticleRegion  # noqa: E402
-from dlsm_plugin.pulses import HalfSine  # noqa: E402
-from dlsm_plugin.scene import Joint  # noqa: E402
+from dlsm_plugin.regions.particles import ParticleRegion  # noqa: E402
+from dlsm_plugin.sources.pulses import HalfSine  # noqa: E402
+from dlsm_plugin.scene.parse import Joint  # noqa: E402
 
 F_HZ = 20e3
 KN = 2000e9                                  # joint normal stiffness [Pa/m]

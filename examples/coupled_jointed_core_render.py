@@ -28,9 +28,9 @@ def render(out: Path, fraction: float = 0.62) -> Path:
     import pyvista as pv
     from dolfinx import plot
 
-    from dlsm_plugin.output import joint_surfaces
-    from dlsm_plugin.scene import load_scene
-    from dlsm_plugin.simulation import Simulation
+    from dlsm_plugin.io.fields import joint_surfaces
+    from dlsm_plugin.scene.parse import load_scene
+    from dlsm_plugin.solver.simulation import Simulation
 
     scene = load_scene(HERE / "coupled_jointed_core.toml")
     sim = Simulation(scene)

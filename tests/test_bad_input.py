@@ -21,7 +21,7 @@ from hypothesis import strategies as st
 
 from dlsm_plugin.cli import main
 from dlsm_plugin.errors import SceneError
-from dlsm_plugin.scene import Scene, parse_scene
+from dlsm_plugin.scene.parse import Scene, parse_scene
 
 HERE = Path(__file__).parent
 CORPUS = sorted((HERE / "bad_scenes").glob("*.toml"))
@@ -211,7 +211,7 @@ def _run_text(text: str, tmp_path, capsys) -> str:
 
 
 def _no_build(monkeypatch):
-    import dlsm_plugin.simulation as simulation
+    import dlsm_plugin.solver.simulation as simulation
 
     def build_region(scene):
         raise AssertionError("built a model that does not fit")
@@ -250,7 +250,7 @@ def test_duration_1e9_is_refused_with_the_real_limit(tmp_path, capsys, monkeypat
 
 
 def test_exact_step_count_is_checked_before_the_probe_records(monkeypatch):
-    from dlsm_plugin.simulation import Simulation, build_region
+    from dlsm_plugin.solver.simulation import Simulation, build_region
 
     data = copy.deepcopy(VALID)
     del data["output"]
@@ -274,8 +274,8 @@ def test_memory_estimate_matches_a_built_model(side, rotation):
     # the kept arrays of the lattice, the region, its plan and the integrator (u, v, f, a, b)
     import numpy as np
 
-    from dlsm_plugin.memory import estimate_run_memory
-    from dlsm_plugin.simulation import build_region
+    from dlsm_plugin.solver.memory import estimate_run_memory
+    from dlsm_plugin.solver.simulation import build_region
 
     scene = parse_scene({"material": VALID["material"], "lattice": {"diameter": 1e-3, "rotation_deg": rotation},
                          "domain": {"box": [[0, 0, 0], [side] * 3]}, "time": {"duration": 1e-6}})
@@ -303,7 +303,7 @@ def test_lattice_too_coarse_for_a_rotated_box_names_diameter_and_box(tmp_path, c
 def test_huge_and_tiny_vectors_are_directions():
     import numpy as np
 
-    from dlsm_plugin.simulation import build_region
+    from dlsm_plugin.solver.simulation import build_region
 
     for big in (1e200, 1e-200, 1.0):
         data = copy.deepcopy(VALID)
@@ -321,8 +321,8 @@ def test_huge_and_tiny_vectors_are_directions():
 
 
 def test_probe_outside_by_round_off_is_on_the_face():
-    from dlsm_plugin.probes import build_probes
-    from dlsm_plugin.simulation import build_region
+    from dlsm_plugin.solver.probes import build_probes
+    from dlsm_plugin.solver.simulation import build_region
 
     d = VALID["lattice"]["diameter"]
     data = copy.deepcopy(VALID)
@@ -339,7 +339,7 @@ def test_probe_outside_by_round_off_is_on_the_face():
 
 
 def test_joint_through_particle_centres_is_refused_only_inside_its_polygon():
-    from dlsm_plugin.simulation import build_region
+    from dlsm_plugin.solver.simulation import build_region
 
     data = copy.deepcopy(VALID)
     data["joints"][0]["point"] = [0.0, 0.005, 0.0]                   # the lattice plane y = 5 d

@@ -26,10 +26,10 @@ pytest.importorskip("dolfinx_solver")
 from conftest import column_scene  # noqa: E402
 from coupling.studies import energy_history, free_block  # noqa: E402
 from dlsm_plugin.errors import SceneError  # noqa: E402
-from dlsm_plugin.integrator import CentralDifference  # noqa: E402
+from dlsm_plugin.solver.integrator import CentralDifference  # noqa: E402
 from dlsm_plugin.material import PAPER_ROCK  # noqa: E402
-from dlsm_plugin.scene import parse_scene  # noqa: E402
-from dlsm_plugin.simulation import Simulation  # noqa: E402
+from dlsm_plugin.scene.parse import parse_scene  # noqa: E402
+from dlsm_plugin.solver.simulation import Simulation  # noqa: E402
 
 pytestmark = pytest.mark.fem
 ROOT = Path(__file__).resolve().parents[1]
@@ -302,7 +302,7 @@ def test_dlsm_run_writes_both_regions(tmp_path):
 
 def test_example_scene_builds_with_its_interface():
     from coupling.model import build_coupled
-    from dlsm_plugin.scene import load_scene
+    from dlsm_plugin.scene.parse import load_scene
 
     m = build_coupled(load_scene(ROOT / "examples" / "coupled_jointed_core.toml"))
     # the core 16 x 32 x 16 mm at d = 1 mm: every particle on its six faces is on the FE mesh
@@ -317,7 +317,7 @@ def test_example_scene_runs(tmp_path):
     # dlsm run examples/coupled_jointed_core.toml: the plane wave arrives intact in the FEM above
     # the core (incident peak 1.005) and the joints of the core take a share of it below (0.948)
     from dlsm_plugin.cli import main
-    from dlsm_plugin.io import read_probes_h5
+    from dlsm_plugin.io.files import read_probes_h5
 
     out = tmp_path / "core"
     assert main(["run", str(ROOT / "examples" / "coupled_jointed_core.toml"), "--out", str(out), "--quiet"]) == 0

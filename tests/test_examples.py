@@ -6,12 +6,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dlsm_plugin import vws
+from dlsm_plugin.analytic import vws
 from dlsm_plugin.cli import main
-from dlsm_plugin.io import read_probes_h5
+from dlsm_plugin.io.files import read_probes_h5
 from dlsm_plugin.material import PAPER_ROCK
-from dlsm_plugin.pulses import HalfSine
-from dlsm_plugin.scene import load_scene
+from dlsm_plugin.sources.pulses import HalfSine
+from dlsm_plugin.scene.parse import load_scene
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 

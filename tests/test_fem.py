@@ -21,10 +21,10 @@ pytest.importorskip("dolfinx_solver")
 
 from coupling import fem as cf  # noqa: E402
 from dlsm_plugin.errors import SceneError  # noqa: E402
-from dlsm_plugin.integrator import CentralDifference, shadow_energy  # noqa: E402
+from dlsm_plugin.solver.integrator import CentralDifference, shadow_energy  # noqa: E402
 from dlsm_plugin.material import PAPER_ROCK, Material  # noqa: E402
-from dlsm_plugin.pulses import HalfSine  # noqa: E402
-from dlsm_plugin.region import Region  # noqa: E402
+from dlsm_plugin.sources.pulses import HalfSine  # noqa: E402
+from dlsm_plugin.regions.base import Region  # noqa: E402
 
 pytestmark = pytest.mark.fem
 log = logging.getLogger(__name__)

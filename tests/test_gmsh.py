@@ -11,11 +11,11 @@ import pytest
 
 from dlsm_plugin.cli import main
 from dlsm_plugin.errors import SceneError
-from dlsm_plugin.gmsh_geometry import load_domain
-from dlsm_plugin.lattice import cubic_lattice
+from dlsm_plugin.geometry.gmsh import load_domain
+from dlsm_plugin.lattice.cubic import cubic_lattice
 from dlsm_plugin.material import PAPER_ROCK, Material
-from dlsm_plugin.scene import parse_scene
-from dlsm_plugin.simulation import Simulation, build_region
+from dlsm_plugin.scene.parse import parse_scene
+from dlsm_plugin.solver.simulation import Simulation, build_region
 
 HERE = Path(__file__).parent
 EXAMPLES = HERE.parent / "examples"
@@ -235,8 +235,8 @@ def test_gmsh_example_runs_end_to_end(name, tmp_path):
 
     import meshio
 
-    from dlsm_plugin.output import read_fields
-    from dlsm_plugin.plotting import render_snapshot
+    from dlsm_plugin.io.fields import read_fields
+    from dlsm_plugin.io.plots import render_snapshot
 
     out = tmp_path / name
     assert main(["run", str(EXAMPLES / f"{name}.toml"), "--out", str(out), "--quiet"]) == 0

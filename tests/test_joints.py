@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from dlsm_plugin import SceneError
-from dlsm_plugin.lattice import periodic_width
+from dlsm_plugin.lattice.cubic import periodic_width
 from dlsm_plugin.material import PAPER_ROCK
-from dlsm_plugin.scene import parse_scene
-from dlsm_plugin.simulation import build_region
+from dlsm_plugin.scene.parse import parse_scene
+from dlsm_plugin.solver.simulation import build_region
 
 from conftest import column_scene, stiffness_matrix
 

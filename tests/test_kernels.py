@@ -8,14 +8,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dlsm_plugin import csr_plan as CP
-from dlsm_plugin import kernels as K
-from dlsm_plugin import kernels_stencil as S
-from dlsm_plugin import reference as ref
-from dlsm_plugin.geometry import Box
-from dlsm_plugin.lattice import cubic_lattice
+from dlsm_plugin.bonds.dlsm import csr_plan as CP
+from dlsm_plugin.bonds.dlsm import kernels as K
+from dlsm_plugin.bonds.dlsm import kernels_stencil as S
+from dlsm_plugin.bonds.dlsm import reference as ref
+from dlsm_plugin.geometry.box import Box
+from dlsm_plugin.lattice.cubic import cubic_lattice
 from dlsm_plugin.material import PAPER_ROCK, Material
-from dlsm_plugin.particles import ParticleRegion
+from dlsm_plugin.regions.particles import ParticleRegion
 
 D = 1e-3
 
@@ -227,7 +227,7 @@ def test_stencil_rejects_what_it_cannot_represent():
 
 
 def test_bench_box_is_the_region_of_a_box():
-    from dlsm_plugin import bench
+    from dlsm_plugin.validation import bench
 
     shape = (5, 6, 7)
     R = _region(shape, shear="paper")

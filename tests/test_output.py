@@ -12,9 +12,9 @@ import pytest
 
 from dlsm_plugin import __version__
 from dlsm_plugin.cli import main
-from dlsm_plugin.output import FieldWriter, read_fields, write_joints_mesh
-from dlsm_plugin.scene import load_scene, parse_scene
-from dlsm_plugin.simulation import Simulation, _progress, build_region
+from dlsm_plugin.io.fields import FieldWriter, read_fields, write_joints_mesh
+from dlsm_plugin.scene.parse import load_scene, parse_scene
+from dlsm_plugin.solver.simulation import Simulation, _progress, build_region
 
 from conftest import column_scene, write_toml
 
@@ -120,7 +120,7 @@ def test_joints_surface_mesh(tmp_path, run_dir):
 
 
 def test_plot_cli_and_api(run_dir, tmp_path):
-    from dlsm_plugin.plotting import plot_probes, render_snapshot
+    from dlsm_plugin.io.plots import plot_probes, render_snapshot
 
     assert main(["plot", str(run_dir), "--out", str(tmp_path / "p")]) == 0
     pngs = sorted((tmp_path / "p").glob("*.png"))

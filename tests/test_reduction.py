@@ -5,10 +5,10 @@ import time
 import numpy as np
 import pytest
 
-from dlsm_plugin.lattice import periodic_width
-from dlsm_plugin.reduction import reduce_scene
-from dlsm_plugin.scene import parse_scene
-from dlsm_plugin.simulation import Simulation
+from dlsm_plugin.lattice.cubic import periodic_width
+from dlsm_plugin.scene.reduction import reduce_scene
+from dlsm_plugin.scene.parse import parse_scene
+from dlsm_plugin.solver.simulation import Simulation
 
 from conftest import column_scene
 

@@ -10,9 +10,9 @@ import pytest
 
 from dlsm_plugin import registry
 from dlsm_plugin.errors import SceneError
-from dlsm_plugin.pulses import HalfSine, make_pulse
-from dlsm_plugin.scene import parse_scene
-from dlsm_plugin.simulation import Simulation
+from dlsm_plugin.sources.pulses import HalfSine, make_pulse
+from dlsm_plugin.scene.parse import parse_scene
+from dlsm_plugin.solver.simulation import Simulation
 
 from conftest import column_scene, write_toml
 

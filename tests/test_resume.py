@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 
 from dlsm_plugin.cli import main
-from dlsm_plugin.io import read_probes_h5
-from dlsm_plugin.scene import parse_scene
-from dlsm_plugin.simulation import Simulation, write_run
+from dlsm_plugin.io.files import read_probes_h5
+from dlsm_plugin.scene.parse import parse_scene
+from dlsm_plugin.solver.simulation import Simulation, write_run
 
 from conftest import column_scene, write_toml
 

@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 
 from conftest import column_scene
-from dlsm_plugin import simulation
+from dlsm_plugin.solver import simulation
 from dlsm_plugin.cli import main
-from dlsm_plugin.integrator import CentralDifference
-from dlsm_plugin.run_guard import CHECK_EVERY, MARGIN, RunGuard
-from dlsm_plugin.scene import load_scene, parse_scene
-from dlsm_plugin.simulation import Simulation, write_run
+from dlsm_plugin.solver.integrator import CentralDifference
+from dlsm_plugin.solver.run_guard import CHECK_EVERY, MARGIN, RunGuard
+from dlsm_plugin.scene.parse import load_scene, parse_scene
+from dlsm_plugin.solver.simulation import Simulation, write_run
 
 ROOT = Path(__file__).resolve().parents[1]
 

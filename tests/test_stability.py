@@ -4,15 +4,15 @@ its measured error (pytest -s shows the table; docs/validation.md records it).""
 import numpy as np
 import pytest
 
-from dlsm_plugin import vws
-from dlsm_plugin.geometry import Box
-from dlsm_plugin.integrator import CentralDifference, shadow_energy
-from dlsm_plugin.lattice import cubic_lattice, periodic_width
+from dlsm_plugin.analytic import vws
+from dlsm_plugin.geometry.box import Box
+from dlsm_plugin.solver.integrator import CentralDifference, shadow_energy
+from dlsm_plugin.lattice.cubic import cubic_lattice, periodic_width
 from dlsm_plugin.material import PAPER_ROCK, Material
-from dlsm_plugin.particles import ParticleRegion
-from dlsm_plugin.pulses import HalfSine
-from dlsm_plugin.scene import parse_scene
-from dlsm_plugin.simulation import Simulation
+from dlsm_plugin.regions.particles import ParticleRegion
+from dlsm_plugin.sources.pulses import HalfSine
+from dlsm_plugin.scene.parse import parse_scene
+from dlsm_plugin.solver.simulation import Simulation
 
 from conftest import column_scene, stiffness_matrix
 
@@ -58,7 +58,7 @@ def test_poisson_ratio_matrix(nu):
     # The half-mass face particles of the end faces ring higher: 5 % at nu = 0 (springs); at high nu
     # the volumetric face layer more, since its one-sided tr(eps) sees the face mode that the bulk's
     # central difference does not (measured dt_crit / bulk 0.76 at nu = 0.45, 0.71 at 0.49)
-    from dlsm_plugin.stability import bulk_critical_step, bulk_star_certified
+    from dlsm_plugin.regions.stability import bulk_critical_step, bulk_star_certified
 
     forms = ["volumetric"] + (["paper"] if bulk_star_certified(mat)[0] else [])
     bulk = min(bulk_critical_step(mat, D, f) for f in forms)

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from dlsm_plugin.geometry import Box
-from dlsm_plugin.lattice import cubic_lattice
+from dlsm_plugin.geometry.box import Box
+from dlsm_plugin.lattice.cubic import cubic_lattice
 from dlsm_plugin.material import Material
-from dlsm_plugin.particles import ParticleRegion
+from dlsm_plugin.regions.particles import ParticleRegion
 
 from conftest import stiffness_matrix
 

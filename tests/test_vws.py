@@ -19,10 +19,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dlsm_plugin import cli_vws, vws
+from dlsm_plugin.cli import vws as cli_vws
+
+from dlsm_plugin.analytic import vws
 from dlsm_plugin.errors import SceneError
 from dlsm_plugin.material import PAPER_ROCK, Material
-from dlsm_plugin.pulses import HalfSine, SineCycles
+from dlsm_plugin.sources.pulses import HalfSine, SineCycles
 
 F = 20e3                      # the paper's pulse frequency (Hz)
 W0 = 2.0 * math.pi * F

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from dlsm_plugin.integrator import CentralDifference, shadow_energy
+from dlsm_plugin.solver.integrator import CentralDifference, shadow_energy
 from dlsm_plugin.material import PAPER_ROCK
-from dlsm_plugin.scene import parse_scene
-from dlsm_plugin.simulation import Simulation, build_region
+from dlsm_plugin.scene.parse import parse_scene
+from dlsm_plugin.solver.simulation import Simulation, build_region
 
 from conftest import column_scene
 

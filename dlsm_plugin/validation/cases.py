@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..lattice import periodic_width
-from ..material import PAPER_ROCK
+from dlsm_plugin.lattice.cubic import periodic_width
+from dlsm_plugin.material import PAPER_ROCK
 
 F_PAPER = 20e3          # Hz, the joint cases' half-sine
 LR_PAPER = 1.0 / 420.0  # d / wavelength in the joint cases

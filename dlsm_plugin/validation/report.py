@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io import atomic_path, write_json
-from ..material import PAPER_ROCK
+from dlsm_plugin.io.files import atomic_path, write_json
+from dlsm_plugin.material import PAPER_ROCK
 
 
 def _plt():

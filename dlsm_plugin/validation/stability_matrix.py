@@ -92,15 +92,15 @@ def coupled_case(nu: float) -> dict:
 
 def build(scene_dict: dict, shear: str = "hybrid"):
     """The region of a case (the paper's formulation is built without its refusal, to be measured)."""
-    from ..scene import parse_scene
-    from ..simulation import Simulation, _build_box_region
+    from dlsm_plugin.scene.parse import parse_scene
+    from dlsm_plugin.solver.simulation import Simulation, _build_box_region
 
     s = {**scene_dict, "lattice": {**scene_dict["lattice"], "shear": shear}}
     scene = parse_scene(s)
     if scene.fem is not None:          # coupled: built as a run builds it (the paper's form is checked there)
         return Simulation(scene).region
     if scene.geometry is not None:
-        from ..gmsh_geometry import build_gmsh_region
+        from dlsm_plugin.geometry.gmsh import build_gmsh_region
 
         return build_gmsh_region(scene)
     return _build_box_region(scene)
@@ -108,7 +108,7 @@ def build(scene_dict: dict, shear: str = "hybrid"):
 
 def energy_run(region, steps: int = 10_000, safety: float = 0.8, seed: int = 0) -> dict:
     """Undamped central differences from a random displacement: max KE / H[1/2] and the drift of H."""
-    from ..integrator import CentralDifference, shadow_energy
+    from dlsm_plugin.solver.integrator import CentralDifference, shadow_energy
 
     region.damping[:] = 0.0                 # undamped: H must be conserved exactly
     dt = safety * region.stable_dt()
@@ -139,7 +139,7 @@ def energy_run(region, steps: int = 10_000, safety: float = 0.8, seed: int = 0) 
 
 def cell(scene_dict: dict, shear: str = "hybrid", steps: int = 10_000) -> dict:
     """Smallest eigenvalue ratio, and (if not indefinite) the energy run, of one case."""
-    from ..stability import extreme_eigenvalues
+    from dlsm_plugin.regions.stability import extreme_eigenvalues
 
     t0 = time.perf_counter()
     region = build(scene_dict, shear)

@@ -16,13 +16,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import vws
-from ..errors import RunFailed
-from ..material import PAPER_ROCK
-from ..pulses import HalfSine
-from ..scene import parse_scene
-from ..simulation import Simulation
-from . import cases
+from dlsm_plugin.analytic import vws
+from dlsm_plugin.errors import RunFailed
+from dlsm_plugin.material import PAPER_ROCK
+from dlsm_plugin.sources.pulses import HalfSine
+from dlsm_plugin.scene.parse import parse_scene
+from dlsm_plugin.solver.simulation import Simulation
+from dlsm_plugin.validation import cases
 
 log = logging.getLogger(__name__)
 Cp = PAPER_ROCK.Cp

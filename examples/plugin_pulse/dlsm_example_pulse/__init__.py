@@ -1,6 +1,6 @@
 """A Gaussian pulse v_in(t) = amplitude exp(-(pi f (t - t0))^2), t0 = 1.5 / f (example plugin).
 
-Registered in the entry-point group ``dlsm_plugin.pulses`` by this package's pyproject.toml; what a
+Registered in the entry-point group ``dlsm_plugin.sources.pulses`` by this package's pyproject.toml; what a
 pulse needs: a frozen dataclass with ``duration`` and ``__call__(t)``, and ``from_params``.
 """
 
@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dlsm_plugin.pulses import need_frequency
+from dlsm_plugin.sources.pulses import need_frequency
 
 
 @dataclass(frozen=True)

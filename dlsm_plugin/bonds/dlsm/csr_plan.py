@@ -1,0 +1,529 @@
+"""The CSR plan: a bond list compiled into the arrays of the fast run kernels (NumPy only).
+
+:func:`plan_csr` turns CSR rows (any order, any lattice) into a :class:`CSRPlan`: a bond-type
+table, pair slots and runs of equal rows (see :mod:`dlsm_plugin.bonds.dlsm.kernels` for what they are and
+for the kernels); :func:`internal_force_csr` evaluates f = -K u with it. Planning is plain NumPy,
+so a cold start compiles only the step kernels (docs/performance.md, "Start-up").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dlsm_plugin import workers
+from dlsm_plugin.bonds.dlsm.kernels import (NSLOT, _copy_columns, _local_stiffness, _rows_force, _rows_shear, _rows_strain,
+                      _runs_force, _runs_shear, _runs_strain, _runs_volumetric, add_shear_forces, gather_soa,
+                      inverse_fit_matrices,
+                      shear_stress_pass, strain_and_normal_forces)
+
+_GOLD = np.uint64(0x9E3779B97F4A7C15)
+_M1 = np.uint64(0xBF58476D1CE4E5B9)
+_M2 = np.uint64(0x94D049BB133111EB)
+_CHUNK_ROWS = 4096          # plan rows per chunk: the chunk's keys (~3 MB) stay in cache
+_K = [np.uint64(k) for k in (0xD6E8FEB86659FD93, 0xA0761D6478BD642F, 0xE7037ED1A0B428DB,
+                               0x8EBC6AF09C88C6E3, 0x589965CC75374CC3)]
+
+
+def _mix(h, x):
+    """splitmix64 finaliser of h ^ x (uint64 arrays, wrapping arithmetic)."""
+    z = (h ^ x) * _GOLD
+    z = (z ^ (z >> np.uint64(30))) * _M1
+    z = (z ^ (z >> np.uint64(27))) * _M2
+    return z ^ (z >> np.uint64(31))
+
+
+def _entry_keys(X, nbr, kn, ks, rows, src, q):
+    """(k, 5) keys (dx snapped to multiples of q, kn, ks) of caller entries ``src`` of rows ``rows``."""
+    key = np.empty((5, src.shape[0]))          # component-major: contiguous columns of the view
+    np.subtract(X[nbr[src]], X[rows], out=key[:3].T)
+    if q > 0.0:
+        np.multiply(np.round(key[:3] / q), q, out=key[:3])
+    key[3] = kn[src]
+    key[4] = ks[src]
+    key[key == 0.0] = 0.0                      # -0.0 -> 0.0
+    return key.T
+
+
+def _plan_chunks(indptr, perm, ip):
+    """(plan entry range, caller rows, caller entries) per chunk of plan rows."""
+    n = perm.shape[0]
+    cnt = np.diff(ip)
+    for a0 in range(0, n, _CHUNK_ROWS):
+        a1 = min(n, a0 + _CHUNK_ROWS)
+        c = cnt[a0:a1]
+        rows = np.repeat(perm[a0:a1], c)
+        src = np.repeat(indptr[perm[a0:a1]] - ip[a0:a1], c) + np.arange(ip[a0], ip[a1])
+        yield ip[a0], ip[a1], rows, src
+
+
+def _hash_words(bits, seed):
+    """64-bit hash of each row of a (k, 5) uint64 array (multiply-xorshift per word, full mix)."""
+    hv = np.full(bits.shape[0], seed, np.uint64)
+    for c in range(bits.shape[1]):
+        hv ^= bits[:, c]
+        hv *= _K[c]
+        hv ^= hv >> np.uint64(29)
+    return _mix(hv, np.uint64(0))
+
+
+def _bond_types(X, indptr, nbr, kn, ks, perm, pinv, ip, q):
+    """(plan neighbour index, type id per entry (0-based), unique keys (nt, 5): dx, kn, ks).
+
+    Entries are grouped by a 64-bit hash of their key; a second, independent 64-bit hash must
+    agree within every group (a collision of both for two different keys: ~nt^2 2^-128).
+    """
+    nnz = int(ip[-1])
+    nb = np.empty(nnz, np.int64)
+    h = np.empty(nnz, np.uint64)
+    h2 = np.empty(nnz, np.uint64)
+    for e0, e1, rows, src in _plan_chunks(indptr, perm, ip):
+        nb[e0:e1] = pinv[nbr[src]]
+        bits = _entry_keys(X, nbr, kn, ks, rows, src, q).view(np.uint64)
+        h[e0:e1] = _hash_words(bits, np.uint64(0x243F6A8885A308D3))
+        h2[e0:e1] = _hash_words(bits[:, ::-1], np.uint64(0x13198A2E03707344))
+    s = np.sort(h)
+    uh = s[np.concatenate([[True], s[1:] != s[:-1]])] if nnz else s
+    et = np.searchsorted(uh, h).astype(np.int64)
+    first = np.empty(uh.shape[0], np.int64)
+    first[et] = np.arange(nnz)                 # one entry of each type
+    if not np.array_equal(h2, h2[first][et]):    # pragma: no cover
+        raise RuntimeError("bond-type hash collision")
+    a_of = np.searchsorted(ip, first, side="right") - 1
+    i_of = perm[a_of]
+    rep = _entry_keys(X, nbr, kn, ks, i_of, first + (indptr[i_of] - ip[a_of]), q)
+    return nb, et, rep
+
+
+def _row_slots(ip, nb, et, opp, nt, r0, r1, slow, P, M, Tt, L):
+    """Pair slots of rows [r0, r1) into P, M, Tt, L (n, nslot); marks rows that fit none in ``slow``."""
+    nslot = P.shape[1]
+    cnt = np.diff(ip[r0:r1 + 1])
+    e0 = int(ip[r0])
+    nnz = int(ip[r1]) - e0
+    row = np.repeat(np.arange(r1 - r0, dtype=np.int64), cnt)        # chunk-local row
+    e = np.arange(nnz, dtype=np.int64)                               # chunk-local entry
+    t = et[e0:e0 + nnz]
+    # a bond and its opposite (type opp[t]) share the key (row, min(t, opp t)): after one sort
+    # the two entries of a pair slot are neighbours (the entry index rides in the low 6 bits)
+    o = opp[t]
+    pid = np.where(o >= 0, np.minimum(t, o), t)
+    rs = slow[r0:r1]
+    start = ip[r0:r1] - e0
+    sk = np.sort(((row * nt + pid) << 6) | np.where(rs[row], 0, e - start[row]))
+    grp = sk >> 6
+    se = start[grp // nt] + (sk & 63)             # entry of each sorted key
+    same_next = np.zeros(nnz, bool)
+    same_next[:-1] = grp[1:] == grp[:-1]
+    triple = same_next[:-1] & same_next[1:]
+    if triple.any():
+        rs[row[se[:-1][triple]]] = True           # three bonds on one axis: not a slot pattern
+    pair = np.flatnonzero(same_next)
+    a, b = se[pair], se[pair + 1]                  # a < b (sorted by local index)
+    bad = t[a] == t[b]                             # a repeated bond vector
+    if bad.any():
+        rs[row[a[bad]]] = True
+    partner = np.full(nnz, -1, np.int64)
+    partner[a] = b
+    owner = np.ones(nnz, bool)
+    owner[b] = False
+    nsl = np.bincount(row[owner], minlength=r1 - r0)
+    rs |= nsl > nslot
+    oi = np.flatnonzero(owner)
+    orow = row[oi]
+    rank = np.arange(oi.size) - (np.cumsum(nsl) - nsl)[orow]
+    keep = ~rs[orow]
+    oi, orow, rank = oi[keep], orow[keep], rank[keep]
+    grow = orow + r0
+    nbl = nb[e0:e0 + nnz]
+    P[grow, rank] = nbl[oi] - grow
+    pf = partner[oi] >= 0
+    M[grow[pf], rank[pf]] = nbl[partner[oi[pf]]] - grow[pf]
+    Tt[grow, rank] = t[oi]
+    L[grow, rank] = ~pf
+
+
+def _build_runs(ip, nb, et, opp, n, nslot):
+    """Pair slots of every row, cut into runs of equal consecutive rows.
+
+    A slot is a bond and, if the row has it, its opposite (type ``opp``); the earlier entry of
+    the two owns the slot. Rows with more than ``nslot`` slots, more than 64 entries or a
+    repeated bond vector go to the fallback list and end runs; rows without entries (periodic
+    ghost images, which take their master's values) are in neither.
+    Returns (starts, stops, slot +offset, -offset, type, lone flag, fallback rows).
+    """
+    cnt = np.diff(ip)
+    slow = cnt > 64
+    nt = int(max(et.max(initial=0), opp.max(initial=0))) + 1
+    P = np.zeros((n, nslot), np.int64)
+    M = np.zeros((n, nslot), np.int64)
+    Tt = np.zeros((n, nslot), np.int64)
+    L = np.zeros((n, nslot), bool)
+    for r0 in range(0, n, _CHUNK_ROWS):
+        _row_slots(ip, nb, et, opp, nt, r0, min(n, r0 + _CHUNK_ROWS), slow, P, M, Tt, L)
+    fast = ~slow & (cnt > 0)                   # rows without bonds (ghost images) are in no run
+    same = np.zeros(n, bool)
+    if n > 1:
+        same[1:] = fast[1:] & fast[:-1]
+        for A in (P, M, Tt, L):
+            same[1:] &= np.all(A[1:] == A[:-1], axis=1)
+    start = fast & ~same
+    starts = np.flatnonzero(start)
+    run_id = np.cumsum(start) - 1
+    lens = np.bincount(run_id[fast], minlength=starts.size)
+    stops = starts + lens
+    return (starts, stops, P[starts].reshape(-1), M[starts].reshape(-1), Tt[starts].reshape(-1),
+            L[starts].reshape(-1), np.flatnonzero(slow))
+
+
+def _row_fit(ip, et, T, rows):
+    """A = sum dx dx (6) and s = sum dx (3) of each listed internal row."""
+    k = rows.shape[0]
+    A = np.zeros((k, 6))
+    S = np.zeros((k, 3))
+    lens = ip[rows + 1] - ip[rows]
+    off = np.cumsum(lens) - lens
+    idx = np.repeat(ip[rows] - off, lens) + np.arange(int(lens.sum()))
+    x = T[et[idx], :3]
+    prod = np.column_stack([x[:, 0] * x[:, 0], x[:, 1] * x[:, 1], x[:, 2] * x[:, 2],
+                            x[:, 1] * x[:, 2], x[:, 0] * x[:, 2], x[:, 0] * x[:, 1]])
+    ne = lens > 0
+    if ne.any():
+        A[ne] = np.add.reduceat(prod, off[ne], axis=0)
+        S[ne] = np.add.reduceat(x, off[ne], axis=0)
+    return A, S
+
+
+def _fit_inverse(A):
+    """A (k, 6) as (xx,yy,zz,yz,xz,xy) -> A^-1 in the same layout (nan where singular)."""
+    a00, a11, a22, a12, a02, a01 = (A[:, c] for c in range(6))
+    c00 = a11 * a22 - a12 * a12
+    c01 = a02 * a12 - a01 * a22
+    c02 = a01 * a12 - a02 * a11
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    with np.errstate(divide="ignore", invalid="ignore"):
+        det = np.where(det == 0.0, np.nan, det)
+        out = np.stack([c00 / det, (a00 * a22 - a02 * a02) / det, (a00 * a11 - a01 * a01) / det,
+                        (a01 * a02 - a00 * a12) / det, c02 / det, c01 / det], axis=1)
+    return out
+
+
+@dataclass
+class CSRPlan:
+    """Everything the run kernels need, plus the work arrays (see :func:`plan_csr`).
+
+    ``mode`` is "runs" (the fast kernels) or "rows" (irregular packings with too many distinct
+    bond vectors: the scalar row kernels on the caller's arrays).
+    """
+
+    mode: str
+    n: int
+    perm: np.ndarray          # (n,) uint64: plan index -> caller index
+    pinv: np.ndarray          # (n,) int64: caller index -> plan index
+    T: np.ndarray             # (2 nt, 6) bond types; rows nt.. have halved shear constants
+    run_start: np.ndarray     # (nr,) int64
+    run_stop: np.ndarray      # (nr,) int64 (runs need not tile: fallback rows sit between)
+    sp: np.ndarray            # (nr*NSLOT,) uint64
+    sm: np.ndarray            # (nr*NSLOT,) uint64
+    st: np.ndarray            # (nr*NSLOT,) int64
+    mb: np.ndarray            # (nr*NSLOT,) uint64
+    sb: np.ndarray            # (nr*NSLOT,) int64
+    ra: np.ndarray            # (nr, 6) A^-1 per run
+    rz: np.ndarray            # (nr, 3) 2 sum dx per run
+    slow_rows: np.ndarray     # (k,) int64 plan indices of the fallback rows
+    slow_ip: np.ndarray       # (k+1,) int64
+    slow_nb: np.ndarray       # (m,) int64
+    slow_et: np.ndarray       # (m,) int64
+    slow_ra: np.ndarray       # (k, 6)
+    ghost: np.ndarray         # (g,) int64 plan indices of ghost images
+    master: np.ndarray        # (g,) int64 plan indices of their masters
+    Ainv: np.ndarray          # (n, 6) caller order (nan for rows without a fit: empty/singular)
+    U: np.ndarray             # work: (3, m) displacement, plan order ("rows": unused)
+    E: np.ndarray             # work: (6, m) strain, plan order ("rows": (n, 6) caller order)
+    Q: np.ndarray             # work: (9, m) S A^-1, plan order ("rows": (n, 9))
+    F: np.ndarray             # work: (3, m) normal forces, plan order
+    rows_args: tuple = ()     # "rows": (X, indptr, nbr, kn, ks)
+    run_chunks: workers.Chunks | None = None    # runs split over threads by particle count
+    slow_chunks: workers.Chunks | None = None   # fallback rows split over threads
+    idle: np.ndarray | None = None   # caller indices of rows without bonds (ghosts): f = 0 there
+    CV: np.ndarray | None = None     # volumetric c_i = lambda_v V_i, plan order ("rows": caller order)
+    has_shear: bool = True           # some bond has ks != 0 (else pass B is the streaming volumetric one)
+    loc_idx: np.ndarray | None = None   # (k,) particles with one-sided shear shares (plan order; "rows": caller)
+    loc_C: np.ndarray | None = None     # (k, 36) their S += C eps matrices
+    loc_A: np.ndarray | None = None     # (k, 6) their A^-1
+
+    @property
+    def n_runs(self) -> int:
+        return self.run_start.shape[0]
+
+    @property
+    def n_fallback(self) -> int:
+        return self.slow_rows.shape[0]
+
+    def strain(self, particles=None) -> np.ndarray:
+        """(k, 6) strain of the last force evaluation for ``particles`` (caller indices; default all)."""
+        idx = np.arange(self.n) if particles is None else np.asarray(particles)
+        if self.mode == "rows":
+            return self.E[idx]
+        return np.ascontiguousarray(self.E[:, self.pinv[idx]].T)
+
+    def describe(self) -> dict:
+        lens = self.run_stop - self.run_start
+        return {"mode": self.mode, "n": self.n, "bond_types": max(0, self.T.shape[0] // 2 - 1),
+                "runs": int(lens.size), "mean_run": float(lens.mean()) if lens.size else 0.0,
+                "fallback_rows": int(self.n_fallback)}
+
+
+def soa_stride(n: int) -> int:
+    """Row length >= n for (k, n) work arrays whose rows start 64 B apart modulo 4 KiB.
+
+    Rows a multiple of 4 KiB apart (n = 40^3, 2^k, ...) put every component of a particle in
+    the same L1 set and make loads alias stores: pass C then runs ~30 % slower.
+    """
+    return int(n + ((8 - n) % 512))
+
+
+def lattice_order(grid_index: np.ndarray, n_owned: int | None = None) -> np.ndarray:
+    """Permutation (plan index -> particle) putting a lattice in x-fastest order, ghosts last.
+
+    With it each x-row of a box is one run of the fast kernels (Morton order gives runs of
+    one particle: correct, about 4x slower).
+    """
+    gi = np.asarray(grid_index)
+    n = gi.shape[0]
+    no = n if n_owned is None else int(n_owned)
+    own = np.lexsort((gi[:no, 0], gi[:no, 1], gi[:no, 2]))
+    gh = no + np.lexsort((gi[no:, 0], gi[no:, 1], gi[no:, 2]))
+    return np.concatenate([own, gh]).astype(np.int64)
+
+
+def _rows_plan(X, indptr, nbr, kn, ks, cv, ghost, master) -> CSRPlan:
+    n = X.shape[0]
+    z = np.zeros(0, np.int64)
+    zu = np.zeros(0, np.uint64)
+    nbr32 = np.ascontiguousarray(nbr, dtype=np.int32)
+    Ainv = np.zeros((n, 6))
+    inverse_fit_matrices(X, indptr, nbr32, Ainv)
+    if ghost.size:
+        Ainv[ghost] = Ainv[master]
+    ident = np.arange(n)
+    return CSRPlan(mode="rows", n=n, perm=ident.astype(np.uint64), pinv=ident, T=np.zeros((0, 6)),
+                   run_start=z, run_stop=z, sp=zu, sm=zu, st=z, mb=zu, sb=z, ra=np.zeros((0, 6)),
+                   rz=np.zeros((0, 3)), slow_rows=z, slow_ip=np.zeros(1, np.int64), slow_nb=z,
+                   slow_et=z, slow_ra=np.zeros((0, 6)), ghost=ghost, master=master, Ainv=Ainv,
+                   U=np.zeros((0, 0)), E=np.zeros((n, 6)), Q=np.zeros((n, 9)), F=np.zeros((0, 0)),
+                   rows_args=(X, indptr, nbr32, np.ascontiguousarray(kn), np.ascontiguousarray(ks)),
+                   CV=np.ascontiguousarray(cv, np.float64), has_shear=bool(np.any(ks != 0)))
+
+
+def plan_csr(X, indptr, nbr, kn, ks, order=None, ghost_master=None, n_owned=None,
+             snap: float = 2.0**-42, max_types: int | None = None, vol=None, one_sided=None) -> CSRPlan:
+    """Compile a CSR bond list into run-kernel arrays.
+
+    Args:
+        X: (n, 3) reference positions; indptr (n+1,), nbr (nnz,): CSR rows (caller order);
+        kn, ks: (nnz,) bond stiffnesses per entry (as in :func:`strain_and_normal_forces`).
+        vol: (n,) volumetric stiffness c_i = lambda_v V_i of each particle [N m] (None: zeros).
+        one_sided: (particle (k,), kappa (k,), dx (k, 3)) one-sided shear shares (hybrid formulation).
+        order: optional permutation (plan index -> caller index), e.g. :func:`lattice_order`.
+        ghost_master, n_owned: periodic ghost images [n_owned, n) copy their master's strain
+            and Q between the passes (their rows must be empty).
+        snap: bond vectors are rounded to multiples of ``snap`` x (a power of 2 >= the largest
+            |dx| component) before they are grouped into types, so the round-off of rotated or
+            offset lattices does not split one direction into many types (0: exact grouping).
+        max_types: above this many bond types (irregular packings) the plan falls back to the
+            row kernels (default max(4096, nnz/16)).
+    The physics is that of the row kernels; A^-1 is refitted from the bond types.
+    """
+    X = np.ascontiguousarray(X, dtype=np.float64)
+    n = X.shape[0]
+    indptr = np.asarray(indptr, np.int64)
+    nbr_in = nbr
+    nbr = np.asarray(nbr, np.int64)
+    kn = np.ascontiguousarray(kn)
+    ks = np.ascontiguousarray(ks)
+    cv = np.zeros(n) if vol is None else np.asarray(vol, np.float64)
+    nnz = int(indptr[-1])
+    if ghost_master is not None and len(ghost_master):
+        ghost_c = np.arange(int(n_owned), n, dtype=np.int64)
+        master_c = np.asarray(ghost_master, np.int64)
+    else:
+        ghost_c = np.zeros(0, np.int64)
+        master_c = np.zeros(0, np.int64)
+    perm = np.arange(n, dtype=np.int64) if order is None else np.asarray(order, np.int64)
+    pinv = np.empty(n, np.int64)
+    pinv[perm] = np.arange(n)
+    cnt = np.diff(indptr)[perm]
+    ip = np.zeros(n + 1, np.int64)
+    np.cumsum(cnt, out=ip[1:])
+    q = 0.0
+    if snap and nnz:
+        k = min(nnz, 1 << 16)
+        rows = np.searchsorted(indptr, np.arange(k), side="right") - 1
+        lmax = float(np.abs(X[nbr[:k]] - X[rows]).max())
+        if lmax > 0:
+            q = float(2.0 ** np.ceil(np.log2(lmax)) * snap)
+    nb, et, uniq = _bond_types(X, indptr, nbr, kn, ks, perm, pinv, ip, q)
+    limit = max(4096, nnz // 16) if max_types is None else int(max_types)
+    if uniq.shape[0] > limit:
+        return _with_local(_rows_plan(X, indptr, nbr_in, kn, ks, cv, ghost_c, master_c), one_sided)
+    et += 1
+    nt = uniq.shape[0] + 1
+    l2 = np.einsum("ij,ij->i", uniq[:, :3], uniq[:, :3])
+    T = np.zeros((2 * nt, 6))
+    T[1:nt, 0:3] = uniq[:, 0:3]
+    T[1:nt, 3] = uniq[:, 3] / l2
+    T[1:nt, 4] = 0.5 * uniq[:, 4]
+    T[1:nt, 5] = 0.5 * uniq[:, 4] / l2
+    T[nt:, :] = T[:nt, :]
+    T[nt:, 4:6] *= 0.5                         # a lone bond counted as a pair with itself
+    # opposite type (-dx, same constants), -1 if none
+    neg = uniq.copy()
+    neg[:, :3] *= -1.0
+    neg[neg == 0.0] = 0.0
+    both, inv = np.unique(np.concatenate([uniq, neg]), axis=0, return_inverse=True)
+    inv = inv.reshape(-1)
+    rev = np.full(both.shape[0], -1, np.int64)
+    rev[inv[: uniq.shape[0]]] = np.arange(uniq.shape[0]) + 1
+    opp = np.full(nt, -1, np.int64)
+    opp[1:] = rev[inv[uniq.shape[0]:]]
+
+    starts, stops, s_p, s_m, s_t, s_1, slow = _build_runs(ip, nb, et, opp, n, NSLOT)
+    sp = s_p.astype(np.uint64)                 # two's complement offsets
+    sm = s_m.astype(np.uint64)
+    sb = np.where(s_1, s_t + nt, s_t)
+    mb = np.where(s_1, s_p, s_m).astype(np.uint64)
+    A_run, S_run = _row_fit(ip, et, T, starts)
+    A_slow, _ = _row_fit(ip, et, T, slow)
+    ra = _fit_inverse(A_run)
+    slow_ra = _fit_inverse(A_slow)
+    rz = 2.0 * S_run
+    scnt = ip[slow + 1] - ip[slow]             # fallback rows, compact CSR
+    sip = np.zeros(slow.size + 1, np.int64)
+    np.cumsum(scnt, out=sip[1:])
+    sidx = np.repeat(ip[slow] - sip[:-1], scnt) + np.arange(int(sip[-1]))
+    lens = stops - starts                      # per-particle A^-1 in caller order
+    first = np.cumsum(lens) - lens
+    members = np.repeat(starts - first, lens) + np.arange(int(lens.sum()))
+    Ainv_plan = np.full((n, 6), np.nan)
+    Ainv_plan[members] = np.repeat(ra, lens, axis=0)
+    Ainv_plan[slow] = slow_ra
+    Ainv = np.empty_like(Ainv_plan)
+    Ainv[perm] = Ainv_plan
+    if ghost_c.size:
+        Ainv[ghost_c] = Ainv[master_c]
+    m = soa_stride(n)
+    CV = np.zeros(m)
+    CV[:n] = cv[perm]
+    return _with_local(CSRPlan(
+        mode="runs", n=n, perm=perm.astype(np.uint64), pinv=pinv, T=T, run_start=starts,
+        run_stop=stops, sp=sp, sm=sm, st=s_t, mb=mb, sb=sb, ra=ra, rz=rz, slow_rows=slow,
+        slow_ip=sip, slow_nb=nb[sidx].copy(), slow_et=et[sidx].copy(), slow_ra=slow_ra,
+        ghost=pinv[ghost_c], master=pinv[master_c], Ainv=Ainv,
+        U=np.zeros((3, m)), E=np.zeros((6, m)), Q=np.zeros((9, m)), F=np.zeros((3, m)),
+        run_chunks=workers.Chunks(stops - starts), slow_chunks=workers.Chunks(int(slow.size)),
+        idle=np.sort(perm[np.diff(ip) == 0]).astype(np.int64), CV=CV, has_shear=bool(np.any(ks != 0))),
+        one_sided)
+
+
+def _with_local(plan: CSRPlan, one_sided) -> CSRPlan:
+    """Attach the one-sided shear shares (S_i += C_i eps_i) to a plan."""
+    from dlsm_plugin.bonds.dlsm.formulation import one_sided_matrices
+
+    if one_sided is None or len(one_sided[0]) == 0:
+        return plan
+    parts, C = one_sided_matrices(*one_sided)
+    plan.loc_A = np.ascontiguousarray(plan.Ainv[parts])
+    plan.loc_idx = parts if plan.mode == "rows" else plan.pinv[parts].astype(np.int64)
+    plan.loc_C = np.ascontiguousarray(C)
+    return plan
+
+
+def plan_region(region, order: str | np.ndarray | None = "lattice", **kw) -> CSRPlan:
+    """:func:`plan_csr` of a ParticleRegion's rock bonds (joint pair bonds stay separate).
+
+    ``order="lattice"`` runs the kernels in x-fastest lattice order (:func:`lattice_order` of the
+    lattice's grid index), whatever order the region stores its particles in.
+    """
+    if isinstance(order, str):
+        if order != "lattice":
+            raise ValueError(f"order must be 'lattice', None or a permutation, not {order!r}")
+        order = lattice_order(region.lattice.grid_index, getattr(region, "n_owned", None))
+    return plan_csr(region.X, region.indptr, region.nbr, region.kn, region.ks, order=order,
+                    vol=getattr(region, "vol_stiffness", None), one_sided=getattr(region, "one_sided", None),
+                    ghost_master=getattr(region, "ghost_master", None),
+                    n_owned=getattr(region, "n_owned", None), **kw)
+
+
+def internal_force_csr(u: np.ndarray, f: np.ndarray, plan: CSRPlan) -> None:
+    """f = -K u of the rock bonds (flat (3n,) or (n, 3) arrays, caller order), one call.
+
+    Ghost images get their master's displacement, strain and Q inside; f of ghosts is zero.
+    The strain of this evaluation stays in the plan (see :meth:`CSRPlan.strain`).
+    """
+    u2 = u.reshape(-1, 3)
+    f2 = f.reshape(-1, 3)
+    p = plan
+    if p.mode == "rows":
+        X, indptr, nbr, kn, ks = p.rows_args
+        if p.ghost.size:
+            u2 = u2.copy()
+            u2[p.ghost] = u2[p.master]
+        strain_and_normal_forces(u2, X, indptr, nbr, kn, p.Ainv, p.E, f2)
+        if p.ghost.size:
+            p.E[p.ghost] = p.E[p.master]
+        shear_stress_pass(p.E, X, indptr, nbr, ks, p.CV, p.Ainv, p.Q)
+        if p.loc_idx is not None:
+            _local_stiffness(p.E.T, p.loc_idx, p.loc_C, p.loc_A, p.Q.T, 0, p.loc_idx.shape[0])
+        if p.ghost.size:
+            p.Q[p.ghost] = p.Q[p.master]
+        add_shear_forces(p.Q, X, indptr, nbr, f2)
+        return
+    gather_soa(u2, p.perm, p.U)
+    if p.ghost.size:
+        _copy_columns(p.U, p.ghost, p.master, 0, p.ghost.shape[0])
+    strain_pass(p)
+    if p.ghost.size:
+        _copy_columns(p.E, p.ghost, p.master, 0, p.ghost.shape[0])
+    shear_pass(p)
+    if p.loc_idx is not None:
+        _local_stiffness(p.E, p.loc_idx, p.loc_C, p.loc_A, p.Q, 0, p.loc_idx.shape[0])
+    if p.ghost.size:
+        _copy_columns(p.Q, p.ghost, p.master, 0, p.ghost.shape[0])
+    force_pass(p, f2)
+    if p.idle is not None and p.idle.size:
+        lo, hi = int(p.idle[0]), int(p.idle[-1]) + 1
+        if hi - lo == p.idle.size:               # ghosts: the contiguous tail
+            f2[lo:hi] = 0.0
+        else:
+            f2[p.idle] = 0.0
+
+
+def strain_pass(p: CSRPlan) -> None:
+    """Pass A of a "runs" plan: strain E and normal forces F from U (threads: :mod:`workers`)."""
+    workers.run(_runs_strain, p.run_chunks, p.U, p.run_start, p.run_stop, p.sp, p.sm, p.st, p.T, p.ra, p.E, p.F)
+    if p.slow_rows.size:
+        workers.run(_rows_strain, p.slow_chunks, p.U, p.slow_rows, p.slow_ip, p.slow_nb, p.slow_et, p.T,
+                    p.slow_ra, p.E, p.F)
+
+
+def shear_pass(p: CSRPlan) -> None:
+    """Pass B of a "runs" plan: Q = S A^-1 from the strain E (streaming when no bond has ks != 0)."""
+    if p.has_shear:
+        workers.run(_runs_shear, p.run_chunks, p.E, p.run_start, p.run_stop, p.sp, p.mb, p.sb, p.T, p.ra,
+                    p.CV, p.Q)
+    else:
+        workers.run(_runs_volumetric, p.run_chunks, p.E, p.run_start, p.run_stop, p.ra, p.CV, p.Q)
+    if p.slow_rows.size:
+        workers.run(_rows_shear, p.slow_chunks, p.E, p.slow_rows, p.slow_ip, p.slow_nb, p.slow_et, p.T,
+                    p.slow_ra, p.CV, p.Q)
+
+
+def force_pass(p: CSRPlan, f2: np.ndarray) -> None:
+    """Pass C of a "runs" plan: f (n, 3), caller order, from F and Q."""
+    workers.run(_runs_force, p.run_chunks, p.Q, p.F, p.run_start, p.run_stop, p.sp, p.sm, p.st, p.T, p.rz,
+                p.perm, f2)
+    if p.slow_rows.size:
+        workers.run(_rows_force, p.slow_chunks, p.Q, p.F, p.slow_rows, p.slow_ip, p.slow_nb, p.slow_et, p.T,
+                    p.perm, f2)

@@ -1,0 +1,204 @@
+"""The lattice formulation (``[lattice] shear``): bond and particle constants of a ParticleRegion.
+
+Three formulations (docs/theory.md, "A formulation that cannot go unstable"); they coincide for
+nu <= 0.25, where Eqs 1-2 give ks >= 0 and every term is a square:
+
+* ``"paper"``: Eqs 1-2 everywhere (ks < 0 for nu > 0.25); indefinite where neighbourhoods are
+  incomplete at high nu, so such models are refused (:mod:`dlsm_plugin.regions.stability`).
+* ``"volumetric"``: for nu > 0.25 the bonds carry the Cauchy solid of the same G (kn = 15 G / alpha,
+  ks = 0) and every particle the volumetric energy 1/2 lambda_v V_i (tr eps_i)^2, lambda_v = lambda - G.
+* ``"hybrid"`` (default): the paper's form on *paper particles*, the volumetric form on the others.
+  A particle is a paper particle when its star form is certified positive semi-definite on its free
+  dofs (``stability.star_certified``; a particle complete two bonds deep has the bulk star,
+  certified once per material, up to nu of about 0.36). Each end of a bond carries half of it
+  with its own formulation:
+
+      kn_b = w (kn_i + kn_j) / 2                       (kn_i: kn_paper or kn_volumetric of particle i)
+      shear: both ends paper -> the paper's bond term 1/2 ks l^2 |P eps_ij n|^2 (ks the bond's)
+             one end paper   -> its one-sided share (ks w / 4) l^2 |P eps_i n|^2 ("one-sided" terms)
+      volumetric particles: 1/2 lambda_v V_i (tr eps_i)^2
+
+  so a uniform strain has exactly the energy of (E, nu) in every particle's share, the bulk is
+  the paper's lattice (its dispersion), and the energy is a sum of certified star forms and
+  squares (non-negative by construction).
+
+Between two materials kn is two half-springs in series, ks the mean (as before).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dlsm_plugin.material import SHEAR_FORMULATIONS, Material
+
+DEFAULT_SHEAR = "hybrid"
+
+
+@dataclass
+class BondConstants:
+    """Per-entry and per-particle constants of a region's rock bonds."""
+
+    kn: np.ndarray            # (nnz,) float32, N/m
+    ks: np.ndarray            # (nnz,) float32, N/m (the paper's bond-average shear term)
+    vol: np.ndarray           # (n,) float64 lambda_v V_i, N m (volumetric energy)
+    paper: np.ndarray         # (n,) bool: the particle carries the paper's form
+    one_i: np.ndarray         # (k,) int64 particle of each one-sided term
+    one_kappa: np.ndarray     # (k,) ks w of the bond [N/m]
+    one_dx: np.ndarray        # (k, 3) bond vector [m]
+
+
+def check_shear(shear: str) -> str:
+    if shear not in SHEAR_FORMULATIONS:
+        raise ValueError(f"lattice.shear = {shear!r}: allowed {', '.join(SHEAR_FORMULATIONS)}")
+    return shear
+
+
+def complete_neighbourhoods(lattice, keep: np.ndarray) -> np.ndarray:
+    """(n,) bool: the particle has its 18 lattice bonds as rock bonds, at full weight, on exact
+    lattice vectors (an irregular packing has none); ghosts take their master's value."""
+    from dlsm_plugin.lattice.cubic import CUBIC_OFFSETS
+
+    n = lattice.n_particles
+    rows = lattice.rows()
+    nb = lattice.neighbours
+    d = lattice.diameter
+    gi = lattice.grid_index
+    exact = (gi[nb] - gi[rows]) * d @ lattice.rotation.T
+    dx = lattice.positions[nb] - lattice.positions[rows]
+    good = keep & (lattice.bond_weight == 1.0) & (np.abs(dx - exact).max(axis=1) <= 1e-9 * d)
+    ok = np.bincount(rows[good], minlength=n) == len(CUBIC_OFFSETS)
+    if lattice.ghost_master.size:
+        ok[lattice.n_owned:] = ok[lattice.ghost_master]
+    return ok
+
+
+def paper_particles(lattice, keep, material_of, materials: list[Material], shear: str,
+                    fixed: np.ndarray | None = None, alpha: float | None = None,
+                    max_stars: int = 200_000) -> np.ndarray:
+    """(n,) bool: which particles carry the paper's form (see the module docstring).
+
+    Hybrid: a particle is a paper particle when its star form (stability.star_forms) is positive
+    semi-definite on the free dofs (``fixed``: (3n,) held dofs, ghosts excluded) with every spring
+    at the volumetric kn. Particles complete two bonds deep have the bulk star (certified once per
+    material, ``stability.bulk_star_certified``); the others are certified one by one (equal star
+    forms once), up to ``max_stars`` of them (beyond that, e.g. a large irregular packing, they stay
+    volumetric).
+    """
+    from dlsm_plugin.regions.stability import bulk_star_certified, star_certified
+
+    n = lattice.n_particles
+    low_nu = np.array([m.nu <= 0.25 for m in materials])[material_of]
+    if shear == "paper":
+        return np.ones(n, bool)
+    if shear == "volumetric":
+        return low_nu
+    certified = np.array([bulk_star_certified(m)[0] for m in materials])[material_of]
+    rows = lattice.rows()[keep]
+    nb = lattice.neighbours[keep]
+    c1 = complete_neighbourhoods(lattice, keep)
+    other = material_of[nb] != material_of[rows]
+    bad = ~c1[nb] | other
+    deep = c1 & (np.bincount(rows[bad], minlength=n) == 0)
+    mixed = np.bincount(rows[other], minlength=n) > 0
+    if lattice.ghost_master.size:
+        deep[lattice.n_owned:] = deep[lattice.ghost_master]
+        mixed[lattice.n_owned:] = mixed[lattice.ghost_master]
+    paper = low_nu | (certified & deep)
+    cand = np.flatnonzero(certified & ~deep & ~mixed & ~low_nu)
+    cand = cand[cand < lattice.n_owned]
+    if 0 < cand.size <= max_stars:
+        a = 15.0 / lattice.diameter if alpha is None else alpha
+        kn_v = np.array([m.lattice_constants(a, "volumetric")[0] for m in materials])
+        ks_p = np.array([m.lattice_constants(a, "paper")[1] for m in materials])
+        held = np.zeros(3 * n, bool) if fixed is None else np.asarray(fixed, bool).copy()
+        held[3 * lattice.n_owned:] = False            # ghosts: independent nodes (a weaker claim)
+        ok = star_certified(lattice, keep, cand, kn_v[material_of], ks_p[material_of], held)
+        paper[cand[ok]] = True
+        if lattice.ghost_master.size:
+            paper[lattice.n_owned:] = paper[lattice.ghost_master]
+    return paper
+
+
+def bond_constants(lattice, keep, material_of, materials: list[Material], alpha: float,
+                   shear: str, fixed: np.ndarray | None = None) -> BondConstants:
+    """kn, ks per rock entry, the volumetric stiffness per particle and the one-sided terms."""
+    check_shear(shear)
+    m = len(materials)
+    kn_p, ks_p, kn_v, lv = (np.zeros(m) for _ in range(4))
+    for k, mat in enumerate(materials):
+        kn_p[k], ks_p[k], _ = mat.lattice_constants(alpha, "paper")
+        kn_v[k], _, lv[k] = mat.lattice_constants(alpha, "volumetric")
+    paper = paper_particles(lattice, keep, material_of, materials, shear, fixed, alpha)
+    rows = lattice.rows()[keep]
+    nb = lattice.neighbours[keep]
+    w = lattice.bond_weight[keep]
+    mi, mj = material_of[rows], material_of[nb]
+    kn_i = np.where(paper, kn_p[material_of], kn_v[material_of])         # per particle
+    ks_i = np.where(paper, ks_p[material_of], 0.0)
+    a, b = kn_i[rows], kn_i[nb]
+    kn_b = np.where(mi == mj, 0.5 * (a + b), 2.0 * a * b / (a + b))
+    both = paper[rows] & paper[nb]
+    ks_b = np.where(both, 0.5 * (ks_i[rows] + ks_i[nb]), 0.0)
+    one = paper[rows] & ~paper[nb] & (ks_i[rows] != 0.0)
+    one = np.flatnonzero(one)
+    dx = lattice.positions[nb[one]] - lattice.positions[rows[one]]
+    vol = np.where(paper, 0.0, lv[material_of]) * (lattice.volume * volumetric_fraction(lattice, keep))
+    return BondConstants(kn=(w * kn_b).astype(np.float32), ks=(w * ks_b).astype(np.float32), vol=vol,
+                         paper=paper, one_i=rows[one].astype(np.int64),
+                         one_kappa=(w[one] * ks_i[rows[one]]).astype(np.float64), one_dx=dx)
+
+
+def volumetric_fraction(lattice, keep) -> np.ndarray:
+    """(n,) share of each particle's volume that keeps its volumetric energy: 1 - lambda_max(A_all^-1 A_cut).
+
+    A joint's cut bonds stand for the rock layer they span (the series form, joints.py: 1/kn_j +
+    l*/M), volumetric part included; the particles beside the joint must not count that layer's
+    volumetric energy again. A_all = sum dx (x) dx over all lattice bonds, A_cut over the cut ones;
+    a particle whose bonds on one side of a joint between lattice planes are all cut loses half
+    its volume (its half cell lies in the replaced layer), one between two such joints all of it.
+    """
+    n = lattice.n_particles
+    frac = np.ones(n)
+    cut = ~np.asarray(keep, bool)
+    if not cut.any():
+        return frac
+    from dlsm_plugin.lattice.cubic import fit_matrices
+
+    rows = lattice.rows()
+    has = np.unique(rows[cut])
+    Aa = fit_matrices(lattice.positions, rows, lattice.neighbours, n)[has]
+    Ac = fit_matrices(lattice.positions, rows[cut], lattice.neighbours[cut], n)[has]
+    ok = np.abs(np.linalg.det(Aa)) > 0
+    lam = np.zeros(has.size)
+    if ok.any():
+        lam[ok] = np.linalg.eigvals(np.linalg.solve(Aa[ok], Ac[ok])).real.max(axis=1)
+    frac[has] = np.clip(1.0 - lam, 0.0, 1.0)
+    if lattice.ghost_master.size:
+        frac[lattice.n_owned:] = frac[lattice.ghost_master]
+    return frac
+
+
+def one_sided_matrices(one_i, one_kappa, one_dx) -> tuple[np.ndarray, np.ndarray]:
+    """(particles (k,), C (k, 36)): S_i += C_i eps_i (Voigt xx,yy,zz,yz,xz,xy, tensor components)
+    of the one-sided terms (kappa / 4) |P eps_i dx|^2, whose dU/d eps_i = (kappa / 2) sym((P eps_i dx) (x) dx)."""
+    from dlsm_plugin.bonds.dlsm.reference import VOIGT, to_voigt
+
+    if one_i.size == 0:
+        return np.zeros(0, np.int64), np.zeros((0, 36))
+    l2 = np.einsum("ij,ij->i", one_dx, one_dx)
+    n = one_dx / np.sqrt(l2)[:, None]
+    P = np.eye(3)[None] - n[:, :, None] * n[:, None, :]
+    C = np.zeros((one_i.size, 6, 6))
+    for k, (p, q) in enumerate(VOIGT):
+        Ek = np.zeros((3, 3))
+        Ek[p, q] = Ek[q, p] = 1.0
+        t = np.einsum("mab,bc,mc->ma", P, Ek, one_dx)                  # P E_k dx
+        M = t[:, :, None] * one_dx[:, None, :]
+        C[:, :, k] = to_voigt(0.25 * one_kappa[:, None, None] * (M + np.swapaxes(M, 1, 2)))
+    # sum per particle
+    parts, inv = np.unique(one_i, return_inverse=True)
+    out = np.zeros((parts.size, 6, 6))
+    np.add.at(out, inv, C)
+    return parts.astype(np.int64), out.reshape(parts.size, 36)

@@ -1,0 +1,330 @@
+"""Particle lattices: simple cubic with 6 face + 12 edge neighbours (alpha = 15/d in bulk).
+
+The lattice fills a domain (anything with ``contains`` and ``bounds``); it may be rotated about z
+(Table 1 of the paper). Particles sit on lattice nodes, so a box face that falls on a lattice
+plane carries particles; every particle owns the part of its cube cell (side d, lattice axes)
+that lies inside the domain (tributary volume: a face particle of a box gets 1/2, an edge 1/4, a
+corner 1/8), and every bond the part of the cube around its midpoint that lies inside (a bond in
+a box face gets 1/2). These weights make the lattice carry exactly the continuum stress at
+flat faces (see docs/theory.md, "Boundary weights").
+
+Particles are ordered along a Morton (Z-order) curve of their lattice indices so neighbours are
+close in memory; neighbour lists are CSR (each bond appears in both particles' rows).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from dlsm_plugin.errors import SceneError, require_range
+
+#: Neighbour offsets of the simple cubic 6 + 12 lattice, in units of d.
+CUBIC_OFFSETS = np.array(
+    [o for o in itertools.product((-1, 0, 1), repeat=3) if 0 < sum(map(abs, o)) <= 2], dtype=np.int64
+)
+
+_SUBSAMPLES = 4  # per axis, for the volume fractions of boundary cells
+
+
+@dataclass
+class Lattice:
+    """Particles and bonds of a lattice (plain arrays, SI units).
+
+    Attributes:
+        positions: (n, 3) reference positions [m].
+        volume: (n,) tributary volumes [m^3].
+        grid_index: (n, 3) integer lattice coordinates.
+        indptr, neighbours: CSR neighbour lists (int64), both directions of each bond.
+        bond_weight: (nnz,) fraction of the bond's cell inside the domain (1 in bulk).
+        diameter: particle diameter = lattice spacing d [m].
+        rotation: (3, 3) rotation from lattice axes to global axes.
+        global_id: (n,) stable ids (equal to the index on one rank; kept for MPI partitioning).
+        n_owned: particles [0, n_owned) are owned; the rest are ghosts (periodic images now, halo
+            particles of other ranks under MPI later) with empty CSR rows and zero volume.
+        ghost_master: (n - n_owned,) owned particle each ghost copies its state from.
+    """
+
+    positions: np.ndarray
+    volume: np.ndarray
+    grid_index: np.ndarray
+    indptr: np.ndarray
+    neighbours: np.ndarray
+    bond_weight: np.ndarray
+    diameter: float
+    rotation: np.ndarray
+    global_id: np.ndarray
+    n_owned: int = -1
+    ghost_master: np.ndarray = None
+
+    def __post_init__(self):
+        if self.n_owned < 0:
+            self.n_owned = self.positions.shape[0]
+        if self.ghost_master is None:
+            self.ghost_master = np.zeros(0, dtype=np.int64)
+
+    @property
+    def n_particles(self) -> int:
+        """All particles, ghosts included (the array length)."""
+        return self.positions.shape[0]
+
+    @property
+    def n_bonds(self) -> int:
+        """Physical bonds (each has an entry in both owners' rows; a bond to a ghost too)."""
+        return self.neighbours.shape[0] // 2
+
+    def rows(self) -> np.ndarray:
+        """(nnz,) owning particle of every CSR entry (ghost rows are empty)."""
+        return np.repeat(np.arange(self.n_particles), np.diff(self.indptr))
+
+    def bond_vectors(self) -> np.ndarray:
+        """(nnz, 3) reference vectors x_j - x_i of every CSR entry."""
+        return self.positions[self.neighbours] - self.positions[self.rows()]
+
+    def alpha(self) -> float:
+        """Geometry coefficient sum(l_i^2)/V (Eq 3) of the lattice's real bonds and volume.
+
+        Taken over the particles with complete neighbourhoods (each owns half of every bond it
+        has, and its whole cell), so ragged boundary cells of rotated lattices do not bias the
+        bulk springs; for a box-aligned lattice it equals the global weighted value 15/d.
+        """
+        n = self.n_owned
+        bv = self.bond_vectors()
+        l2 = np.einsum("ij,ij->i", bv, bv)
+        count = np.diff(self.indptr)[:n]
+        full = (count == count.max()) & (self.volume[:n] >= self.diameter**3 * (1 - 1e-12))
+        if not full.any():
+            return float(0.5 * np.sum(self.bond_weight * l2) / np.sum(self.volume[:n]))
+        per_particle = np.bincount(self.rows(), weights=0.5 * l2, minlength=self.n_particles)[:n]
+        return float(per_particle[full].sum() / (full.sum() * self.diameter**3))
+
+def fit_matrices(positions: np.ndarray, rows: np.ndarray, neighbours: np.ndarray, n: int) -> np.ndarray:
+    """(n, 3, 3) A_i = sum_j dx_ij (x) dx_ij over the listed entries (the least-squares strain fit)."""
+    dx = positions[neighbours] - positions[rows]
+    A = np.empty((n, 3, 3))
+    for a in range(3):
+        for b in range(a, 3):
+            A[:, a, b] = A[:, b, a] = np.bincount(rows, weights=dx[:, a] * dx[:, b], minlength=n)
+    return A
+
+
+def rotation_z(deg: float) -> np.ndarray:
+    a = math.radians(deg)
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def morton_order(ijk: np.ndarray) -> np.ndarray:
+    """Permutation sorting integer coordinates along a Z-order curve (21 bits per axis)."""
+    key = np.zeros(ijk.shape[0], dtype=np.uint64)
+    shifted = (ijk - ijk.min(axis=0)).astype(np.uint64)
+    for bit in range(21):
+        for axis in range(3):
+            key |= ((shifted[:, axis] >> np.uint64(bit)) & np.uint64(1)) << np.uint64(3 * bit + axis)
+    return np.argsort(key, kind="stable")
+
+
+def cell_fraction(domain, centres: np.ndarray, d: float, rotation: np.ndarray) -> np.ndarray:
+    """Fraction of the cube (side d, lattice axes) around each centre that lies in ``domain``.
+
+    Cells whose 8 corners are inside count as full (exact for convex domains); the others are
+    sampled at 4^3 sub-cell centres, which is exact for faces on lattice planes.
+    """
+    frac = np.ones(len(centres))
+    corners = np.array(list(itertools.product((-0.5, 0.5), repeat=3))) * d @ rotation.T
+    inside = np.ones(len(centres), dtype=bool)
+    for c in corners:
+        inside &= domain.contains(centres + c)
+    todo = np.flatnonzero(~inside)
+    if todo.size:
+        s = (np.arange(_SUBSAMPLES) + 0.5) / _SUBSAMPLES - 0.5
+        sub = np.array(list(itertools.product(s, s, s))) * d @ rotation.T
+        for start in range(0, todo.size, 65536):
+            idx = todo[start:start + 65536]
+            pts = (centres[idx, None, :] + sub[None, :, :]).reshape(-1, 3)
+            # sub-points on a face (45 deg lattices put some exactly there) count as inside,
+            # whatever the last bit of their coordinates: equivalent cells get equal fractions
+            hit = domain.contains(pts, tol=1e-9 * d) if _accepts_tol(domain) else domain.contains(pts)
+            frac[idx] = hit.reshape(len(idx), -1).mean(axis=1)
+    return frac
+
+
+class _Periodic:
+    """The domain seen by cell fractions: unbounded along periodic axes."""
+
+    def __init__(self, domain, periodic):
+        self.domain, self.periodic = domain, np.asarray(periodic, bool)
+        lo, hi = domain.bounds
+        self.mid = 0.5 * (lo + hi)
+
+    def contains(self, points, tol=0.0):
+        p = np.array(points, float, copy=True)
+        p[..., self.periodic] = self.mid[self.periodic]
+        return self.domain.contains(p, tol=tol) if _accepts_tol(self.domain) else self.domain.contains(p)
+
+
+def lattice_period(size: float, axis: int, d: float, rotation: np.ndarray, key: str) -> np.ndarray:
+    """Integer lattice vector of the period ``size`` along global ``axis``; error if not one."""
+    e = np.zeros(3)
+    e[axis] = size
+    p = rotation.T @ e / d
+    pi = np.round(p)
+    if np.abs(p - pi).max() > 1e-6:
+        raise SceneError(key, size, "a periodic side must be a lattice period: for rotation theta about z, "
+                         "width = d sqrt(a^2 + b^2) with tan(theta) = b/a integers (see lattice.periodic_width)")
+    return pi.astype(np.int64)
+
+
+def periodic_width(rotation_deg: float, d: float, max_cells: int = 64) -> tuple[float, float]:
+    """Smallest x-period of a lattice rotated about z by about ``rotation_deg``: (width, exact angle).
+
+    Uses the best rational approximation b/a of tan(theta) with a + b <= max_cells.
+    """
+    t = math.tan(math.radians(rotation_deg))
+    best = None
+    for a in range(1, max_cells + 1):
+        b = round(t * a)
+        if b < 0 or a + b > max_cells:
+            continue
+        err = abs(math.degrees(math.atan2(b, a)) - rotation_deg)
+        if best is None or err < best[0] - 1e-9:
+            best = (err, a, b)
+    _, a, b = best
+    g = math.gcd(a, b) or 1
+    a, b = a // g, b // g
+    return d * math.hypot(a, b), math.degrees(math.atan2(b, a))
+
+
+def cubic_lattice(domain, diameter: float, rotation_deg: float = 0.0, origin=None,
+                  periodic=(False, False, False), jitter: float = 0.0, seed: int = 0) -> Lattice:
+    """Fill ``domain`` with a simple cubic 6+12 lattice of spacing ``diameter``.
+
+    Args:
+        domain: object with ``bounds`` and ``contains(points)``.
+        diameter: particle diameter d = lattice spacing [m].
+        rotation_deg: rotation of the lattice axes about z [deg].
+        origin: a lattice node [m]; default the domain's min corner.
+        periodic: per global axis, whether the box is periodic there (its side must be a lattice
+            period); bonds across it go to ghost images of the particles on the other side.
+        jitter: an irregular packing: every particle moved by up to ``jitter`` d along each axis
+            (uniform, seeded by ``seed``), keeping the 6+12 topology; particles whose cells are
+            cut by the boundary move only along it, so faces stay flat. Eqs 1-3 then hold only on
+            average (alpha from the real bond lengths); tests measure the E and nu error.
+    """
+    d = require_range("lattice.diameter", diameter, 0.0, None)
+    rot = rotation_z(require_range("lattice.rotation_deg", rotation_deg, -360.0, 360.0))
+    periodic = np.asarray(periodic, bool)
+    lo, hi = domain.bounds
+    origin = lo if origin is None else np.asarray(origin, float)
+    periods = [lattice_period(hi[a] - lo[a], a, d, rot, f"domain.box ({'xyz'[a]} side, periodic)")
+               for a in range(3) if periodic[a]]
+    corners = np.array(list(itertools.product(*zip(lo, hi))))
+    local = (corners - origin) @ rot  # corners in lattice coordinates
+    imin = np.floor(local.min(axis=0) / d - 1e-9).astype(np.int64)
+    imax = np.ceil(local.max(axis=0) / d + 1e-9).astype(np.int64)
+    shape = imax - imin + 1
+    n_grid = int(np.prod(shape))
+    if n_grid > 400_000_000:
+        raise SceneError("lattice.diameter", diameter, f"gives {n_grid:.3g} lattice nodes; allowed at most 4e8")
+    tol = 1e-9 * d
+    ijk_all = []
+    # Build the candidate nodes slab by slab to keep memory bounded.
+    gi, gj = np.meshgrid(np.arange(imin[0], imax[0] + 1), np.arange(imin[1], imax[1] + 1), indexing="ij")
+    for k in range(imin[2], imax[2] + 1):
+        ijk = np.stack([gi.ravel(), gj.ravel(), np.full(gi.size, k)], axis=1)
+        x = origin + (ijk * d) @ rot.T
+        keep = domain.contains(x, tol=tol) if _accepts_tol(domain) else domain.contains(x)
+        for a in np.flatnonzero(periodic):       # half-open [lo, hi) along periodic axes
+            keep &= x[:, a] < hi[a] - tol
+        ijk_all.append(ijk[keep])
+    ijk = np.concatenate(ijk_all)
+    if ijk.shape[0] == 0:
+        raise SceneError("lattice.diameter", diameter, "no lattice node falls inside the domain; use a smaller d")
+    ijk = ijk[morton_order(ijk)]
+    positions = origin + (ijk * d) @ rot.T
+    n = ijk.shape[0]
+
+    # Dense lookup grid from lattice index to particle index.
+    base = ijk.min(axis=0)
+    ext = ijk.max(axis=0) - base + 1
+    lookup = np.full(tuple(ext), -1, dtype=np.int64)
+    rel = ijk - base
+    lookup[rel[:, 0], rel[:, 1], rel[:, 2]] = np.arange(n)
+
+    def find(c):
+        ok = np.all((c >= 0) & (c < ext), axis=-1)
+        out = np.full(c.shape[:-1], -1, dtype=np.int64)
+        cc = c[ok]
+        out[ok] = lookup[cc[:, 0], cc[:, 1], cc[:, 2]]
+        return out
+
+    cand = rel[:, None, :] + CUBIC_OFFSETS[None, :, :]
+    nb = find(cand)
+    ghost_master = np.zeros(0, dtype=np.int64)
+    ghost_ijk = np.zeros((0, 3), dtype=np.int64)
+    if periods:
+        shifts = [np.zeros(3, np.int64)]
+        for p in periods:
+            shifts = [s + m * p for s in shifts for m in (-1, 0, 1)]
+        miss = np.argwhere(nb < 0)
+        master = np.full(len(miss), -1, dtype=np.int64)
+        cm = cand[miss[:, 0], miss[:, 1]]
+        for s in shifts:
+            if not s.any():
+                continue
+            todo = master < 0
+            master[todo] = find(cm[todo] + s)
+        hit = master >= 0
+        miss, master, cm = miss[hit], master[hit], cm[hit]
+        keys, first, inverse = np.unique(cm, axis=0, return_index=True, return_inverse=True)
+        ghost_ijk = keys + base
+        ghost_master = master[first]
+        nb[miss[:, 0], miss[:, 1]] = n + inverse.ravel()
+    has = nb >= 0
+    counts = has.sum(axis=1)
+    n_total = n + ghost_master.size
+    indptr = np.zeros(n_total + 1, dtype=np.int64)
+    np.cumsum(counts, out=indptr[1:n + 1])
+    indptr[n + 1:] = indptr[n]
+    neighbours = nb[has]
+    rows = np.repeat(np.arange(n), counts)
+    all_ijk = np.concatenate([ijk, ghost_ijk])
+    all_pos = origin + (all_ijk * d) @ rot.T
+
+    frac_domain = _Periodic(domain, periodic) if periods else domain
+    frac = cell_fraction(frac_domain, positions, d, rot)
+    volume = np.concatenate([d**3 * frac, np.zeros(ghost_master.size)])
+    # A bond's midpoint cell lies in the hull of its end cells: only bonds touching a partial
+    # cell can be partial (exact for convex domains).
+    frac_all = np.concatenate([frac, frac[ghost_master]])
+    bond_weight = np.ones(neighbours.shape[0])
+    edge = np.flatnonzero((frac_all[rows] < 1.0) | (frac_all[neighbours] < 1.0))
+    if edge.size:
+        mid = 0.5 * (all_pos[rows[edge]] + all_pos[neighbours[edge]])
+        bond_weight[edge] = cell_fraction(frac_domain, mid, d, rot)
+    if jitter:
+        jitter = require_range("lattice.jitter", jitter, 0.0, 0.3, lo_open=False, hi_open=False)
+        rng = np.random.default_rng(seed)
+        move = rng.uniform(-jitter * d, jitter * d, size=(n, 3))
+        if not periods:
+            # faces stay flat: a particle whose cell is cut moves only along the faces it lies on
+            lo_, hi_ = domain.bounds
+            on_face = (np.abs(positions - lo_) < 1e-9 * d) | (np.abs(positions - hi_) < 1e-9 * d)
+            move[on_face] = 0.0
+        positions = positions + move
+        all_pos = np.concatenate([positions, positions[ghost_master] + (all_pos[n:] - all_pos[ghost_master])])
+    gid = np.concatenate([np.arange(n, dtype=np.int64), ghost_master])
+    return Lattice(positions=all_pos, volume=volume, grid_index=all_ijk, indptr=indptr,
+                   neighbours=neighbours, bond_weight=bond_weight, diameter=d, rotation=rot,
+                   global_id=gid, n_owned=n, ghost_master=ghost_master)
+
+
+def _accepts_tol(domain) -> bool:
+    import inspect
+    try:
+        return "tol" in inspect.signature(domain.contains).parameters
+    except (TypeError, ValueError):
+        return False

@@ -1,0 +1,239 @@
+"""The DLSM particle region: lattice + material -> spring constants, masses and kernel arrays.
+
+Implements the :class:`~dlsm_plugin.regions.base.Region` interface (lumped mass, dashpots, fixed dofs,
+internal force, source force, stable step) so the one integrator advances it.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from dlsm_plugin.bonds.dlsm import csr_plan
+
+from dlsm_plugin.bonds.dlsm import kernels
+from dlsm_plugin.bonds.dlsm.formulation import DEFAULT_SHEAR, bond_constants
+from dlsm_plugin.lattice.cubic import Lattice, fit_matrices
+from dlsm_plugin.material import Material
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class PairBonds:
+    """Joint bonds (virtual joint plane): one row per direction of each cut bond."""
+
+    i: np.ndarray        # (m,) int64 owning particle
+    j: np.ndarray        # (m,) int64 partner
+    normal: np.ndarray   # (m, 3) joint normal
+    kn: np.ndarray       # (m,) normal stiffness [N/m]
+    ks: np.ndarray       # (m,) shear stiffness [N/m]
+
+    @classmethod
+    def empty(cls) -> "PairBonds":
+        z = np.zeros(0, dtype=np.int64)
+        return cls(z, z.copy(), np.zeros((0, 3)), np.zeros(0), np.zeros(0))
+
+    @property
+    def n_bonds(self) -> int:
+        """Physical joint bonds (each has one entry in each owner's row)."""
+        return self.i.shape[0] // 2
+
+
+@dataclass
+class SourceTerm:
+    """Force F_i(t) = amplitude_i * direction * pulse(t) on a set of particles."""
+
+    particles: np.ndarray   # (k,) int64
+    weights: np.ndarray     # (k,) N per unit of pulse value (e.g. 2 Z A_i for a velocity pulse)
+    direction: np.ndarray   # (3,) unit vector of the applied force
+    pulse: object           # callable v_in(t)
+
+
+class ParticleRegion:
+    """DLSM region. Build with :func:`particle_region`; arrays are plain numpy."""
+
+    def __init__(self, lattice: Lattice, material_of: np.ndarray, materials: list[Material],
+                 pairs: PairBonds | None = None, rock_mask: np.ndarray | None = None,
+                 shear: str = DEFAULT_SHEAR, defer_formulation: bool = False):
+        self.lattice = lattice
+        self.shear = shear
+        self.materials = materials
+        self.material_of = material_of.astype(np.int32)
+        n = lattice.n_particles
+        self.n_particles = n
+        self.n_owned = lattice.n_owned
+        self.ghost_master = lattice.ghost_master
+        self.n_dof = 3 * n
+        self.X = np.ascontiguousarray(lattice.positions)
+        rho = np.array([m.rho for m in materials])[self.material_of]
+        self.mass3 = rho * lattice.volume                      # (n,) kg
+        self.mass = np.repeat(self.mass3, 3)                    # (3n,)
+        self.damping = np.zeros(self.n_dof)
+        self.fixed = np.zeros(self.n_dof, dtype=bool)
+        self.fixed[3 * self.n_owned:] = True     # ghosts copy their master's state (see _halo)
+        self.sources: list[SourceTerm] = []
+        # extra per-particle forces, each called as term(t, f) (adds into the flat f), e.g. the
+        # explicit off-diagonal dashpot of an inclined viscous surface (gmsh_geometry.OffDiagonalDashpot)
+        self.force_terms: list = []
+        # rock bonds: all lattice bonds except those cut by joints (rock_mask False)
+        rows = lattice.rows()
+        keep = np.ones(lattice.neighbours.shape[0], bool) if rock_mask is None else rock_mask
+        counts = np.bincount(rows[keep], minlength=n)
+        self.indptr = np.zeros(n + 1, dtype=np.int64)
+        np.cumsum(counts, out=self.indptr[1:])
+        self.nbr = lattice.neighbours[keep].astype(np.int32)
+        # alpha = sum(l^2)/V (Eq 3) of the intact lattice: joint-cut bonds still count.
+        self.alpha = lattice.alpha()
+        self._keep = keep
+        # defer_formulation: the builder calls update_formulation() once the boundaries are on, and
+        # the bond constants (the hybrid's per-star certificate with them) are made once, there
+        self.paper_particle = None
+        if not defer_formulation:
+            self._set_constants(bond_constants(lattice, keep, self.material_of, materials, self.alpha, shear))
+        self.pairs = PairBonds.empty() if pairs is None else pairs
+        self._check_fits()
+        self._plan = None                 # built on first use (self.plan)
+
+    def _set_constants(self, bc) -> None:
+        self.kn = bc.kn
+        self.ks = bc.ks
+        # volumetric energy 1/2 lambda_v V_i (tr eps_i)^2 per particle: lambda_v V_i [N m] (float64)
+        self.vol_stiffness = bc.vol
+        self.paper_particle = bc.paper
+        # one-sided shear shares (hybrid: paper particles beside volumetric ones), S_i += C_i eps_i
+        self.one_sided = (bc.one_i, bc.one_kappa, bc.one_dx)
+
+    def update_formulation(self) -> bool:
+        """Make (or re-decide) the bond constants with the held dofs now in ``fixed``: call after the
+        boundaries are applied (a roller face holds dofs, which can certify the hybrid's stars beside
+        it; a region built with ``defer_formulation`` has no constants before). Drops the plan if
+        anything changed; returns whether it did."""
+        if self.paper_particle is not None and self.shear != "hybrid":
+            return False
+        bc = bond_constants(self.lattice, self._keep, self.material_of, self.materials, self.alpha,
+                            self.shear, fixed=self.fixed)
+        if self.paper_particle is not None and np.array_equal(bc.paper, self.paper_particle):
+            return False
+        self._set_constants(bc)
+        self._plan = None
+        return True
+
+    def _check_fits(self) -> None:
+        """Every owned particle's rock bonds span 3D (its least-squares strain fit exists)."""
+        rows = np.repeat(np.arange(self.n_particles), np.diff(self.indptr))
+        det = np.linalg.det(fit_matrices(self.X, rows, self.nbr, self.n_particles)[: self.n_owned])
+        scale = self.lattice.diameter ** 6
+        bad = np.flatnonzero(~(np.abs(det) > 1e-9 * scale))
+        if bad.size:
+            b = int(bad[0])
+            raise ValueError(f"particle {b} at {self.X[b]} has too few bonds for a strain fit")
+
+    @property
+    def plan(self):
+        """The CSR run-kernel plan of the rock bonds (built on first use; NumPy, ~5 s per 1e6 particles)."""
+        if self.paper_particle is None:
+            raise RuntimeError("ParticleRegion(defer_formulation=True): call update_formulation() first")
+        if self._plan is None:
+            self.rebuild_plan()
+        return self._plan
+
+    def rebuild_plan(self) -> None:
+        """Compile the rock bonds into the fast CSR run kernels now (call again after changing
+        ``kn``, ``ks``, ``vol_stiffness``, ``one_sided``, ``nbr`` or ``indptr``)."""
+        self._plan = csr_plan.plan_region(self)
+        owned = self._plan.Ainv[: self.n_owned]
+        if not np.all(np.isfinite(owned)):
+            bad = int(np.flatnonzero(~np.isfinite(owned).all(axis=1))[0])
+            raise ValueError(f"particle {bad} at {self.X[bad]} has too few bonds for a strain fit")
+
+    @property
+    def eps(self) -> np.ndarray:
+        """(n, 6) strain (xx,yy,zz,yz,xz,xy) of the last force evaluation (local fit, caller order)."""
+        return self.plan.strain()
+
+    def _halo(self, a: np.ndarray) -> None:
+        """Ghost rows take their master's values (periodic images now; the MPI halo exchange later)."""
+        if self.ghost_master.size:
+            np.take(a, self.ghost_master, axis=0, out=a[self.n_owned:])
+
+    # Region interface ---------------------------------------------------------------------
+    def internal_force(self, u: np.ndarray, f: np.ndarray) -> None:
+        u2 = u.reshape(-1, 3)
+        f2 = f.reshape(-1, 3)
+        self._halo(u2)          # ghost images (read by joint pair bonds and outputs)
+        csr_plan.internal_force_csr(u2, f2, self.plan)
+        if self.pairs.i.size:
+            p = self.pairs
+            kernels.pair_forces(u2, p.i, p.j, p.normal, p.kn, p.ks, f2)
+
+    def external_force(self, t: float, f: np.ndarray) -> None:
+        f2 = f.reshape(-1, 3)
+        for s in self.sources:
+            value = float(s.pulse(t))
+            if value != 0.0:
+                f2[s.particles] += (s.weights * value)[:, None] * s.direction[None, :]
+        for term in self.force_terms:
+            term(t, f)
+
+    def stable_dt(self, iterations: int = 200, rtol: float = 1e-4, seed: int = 0) -> float:
+        """2/omega_max from power iteration on M^-1/2 K M^-1/2 (includes joint bonds)."""
+        lam = max_eigenvalue(self, iterations=iterations, rtol=rtol, seed=seed)
+        return 2.0 / np.sqrt(lam)
+
+    # Convenience ----------------------------------------------------------------------------
+    def stress(self, particles: np.ndarray | None = None) -> np.ndarray:
+        """Cauchy stress (k, 6) (xx,yy,zz,yz,xz,xy) [Pa] from the last computed strain."""
+        idx = np.arange(self.n_particles) if particles is None else np.asarray(particles)
+        eps = self.plan.strain(idx)
+        lam = np.array([m.lame_lambda for m in self.materials])[self.material_of[idx]]
+        mu = np.array([m.G for m in self.materials])[self.material_of[idx]]
+        tr = eps[:, 0] + eps[:, 1] + eps[:, 2]
+        s = 2.0 * mu[:, None] * eps
+        s[:, :3] += (lam * tr)[:, None]
+        return s
+
+    def potential_energy(self, u: np.ndarray) -> float:
+        f = np.empty_like(u)
+        self.internal_force(u, f)
+        return -0.5 * float(np.dot(u, f))
+
+    def kinetic_energy(self, v: np.ndarray) -> float:
+        return 0.5 * float(np.dot(self.mass * v, v))
+
+
+def max_eigenvalue(region, iterations: int = 200, rtol: float = 1e-4, seed: int = 0) -> float:
+    """Largest eigenvalue of M^-1 K on the free dofs by power iteration (Rayleigh quotient).
+
+    Works on the symmetric form B = M^-1/2 K M^-1/2; the start vector mixes a random field with
+    the lattice's alternating (+,-) mode, which the top of the spectrum is made of. The result is
+    raised by 2 % to cover the power method's approach from below.
+    """
+    rng = np.random.default_rng(seed)
+    free = ~region.fixed & (region.mass > 0)
+    s = np.zeros(region.n_dof)
+    s[free] = 1.0 / np.sqrt(region.mass[free])
+    x = rng.standard_normal(region.n_dof)
+    if hasattr(region, "X"):
+        parity = np.sign(np.cos(np.pi * np.round(region.X / region.lattice.diameter).sum(axis=1)))
+        x += 2.0 * np.repeat(parity, 3)
+    x[~free] = 0.0
+    x /= np.linalg.norm(x)
+    f = np.zeros(region.n_dof)
+    lam_old = 0.0
+    lam = 0.0
+    for k in range(iterations):
+        region.internal_force(s * x, f)
+        y = -s * f              # B x
+        y[~free] = 0.0
+        lam = float(np.dot(x, y))
+        ny = np.linalg.norm(y)
+        if ny == 0.0:
+            break
+        x = y / ny
+        if k > 10 and abs(lam - lam_old) < rtol * lam:
+            break
+        lam_old = lam
+    return 1.02 * lam

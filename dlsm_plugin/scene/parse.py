@@ -1,0 +1,543 @@
+"""Scene files (TOML): parse and validate everything into a frozen :class:`Scene` before any kernel runs.
+
+Every wrong value raises :class:`~dlsm_plugin.errors.SceneError` naming the key, the value and
+what is allowed; unknown keys are refused with the nearest valid key suggested. The sections and
+keys are the user interface (see docs/user-guide.md): extend, don't rename.
+"""
+
+from __future__ import annotations
+
+import difflib
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from dlsm_plugin.boundaries.faces import BOUNDARY_KINDS, COMPONENT_KINDS, is_boundary_kind
+from dlsm_plugin.errors import SceneError, require_range
+from dlsm_plugin.geometry.box import FACES, Box
+from dlsm_plugin.material import Material
+from dlsm_plugin.sources.pulses import make_pulse
+
+SECTIONS = {
+    "material": {"density", "youngs_modulus", "poisson_ratio", "name"},
+    "lattice": {"kind", "diameter", "rotation_deg", "origin", "shear", "jitter", "seed"},
+    "domain": {"box", "reduce"},
+    "source": {"face", "surface", "quantity", "pulse", "frequency", "amplitude", "cycles", "file", "delay",
+               "polarization"},
+    "boundaries": set(FACES),
+    "probes": {"name", "point", "average"},
+    "time": {"duration", "safety", "dt", "record_every"},
+    "joints": {"point", "normal", "kn", "ks", "polygon", "name", "surface"},
+    "output": {"fields_every", "fields", "checkpoint_every"},
+    # gmsh geometry (see dlsm_plugin.geometry.gmsh): physical volumes / surfaces by name
+    "geometry": {"gmsh", "builder", "mesh_size", "parameters"},
+    "materials": set(),          # [materials.<physical volume>]: keys as [material]
+    "fem": set(),                # finite-element volumes: keys checked by coupling.scene_fem.parse_fem
+}
+FIELD_NAMES = ("displacement", "velocity", "strain", "stress")
+LATTICE_KINDS = ("cubic",)
+PROBE_AVERAGES = ("particle", "plane")
+
+
+@dataclass(frozen=True)
+class Source:
+    face: str                    # a box face, or "" for a gmsh surface source
+    pulse: object
+    quantity: str = "velocity"
+    polarization: object = "p"   # "p" or a 3-vector for a shear wave
+    surface: str = ""            # a gmsh physical surface (planar)
+    normal: tuple | None = None  # outward unit normal of the source surface
+
+    def axis(self) -> int:
+        """The axis closest to the propagation direction (plane-averaged probes use it)."""
+        if self.face:
+            return "xyz".index(self.face[0])
+        return int(np.argmax(np.abs(self.normal))) if self.normal is not None else 1
+
+
+@dataclass(frozen=True)
+class Probe:
+    name: str
+    point: tuple[float, float, float]
+    average: str = "particle"    # nearest particle, or the lattice plane across the column
+
+
+@dataclass(frozen=True)
+class Joint:
+    """A planar joint (virtual joint plane): a point, a unit normal, stiffnesses in Pa/m."""
+
+    point: tuple[float, float, float]
+    normal: tuple[float, float, float]
+    kn: float
+    ks: float
+    polygon: tuple | None = None   # optional finite extent: vertices (m) in the plane
+    name: str = ""
+    surface: str = ""              # a planar gmsh physical surface (finite: cuts only bonds through it)
+
+
+@dataclass(frozen=True)
+class TimeControl:
+    duration: float
+    safety: float = 0.8
+    dt: float | None = None
+    record_every: int = 1
+
+
+@dataclass(frozen=True)
+class Output:
+    fields_every: int = 0            # 0: no field output
+    fields: tuple[str, ...] = ("displacement", "velocity")
+    checkpoint_every: int = 0        # 0: checkpoints only on SIGINT/SIGTERM
+
+
+@dataclass(frozen=True)
+class Scene:
+    material: Material
+    diameter: float
+    domain: Box
+    source: Source | None
+    boundaries: dict
+    probes: tuple[Probe, ...]
+    time: TimeControl
+    rotation_deg: float = 0.0
+    lattice_kind: str = "cubic"
+    joints: tuple[Joint, ...] = ()
+    output: Output = field(default_factory=Output)
+    geometry: object | None = None   # a gmsh_geometry.GmshDomain (then domain is the same object)
+    materials: dict = field(default_factory=dict)   # physical volume name -> Material (gmsh)
+    lattice_origin: tuple | None = None
+    fem: object | None = None        # coupling.scene_fem.FEMSpec: the finite-element volumes
+    path: str | None = None
+    raw: dict | None = field(default=None, repr=False, compare=False)
+    reduce: bool = True              # [domain] reduce: shrink periodic plane-wave columns (reduction.py)
+    shear: str = "hybrid"            # [lattice] shear: the lattice formulation (formulation.py)
+    jitter: float = 0.0              # [lattice] jitter: irregular packing, particles moved by up to jitter d
+    jitter_seed: int = 0             # [lattice] seed of the jitter
+
+    def with_(self, **changes) -> "Scene":
+        return replace(self, **changes)
+
+
+def _check_keys(section: str, table: dict, allowed: set[str]) -> None:
+    if not isinstance(table, dict):
+        raise SceneError(section, table, "must be a table")
+    for key in table:
+        if key not in allowed:
+            near = difflib.get_close_matches(key, sorted(allowed), n=1)
+            hint = f"; did you mean '{near[0]}'?" if near else ""
+            raise SceneError(f"{section}.{key}", table[key], f"unknown key{hint} (known: {', '.join(sorted(allowed))})")
+
+
+def _vec3(key: str, value) -> tuple[float, float, float]:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise SceneError(key, value, "must be three numbers [x, y, z]") from None
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        raise SceneError(key, value, "must be three finite numbers [x, y, z]")
+    return tuple(float(x) for x in arr)
+
+
+def _require(section: str, table: dict, key: str):
+    if key not in table:
+        raise SceneError(f"{section}.{key}", None, "is required")
+    return table[key]
+
+
+def parse_scene(data: dict, base_dir: Path | None = None, path: str | None = None) -> Scene:
+    """Validate a scene given as a dict (the parsed TOML) and return a :class:`Scene`."""
+    base_dir = Path(".") if base_dir is None else Path(base_dir)
+    if not isinstance(data, dict):
+        raise SceneError("scene", data, "must be a TOML table")
+    for sec in data:
+        if sec not in SECTIONS:
+            near = difflib.get_close_matches(sec, sorted(SECTIONS), n=1)
+            hint = f"; did you mean '[{near[0]}]'?" if near else ""
+            raise SceneError(sec, "[...]", f"unknown section{hint} (known: {', '.join(SECTIONS)})")
+    gmsh_scene = "geometry" in data
+    if gmsh_scene and "domain" in data:
+        raise SceneError("domain", "[...]", "give either [domain] box = ... or [geometry] gmsh = ..., not both")
+    if "fem" in data and gmsh_scene:
+        raise SceneError("fem", "[...]", "finite-element volumes need a box [domain] (not [geometry])")
+    if "materials" in data and not gmsh_scene:
+        raise SceneError("materials", "[...]", "[materials.<volume>] names gmsh physical volumes: it needs "
+                                               "[geometry]; a box scene has one [material]")
+    required = ("lattice", "time") + (() if gmsh_scene else ("domain", "material"))
+    for sec in required:
+        if sec not in data:
+            raise SceneError(sec, None, "section is required")
+    if gmsh_scene and "material" not in data and "materials" not in data:
+        raise SceneError("material", None, "section is required (or [materials.<volume>] tables)")
+
+    material = _material("material", data["material"]) if "material" in data else None
+
+    lat = data["lattice"]
+    _check_keys("lattice", lat, SECTIONS["lattice"])
+    kind = lat.get("kind", "cubic")
+    if kind not in LATTICE_KINDS:
+        raise SceneError("lattice.kind", kind, f"allowed: {', '.join(LATTICE_KINDS)}")
+    d = require_range("lattice.diameter", _require("lattice", lat, "diameter"), 0.0, None)
+    rot = require_range("lattice.rotation_deg", lat.get("rotation_deg", 0.0), -360.0, 360.0)
+    origin = _vec3("lattice.origin", lat["origin"]) if "origin" in lat else None
+    lattice_opts = _lattice_options(lat)
+
+    if gmsh_scene:
+        return replace(_parse_gmsh_scene(data, base_dir, path, material, d, rot, kind, origin), **lattice_opts)
+
+    dom = data["domain"]
+    _check_keys("domain", dom, SECTIONS["domain"])
+    box_v = _require("domain", dom, "box")
+    if not (isinstance(box_v, list) and len(box_v) == 2):
+        raise SceneError("domain.box", box_v, "must be [[xmin, ymin, zmin], [xmax, ymax, zmax]]")
+    box = Box(_vec3("domain.box[0]", box_v[0]), _vec3("domain.box[1]", box_v[1]))
+    reduce = dom.get("reduce", True)
+    if not isinstance(reduce, bool):
+        raise SceneError("domain.reduce", reduce, "must be true or false")
+    if np.any(box.size < d * (1 - 1e-9)):
+        raise SceneError("lattice.diameter", d, f"must not exceed the smallest box side {box.size.min():g} m")
+
+    bnd = data.get("boundaries", {})
+    _check_keys("boundaries", bnd, set(FACES))
+    boundaries = {}
+    for face in FACES:
+        kindb = bnd.get(face, "free")
+        if not is_boundary_kind(kindb):
+            raise SceneError(f"boundaries.{face}", kindb, f"allowed: {', '.join(BOUNDARY_KINDS + COMPONENT_KINDS)}")
+        boundaries[face] = kindb
+    for axis in "xyz":
+        lo_k, hi_k = boundaries[f"{axis}min"], boundaries[f"{axis}max"]
+        if (lo_k == "periodic") != (hi_k == "periodic"):
+            raise SceneError(f"boundaries.{axis}min" if lo_k != "periodic" else f"boundaries.{axis}max",
+                             lo_k if lo_k != "periodic" else hi_k, f"must be 'periodic' like its opposite face {axis}min/{axis}max")
+
+    source = _parse_source(data, base_dir, boundaries, "face", _box_source_face)
+    # a probe outside the box by round-off (1e-9 d, or 1e-12 of the largest side) is on its face
+    probe_tol = max(1e-9 * d, 1e-12 * max(box.size))
+    probes = _parse_probes(data, box, lambda p: box.contains(p[None, :], tol=probe_tol)[0],
+                           f"must lie inside domain.box {[list(box.lo), list(box.hi)]}")
+    time_control = _parse_time(data)
+
+    joints = []
+    for k, key, j in _joint_tables(data):
+        if "surface" in j:
+            raise SceneError(f"{key}.surface", j["surface"], "names a gmsh surface: it needs [geometry]; "
+                                                              "a box scene gives point, normal (and polygon)")
+        point, normal = _joint_plane(key, j)
+        normal = tuple(float(x) for x in normal)
+        kn, ks = _joint_stiffness(key, j)
+        poly = j.get("polygon")
+        if poly is not None:
+            if not isinstance(poly, list) or len(poly) < 3:
+                raise SceneError(f"{key}.polygon", poly, "must list at least 3 vertices [[x,y,z], ...]")
+            poly = tuple(_vec3(f"{key}.polygon[{i}]", v) for i, v in enumerate(poly))
+        joints.append(Joint(point, normal, kn, ks, poly, str(j.get("name", f"joint{k}"))))
+
+    fem = None
+    if "fem" in data:   # coupled FEM-DLSM scene (coupling/scene_fem.py, imported only here)
+        if lattice_opts["jitter"]:
+            raise SceneError("lattice.jitter", lattice_opts["jitter"], "must be 0 with a [fem] section (the "
+                             "interface particles sit on finite-element nodes)")
+        from coupling.scene_fem import parse_fem
+        fem = parse_fem(data["fem"], domain=box, diameter=d, rotation_deg=rot, joints=joints,
+                        boundaries=boundaries, lattice_origin=origin)
+
+    return Scene(material=material, diameter=d, domain=box, source=source, boundaries=boundaries,
+                 probes=probes, time=time_control, rotation_deg=rot,
+                 lattice_kind=kind, joints=tuple(joints), output=_parse_output(data), lattice_origin=origin,
+                 fem=fem, path=path, raw=data, reduce=reduce, **lattice_opts)
+
+
+def _lattice_options(lat: dict) -> dict:
+    """[lattice] shear, jitter, seed -> the Scene fields ``shear``, ``jitter``, ``jitter_seed``."""
+    from dlsm_plugin.material import SHEAR_FORMULATIONS
+
+    shear = lat.get("shear", "hybrid")
+    if shear not in SHEAR_FORMULATIONS:
+        raise SceneError("lattice.shear", shear, f"allowed: {', '.join(repr(x) for x in SHEAR_FORMULATIONS)} "
+                         "('hybrid' and 'volumetric' are stable for every nu; 'paper' is the seed paper's Eqs 1-2)")
+    jitter = require_range("lattice.jitter", lat.get("jitter", 0.0), 0.0, 0.3, lo_open=False, hi_open=False)
+    seed = lat.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise SceneError("lattice.seed", seed, "must be a whole number >= 0")
+    if "seed" in lat and not jitter:
+        raise SceneError("lattice.seed", seed, "seeds the jitter: give lattice.jitter > 0 too")
+    return {"shear": shear, "jitter": jitter, "jitter_seed": seed}
+
+
+def _material(key: str, table) -> Material:
+    """A [material] / [materials.<volume>] table -> Material, errors naming ``key``."""
+    _check_keys(key, table, SECTIONS["material"])
+    vals = {k: require_range(f"{key}.{k}", _require(key, table, k), *lim)
+            for k, lim in (("density", (0.0, None)), ("youngs_modulus", (0.0, None)), ("poisson_ratio", (-1.0, 0.5)))}
+    name = table.get("name", "rock")
+    if not isinstance(name, str):
+        raise SceneError(f"{key}.name", name, "must be a string")
+    return Material(density=vals["density"], youngs_modulus=vals["youngs_modulus"],
+                    poisson_ratio=vals["poisson_ratio"])
+
+
+def _int_at_least(key: str, value, lo: int, what: str = "") -> int:
+    if not isinstance(value, int) or isinstance(value, bool) or value < lo:
+        raise SceneError(key, value, f"must be an integer >= {lo}{what}")
+    return value
+
+
+def _parse_probes(data: dict, domain, inside, outside_msg: str) -> tuple:
+    probes = []
+    plist = data.get("probes", [])
+    if not isinstance(plist, list):
+        raise SceneError("probes", plist, "must be an array of tables [[probes]]")
+    names = set()
+    for k, p in enumerate(plist):
+        key = f"probes[{k}]"
+        _check_keys(key, p, SECTIONS["probes"])
+        name = p.get("name", f"probe{k}")
+        if not isinstance(name, str) or not name or "/" in name:
+            raise SceneError(f"{key}.name", name, "must be a non-empty string without '/'")
+        if name in names:
+            raise SceneError(f"{key}.name", name, "probe names must be unique")
+        names.add(name)
+        point = _vec3(f"{key}.point", _require(key, p, "point"))
+        if not inside(np.asarray(point)):
+            raise SceneError(f"{key}.point", list(point), outside_msg)
+        avg = p.get("average", "particle")
+        if not isinstance(avg, str) or avg not in PROBE_AVERAGES:
+            raise SceneError(f"{key}.average", avg, f"allowed: {', '.join(PROBE_AVERAGES)}")
+        probes.append(Probe(name, point, avg))
+    return tuple(probes)
+
+
+def _parse_time(data: dict) -> TimeControl:
+    t = data["time"]
+    _check_keys("time", t, SECTIONS["time"])
+    duration = require_range("time.duration", _require("time", t, "duration"), 0.0, None)
+    safety = require_range("time.safety", t.get("safety", 0.8), 0.0, 1.0, hi_open=False)
+    dt = t.get("dt")
+    if dt is not None:
+        dt = require_range("time.dt", dt, 0.0, None)
+    rec = _int_at_least("time.record_every", t.get("record_every", 1), 1)
+    return TimeControl(duration, safety, dt, rec)
+
+
+def _parse_source(data: dict, base_dir: Path, boundaries: dict, where: str, locate) -> Source | None:
+    """[source] -> Source (None without one), for both kinds of scene; its boundary becomes viscous.
+
+    ``locate(table)`` checks where the source stands and returns its boundary name, the inward
+    normal and the Source fields that place it; ``where`` ("face", "surface") names it in errors.
+    """
+    if "source" not in data:
+        return None
+    s = data["source"]
+    _check_keys("source", s, SECTIONS["source"])
+    bname, inward, place = locate(s)
+    pulse, quantity = _parse_pulse(s, base_dir)
+    pol = _polarization(s.get("polarization", "p"), inward)
+    if boundaries.get(bname, "free") not in ("free", "viscous"):
+        raise SceneError(f"boundaries.{bname}", boundaries[bname], f"the source {where} must be viscous or free (it absorbs)")
+    boundaries[bname] = "viscous"
+    return Source(pulse=pulse, quantity=quantity, polarization=pol, **place)
+
+
+def _box_source_face(s: dict):
+    """``locate`` of :func:`_parse_source` in a box scene: source.face."""
+    if "surface" in s:
+        raise SceneError("source.surface", s["surface"], "names a gmsh surface: it needs [geometry]; "
+                                                         f"a box scene uses source.face ({', '.join(FACES)})")
+    face = _require("source", s, "face")
+    if not isinstance(face, str) or face not in FACES:
+        raise SceneError("source.face", face, f"allowed: {', '.join(FACES)}")
+    return face, np.eye(3)["xyz".index(face[0])], {"face": face}
+
+
+def _gmsh_source_surface(dom, s: dict):
+    """``locate`` of :func:`_parse_source` in a gmsh scene: source.surface, a planar outer face."""
+    from dlsm_plugin.geometry.gmsh import check_name
+
+    if "face" in s:
+        raise SceneError("source.face", s["face"], "a gmsh scene names a physical surface: source.surface = '<name>'")
+    sname = check_name(dom, "source.surface", _require("source", s, "surface"), "surface")
+    plane = dom.surface_plane(sname)
+    if plane is None:
+        raise SceneError("source.surface", sname, "must be a planar surface (a plane-wave source)")
+    if dom.on_boundary_fraction(sname) < 0.5:
+        raise SceneError("source.surface", sname, "must be an outer face of the volumes")
+    outward = _outward(dom, sname, plane[1])
+    return sname, -outward, {"face": "", "surface": sname, "normal": tuple(outward)}
+
+
+def _joint_tables(data: dict):
+    """The [[joints]] tables as ``(k, "joints[k]", table)``, keys checked."""
+    jlist = data.get("joints", [])
+    if not isinstance(jlist, list):
+        raise SceneError("joints", jlist, "must be an array of tables [[joints]]")
+    for k, j in enumerate(jlist):
+        key = f"joints[{k}]"
+        _check_keys(key, j, SECTIONS["joints"])
+        yield k, key, j
+
+
+def _joint_plane(key: str, j: dict):
+    """A joint's point and unit normal (an array) from its point and normal keys."""
+    point = _vec3(f"{key}.point", _require(key, j, "point"))
+    normal = np.asarray(_vec3(f"{key}.normal", _require(key, j, "normal")))
+    if not np.any(normal):
+        raise SceneError(f"{key}.normal", [float(x) for x in normal], "must be a non-zero vector")
+    return point, _unit(normal)
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    """A non-zero vector's direction, without overflow or underflow: scaled by its largest
+    component first ([1e200, 1e200, 0] and [1e-200, 1e-200, 0] are both [0.7071, 0.7071, 0])."""
+    v = v / np.abs(v).max()
+    return v / np.linalg.norm(v)
+
+
+def _joint_stiffness(key: str, j: dict) -> tuple[float, float]:
+    """A joint's kn and ks in Pa/m (ks defaults to kn)."""
+    kn = require_range(f"{key}.kn", _require(key, j, "kn"), 0.0, None)
+    ks = require_range(f"{key}.ks", j.get("ks", kn), 0.0, None, lo_open=False)
+    return kn, ks
+
+
+def _parse_output(data: dict) -> Output:
+    out = data.get("output", {})
+    _check_keys("output", out, SECTIONS["output"])
+    every = _int_at_least("output.fields_every", out.get("fields_every", 0), 0, " (0: no field output)")
+    fields = out.get("fields", ["displacement", "velocity"])
+    if isinstance(fields, str):
+        fields = [fields]
+    if not isinstance(fields, (list, tuple)) or not fields:
+        raise SceneError("output.fields", fields, f"must be a non-empty list of: {', '.join(FIELD_NAMES)}")
+    for fname in fields:
+        if not isinstance(fname, str) or fname not in FIELD_NAMES:
+            raise SceneError("output.fields", fname, f"allowed: {', '.join(FIELD_NAMES)}")
+    ckpt = _int_at_least("output.checkpoint_every", out.get("checkpoint_every", 0), 0,
+                         " (steps between checkpoints; 0: only on SIGINT/SIGTERM)")
+    return Output(every, tuple(dict.fromkeys(fields)), ckpt)
+
+
+def _parse_pulse(s: dict, base_dir: Path):
+    quantity = s.get("quantity", "velocity")
+    if not isinstance(quantity, str) or quantity not in ("velocity", "stress"):
+        raise SceneError("source.quantity", quantity, "allowed: velocity, stress")
+    pname = s.get("pulse", "half-sine")         # a registered pulse (make_pulse refuses others)
+    file = s.get("file")
+    if file is not None:
+        if not isinstance(file, str):
+            raise SceneError("source.file", file, "must be a file name (string)")
+        file = str((base_dir / file).resolve())
+    pulse = make_pulse(pname, frequency=s.get("frequency"), amplitude=s.get("amplitude", 1.0),
+                       cycles=s.get("cycles", 1.0), file=file, delay=s.get("delay"))
+    return pulse, quantity
+
+
+def _polarization(pol, inward_normal: np.ndarray):
+    if isinstance(pol, str) and pol == "p":
+        return "p"
+    polv = np.asarray(_vec3("source.polarization", pol))
+    if not np.any(polv):
+        raise SceneError("source.polarization", pol, "'p', or a vector with a component along the face")
+    polv = _unit(polv)
+    polv = polv - np.dot(polv, inward_normal) * inward_normal
+    if np.linalg.norm(polv) < 1e-12:
+        raise SceneError("source.polarization", pol, "'p', or a vector with a component along the face")
+    return tuple(_unit(polv))
+
+
+def _parse_gmsh_scene(data: dict, base_dir: Path, path, material, d, rot, kind, origin) -> Scene:
+    """The gmsh part of :func:`parse_scene`: [geometry], [materials.*], surfaces by name."""
+    from dlsm_plugin.geometry.gmsh import check_name, load_domain
+
+    geo = data["geometry"]
+    _check_keys("geometry", geo, SECTIONS["geometry"])
+    if ("gmsh" in geo) == ("builder" in geo):
+        raise SceneError("geometry", {k: geo[k] for k in ("gmsh", "builder") if k in geo},
+                         "give exactly one of gmsh = 'model.geo' (or .msh) and builder = 'file.py:function'")
+    dom = load_domain(geo, base_dir)
+    lo, hi = dom.bounds
+    if np.any(hi - lo < d * (1 - 1e-9)):
+        raise SceneError("lattice.diameter", d, f"must not exceed the smallest extent {float((hi - lo).min()):g} m "
+                                                "of the gmsh model")
+
+    mats_t = data.get("materials", {})
+    if not isinstance(mats_t, dict):
+        raise SceneError("materials", mats_t, "must be tables [materials.<physical volume name>]")
+    materials = {}
+    for vname, table in mats_t.items():
+        check_name(dom, f"materials.{vname}", vname, "volume", value="[...]", as_key=True)
+        materials[vname] = _material(f"materials.{vname}", table)
+    for vname in dom.volume_names:
+        if vname not in materials:
+            if material is None:
+                raise SceneError(f"materials.{vname}", None, f"physical volume '{vname}' has no material: add "
+                                                             f"[materials.{vname}] or a default [material]")
+            materials[vname] = material
+    if material is None:
+        material = materials[dom.volume_names[0]]
+
+    bnd = data.get("boundaries", {})
+    if not isinstance(bnd, dict):
+        raise SceneError("boundaries", bnd, "must be a table of <physical surface> = <kind>")
+    boundaries = {}
+    allowed_kinds = [k for k in BOUNDARY_KINDS + COMPONENT_KINDS if k != "periodic"]
+    for sname, kindb in bnd.items():
+        key = f"boundaries.{sname}"
+        check_name(dom, key, sname, "surface", value=kindb, as_key=True)
+        if not isinstance(kindb, str) or kindb not in allowed_kinds:
+            raise SceneError(key, kindb, f"allowed: {', '.join(allowed_kinds)}")
+        if kindb != "free" and dom.on_boundary_fraction(sname) < 0.5:
+            raise SceneError(key, kindb, f"surface '{sname}' lies inside the volumes, not on their boundary")
+        boundaries[sname] = kindb
+
+    source = _parse_source(data, base_dir, boundaries, "surface", lambda s: _gmsh_source_surface(dom, s))
+    tol = 1e-9 * d
+    probes = _parse_probes(data, dom, lambda p: bool(dom.contains(p[None, :], tol=tol)[0]),
+                           "lies outside every physical volume of the gmsh model")
+    time_control = _parse_time(data)
+
+    joints = []
+    for k, key, j in _joint_tables(data):
+        kn, ks = _joint_stiffness(key, j)
+        name = j.get("name", j.get("surface", f"joint{k}"))
+        if not isinstance(name, str):
+            raise SceneError(f"{key}.name", name, "must be a string")
+        if "surface" in j:
+            for other in ("point", "normal", "polygon"):
+                if other in j:
+                    raise SceneError(f"{key}.{other}", j[other], "give either surface or point/normal/polygon, not both")
+            sname = check_name(dom, f"{key}.surface", j["surface"], "surface")
+            plane = dom.surface_plane(sname)
+            if plane is None:
+                raise SceneError(f"{key}.surface", sname, "a joint must be a planar surface")
+            joints.append(Joint(tuple(map(float, plane[0])), tuple(map(float, plane[1])), kn, ks, None, name, sname))
+            continue
+        point, normal = _joint_plane(key, j)
+        if "polygon" in j:
+            raise SceneError(f"{key}.polygon", j["polygon"], "with [geometry] give a finite joint as a gmsh surface")
+        joints.append(Joint(point, tuple(normal), kn, ks, None, name))
+
+    return Scene(material=material, diameter=d, domain=dom, source=source, boundaries=boundaries, probes=probes,
+                 time=time_control, rotation_deg=rot, lattice_kind=kind, joints=tuple(joints),
+                 output=_parse_output(data), geometry=dom, materials=materials, lattice_origin=origin,
+                 path=path, raw=data)
+
+
+def _outward(dom, sname: str, normal) -> np.ndarray:
+    """The outward orientation of a planar boundary surface's normal."""
+    data = dom._surface_data(sname)
+    w = data["area"] * (data["normal"] @ np.asarray(normal))
+    return np.asarray(normal) if w.sum() >= 0 else -np.asarray(normal)
+
+
+def load_scene(path: str | Path) -> Scene:
+    """Read and validate a scene TOML file."""
+    path = Path(path)
+    if not path.is_file():
+        raise SceneError("scene", str(path), "must be an existing TOML file")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError("scene", str(path), f"is not valid TOML ({exc})") from None
+    return parse_scene(data, base_dir=path.parent, path=str(path))

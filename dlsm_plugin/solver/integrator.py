@@ -1,0 +1,62 @@
+"""Explicit central differences with a diagonal dashpot, written once for every region.
+
+With velocities at half steps (paper Fig 1b: forces -> accelerations -> velocities -> positions):
+
+    m (v[n+1/2] - v[n-1/2]) / dt = f_int(u[n]) + f_ext(t[n]) - c (v[n+1/2] + v[n-1/2]) / 2
+    u[n+1] = u[n] + dt v[n+1/2]
+
+so v[n+1/2] = ((m/dt - c/2) v[n-1/2] + f) / (m/dt + c/2); fixed dofs keep v = 0.
+The scheme is second-order and, undamped, conserves the discrete energy
+
+    H[n+1/2] = 1/2 v[n+1/2].M v[n+1/2] + 1/2 u[n].K u[n+1]
+
+exactly for a symmetric K (see docs/theory.md); :func:`shadow_energy` evaluates it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dlsm_plugin.bonds.dlsm.kernels import central_difference_update
+from dlsm_plugin.regions.base import Region
+
+
+class CentralDifference:
+    """State and one step of the scheme for a single region (coupled regions share dofs)."""
+
+    def __init__(self, region: Region, dt: float):
+        self.region = region
+        self.dt = float(dt)
+        n = region.n_dof
+        self.u = np.zeros(n)
+        self.v = np.zeros(n)          # v[n-1/2]
+        self.f = np.zeros(n)
+        self.t = 0.0
+        self.step_index = 0
+        m, c = region.mass, region.damping
+        free = ~region.fixed
+        with np.errstate(divide="ignore", invalid="ignore"):
+            denom = m / self.dt + 0.5 * c
+            self._a = np.where(free, (m / self.dt - 0.5 * c) / denom, 0.0)
+            self._b = np.where(free, 1.0 / denom, 0.0)
+
+    def compute_force(self) -> np.ndarray:
+        """f = f_int(u[n]) + f_ext(t[n]); returns the force array (reused)."""
+        self.region.internal_force(self.u, self.f)
+        self.region.external_force(self.t, self.f)
+        return self.f
+
+    def advance(self) -> None:
+        """One step from t[n] to t[n+1]: the force at u[n] must be in ``self.f``."""
+        central_difference_update(self.u, self.v, self.f, self._a, self._b, self.dt)
+        self.t = (self.step_index + 1) * self.dt
+        self.step_index += 1
+
+    def step(self) -> None:
+        self.compute_force()
+        self.advance()
+
+
+def shadow_energy(mass: np.ndarray, v_half: np.ndarray, u_n: np.ndarray, f_int_next: np.ndarray) -> float:
+    """H[n+1/2] = 1/2 v.M v - 1/2 u[n].f_int(u[n+1]), the energy central differences conserve."""
+    return 0.5 * float(np.dot(mass * v_half, v_half)) - 0.5 * float(np.dot(u_n, f_int_next))

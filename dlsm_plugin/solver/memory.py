@@ -1,0 +1,254 @@
+"""The memory a run needs, estimated before anything is built; what does not fit is refused.
+
+:func:`estimate_run_memory` adds up, in bytes, from the scene alone (no lattice is built):
+
+    particles   per-particle arrays: positions, volumes, lattice indices, masses, dashpots, fixed
+                flags, the integrator's u, v, f and update coefficients          272 B per particle
+    bonds       CSR bond arrays: neighbour (int64 + int32 copy), boundary weight,
+                float32 kn, ks; 18 entries per particle (both ends of 6 + 12 bonds)  28 B per entry
+    plans       the CSR run plan (csr_plan.CSRPlan: bond types, slots, fit matrices)  400 B per particle
+    build       the peak above the kept arrays while building (candidate neighbours,
+                cut-bond work, planning): freed before the time loop            1 880 B per particle
+    probes      the probe records: (n_steps // record_every + 1) rows of t and u, v (3) and stress (6)
+                per probe, plus the copy of t in the result                    16 + 96 x probes B per row
+    fields      [output] fields_every: one snapshot's arrays (60 B per particle + 24 per vector,
+                48 per tensor field, plus the largest field's work arrays) and the XDMF index,
+                rewritten after each snapshot (2 370 + 640 x fields B per snapshot)
+    fem         [fem]: a rough per-node figure (not measured: dolfinx could not be loaded where this
+                was calibrated): the assembled stiffness in about five copies (dolfinx BSR, scipy CSR,
+                its transpose, symmetrised and negated), 81 (degree 1) or ~190 (degree 2) non-zeros
+                per dof row at 12 B: 16 kB (degree 1) or 40 kB (degree 2) per node
+    total       particles + bonds + plans + max(build, probes + fields) + fem: the build's work
+                arrays are gone before the recorder and the field writer allocate
+
+Measured (float64 state, the 6 + 12 lattice, ``mode = "runs"`` plans): boxes of 2.05e5 (58^3,
+aligned and rotated 45 deg, with 0, 1 and 3 joints) and 5.3e5 and 1.03e6 particles (aligned), and a
+gmsh box of 2.05e5 and 1.03e6 particles, each built in a fresh process after a small warm-up build
+(numba compiled), with :func:`dlsm_plugin.solver.simulation.build_region` followed by a
+:class:`~dlsm_plugin.solver.integrator.CentralDifference` and one force evaluation. Kept arrays (the sum of
+``nbytes`` of the lattice's, the ParticleRegion's, its ``_plan``'s and the integrator's arrays), with
+the paper's shear springs: 1 003-1 031 B per particle (lattice 352-355, region 279-283, plan 245-279,
+integrator 120), 17.5-17.7 CSR entries per particle; with the volumetric shear springs:
+1 078-1 159 B (region 289-292, plan 310-398). Peak: ``tracemalloc`` 2 397-2 472 B (paper) and
+2 922-2 962 B (volumetric), ``resource.getrusage(ru_maxrss)`` above the process before the build
+2 419-2 520 B and 2 932-3 032 B per particle, the same for gmsh and box scenes; the figures above
+give 3 056 B per particle at the peak. Field buffers: ``tracemalloc`` around one
+:meth:`dlsm_plugin.io.fields.FieldWriter.write` (80-266 B per particle for one to four fields) and
+around ``write_xdmf`` of 10 000 snapshots (3 565 / 4 836 B per snapshot for two / four fields).
+
+Particles: a box holds prod(side / d + 1) lattice nodes (exact for an aligned lattice, close for a
+rotated one), a gmsh model volume / d^3 times the same face factor of its bounding box, a [fem] box
+its particle cells' share. Steps: ``time.dt`` if given, else ``duration / (safety x 1.4 d / Cp_max)``.
+The critical step of this lattice measured 0.69-1.38 d/Cp (nu from 0.49 down to -0.5, the paper's
+and the volumetric shear springs; aligned, 30 and 45 deg, boxes of 2-10 d), so before the build the
+step count is never overestimated (it is up to 2x low): only what surely does not fit is refused
+then. After the build the exact step count is known and :class:`~dlsm_plugin.solver.simulation.Simulation`
+checks the probe records and field buffers again, against what is available then, before allocating
+them (the coupled [fem] run allocates its records itself: only the estimate before building there).
+
+:func:`check_fits` compares the total with the memory available: ``DLSM_MEMORY_LIMIT`` (bytes) if
+set, else ``MemAvailable`` of /proc/meminfo (``os.sysconf`` free pages without it), lowered to what a
+cgroup memory limit leaves. The error names the key that drives the estimate.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+from dlsm_plugin.errors import SceneError
+
+PARTICLE_BYTES = 272          # per particle: lattice, region and integrator per-particle arrays
+ENTRY_BYTES = 28              # per CSR bond entry (lattice + region)
+ENTRIES_PER_PARTICLE = 18     # 6 + 12 bonds, both ends
+PLAN_BYTES = 400              # per particle: the CSR run plan
+BUILD_BYTES = 1880            # per particle: the build's peak above the kept arrays
+RECORD_BYTES = 16             # per probe record: t and its copy in the result
+PROBE_RECORD_BYTES = 96       # per probe and record: u, v (3 each) and stress (6), float64
+FIELD_BASE_BYTES = 60         # per particle: u, v copies of a snapshot step, the mesh arrays
+FIELD_BYTES = {"displacement": 24, "velocity": 24, "strain": 48, "stress": 48}
+FIELD_WORK_BYTES = {"displacement": 6, "velocity": 0, "strain": 72, "stress": 112}
+XDMF_BYTES = 2370             # per snapshot, plus XDMF_FIELD_BYTES per field (the rewritten index)
+XDMF_FIELD_BYTES = 640
+FEM_NODE_BYTES = {1: 16e3, 2: 40e3}   # rough, per FE node (see the module docstring)
+DT_CRITICAL_MAX = 1.4         # the largest measured critical step of the lattice, in d / Cp
+
+
+def _particles_estimate(scene) -> float:
+    d = scene.diameter
+    geometry = getattr(scene, "geometry", None)
+    lo, hi = (np.asarray(v, float) for v in scene.domain.bounds)
+    size = hi - lo
+    face = float(np.prod(1.0 + d / size))
+    if geometry is not None:
+        return float(geometry.volume) / d**3 * face
+    n = float(np.prod(size / d + 1.0))
+    fem = getattr(scene, "fem", None)
+    if fem is not None:
+        cells = fem.fem_cells(scene.domain)
+        n *= 1.0 - float(cells.mean()) if cells.size else 1.0
+    return n
+
+
+def _steps_estimate(scene) -> float:
+    t = scene.time
+    if t.dt is not None:
+        return float(np.ceil(np.float64(t.duration) / t.dt))
+    mats = [scene.material] + list((getattr(scene, "materials", None) or {}).values())
+    cp = max(m.Cp for m in mats if m is not None)
+    return float(np.ceil(np.float64(t.duration) / (t.safety * DT_CRITICAL_MAX * scene.diameter / cp)))
+
+
+def _fem_nodes(scene) -> float:
+    spec = getattr(scene, "fem", None)
+    if spec is None:
+        return 0.0
+    cells = spec.fem_cells(scene.domain)
+    p = spec.degree
+    return float(np.prod(np.asarray(spec.shape) * p + 1.0)) * (float(cells.mean()) if cells.size else 0.0)
+
+
+def estimate_run_memory(scene, n_steps: int | None = None, n_particles: int | None = None,
+                        built: bool = False) -> dict:
+    """Bytes per part of a scene's run (see the module docstring), ``total``, and ``counts``.
+
+    Args:
+        n_steps: the exact step count (after the build); default an estimate from the scene.
+        n_particles: the exact particle count; default an estimate from the scene.
+        built: the model exists already (its parts count 0: it is in memory): what is left to
+            allocate are the probe records and the field buffers.
+    """
+    with np.errstate(over="ignore", invalid="ignore"):     # a huge scene may give inf: refused
+        n = float(n_particles) if n_particles is not None else _particles_estimate(scene)
+        steps = float(n_steps) if n_steps is not None else _steps_estimate(scene)
+    k = len(scene.probes)
+    records = float(np.floor(steps / scene.time.record_every)) + 1.0
+    out = scene.output
+    arrays = index = snapshots = 0.0
+    if out.fields_every > 0:
+        snapshots = float(np.floor(steps / out.fields_every)) + 1.0
+        per_particle = (FIELD_BASE_BYTES + sum(FIELD_BYTES[f] for f in out.fields)
+                        + max(FIELD_WORK_BYTES[f] for f in out.fields))
+        index = snapshots * (XDMF_BYTES + XDMF_FIELD_BYTES * len(out.fields))
+        arrays = n * per_particle
+    fem_nodes = _fem_nodes(scene)
+    spec = getattr(scene, "fem", None)
+    model = 0.0 if built else 1.0
+    est = {
+        "particles": model * n * PARTICLE_BYTES,
+        "bonds": model * n * ENTRIES_PER_PARTICLE * ENTRY_BYTES,
+        "plans": model * n * PLAN_BYTES,
+        "build": model * n * BUILD_BYTES,
+        "probes": records * (RECORD_BYTES + PROBE_RECORD_BYTES * k),
+        "fields": arrays + index,
+        "fem": model * fem_nodes * FEM_NODE_BYTES.get(spec.degree if spec is not None else 1, 40e3),
+    }
+    est["total"] = (est["particles"] + est["bonds"] + est["plans"] + max(est["build"], est["probes"] + est["fields"])
+                    + est["fem"])
+    est["counts"] = {"particles": n, "steps": steps, "records": records, "probes": k, "snapshots": snapshots,
+                     "field_arrays": arrays, "field_index": index, "fem_nodes": fem_nodes, "built": built,
+                     "values": {"lattice.diameter": scene.diameter, "time.duration": scene.time.duration,
+                                "fem.h": list(spec.h) if spec is not None else None}}
+    return est
+
+
+def available_memory() -> tuple[float | None, str]:
+    """(bytes, where the figure comes from): DLSM_MEMORY_LIMIT, else what the machine has free."""
+    env = os.environ.get("DLSM_MEMORY_LIMIT", "").strip()
+    if env:
+        try:
+            limit = float(env)
+        except ValueError:
+            limit = float("nan")
+        if not (limit > 0 and math.isfinite(limit)):
+            raise SceneError("DLSM_MEMORY_LIMIT", env, "must be a number of bytes > 0, e.g. 8e9 (or unset)")
+        return limit, "DLSM_MEMORY_LIMIT"
+    avail, where = None, ""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    avail, where = float(line.split()[1]) * 1024, "MemAvailable"
+                    break
+    except OSError:
+        pass
+    if avail is None:
+        try:
+            avail, where = float(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")), "free physical memory"
+        except (ValueError, OSError, AttributeError):
+            return None, ""
+    for limit_file, usage_file in (("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory.current"),
+                                   ("/sys/fs/cgroup/memory/memory.limit_in_bytes",
+                                    "/sys/fs/cgroup/memory/memory.usage_in_bytes")):
+        try:
+            with open(limit_file) as f:
+                limit = f.read().strip()
+            with open(usage_file) as f:
+                usage = float(f.read().strip())
+        except (OSError, ValueError):
+            continue
+        if limit.isdigit() and float(limit) - usage < avail:
+            avail, where = max(0.0, float(limit) - usage), "the cgroup memory limit"
+        break
+    return avail, where
+
+
+def format_bytes(b: float) -> str:
+    """1536 -> '1.5 KiB'."""
+    if not math.isfinite(b):
+        return "an unbounded amount"
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
+        if abs(b) < 1024 or unit == "PiB":
+            break
+        b /= 1024
+    return f"{b:.0f} {unit}" if unit == "B" or abs(b) >= 100 else f"{b:.3g} {unit}"
+
+
+def check_fits(estimate: dict, available: float | None = None, where: str = "") -> None:
+    """Raise :class:`SceneError` if ``estimate["total"]`` exceeds the memory available.
+
+    ``available`` (bytes) defaults to :func:`available_memory` (``where`` says where a given one
+    comes from); unknown, nothing is checked. The error names the key behind the largest part:
+    lattice.diameter for what grows with the particles (the model, field snapshots), time.duration
+    for what grows with the steps (probe records, the field index), fem.h for the FEM part; with
+    the estimate and the limit.
+    """
+    if available is None:
+        available, where = available_memory()
+        if available is None:
+            return
+    total = estimate["total"]
+    if total <= available:
+        return
+    c = estimate["counts"]
+    per_step = estimate["probes"] + c["field_index"]
+    parts = {"model": estimate["particles"] + estimate["bonds"] + estimate["plans"] + estimate["build"]
+             + c["field_arrays"], "steps": per_step, "fem": estimate["fem"]}
+    part = max(parts, key=lambda p: (math.isinf(parts[p]), parts[p]))
+    fields = c["snapshots"] > 0
+    if part == "model":
+        key, hint = "lattice.diameter", "use a larger lattice.diameter or a smaller domain"
+        what = (f"{c['particles']:.3g} particles at {_per_particle_peak()} B each while building" if not c["built"]
+                else f"field snapshots of {c['particles']:.3g} particles")
+    elif part == "steps":
+        key = "time.duration"
+        hint = "shorten time.duration or raise time.record_every" + (" or output.fields_every" if fields else "")
+        what = (f"{c['steps']:.3g} steps: probe records {format_bytes(estimate['probes'])} for {c['records']:.3g} "
+                f"records of {c['probes']} probe(s)")
+        if fields:
+            what += f", field output index {format_bytes(c['field_index'])} for {c['snapshots']:.3g} snapshots"
+    else:
+        key, hint = "fem.h", "use a larger fem.h or smaller [[fem.regions]]"
+        what = f"about {c['fem_nodes']:.3g} finite-element nodes"
+    limit = f"{format_bytes(available)} available" + (f" ({where})" if where else "")
+    if c["built"]:
+        needs = f"the probe records and field output need {format_bytes(total)} more memory ({what})"
+    else:
+        needs = f"the run needs about {format_bytes(total)} of memory ({what})"
+    raise SceneError(key, c["values"][key], f"{needs}, more than the {limit}; {hint}")
+
+
+def _per_particle_peak() -> str:
+    return f"{PARTICLE_BYTES + ENTRY_BYTES * ENTRIES_PER_PARTICLE + PLAN_BYTES + BUILD_BYTES:,}"

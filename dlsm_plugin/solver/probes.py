@@ -1,0 +1,92 @@
+"""Probes: time histories of velocity, displacement and stress at named points.
+
+A probe is either the particle nearest to its point, or the volume-weighted average over the
+lattice plane through the point normal to the source direction (all particles within d/2 of
+that plane), which removes lattice-scale noise across a column.
+
+Velocities are recorded at whole steps, v[n] = (v[n-1/2] + v[n+1/2]) / 2, beside u[n] and the
+stress from the strain at u[n], so all three share the time t[n] = n dt.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dlsm_plugin.errors import SceneError
+
+
+@dataclass
+class ProbeSet:
+    names: list[str]
+    particles: list[np.ndarray]   # per probe, particle indices
+    weights: list[np.ndarray]     # per probe, weights summing to 1
+
+    @property
+    def all_particles(self) -> np.ndarray:
+        return np.concatenate(self.particles) if self.particles else np.zeros(0, np.int64)
+
+
+def build_probes(region, probes, axis: int = 1) -> ProbeSet:
+    """Resolve scene probes to particle sets; ``axis`` is the plane normal for plane averages."""
+    X = region.X[: region.n_owned]
+    d = region.lattice.diameter
+    names, parts, weights = [], [], []
+    for k, p in enumerate(probes):
+        point = np.asarray(p.point, float)
+        if p.average == "plane":
+            idx = np.flatnonzero(np.abs(X[:, axis] - point[axis]) < 0.5 * d * (1 - 1e-9))
+            if idx.size == 0:  # plane between lattice planes: take the nearest one
+                y = X[np.argmin(np.abs(X[:, axis] - point[axis])), axis]
+                idx = np.flatnonzero(np.abs(X[:, axis] - y) < 1e-9 * d)
+            w = region.lattice.volume[idx]
+        else:
+            idx = np.array([int(np.argmin(np.einsum("ij,ij->i", X - point, X - point)))])
+            w = np.ones(1)
+        if idx.size == 0:
+            raise SceneError(f"probes[{k}].point", list(point), "no particle near this point")
+        names.append(p.name)
+        parts.append(idx)
+        weights.append(w / w.sum())
+    return ProbeSet(names, parts, weights)
+
+
+class ProbeRecorder:
+    """Accumulates probe histories every ``every`` steps into preallocated arrays."""
+
+    def __init__(self, probe_set: ProbeSet, n_records: int):
+        self.set = probe_set
+        k = len(probe_set.names)
+        self.time = np.zeros(n_records)
+        self.velocity = np.zeros((n_records, k, 3))
+        self.displacement = np.zeros((n_records, k, 3))
+        self.stress = np.zeros((n_records, k, 6))
+        self.count = 0
+        idx = probe_set.all_particles
+        self._idx = idx
+        self._W = np.zeros((k, idx.size))
+        start = 0
+        for p, w in enumerate(probe_set.weights):
+            self._W[p, start:start + w.size] = w
+            start += w.size
+
+    def sample(self, u2, v2):
+        """Probe-particle copies of u and v (called before and after the update)."""
+        return u2[self._idx].copy(), v2[self._idx].copy()
+
+    def record(self, t, u_probe, v_before, v_after, stress):
+        c = self.count
+        if c >= self.time.shape[0]:
+            return
+        self.time[c] = t
+        self.displacement[c] = self._W @ u_probe
+        self.velocity[c] = self._W @ (0.5 * (v_before + v_after))
+        self.stress[c] = self._W @ stress
+        self.count += 1
+
+    def as_dict(self) -> dict:
+        n = self.count
+        return {name: {"velocity": self.velocity[:n, k], "displacement": self.displacement[:n, k],
+                       "stress": self.stress[:n, k]}
+                for k, name in enumerate(self.set.names)}

@@ -1,0 +1,374 @@
+"""Build a particle model from a scene and run it: the one-call Python API behind ``dlsm run``.
+
+    scene = load_scene("examples/intact_column.toml")
+    result = run_scene(scene)                  # or Simulation(scene).run()
+    result.time, result.probes["far"]["velocity"]
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import sys
+import time as _time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from dlsm_plugin import __version__
+from dlsm_plugin.boundaries.faces import add_plane_wave_source, apply_boundary, face_layer
+from dlsm_plugin.errors import SceneError
+from dlsm_plugin.solver.integrator import CentralDifference
+from dlsm_plugin.joints.cut import cut_bonds
+from dlsm_plugin.lattice.cubic import cubic_lattice
+from dlsm_plugin.solver.memory import check_fits, estimate_run_memory
+from dlsm_plugin.regions.particles import ParticleRegion
+from dlsm_plugin.solver.probes import ProbeRecorder, build_probes
+from dlsm_plugin.solver.run_guard import RunFailure, RunGuard, finite_records
+from dlsm_plugin.scene.parse import Scene
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class RunResult:
+    time: np.ndarray
+    probes: dict
+    summary: dict
+    region: ParticleRegion = field(repr=False)
+    interrupted: bool = False          # stopped early (signal or stop_after_steps); a checkpoint was written
+    signum: int | None = None          # the signal that stopped it, if any
+    failure: RunFailure | None = None  # the run went wrong and stopped there (no checkpoint of it)
+
+
+def build_region(scene: Scene) -> ParticleRegion:
+    """Lattice, joints, material, boundaries and source of a scene (no time stepping).
+
+    A ``[lattice] shear = "paper"`` model with nu > 0.25 is refused if its K is indefinite
+    (:func:`dlsm_plugin.regions.stability.check_definite`)."""
+    from dlsm_plugin.regions.stability import check_scene_region
+
+    if getattr(scene, "geometry", None) is not None:
+        from dlsm_plugin.geometry.gmsh import build_gmsh_region
+
+        return check_scene_region(scene, build_gmsh_region(scene))
+    return check_scene_region(scene, _build_box_region(scene))
+
+
+def coarse_lattice_error(scene: Scene, exc: Exception) -> SceneError:
+    """The error for a lattice too coarse for its box (a particle without a 3D bond star, e.g. a
+    lattice as wide as the box at 45 deg): name the two keys to change."""
+    box = [list(scene.domain.lo), list(scene.domain.hi)]
+    return SceneError("lattice.diameter", scene.diameter,
+                      f"is too coarse for domain.box = {box} at lattice.rotation_deg = {scene.rotation_deg:g} "
+                      f"({exc}); use a smaller lattice.diameter or a larger domain.box")
+
+
+def _build_box_region(scene: Scene) -> ParticleRegion:
+    """The particle region of a box scene (lattice, joints, faces, source)."""
+    periodic = tuple(scene.boundaries.get(f"{a}min") == "periodic" for a in "xyz")
+    lattice = cubic_lattice(scene.domain, scene.diameter, scene.rotation_deg, periodic=periodic,
+                            origin=getattr(scene, "lattice_origin", None), jitter=scene.jitter,
+                            seed=scene.jitter_seed)
+    rock_mask, pairs = cut_bonds(lattice, scene.joints, scene.material, scene.domain)
+    try:
+        region = ParticleRegion(lattice, np.zeros(lattice.n_particles, np.int32), [scene.material],
+                                pairs=pairs, rock_mask=rock_mask, shear=scene.shear, defer_formulation=True)
+    except ValueError as exc:
+        if isinstance(exc, SceneError):
+            raise
+        raise coarse_lattice_error(scene, exc) from None
+    layers = {}
+    for face, kind in scene.boundaries.items():
+        if kind in ("free", "periodic"):
+            continue
+        layers[face] = face_layer(region, scene.domain, face)
+        apply_boundary(region, layers[face], kind, f"boundaries.{face}")
+    region.update_formulation()      # held dofs can certify paper particles beside them (hybrid)
+    if scene.source is not None:
+        layer = layers.get(scene.source.face) or face_layer(region, scene.domain, scene.source.face)
+        add_plane_wave_source(region, layer, scene.source.pulse, scene.source.quantity, scene.source.polarization)
+    return region
+
+
+
+def choose_step(time_control, dt_critical: float, what: str = "this model") -> tuple[float, int]:
+    """The step (safety x dt_critical, or the user's dt if it is stable) and the number of steps."""
+    dt_max = time_control.safety * dt_critical
+    if time_control.dt is not None:
+        if time_control.dt > dt_critical:
+            raise SceneError("time.dt", time_control.dt,
+                             f"exceeds the critical step {dt_critical:.6g} s of {what} "
+                             f"(allowed: 0 < dt <= {dt_critical:.6g} s; with safety {time_control.safety}: {dt_max:.6g} s)")
+        dt = time_control.dt
+    else:
+        dt = dt_max
+    return dt, int(math.ceil(time_control.duration / dt - 1e-9))
+
+
+class StepLoop:
+    """The time loop's control, shared by :meth:`Simulation.run` and the coupled run.
+
+    ``with StepLoop(...) as loop: for n in loop: <advance step n>`` hands out the steps ``first``
+    (``integ.step_index``) to ``n_steps - 1``, each with its forces computed. It stops early after
+    ``stop_after_steps`` steps or, with ``handle_signals``, on SIGINT / SIGTERM: then ``interrupted``
+    is true (``signum``: the signal). ``show`` is ``progress`` (None: whether stderr is a terminal);
+    when true, ``report(n + 1, elapsed)`` runs after a step at most every 0.5 s.
+
+    With ``dt_critical`` a :class:`~dlsm_plugin.solver.run_guard.RunGuard` watches the run (every
+    ``CHECK_EVERY`` steps, on :meth:`sound` and after the last step): on trouble the loop stops at
+    that step with ``failure`` set (a :class:`~dlsm_plugin.solver.run_guard.RunFailure`; not ``interrupted``).
+    """
+
+    def __init__(self, integ, n_steps: int, stop_after_steps: int | None = None, handle_signals: bool = False,
+                 progress: bool | None = None, report=None, dt_critical: float | None = None):
+        from dlsm_plugin.solver.checkpoint import StopRequest
+
+        self.integ, self.n_steps, self.report = integ, n_steps, report
+        self.guard = None if dt_critical is None else RunGuard(integ, dt_critical, n_steps)
+        self.failure = None
+        self._checked = (-1, False)             # (steps, thorough) of the last check
+        self.first = integ.step_index
+        self.stop_at = n_steps if stop_after_steps is None else min(n_steps, self.first + int(stop_after_steps))
+        self.show = sys.stderr.isatty() if progress is None else progress
+        self.interrupted = False
+        self.t_start = _time.perf_counter()
+        self._stop = StopRequest(handle_signals)
+
+    @property
+    def signum(self) -> int | None:
+        return self._stop.signum
+
+    def __enter__(self) -> StepLoop:
+        self._stop.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        return self._stop.__exit__(*exc)
+
+    def sound(self, thorough: bool = True) -> bool:
+        """Whether the state now passes the guard (true without one); records the failure if not."""
+        steps = self.integ.step_index
+        if self.guard is not None and self.failure is None and self._checked < (steps, thorough):
+            self._checked = (steps, thorough)
+            self.failure = self.guard.check(steps, thorough)
+        return self.failure is None
+
+    def __iter__(self):
+        last = self.t_start
+        every = self.guard.every if self.guard is not None else 0
+        for n in range(self.first, self.n_steps):
+            if n >= self.stop_at or self._stop.signum is not None:
+                self.interrupted = self.sound()     # a failed state is a failure, not a checkpoint
+                return
+            self.integ.compute_force()
+            yield n
+            if every and (self.failure is not None or ((n + 1) % every == 0 and not self.sound(False))):
+                return
+            if self.show and self.report is not None and _time.perf_counter() - last > 0.5:
+                last = _time.perf_counter()
+                self.report(n + 1, last - self.t_start)
+        self.sound()
+
+
+class Simulation:
+    """A scene's model, integrator and probes; :meth:`run` advances to ``time.duration``.
+
+    A scene with a ``[fem]`` section gives a :class:`coupling.coupled_simulation.CoupledSimulation`
+    instead (same attributes and ``run``; coupling and dolfinx are imported only then).
+    """
+
+    def __new__(cls, scene: Scene, region: ParticleRegion | None = None):
+        if cls is Simulation and getattr(scene, "fem", None) is not None:
+            from coupling.coupled_simulation import CoupledSimulation
+            return CoupledSimulation(scene, region)
+        return super().__new__(cls)
+
+    def __init__(self, scene: Scene, region: ParticleRegion | None = None):
+        self.reduction = {"reduced": False, "factor": 1.0}
+        if region is None and scene.reduce:
+            from dlsm_plugin.scene.reduction import reduce_scene
+
+            scene, self.reduction = reduce_scene(scene)
+        self.scene = scene
+        if region is None:
+            check_fits(estimate_run_memory(scene))      # before building: refuse what cannot fit
+        t0 = _time.perf_counter()
+        self.region = build_region(scene) if region is None else region
+        self.build_time = _time.perf_counter() - t0
+        t0 = _time.perf_counter()
+        self.dt_critical = self.region.stable_dt()
+        self.dt_time = _time.perf_counter() - t0
+        self.dt, self.n_steps = choose_step(scene.time, self.dt_critical)
+        axis = scene.source.axis() if scene.source is not None else 1
+        self.probe_set = build_probes(self.region, scene.probes, axis=axis)
+        every = scene.time.record_every
+        check_fits(estimate_run_memory(scene, self.n_steps, self.region.n_owned, built=True))   # exact step count
+        self.recorder = ProbeRecorder(self.probe_set, self.n_steps // every + 1)
+        self.integrator = CentralDifference(self.region, self.dt)
+        self.bind_force_terms()
+        self._field_state = None       # field snapshots already on disk (set by restore)
+        self._first_step = 0
+
+    def bind_force_terms(self) -> None:
+        """Give velocity-dependent force terms (inclined dashpots) the integrator's v array."""
+        for term in getattr(self.region, "force_terms", ()):
+            if hasattr(term, "bind"):
+                term.bind(self.integrator)
+
+    def restore(self, path: str | Path) -> None:
+        """Continue from a checkpoint (``DIR/checkpoint.npz``) written by an interrupted run."""
+        from dlsm_plugin.solver.checkpoint import restore
+
+        ck = restore(self, path)
+        self._field_state = {"steps": ck["field_steps"].tolist(), "times": ck["field_times"].tolist()}
+        self._first_step = self.integrator.step_index
+
+    def save_checkpoint(self, out: str | Path, fields=None) -> Path:
+        """``out/checkpoint.npz`` and the probes so far (``out/probes.h5``, ``out/summary.json``)."""
+        from dlsm_plugin.solver.checkpoint import CHECKPOINT_NAME, write_checkpoint
+
+        out = Path(out)
+        path = write_checkpoint(out / CHECKPOINT_NAME, self, None if fields is None else fields.state())
+        write_run(self._result(float("nan"), interrupted=True, steps_run=0), out, self.scene)
+        return path
+
+    def run(self, progress: bool | None = None, out: str | Path | None = None,
+            stop_after_steps: int | None = None, handle_signals: bool = False) -> RunResult:
+        """Advance to ``time.duration`` (from the restored step, after :meth:`restore`).
+
+        Args:
+            progress: progress bar on stderr (None: only when stderr is a terminal). It appears
+                once a run has taken 2 s, with steps/s and the ETA.
+            out: output folder for field snapshots (``[output] fields_every``), periodic
+                checkpoints (``[output] checkpoint_every``) and the checkpoint of an interrupted run.
+            stop_after_steps: stop after this many steps of this call, as if interrupted.
+            handle_signals: SIGINT / SIGTERM stop the run after the current step (the CLI sets it).
+
+        A run that goes wrong (:mod:`dlsm_plugin.solver.run_guard`) stops at that step with
+        ``result.failure`` set and ``summary["completed"]`` false; the probes keep their finite
+        records and no checkpoint is written of that state (an earlier periodic one stays).
+        """
+        integ, rec, region = self.integrator, self.recorder, self.region
+        every = self.scene.time.record_every
+        idx = self.probe_set.all_particles
+        u2 = integ.u.reshape(-1, 3)
+        v2 = integ.v.reshape(-1, 3)
+        out = None if out is None else Path(out)
+        fields = None
+        if out is not None and self.scene.output.fields_every > 0:
+            from dlsm_plugin.io.fields import FieldWriter
+
+            fields = FieldWriter(out, region, self.scene.output.fields, self.scene.output.fields_every,
+                                 state=self._field_state)
+        ckpt_every = self.scene.output.checkpoint_every if out is not None else 0
+        first = integ.step_index
+
+        def report(n_done, elapsed):
+            if elapsed > 2.0:
+                _progress(n_done, self.n_steps, elapsed, done=n_done - first)
+
+        with StepLoop(integ, self.n_steps, stop_after_steps, handle_signals, progress, report,
+                      dt_critical=self.dt_critical) as loop:
+            for n in loop:
+                snap = fields is not None and fields.due(n)
+                if snap:
+                    u_n, v_before_all = u2.copy(), v2.copy()
+                if n % every == 0:
+                    u_p, v_before = u2[idx].copy(), v2[idx].copy()
+                    stress = region.stress(idx)
+                    integ.advance()
+                    rec.record(n * self.dt, u_p, v_before, v2[idx], stress)
+                else:
+                    integ.advance()
+                if snap:
+                    fields.write(n, n * self.dt, u_n, 0.5 * (v_before_all + v2))
+                if ckpt_every and (n + 1) % ckpt_every == 0 and n + 1 < self.n_steps and loop.sound():
+                    self.save_checkpoint(out, fields)
+        wall = _time.perf_counter() - loop.t_start
+        steps_run = integ.step_index - first
+        if loop.show and wall > 2.0:
+            _progress(integ.step_index, self.n_steps, wall, end=True, done=steps_run)
+        if loop.interrupted and out is not None:
+            from dlsm_plugin.solver.checkpoint import CHECKPOINT_NAME, write_checkpoint
+
+            write_checkpoint(out / CHECKPOINT_NAME, self, None if fields is None else fields.state())
+        self._field_state = None if fields is None else fields.state()
+        if loop.failure is not None:
+            rec.count = finite_records(rec.count, rec.velocity, rec.displacement, rec.stress)
+            log.info("%s", loop.failure.message())
+        return self._result(wall, loop.interrupted, steps_run, loop.signum, loop.failure)
+
+    def _result(self, wall: float, interrupted: bool, steps_run: int, signum: int | None = None,
+                failure: RunFailure | None = None) -> RunResult:
+        rec, region = self.recorder, self.region
+        steps = self.n_steps
+        summary = {
+            "dlsm_plugin_version": __version__,
+            "n_particles": region.n_owned,
+            "n_ghosts": region.n_particles - region.n_owned,
+            "n_bonds": int(region.nbr.shape[0] // 2 + region.pairs.n_bonds),
+            "n_joint_bonds": int(region.pairs.n_bonds),
+            "dt": self.dt,
+            "dt_critical": self.dt_critical,
+            "n_steps": steps,
+            "duration": steps * self.dt,
+            "wall_time_s": wall,
+            "build_time_s": self.build_time,
+            "dt_estimate_time_s": self.dt_time,
+            "particle_steps_per_s": region.n_owned * steps_run / wall if wall > 0 else float("nan"),
+            "alpha": region.alpha,
+            "shear": region.shear,                 # the lattice formulation; its paper particles:
+            "paper_particles": int(np.count_nonzero(region.paper_particle[: region.n_owned])),
+            "reduction": self.reduction,
+            "kn": float(np.max(region.kn)) if region.kn.size else 0.0,
+            "diameter": self.scene.diameter,
+            "completed": not interrupted and failure is None and self.integrator.step_index >= steps,
+            "steps_done": self.integrator.step_index,
+        }
+        if self._first_step:
+            summary["resumed_from_step"] = self._first_step
+        if failure is not None:
+            summary["failure"] = failure.as_dict()
+        return RunResult(rec.time[:rec.count].copy(), rec.as_dict(), summary, region, interrupted, signum, failure)
+
+
+def _progress(n, total, elapsed, end=False, done=None):
+    """One line ``[####....] n/total steps  rate steps/s  ETA`` (rate over the ``done`` steps of this call)."""
+    rate = (n if done is None else done) / elapsed if elapsed > 0 else 0.0
+    eta = (total - n) / rate if rate > 0 else float("inf")
+    width = 30
+    fill = int(width * n / total) if total else width
+    sys.stderr.write(f"\r[{'#' * fill}{'.' * (width - fill)}] {n}/{total} steps  {rate:,.0f} steps/s  ETA {eta:5.1f} s")
+    if end:
+        sys.stderr.write("\n")
+    sys.stderr.flush()
+
+
+def run_scene(scene: Scene, progress: bool | None = None) -> RunResult:
+    """Build and run a scene; returns time, probe histories and the summary."""
+    return Simulation(scene).run(progress=progress)
+
+
+def write_run(result: RunResult, out: str | Path, scene: Scene) -> None:
+    """``out/probes.h5`` and ``out/summary.json`` (atomic)."""
+    import json
+
+    from dlsm_plugin.io.files import write_json, write_probes_h5
+
+    out = Path(out)
+    probes = {name: dict(fields) for name, fields in result.probes.items()}
+    for p in scene.probes:
+        probes[p.name]["point"] = p.point
+    attrs = {"dlsm_plugin_version": __version__, "units": "SI",
+             "scene": json.dumps(scene.raw, default=str) if scene.raw else ""}
+    # the scene file itself, and how far the run got (a flushed, interrupted run says so)
+    if scene.path and Path(scene.path).is_file():
+        attrs["scene_toml"] = Path(scene.path).read_text()
+        attrs["scene_path"] = str(Path(scene.path).resolve())
+    for key in ("dt", "n_steps", "steps_done", "completed", "diameter", "n_particles"):
+        if key in result.summary:
+            attrs[key] = result.summary[key]
+    write_probes_h5(out / "probes.h5", result.time, probes, attrs)
+    write_json(out / "summary.json", result.summary)
