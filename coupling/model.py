@@ -175,7 +175,7 @@ def build_particles(scene, pdomain) -> ParticleRegion:
     except ValueError as exc:
         if isinstance(exc, SceneError):
             raise
-        from dlsm_plugin.solver.simulation import coarse_lattice_error
+        from dlsm_plugin.solver.build import coarse_lattice_error
 
         raise coarse_lattice_error(scene, exc) from None
 

@@ -369,7 +369,7 @@ def patch_comparison(d: float = 1e-3, n: int = 36, depth: int = 36, patch: int =
 
     from dlsm_plugin.solver.integrator import CentralDifference
     from dlsm_plugin.scene.parse import parse_scene
-    from dlsm_plugin.solver.simulation import build_region
+    from dlsm_plugin.solver.build import build_region
 
     from . import fem as cf
     from .interface import CoupledRegion

@@ -250,7 +250,8 @@ def test_duration_1e9_is_refused_with_the_real_limit(tmp_path, capsys, monkeypat
 
 
 def test_exact_step_count_is_checked_before_the_probe_records(monkeypatch):
-    from dlsm_plugin.solver.simulation import Simulation, build_region
+    from dlsm_plugin.solver.build import build_region
+    from dlsm_plugin.solver.simulation import Simulation
 
     data = copy.deepcopy(VALID)
     del data["output"]
@@ -275,7 +276,7 @@ def test_memory_estimate_matches_a_built_model(side, rotation):
     import numpy as np
 
     from dlsm_plugin.solver.memory import estimate_run_memory
-    from dlsm_plugin.solver.simulation import build_region
+    from dlsm_plugin.solver.build import build_region
 
     scene = parse_scene({"material": VALID["material"], "lattice": {"diameter": 1e-3, "rotation_deg": rotation},
                          "domain": {"box": [[0, 0, 0], [side] * 3]}, "time": {"duration": 1e-6}})
@@ -303,7 +304,7 @@ def test_lattice_too_coarse_for_a_rotated_box_names_diameter_and_box(tmp_path, c
 def test_huge_and_tiny_vectors_are_directions():
     import numpy as np
 
-    from dlsm_plugin.solver.simulation import build_region
+    from dlsm_plugin.solver.build import build_region
 
     for big in (1e200, 1e-200, 1.0):
         data = copy.deepcopy(VALID)
@@ -322,7 +323,7 @@ def test_huge_and_tiny_vectors_are_directions():
 
 def test_probe_outside_by_round_off_is_on_the_face():
     from dlsm_plugin.solver.probes import build_probes
-    from dlsm_plugin.solver.simulation import build_region
+    from dlsm_plugin.solver.build import build_region
 
     d = VALID["lattice"]["diameter"]
     data = copy.deepcopy(VALID)
@@ -339,7 +340,7 @@ def test_probe_outside_by_round_off_is_on_the_face():
 
 
 def test_joint_through_particle_centres_is_refused_only_inside_its_polygon():
-    from dlsm_plugin.solver.simulation import build_region
+    from dlsm_plugin.solver.build import build_region
 
     data = copy.deepcopy(VALID)
     data["joints"][0]["point"] = [0.0, 0.005, 0.0]                   # the lattice plane y = 5 d

@@ -15,7 +15,8 @@ from dlsm_plugin.geometry.gmsh import load_domain
 from dlsm_plugin.lattice.cubic import cubic_lattice
 from dlsm_plugin.material import PAPER_ROCK, Material
 from dlsm_plugin.scene.parse import parse_scene
-from dlsm_plugin.solver.simulation import Simulation, build_region
+from dlsm_plugin.solver.build import build_region
+from dlsm_plugin.solver.simulation import Simulation
 
 HERE = Path(__file__).parent
 EXAMPLES = HERE.parent / "examples"

@@ -7,7 +7,7 @@ from dlsm_plugin import SceneError
 from dlsm_plugin.lattice.cubic import periodic_width
 from dlsm_plugin.material import PAPER_ROCK
 from dlsm_plugin.scene.parse import parse_scene
-from dlsm_plugin.solver.simulation import build_region
+from dlsm_plugin.solver.build import build_region
 
 from conftest import column_scene, stiffness_matrix
 

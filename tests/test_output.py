@@ -14,7 +14,8 @@ from dlsm_plugin import __version__
 from dlsm_plugin.cli import main
 from dlsm_plugin.io.fields import FieldWriter, read_fields, write_joints_mesh
 from dlsm_plugin.scene.parse import load_scene, parse_scene
-from dlsm_plugin.solver.simulation import Simulation, _progress, build_region
+from dlsm_plugin.solver.build import build_region
+from dlsm_plugin.solver.simulation import Simulation, _progress
 
 from conftest import column_scene, write_toml
 

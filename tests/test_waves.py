@@ -6,7 +6,8 @@ import pytest
 from dlsm_plugin.solver.integrator import CentralDifference, shadow_energy
 from dlsm_plugin.material import PAPER_ROCK
 from dlsm_plugin.scene.parse import parse_scene
-from dlsm_plugin.solver.simulation import Simulation, build_region
+from dlsm_plugin.solver.build import build_region
+from dlsm_plugin.solver.simulation import Simulation
 
 from conftest import column_scene
 

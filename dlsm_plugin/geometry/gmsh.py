@@ -837,7 +837,7 @@ __all__ = ["GmshModel", "GmshDomain", "load_gmsh_model", "load_domain", "check_n
 
 
 # ----------------------------------------------------------------------------------------------
-# A scene's particle region (called by simulation.build_region for gmsh scenes)
+# A scene's particle region (called by solver.build.build_region for gmsh scenes)
 # ----------------------------------------------------------------------------------------------
 
 

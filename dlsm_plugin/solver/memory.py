@@ -24,7 +24,7 @@
 Measured (float64 state, the 6 + 12 lattice, ``mode = "runs"`` plans): boxes of 2.05e5 (58^3,
 aligned and rotated 45 deg, with 0, 1 and 3 joints) and 5.3e5 and 1.03e6 particles (aligned), and a
 gmsh box of 2.05e5 and 1.03e6 particles, each built in a fresh process after a small warm-up build
-(numba compiled), with :func:`dlsm_plugin.solver.simulation.build_region` followed by a
+(numba compiled), with :func:`dlsm_plugin.solver.build.build_region` followed by a
 :class:`~dlsm_plugin.solver.integrator.CentralDifference` and one force evaluation. Kept arrays (the sum of
 ``nbytes`` of the lattice's, the ParticleRegion's, its ``_plan``'s and the integrator's arrays), with
 the paper's shear springs: 1 003-1 031 B per particle (lattice 352-355, region 279-283, plan 245-279,

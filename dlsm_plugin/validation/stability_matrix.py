@@ -93,7 +93,8 @@ def coupled_case(nu: float) -> dict:
 def build(scene_dict: dict, shear: str = "hybrid"):
     """The region of a case (the paper's formulation is built without its refusal, to be measured)."""
     from dlsm_plugin.scene.parse import parse_scene
-    from dlsm_plugin.solver.simulation import Simulation, _build_box_region
+    from dlsm_plugin.solver.build import _build_box_region
+    from dlsm_plugin.solver.simulation import Simulation
 
     s = {**scene_dict, "lattice": {**scene_dict["lattice"], "shear": shear}}
     scene = parse_scene(s)
