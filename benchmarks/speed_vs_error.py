@@ -100,6 +100,7 @@ def fem_intact(lr, cell, degree, pulse="half-sine"):
 
     from coupling.fem import FEMRegion, PlaneWaveSource, box_mesh
     from dlsm_plugin.solver.integrator import CentralDifference
+    from dlsm_plugin.solver.simulation import StepLoop
 
     h = lr * LAM * degree            # element size: nodes lr * lambda apart
     L, y_probe, dur = intact_layout(h, pulse)
@@ -114,10 +115,11 @@ def fem_intact(lr, cell, degree, pulse="half-sine"):
     integ = CentralDifference(region, dt)
     v = np.empty(steps)
     v_prev = np.zeros(region.n_dof)
-    for k in range(steps):
-        integ.step()
-        v[k] = -(P @ (0.5 * (integ.v + v_prev)))[0]
-        v_prev[:] = integ.v
+    with StepLoop(integ, steps, progress=False) as loop:
+        for k in loop:
+            v_prev[:] = integ.v
+            integ.advance()
+            v[k] = -(P @ (0.5 * (integ.v + v_prev)))[0]
     wall = time.perf_counter() - t0
     t = dt * np.arange(steps)       # v[n] = (v[n-1/2] + v[n+1/2]) / 2 at t[n] = n dt
     return {"error": intact_error(t, v, L, y_probe, pulse), "wall_s": wall, "unknowns": int(region.n_dof),

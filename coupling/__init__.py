@@ -6,12 +6,17 @@ compiles forms) is loaded only when one of its names is first used, e.g.
 
 Coupling (:mod:`coupling.interface`): ``couple(particle_region, fem_region)`` returns a
 :class:`CoupledRegion` for the one central-difference integrator; a scene with a ``[fem]``
-section builds it through :mod:`coupling.model` (``dlsm run`` does this).
+section (:data:`coupling.scene_fem.FEM_SECTION`, entry point ``dlsm_plugin.scene_sections:fem``)
+builds it through :mod:`coupling.model`, and ``dlsm run`` / ``Simulation`` run it as the
+``coupled`` model (:mod:`coupling.run_model`, entry point ``dlsm_plugin.regions:coupled``).
 """
 
 from __future__ import annotations
 
 import importlib
+
+#: Marks this package as dlsm-plugin's ``coupling`` (checked by dlsm_plugin.registry when it loads a part).
+__dlsm_plugin__ = True
 
 _FEM_NAMES = (
     "FEMMesh", "FEMRegion", "PlaneWaveSource", "FieldWriter", "ColumnResult",

@@ -14,14 +14,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dlsm_plugin.boundaries.faces import COMPONENT_KINDS, FaceLayer, add_plane_wave_source, apply_boundary
-from dlsm_plugin.errors import SceneError
-from dlsm_plugin.geometry.box import Box, face_axis_side
-from dlsm_plugin.joints.cut import cut_bonds
-from dlsm_plugin.lattice.cubic import cubic_lattice
-from dlsm_plugin.solver.memory import check_fits, estimate_run_memory
-from dlsm_plugin.regions.stability import check_scene_region
+from dlsm_plugin.boundaries.kinds import boundary_kind
+from dlsm_plugin.geometry.box import Box, BoxPart, face_axis_side
 from dlsm_plugin.regions.particles import ParticleRegion
+from dlsm_plugin.regions.stability import check_scene_region
+from dlsm_plugin.solver.build import build_particles
+from dlsm_plugin.solver.memory import check_fits, estimate_run_memory
 
 from . import fem as cf
 from .interface import CoupledRegion, find_interface
@@ -129,20 +127,6 @@ def grid_fem_mesh(domain: Box, spec: FEMSpec, fem_cells: np.ndarray) -> "cf.FEMM
     return cf.FEMMesh(mesh=sub, facet_tags=ft, face_ids={**cf.BOX_FACES, "interface": INTERFACE_TAG})
 
 
-def outer_face_layer(region: ParticleRegion, domain: Box, face: str) -> FaceLayer | None:
-    """Particles on an outer face of the domain, with their share of the face area.
-
-    On an aligned lattice a particle on the face plane owns half a cell across it, so its face
-    area is 2 V / d (d^2 in the face, d^2/2 on a face edge, also where the face meets the FEM).
-    """
-    d = region.lattice.diameter
-    dist = domain.face_distance(face, region.X)
-    idx = np.flatnonzero(dist < 0.5 * d * (1.0 - 1e-9))
-    if idx.size == 0:
-        return None
-    return FaceLayer(idx, 2.0 * region.lattice.volume[idx] / d, domain.face_normal(face))
-
-
 def fem_has_face(fmesh: "cf.FEMMesh", face: str) -> bool:
     ft = fmesh.facet_tags
     return ft is not None and ft.find(fmesh.face_ids[face]).size > 0
@@ -163,23 +147,6 @@ class ScaledPulse:
         return self.scale * np.asarray(self.pulse(t), dtype=float)
 
 
-def build_particles(scene, pdomain) -> ParticleRegion:
-    """Lattice (origin at the domain's min corner), joints and material of the particle cells."""
-    lattice = cubic_lattice(pdomain, scene.diameter, 0.0, origin=np.asarray(scene.domain.lo, float))
-    # joint areas: the joints lie in the particle cells (checked by parse_fem), so their surface
-    # inside the domain box is their surface inside the particle region
-    rock_mask, pairs = cut_bonds(lattice, scene.joints, scene.material, scene.domain)
-    try:
-        return ParticleRegion(lattice, np.zeros(lattice.n_particles, np.int32), [scene.material],
-                              pairs=pairs, rock_mask=rock_mask, shear=scene.shear, defer_formulation=True)
-    except ValueError as exc:
-        if isinstance(exc, SceneError):
-            raise
-        from dlsm_plugin.solver.build import coarse_lattice_error
-
-        raise coarse_lattice_error(scene, exc) from None
-
-
 # --------------------------------------------------------------------------------------------
 # Scene -> model
 # --------------------------------------------------------------------------------------------
@@ -198,31 +165,14 @@ def build_coupled(scene) -> CoupledModel:
     if not fem_cells.all():
         union = CellUnion(tuple(domain.lo), tuple(spec.h), ~fem_cells)
         pdomain = union.as_box() or union
-        particles = build_particles(scene, pdomain)
-        for face, kind in scene.boundaries.items():
-            if kind == "free":
-                continue
-            layer = outer_face_layer(particles, domain, face)
-            if layer is not None:
-                apply_boundary(particles, layer, kind, f"boundaries.{face}")
-        particles.update_formulation()   # held dofs can certify paper particles beside them (hybrid)
-        if scene.source is not None:
-            layer = outer_face_layer(particles, domain, scene.source.face)
-            if layer is not None:
-                add_plane_wave_source(particles, layer, scene.source.pulse, scene.source.quantity,
-                                      scene.source.polarization)
+        # the particle part: the one particle builder, on the box's faces where the part reaches them
+        particles = build_particles(scene, BoxPart(domain, pdomain))
     times["particles_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     fmesh = grid_fem_mesh(domain, spec, fem_cells)
-    bnd, components = {}, {}
-    for face, kind in scene.boundaries.items():
-        if kind == "free" or not fem_has_face(fmesh, face):
-            continue
-        if kind in COMPONENT_KINDS:
-            components[face] = kind
-        else:
-            bnd[face] = kind
+    bnd = {face: kind for face, kind in scene.boundaries.items()
+           if boundary_kind(kind, f"boundaries.{face}").acts and fem_has_face(fmesh, face)}
     sources = []
     src = scene.source
     if src is not None and fem_has_face(fmesh, src.face):
@@ -234,13 +184,6 @@ def build_coupled(scene) -> CoupledModel:
                                           tuple(src.polarization) if shear else None))
     fem_region = cf.FEMRegion(fmesh, scene.material, degree=spec.degree, boundaries=bnd,
                               sources=sources, lumping=spec.lumping)
-    for face, kind in components.items():
-        nodes = fem_region.face_nodes(face)
-        for c in kind[len("fixed-"):]:
-            fem_region.fixed[3 * nodes + "xyz".index(c)] = True
-    if components:   # re-zero source forces on newly held dofs
-        for _, b in fem_region.source_forces:
-            b[fem_region.fixed] = 0.0
     times["fem_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -261,4 +204,17 @@ def build_coupled(scene) -> CoupledModel:
     return CoupledModel(region, particles, fem_region, spec, pdomain, fmesh, times)
 
 
-__all__ = ["CellUnion", "CoupledModel", "build_coupled", "grid_fem_mesh", "outer_face_layer"]
+__all__ = ["CellUnion", "CoupledModel", "build_coupled", "grid_fem_mesh", "fem_has_face", "ScaledPulse",
+           "build_coupled_model"]
+
+
+def build_coupled_model(scene):
+    """The ``coupled`` entry of ``dlsm_plugin.regions``: the scene's model for the one run loop
+    (:class:`coupling.run_model.CoupledRunModel` of :func:`build_coupled`)."""
+    import time
+
+    from .run_model import CoupledRunModel
+
+    t0 = time.perf_counter()
+    coupled = build_coupled(scene)
+    return CoupledRunModel(scene, coupled, time.perf_counter() - t0)

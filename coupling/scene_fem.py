@@ -208,3 +208,49 @@ def _check_joints(joints, boxes, names, domain: Box, key: str) -> None:
                 raise SceneError(f"joints[{k}]", {"point": list(jt.point), "normal": list(jt.normal)},
                                  f"crosses the FEM region '{name}' {[list(b.lo), list(b.hi)]}: joints must "
                                  "lie in the particle region (give the joint a polygon or move the FEM box)")
+
+
+#: Rough bytes per FE node (not measured: dolfinx could not be loaded where the memory model of
+#: :mod:`dlsm_plugin.solver.memory` was calibrated): the assembled stiffness in about five copies
+#: (dolfinx BSR, scipy CSR, its transpose, symmetrised and negated), 81 (degree 1) or ~190
+#: (degree 2) non-zeros per dof row at 12 B: 16 kB (degree 1) or 40 kB (degree 2) per node.
+FEM_NODE_BYTES = {1: 16e3, 2: 40e3}
+
+
+class FEMSection:
+    """The ``[fem]`` scene section as the core sees it (entry point ``dlsm_plugin.scene_sections:fem``).
+
+    ``parse(table, scene)`` validates the table against the rest of the scene (its domain box,
+    lattice spacing, rotation, origin and jitter, joints and boundaries) into a :class:`FEMSpec`;
+    ``model``: the run model it selects (``dlsm_plugin.regions:coupled``); ``memory``: the
+    memory hook of :mod:`dlsm_plugin.solver.memory`; ``reducible``: a [fem] scene is never
+    shrunk to a periodic column (:mod:`dlsm_plugin.scene.reduction`).
+    """
+
+    name = "fem"
+    model = "coupled"
+    reducible = False
+
+    def parse(self, table, scene) -> FEMSpec:
+        if getattr(scene, "geometry", None) is not None:
+            raise SceneError("fem", "[...]", "finite-element volumes need a box [domain] (not [geometry])")
+        if scene.jitter:
+            raise SceneError("lattice.jitter", scene.jitter, "must be 0 with a [fem] section (the "
+                             "interface particles sit on finite-element nodes)")
+        return parse_fem(table, domain=scene.domain, diameter=scene.diameter, rotation_deg=scene.rotation_deg,
+                         joints=scene.joints, boundaries=scene.boundaries, lattice_origin=scene.lattice_origin)
+
+    def memory(self, spec: FEMSpec, scene) -> dict:
+        """The particle share of the domain and the FE part's bytes (FEM_NODE_BYTES per node)."""
+        cells = spec.fem_cells(scene.domain)
+        share = float(cells.mean()) if cells.size else 0.0
+        nodes = float(np.prod(np.asarray(spec.shape) * spec.degree + 1.0)) * share
+        return {"particle_fraction": 1.0 - share if cells.size else 1.0,
+                "bytes": nodes * FEM_NODE_BYTES.get(spec.degree, 40e3), "count": nodes,
+                "what": f"about {nodes:.3g} finite-element nodes",
+                "key": "fem.h", "value": list(spec.h), "hint": "use a larger fem.h or smaller [[fem.regions]]"}
+
+
+FEM_SECTION = FEMSection()
+
+__all__ = ["FEMSpec", "FEMSection", "FEM_SECTION", "FEM_NODE_BYTES", "parse_fem"]

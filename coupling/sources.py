@@ -15,9 +15,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from dlsm_plugin.boundaries.faces import FaceLayer, add_plane_wave_source
+from dlsm_plugin.boundaries.faces import FaceLayer, add_plane_wave_source, face_layer
 from dlsm_plugin.errors import SceneError
-from dlsm_plugin.geometry.box import face_axis_side
+from dlsm_plugin.geometry.box import BoxPart, face_axis_side
 
 
 def _in_plane_axes(face: str) -> tuple[int, int, int]:
@@ -42,8 +42,8 @@ def patch_layer(region, domain, face: str, patch) -> FaceLayer:
         raise SceneError("source.patch", patch, "needs a0 < a1 and b0 < b1")
     d = region.lattice.diameter
     lo, hi = domain.bounds
-    dist = domain.face_distance(face, region.X)
-    idx = np.flatnonzero(dist < 0.5 * d * (1.0 - 1e-9))
+    on_face = face_layer(region, BoxPart(domain, domain), face)     # the particles on the face plane
+    idx = on_face.particles if on_face is not None else np.zeros(0, np.int64)
     X = region.X[idx]
 
     def overlap(x, k, p0, p1):

@@ -85,6 +85,7 @@ def energy_history(model, centre, radius: float, n_steps: int = 10_000) -> np.nd
     bump (1 um peak, width ``radius`` m, along (1, 0.5, -0.3)) at ``centre``.
     """
     from dlsm_plugin.solver.integrator import CentralDifference, shadow_energy
+    from dlsm_plugin.solver.simulation import StepLoop
 
     R = model.region
     c = np.asarray(centre)
@@ -95,15 +96,16 @@ def energy_history(model, centre, radius: float, n_steps: int = 10_000) -> np.nd
     integ = CentralDifference(R, 0.8 * R.stable_dt())
     integ.u[:] = np.concatenate([bump(model.particles.X), bump(model.fem.node_coordinates)])
     integ.u[R.fixed] = 0.0
-    f_next = np.zeros(R.n_dof)
     H = np.zeros(n_steps)
-    integ.compute_force()
-    for n in range(H.size):
-        u_n = integ.u.copy()
-        integ.advance()
-        R.internal_force(integ.u, f_next)
-        H[n] = shadow_energy(R.mass, integ.v, u_n, f_next)
-        integ.f[:] = f_next
+    u_prev = integ.u
+    with StepLoop(integ, n_steps + 1, progress=False) as loop:
+        for n in loop:                  # the force at u[n] is in integ.f (closed: f_int only)
+            if n:
+                H[n - 1] = shadow_energy(R.mass, integ.v, u_prev, integ.f)
+            if n == n_steps:
+                break
+            u_prev = integ.u.copy()
+            integ.advance()
     return H
 
 
@@ -346,14 +348,18 @@ class PatchComparison:
 
 
 def _record(integ, n_steps, P):
-    """Velocities P @ v at whole steps (mean of the half steps around t_n), (n_steps, k, 3)."""
+    """The next ``n_steps`` steps of ``integ``; velocities P @ v at whole steps (mean of the half
+    steps around t_n), (n_steps, k, 3)."""
+    from dlsm_plugin.solver.simulation import StepLoop
+
     k = P.shape[0] // 3
     out = np.zeros((n_steps, k, 3))
-    for n in range(n_steps):
-        integ.compute_force()
-        vb = P @ integ.v
-        integ.advance()
-        out[n] = (0.5 * (vb + P @ integ.v)).reshape(k, 3)
+    first = integ.step_index
+    with StepLoop(integ, first + n_steps, progress=False) as loop:
+        for n in loop:
+            vb = P @ integ.v
+            integ.advance()
+            out[n - first] = (0.5 * (vb + P @ integ.v)).reshape(k, 3)
     return out
 
 
@@ -408,3 +414,8 @@ def patch_comparison(d: float = 1e-3, n: int = 36, depth: int = 36, patch: int =
     return PatchComparison(names, info["probes"], dt * np.arange(n_steps), vd, vf, l2, peak,
                            {"n_particles": P.n_particles, "n_fem_nodes": F.n_nodes, "n_steps": n_steps, "dt": dt},
                            {"dlsm_build_s": t1 - t0, "fem_build_s": t2 - t1, "dlsm_run_s": t4 - t3, "fem_run_s": t5 - t4})
+
+
+__all__ = ["JointedResult", "PatchComparison", "Reflection", "column", "energy_history", "fem_layers", "free_block",
+           "interface_reflection", "jointed_run", "jointed_scene", "material_table", "patch_comparison", "patch_scene",
+           "reflection_ratios", "sandwich_column"]

@@ -43,3 +43,6 @@ def require_range(key: str, value: float, lo: float | None = None, hi: float | N
     if hi is not None and (v >= hi if hi_open else v > hi):
         raise SceneError(key, value, allowed)
     return v
+
+
+__all__ = ["RunFailed", "SceneError", "require_range"]

@@ -1,24 +1,15 @@
-"""Elastic material and its lattice spring constants (paper Eqs 1-3 and 9).
+"""Elastic material (paper Eq 9); the bond constants a bond law makes of it live with the law
+(the DLSM's Eqs 1-3: :mod:`dlsm_plugin.bonds.dlsm.springs`).
 
 Symbols (defined once here, used everywhere):
     rho   density [kg/m^3]
     E     Young's modulus [Pa]
     nu    Poisson's ratio [-]
     K, G  bulk and shear moduli [Pa]
+    M     constrained (P-wave) modulus K + 4G/3 [Pa]
     Cp    P-wave speed sqrt((K + 4G/3)/rho) [m/s]            (Eq 9)
     Cs    S-wave speed sqrt(G/rho) [m/s]                     (Eq 9)
     Z     P-wave impedance rho Cp [kg/(m^2 s)]
-    alpha lattice geometry coefficient sum(l_i^2)/V [1/m]    (Eq 3)
-    kn    bond normal stiffness 3E/(alpha(1-2nu)) [N/m]       (Eq 1)
-    ks    bond shear stiffness 3(1-4nu)E/(alpha(1+nu)(1-2nu)) [N/m] (Eq 2; < 0 for nu > 0.25)
-    lambda_v  volumetric modulus of the split formulation [Pa]: lambda - G for nu > 0.25, else 0
-
-Lattice formulations (``[lattice] shear``, formulation.py and docs/theory.md "A formulation that
-cannot go unstable"): :meth:`Material.lattice_constants` gives the two building blocks, the
-paper's Eqs 1-2 and, for nu > 0.25, the volumetric split (the bonds carry the Cauchy solid of the
-same G, nu' = 0.25: kn = 15 G / alpha, ks = 0; the rest of lambda, lambda - G > 0, is a per-particle
-energy 1/2 lambda_v V_i (tr eps_i)^2). The default hybrid uses the paper's where a star
-certificate proves it safe and the split elsewhere.
 """
 
 from __future__ import annotations
@@ -27,11 +18,6 @@ import math
 from dataclasses import dataclass
 
 from dlsm_plugin.errors import require_range
-
-#: Lattice formulations (``[lattice] shear``, see ``formulation.py``): the default hybrid and the
-#: volumetric split (positive semi-definite by construction), and the paper's Eqs 1-2 for every nu
-#: (indefinite models refused; see ``stability.py``).
-SHEAR_FORMULATIONS = ("hybrid", "volumetric", "paper")
 
 
 @dataclass(frozen=True)
@@ -103,27 +89,9 @@ class Material:
         """S-wave impedance rho Cs."""
         return self.rho * self.Cs
 
-    def spring_constants(self, alpha: float) -> tuple[float, float]:
-        """Bond stiffnesses (kn, ks) in N/m for a lattice with coefficient alpha (Eqs 1-2)."""
-        E, nu = self.E, self.nu
-        kn = 3.0 * E / (alpha * (1.0 - 2.0 * nu))
-        ks = 3.0 * (1.0 - 4.0 * nu) * E / (alpha * (1.0 + nu) * (1.0 - 2.0 * nu))
-        return kn, ks
-
-    def lattice_constants(self, alpha: float, shear: str = "volumetric") -> tuple[float, float, float]:
-        """(kn [N/m], ks [N/m], lambda_v [Pa]) of the lattice formulation ``shear``.
-
-        ``"paper"``, or nu <= 0.25: Eqs 1-2 and lambda_v = 0. ``"volumetric"`` with nu > 0.25:
-        Eqs 1-2 of (E' = 2.5 G, nu' = 0.25), i.e. kn = 15 G / alpha and ks = 0, plus the volumetric
-        modulus lambda_v = lambda - G, so a uniform strain still has the energy of (E, nu).
-        """
-        if shear not in ("paper", "volumetric"):
-            raise ValueError(f"lattice_constants: shear = {shear!r} (per-particle choices: formulation.py)")
-        if shear == "paper" or self.nu <= 0.25:
-            kn, ks = self.spring_constants(alpha)
-            return kn, ks, 0.0
-        return 15.0 * self.G / alpha, 0.0, self.lame_lambda - self.G
-
 
 #: The seed paper's rock (Zhu et al. 2011, section 4.1).
 PAPER_ROCK = Material(density=2120.0, youngs_modulus=27.878e9, poisson_ratio=0.2987)
+
+
+__all__ = ["PAPER_ROCK", "Material"]

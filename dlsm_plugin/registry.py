@@ -20,6 +20,12 @@ from importlib.metadata import entry_points
 from dlsm_plugin.errors import SceneError
 
 PULSES = "dlsm_plugin.pulses"
+REGIONS = "dlsm_plugin.regions"                 # model builders: build(scene) -> a solver Model
+SCENE_SECTIONS = "dlsm_plugin.scene_sections"   # scene sections the core does not know ([fem])
+BOUNDARIES = "dlsm_plugin.boundaries"           # boundary kinds: dlsm_plugin.boundaries.kinds.BoundaryKind
+LATTICES = "dlsm_plugin.lattices"               # lattices: an object with build(geometry, ...) -> Lattice
+BOND_LAWS = "dlsm_plugin.bond_laws"             # bond laws: dlsm_plugin.bonds.law.BondLaw objects
+JOINT_LAWS = "dlsm_plugin.joint_laws"           # joint laws: classes with keys, from_params (joints/laws.py)
 
 _LOCAL: dict[str, dict[str, object]] = {}
 _LOADED: dict[tuple[str, str], object] = {}
@@ -55,8 +61,26 @@ def get(group: str, name: object, key: str) -> object:
     if not isinstance(name, str) or name not in eps:
         raise SceneError(key, name, f"allowed: {', '.join(names(group))}")
     if (group, name) not in _LOADED:
+        _check_own_package(eps[name])
         _LOADED[(group, name)] = eps[name].load()
     return _LOADED[(group, name)]
 
 
-__all__ = ["PULSES", "get", "names", "register", "unregister"]
+def _check_own_package(ep) -> None:
+    """A part of this distribution must load from this distribution: its top-level package (e.g.
+    ``coupling``, a name other packages may use too) carries ``__dlsm_plugin__``; another package of
+    the same name earlier on sys.path would otherwise be loaded in its place."""
+    import importlib
+
+    dist = getattr(ep, "dist", None)
+    top = ep.value.split(":")[0].split(".")[0]
+    if dist is None or dist.name != "dlsm-plugin" or top == "dlsm_plugin":
+        return
+    module = importlib.import_module(top)
+    if not getattr(module, "__dlsm_plugin__", False):
+        raise RuntimeError(f"the package {top!r} found at {getattr(module, '__file__', '?')} is not "
+                           f"dlsm-plugin's (another installed package has the same name and comes first on "
+                           f"sys.path); uninstall it or put dlsm-plugin's first")
+
+
+__all__ = ["PULSES", "REGIONS", "SCENE_SECTIONS", "BOUNDARIES", "LATTICES", "BOND_LAWS", "JOINT_LAWS", "get", "names", "register", "unregister"]

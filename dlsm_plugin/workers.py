@@ -122,3 +122,6 @@ def run_items(kernel, n: int, *args, min_per_thread: int = MIN_ITEMS_PER_THREAD)
             kernel(*args, 0, n)
         return
     _launch(kernel, split(n, min(n_threads(), n // min_per_thread)), args)
+
+
+__all__ = ["MIN_ITEMS_PER_THREAD", "MIN_STREAM_PER_THREAD", "Chunks", "n_threads", "run", "run_items", "split"]

@@ -8,8 +8,8 @@ by the shape functions. The transmitted peak below the joint is checked against 
 
     NUMBA_THREADING_LAYER=omp .venv/bin/python examples/coupled_from_python.py [--out DIR]
 
-With --out, the FEM fields are written through dolfinx's VTX writer and the particles as VTU
-(open DIR/fem_fields.bp and DIR/particles.pvd together in ParaView).
+With --out, the fields of both regions are written every 50 steps (u[n] and the whole-step v[n]):
+open DIR/fields.xdmf (particles) and DIR/fem_fields.xdmf (FE mesh) together in ParaView.
 """
 
 from __future__ import annotations
@@ -27,9 +27,11 @@ from mpi4py import MPI  # noqa: E402
 
 from coupling import FEMMesh, FEMRegion, PlaneWaveSource, couple  # noqa: E402
 from dlsm_plugin.analytic import vws  # noqa: E402
-from dlsm_plugin.boundaries.faces import apply_boundary, face_layer  # noqa: E402
+from dlsm_plugin.boundaries.apply import apply_boundary  # noqa: E402
+from dlsm_plugin.boundaries.faces import face_layer  # noqa: E402
 from dlsm_plugin.geometry.box import Box  # noqa: E402
 from dlsm_plugin.solver.integrator import CentralDifference  # noqa: E402
+from dlsm_plugin.solver.simulation import StepLoop  # noqa: E402
 from dlsm_plugin.joints.cut import cut_bonds  # noqa: E402
 from dlsm_plugin.lattice.cubic import cubic_lattice  # noqa: E402
 from dlsm_plugin.material import Material  # noqa: E402
@@ -99,13 +101,16 @@ def main(out: str | None = None) -> float:
     if out is not None:
         from coupling.output import CoupledFieldWriter
         writer = CoupledFieldWriter(coupled, out, every=50)
-    for n in range(n_steps):
-        integ.compute_force()
-        if writer is not None:
-            writer.maybe_write(n, n * dt, integ.u, integ.v)
-        integ.advance()
-        v_inc[n] = -(P_inc @ integ.v)[0]         # the wave travels along -y
-        v_tr[n] = -(P_tr @ integ.v)[0]
+    with StepLoop(integ, n_steps, progress=False) as loop:   # forces at u[n] computed for each step n
+        for n in loop:
+            snap = writer is not None and writer.due(n)
+            if snap:
+                u_n, v_before = integ.u.copy(), integ.v.copy()
+            integ.advance()
+            if snap:                             # u[n] and v[n] = (v[n-1/2] + v[n+1/2]) / 2
+                writer.write(n, n * dt, u_n, 0.5 * (v_before + integ.v))
+            v_inc[n] = -(P_inc @ integ.v)[0]     # the wave travels along -y
+            v_tr[n] = -(P_tr @ integ.v)[0]
     if writer is not None:
         print("fields:", writer.close())
     # |T1| is the peak ratio to the incident pulse (unit amplitude); the FE probe shows the incident
@@ -124,5 +129,5 @@ def main(out: str | None = None) -> float:
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default=None, help="write FEM (VTX) and particle (VTU) fields here")
+    ap.add_argument("--out", default=None, help="write the FEM and particle fields here")
     main(ap.parse_args().out)

@@ -211,11 +211,11 @@ def _run_text(text: str, tmp_path, capsys) -> str:
 
 
 def _no_build(monkeypatch):
-    import dlsm_plugin.solver.simulation as simulation
+    import dlsm_plugin.solver.build as build
 
     def build_region(scene):
         raise AssertionError("built a model that does not fit")
-    monkeypatch.setattr(simulation, "build_region", build_region)
+    monkeypatch.setattr(build, "build_region", build_region)
 
 
 @pytest.mark.parametrize("duration,limit,needles", [

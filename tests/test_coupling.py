@@ -295,9 +295,14 @@ def test_dlsm_run_writes_both_regions(tmp_path):
     assert summ["n_interface_particles"] == 9 and summ["completed"]
     assert summ["time_particles_s"] > 0 and summ["time_fem_s"] > 0
     assert (out / "probes.h5").is_file()
-    assert (out / "fields" / "fem_fields.bp").is_dir()
-    assert (out / "fields" / "particles.pvd").is_file()
-    assert len(list((out / "fields").glob("particles_*.vtu"))) >= 2
+    # two series of the one field writer: the particles as in a particle run, the FE mesh beside them
+    assert summ["fields"] == {"particles": "fields.xdmf", "fem": "fem_fields.xdmf"}
+    from dlsm_plugin.io.fields import read_fields
+
+    points, steps = read_fields(out / "fields.xdmf")
+    fem_points, fem_steps = read_fields(out / "fem_fields.xdmf")
+    assert points.shape == (3 * 3 * 21, 3) and fem_points.shape == (2 * 2 * 6, 3)
+    assert len(steps) == len(fem_steps) >= 2 and [t for t, _ in steps] == [t for t, _ in fem_steps]
 
 
 def test_example_scene_builds_with_its_interface():
@@ -327,7 +332,7 @@ def test_example_scene_runs(tmp_path):
     assert 0.9 < peak["transmitted"] < 0.99
     summ = json.loads((out / "summary.json").read_text())
     assert summ["n_particles"] == 17 * 33 * 17 and summ["n_joint_bonds"] > 0
-    assert (out / "joints.vtu").is_file() and (out / "fields" / "particles.pvd").is_file()
+    assert (out / "joints.vtu").is_file() and (out / "fields.xdmf").is_file() and (out / "fem_fields.xdmf").is_file()
 
 
 @pytest.mark.slow
@@ -354,10 +359,9 @@ def test_coupled_fields_and_probes_share_one_velocity_convention(tmp_path):
     # every output at t = n dt holds u[n] and v[n] = (v[n-1/2] + v[n+1/2]) / 2: the particle fields
     # of a coupled run (every 4 steps) against its particle probe (every step), to round-off. (The
     # fields once held v[n-1/2] under t = n dt: half a step early, 5 % of v here.)
-    import re
     import tomllib
 
-    import meshio
+    from dlsm_plugin.io.fields import read_fields
 
     scene_file = tmp_path / "coupled.toml"
     scene_file.write_text(COUPLED_TOML)
@@ -369,13 +373,12 @@ def test_coupled_fields_and_probes_share_one_velocity_convention(tmp_path):
     assert r.summary["completed"]
     p = sim.model.particles
     probe = np.argmin(np.linalg.norm(p.X - np.array(data["probes"][0]["point"]), axis=1))
-    pvd = (tmp_path / "out" / "fields" / "particles.pvd").read_text()
-    frames = [(float(t), f) for t, f in re.findall(r'timestep="([^"]+)" part="0" file="([^"]+)"', pvd)]
+    _, frames = read_fields(tmp_path / "out" / "fields.xdmf")
     assert len(frames) >= 5
     v_probe = r.probes["mid"]["velocity"]
     scale = np.abs(v_probe).max()
     assert scale > 0.1
-    for t, f in frames:
+    for t, data in frames:
         n = int(round(t / sim.dt))
-        vf = meshio.read(tmp_path / "out" / "fields" / f).point_data["velocity"][probe]
+        vf = data["velocity"][probe]
         assert np.abs(vf - v_probe[n]).max() <= 1e-9 * scale, (n, vf, v_probe[n])

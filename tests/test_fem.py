@@ -310,27 +310,109 @@ def test_gmsh_two_materials_and_inclined_faces(tmp_path):
     assert fm2.mesh.topology.index_map(3).size_global == fm.mesh.topology.index_map(3).size_global
 
 
-@pytest.mark.parametrize("engine", ["vtx", "xdmf"])
-def test_field_writer(tmp_path, engine):
-    r = cf.FEMRegion(cf.box_mesh(((0, 0, 0), (1, 1, 1)), 0.5, "hexahedron"), PAPER_ROCK, degree=2)
-    out = tmp_path / "fields"
-    with cf.FieldWriter(r, out, every=2, engine=engine) as w:
-        u = np.zeros(r.n_dof)
-        for n in range(5):
-            u[:] = n * 1e-6
-            w.maybe_write(n, n * 1e-6, u, u)
-    assert w.n_written == 3
-    names = sorted(p.name for p in out.iterdir())
-    if engine == "vtx":
-        assert names == ["fem_fields.bp"] and (out / "fem_fields.bp").is_dir()
+def _series(xdmf):
+    import meshio
+
+    with meshio.xdmf.TimeSeriesReader(str(xdmf)) as reader:
+        points, cells = reader.read_points_cells()
+        return points, cells, [reader.read_data(k)[:2] for k in range(reader.num_steps)]
+
+
+@pytest.mark.parametrize("cell, degree, engine", [("hexahedron", 1, "xdmf"), ("hexahedron", 2, "vtx"),
+                                                  ("tetrahedron", 1, "xdmf"), ("tetrahedron", 2, "xdmf")])
+def test_field_writer_series_reads_back(tmp_path, cell, degree, engine):
+    # nodal values of a smooth field at the vertices, on cells in VTK order, read by meshio and VTK
+    h = (0.5, 0.25, 0.5)
+    r = cf.FEMRegion(cf.box_mesh(((0, 0, 0), (1, 1, 1)), h, cell), PAPER_ROCK, degree=degree)
+
+    def f(x):
+        return np.column_stack([np.sin(x[:, 0] + 2 * x[:, 1]), x[:, 2] ** 2, x[:, 0] * x[:, 1] - x[:, 2]])
+
+    u = f(r.node_coordinates).ravel()
+    w = cf.FieldWriter(r, tmp_path, every=2, engine=engine)
+    for n in range(5):
+        if w.due(n):
+            w.write(n, n * 1e-6, n * u, -u)
+    assert w.close() == {"fem": "fem_fields.xdmf"} and w.path == tmp_path / "fem_fields.xdmf"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fem_fields", "fem_fields.xdmf"]
+    points, cells, steps = _series(tmp_path / "fem_fields.xdmf")
+    assert points.shape == (3 * 5 * 3, 3)                  # the vertices
+    assert [t for t, _ in steps] == pytest.approx([0.0, 2e-6, 4e-6])
+    for k, (_, data) in enumerate(steps):
+        assert np.allclose(data["displacement"], 2 * k * f(points), rtol=0, atol=1e-14)
+        assert np.allclose(data["velocity"], -f(points), rtol=0, atol=1e-14)
+    ((kind, conn),) = [(c.type, c.data) for c in cells]
+    p = points[conn]
+    if cell == "hexahedron":
+        assert kind == "hexahedron" and conn.shape == (2 * 4 * 2, 8)
+        # VTK order: 0-1-2-3 around the bottom face, 4-7 above them: every edge along one axis
+        for a, b in [(0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4), (0, 4), (1, 5), (2, 6), (3, 7)]:
+            assert np.all(np.count_nonzero(np.abs(p[:, a] - p[:, b]) > 1e-12, axis=1) == 1)
+        vol = np.abs(np.einsum("ij,ij->i", p[:, 1] - p[:, 0], np.cross(p[:, 3] - p[:, 0], p[:, 4] - p[:, 0])))
     else:
-        assert names == ["fem_fields.h5", "fem_fields.xdmf"]
+        assert kind == "tetra" and conn.shape == (6 * 2 * 4 * 2, 4)
+        vol = np.abs(np.einsum("ij,ij->i", p[:, 1] - p[:, 0], np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 0]))) / 6
+    assert vol.sum() == pytest.approx(1.0)                  # the cells tile the box
+
+    import vtk
+    from vtkmodules.vtkCommonExecutionModel import vtkStreamingDemandDrivenPipeline as S
+
+    reader = vtk.vtkXdmfReader()                 # what ParaView uses for XDMF
+    reader.SetFileName(str(tmp_path / "fem_fields.xdmf"))
+    reader.UpdateInformation()
+    assert len(reader.GetOutputInformation(0).Get(S.TIME_STEPS())) == 3
+    reader.Update()
+    grid = reader.GetOutputDataObject(0)
+    assert grid.GetNumberOfCells() == conn.shape[0]
+    assert grid.GetPointData().GetArray("velocity").GetNumberOfComponents() == 3
+
+
+def test_field_writer_resumes_and_refuses_bad_input(tmp_path):
+    r = cf.FEMRegion(cf.box_mesh(((0, 0, 0), (1, 1, 1)), 0.5, "hexahedron"), PAPER_ROCK)
+    u = np.ones(r.n_dof)
+    w = cf.FieldWriter(r, tmp_path, every=1)
+    for n in range(3):
+        w.write(n, n * 1.0, n * u, u)
+    state = w.state()
+    w.write(3, 3.0, 3 * u, u)               # after the checkpoint: redone by the resumed run
+    w = cf.FieldWriter(r, tmp_path, every=1, state=state)
+    assert len(_series(tmp_path / "fem_fields.xdmf")[2]) == 3
+    w.write(3, 3.0, 30 * u, u)
+    w.close()
+    steps = _series(tmp_path / "fem_fields.xdmf")[2]
+    assert [t for t, _ in steps] == [0.0, 1.0, 2.0, 3.0] and steps[3][1]["displacement"].max() == 30.0
+    with pytest.raises(SceneError, match="fem.engine"):
+        cf.FieldWriter(r, tmp_path, engine="bp")
+    with pytest.raises(SceneError, match="fields_every"):
+        cf.FieldWriter(r, tmp_path, every=0)
 
 
 def test_column_writes_fields(tmp_path):
     r = cf.run_fem_column(HalfSine(F), length=LAM / 2, h=LAM / 20, probes_y=[0.25 * LAM],
                           output=tmp_path / "col", output_every=5)
-    assert r.fields == tmp_path / "col" / "fem_fields.bp" and r.fields.is_dir()
+    assert r.fields == tmp_path / "col" / "fem_fields.xdmf" and r.failure is None
+    steps = _series(r.fields)[2]
+    assert len(steps) == (r.t_u.size - 1) // 5 + 1
+    assert max(np.abs(d["velocity"]).max() for _, d in steps) > 0.5
+
+
+def test_the_run_guard_watches_an_fem_run():
+    # the column's loop (StepLoop) stops a run that goes wrong and says where: a NaN set by hand
+    from dlsm_plugin.solver.simulation import StepLoop
+
+    r = cf.FEMRegion(cf.box_mesh(((0, 0, 0), (1, 2, 1)), 0.5, "hexahedron"), PAPER_ROCK,
+                     sources=[cf.PlaneWaveSource("ymax", HalfSine(F))])
+    integ = CentralDifference(r, 0.9 * r.stable_dt())
+    loop = StepLoop(integ, 100, progress=False, dt_critical=r.stable_dt())
+    assert loop.guard.kind == "energy"              # the FE sources bound the injected energy
+    node = int(np.argmin(np.linalg.norm(r.node_coordinates - [0.5, 1.0, 0.5], axis=1)))
+    with loop:
+        for n in loop:
+            integ.advance()
+            if n == 30:         # found at the check after step 32, one element around the node
+                integ.v[3 * node + 1] = np.nan
+    assert loop.failure is not None and integ.step_index == 32 and "non-finite" in loop.failure.what
+    assert loop.failure.position == pytest.approx(tuple(r.node_coordinates[node]))
 
 
 def test_package_import_is_light():

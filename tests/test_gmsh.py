@@ -11,7 +11,7 @@ import pytest
 
 from dlsm_plugin.cli import main
 from dlsm_plugin.errors import SceneError
-from dlsm_plugin.geometry.gmsh import load_domain
+from dlsm_plugin.geometry.gmsh_file import load_domain
 from dlsm_plugin.lattice.cubic import cubic_lattice
 from dlsm_plugin.material import PAPER_ROCK, Material
 from dlsm_plugin.scene.parse import parse_scene

@@ -1,29 +1,62 @@
-"""The force kernels: run kernels (CSR fast path), row kernels, stencil path vs the NumPy reference.
+"""The force kernels: every registered bond law's plan against its NumPy reference and the
+properties of a potential force (f = -grad U, no force from rigid motions, symmetric K); the DLSM's
+run kernels (CSR fast path), row kernels and stencil path.
 
 Small lattices only; the numba kernels compile in ~20 s on first use (cached afterwards).
 """
 
 from __future__ import annotations
 
+from importlib.metadata import entry_points
+
 import numpy as np
 import pytest
 
+from dlsm_plugin import registry
 from dlsm_plugin.bonds.dlsm import csr_plan as CP
 from dlsm_plugin.bonds.dlsm import kernels as K
 from dlsm_plugin.bonds.dlsm import kernels_stencil as S
 from dlsm_plugin.bonds.dlsm import reference as ref
+from dlsm_plugin.errors import SceneError
 from dlsm_plugin.geometry.box import Box
 from dlsm_plugin.lattice.cubic import cubic_lattice
 from dlsm_plugin.material import PAPER_ROCK, Material
 from dlsm_plugin.regions.particles import ParticleRegion
+from dlsm_plugin.solver.kernels import central_difference_update
 
 D = 1e-3
 
+# the second built-in law is declared in pyproject.toml; until the package is reinstalled
+# (pip install -e .) its entry point is missing: the registry's test hook stands in
+if "central" not in {ep.name for ep in entry_points(group=registry.BOND_LAWS)}:
+    from dlsm_plugin.bonds.central import LAW as _CENTRAL
 
-def _region(shape=(5, 6, 7), d=D, shear="volumetric", **lat) -> ParticleRegion:
+    registry.register(registry.BOND_LAWS, "central", _CENTRAL)
+
+
+def _law_cases():
+    """(law name, formulation) for every registered bond law and each of its formulations."""
+    out = []
+    for name in registry.names(registry.BOND_LAWS):
+        law = registry.get(registry.BOND_LAWS, name, "law")
+        out += [(name, f) for f in (law.formulations or (law.default_formulation,))]
+    return out
+
+
+def _material(law) -> Material:
+    """The paper's rock (nu = 0.2987), or its nu = 0.25 twin for a law that refuses it."""
+    try:
+        law.check_materials([PAPER_ROCK])
+        return PAPER_ROCK
+    except SceneError:
+        return Material(PAPER_ROCK.rho, PAPER_ROCK.E, 0.25)
+
+
+def _region(shape=(5, 6, 7), d=D, shear="volumetric", law="dlsm", **lat) -> ParticleRegion:
     box = Box((0.0, 0.0, 0.0), tuple((s - 1) * d for s in shape))
     L = cubic_lattice(box, d, **lat)
-    return ParticleRegion(L, np.zeros(L.n_particles, int), [PAPER_ROCK], shear=shear)
+    mat = _material(registry.get(registry.BOND_LAWS, law, "law"))
+    return ParticleRegion(L, np.zeros(L.n_particles, int), [mat], shear=shear, bond_law=law)
 
 
 def _arrays(R):
@@ -31,42 +64,56 @@ def _arrays(R):
 
 
 def _ref_force(R, u):
-    return ref.internal_force(*_arrays(R), u, R.vol_stiffness, R.one_sided).reshape(-1)
+    return R.law.reference_force(R, u).reshape(-1)
 
 
 def _ref_energy(R, u):
-    return ref.energy(*_arrays(R), u, R.vol_stiffness, R.one_sided)
+    return R.law.energy(R, u)
 
 
 def _rel(a, b):
     return float(np.abs(np.asarray(a) - np.asarray(b)).max() / np.abs(np.asarray(b)).max())
 
 
-# every lattice formulation (the paper's rock has nu = 0.2987 > 0.25, so they differ): the
-# volumetric one (ks = 0, per-particle volumetric energy), the paper's (ks < 0 shear springs) and the
-# hybrid (paper particles inside, volumetric ones in the two layers at the faces, one-sided shares
-# between them); a box of 7 x 8 x 9 has paper particles
-@pytest.fixture(scope="module", params=["hybrid", "volumetric", "paper"])
+# every bond law and formulation; the DLSM's (the paper's rock has nu = 0.2987 > 0.25, so they
+# differ): the volumetric one (ks = 0, per-particle volumetric energy), the paper's (ks < 0 shear
+# springs) and the hybrid (paper particles inside, volumetric ones in the two layers at the faces,
+# one-sided shares between them); a box of 7 x 8 x 9 has paper particles
+@pytest.fixture(scope="module", params=_law_cases(), ids=lambda c: "-".join(x for x in c if x))
 def box(request):
-    R = _region((7, 8, 9), shear=request.param)
-    assert (R.vol_stiffness.max() > 0) == (request.param != "paper")
-    assert (np.abs(R.ks).max() > 0) == (request.param != "volumetric")
-    assert (len(R.one_sided[0]) > 0) == (request.param == "hybrid")
+    law, shear = request.param
+    R = _region((7, 8, 9), shear=shear, law=law)
+    assert R.law is registry.get(registry.BOND_LAWS, law, "law")
+    if law == "dlsm":
+        assert (R.vol_stiffness.max() > 0) == (shear != "paper")
+        assert (np.abs(R.ks).max() > 0) == (shear != "volumetric")
+        assert (len(R.one_sided[0]) > 0) == (shear == "hybrid")
     return R
 
 
 @pytest.fixture(scope="module")
 def plan(box):
-    return CP.plan_region(box)
+    return box.plan
+
+
+@pytest.fixture(scope="module", params=["hybrid", "volumetric", "paper"])
+def dlsm_box(request):
+    return _region((7, 8, 9), shear=request.param)
+
+
+@pytest.fixture(scope="module")
+def dlsm_plan(dlsm_box):
+    return CP.plan_region(dlsm_box)
 
 
 def _force(plan, u):
     f = np.zeros_like(u)
-    CP.internal_force_csr(u, f, plan)
+    plan.force(u.reshape(-1, 3), f.reshape(-1, 3))
     return f
 
 
-def test_plan_structure(box, plan):
+def test_plan_structure(dlsm_box, dlsm_plan):
+    box, plan = dlsm_box, dlsm_plan
     info = plan.describe()
     assert info["mode"] == "runs"
     if box.shear == "hybrid":
@@ -81,19 +128,19 @@ def test_plan_structure(box, plan):
         assert info["runs"] == 3 * 8 * 9               # each x-row: 2 ends + 1 interior run
     # A^-1 of the plan (refitted from bond types) against the row kernels' fit of the raw CSR;
     # bond vectors are snapped at 2^-42 (the plan has exact zeros where the region has round-off)
-    ref = np.zeros((box.n_particles, 6))
-    K.inverse_fit_matrices(box.X, box.indptr, box.nbr, ref)
-    np.testing.assert_allclose(plan.Ainv, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+    fit = np.zeros((box.n_particles, 6))
+    K.inverse_fit_matrices(box.X, box.indptr, box.nbr, fit)
+    np.testing.assert_allclose(plan.Ainv, fit, rtol=0, atol=1e-12 * np.abs(fit).max())
 
 
-def test_run_and_row_kernels_match_reference(box, plan):
+def test_plan_matches_reference(box, plan):
     rng = np.random.default_rng(1)
     u = rng.standard_normal(box.n_dof) * 1e-6
     f_ref = _ref_force(box, u)
     assert _rel(_force(plan, u), f_ref) < 1e-12
-    f_row = np.zeros_like(u)
-    box.internal_force(u, f_row)                        # the region's (row-kernel) path
-    assert _rel(f_row, f_ref) < 1e-12
+    f_region = np.zeros_like(u)
+    box.internal_force(u, f_region)                     # the region's path (plan + joint bonds)
+    assert _rel(f_region, f_ref) < 1e-12
     assert _rel(plan.strain(), ref.strain(box.X, box.indptr, box.nbr, u)) < 1e-12
 
 
@@ -132,6 +179,60 @@ def test_forces_sum_to_zero_and_K_is_symmetric(box, plan):
     f2 = _force(plan, u2)
     assert np.abs(f1.reshape(-1, 3).sum(axis=0)).max() < 1e-12 * np.abs(f1).sum()
     assert abs(u1 @ f2 - u2 @ f1) < 1e-12 * (abs(u1 @ f2) + abs(u1 @ f1))
+
+
+def test_dlsm_reference_is_its_own_row_kernels(dlsm_box):
+    """The NumPy reference against the DLSM's scalar row kernels (the simple path of bench "rows")."""
+    R = dlsm_box
+    rng = np.random.default_rng(6)
+    u = rng.standard_normal(R.n_dof) * 1e-6
+    n = R.n_particles
+    Ainv, eps, Q, f = np.zeros((n, 6)), np.zeros((n, 6)), np.zeros((n, 9)), np.zeros((n, 3))
+    K.inverse_fit_matrices(R.X, R.indptr, R.nbr, Ainv)
+    K.strain_and_normal_forces(u.reshape(-1, 3), R.X, R.indptr, R.nbr, R.kn, Ainv, eps, f)
+    K.shear_stress_pass(eps, R.X, R.indptr, R.nbr, R.ks, np.ascontiguousarray(R.vol_stiffness), Ainv, Q)
+    K.add_shear_forces(Q, R.X, R.indptr, R.nbr, f)
+    # the row kernels have no one-sided shares (the plan adds them): the reference without them
+    assert _rel(f, ref.internal_force(*_arrays(R), u, R.vol_stiffness)) < 1e-12
+
+
+@pytest.mark.parametrize("name", sorted({c[0] for c in _law_cases()}))
+def test_every_bond_law_has_the_interface(name):
+    from dlsm_plugin.bonds.law import BondLaw, BondPlan
+
+    law = registry.get(registry.BOND_LAWS, name, "law")
+    assert isinstance(law, BondLaw) and law.name == name
+    R = _region((4, 4, 4), shear=law.default_formulation, law=name)
+    assert isinstance(R.plan, BondPlan)
+    assert R.plan.strain(np.arange(3)).shape == (3, 6)
+
+
+def test_central_law_is_the_dlsm_at_nu_one_quarter():
+    """At nu = 1/4 Eq 2 gives ks = 0 and the DLSM is central springs: the two laws' constants and
+    forces agree exactly (two materials: the series kn between them too)."""
+    box = Box((0.0, 0.0, 0.0), (5 * D, 4 * D, 4 * D))
+    L = cubic_lattice(box, D)
+    mats = [Material(2500.0, 50e9, 0.25), Material(2120.0, 20e9, 0.25)]
+    part = (L.positions[:, 1] > 2 * D).astype(int)
+    R = {law: ParticleRegion(L, part, mats, bond_law=law) for law in ("dlsm", "central")}
+    for a in ("kn", "ks", "vol_stiffness"):
+        np.testing.assert_array_equal(getattr(R["central"], a), getattr(R["dlsm"], a))
+    u = np.random.default_rng(7).standard_normal(R["dlsm"].n_dof) * 1e-6
+    f = {law: np.zeros_like(u) for law in R}
+    for law, region in R.items():
+        region.internal_force(u, f[law])
+    np.testing.assert_array_equal(f["central"], f["dlsm"])
+    assert _rel(R["central"].law.reference_force(R["central"], u).reshape(-1), f["dlsm"]) < 1e-12
+
+
+def test_central_law_refuses_other_poisson_ratios():
+    law = registry.get(registry.BOND_LAWS, "central", "law")
+    with pytest.raises(SceneError, match=r"material\.poisson_ratio = 0\.2987: the bond law 'central'"):
+        law.check_materials([PAPER_ROCK])
+    box = Box((0.0, 0.0, 0.0), (3 * D, 3 * D, 3 * D))
+    L = cubic_lattice(box, D)
+    with pytest.raises(SceneError, match="material.poisson_ratio"):
+        ParticleRegion(L, np.zeros(L.n_particles, int), [PAPER_ROCK], bond_law="central")
 
 
 def test_uniform_strain_has_no_interior_force():
@@ -185,7 +286,8 @@ def test_plan_matches_row_kernels(kind, shear):
         assert _rel(f, _ref_force(R, u)) < tol
 
 
-def test_stencil_equals_csr(box, plan):
+def test_stencil_equals_csr(dlsm_box, dlsm_plan):
+    box, plan = dlsm_box, dlsm_plan
     if box.shear == "hybrid":
         with pytest.raises(ValueError, match="one-sided"):
             S.stencil_plan_from_region(box)
@@ -205,7 +307,7 @@ def test_stencil_equals_csr(box, plan):
     V = st.field()
     A = st.to_grid(np.full(box.n_dof, 0.9))
     B = st.to_grid(np.full(box.n_dof, 1e-12))
-    st.update(U, V, F, A, B, 1e-7)
+    central_difference_update(U.reshape(-1), V.reshape(-1), F.reshape(-1), A.reshape(-1), B.reshape(-1), 1e-7)
     ghost = np.ones(st.m, bool)
     ghost[st.idx] = False
     assert np.all(U[:, ghost] == 0.0)
@@ -262,7 +364,7 @@ def _threaded_update(_):
     workers.MIN_STREAM_PER_THREAD = 16
     n = 1000
     u, v, f = np.zeros(n), np.ones(n), np.zeros(n)
-    K.central_difference_update(u, v, f, np.ones(n), np.ones(n), 0.5)
+    central_difference_update(u, v, f, np.ones(n), np.ones(n), 0.5)
     return float(u.sum())
 
 

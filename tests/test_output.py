@@ -12,7 +12,8 @@ import pytest
 
 from dlsm_plugin import __version__
 from dlsm_plugin.cli import main
-from dlsm_plugin.io.fields import FieldWriter, read_fields, write_joints_mesh
+from dlsm_plugin.io import fields as fields_mod
+from dlsm_plugin.io.fields import FieldWriter, SeriesWriter, read_fields, write_joints_mesh
 from dlsm_plugin.scene.parse import load_scene, parse_scene
 from dlsm_plugin.solver.build import build_region
 from dlsm_plugin.solver.simulation import Simulation, _progress
@@ -89,6 +90,33 @@ def test_strain_and_stress_use_the_xdmf_tensor6_order(tmp_path):
     assert strain[interior] == pytest.approx(np.tile([0, g, 0, 0, 2 * g, 0], (interior.sum(), 1)), abs=1e-12)
     G = region.materials[0].G
     assert stress[interior][:, 4] == pytest.approx(2 * G * 2 * g, rel=1e-6)
+
+
+def test_long_series_index_is_rewritten_geometrically_and_always_complete(tmp_path, monkeypatch):
+    # every snapshot up to INDEX_EVERY_UP_TO, then once the unindexed reach INDEX_GROWTH of the
+    # indexed: the index on disk always names complete snapshots (a prefix), close() names them all
+    monkeypatch.setattr(fields_mod, "INDEX_EVERY_UP_TO", 4)
+    monkeypatch.setattr(fields_mod, "INDEX_GROWTH", 0.5)
+    pts = np.arange(12.0).reshape(4, 3)
+    w = SeriesWriter(tmp_path, "s", pts, np.arange(4).reshape(-1, 1), "Polyvertex", {"v": 3})
+    indexed = []
+    for n in range(20):
+        w.write(n, 0.1 * n, {"v": n * pts})
+        _, steps = read_fields(tmp_path / "s.xdmf")
+        assert [t for t, _ in steps] == pytest.approx([0.1 * k for k in range(len(steps))])
+        assert all(np.array_equal(d["v"], k * pts) for k, (_, d) in enumerate(steps))
+        indexed.append(len(steps))
+    assert indexed == [1, 2, 3, 4, 4, 6, 6, 6, 9, 9, 9, 9, 9, 14, 14, 14, 14, 14, 14, 14]
+    assert w.close() == tmp_path / "s.xdmf" and len(read_fields(tmp_path / "s.xdmf")[1]) == 20
+    # a resumed series (state of 10 on disk) is indexed as that state at once, then carries on
+    w = SeriesWriter(tmp_path, "s", pts, np.arange(4).reshape(-1, 1), "Polyvertex", {"v": 3},
+                     state={"steps": list(range(10)), "times": [0.1 * k for k in range(10)]})
+    assert len(read_fields(tmp_path / "s.xdmf")[1]) == 10
+    w.write(10, 1.0, {"v": -pts})
+    w.close()
+    _, steps = read_fields(tmp_path / "s.xdmf")
+    assert len(steps) == 11 and np.array_equal(steps[10][1]["v"], -pts)
+    assert not list(tmp_path.rglob("*.tmp"))
 
 
 def test_probes_carry_units_scene_and_version(run_dir):

@@ -63,12 +63,24 @@ def _h5_arrays(path):
     return out
 
 
-@pytest.mark.parametrize("make", [_column, _rotated], ids=["box-column-with-joint", "gmsh-inclined-dashpots"])
+def _coupled():
+    # FEM above, particles with a joint below: the coupled [fem] model through the same checkpoints
+    pytest.importorskip("dolfinx_solver")
+    s = column_scene(length=0.03, width_cells=2, d=1e-3, wavelength_d=20, probes=[("fem", 0.025), ("dlsm", 0.005)],
+                     joints=[{"point": [0.0, 0.0105, 0.0], "normal": [0.0, 1.0, 0.0], "kn": 5e12, "ks": 2e12}])
+    s["fem"] = {"h": 2e-3, "regions": [{"box": [[0, 0.016, 0], [2e-3, 0.03, 2e-3]]}]}
+    s["output"] = {"fields_every": 20, "fields": ["velocity", "stress"]}
+    return s
+
+
+@pytest.mark.parametrize("make", [_column, _rotated, _coupled],
+                         ids=["box-column-with-joint", "gmsh-inclined-dashpots", "coupled-fem"])
 def test_resumed_run_is_bit_identical(make, tmp_path):
     ref_dir, cut_dir = tmp_path / "ref", tmp_path / "cut"
     sim_ref, ref = _run_through(make(), ref_dir)
     n = sim_ref.n_steps
     assert ref.summary["completed"] and not ref.interrupted
+    assert ref.summary["model"] == ("coupled" if make is _coupled else "particles") and ref.model is sim_ref.model
 
     # stop a third of the way (not on a field or record step boundary on purpose)
     stop = n // 3 + 1
@@ -92,13 +104,16 @@ def test_resumed_run_is_bit_identical(make, tmp_path):
     assert a.keys() == b.keys()
     for k in a:
         assert np.array_equal(a[k], b[k]), k                 # bit-identical
-    snaps_a = sorted(p.name for p in (ref_dir / "fields").glob("step_*.h5"))
-    snaps_b = sorted(p.name for p in (cut_dir / "fields").glob("step_*.h5"))
-    assert snaps_a == snaps_b and snaps_a
-    for name in (snaps_a[len(snaps_a) // 2], snaps_a[-1]):
-        fa, fb = _h5_arrays(ref_dir / "fields" / name), _h5_arrays(cut_dir / "fields" / name)
-        assert all(np.array_equal(fa[k], fb[k]) for k in fa)
-    assert (ref_dir / "fields.xdmf").read_text() == (cut_dir / "fields.xdmf").read_text()
+    assert sim._field_state == sim_ref._field_state and len(sim._field_state["steps"]) > 2
+    series = ["fields"] + (["fem_fields"] if make is _coupled else [])
+    for name in series:
+        snaps_a = sorted(p.name for p in (ref_dir / name).glob("step_*.h5"))
+        snaps_b = sorted(p.name for p in (cut_dir / name).glob("step_*.h5"))
+        assert snaps_a == snaps_b and snaps_a
+        for snap in (snaps_a[len(snaps_a) // 2], snaps_a[-1]):
+            fa, fb = _h5_arrays(ref_dir / name / snap), _h5_arrays(cut_dir / name / snap)
+            assert fa.keys() == fb.keys() and all(np.array_equal(fa[k], fb[k]) for k in fa)
+        assert (ref_dir / f"{name}.xdmf").read_text() == (cut_dir / f"{name}.xdmf").read_text()
 
 
 def test_resume_refuses_another_scene(tmp_path):

@@ -29,12 +29,12 @@ def _periodic_column(**extra):
 
 
 class _NaNAt:
-    """A force term that writes NaN into one particle's force at one step."""
+    """A force term (regions.base.ForceTerm) that writes NaN into one particle's force at one step."""
 
     def __init__(self, particle: int, step: int, dt: float):
         self.particle, self.step, self.dt = particle, step, dt
 
-    def __call__(self, t, f):
+    def __call__(self, t, u, v, f):
         if round(t / self.dt) == self.step:
             f[3 * self.particle + 1] = np.nan
 
@@ -148,9 +148,7 @@ def test_a_model_without_source_stays_at_rest():
 
 def test_coupled_run_reports_the_failure(monkeypatch):
     pytest.importorskip("dolfinx_solver")
-    import coupling.coupled_simulation as cs
-
-    monkeypatch.setattr(cs, "choose_step",
+    monkeypatch.setattr(simulation, "choose_step",
                         lambda tc, dt_crit, what="": (1.5 * dt_crit, math.ceil(tc.duration / (1.5 * dt_crit))))
     s = column_scene(length=0.06, width_cells=2, d=1e-3, wavelength_d=40, probes=[("fem", 0.045), ("dlsm", 0.015)])
     s["fem"] = {"h": 2e-3, "regions": [{"box": [[0, 0.03, 0], [2e-3, 0.06, 2e-3]]}]}

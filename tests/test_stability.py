@@ -58,7 +58,8 @@ def test_poisson_ratio_matrix(nu):
     # The half-mass face particles of the end faces ring higher: 5 % at nu = 0 (springs); at high nu
     # the volumetric face layer more, since its one-sided tr(eps) sees the face mode that the bulk's
     # central difference does not (measured dt_crit / bulk 0.76 at nu = 0.45, 0.71 at 0.49)
-    from dlsm_plugin.regions.stability import bulk_critical_step, bulk_star_certified
+    from dlsm_plugin.bonds.dlsm.certificates import bulk_star_certified
+    from dlsm_plugin.bonds.dlsm.fourier import bulk_critical_step
 
     forms = ["volumetric"] + (["paper"] if bulk_star_certified(mat)[0] else [])
     bulk = min(bulk_critical_step(mat, D, f) for f in forms)

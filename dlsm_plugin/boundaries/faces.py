@@ -1,13 +1,21 @@
-"""Face boundary conditions of a particle region: free, roller, fixed, viscous (Eqs 7-9), and the
-plane-wave source that enters through an absorbing face.
+"""Face layers: the particles a named face or surface acts on, with their face areas and normals,
+and the plane-wave source that enters through an absorbing face.
 
-A face's particle layer is every particle whose cell reaches the face plane (within d/2 of it for
-a lattice aligned with the face: the particles on the face; d/sqrt(2) at 45 deg). The face area is shared over the layer in proportion to the
-particles' tributary volumes, so a face particle of an aligned lattice gets d^2 (edge d^2/2,
-corner d^2/4) and the dashpots sum to exactly rho Cp times the face area.
+One function, :func:`face_layer`, for every geometry:
 
-Viscous face (Lysmer-Kuhlemeyer, Eqs 7-8, with the particle's face area for A):
-    t_n = -rho Cp v_n,   t_s = -rho Cs v_s
+* a box face (:class:`~dlsm_plugin.geometry.box.Box`): every particle whose cell reaches the face
+  plane (within d/2 of it for a lattice aligned with the face: the particles on the face;
+  d/sqrt(2) at 45 deg). The face area is shared over the layer in proportion to the particles'
+  tributary volumes, so a face particle of an aligned lattice gets d^2 (edge d^2/2, corner
+  d^2/4) and the dashpots sum to exactly rho Cp times the face area;
+* a gmsh surface (:class:`~dlsm_plugin.geometry.gmsh.GmshDomain`, a physical surface or one
+  plane part of it): every particle within d/2 of its triangles; the surface's real area is
+  shared the same way and each particle takes the outward normal of its nearest triangle;
+* the particle part of a coupled scene (:class:`~dlsm_plugin.geometry.box.BoxPart`) on a face
+  of the box: the particles on the face plane, each with its own share 2 V / d (d^2 in the
+  face, d^2/2 on a face edge, also where the face meets the FE mesh); none when the part does
+  not reach the face.
+
 Plane-wave source on a viscous face: the incident particle velocity v_in(t) enters as the
 traction 2 rho Cp v_in(t) along the inward normal (2 rho Cs v_in along a tangent for S waves);
 the 2 overcomes the face's own dashpot, so returning waves are still absorbed.
@@ -20,27 +28,57 @@ from dataclasses import dataclass
 import numpy as np
 
 from dlsm_plugin.errors import SceneError
-from dlsm_plugin.geometry.box import FACES
+from dlsm_plugin.geometry.box import Box, BoxPart
+from dlsm_plugin.geometry.gmsh import GmshDomain
 from dlsm_plugin.regions.particles import ParticleRegion, SourceTerm
-
-BOUNDARY_KINDS = ("free", "roller", "fixed", "viscous", "periodic")
-#: Component-wise holds, e.g. "fixed-yz" holds u_y and u_z and leaves u_x free (a plane S wave
-#: polarised along x needs this on the faces normal to x).
-COMPONENT_KINDS = tuple(f"fixed-{c}" for c in ("x", "y", "z", "xy", "xz", "yz"))
-
-
-def is_boundary_kind(kind) -> bool:
-    return kind in BOUNDARY_KINDS or kind in COMPONENT_KINDS
 
 
 @dataclass(frozen=True)
 class FaceLayer:
+    """The particles of a face, their face areas and outward unit normal(s).
+
+    ``normal`` is (3,) for a plane face, or (k, 3), one per particle, for a gmsh surface.
+    """
+
     particles: np.ndarray   # (k,) int64
     area: np.ndarray        # (k,) tributary face area [m^2]
-    normal: np.ndarray      # (3,) outward unit normal
+    normal: np.ndarray      # (3,) or (k, 3) outward unit normal(s)
+    name: str = ""
+
+    @property
+    def normals(self) -> np.ndarray:
+        """(k, 3) the outward normal of every particle."""
+        n = np.asarray(self.normal, float)
+        return n if n.ndim == 2 else np.broadcast_to(n, (len(self.particles), 3))
+
+    @property
+    def mean_normal(self) -> np.ndarray:
+        """The mean outward normal (the normal of a planar face), unit length."""
+        n = np.asarray(self.normal, float)
+        n = n.mean(axis=0) if n.ndim == 2 else n
+        return n / np.linalg.norm(n)
+
+    def is_planar(self, tol: float = 1e-6) -> bool:
+        return bool(np.all(self.normals @ self.mean_normal > 1.0 - tol))
 
 
-def face_layer(region: ParticleRegion, domain, face: str) -> FaceLayer:
+def face_layer(region: ParticleRegion, geometry, name: str, key: str | None = None) -> FaceLayer | None:
+    """The layer of face (or surface) ``name`` of ``geometry`` (see the module docstring).
+
+    ``key`` names the scene key in the error when a box face or a gmsh surface holds no particle
+    (default ``boundaries.<name>``); the particle part of a coupled scene gives None then.
+    """
+    key = f"boundaries.{name}" if key is None else key
+    if isinstance(geometry, BoxPart):
+        return _part_face_layer(region, geometry.box, name)
+    if isinstance(geometry, Box):
+        return _box_face_layer(region, geometry, name, key)
+    if isinstance(geometry, GmshDomain):
+        return _surface_layer(region, geometry, name, key)
+    raise TypeError(f"no face layer for a geometry of type {type(geometry).__name__}")
+
+
+def _box_face_layer(region: ParticleRegion, domain: Box, face: str, key: str) -> FaceLayer:
     d = region.lattice.diameter
     dist = domain.face_distance(face, region.X[: region.n_owned])
     # the particles whose cells (cubes of side d along the lattice axes) reach the face plane:
@@ -48,51 +86,35 @@ def face_layer(region: ParticleRegion, domain, face: str) -> FaceLayer:
     half_extent = 0.5 * d * float(np.abs(region.lattice.rotation.T @ domain.face_normal(face)).sum())
     idx = np.flatnonzero(dist < half_extent * (1.0 - 1e-9))
     if idx.size == 0:
-        raise SceneError(f"boundaries.{face}", face, "no particle lies on this face")
+        raise SceneError(key, face, "no particle lies on this face")
     vol = region.lattice.volume[idx]
     area = domain.face_area(face) * vol / vol.sum()
-    return FaceLayer(idx, area, domain.face_normal(face))
+    return FaceLayer(idx, area, domain.face_normal(face), face)
 
 
-def _dof_frame(normal: np.ndarray) -> np.ndarray:
-    """Rows: normal and two tangents."""
-    n = normal / np.linalg.norm(normal)
-    a = np.eye(3)[np.argmin(np.abs(n))]
-    t1 = np.cross(n, a)
-    t1 /= np.linalg.norm(t1)
-    return np.array([n, t1, np.cross(n, t1)])
+def _part_face_layer(region: ParticleRegion, box: Box, face: str) -> FaceLayer | None:
+    d = region.lattice.diameter
+    dist = box.face_distance(face, region.X)
+    idx = np.flatnonzero(dist < 0.5 * d * (1.0 - 1e-9))
+    if idx.size == 0:
+        return None
+    return FaceLayer(idx, 2.0 * region.lattice.volume[idx] / d, box.face_normal(face), face)
 
 
-def apply_boundary(region: ParticleRegion, layer: FaceLayer, kind: str, key: str) -> None:
-    """Add one face condition to the region's fixed dofs and dashpots."""
-    if not is_boundary_kind(kind):
-        raise SceneError(key, kind, f"allowed: {', '.join(BOUNDARY_KINDS + COMPONENT_KINDS)}")
-    axis = int(np.argmax(np.abs(layer.normal)))
-    if kind in ("free", "periodic"):   # periodic sides are made by the lattice (ghost images)
-        return
-    if kind.startswith("fixed-"):
-        for c in kind[6:]:
-            region.fixed[3 * layer.particles + "xyz".index(c)] = True
-        return
-    if kind in ("roller", "fixed"):
-        if kind == "fixed":
-            for c in range(3):
-                region.fixed[3 * layer.particles + c] = True
-        else:
-            region.fixed[3 * layer.particles + axis] = True
-        return
-    # viscous: diagonal dashpots on an axis-aligned face: normal dof rho Cp A, tangents rho Cs A
-    mat = region.material_of[layer.particles]
-    Z = np.array([m.Z for m in region.materials])[mat]
-    Zs = np.array([m.Zs for m in region.materials])[mat]
-    for c in range(3):
-        coeff = Z if c == axis else Zs
-        region.damping[3 * layer.particles + c] += coeff * layer.area
+def _surface_layer(region: ParticleRegion, domain: GmshDomain, name: str, key: str) -> FaceLayer:
+    d = region.lattice.diameter
+    dist, nrm = domain.surface_distance(name, region.X, radius=0.5 * d)
+    idx = np.flatnonzero(dist < 0.5 * d * (1.0 - 1e-9))
+    if idx.size == 0:
+        raise SceneError(key, name, f"no particle lies within d/2 = {0.5 * d:g} m of this surface")
+    vol = region.lattice.volume[idx]
+    area = domain.surface_area(name) * vol / vol.sum()
+    return FaceLayer(idx, area, nrm[idx], name)
 
 
 def add_plane_wave_source(region: ParticleRegion, layer: FaceLayer, pulse, quantity: str = "velocity",
                           polarization: str | np.ndarray = "p") -> SourceTerm:
-    """Plane wave entering through an absorbing face: F_i = 2 Z A_i v_in(t) (or 2 A_i sigma_in)."""
+    """Plane wave entering through an absorbing plane face: F_i = 2 Z A_i v_in(t) (or 2 A_i sigma_in)."""
     mat = region.material_of[layer.particles]
     inward = -layer.normal
     if isinstance(polarization, str) and polarization == "p":
@@ -114,4 +136,4 @@ def add_plane_wave_source(region: ParticleRegion, layer: FaceLayer, pulse, quant
     return term
 
 
-__all__ = ["FACES", "BOUNDARY_KINDS", "COMPONENT_KINDS", "is_boundary_kind", "FaceLayer", "face_layer", "apply_boundary", "add_plane_wave_source"]
+__all__ = ["FaceLayer", "face_layer", "add_plane_wave_source"]

@@ -63,3 +63,6 @@ def run(args) -> int:
             c = res["compile"][p]
             print(f"  {p:8s} compile: cold {c['cold_s']:.1f} s, cached {c['cached_s']:.2f} s")
     return 0
+
+
+__all__ = ["add_parser", "run"]

@@ -62,3 +62,6 @@ def run(args) -> int:
     for p in written:
         print(p)
     return 0
+
+
+__all__ = ["add_parser", "run"]

@@ -3,7 +3,8 @@
 Also DIR/fields.xdmf (+ DIR/fields/*.h5) with ``[output] fields_every``, DIR/joints.vtu when the
 scene has joints, and DIR/checkpoint.npz when the run is interrupted (SIGINT, SIGTERM: exit code
 130 / 143 after the probes so far are flushed) or every ``[output] checkpoint_every`` steps.
-``--resume`` continues from the checkpoint and gives the same probes as an uninterrupted run.
+``--resume`` continues from the checkpoint and gives the same probes as an uninterrupted run
+(particle and coupled [fem] scenes alike).
 A run that goes wrong (non-finite values, energy the sources cannot have given:
 :mod:`dlsm_plugin.solver.run_guard`) stops, writes its probes so far and summary["failure"], keeps the
 last periodic checkpoint, says where on stderr and exits 3.
@@ -68,11 +69,8 @@ def _run(args) -> int:
     if result.interrupted:
         import sys
 
-        ckpt = out / CHECKPOINT_NAME
-        tail = (f"checkpoint in {ckpt}; continue with --resume" if ckpt.exists()
-                else "no checkpoint (coupled [fem] scenes cannot be resumed yet): rerun to finish")
         print(f"interrupted at step {result.summary['steps_done']} of {result.summary['n_steps']}: "
-              f"probes flushed, {tail}", file=sys.stderr)
+              f"probes flushed, checkpoint in {out / CHECKPOINT_NAME}; continue with --resume", file=sys.stderr)
         return 128 + result.signum if result.signum else 1
     (out / CHECKPOINT_NAME).unlink(missing_ok=True)
     s = result.summary
@@ -96,3 +94,6 @@ def _report_failure(result, ckpt: Path) -> None:
     else:
         kept = "no checkpoint"
     print(f"{result.failure.message()}; {probes} written to {ckpt.parent}; {kept}", file=sys.stderr)
+
+
+__all__ = ["add_parser", "run"]

@@ -32,3 +32,6 @@ def run(args) -> int:
         print(f"{'PASS' if ok else 'FAIL'}  {c}: {m}")
     print(f"report: {report}")
     return 1 if args.strict and not all(ok for _, ok, _ in crit) else 0
+
+
+__all__ = ["add_parser", "run"]

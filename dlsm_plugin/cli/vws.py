@@ -12,15 +12,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from dlsm_plugin.analytic import vws
 from dlsm_plugin.errors import SceneError, require_range
+from dlsm_plugin.io.files import atomic_path
 from dlsm_plugin.material import PAPER_ROCK, Material
 from dlsm_plugin.sources.pulses import make_pulse, pulse_names
 
@@ -116,11 +115,8 @@ def _solve(args):
 
 
 def write_waveforms(path, res: vws.VWSResult, meta: dict | None = None) -> Path:
-    """Write time, incident, transmitted, reflected to ``path`` (.csv or .h5/.hdf5), atomically.
-
-    The file is written to a temporary name in the same folder, then moved with os.replace, so a
-    reader never sees a half-written file.
-    """
+    """Write time, incident, transmitted, reflected to ``path`` (.csv or .h5/.hdf5), atomically
+    (:func:`dlsm_plugin.io.files.atomic_path`: a reader never sees a half-written file)."""
     path = Path(path)
     ext = path.suffix.lower()
     if ext not in (".csv", ".h5", ".hdf5"):
@@ -128,11 +124,9 @@ def write_waveforms(path, res: vws.VWSResult, meta: dict | None = None) -> Path:
     folder = path.parent if str(path.parent) else Path(".")
     if not folder.is_dir():
         raise SceneError("--out", str(path), "the folder must exist")
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
     cols = np.column_stack([res.time, res.incident, res.transmitted, res.reflected])
     flat = {k: v for k, v in (meta or {}).items() if isinstance(v, (int, float, str)) and v is not None}
-    try:
+    with atomic_path(path) as tmp:
         if ext == ".csv":
             head = "# dlsm vws " + " ".join(f"{k}={v}" for k, v in flat.items())
             np.savetxt(tmp, cols, delimiter=",", fmt="%.12e", comments="",
@@ -144,14 +138,6 @@ def write_waveforms(path, res: vws.VWSResult, meta: dict | None = None) -> Path:
                     h5.create_dataset(name, data=col)
                 for k, v in flat.items():
                     h5.attrs[k] = v
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)          # mkstemp makes 0600; give the usual mode
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
     return path
 
 
@@ -182,3 +168,6 @@ def run(args) -> int:
         if s["out"]:
             print(f"  waveforms written to {s['out']}")
     return 0
+
+
+__all__ = ["SAMPLES_PER_PERIOD", "add_parser", "run", "write_waveforms"]

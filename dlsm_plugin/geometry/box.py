@@ -7,6 +7,7 @@ named boundary faces give, for a point set, the distance to the face and its out
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -72,3 +73,43 @@ class Box:
         axis, _ = face_axis_side(face)
         s = self.size
         return float(np.prod(np.delete(s, axis)))
+
+    def surface_parts(self, face: str) -> list[str]:
+        """A box face is one plane: ``[face]`` (as :meth:`GmshDomain.surface_parts` for surfaces)."""
+        face_axis_side(face)
+        return [face]
+
+
+@dataclass(frozen=True)
+class BoxPart:
+    """The part of a box that particles fill, the rest being another discretisation (the FE cells
+    of a coupled scene).
+
+    The lattice sees the part (``bounds``, ``contains``) with its nodes on the box's lattice
+    (origin: the box's min corner, :attr:`lattice_origin`); the named faces are the box's, of
+    which the part may hold only a share (or none).
+
+    Attributes:
+        box: the scene's box (its faces carry the boundary conditions and the source).
+        part: the particle domain inside it (``bounds``, ``contains(points, tol)``).
+    """
+
+    box: Box
+    part: Any
+
+    @property
+    def bounds(self):
+        return self.part.bounds
+
+    @property
+    def lattice_origin(self) -> np.ndarray:
+        return np.asarray(self.box.lo, float)
+
+    def contains(self, points: np.ndarray, tol: float = 0.0) -> np.ndarray:
+        return self.part.contains(points, tol=tol)
+
+    def surface_parts(self, face: str) -> list[str]:
+        return self.box.surface_parts(face)
+
+
+__all__ = ["FACES", "face_axis_side", "Box", "BoxPart"]

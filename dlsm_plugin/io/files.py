@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
+__all__ = ["atomic_path", "read_probes_h5", "write_json", "write_probes_h5"]
+
 
 @contextlib.contextmanager
 def atomic_path(path: str | Path):

@@ -183,3 +183,6 @@ def plot_probes(h5: str | Path, png: str | Path, quantity: str = "velocity", com
     fig.savefig(png)
     plt.close(fig)
     return png
+
+
+__all__ = ["COMPONENTS", "plot_probes", "render_snapshot"]

@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from dlsm_plugin.errors import SceneError
-from dlsm_plugin.regions.particles import PairBonds
+from dlsm_plugin.joints.pairs import PairBonds
 
 #: A particle within ON_PLANE d of a joint's plane is on it (see :func:`cut_bonds`).
 ON_PLANE = 1e-9
@@ -200,3 +200,6 @@ def _crossings_per_cell(lattice, n: np.ndarray) -> float:
 
     dx = (CUBIC_OFFSETS * lattice.diameter) @ lattice.rotation.T
     return 0.5 * float(np.sum(np.abs(dx @ n)))
+
+
+__all__ = ["ON_PLANE", "cut_bonds", "joint_polygon_in_box", "polygon_area"]

@@ -328,3 +328,23 @@ def _accepts_tol(domain) -> bool:
         return "tol" in inspect.signature(domain.contains).parameters
     except (TypeError, ValueError):
         return False
+
+
+@dataclass(frozen=True)
+class CubicLattice:
+    """The simple cubic 6+12 lattice, registered as ``cubic`` (group ``dlsm_plugin.lattices``,
+    ``[lattice] kind``): :meth:`build` fills a geometry with it (:func:`cubic_lattice`)."""
+
+    name: str = "cubic"
+
+    def build(self, geometry, diameter: float, rotation_deg: float = 0.0, origin=None,
+              periodic=(False, False, False), jitter: float = 0.0, seed: int = 0) -> Lattice:
+        """The lattice filling ``geometry`` (``bounds``, ``contains``); arguments as :func:`cubic_lattice`."""
+        return cubic_lattice(geometry, diameter, rotation_deg, origin=origin, periodic=periodic, jitter=jitter,
+                             seed=seed)
+
+
+CUBIC = CubicLattice()
+
+__all__ = ["CUBIC_OFFSETS", "Lattice", "CubicLattice", "CUBIC", "cubic_lattice", "fit_matrices", "rotation_z",
+           "morton_order", "cell_fraction", "lattice_period", "periodic_width"]

@@ -1,45 +1,30 @@
-"""The DLSM particle region: lattice + material -> spring constants, masses and kernel arrays.
+"""The DLSM particle region: lattice + material -> the bond law's constants, masses and plan.
 
 Implements the :class:`~dlsm_plugin.regions.base.Region` interface (lumped mass, dashpots, fixed dofs,
-internal force, source force, stable step) so the one integrator advances it.
+internal force, source force, stable step) so the one integrator advances it. The rock bonds'
+physics is the bond law's (``[lattice] bond_law``, a :class:`~dlsm_plugin.bonds.law.BondLaw` from the
+registry; default the DLSM): the region calls only its interface. Joint bonds are
+:class:`~dlsm_plugin.joints.pairs.PairBonds`.
 """
 
 from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from typing import Callable, cast
 
 import numpy as np
 
-from dlsm_plugin.bonds.dlsm import csr_plan
-
-from dlsm_plugin.bonds.dlsm import kernels
-from dlsm_plugin.bonds.dlsm.formulation import DEFAULT_SHEAR, bond_constants
+from dlsm_plugin import registry
+from dlsm_plugin.bonds.law import BondLaw, BondPlan
+from dlsm_plugin.joints.pairs import PairBonds
 from dlsm_plugin.lattice.cubic import Lattice, fit_matrices
 from dlsm_plugin.material import Material
 
 log = logging.getLogger(__name__)
 
-
-@dataclass
-class PairBonds:
-    """Joint bonds (virtual joint plane): one row per direction of each cut bond."""
-
-    i: np.ndarray        # (m,) int64 owning particle
-    j: np.ndarray        # (m,) int64 partner
-    normal: np.ndarray   # (m, 3) joint normal
-    kn: np.ndarray       # (m,) normal stiffness [N/m]
-    ks: np.ndarray       # (m,) shear stiffness [N/m]
-
-    @classmethod
-    def empty(cls) -> "PairBonds":
-        z = np.zeros(0, dtype=np.int64)
-        return cls(z, z.copy(), np.zeros((0, 3)), np.zeros(0), np.zeros(0))
-
-    @property
-    def n_bonds(self) -> int:
-        """Physical joint bonds (each has one entry in each owner's row)."""
-        return self.i.shape[0] // 2
+#: the bond law of a region (and of a scene without ``[lattice] bond_law``)
+DEFAULT_BOND_LAW = "dlsm"
 
 
 @dataclass
@@ -49,7 +34,7 @@ class SourceTerm:
     particles: np.ndarray   # (k,) int64
     weights: np.ndarray     # (k,) N per unit of pulse value (e.g. 2 Z A_i for a velocity pulse)
     direction: np.ndarray   # (3,) unit vector of the applied force
-    pulse: object           # callable v_in(t)
+    pulse: Callable         # v_in(t)
 
 
 class ParticleRegion:
@@ -57,9 +42,13 @@ class ParticleRegion:
 
     def __init__(self, lattice: Lattice, material_of: np.ndarray, materials: list[Material],
                  pairs: PairBonds | None = None, rock_mask: np.ndarray | None = None,
-                 shear: str = DEFAULT_SHEAR, defer_formulation: bool = False):
+                 shear: str | None = None, defer_formulation: bool = False, bond_law=DEFAULT_BOND_LAW):
         self.lattice = lattice
-        self.shear = shear
+        # the bond law: a registered name (``[lattice] bond_law``) or a BondLaw object
+        law = registry.get(registry.BOND_LAWS, bond_law, "lattice.bond_law") if isinstance(bond_law, str) else bond_law
+        self.law = cast(BondLaw, law)
+        self.shear = self.law.default_formulation if shear is None else shear
+        self.law.check_materials(materials)
         self.materials = materials
         self.material_of = material_of.astype(np.int32)
         n = lattice.n_particles
@@ -92,10 +81,14 @@ class ParticleRegion:
         # the bond constants (the hybrid's per-star certificate with them) are made once, there
         self.paper_particle = None
         if not defer_formulation:
-            self._set_constants(bond_constants(lattice, keep, self.material_of, materials, self.alpha, shear))
+            self._set_constants(self._constants())
         self.pairs = PairBonds.empty() if pairs is None else pairs
         self._check_fits()
-        self._plan = None                 # built on first use (self.plan)
+        self._plan: BondPlan | None = None      # built on first use (self.plan)
+
+    def _constants(self, fixed: np.ndarray | None = None):
+        return self.law.constants(self.lattice, self._keep, self.material_of, self.materials, self.alpha,
+                                  self.shear, fixed=fixed)
 
     def _set_constants(self, bc) -> None:
         self.kn = bc.kn
@@ -111,10 +104,9 @@ class ParticleRegion:
         boundaries are applied (a roller face holds dofs, which can certify the hybrid's stars beside
         it; a region built with ``defer_formulation`` has no constants before). Drops the plan if
         anything changed; returns whether it did."""
-        if self.paper_particle is not None and self.shear != "hybrid":
+        if self.paper_particle is not None and not self.law.depends_on_fixed(self.shear):
             return False
-        bc = bond_constants(self.lattice, self._keep, self.material_of, self.materials, self.alpha,
-                            self.shear, fixed=self.fixed)
+        bc = self._constants(fixed=self.fixed)
         if self.paper_particle is not None and np.array_equal(bc.paper, self.paper_particle):
             return False
         self._set_constants(bc)
@@ -133,7 +125,8 @@ class ParticleRegion:
 
     @property
     def plan(self):
-        """The CSR run-kernel plan of the rock bonds (built on first use; NumPy, ~5 s per 1e6 particles)."""
+        """The bond law's plan of the rock bonds (built on first use; the DLSM's CSR plan: NumPy,
+        ~5 s per 1e6 particles)."""
         if self.paper_particle is None:
             raise RuntimeError("ParticleRegion(defer_formulation=True): call update_formulation() first")
         if self._plan is None:
@@ -141,13 +134,9 @@ class ParticleRegion:
         return self._plan
 
     def rebuild_plan(self) -> None:
-        """Compile the rock bonds into the fast CSR run kernels now (call again after changing
+        """Compile the rock bonds into the bond law's kernels now (call again after changing
         ``kn``, ``ks``, ``vol_stiffness``, ``one_sided``, ``nbr`` or ``indptr``)."""
-        self._plan = csr_plan.plan_region(self)
-        owned = self._plan.Ainv[: self.n_owned]
-        if not np.all(np.isfinite(owned)):
-            bad = int(np.flatnonzero(~np.isfinite(owned).all(axis=1))[0])
-            raise ValueError(f"particle {bad} at {self.X[bad]} has too few bonds for a strain fit")
+        self._plan = self.law.plan(self)
 
     @property
     def eps(self) -> np.ndarray:
@@ -164,10 +153,8 @@ class ParticleRegion:
         u2 = u.reshape(-1, 3)
         f2 = f.reshape(-1, 3)
         self._halo(u2)          # ghost images (read by joint pair bonds and outputs)
-        csr_plan.internal_force_csr(u2, f2, self.plan)
-        if self.pairs.i.size:
-            p = self.pairs
-            kernels.pair_forces(u2, p.i, p.j, p.normal, p.kn, p.ks, f2)
+        self.plan.force(u2, f2)
+        self.pairs.add_forces(u2, f2)
 
     def external_force(self, t: float, f: np.ndarray) -> None:
         f2 = f.reshape(-1, 3)
@@ -175,8 +162,6 @@ class ParticleRegion:
             value = float(s.pulse(t))
             if value != 0.0:
                 f2[s.particles] += (s.weights * value)[:, None] * s.direction[None, :]
-        for term in self.force_terms:
-            term(t, f)
 
     def stable_dt(self, iterations: int = 200, rtol: float = 1e-4, seed: int = 0) -> float:
         """2/omega_max from power iteration on M^-1/2 K M^-1/2 (includes joint bonds)."""
@@ -237,3 +222,6 @@ def max_eigenvalue(region, iterations: int = 200, rtol: float = 1e-4, seed: int 
             break
         lam_old = lam
     return 1.02 * lam
+
+
+__all__ = ["DEFAULT_BOND_LAW", "ParticleRegion", "SourceTerm", "max_eigenvalue"]

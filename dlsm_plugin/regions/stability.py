@@ -1,19 +1,22 @@
 """Is a model's stiffness positive semi-definite? The smallest eigenvalues of K, and the check that
-refuses an indefinite ``[lattice] shear = "paper"`` model before it runs.
+refuses an indefinite model (``[lattice] shear = "paper"`` with nu > 0.25) before it runs.
 
-The hybrid (default) and volumetric formulations are positive semi-definite by construction
-(formulation.py; the argument, with the bulk-star certificate below, in docs/theory.md). The paper's Eqs 1-2 have ks < 0 for
-nu > 0.25, and wherever a particle's neighbourhood is incomplete (free faces, joint-cut bonds,
-ragged rotated faces, irregular packings) K then has negative eigenvalues: central differences
-grow those modes exponentially at any step. :func:`check_definite` finds the smallest eigenvalue
-of B = M^-1/2 K M^-1/2 on the free dofs with ARPACK (Lanczos, matrix-free: one force evaluation
-per iteration) and refuses the model if it is below -``tol`` x the largest.
+Which models can be indefinite, and which are proven definite without a spectrum, the bond law
+says (``may_be_indefinite``, ``certified_definite``; the DLSM's star certificates:
+:mod:`dlsm_plugin.bonds.dlsm.certificates`). The DLSM's hybrid (default) and volumetric formulations
+are positive semi-definite by construction (the argument in docs/theory.md). The paper's Eqs 1-2
+have ks < 0 for nu > 0.25, and wherever a particle's neighbourhood is incomplete (free faces,
+joint-cut bonds, ragged rotated faces, irregular packings) K then has negative eigenvalues: central
+differences grow those modes exponentially at any step. :func:`check_definite` finds the smallest
+eigenvalue of B = M^-1/2 K M^-1/2 on the free dofs with ARPACK (Lanczos, matrix-free: one force
+evaluation per iteration) and refuses the model if it is below -``tol`` x the largest.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from dlsm_plugin import registry
 from dlsm_plugin.errors import SceneError
 
 #: eigenvalue ratio below which a model counts as indefinite (round-off of K u is ~1e-15 of the
@@ -82,11 +85,6 @@ def check_definite(region, key: str = "lattice.shear", value: str = "paper") -> 
     return ratio
 
 
-def needs_check(shear: str, materials) -> bool:
-    """Only the paper's formulation with some nu > 0.25 can be indefinite."""
-    return shear == "paper" and any(m.nu > 0.25 for m in materials)
-
-
 def scene_materials(scene) -> list:
     """Every material of a scene ([material] and [materials.<volume>])."""
     mats = [] if scene.material is None else [scene.material]
@@ -94,316 +92,16 @@ def scene_materials(scene) -> list:
 
 
 def check_scene_region(scene, region):
-    """``region`` after :func:`check_definite` where the scene's formulation needs it.
-
-    The paper's formulation is first put to the star certificate with its own springs
-    (:func:`paper_stars_certified`, cheap); only if some star fails is the spectrum computed."""
-    if needs_check(getattr(scene, "shear", "hybrid"), scene_materials(scene)):
+    """``region`` after :func:`check_definite` where the scene's bond law says the model may be
+    indefinite and its certificate (cheap; the DLSM's star certificate with the paper's own
+    springs) does not prove it definite; only then is the spectrum computed."""
+    law = registry.get(registry.BOND_LAWS, getattr(scene, "bond_law", "dlsm"), "lattice.bond_law")
+    if law.may_be_indefinite(getattr(scene, "shear", law.default_formulation), scene_materials(scene)):
         part = getattr(region, "particles", region)          # the particle part of a coupled region
-        if part is None or not paper_stars_certified(part):
+        if part is None or not law.certified_definite(part):
             check_definite(region)
     return region
 
 
-def paper_stars_certified(region) -> bool:
-    """Whether every star of a ``shear = "paper"`` particle region passes the star certificate
-    with the paper's own springs (then U >= 0 by the decomposition of docs/theory.md)."""
-    lat = region.lattice
-    if not hasattr(region, "_keep"):
-        return False
-    mats = region.materials
-    kn_p = np.array([m.lattice_constants(region.alpha, "paper")[0] for m in mats])[region.material_of]
-    ks_p = np.array([m.lattice_constants(region.alpha, "paper")[1] for m in mats])[region.material_of]
-    if np.all(ks_p >= 0):
-        return True
-    held = np.asarray(region.fixed, bool).copy()
-    held[3 * region.n_owned:] = False
-    centres = np.flatnonzero(ks_p[: region.n_owned] < 0)
-    if centres.size > 2_000_000:
-        return False
-    # the kernels give mixed-material bonds the series kn; a star's certificate uses its centre's
-    return bool(np.all(star_certified(lat, region._keep, centres, kn_p, ks_p, held)))
-
-
-# ---------------------------------------------------------------------------------------------
-# The bulk-star certificate of the hybrid formulation (docs/theory.md, "Why the bulk is safe")
-# ---------------------------------------------------------------------------------------------
-
-def _bulk_star():
-    """The 6+12 star of the simple cubic lattice (d = 1): nodes (19, 3) (centre first), its
-    bonds (a, b) and how many stars of the infinite lattice contain each bond."""
-    from dlsm_plugin.lattice.cubic import CUBIC_OFFSETS
-
-    nodes = np.vstack([np.zeros((1, 3), np.int64), CUBIC_OFFSETS])
-    star = {tuple(p) for p in nodes}
-    bonds, counts = [], []
-    for a in range(19):
-        for b in range(a + 1, 19):
-            v = nodes[b] - nodes[a]
-            if 0 < np.abs(v).sum() <= 2 and np.abs(v).max() <= 1:
-                bonds.append((a, b))
-                # stars centred at c contain both ends iff a - c and b - c are in the star
-                c = nodes[a][None, :] - nodes
-                counts.append(sum(tuple(x + v) in star for x in nodes[a] - c))
-    return nodes.astype(float), np.array(bonds), np.array(counts, float)
-
-
-def bulk_star_form(kn_springs: float, ks: float) -> np.ndarray:
-    """(57, 57) star form Phi of a particle with a complete neighbourhood (d = 1):
-
-        Phi = sum_{bonds b of the star} (1 / c_b) 1/2 kn (du_b . n_b)^2 + (ks / 4) sum_j l_j^2 |P eps_0 n_j|^2
-
-    (c_b: stars containing b; eps_0 the centre's least-squares strain). The paper's energy is
-    sum_stars Phi + sum_bonds (-ks / 8) l^2 |P (eps_i - eps_j) n|^2 exactly on the infinite lattice.
-    """
-    nodes, bonds, counts = _bulk_star()
-    H = np.zeros((57, 57))
-    for (a, b), c in zip(bonds, counts):
-        v = nodes[b] - nodes[a]
-        g = np.zeros(57)
-        g[3 * b:3 * b + 3] = v / np.linalg.norm(v)
-        g[3 * a:3 * a + 3] -= v / np.linalg.norm(v)
-        H += (kn_springs / c) * np.outer(g, g)
-    dx = nodes[1:]
-    Ainv = np.linalg.inv(dx.T @ dx)
-    # eps_0 as a linear map of the 57 star dofs: G_ab = sum_j (u_j - u_0)_a (dx_j A^-1)_b
-    L = np.zeros((3, 3, 57))
-    for j, x in enumerate(dx, start=1):
-        y = x @ Ainv
-        for a in range(3):
-            L[a, :, 3 * j + a] += y
-            L[a, :, a] -= y
-    E = 0.5 * (L + L.transpose(1, 0, 2))
-    for x in dx:
-        l2 = x @ x
-        n = x / np.sqrt(l2)
-        P = np.eye(3) - np.outer(n, n)
-        M = np.einsum("ab,bcx,c->ax", P, E, n)
-        H += (ks / 2.0) * l2 * (M.T @ M)     # (ks/4) l^2 |M u|^2 = 1/2 u^T (ks/2 l^2 M^T M) u
-    return H
-
-
-_CERT: dict = {}
-
-
-def bulk_star_certified(material) -> tuple[bool, float]:
-    """Whether the paper's shear is provably safe in the bulk of ``material``: the star form with
-    every spring at the volumetric formulation's kn (the smallest a bond of the hybrid has) and
-    the paper's ks is positive semi-definite. Returns (certified, smallest/largest eigenvalue)."""
-    key = round(float(material.nu), 12)
-    if key not in _CERT:
-        alpha = 15.0                                # d = 1: the form scales with E d
-        _, ks, _ = material.lattice_constants(alpha, "paper")
-        kn_v, _, _ = material.lattice_constants(alpha, "volumetric")
-        w = np.linalg.eigvalsh(bulk_star_form(kn_v, ks))
-        ratio = float(w[0] / w[-1])
-        _CERT[key] = (ratio > -1e-10, ratio)
-    return _CERT[key]
-
-
-def star_certified(lattice, keep, centres, kn_v, ks, held, chunk: int = 8192) -> np.ndarray:
-    """(k,) bool: is the star form Phi of each particle in ``centres`` positive semi-definite?
-
-    Stars on the exact lattice (no jitter) whose nodes, bonds, weights, held dofs and constants
-    agree have the same form: they are grouped by that signature first and one of each group is
-    solved (:func:`_star_forms_certified`, which describes the form).
-    """
-    from dlsm_plugin.bonds.dlsm.csr_plan import _mix
-
-    centres = np.asarray(centres, np.int64)
-    n = lattice.n_particles
-    keep = np.asarray(keep, bool)
-    rows = lattice.rows()[keep]
-    nb = lattice.neighbours[keep]
-    w = lattice.bond_weight[keep]
-    gi = lattice.grid_index
-    d = lattice.diameter
-    out = np.zeros(centres.size, bool)
-    if not centres.size:
-        return out
-    ip = np.zeros(n + 1, np.int64)
-    np.cumsum(np.bincount(rows, minlength=n), out=ip[1:])
-    slot = np.arange(rows.size) - ip[rows]
-    inexact = np.abs((lattice.positions[nb] - lattice.positions[rows])
-                     - (gi[nb] - gi[rows]) * d @ lattice.rotation.T).max(axis=1) > 1e-9 * d
-    # per particle, its rock row by slot: lattice offset code + 27 x bond weight (-1: no entry)
-    table = np.full((n, 18), -1.0)
-    table[rows, slot] = ((gi[nb] - gi[rows] + 1) * np.array([1, 3, 9])).sum(axis=1) + 27.0 * w
-    exact = np.bincount(rows[inexact], minlength=n)[centres] == 0
-    sig_h = np.zeros((centres.size, 2), np.uint64)
-    rng = np.random.default_rng(20261216)
-    mult = rng.integers(1, 2**63, size=(2, 19 * 18 + 57 + 2), dtype=np.uint64) | np.uint64(1)
-    for c0 in range(0, centres.size, chunk):
-        cs = centres[c0:c0 + chunk]
-        m = cs.size
-        nodes = np.full((m, 19), -1, np.int64)
-        nodes[:, 0] = cs
-        deg = ip[cs + 1] - ip[cs]
-        for k in range(18):
-            has = deg > k
-            nodes[has, k + 1] = nb[ip[cs[has]] + k]
-        rowsig = np.where((nodes >= 0)[:, :, None], table[np.maximum(nodes, 0)], -2.0)   # (m, 19, 18)
-        hv = held[3 * np.maximum(nodes, 0)[:, :, None] + np.arange(3)] & (nodes >= 0)[:, :, None]
-        sig = np.concatenate([rowsig.reshape(m, -1), hv.reshape(m, -1).astype(float),
-                              kn_v[cs][:, None], ks[cs][:, None]], axis=1)
-        bits = np.ascontiguousarray(sig + 0.0).view(np.uint64)
-        with np.errstate(over="ignore"):
-            for r in range(2):                     # two independent hashes: mix each word, then sum
-                sig_h[c0:c0 + m, r] = _mix(bits, mult[r][None, :]).sum(axis=1, dtype=np.uint64)
-    ex = np.flatnonzero(exact)
-    if ex.size:
-        key = sig_h[ex, 0]
-        _, first, inv = np.unique(key, return_index=True, return_inverse=True)
-        inv = inv.reshape(-1)
-        if not np.array_equal(sig_h[ex, 1], sig_h[ex[first], 1][inv]):    # pragma: no cover
-            raise RuntimeError("star signature hash collision")
-        res = _star_forms_certified(lattice, keep, centres[ex[first]], kn_v, ks, held)
-        out[ex] = res[inv]
-    rest = np.flatnonzero(~exact)
-    if rest.size:
-        out[rest] = _star_forms_certified(lattice, keep, centres[rest], kn_v, ks, held)
-    return out
-
-
-def _star_forms_certified(lattice, keep, centres, kn_v, ks, held, chunk: int = 1024) -> np.ndarray:
-    """(k,) bool: is the star form Phi of each particle in ``centres`` positive semi-definite?
-
-    Phi_s = sum_{rock bonds b among s and its rock neighbours} (1 / c_b) 1/2 kn_v w_b (du . n)^2
-            + (ks_s / 4) sum_j w_sj l^2 |P eps_s n_j|^2
-    on the star's free dofs (``held``: (3n,) dofs held at zero, dropped), with c_b the number of
-    stars of the complete lattice that contain b (8 for an edge bond, 10 for a face bond: no more
-    stars contain it here, so the shares sum to at most 1), ``kn_v`` (n,) the smallest spring the
-    hybrid gives a bond (the volumetric kn) and ``ks`` (n,) the paper's ks of each particle's
-    material. The lattice's real positions are used (rotations, jitter). Equal forms are solved
-    once (hash of the rounded form).
-    """
-    import hashlib
-
-    n = lattice.n_particles
-    rows_all = lattice.rows()
-    rows = rows_all[keep]
-    nb = lattice.neighbours[keep]
-    w = lattice.bond_weight[keep]
-    X = lattice.positions
-    gi = lattice.grid_index
-    ip = np.zeros(n + 1, np.int64)
-    np.cumsum(np.bincount(rows, minlength=n), out=ip[1:])
-    # bonds are looked up by (owning row, lattice offset): a ghost image's bonds are its master's,
-    # so a reduced periodic column certifies exactly like the full-width one
-    master = np.arange(n, dtype=np.int64)
-    if lattice.ghost_master.size:
-        master[lattice.n_owned:] = lattice.ghost_master
-
-    def code(off):
-        return ((off + 1) * np.array([1, 3, 9])).sum(axis=-1)
-
-    key = rows.astype(np.int64) * 27 + code(gi[nb] - gi[rows])
-    order = np.argsort(key, kind="stable")
-    key_s, w_s = key[order], w[order]
-    _, _, counts = _bulk_star()
-    c_face, c_edge = counts.max(), counts.min()      # 10 (|o| = 1), 8 (|o| = sqrt 2)
-    la, lb = np.triu_indices(19, 1)
-    out = np.zeros(len(centres), bool)
-    d = lattice.diameter
-    for c0 in range(0, len(centres), chunk):
-        cs = np.asarray(centres[c0:c0 + chunk])
-        m = cs.size
-        deg = ip[cs + 1] - ip[cs]
-        nodes = np.full((m, 19), -1, np.int64)
-        nodes[:, 0] = cs
-        for k in range(18):
-            has = deg > k
-            nodes[has, k + 1] = nb[ip[cs[has]] + k]
-        ga, gb = nodes[:, la], nodes[:, lb]
-        off = gi[np.maximum(gb, 0)] - gi[np.maximum(ga, 0)]
-        near = (ga >= 0) & (gb >= 0) & (np.abs(off).max(axis=2) <= 1)
-        q = master[np.maximum(ga, 0)] * 27 + code(np.clip(off, -1, 1))
-        pos = np.clip(np.searchsorted(key_s, q), 0, key_s.size - 1)
-        exists = near & (key_s[pos] == q)
-        wp = np.where(exists, w_s[pos], 0.0)
-        dv = X[np.maximum(gb, 0)] - X[np.maximum(ga, 0)]
-        nv = dv / np.maximum(np.linalg.norm(dv, axis=2), 1e-300)[:, :, None]
-        o2 = np.sum((gi[np.maximum(gb, 0)] - gi[np.maximum(ga, 0)]) ** 2, axis=2)
-        coef = wp * kn_v[cs][:, None] / np.where(o2 == 1, c_face, c_edge)
-        H = np.zeros((m, 57, 57))
-        for p in range(la.size):
-            if not exists[:, p].any():
-                continue
-            K = coef[:, p, None, None] * nv[:, p, :, None] * nv[:, p, None, :]
-            a, b = 3 * la[p], 3 * lb[p]
-            H[:, a:a + 3, a:a + 3] += K
-            H[:, b:b + 3, b:b + 3] += K
-            H[:, a:a + 3, b:b + 3] -= K
-            H[:, b:b + 3, a:a + 3] -= K
-        # the centre's least-squares strain as a map of the 57 dofs, and its one-sided shear energy
-        valid = nodes[:, 1:] >= 0
-        dx = np.where(valid[:, :, None], X[np.maximum(nodes[:, 1:], 0)] - X[cs][:, None, :], 0.0)
-        A = np.einsum("mja,mjb->mab", dx, dx)
-        Ainv = np.linalg.inv(A + np.where(np.abs(np.linalg.det(A)) > 0, 0.0, 1.0)[:, None, None] * np.eye(3))
-        y = np.einsum("mja,mab->mjb", dx, Ainv)                      # dx_j A^-1
-        L = np.zeros((m, 3, 3, 57))
-        for a in range(3):
-            L[:, a, :, 3 + a::3] = np.swapaxes(y, 1, 2)
-            L[:, a, :, a] = -y.sum(axis=1)
-        Es = 0.5 * (L + np.swapaxes(L, 1, 2))
-        l2 = np.einsum("mja,mja->mj", dx, dx)
-        nj = dx / np.sqrt(np.where(l2 > 0, l2, 1.0))[:, :, None]
-        P = np.eye(3)[None, None] - nj[:, :, :, None] * nj[:, :, None, :]
-        Mj = np.einsum("mjab,mbcx,mjc->mjax", P, Es, nj)               # P eps n_j: (m, 18, 3, 57)
-        wj = np.zeros((m, 18))
-        for k in range(18):
-            has = deg > k
-            wj[has, k] = w[ip[cs[has]] + k]
-        fac = 0.5 * ks[cs][:, None] * wj * l2 * valid
-        H += np.einsum("mj,mjax,mjay->mxy", fac, Mj, Mj)
-        # held dofs and padding: dropped (a large diagonal keeps them out of the spectrum's bottom)
-        drop = np.zeros((m, 57), bool)
-        nodes_ok = nodes >= 0
-        for c in range(3):
-            drop[:, c::3] = ~nodes_ok | held[3 * np.maximum(nodes, 0) + c]
-        scale = np.abs(H).max(axis=(1, 2))
-        H[drop[:, :, None] | drop[:, None, :]] = 0.0
-        di = np.arange(57)
-        H[:, di, di] += np.where(drop, scale[:, None], 0.0)
-        Hq = np.round(H / scale[:, None, None], 11) + 0.0
-        flat = np.ascontiguousarray(Hq.reshape(m, -1))
-        h = np.array([hashlib.blake2b(r.tobytes(), digest_size=16).hexdigest() for r in flat])
-        uh, first, inv = np.unique(h, return_index=True, return_inverse=True)
-        wmin = np.linalg.eigvalsh(H[first])[:, 0] / scale[first]
-        # PSD up to round-off (rigid modes are exact zeros); a star without a 3D fit is not certified
-        ok = (wmin > -1e-10) & (np.abs(np.linalg.det(A[first])) > 1e-12 * d**6)
-        out[c0:c0 + m] = ok[inv.reshape(-1)]
-    return out
-
-
-def bulk_symbol_eigenvalues(kn: float, ks: float, lam_v: float, d: float, k: np.ndarray) -> np.ndarray:
-    """(m, 3) eigenvalues of the Fourier symbol D(k) of the complete 6+12 lattice [N/m] per particle
-    (omega^2 = eig / m), for wave vectors ``k`` (m, 3) [1/m]: normal springs kn, the paper's shear
-    ks on the bond-mean strain, the volumetric energy lam_v d^3 (tr eps)^2 / 2 (docs/theory.md)."""
-    from dlsm_plugin.lattice.cubic import CUBIC_OFFSETS
-
-    dx = CUBIC_OFFSETS * d
-    A_inv = np.linalg.inv(dx.T @ dx)
-    ph = np.asarray(k, float) @ dx.T                                 # (m, 18)
-    gam = np.einsum("ab,mb->ma", A_inv, np.sin(ph) @ dx)            # eps = sym(a (x) i gam)
-    l2 = np.einsum("ja,ja->j", dx, dx)
-    n = dx / np.sqrt(l2)[:, None]
-    D = np.einsum("mj,ja,jb->mab", kn * (1.0 - np.cos(ph)), n, n)
-    if ks:
-        P = np.eye(3)[None] - n[:, :, None] * n[:, None, :]         # (18, 3, 3)
-        gn = gam @ n.T                                                # (m, 18)
-        Pg = np.einsum("jab,mb->mja", P, gam)
-        B = 0.5 * (gn[:, :, None, None] * P[None] + Pg[:, :, :, None] * n[None, :, None, :])
-        D += np.einsum("mj,mjca,mjcb->mab", 0.5 * ks * l2 * np.cos(0.5 * ph) ** 2, B, B)
-    D += lam_v * d**3 * gam[:, :, None] * gam[:, None, :]
-    return np.linalg.eigvalsh(D)
-
-
-def bulk_critical_step(material, d: float, shear: str, grid: int = 17) -> float:
-    """dt_crit = 2 / omega_max of the complete lattice of ``material`` in formulation ``shear``
-    ("paper" or "volumetric"), from its Fourier symbol over the Brillouin zone."""
-    kn, ks, lv = material.lattice_constants(15.0 / d, shear)
-    g = np.linspace(0.0, np.pi / d, grid)
-    k = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
-    w = bulk_symbol_eigenvalues(kn, ks, lv, d, k).max()
-    return 2.0 / np.sqrt(w / (material.rho * d**3))
+__all__ = ["INDEFINITE_RATIO", "check_definite", "check_scene_region", "extreme_eigenvalues",
+           "mass_scaled_operator", "scene_materials", "smallest_eigenvalue_ratio"]

@@ -14,7 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dlsm_plugin.boundaries.faces import BOUNDARY_KINDS, COMPONENT_KINDS, is_boundary_kind
+from dlsm_plugin import registry
+from dlsm_plugin.boundaries.kinds import boundary_kind, kind_names
 from dlsm_plugin.errors import SceneError, require_range
 from dlsm_plugin.geometry.box import FACES, Box
 from dlsm_plugin.material import Material
@@ -22,7 +23,7 @@ from dlsm_plugin.sources.pulses import make_pulse
 
 SECTIONS = {
     "material": {"density", "youngs_modulus", "poisson_ratio", "name"},
-    "lattice": {"kind", "diameter", "rotation_deg", "origin", "shear", "jitter", "seed"},
+    "lattice": {"kind", "diameter", "rotation_deg", "origin", "shear", "jitter", "seed", "bond_law"},
     "domain": {"box", "reduce"},
     "source": {"face", "surface", "quantity", "pulse", "frequency", "amplitude", "cycles", "file", "delay",
                "polarization"},
@@ -34,10 +35,13 @@ SECTIONS = {
     # gmsh geometry (see dlsm_plugin.geometry.gmsh): physical volumes / surfaces by name
     "geometry": {"gmsh", "builder", "mesh_size", "parameters"},
     "materials": set(),          # [materials.<physical volume>]: keys as [material]
-    "fem": set(),                # finite-element volumes: keys checked by coupling.scene_fem.parse_fem
 }
+# Sections the core does not know (e.g. [fem], coupling.scene_fem) are parts named in the entry-point
+# group dlsm_plugin.scene_sections (registry.SCENE_SECTIONS): an object with ``name``,
+# ``parse(table, scene) -> value`` (scene: the rest of the scene, parsed), and optionally ``model``
+# (the dlsm_plugin.regions builder it selects), ``memory(value, scene)`` (solver.memory) and
+# ``reducible`` (scene.reduction). Their values are Scene.sections[name].
 FIELD_NAMES = ("displacement", "velocity", "strain", "stress")
-LATTICE_KINDS = ("cubic",)
 PROBE_AVERAGES = ("particle", "plane")
 
 
@@ -75,6 +79,7 @@ class Joint:
     polygon: tuple | None = None   # optional finite extent: vertices (m) in the plane
     name: str = ""
     surface: str = ""              # a planar gmsh physical surface (finite: cuts only bonds through it)
+    law: object = None             # its joint law (registry.JOINT_LAWS); kn, ks are the law's stiffnesses
 
 
 @dataclass(frozen=True)
@@ -108,16 +113,22 @@ class Scene:
     geometry: object | None = None   # a gmsh_geometry.GmshDomain (then domain is the same object)
     materials: dict = field(default_factory=dict)   # physical volume name -> Material (gmsh)
     lattice_origin: tuple | None = None
-    fem: object | None = None        # coupling.scene_fem.FEMSpec: the finite-element volumes
+    sections: dict = field(default_factory=dict)   # scene sections by name (registry.SCENE_SECTIONS) -> value
     path: str | None = None
     raw: dict | None = field(default=None, repr=False, compare=False)
     reduce: bool = True              # [domain] reduce: shrink periodic plane-wave columns (reduction.py)
     shear: str = "hybrid"            # [lattice] shear: the lattice formulation (formulation.py)
     jitter: float = 0.0              # [lattice] jitter: irregular packing, particles moved by up to jitter d
     jitter_seed: int = 0             # [lattice] seed of the jitter
+    bond_law: str = "dlsm"           # [lattice] bond_law: the rock bonds' law (registry.BOND_LAWS)
 
     def with_(self, **changes) -> "Scene":
         return replace(self, **changes)
+
+    @property
+    def fem(self):
+        """``sections.get("fem")`` (the [fem] section's coupling.scene_fem.FEMSpec), read only."""
+        return self.sections.get("fem")
 
 
 def _check_keys(section: str, table: dict, allowed: set[str]) -> None:
@@ -151,16 +162,16 @@ def parse_scene(data: dict, base_dir: Path | None = None, path: str | None = Non
     base_dir = Path(".") if base_dir is None else Path(base_dir)
     if not isinstance(data, dict):
         raise SceneError("scene", data, "must be a TOML table")
-    for sec in data:
-        if sec not in SECTIONS:
-            near = difflib.get_close_matches(sec, sorted(SECTIONS), n=1)
+    extra = [sec for sec in data if sec not in SECTIONS]
+    known = list(SECTIONS) + registry.names(registry.SCENE_SECTIONS) if extra else list(SECTIONS)
+    for sec in extra:
+        if sec not in known:
+            near = difflib.get_close_matches(sec, sorted(known), n=1)
             hint = f"; did you mean '[{near[0]}]'?" if near else ""
-            raise SceneError(sec, "[...]", f"unknown section{hint} (known: {', '.join(SECTIONS)})")
+            raise SceneError(sec, "[...]", f"unknown section{hint} (known: {', '.join(known)})")
     gmsh_scene = "geometry" in data
     if gmsh_scene and "domain" in data:
         raise SceneError("domain", "[...]", "give either [domain] box = ... or [geometry] gmsh = ..., not both")
-    if "fem" in data and gmsh_scene:
-        raise SceneError("fem", "[...]", "finite-element volumes need a box [domain] (not [geometry])")
     if "materials" in data and not gmsh_scene:
         raise SceneError("materials", "[...]", "[materials.<volume>] names gmsh physical volumes: it needs "
                                                "[geometry]; a box scene has one [material]")
@@ -176,15 +187,16 @@ def parse_scene(data: dict, base_dir: Path | None = None, path: str | None = Non
     lat = data["lattice"]
     _check_keys("lattice", lat, SECTIONS["lattice"])
     kind = lat.get("kind", "cubic")
-    if kind not in LATTICE_KINDS:
-        raise SceneError("lattice.kind", kind, f"allowed: {', '.join(LATTICE_KINDS)}")
+    if not isinstance(kind, str) or kind not in registry.names(registry.LATTICES):
+        raise SceneError("lattice.kind", kind, f"allowed: {', '.join(registry.names(registry.LATTICES))}")
     d = require_range("lattice.diameter", _require("lattice", lat, "diameter"), 0.0, None)
     rot = require_range("lattice.rotation_deg", lat.get("rotation_deg", 0.0), -360.0, 360.0)
     origin = _vec3("lattice.origin", lat["origin"]) if "origin" in lat else None
     lattice_opts = _lattice_options(lat)
 
     if gmsh_scene:
-        return replace(_parse_gmsh_scene(data, base_dir, path, material, d, rot, kind, origin), **lattice_opts)
+        return _with_sections(replace(_parse_gmsh_scene(data, base_dir, path, material, d, rot, kind, origin),
+                                      **lattice_opts), data, extra)
 
     dom = data["domain"]
     _check_keys("domain", dom, SECTIONS["domain"])
@@ -203,14 +215,15 @@ def parse_scene(data: dict, base_dir: Path | None = None, path: str | None = Non
     boundaries = {}
     for face in FACES:
         kindb = bnd.get(face, "free")
-        if not is_boundary_kind(kindb):
-            raise SceneError(f"boundaries.{face}", kindb, f"allowed: {', '.join(BOUNDARY_KINDS + COMPONENT_KINDS)}")
+        boundary_kind(kindb, f"boundaries.{face}")      # a registered kind (dlsm_plugin.boundaries)
         boundaries[face] = kindb
     for axis in "xyz":
         lo_k, hi_k = boundaries[f"{axis}min"], boundaries[f"{axis}max"]
-        if (lo_k == "periodic") != (hi_k == "periodic"):
-            raise SceneError(f"boundaries.{axis}min" if lo_k != "periodic" else f"boundaries.{axis}max",
-                             lo_k if lo_k != "periodic" else hi_k, f"must be 'periodic' like its opposite face {axis}min/{axis}max")
+        lo_p, hi_p = (boundary_kind(k, "boundaries").periodic for k in (lo_k, hi_k))
+        if lo_p != hi_p:
+            raise SceneError(f"boundaries.{axis}min" if not lo_p else f"boundaries.{axis}max",
+                             lo_k if not lo_p else hi_k,
+                             f"must be '{lo_k if lo_p else hi_k}' like its opposite face {axis}min/{axis}max")
 
     source = _parse_source(data, base_dir, boundaries, "face", _box_source_face)
     # a probe outside the box by round-off (1e-9 d, or 1e-12 of the largest side) is on its face
@@ -226,44 +239,50 @@ def parse_scene(data: dict, base_dir: Path | None = None, path: str | None = Non
                                                               "a box scene gives point, normal (and polygon)")
         point, normal = _joint_plane(key, j)
         normal = tuple(float(x) for x in normal)
-        kn, ks = _joint_stiffness(key, j)
+        law = _joint_law(key, j).from_params(j, key)
+        kn, ks = float(law.kn), float(law.ks)
         poly = j.get("polygon")
         if poly is not None:
             if not isinstance(poly, list) or len(poly) < 3:
                 raise SceneError(f"{key}.polygon", poly, "must list at least 3 vertices [[x,y,z], ...]")
             poly = tuple(_vec3(f"{key}.polygon[{i}]", v) for i, v in enumerate(poly))
-        joints.append(Joint(point, normal, kn, ks, poly, str(j.get("name", f"joint{k}"))))
+        joints.append(Joint(point, normal, kn, ks, poly, str(j.get("name", f"joint{k}")), law=law))
 
-    fem = None
-    if "fem" in data:   # coupled FEM-DLSM scene (coupling/scene_fem.py, imported only here)
-        if lattice_opts["jitter"]:
-            raise SceneError("lattice.jitter", lattice_opts["jitter"], "must be 0 with a [fem] section (the "
-                             "interface particles sit on finite-element nodes)")
-        from coupling.scene_fem import parse_fem
-        fem = parse_fem(data["fem"], domain=box, diameter=d, rotation_deg=rot, joints=joints,
-                        boundaries=boundaries, lattice_origin=origin)
-
-    return Scene(material=material, diameter=d, domain=box, source=source, boundaries=boundaries,
+    return _with_sections(Scene(material=material, diameter=d, domain=box, source=source, boundaries=boundaries,
                  probes=probes, time=time_control, rotation_deg=rot,
                  lattice_kind=kind, joints=tuple(joints), output=_parse_output(data), lattice_origin=origin,
-                 fem=fem, path=path, raw=data, reduce=reduce, **lattice_opts)
+                 path=path, raw=data, reduce=reduce, **lattice_opts), data, extra)
+
+
+def _with_sections(scene: Scene, data: dict, names) -> Scene:
+    """The scene with its registered sections parsed (each against the rest of the scene)."""
+    if not names:
+        return scene
+    sections = {name: registry.get(registry.SCENE_SECTIONS, name, name).parse(data[name], scene) for name in names}
+    return replace(scene, sections=sections)
 
 
 def _lattice_options(lat: dict) -> dict:
-    """[lattice] shear, jitter, seed -> the Scene fields ``shear``, ``jitter``, ``jitter_seed``."""
-    from dlsm_plugin.material import SHEAR_FORMULATIONS
-
-    shear = lat.get("shear", "hybrid")
-    if shear not in SHEAR_FORMULATIONS:
-        raise SceneError("lattice.shear", shear, f"allowed: {', '.join(repr(x) for x in SHEAR_FORMULATIONS)} "
-                         "('hybrid' and 'volumetric' are stable for every nu; 'paper' is the seed paper's Eqs 1-2)")
+    """[lattice] bond_law, shear, jitter, seed -> the Scene fields ``bond_law``, ``shear``, ``jitter``,
+    ``jitter_seed``. The bond law is a registered part (its object loads no kernels); ``shear`` is one
+    of its formulations (a law without any refuses the key)."""
+    bond_law = lat.get("bond_law", "dlsm")
+    law = registry.get(registry.BOND_LAWS, bond_law, "lattice.bond_law")
+    forms = tuple(law.formulations)
+    if not forms and "shear" in lat:
+        raise SceneError("lattice.shear", lat["shear"], f"the bond law {bond_law!r} has no shear formulations: "
+                         "leave the key out")
+    shear = lat.get("shear", law.default_formulation)
+    if forms and shear not in forms:
+        raise SceneError("lattice.shear", shear, f"allowed: {', '.join(repr(x) for x in forms)} "
+                         + getattr(law, "formulation_help", f"(the formulations of bond_law = {bond_law!r})"))
     jitter = require_range("lattice.jitter", lat.get("jitter", 0.0), 0.0, 0.3, lo_open=False, hi_open=False)
     seed = lat.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise SceneError("lattice.seed", seed, "must be a whole number >= 0")
     if "seed" in lat and not jitter:
         raise SceneError("lattice.seed", seed, "seeds the jitter: give lattice.jitter > 0 too")
-    return {"shear": shear, "jitter": jitter, "jitter_seed": seed}
+    return {"bond_law": bond_law, "shear": shear, "jitter": jitter, "jitter_seed": seed}
 
 
 def _material(key: str, table) -> Material:
@@ -368,14 +387,24 @@ def _gmsh_source_surface(dom, s: dict):
 
 
 def _joint_tables(data: dict):
-    """The [[joints]] tables as ``(k, "joints[k]", table)``, keys checked."""
+    """The [[joints]] tables as ``(k, "joints[k]", table)``, keys checked: the placement keys,
+    ``law`` and the keys of the joint's law (:func:`_joint_law`)."""
     jlist = data.get("joints", [])
     if not isinstance(jlist, list):
         raise SceneError("joints", jlist, "must be an array of tables [[joints]]")
     for k, j in enumerate(jlist):
         key = f"joints[{k}]"
-        _check_keys(key, j, SECTIONS["joints"])
+        if not isinstance(j, dict):
+            raise SceneError(key, j, "must be a table")
+        place = SECTIONS["joints"] - {"kn", "ks"}
+        _check_keys(key, j, place | {"law"} | set(_joint_law(key, j).keys))
         yield k, key, j
+
+
+def _joint_law(key: str, j: dict):
+    """The joint law class named by ``law`` (default "linear"; registry.JOINT_LAWS, unknown names
+    refused with the known ones listed)."""
+    return registry.get(registry.JOINT_LAWS, j.get("law", "linear"), f"{key}.law")
 
 
 def _joint_plane(key: str, j: dict):
@@ -392,13 +421,6 @@ def _unit(v: np.ndarray) -> np.ndarray:
     component first ([1e200, 1e200, 0] and [1e-200, 1e-200, 0] are both [0.7071, 0.7071, 0])."""
     v = v / np.abs(v).max()
     return v / np.linalg.norm(v)
-
-
-def _joint_stiffness(key: str, j: dict) -> tuple[float, float]:
-    """A joint's kn and ks in Pa/m (ks defaults to kn)."""
-    kn = require_range(f"{key}.kn", _require(key, j, "kn"), 0.0, None)
-    ks = require_range(f"{key}.ks", j.get("ks", kn), 0.0, None, lo_open=False)
-    return kn, ks
 
 
 def _parse_output(data: dict) -> Output:
@@ -448,7 +470,8 @@ def _polarization(pol, inward_normal: np.ndarray):
 
 def _parse_gmsh_scene(data: dict, base_dir: Path, path, material, d, rot, kind, origin) -> Scene:
     """The gmsh part of :func:`parse_scene`: [geometry], [materials.*], surfaces by name."""
-    from dlsm_plugin.geometry.gmsh import check_name, load_domain
+    from dlsm_plugin.geometry.gmsh import check_name
+    from dlsm_plugin.geometry.gmsh_file import load_domain
 
     geo = data["geometry"]
     _check_keys("geometry", geo, SECTIONS["geometry"])
@@ -481,13 +504,13 @@ def _parse_gmsh_scene(data: dict, base_dir: Path, path, material, d, rot, kind, 
     if not isinstance(bnd, dict):
         raise SceneError("boundaries", bnd, "must be a table of <physical surface> = <kind>")
     boundaries = {}
-    allowed_kinds = [k for k in BOUNDARY_KINDS + COMPONENT_KINDS if k != "periodic"]
+    allowed_kinds = kind_names(periodic=False)      # periodic sides need a box
     for sname, kindb in bnd.items():
         key = f"boundaries.{sname}"
         check_name(dom, key, sname, "surface", value=kindb, as_key=True)
         if not isinstance(kindb, str) or kindb not in allowed_kinds:
             raise SceneError(key, kindb, f"allowed: {', '.join(allowed_kinds)}")
-        if kindb != "free" and dom.on_boundary_fraction(sname) < 0.5:
+        if boundary_kind(kindb, key).acts and dom.on_boundary_fraction(sname) < 0.5:
             raise SceneError(key, kindb, f"surface '{sname}' lies inside the volumes, not on their boundary")
         boundaries[sname] = kindb
 
@@ -499,7 +522,8 @@ def _parse_gmsh_scene(data: dict, base_dir: Path, path, material, d, rot, kind, 
 
     joints = []
     for k, key, j in _joint_tables(data):
-        kn, ks = _joint_stiffness(key, j)
+        law = _joint_law(key, j).from_params(j, key)
+        kn, ks = float(law.kn), float(law.ks)
         name = j.get("name", j.get("surface", f"joint{k}"))
         if not isinstance(name, str):
             raise SceneError(f"{key}.name", name, "must be a string")
@@ -511,12 +535,12 @@ def _parse_gmsh_scene(data: dict, base_dir: Path, path, material, d, rot, kind, 
             plane = dom.surface_plane(sname)
             if plane is None:
                 raise SceneError(f"{key}.surface", sname, "a joint must be a planar surface")
-            joints.append(Joint(tuple(map(float, plane[0])), tuple(map(float, plane[1])), kn, ks, None, name, sname))
+            joints.append(Joint(tuple(map(float, plane[0])), tuple(map(float, plane[1])), kn, ks, None, name, sname, law))
             continue
         point, normal = _joint_plane(key, j)
         if "polygon" in j:
             raise SceneError(f"{key}.polygon", j["polygon"], "with [geometry] give a finite joint as a gmsh surface")
-        joints.append(Joint(point, tuple(normal), kn, ks, None, name))
+        joints.append(Joint(point, tuple(normal), kn, ks, None, name, law=law))
 
     return Scene(material=material, diameter=d, domain=dom, source=source, boundaries=boundaries, probes=probes,
                  time=time_control, rotation_deg=rot, lattice_kind=kind, joints=tuple(joints),
@@ -541,3 +565,9 @@ def load_scene(path: str | Path) -> Scene:
     except tomllib.TOMLDecodeError as exc:
         raise SceneError("scene", str(path), f"is not valid TOML ({exc})") from None
     return parse_scene(data, base_dir=path.parent, path=str(path))
+
+
+__all__ = [
+    "FIELD_NAMES", "Joint", "Output", "PROBE_AVERAGES", "Probe", "SECTIONS", "Scene", "Source", "TimeControl",
+    "load_scene", "parse_scene",
+]

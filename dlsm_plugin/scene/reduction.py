@@ -4,8 +4,8 @@ A plane wave entering normally through a face of a column whose sides are period
 every lattice period across the column: the answer of a column k periods wide is that of one
 period, to round-off. :func:`reduce_scene` detects such scenes (periodic sides, one material, the
 source on the faces normal to the column, unbounded joints parallel to the source face, no field
-output that would show the width) and returns the one-period scene, with probe points moved into
-it by the period.
+output that would show the width, no scene section that forbids it, e.g. [fem]) and returns the
+one-period scene, with probe points moved into it by the period.
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from dlsm_plugin import registry
 from dlsm_plugin.geometry.box import Box
 from dlsm_plugin.lattice.cubic import lattice_period, rotation_z
 
@@ -25,10 +26,16 @@ def _min_period(size: float, axis: int, d: float, rot: np.ndarray) -> float | No
     return size / g if g > 1 else None
 
 
+def _sections_reducible(scene) -> bool:
+    """Whether every section of the scene allows the reduction (a section's ``reducible``, default true)."""
+    return all(getattr(registry.get(registry.SCENE_SECTIONS, name, name), "reducible", True)
+               for name in (getattr(scene, "sections", None) or {}))
+
+
 def reduce_scene(scene):
     """Return (scene, info): the one-period scene and how much smaller it is, or the scene unchanged."""
     info = {"reduced": False, "factor": 1.0}
-    if scene.source is None or getattr(scene, "geometry", None) is not None or getattr(scene, "fem", None) is not None:
+    if scene.source is None or getattr(scene, "geometry", None) is not None or not _sections_reducible(scene):
         return scene, info
     if getattr(scene, "materials", None) or scene.output.fields_every or scene.jitter:
         return scene, info
@@ -57,3 +64,6 @@ def reduce_scene(scene):
     factor = float(np.prod((hi - lo) / size))
     reduced = replace(scene, domain=Box(tuple(lo), tuple(new_hi)), probes=probes)
     return reduced, {"reduced": True, "factor": factor, "box": [lo.tolist(), new_hi.tolist()]}
+
+
+__all__ = ["reduce_scene"]

@@ -1,33 +1,132 @@
-"""The particle model of a scene: geometry -> lattice and joints -> region, boundaries and source.
+"""The particle model of a scene, built in one order for every geometry:
 
-``build_region(scene)`` is the one entry: box scenes here, gmsh scenes through
-:func:`dlsm_plugin.geometry.gmsh.build_gmsh_region`.
+    scene -> geometry -> lattice (+ joints) -> region -> boundaries -> source
+
+The geometry is the box of ``[domain]`` (:class:`~dlsm_plugin.geometry.box.Box`), the gmsh model
+of ``[geometry]`` (:class:`~dlsm_plugin.geometry.gmsh.GmshDomain`: physical volumes with a
+material each, boundary conditions on named surfaces), or the particle part of a coupled scene
+(:class:`~dlsm_plugin.geometry.box.BoxPart`, built by ``coupling.model`` through
+:func:`build_particles`). The lattice is the ``[lattice] kind`` registered in
+``dlsm_plugin.lattices``; the face conditions are the :class:`~dlsm_plugin.boundaries.kinds.BoundaryKind`
+objects named in ``[boundaries]`` (group ``dlsm_plugin.boundaries``).
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
+from typing import Any
+
 import numpy as np
 
-from dlsm_plugin.boundaries.faces import add_plane_wave_source, apply_boundary, face_layer
+from dlsm_plugin import registry
+from dlsm_plugin.boundaries.apply import apply_boundaries
+from dlsm_plugin.boundaries.faces import add_plane_wave_source, face_layer
+from dlsm_plugin.boundaries.kinds import boundary_kind
 from dlsm_plugin.errors import SceneError
+from dlsm_plugin.geometry.gmsh import GmshDomain
 from dlsm_plugin.joints.cut import cut_bonds
-from dlsm_plugin.lattice.cubic import cubic_lattice
+from dlsm_plugin.lattice.volumes import cell_density, prune_lattice
 from dlsm_plugin.regions.particles import ParticleRegion
 from dlsm_plugin.scene.parse import Scene
 
 
+def scene_geometry(scene: Scene):
+    """What a scene's particles fill: its gmsh model, else its box."""
+    return scene.geometry if getattr(scene, "geometry", None) is not None else scene.domain
+
+
 def build_region(scene: Scene) -> ParticleRegion:
-    """Lattice, joints, material, boundaries and source of a scene (no time stepping).
+    """Lattice, joints, material, boundaries and source of a box or gmsh scene (no time stepping).
 
     A ``[lattice] shear = "paper"`` model with nu > 0.25 is refused if its K is indefinite
     (:func:`dlsm_plugin.regions.stability.check_definite`)."""
     from dlsm_plugin.regions.stability import check_scene_region
 
-    if getattr(scene, "geometry", None) is not None:
-        from dlsm_plugin.geometry.gmsh import build_gmsh_region
+    return check_scene_region(scene, build_particles(scene, scene_geometry(scene)))
 
-        return check_scene_region(scene, build_gmsh_region(scene))
-    return check_scene_region(scene, _build_box_region(scene))
+
+def build_particles(scene: Scene, geometry) -> ParticleRegion:
+    """The particle region of ``scene`` filling ``geometry``, without the definiteness check (the
+    coupled builder checks the whole coupled region)."""
+    lattice = build_lattice(scene, geometry)
+    material_of, materials, rho_of_volume = _materials(scene, geometry, lattice)
+    rock_mask, pairs = cut_bonds(lattice, scene.joints, scene.material, getattr(geometry, "box", geometry),
+                                 material_of=material_of, materials=materials)
+    try:
+        region = ParticleRegion(lattice, material_of, materials, pairs=pairs, rock_mask=rock_mask,
+                                shear=scene.shear, defer_formulation=True, bond_law=scene.bond_law)
+    except ValueError as exc:
+        if isinstance(exc, SceneError):
+            raise
+        raise _fill_error(scene, geometry, exc) from None
+    if len(materials) > 1:      # cells across two volumes: their mean density
+        rho = cell_density(geometry, lattice.positions, lattice.diameter, lattice.rotation, rho_of_volume,
+                           np.array([m.rho for m in materials])[material_of])
+        region.mass3 = rho * lattice.volume
+        region.mass = np.repeat(region.mass3, 3)
+    apply_boundaries(region, geometry, scene.boundaries)
+    region.update_formulation()      # held dofs can certify paper particles beside them (hybrid)
+    if scene.source is not None:
+        add_source(region, geometry, scene.source)
+    return region
+
+
+def build_lattice(scene: Scene, geometry):
+    """The ``[lattice] kind`` filling ``geometry``; periodic along the axes whose min face is a
+    periodic kind; in gmsh volumes, nodes without a 3D bond star (sharp corners) are dropped."""
+    kind: Any = registry.get(registry.LATTICES, scene.lattice_kind, "lattice.kind")
+    periodic = tuple(boundary_kind(scene.boundaries.get(f"{a}min", "free"), f"boundaries.{a}min").periodic
+                     for a in "xyz")
+    origin = getattr(geometry, "lattice_origin", None)      # fixed by the geometry (a coupled scene's FE grid)
+    if origin is None:
+        origin = getattr(scene, "lattice_origin", None)
+    lattice = kind.build(geometry, scene.diameter, scene.rotation_deg, origin=origin, periodic=periodic,
+                         jitter=scene.jitter, seed=scene.jitter_seed)
+    if isinstance(geometry, GmshDomain) and lattice.ghost_master.size == 0:
+        lattice = prune_lattice(lattice)
+    return lattice
+
+
+def add_source(region: ParticleRegion, geometry, source) -> None:
+    """The scene's plane-wave source on its face (box) or planar surface (gmsh, with the source's
+    outward normal); nothing where the particles do not reach the face (coupled scenes)."""
+    name = source.surface or source.face
+    layer = face_layer(region, geometry, name, "source.surface" if source.surface else None)
+    if layer is None:
+        return
+    if source.normal is not None:
+        layer = replace(layer, normal=np.asarray(source.normal, float))
+    add_plane_wave_source(region, layer, source.pulse, source.quantity, source.polarization)
+
+
+def _materials(scene: Scene, geometry, lattice):
+    """(material_of, materials, rho_of_volume): one material, or one per gmsh volume (``[materials.<name>]``)."""
+    if not isinstance(geometry, GmshDomain):
+        return np.zeros(lattice.n_particles, np.int32), [scene.material], None
+    dom, d = geometry, lattice.diameter
+    vid = dom.locate(lattice.positions, tol=1e-9 * d)
+    if np.any(vid < 0):   # cannot happen for nodes the lattice kept; be safe at tolerance edges
+        vid[vid < 0] = 0
+    counts = np.bincount(vid, minlength=len(dom.volume_names))
+    for k, name in enumerate(dom.volume_names):
+        if counts[k] == 0:
+            raise SceneError("lattice.diameter", d, f"physical volume '{name}' (volume {dom.volume_of(name):.3g} m^3) "
+                                                    "holds no particle; use a smaller d")
+    materials, mat_of_volume = [], np.zeros(len(dom.volume_names), np.int32)
+    for k, name in enumerate(dom.volume_names):
+        m = scene.materials.get(name, scene.material)
+        if m not in materials:
+            materials.append(m)
+        mat_of_volume[k] = materials.index(m)
+    return mat_of_volume[vid], materials, np.array([m.rho for m in materials])[mat_of_volume]
+
+
+def _fill_error(scene: Scene, geometry, exc: Exception) -> SceneError:
+    """The error for a particle left without a 3D bond star."""
+    if isinstance(geometry, GmshDomain):
+        return SceneError("lattice.diameter", scene.diameter, f"leaves a particle without a 3D bond star ({exc}); "
+                                                              "try another d or lattice.origin")
+    return coarse_lattice_error(scene, exc)
 
 
 def coarse_lattice_error(scene: Scene, exc: Exception) -> SceneError:
@@ -39,31 +138,5 @@ def coarse_lattice_error(scene: Scene, exc: Exception) -> SceneError:
                       f"({exc}); use a smaller lattice.diameter or a larger domain.box")
 
 
-def _build_box_region(scene: Scene) -> ParticleRegion:
-    """The particle region of a box scene (lattice, joints, faces, source)."""
-    periodic = tuple(scene.boundaries.get(f"{a}min") == "periodic" for a in "xyz")
-    lattice = cubic_lattice(scene.domain, scene.diameter, scene.rotation_deg, periodic=periodic,
-                            origin=getattr(scene, "lattice_origin", None), jitter=scene.jitter,
-                            seed=scene.jitter_seed)
-    rock_mask, pairs = cut_bonds(lattice, scene.joints, scene.material, scene.domain)
-    try:
-        region = ParticleRegion(lattice, np.zeros(lattice.n_particles, np.int32), [scene.material],
-                                pairs=pairs, rock_mask=rock_mask, shear=scene.shear, defer_formulation=True)
-    except ValueError as exc:
-        if isinstance(exc, SceneError):
-            raise
-        raise coarse_lattice_error(scene, exc) from None
-    layers = {}
-    for face, kind in scene.boundaries.items():
-        if kind in ("free", "periodic"):
-            continue
-        layers[face] = face_layer(region, scene.domain, face)
-        apply_boundary(region, layers[face], kind, f"boundaries.{face}")
-    region.update_formulation()      # held dofs can certify paper particles beside them (hybrid)
-    if scene.source is not None:
-        layer = layers.get(scene.source.face) or face_layer(region, scene.domain, scene.source.face)
-        add_plane_wave_source(region, layer, scene.source.pulse, scene.source.quantity, scene.source.polarization)
-    return region
-
-
-__all__ = ["build_region", "coarse_lattice_error"]
+__all__ = ["build_region", "build_particles", "build_lattice", "add_source", "scene_geometry",
+           "coarse_lattice_error"]

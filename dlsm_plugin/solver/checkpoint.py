@@ -1,5 +1,5 @@
 """Checkpoints: the whole state of a run in ``DIR/checkpoint.npz``, so ``dlsm run --resume`` continues
-bit for bit where an interrupted run stopped.
+bit for bit where an interrupted run stopped (any model: particle or coupled [fem] scenes).
 
 Contents (all numpy arrays; ``np.load`` reads them):
 
@@ -8,7 +8,7 @@ Contents (all numpy arrays; ``np.load`` reads them):
     dt, n_steps      the step used (resume reuses it instead of re-estimating)
     rec_*            probe recorder arrays up to ``rec_count`` (time, velocity, displacement, stress, ...)
     term<k>_*        state of the region's force terms (the inclined dashpots' previous velocities)
-    field_steps, field_times   field snapshots already written (``output.FieldWriter``)
+    field_steps, field_times   field snapshots already written (the model's field writer ``state()``)
     fingerprint      hash of the scene (its TOML table and the gmsh mesh); resume refuses another scene
     version          dlsm_plugin version that wrote it
 
@@ -115,7 +115,6 @@ def restore(sim, path: str | Path) -> dict:
     if dt != sim.dt:
         sim.dt = dt
         sim.integrator = integ = CentralDifference(sim.region, dt)
-        sim.bind_force_terms()
     sim.n_steps = int(ck["n_steps"])
     integ.u[:] = ck["u"]
     integ.v[:] = ck["v"]
@@ -180,3 +179,6 @@ class StopRequest:
     def exit_code(self) -> int:
         """128 + signal number (130 for SIGINT, 143 for SIGTERM), the shell convention."""
         return 128 + int(self.signum) if self.signum is not None else 0
+
+
+__all__ = ["CHECKPOINT_NAME", "StopRequest", "read_checkpoint", "restore", "scene_fingerprint", "write_checkpoint"]

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dlsm_plugin.bonds.dlsm.kernels import central_difference_update
+from dlsm_plugin.solver.kernels import central_difference_update
 from dlsm_plugin.regions.base import Region
 
 
@@ -33,6 +33,7 @@ class CentralDifference:
         self.f = np.zeros(n)
         self.t = 0.0
         self.step_index = 0
+        self.terms = getattr(region, "force_terms", [])    # regions.base.ForceTerm: term(t, u, v, f)
         m, c = region.mass, region.damping
         free = ~region.fixed
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -41,9 +42,12 @@ class CentralDifference:
             self._b = np.where(free, 1.0 / denom, 0.0)
 
     def compute_force(self) -> np.ndarray:
-        """f = f_int(u[n]) + f_ext(t[n]); returns the force array (reused)."""
+        """f = f_int(u[n]) + f_ext(t[n]) + the region's force terms at (t[n], u[n], v[n-1/2]);
+        returns the force array (reused)."""
         self.region.internal_force(self.u, self.f)
         self.region.external_force(self.t, self.f)
+        for term in self.terms:
+            term(self.t, self.u, self.v, self.f)
         return self.f
 
     def advance(self) -> None:
@@ -60,3 +64,6 @@ class CentralDifference:
 def shadow_energy(mass: np.ndarray, v_half: np.ndarray, u_n: np.ndarray, f_int_next: np.ndarray) -> float:
     """H[n+1/2] = 1/2 v.M v - 1/2 u[n].f_int(u[n+1]), the energy central differences conserve."""
     return 0.5 * float(np.dot(mass * v_half, v_half)) - 0.5 * float(np.dot(u_n, f_int_next))
+
+
+__all__ = ["CentralDifference", "shadow_energy"]

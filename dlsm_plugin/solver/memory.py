@@ -14,10 +14,9 @@
     fields      [output] fields_every: one snapshot's arrays (60 B per particle + 24 per vector,
                 48 per tensor field, plus the largest field's work arrays) and the XDMF index,
                 rewritten after each snapshot (2 370 + 640 x fields B per snapshot)
-    fem         [fem]: a rough per-node figure (not measured: dolfinx could not be loaded where this
-                was calibrated): the assembled stiffness in about five copies (dolfinx BSR, scipy CSR,
-                its transpose, symmetrised and negated), 81 (degree 1) or ~190 (degree 2) non-zeros
-                per dof row at 12 B: 16 kB (degree 1) or 40 kB (degree 2) per node
+    fem         what the scene's sections add (a section object's ``memory(value, scene)`` hook,
+                see :func:`section_memory`; [fem]: the finite-element part, a rough per-node
+                figure in :mod:`coupling.scene_fem`)
     total       particles + bonds + plans + max(build, probes + fields) + fem: the build's work
                 arrays are gone before the recorder and the field writer allocate
 
@@ -37,14 +36,14 @@ give 3 056 B per particle at the peak. Field buffers: ``tracemalloc`` around one
 around ``write_xdmf`` of 10 000 snapshots (3 565 / 4 836 B per snapshot for two / four fields).
 
 Particles: a box holds prod(side / d + 1) lattice nodes (exact for an aligned lattice, close for a
-rotated one), a gmsh model volume / d^3 times the same face factor of its bounding box, a [fem] box
-its particle cells' share. Steps: ``time.dt`` if given, else ``duration / (safety x 1.4 d / Cp_max)``.
+rotated one), a gmsh model volume / d^3 times the same face factor of its bounding box, times the
+share a section leaves to particles (a [fem] box: its particle cells' share). Steps: ``time.dt`` if given, else ``duration / (safety x 1.4 d / Cp_max)``.
 The critical step of this lattice measured 0.69-1.38 d/Cp (nu from 0.49 down to -0.5, the paper's
 and the volumetric shear springs; aligned, 30 and 45 deg, boxes of 2-10 d), so before the build the
 step count is never overestimated (it is up to 2x low): only what surely does not fit is refused
 then. After the build the exact step count is known and :class:`~dlsm_plugin.solver.simulation.Simulation`
 checks the probe records and field buffers again, against what is available then, before allocating
-them (the coupled [fem] run allocates its records itself: only the estimate before building there).
+them (for every model).
 
 :func:`check_fits` compares the total with the memory available: ``DLSM_MEMORY_LIMIT`` (bytes) if
 set, else ``MemAvailable`` of /proc/meminfo (``os.sysconf`` free pages without it), lowered to what a
@@ -58,6 +57,7 @@ import os
 
 import numpy as np
 
+from dlsm_plugin import registry
 from dlsm_plugin.errors import SceneError
 
 PARTICLE_BYTES = 272          # per particle: lattice, region and integrator per-particle arrays
@@ -72,7 +72,6 @@ FIELD_BYTES = {"displacement": 24, "velocity": 24, "strain": 48, "stress": 48}
 FIELD_WORK_BYTES = {"displacement": 6, "velocity": 0, "strain": 72, "stress": 112}
 XDMF_BYTES = 2370             # per snapshot, plus XDMF_FIELD_BYTES per field (the rewritten index)
 XDMF_FIELD_BYTES = 640
-FEM_NODE_BYTES = {1: 16e3, 2: 40e3}   # rough, per FE node (see the module docstring)
 DT_CRITICAL_MAX = 1.4         # the largest measured critical step of the lattice, in d / Cp
 
 
@@ -85,11 +84,23 @@ def _particles_estimate(scene) -> float:
     if geometry is not None:
         return float(geometry.volume) / d**3 * face
     n = float(np.prod(size / d + 1.0))
-    fem = getattr(scene, "fem", None)
-    if fem is not None:
-        cells = fem.fem_cells(scene.domain)
-        n *= 1.0 - float(cells.mean()) if cells.size else 1.0
+    for part in section_memory(scene):
+        n *= part.get("particle_fraction", 1.0)
     return n
+
+
+def section_memory(scene) -> list[dict]:
+    """What each of the scene's sections reports through its ``memory(value, scene)`` hook.
+
+    A hook returns a dict: ``particle_fraction`` (the share of the domain left to particles),
+    ``bytes`` (what the section's own model part needs), ``count`` and ``what`` (how to say it),
+    ``key``, ``value`` and ``hint`` (the key an error names and what to change)."""
+    out = []
+    for name, value in (getattr(scene, "sections", None) or {}).items():
+        hook = getattr(registry.get(registry.SCENE_SECTIONS, name, name), "memory", None)
+        if hook is not None:
+            out.append(hook(value, scene))
+    return out
 
 
 def _steps_estimate(scene) -> float:
@@ -99,15 +110,6 @@ def _steps_estimate(scene) -> float:
     mats = [scene.material] + list((getattr(scene, "materials", None) or {}).values())
     cp = max(m.Cp for m in mats if m is not None)
     return float(np.ceil(np.float64(t.duration) / (t.safety * DT_CRITICAL_MAX * scene.diameter / cp)))
-
-
-def _fem_nodes(scene) -> float:
-    spec = getattr(scene, "fem", None)
-    if spec is None:
-        return 0.0
-    cells = spec.fem_cells(scene.domain)
-    p = spec.degree
-    return float(np.prod(np.asarray(spec.shape) * p + 1.0)) * (float(cells.mean()) if cells.size else 0.0)
 
 
 def estimate_run_memory(scene, n_steps: int | None = None, n_particles: int | None = None,
@@ -133,8 +135,7 @@ def estimate_run_memory(scene, n_steps: int | None = None, n_particles: int | No
                         + max(FIELD_WORK_BYTES[f] for f in out.fields))
         index = snapshots * (XDMF_BYTES + XDMF_FIELD_BYTES * len(out.fields))
         arrays = n * per_particle
-    fem_nodes = _fem_nodes(scene)
-    spec = getattr(scene, "fem", None)
+    parts = section_memory(scene)
     model = 0.0 if built else 1.0
     est = {
         "particles": model * n * PARTICLE_BYTES,
@@ -143,14 +144,14 @@ def estimate_run_memory(scene, n_steps: int | None = None, n_particles: int | No
         "build": model * n * BUILD_BYTES,
         "probes": records * (RECORD_BYTES + PROBE_RECORD_BYTES * k),
         "fields": arrays + index,
-        "fem": model * fem_nodes * FEM_NODE_BYTES.get(spec.degree if spec is not None else 1, 40e3),
+        "fem": model * sum(float(p.get("bytes", 0.0)) for p in parts),
     }
     est["total"] = (est["particles"] + est["bonds"] + est["plans"] + max(est["build"], est["probes"] + est["fields"])
                     + est["fem"])
     est["counts"] = {"particles": n, "steps": steps, "records": records, "probes": k, "snapshots": snapshots,
-                     "field_arrays": arrays, "field_index": index, "fem_nodes": fem_nodes, "built": built,
-                     "values": {"lattice.diameter": scene.diameter, "time.duration": scene.time.duration,
-                                "fem.h": list(spec.h) if spec is not None else None}}
+                     "field_arrays": arrays, "field_index": index, "built": built,
+                     "sections": parts,
+                     "values": {"lattice.diameter": scene.diameter, "time.duration": scene.time.duration}}
     return est
 
 
@@ -212,8 +213,8 @@ def check_fits(estimate: dict, available: float | None = None, where: str = "") 
     ``available`` (bytes) defaults to :func:`available_memory` (``where`` says where a given one
     comes from); unknown, nothing is checked. The error names the key behind the largest part:
     lattice.diameter for what grows with the particles (the model, field snapshots), time.duration
-    for what grows with the steps (probe records, the field index), fem.h for the FEM part; with
-    the estimate and the limit.
+    for what grows with the steps (probe records, the field index), the key a section's hook
+    names for its part (fem.h for [fem]); with the estimate and the limit.
     """
     if available is None:
         available, where = available_memory()
@@ -240,8 +241,9 @@ def check_fits(estimate: dict, available: float | None = None, where: str = "") 
         if fields:
             what += f", field output index {format_bytes(c['field_index'])} for {c['snapshots']:.3g} snapshots"
     else:
-        key, hint = "fem.h", "use a larger fem.h or smaller [[fem.regions]]"
-        what = f"about {c['fem_nodes']:.3g} finite-element nodes"
+        sec = max(c["sections"], key=lambda p: float(p.get("bytes", 0.0)))
+        key, hint, what = sec["key"], sec["hint"], sec["what"]
+        c["values"][key] = sec["value"]
     limit = f"{format_bytes(available)} available" + (f" ({where})" if where else "")
     if c["built"]:
         needs = f"the probe records and field output need {format_bytes(total)} more memory ({what})"
@@ -252,3 +254,6 @@ def check_fits(estimate: dict, available: float | None = None, where: str = "") 
 
 def _per_particle_peak() -> str:
     return f"{PARTICLE_BYTES + ENTRY_BYTES * ENTRIES_PER_PARTICLE + PLAN_BYTES + BUILD_BYTES:,}"
+
+
+__all__ = ["available_memory", "check_fits", "estimate_run_memory", "format_bytes", "section_memory"]

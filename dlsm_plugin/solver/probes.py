@@ -52,41 +52,62 @@ def build_probes(region, probes, axis: int = 1) -> ProbeSet:
     return ProbeSet(names, parts, weights)
 
 
-class ProbeRecorder:
-    """Accumulates probe histories every ``every`` steps into preallocated arrays."""
+class ParticleProbes:
+    """The probe operator of a particle model (:class:`dlsm_plugin.solver.model.Probes`).
 
-    def __init__(self, probe_set: ProbeSet, n_records: int):
-        self.set = probe_set
-        k = len(probe_set.names)
-        self.time = np.zeros(n_records)
-        self.velocity = np.zeros((n_records, k, 3))
-        self.displacement = np.zeros((n_records, k, 3))
-        self.stress = np.zeros((n_records, k, 6))
-        self.count = 0
+    ``take(u, v)`` before the update of step n keeps what a record needs from u[n], v[n-1/2] and
+    the strain at u[n]; ``sample(taken, v)`` after it gives each probe's weighted displacement,
+    velocity v[n] = (v[n-1/2] + v[n+1/2]) / 2 and stress.
+    """
+
+    def __init__(self, region, probe_set: ProbeSet):
+        self.region, self.set = region, probe_set
+        self.names = list(probe_set.names)
         idx = probe_set.all_particles
         self._idx = idx
-        self._W = np.zeros((k, idx.size))
+        self._W = np.zeros((len(self.names), idx.size))
         start = 0
         for p, w in enumerate(probe_set.weights):
             self._W[p, start:start + w.size] = w
             start += w.size
 
-    def sample(self, u2, v2):
-        """Probe-particle copies of u and v (called before and after the update)."""
-        return u2[self._idx].copy(), v2[self._idx].copy()
+    def take(self, u: np.ndarray, v: np.ndarray):
+        idx = self._idx
+        return (self._W @ u.reshape(-1, 3)[idx], v.reshape(-1, 3)[idx].copy(),
+                self._W @ self.region.stress(idx))
 
-    def record(self, t, u_probe, v_before, v_after, stress):
+    def sample(self, taken, v_after: np.ndarray):
+        disp, v_before, stress = taken
+        return disp, self._W @ (0.5 * (v_before + v_after.reshape(-1, 3)[self._idx])), stress
+
+
+class ProbeRecorder:
+    """Probe histories every ``every`` steps in preallocated arrays (t, displacement, velocity, stress)."""
+
+    def __init__(self, names, n_records: int):
+        self.names = list(names)
+        k = len(self.names)
+        self.time = np.zeros(n_records)
+        self.velocity = np.zeros((n_records, k, 3))
+        self.displacement = np.zeros((n_records, k, 3))
+        self.stress = np.zeros((n_records, k, 6))
+        self.count = 0
+
+    def record(self, t, displacement, velocity, stress):
         c = self.count
         if c >= self.time.shape[0]:
             return
         self.time[c] = t
-        self.displacement[c] = self._W @ u_probe
-        self.velocity[c] = self._W @ (0.5 * (v_before + v_after))
-        self.stress[c] = self._W @ stress
+        self.displacement[c] = displacement
+        self.velocity[c] = velocity
+        self.stress[c] = stress
         self.count += 1
 
     def as_dict(self) -> dict:
         n = self.count
         return {name: {"velocity": self.velocity[:n, k], "displacement": self.displacement[:n, k],
                        "stress": self.stress[:n, k]}
-                for k, name in enumerate(self.set.names)}
+                for k, name in enumerate(self.names)}
+
+
+__all__ = ["ParticleProbes", "ProbeRecorder", "ProbeSet", "build_probes"]

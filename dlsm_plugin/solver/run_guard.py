@@ -264,3 +264,6 @@ def finite_records(count: int, *arrays) -> int:
     for a in arrays:
         ok &= np.isfinite(np.asarray(a[:count]).reshape(count, -1)).all(axis=1)
     return count if ok.all() else int(np.argmin(ok))
+
+
+__all__ = ["CHECK_EVERY", "MARGIN", "TINY", "VELOCITY_FACTOR", "RunFailure", "RunGuard", "finite_records"]

@@ -1,8 +1,13 @@
-"""Build a particle model from a scene and run it: the one-call Python API behind ``dlsm run``.
+"""Build a scene's model and run it: the one run loop, and the one-call Python API behind ``dlsm run``.
 
     scene = load_scene("examples/intact_column.toml")
     result = run_scene(scene)                  # or Simulation(scene).run()
     result.time, result.probes["far"]["velocity"]
+
+:class:`Simulation` runs any :class:`dlsm_plugin.solver.model.Model` (the particle model, or the
+coupled FEM-DLSM model a ``[fem]`` section selects, found by name in the ``dlsm_plugin.regions``
+entry points): probes, field output, progress, periodic checkpoints and ``--resume`` (bit for
+bit), SIGINT / SIGTERM, the run guard and summary.json are the same for every model.
 """
 
 from __future__ import annotations
@@ -18,13 +23,13 @@ import numpy as np
 
 from dlsm_plugin import __version__
 from dlsm_plugin.errors import SceneError
-from dlsm_plugin.solver.build import build_region
+from dlsm_plugin.regions.base import Region
+from dlsm_plugin.scene.parse import Scene
 from dlsm_plugin.solver.integrator import CentralDifference
 from dlsm_plugin.solver.memory import check_fits, estimate_run_memory
-from dlsm_plugin.regions.particles import ParticleRegion
-from dlsm_plugin.solver.probes import ProbeRecorder, build_probes
+from dlsm_plugin.solver.model import Model, build_model
+from dlsm_plugin.solver.probes import ProbeRecorder
 from dlsm_plugin.solver.run_guard import RunFailure, RunGuard, finite_records
-from dlsm_plugin.scene.parse import Scene
 
 log = logging.getLogger(__name__)
 
@@ -34,10 +39,11 @@ class RunResult:
     time: np.ndarray
     probes: dict
     summary: dict
-    region: ParticleRegion = field(repr=False)
+    region: Region = field(repr=False)
     interrupted: bool = False          # stopped early (signal or stop_after_steps); a checkpoint was written
     signum: int | None = None          # the signal that stopped it, if any
     failure: RunFailure | None = None  # the run went wrong and stopped there (no checkpoint of it)
+    model: Model | None = field(default=None, repr=False)   # the run's model (coupled: .particles, .fem, ...)
 
 
 def choose_step(time_control, dt_critical: float, what: str = "this model") -> tuple[float, int]:
@@ -55,7 +61,7 @@ def choose_step(time_control, dt_critical: float, what: str = "this model") -> t
 
 
 class StepLoop:
-    """The time loop's control, shared by :meth:`Simulation.run` and the coupled run.
+    """The time loop's control: :meth:`Simulation.run`, and loops that drive a region directly.
 
     ``with StepLoop(...) as loop: for n in loop: <advance step n>`` hands out the steps ``first``
     (``integ.step_index``) to ``n_steps - 1``, each with its forces computed. It stops early after
@@ -122,17 +128,12 @@ class StepLoop:
 class Simulation:
     """A scene's model, integrator and probes; :meth:`run` advances to ``time.duration``.
 
-    A scene with a ``[fem]`` section gives a :class:`coupling.coupled_simulation.CoupledSimulation`
-    instead (same attributes and ``run``; coupling and dolfinx are imported only then).
+    The model is built by :func:`dlsm_plugin.solver.model.build_model` (``model``: the
+    particles, or the coupled model of a ``[fem]`` scene); ``region`` is what the integrator
+    advances, ``probes`` the probe operator, ``recorder`` the probe histories.
     """
 
-    def __new__(cls, scene: Scene, region: ParticleRegion | None = None):
-        if cls is Simulation and getattr(scene, "fem", None) is not None:
-            from coupling.coupled_simulation import CoupledSimulation
-            return CoupledSimulation(scene, region)
-        return super().__new__(cls)
-
-    def __init__(self, scene: Scene, region: ParticleRegion | None = None):
+    def __init__(self, scene: Scene, region: Region | None = None):
         self.reduction = {"reduced": False, "factor": 1.0}
         if region is None and scene.reduce:
             from dlsm_plugin.scene.reduction import reduce_scene
@@ -141,28 +142,21 @@ class Simulation:
         self.scene = scene
         if region is None:
             check_fits(estimate_run_memory(scene))      # before building: refuse what cannot fit
-        t0 = _time.perf_counter()
-        self.region = build_region(scene) if region is None else region
-        self.build_time = _time.perf_counter() - t0
+        self.model = build_model(scene, region)
+        self.region = self.model.region
+        self.build_time = self.model.build_time
         t0 = _time.perf_counter()
         self.dt_critical = self.region.stable_dt()
         self.dt_time = _time.perf_counter() - t0
-        self.dt, self.n_steps = choose_step(scene.time, self.dt_critical)
+        self.dt, self.n_steps = choose_step(scene.time, self.dt_critical, self.model.what)
         axis = scene.source.axis() if scene.source is not None else 1
-        self.probe_set = build_probes(self.region, scene.probes, axis=axis)
+        self.probes = self.model.probes(scene.probes, axis)
         every = scene.time.record_every
-        check_fits(estimate_run_memory(scene, self.n_steps, self.region.n_owned, built=True))   # exact step count
-        self.recorder = ProbeRecorder(self.probe_set, self.n_steps // every + 1)
+        check_fits(estimate_run_memory(scene, self.n_steps, self.model.n_particles, built=True))   # exact step count
+        self.recorder = ProbeRecorder(self.probes.names, self.n_steps // every + 1)
         self.integrator = CentralDifference(self.region, self.dt)
-        self.bind_force_terms()
         self._field_state = None       # field snapshots already on disk (set by restore)
         self._first_step = 0
-
-    def bind_force_terms(self) -> None:
-        """Give velocity-dependent force terms (inclined dashpots) the integrator's v array."""
-        for term in getattr(self.region, "force_terms", ()):
-            if hasattr(term, "bind"):
-                term.bind(self.integrator)
 
     def restore(self, path: str | Path) -> None:
         """Continue from a checkpoint (``DIR/checkpoint.npz``) written by an interrupted run."""
@@ -193,22 +187,21 @@ class Simulation:
             stop_after_steps: stop after this many steps of this call, as if interrupted.
             handle_signals: SIGINT / SIGTERM stop the run after the current step (the CLI sets it).
 
-        A run that goes wrong (:mod:`dlsm_plugin.solver.run_guard`) stops at that step with
-        ``result.failure`` set and ``summary["completed"]`` false; the probes keep their finite
-        records and no checkpoint is written of that state (an earlier periodic one stays).
+        Every output at t = n dt has u[n] and v[n] = (v[n-1/2] + v[n+1/2]) / 2. A run that goes
+        wrong (:mod:`dlsm_plugin.solver.run_guard`) stops at that step with ``result.failure``
+        set and ``summary["completed"]`` false; the probes keep their finite records and no
+        checkpoint is written of that state (an earlier periodic one stays).
         """
-        integ, rec, region = self.integrator, self.recorder, self.region
+        integ, rec, probes = self.integrator, self.recorder, self.probes
         every = self.scene.time.record_every
-        idx = self.probe_set.all_particles
-        u2 = integ.u.reshape(-1, 3)
-        v2 = integ.v.reshape(-1, 3)
         out = None if out is None else Path(out)
+        begin = getattr(self.model, "begin", None)
+        if begin is not None:
+            begin()
         fields = None
         if out is not None and self.scene.output.fields_every > 0:
-            from dlsm_plugin.io.fields import FieldWriter
-
-            fields = FieldWriter(out, region, self.scene.output.fields, self.scene.output.fields_every,
-                                 state=self._field_state)
+            fields = self.model.field_writer(out, self.scene.output.fields, self.scene.output.fields_every,
+                                             self._field_state)
         ckpt_every = self.scene.output.checkpoint_every if out is not None else 0
         first = integ.step_index
 
@@ -216,23 +209,28 @@ class Simulation:
             if elapsed > 2.0:
                 _progress(n_done, self.n_steps, elapsed, done=n_done - first)
 
-        with StepLoop(integ, self.n_steps, stop_after_steps, handle_signals, progress, report,
-                      dt_critical=self.dt_critical) as loop:
-            for n in loop:
-                snap = fields is not None and fields.due(n)
-                if snap:
-                    u_n, v_before_all = u2.copy(), v2.copy()
-                if n % every == 0:
-                    u_p, v_before = u2[idx].copy(), v2[idx].copy()
-                    stress = region.stress(idx)
-                    integ.advance()
-                    rec.record(n * self.dt, u_p, v_before, v2[idx], stress)
-                else:
-                    integ.advance()
-                if snap:
-                    fields.write(n, n * self.dt, u_n, 0.5 * (v_before_all + v2))
-                if ckpt_every and (n + 1) % ckpt_every == 0 and n + 1 < self.n_steps and loop.sound():
-                    self.save_checkpoint(out, fields)
+        paths: dict = {}
+        loop = StepLoop(integ, self.n_steps, stop_after_steps, handle_signals, progress, report,
+                        dt_critical=self.dt_critical)
+        try:
+            with loop:
+                for n in loop:
+                    snap = fields is not None and fields.due(n)
+                    if snap:
+                        u_n, v_before = integ.u.copy(), integ.v.copy()
+                    if n % every == 0:
+                        taken = probes.take(integ.u, integ.v)
+                        integ.advance()
+                        rec.record(n * self.dt, *probes.sample(taken, integ.v))
+                    else:
+                        integ.advance()
+                    if snap:
+                        fields.write(n, n * self.dt, u_n, 0.5 * (v_before + integ.v))
+                    if ckpt_every and (n + 1) % ckpt_every == 0 and n + 1 < self.n_steps and loop.sound():
+                        self.save_checkpoint(out, fields)
+        finally:
+            if fields is not None:
+                paths = fields.close()
         wall = _time.perf_counter() - loop.t_start
         steps_run = integ.step_index - first
         if loop.show and wall > 2.0:
@@ -245,18 +243,14 @@ class Simulation:
         if loop.failure is not None:
             rec.count = finite_records(rec.count, rec.velocity, rec.displacement, rec.stress)
             log.info("%s", loop.failure.message())
-        return self._result(wall, loop.interrupted, steps_run, loop.signum, loop.failure)
+        return self._result(wall, loop.interrupted, steps_run, loop.signum, loop.failure, paths)
 
     def _result(self, wall: float, interrupted: bool, steps_run: int, signum: int | None = None,
-                failure: RunFailure | None = None) -> RunResult:
-        rec, region = self.recorder, self.region
-        steps = self.n_steps
-        summary = {
-            "dlsm_plugin_version": __version__,
-            "n_particles": region.n_owned,
-            "n_ghosts": region.n_particles - region.n_owned,
-            "n_bonds": int(region.nbr.shape[0] // 2 + region.pairs.n_bonds),
-            "n_joint_bonds": int(region.pairs.n_bonds),
+                failure: RunFailure | None = None, fields: dict | None = None) -> RunResult:
+        rec, steps = self.recorder, self.n_steps
+        summary = {"dlsm_plugin_version": __version__, "model": self.model.name}
+        summary.update(self.model.summary(wall, steps_run, fields or {}))
+        summary.update({
             "dt": self.dt,
             "dt_critical": self.dt_critical,
             "n_steps": steps,
@@ -264,21 +258,18 @@ class Simulation:
             "wall_time_s": wall,
             "build_time_s": self.build_time,
             "dt_estimate_time_s": self.dt_time,
-            "particle_steps_per_s": region.n_owned * steps_run / wall if wall > 0 else float("nan"),
-            "alpha": region.alpha,
-            "shear": region.shear,                 # the lattice formulation; its paper particles:
-            "paper_particles": int(np.count_nonzero(region.paper_particle[: region.n_owned])),
+            "particle_steps_per_s": self.model.n_particles * steps_run / wall if wall > 0 else float("nan"),
             "reduction": self.reduction,
-            "kn": float(np.max(region.kn)) if region.kn.size else 0.0,
             "diameter": self.scene.diameter,
             "completed": not interrupted and failure is None and self.integrator.step_index >= steps,
             "steps_done": self.integrator.step_index,
-        }
+        })
         if self._first_step:
             summary["resumed_from_step"] = self._first_step
         if failure is not None:
             summary["failure"] = failure.as_dict()
-        return RunResult(rec.time[:rec.count].copy(), rec.as_dict(), summary, region, interrupted, signum, failure)
+        return RunResult(rec.time[:rec.count].copy(), rec.as_dict(), summary, self.region, interrupted, signum,
+                         failure, self.model)
 
 
 def _progress(n, total, elapsed, end=False, done=None):
@@ -319,3 +310,6 @@ def write_run(result: RunResult, out: str | Path, scene: Scene) -> None:
             attrs[key] = result.summary[key]
     write_probes_h5(out / "probes.h5", result.time, probes, attrs)
     write_json(out / "summary.json", result.summary)
+
+
+__all__ = ["RunResult", "Simulation", "StepLoop", "choose_step", "run_scene", "write_run"]

@@ -169,3 +169,6 @@ def need_frequency(name: str, frequency, key: str) -> float:
     if frequency is None:
         raise SceneError(f"{key}.frequency", None, f"pulse '{name}' needs a frequency > 0 (Hz)")
     return require_range(f"{key}.frequency", frequency, 0.0, None)
+
+
+__all__ = ["HalfSine", "Ricker", "SineCycles", "Tabulated", "make_pulse", "need_frequency", "pulse_names"]

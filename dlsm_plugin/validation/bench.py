@@ -68,6 +68,7 @@ def box_arrays(shape, d: float = 1e-3, material=None, order: str = "morton",
     ``order``: "morton" (as :func:`dlsm_plugin.lattice.cubic.cubic_lattice` stores them) or "lattice"
     (x fastest); ``shear``: "paper" (the lattice of the hybrid default's bulk) or "volumetric".
     """
+    from dlsm_plugin.bonds.dlsm.springs import lattice_constants
     from dlsm_plugin.lattice.cubic import CUBIC_OFFSETS, morton_order
     from dlsm_plugin.material import PAPER_ROCK
 
@@ -96,7 +97,7 @@ def box_arrays(shape, d: float = 1e-3, material=None, order: str = "morton",
     face = (g == 0) | (g == ext - 1)                              # (n, 3)
     zero = CUBIC_OFFSETS[None, :, :] == 0                         # (1, 18, 3)
     w = np.prod(np.where(zero & face[:, None, :], 0.5, 1.0), axis=2)[ok]
-    kn0, ks0, lv0 = mat.lattice_constants(15.0 / d, shear)
+    kn0, ks0, lv0 = lattice_constants(mat, 15.0 / d, shear)
     kn_b = 2.0 * kn0 * kn0 / (kn0 + kn0)
     ks_b = 0.5 * (ks0 + ks0)
     frac = np.prod(np.where(face, 0.5, 1.0), axis=1)
@@ -123,7 +124,7 @@ def _timeit(fn, repeats: int, warmup: int = 2) -> dict:
 
 def triad_bandwidth(n_doubles: int, repeats: int = 11) -> dict:
     """STREAM triad a = b + s c on three arrays of n_doubles (GB/s counts 3 x 8 B per element)."""
-    from dlsm_plugin.bonds.dlsm.kernels import stream_triad
+    from dlsm_plugin.solver.kernels import stream_triad
 
     a = np.zeros(n_doubles)
     b = np.ones(n_doubles)
@@ -211,8 +212,7 @@ class _Step:
             self.a = st.to_grid(a)
             self.b = st.to_grid(b)
             self.force = lambda: st.force(self.u, self.f)
-            self.passes = {"force (A+B+C fused)": self.force,
-                           "update": lambda: st.update(self.u, self.v, self.f, self.a, self.b, dt)}
+            self.passes = {"force (A+B+C fused)": self.force, "update": self._update_flat}
             self.info = {"grid": list(st.shape), "classes": int(st.C.shape[0]), "slabs": int(st.slabs.size - 1)}
         elif path == "rows":
             self.X = box.X
@@ -247,15 +247,15 @@ class _Step:
         self.setup_s = time.perf_counter() - t0
 
     def _update_flat(self):
-        from dlsm_plugin.bonds.dlsm.kernels import central_difference_update
-        central_difference_update(self.u, self.v, self.f, self.a, self.b, self.dt)
+        """v = a v + b f; u += dt v on the flat dofs (stencil: the flattened grid fields, a = b = 0
+        on ghost cells keeps them 0)."""
+        from dlsm_plugin.solver.kernels import central_difference_update
+        central_difference_update(self.u.reshape(-1), self.v.reshape(-1), self.f.reshape(-1), self.a.reshape(-1),
+                                  self.b.reshape(-1), self.dt)
 
     def step(self):
         self.force()
-        if self.path == "stencil":
-            self.passes["update"]()
-        else:
-            self._update_flat()
+        self._update_flat()
 
 
 def measure_path(path: str, box: BoxArrays, threads=(1, 2), repeats: int = 11) -> dict:
@@ -360,3 +360,7 @@ def run_bench(n_particles: int = 1_000_000, paths=("csr",), threads=(1, 2), repe
     res["pass_median_s"] = main["threads"][tmax]["pass_median_s"]
     res["fraction_of_triad"] = main["threads"][tmax]["fraction_of_triad"]
     return res
+
+
+__all__ = ["BYTES_PER_PARTICLE", "BoxArrays", "PATHS", "box_arrays", "box_shape", "compile_times", "measure_path",
+           "run_bench", "triad_bandwidth"]

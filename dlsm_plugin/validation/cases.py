@@ -100,3 +100,9 @@ def jointed_scene(kn: float, n_joints: int = 1, spacing: float = 0.0, lr: float 
 def stiffness_for_Kn(Kn: float, frequency: float = F_PAPER) -> float:
     """kn (Pa/m) for a normalised stiffness Kn = kn / (omega Z)."""
     return Kn * 2.0 * np.pi * frequency * PAPER_ROCK.Z
+
+
+__all__ = [
+    "D_PAPER", "F_PAPER", "LR_PAPER", "ColumnLayout", "column_scene", "intact_scene", "jointed_layout",
+    "jointed_scene", "material_table", "snap", "stiffness_for_Kn",
+]

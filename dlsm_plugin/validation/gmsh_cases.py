@@ -18,3 +18,6 @@ def cylinder(radius=0.0035, length=0.007):
     gmsh.model.addPhysicalGroup(2, [ends[1]], name="end1")
     gmsh.model.addPhysicalGroup(2, mantle, name="mantle")
     gmsh.option.setNumber("Mesh.MeshSizeMax", radius)
+
+
+__all__ = ["cylinder"]

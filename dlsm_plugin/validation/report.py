@@ -218,3 +218,6 @@ def write_report(results: dict, out: Path) -> Path:
     with atomic_path(out / "report.md") as tmp:
         tmp.write_text("\n".join(lines))
     return out / "report.md"
+
+
+__all__ = ["criteria", "plot_all", "write_report"]

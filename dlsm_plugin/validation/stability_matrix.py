@@ -93,18 +93,14 @@ def coupled_case(nu: float) -> dict:
 def build(scene_dict: dict, shear: str = "hybrid"):
     """The region of a case (the paper's formulation is built without its refusal, to be measured)."""
     from dlsm_plugin.scene.parse import parse_scene
-    from dlsm_plugin.solver.build import _build_box_region
+    from dlsm_plugin.solver.build import build_particles, scene_geometry
     from dlsm_plugin.solver.simulation import Simulation
 
     s = {**scene_dict, "lattice": {**scene_dict["lattice"], "shear": shear}}
     scene = parse_scene(s)
     if scene.fem is not None:          # coupled: built as a run builds it (the paper's form is checked there)
         return Simulation(scene).region
-    if scene.geometry is not None:
-        from dlsm_plugin.geometry.gmsh import build_gmsh_region
-
-        return build_gmsh_region(scene)
-    return _build_box_region(scene)
+    return build_particles(scene, scene_geometry(scene))
 
 
 def energy_run(region, steps: int = 10_000, safety: float = 0.8, seed: int = 0) -> dict:
@@ -156,3 +152,6 @@ def cell(scene_dict: dict, shear: str = "hybrid", steps: int = 10_000) -> dict:
 #: the largest KE / H[1/2] of a stable mode at 0.8 dt_crit: 1 / (1 - (omega dt / 2)^2) with
 #: omega dt / 2 <= 0.8 (dt_crit is 2 / omega_max lowered by the 1 % of its power-iteration margin)
 KE_BOUND = 1.0 / (1.0 - 0.8**2)
+
+
+__all__ = ["CASES", "KE_BOUND", "build", "cell", "coupled_case", "energy_run", "gmsh_case"]

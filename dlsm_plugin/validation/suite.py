@@ -180,3 +180,9 @@ def run_suite(cfg: SuiteConfig, only: tuple[str, ...] | None = None, progress=No
         if progress:
             progress(f"{name} done in {results['wall_s'][name]:.1f} s")
     return results
+
+
+__all__ = [
+    "STUDIES", "SuiteConfig", "run_suite", "study_intact_lr", "study_joint_set", "study_rotation",
+    "study_single_joint", "study_waveforms",
+]

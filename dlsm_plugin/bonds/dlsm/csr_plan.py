@@ -13,25 +13,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from dlsm_plugin import workers
-from dlsm_plugin.bonds.dlsm.kernels import (NSLOT, _copy_columns, _local_stiffness, _rows_force, _rows_shear, _rows_strain,
-                      _runs_force, _runs_shear, _runs_strain, _runs_volumetric, add_shear_forces, gather_soa,
-                      inverse_fit_matrices,
-                      shear_stress_pass, strain_and_normal_forces)
+from dlsm_plugin.bonds.dlsm.hashing import hash_words
+from dlsm_plugin.bonds.dlsm.kernels import (NSLOT, _copy_columns, _local_stiffness, _rows_force, _rows_shear,
+                                            _rows_strain, _runs_force, _runs_shear, _runs_strain,
+                                            _runs_volumetric, add_shear_forces, gather_soa, inverse_fit_matrices,
+                                            shear_stress_pass, strain_and_normal_forces)
 
-_GOLD = np.uint64(0x9E3779B97F4A7C15)
-_M1 = np.uint64(0xBF58476D1CE4E5B9)
-_M2 = np.uint64(0x94D049BB133111EB)
 _CHUNK_ROWS = 4096          # plan rows per chunk: the chunk's keys (~3 MB) stay in cache
-_K = [np.uint64(k) for k in (0xD6E8FEB86659FD93, 0xA0761D6478BD642F, 0xE7037ED1A0B428DB,
-                               0x8EBC6AF09C88C6E3, 0x589965CC75374CC3)]
-
-
-def _mix(h, x):
-    """splitmix64 finaliser of h ^ x (uint64 arrays, wrapping arithmetic)."""
-    z = (h ^ x) * _GOLD
-    z = (z ^ (z >> np.uint64(30))) * _M1
-    z = (z ^ (z >> np.uint64(27))) * _M2
-    return z ^ (z >> np.uint64(31))
 
 
 def _entry_keys(X, nbr, kn, ks, rows, src, q):
@@ -58,16 +46,6 @@ def _plan_chunks(indptr, perm, ip):
         yield ip[a0], ip[a1], rows, src
 
 
-def _hash_words(bits, seed):
-    """64-bit hash of each row of a (k, 5) uint64 array (multiply-xorshift per word, full mix)."""
-    hv = np.full(bits.shape[0], seed, np.uint64)
-    for c in range(bits.shape[1]):
-        hv ^= bits[:, c]
-        hv *= _K[c]
-        hv ^= hv >> np.uint64(29)
-    return _mix(hv, np.uint64(0))
-
-
 def _bond_types(X, indptr, nbr, kn, ks, perm, pinv, ip, q):
     """(plan neighbour index, type id per entry (0-based), unique keys (nt, 5): dx, kn, ks).
 
@@ -81,8 +59,8 @@ def _bond_types(X, indptr, nbr, kn, ks, perm, pinv, ip, q):
     for e0, e1, rows, src in _plan_chunks(indptr, perm, ip):
         nb[e0:e1] = pinv[nbr[src]]
         bits = _entry_keys(X, nbr, kn, ks, rows, src, q).view(np.uint64)
-        h[e0:e1] = _hash_words(bits, np.uint64(0x243F6A8885A308D3))
-        h2[e0:e1] = _hash_words(bits[:, ::-1], np.uint64(0x13198A2E03707344))
+        h[e0:e1] = hash_words(bits, np.uint64(0x243F6A8885A308D3))
+        h2[e0:e1] = hash_words(bits[:, ::-1], np.uint64(0x13198A2E03707344))
     s = np.sort(h)
     uh = s[np.concatenate([[True], s[1:] != s[:-1]])] if nnz else s
     et = np.searchsorted(uh, h).astype(np.int64)
@@ -267,6 +245,10 @@ class CSRPlan:
         if self.mode == "rows":
             return self.E[idx]
         return np.ascontiguousarray(self.E[:, self.pinv[idx]].T)
+
+    def force(self, u: np.ndarray, f: np.ndarray) -> None:
+        """f = -K u of the rock bonds (:func:`internal_force_csr`)."""
+        internal_force_csr(u, f, self)
 
     def describe(self) -> dict:
         lens = self.run_stop - self.run_start
@@ -527,3 +509,7 @@ def force_pass(p: CSRPlan, f2: np.ndarray) -> None:
     if p.slow_rows.size:
         workers.run(_rows_force, p.slow_chunks, p.Q, p.F, p.slow_rows, p.slow_ip, p.slow_nb, p.slow_et, p.T,
                     p.perm, f2)
+
+
+__all__ = ["CSRPlan", "force_pass", "internal_force_csr", "lattice_order", "plan_csr", "plan_region",
+           "shear_pass", "soa_stride", "strain_pass"]

@@ -9,7 +9,7 @@ nu <= 0.25, where Eqs 1-2 give ks >= 0 and every term is a square:
   ks = 0) and every particle the volumetric energy 1/2 lambda_v V_i (tr eps_i)^2, lambda_v = lambda - G.
 * ``"hybrid"`` (default): the paper's form on *paper particles*, the volumetric form on the others.
   A particle is a paper particle when its star form is certified positive semi-definite on its free
-  dofs (``stability.star_certified``; a particle complete two bonds deep has the bulk star,
+  dofs (``certificates.star_certified``; a particle complete two bonds deep has the bulk star,
   certified once per material, up to nu of about 0.36). Each end of a bond carries half of it
   with its own formulation:
 
@@ -27,26 +27,12 @@ Between two materials kn is two half-springs in series, ks the mean (as before).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
-from dlsm_plugin.material import SHEAR_FORMULATIONS, Material
-
-DEFAULT_SHEAR = "hybrid"
-
-
-@dataclass
-class BondConstants:
-    """Per-entry and per-particle constants of a region's rock bonds."""
-
-    kn: np.ndarray            # (nnz,) float32, N/m
-    ks: np.ndarray            # (nnz,) float32, N/m (the paper's bond-average shear term)
-    vol: np.ndarray           # (n,) float64 lambda_v V_i, N m (volumetric energy)
-    paper: np.ndarray         # (n,) bool: the particle carries the paper's form
-    one_i: np.ndarray         # (k,) int64 particle of each one-sided term
-    one_kappa: np.ndarray     # (k,) ks w of the bond [N/m]
-    one_dx: np.ndarray        # (k, 3) bond vector [m]
+from dlsm_plugin.bonds.dlsm.certificates import bulk_star_certified, star_certified
+from dlsm_plugin.bonds.dlsm.springs import SHEAR_FORMULATIONS, lattice_constants
+from dlsm_plugin.bonds.law import BondConstants
+from dlsm_plugin.material import Material
 
 
 def check_shear(shear: str) -> str:
@@ -79,15 +65,13 @@ def paper_particles(lattice, keep, material_of, materials: list[Material], shear
                     max_stars: int = 200_000) -> np.ndarray:
     """(n,) bool: which particles carry the paper's form (see the module docstring).
 
-    Hybrid: a particle is a paper particle when its star form (stability.star_forms) is positive
+    Hybrid: a particle is a paper particle when its star form (certificates.star_certified) is positive
     semi-definite on the free dofs (``fixed``: (3n,) held dofs, ghosts excluded) with every spring
     at the volumetric kn. Particles complete two bonds deep have the bulk star (certified once per
-    material, ``stability.bulk_star_certified``); the others are certified one by one (equal star
+    material, ``certificates.bulk_star_certified``); the others are certified one by one (equal star
     forms once), up to ``max_stars`` of them (beyond that, e.g. a large irregular packing, they stay
     volumetric).
     """
-    from dlsm_plugin.regions.stability import bulk_star_certified, star_certified
-
     n = lattice.n_particles
     low_nu = np.array([m.nu <= 0.25 for m in materials])[material_of]
     if shear == "paper":
@@ -110,8 +94,8 @@ def paper_particles(lattice, keep, material_of, materials: list[Material], shear
     cand = cand[cand < lattice.n_owned]
     if 0 < cand.size <= max_stars:
         a = 15.0 / lattice.diameter if alpha is None else alpha
-        kn_v = np.array([m.lattice_constants(a, "volumetric")[0] for m in materials])
-        ks_p = np.array([m.lattice_constants(a, "paper")[1] for m in materials])
+        kn_v = np.array([lattice_constants(m, a, "volumetric")[0] for m in materials])
+        ks_p = np.array([lattice_constants(m, a, "paper")[1] for m in materials])
         held = np.zeros(3 * n, bool) if fixed is None else np.asarray(fixed, bool).copy()
         held[3 * lattice.n_owned:] = False            # ghosts: independent nodes (a weaker claim)
         ok = star_certified(lattice, keep, cand, kn_v[material_of], ks_p[material_of], held)
@@ -128,8 +112,8 @@ def bond_constants(lattice, keep, material_of, materials: list[Material], alpha:
     m = len(materials)
     kn_p, ks_p, kn_v, lv = (np.zeros(m) for _ in range(4))
     for k, mat in enumerate(materials):
-        kn_p[k], ks_p[k], _ = mat.lattice_constants(alpha, "paper")
-        kn_v[k], _, lv[k] = mat.lattice_constants(alpha, "volumetric")
+        kn_p[k], ks_p[k], _ = lattice_constants(mat, alpha, "paper")
+        kn_v[k], _, lv[k] = lattice_constants(mat, alpha, "volumetric")
     paper = paper_particles(lattice, keep, material_of, materials, shear, fixed, alpha)
     rows = lattice.rows()[keep]
     nb = lattice.neighbours[keep]
@@ -202,3 +186,7 @@ def one_sided_matrices(one_i, one_kappa, one_dx) -> tuple[np.ndarray, np.ndarray
     out = np.zeros((parts.size, 6, 6))
     np.add.at(out, inv, C)
     return parts.astype(np.int64), out.reshape(parts.size, 36)
+
+
+__all__ = ["bond_constants", "check_shear", "complete_neighbourhoods", "one_sided_matrices", "paper_particles",
+           "volumetric_fraction"]

@@ -3,7 +3,7 @@
 Conventions: u, X are (n, 3) float64; CSR rows ``indptr`` (int64), ``nbr`` (int32); per-entry
 stiffness ``kn``, ``ks`` (float32, the same value in both rows of a bond); du = u_j - u_i,
 dx = X_j - X_i, l = |dx|, n = dx / l. Strains are stored as (n, 6) in the order
-xx, yy, zz, yz, xz, xy. Joint bonds live in a separate pair list (see ``pair_forces``).
+xx, yy, zz, yz, xz, xy. Joint bonds live in a separate pair list (:mod:`dlsm_plugin.joints.kernels`).
 
 The multi-body shear spring is written as a potential (docs/theory.md, "Multi-body shear"):
 
@@ -41,45 +41,18 @@ Two implementations of the same force live here:
 
 Every step kernel is a serial loop over an item range [lo, hi) (``_name``); the function of the
 same name without the underscore runs it over all items on :mod:`dlsm_plugin.workers`' threads.
-Importing this module switches off LLVM's loop strength reduction for the process (see below).
+Importing this module switches off LLVM's loop strength reduction for the process
+(:mod:`dlsm_plugin.bonds.jit`, which also holds the kernels' Numba options).
 """
 
 from __future__ import annotations
 
-import os
-
-import llvmlite.binding as _llvm
 import numpy as np
 from numba import njit
-from numba.core import compiler as _numba_compiler
 
 from dlsm_plugin import workers
-
-# LLVM's loop strength reduction turns the ~50-160 address streams of the run and stencil loops
-# into as many pointer induction variables (spilled to the stack, reloaded on every use) and
-# takes ~30 s to do it. Without it the kernels compile 4x faster and run 10-25 % faster. The
-# option is process-wide (it only changes code generation of loops); DLSM_KEEP_LSR=1 keeps it.
-if os.environ.get("DLSM_KEEP_LSR", "") in ("", "0"):
-    _llvm.set_option("", "-disable-lsr")
-
-# Step kernels are serial loops over an item range [lo, hi) that release the GIL; the Python
-# functions of the same name without the underscore split the items over threads (workers.py:
-# prange kernels compile ~3x slower, which made a cold start 10-14 s).
-# They are compiled with noalias array arguments (as Numba does for a prange body it has proved
-# alias-free): LLVM then vectorizes the run loops without runtime overlap checks, which it
-# otherwise cannot do for ~50 address streams (4x slower). Callers never pass overlapping arrays.
-class _NoAliasCompiler(_numba_compiler.Compiler):
-    """Numba's standard pipeline with the ``noalias`` flag on (array arguments do not overlap)."""
-
-    def __init__(self, typingctx, targetctx, library, args, return_type, flags, locals):
-        flags = flags.copy()
-        flags.noalias = True
-        super().__init__(typingctx, targetctx, library, args, return_type, flags, locals)
-
-
-_CHUNK = dict(fastmath=True, cache=True, nogil=True, pipeline_class=_NoAliasCompiler)
-# per-slot pieces: compiled once, inlined by LLVM (numba-level inlining of many call sites is slow)
-_PT = dict(fastmath=True, forceinline=True, no_cpython_wrapper=True, cache=True)
+from dlsm_plugin.bonds.jit import CHUNK as _CHUNK
+from dlsm_plugin.bonds.jit import PIECE as _PT
 
 #: pair slots per run (a 6+12 lattice row needs 9; rows with more go to the row fallback)
 NSLOT = 9
@@ -258,32 +231,6 @@ def add_shear_forces(Q, X, indptr, nbr, f):
 
 
 @njit(**_CHUNK)
-def pair_forces(u, pair_i, pair_j, normal, kn, ks, f):
-    """Joint bonds (virtual joint plane, Eqs 5-6): f_i += kn (du.n) n + ks (du - (du.n) n).
-
-    One entry per particle that owns joint bonds: rows ``pair_i`` (sorted, unique per row
-    block via CSR is not needed: each row index appears in one contiguous block), so the
-    loop over entries is serial-safe per row. ``normal`` (m, 3) is the joint normal.
-    """
-    m = pair_i.shape[0]
-    for e in range(m):
-        i = pair_i[e]
-        j = pair_j[e]
-        d0 = u[j, 0] - u[i, 0]
-        d1 = u[j, 1] - u[i, 1]
-        d2 = u[j, 2] - u[i, 2]
-        n0 = normal[e, 0]
-        n1 = normal[e, 1]
-        n2 = normal[e, 2]
-        dn = d0 * n0 + d1 * n1 + d2 * n2
-        a = kn[e] * dn
-        b = ks[e]
-        f[i, 0] += a * n0 + b * (d0 - dn * n0)
-        f[i, 1] += a * n1 + b * (d1 - dn * n1)
-        f[i, 2] += a * n2 + b * (d2 - dn * n2)
-
-
-@njit(**_CHUNK)
 def _inverse_fit_matrices(X, indptr, nbr, Ainv, lo, hi):
     """A_i = sum_j dx (x) dx over the strain-fit neighbours; store A_i^-1 as (xx,yy,zz,yz,xz,xy)."""
     for i in range(lo, hi):
@@ -316,33 +263,6 @@ def _inverse_fit_matrices(X, indptr, nbr, Ainv, lo, hi):
 def inverse_fit_matrices(X, indptr, nbr, Ainv):
     """A_i^-1 of every particle (nan rows where A_i is singular)."""
     workers.run_items(_inverse_fit_matrices, X.shape[0], X, indptr, nbr, Ainv)
-
-
-@njit(**_CHUNK)
-def _central_difference_update(u, v, f, a, b, dt, lo, hi):
-    """v = a v + b f; u += dt v (flat arrays; a, b fold mass, dashpot and fixed dofs)."""
-    for k in range(np.uint64(lo), np.uint64(hi)):   # unsigned: no wraparound check
-        vk = a[k] * v[k] + b[k] * f[k]
-        v[k] = vk
-        u[k] += dt * vk
-
-
-def central_difference_update(u, v, f, a, b, dt):
-    """v = a v + b f; u += dt v over all dofs (flat arrays)."""
-    workers.run_items(_central_difference_update, u.shape[0], u, v, f, a, b, dt,
-                      min_per_thread=workers.MIN_STREAM_PER_THREAD)
-
-
-@njit(**_CHUNK)
-def _stream_triad(a, b, c, s, lo, hi):
-    """a = b + s c (the STREAM triad; the bandwidth probe of ``dlsm bench``)."""
-    for k in range(np.uint64(lo), np.uint64(hi)):   # unsigned: no wraparound check
-        a[k] = b[k] + s * c[k]
-
-
-def stream_triad(a, b, c, s):
-    """a = b + s c over all entries (the bandwidth probe, threaded like the step kernels)."""
-    workers.run_items(_stream_triad, a.shape[0], a, b, c, s, min_per_thread=workers.MIN_STREAM_PER_THREAD)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -836,3 +756,7 @@ def _copy_columns(A, dst, src, lo, hi):
         s = src[k]
         for c in range(A.shape[0]):
             A[c, d] = A[c, s]
+
+
+__all__ = ["NSLOT", "add_shear_forces", "gather_soa", "inverse_fit_matrices", "shear_stress_pass",
+           "strain_and_normal_forces"]

@@ -20,8 +20,8 @@ the structure of the lattice:
   planes of passes A and B at each slab boundary).
 
 Use: ``st = stencil_plan_from_region(region)`` (or :func:`stencil_plan` from CSR arrays);
-``U = st.to_grid(u)``, ``F = st.field()``; ``st.force(U, F)``; ``st.update(U, V, F, A, B, dt)``;
-``st.from_grid(F)``. ``st.internal_force(u, f)`` does the conversions both ways (for tests).
+``U = st.to_grid(u)``, ``F = st.field()``; ``st.force(U, F)``; ``st.from_grid(F)``; the time
+update runs on the flattened grid fields (a = b = 0 on ghost cells keeps them 0). ``st.internal_force(u, f)`` does the conversions both ways (for tests).
 
 Stiffnesses are read from the CSR arrays the converter is given (so they equal the CSR path's
 values bit for bit) and checked to be a pure function of the class.
@@ -36,15 +36,15 @@ import numpy as np
 from numba import njit
 
 from dlsm_plugin import workers
-from dlsm_plugin.bonds.dlsm.csr_plan import _hash_words, soa_stride
-from dlsm_plugin.bonds.dlsm.kernels import _CHUNK, central_difference_update
+from dlsm_plugin.bonds.dlsm.csr_plan import soa_stride
+from dlsm_plugin.bonds.dlsm.hashing import hash_words
+from dlsm_plugin.bonds.jit import CHUNK as _CHUNK
+from dlsm_plugin.bonds.jit import PIECE as _PT
 
 # inline="always" matters beyond call overhead: inlined into the slab loop, the loops get the
-# kernel's noalias array arguments (kernels._CHUNK), so LLVM vectorizes them without runtime
+# kernel's noalias array arguments (jit.CHUNK), so LLVM vectorizes them without runtime
 # alias checks (as separate functions they need hundreds of checks and stay scalar).
 _INL = dict(fastmath=True, inline="always")
-# point pieces: compiled once, inlined by LLVM (numba-level inlining of dozens of call sites is slow)
-_PT = dict(fastmath=True, forceinline=True, no_cpython_wrapper=True, cache=True)
 
 # Constants table columns (one row per class): kn of the 18 bonds (pair k: + side 2k, - side
 # 2k+1), K = ks d^2 / 4 of the 18 bonds, A^-1 (xx,yy,zz,yz,xz,xy), s = sum_j dx_ij, and the
@@ -353,12 +353,6 @@ def stencil_force(U, F, nx, ny, nz, nxp, d, C, rcls, xcls, slabs, ER, FR, QR):
     workers.run(_stencil_force, workers.Chunks(cost), U, F, nx, ny, nz, nxp, d, C, rcls, xcls, slabs, ER, FR, QR)
 
 
-def stencil_update(u, v, f, a, b, dt):
-    """v = a v + b f; u += dt v on (k, m) grid fields (a = b = 0 on ghost cells keeps them 0)."""
-    central_difference_update(u.reshape(-1), v.reshape(-1), f.reshape(-1), a.reshape(-1),
-                              b.reshape(-1), dt)
-
-
 @njit(**_CHUNK)
 def _scatter_to_grid(a, idx, G, lo, hi):
     """G[c, idx[p]] = a[p, c] (a (n, 3) particle order -> grid)."""
@@ -471,8 +465,8 @@ def _class_keys(gi0, ext, code, sv, order, indptr, nbr, kn, ks):
             bad[p0:p1] |= np.bincount(lr, weights=nan, minlength=p1 - p0) > 0
         has = cnt > 0
         off = (indptr[p0:p1] - e0)[has]
-        h[p0:p1][has] = np.add.reduceat(_hash_words(w, _SEED1), off)
-        h2[p0:p1][has] = np.add.reduceat(_hash_words(w[:, ::-1], _SEED2), off)
+        h[p0:p1][has] = np.add.reduceat(hash_words(w, _SEED1), off)
+        h2[p0:p1][has] = np.add.reduceat(hash_words(w[:, ::-1], _SEED2), off)
     return h, h2, bad
 
 
@@ -558,10 +552,6 @@ class StencilPlan:
         """F = -K U on grid fields (3, m)."""
         stencil_force(U, F, self.nx, self.ny, self.nz, self.nxp, self.d, self.C, self.rcls,
                       self.xcls, self.slabs, self.ER, self.FR, self.QR)
-
-    def update(self, U, V, F, A, B, dt: float) -> None:
-        """Central-difference update on grid fields (A, B from :meth:`to_grid` of a, b)."""
-        stencil_update(U, V, F, A, B, dt)
 
     def internal_force(self, u: np.ndarray, f: np.ndarray) -> None:
         """Region-style call: flat u (caller order) -> flat f (converts both ways; for tests)."""
@@ -661,3 +651,6 @@ def stencil_plan_from_region(region, n_threads: int | None = None) -> StencilPla
     lat = region.lattice
     return stencil_plan(region.X, lat.grid_index, region.indptr, region.nbr, region.kn, region.ks,
                         lat.diameter, n_threads=n_threads, vol=getattr(region, "vol_stiffness", None))
+
+
+__all__ = ["StencilPlan", "stencil_force", "stencil_plan", "stencil_plan_from_region"]

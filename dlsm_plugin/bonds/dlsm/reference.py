@@ -135,3 +135,6 @@ def internal_force(X, indptr, nbr, kn, ks, u, cv=None, one_sided=None) -> np.nda
 def stiffness_apply(X, indptr, nbr, kn, ks, u, cv=None, one_sided=None) -> np.ndarray:
     """K u = -f(u) (the model is linear)."""
     return -internal_force(X, indptr, nbr, kn, ks, u, cv, one_sided)
+
+
+__all__ = ["VOIGT", "energy", "fit_inverse", "from_voigt", "internal_force", "stiffness_apply", "strain", "to_voigt"]

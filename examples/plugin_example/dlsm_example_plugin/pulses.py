@@ -1,6 +1,6 @@
 """A Gaussian pulse v_in(t) = amplitude exp(-(pi f (t - t0))^2), t0 = 1.5 / f (example plugin).
 
-Registered in the entry-point group ``dlsm_plugin.sources.pulses`` by this package's pyproject.toml; what a
+Registered in the entry-point group ``dlsm_plugin.pulses`` by this package's pyproject.toml; what a
 pulse needs: a frozen dataclass with ``duration`` and ``__call__(t)``, and ``from_params``.
 """
 
@@ -35,3 +35,6 @@ class Gaussian:
         t = np.asarray(t, dtype=float)
         tau = math.pi * self.frequency * (t - self.t0)
         return np.where((t >= 0.0) & (t <= self.duration), self.amplitude * np.exp(-tau**2), 0.0)
+
+
+__all__ = ["Gaussian"]

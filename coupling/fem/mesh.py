@@ -1,0 +1,127 @@
+"""FE meshes for the FEM region: a structured box with its six faces named, or a gmsh model's
+physical groups (volumes as cell tags, surfaces as facet tags)."""
+
+from __future__ import annotations
+
+import logging
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import dolfinx_solver  # noqa: F401  (must be imported before dolfinx / petsc4py)
+
+import dolfinx  # noqa: F401  (after dolfinx_solver: loads the real-PETSc build)
+import numpy as np
+from dolfinx import mesh as dmesh
+from mpi4py import MPI
+
+from dlsm_plugin.errors import SceneError
+
+log = logging.getLogger(__name__)
+
+__all__ = ["AXES", "BOX_FACES", "FEMMesh", "box_mesh", "mesh_from_gmsh"]
+
+#: Names of the six faces of a box mesh and their facet tag values.
+BOX_FACES = {"xmin": 1, "xmax": 2, "ymin": 3, "ymax": 4, "zmin": 5, "zmax": 6}
+#: Axis names and their index.
+AXES = {"x": 0, "y": 1, "z": 2}
+
+
+@dataclass
+class FEMMesh:
+    """A dolfinx mesh with its tags and the names of its tagged faces and volumes.
+
+    Attributes:
+        mesh: the dolfinx mesh (3D).
+        facet_tags: facet MeshTags (may be None: then no face can be named).
+        cell_tags: cell MeshTags (None: a single material for all cells).
+        face_ids: face name -> facet tag value.
+        cell_ids: volume name -> cell tag value.
+    """
+
+    mesh: dmesh.Mesh
+    facet_tags: dmesh.MeshTags | None = None
+    cell_tags: dmesh.MeshTags | None = None
+    face_ids: dict[str, int] = field(default_factory=dict)
+    cell_ids: dict[str, int] = field(default_factory=dict)
+
+
+def box_mesh(box, h, cell: str = "tetrahedron", comm: MPI.Comm | None = None) -> FEMMesh:
+    """Structured box mesh (``dolfinx.mesh.create_box``) with its six faces tagged.
+
+    Args:
+        box: ``((x0, y0, z0), (x1, y1, z1))`` corners [m].
+        h: target element size [m], a number or one per axis; each edge gets round(L/h) >= 1 cells.
+        cell: ``"tetrahedron"`` (6 per brick) or ``"hexahedron"``.
+        comm: MPI communicator (default COMM_WORLD).
+
+    Returns:
+        FEMMesh whose faces are named xmin, xmax, ymin, ymax, zmin, zmax (tags 1..6).
+    """
+    comm = MPI.COMM_WORLD if comm is None else comm
+    try:
+        lo, hi = (np.asarray(c, dtype=float).reshape(3) for c in box)
+    except (TypeError, ValueError):
+        raise SceneError("fem.box", box, "must be ((x0, y0, z0), (x1, y1, z1)) in m") from None
+    ext = hi - lo
+    if not np.all(ext > 0):
+        raise SceneError("fem.box", box, "needs x1 > x0, y1 > y0, z1 > z0")
+    hs = np.broadcast_to(np.asarray(h, dtype=float), (3,))
+    if not np.all(np.isfinite(hs) & (hs > 0)):
+        raise SceneError("fem.h", h, "allowed 0 < h (m), one value or one per axis")
+    cells = {"tetrahedron": dmesh.CellType.tetrahedron, "hexahedron": dmesh.CellType.hexahedron}
+    if cell not in cells:
+        raise SceneError("fem.cell", cell, f"known cells: {', '.join(cells)}")
+    n = [max(1, int(round(e / hh))) for e, hh in zip(ext, hs)]
+    msh = dmesh.create_box(comm, [lo.tolist(), hi.tolist()], n, cells[cell])
+    tdim = msh.topology.dim
+    fdim = tdim - 1
+    msh.topology.create_connectivity(fdim, tdim)
+    tol = 1e-9 * float(ext.max())
+    found, tags = [], []
+    for name, tag in BOX_FACES.items():
+        axis = AXES[name[0]]
+        x0 = lo[axis] if name.endswith("min") else hi[axis]
+        f = dmesh.locate_entities_boundary(msh, fdim, lambda x, a=axis, c=x0: np.abs(x[a] - c) < tol)
+        found.append(f)
+        tags.append(np.full(f.size, tag, dtype=np.int32))
+    idx = np.concatenate(found).astype(np.int32)
+    val = np.concatenate(tags)
+    order = np.argsort(idx, kind="stable")
+    ft = dmesh.meshtags(msh, fdim, idx[order], val[order])
+    log.info("box mesh %s cells of %s, %d x %d x %d", msh.topology.index_map(tdim).size_global,
+             cell, *n)
+    return FEMMesh(mesh=msh, facet_tags=ft, face_ids=dict(BOX_FACES))
+
+
+def mesh_from_gmsh(model_or_path, comm: MPI.Comm | None = None, rank: int = 0,
+                   gdim: int = 3) -> FEMMesh:
+    """Mesh, cell tags, facet tags and physical names from gmsh (``dolfinx.io.gmsh``).
+
+    Args:
+        model_or_path: a ``.msh`` file path, the ``gmsh`` module or ``gmsh.model`` (meshed,
+            with physical groups: volumes become cell tags, surfaces facet tags).
+        comm: MPI communicator (default COMM_WORLD).
+        rank: rank holding the gmsh model.
+        gdim: geometric dimension (3).
+
+    Returns:
+        FEMMesh with face_ids (dim-2 physical names) and cell_ids (dim-3 physical names).
+    """
+    from dolfinx.io import gmsh as dgmsh
+
+    comm = MPI.COMM_WORLD if comm is None else comm
+    if isinstance(model_or_path, (str, os.PathLike)):
+        path = Path(model_or_path)
+        if not path.is_file():
+            raise SceneError("fem.mesh", str(path), "must name an existing gmsh .msh file")
+        data = dgmsh.read_from_msh(str(path), comm, rank, gdim=gdim)
+    else:
+        model = getattr(model_or_path, "model", model_or_path)  # the gmsh module or gmsh.model
+        data = dgmsh.model_to_mesh(model, comm, rank, gdim=gdim)
+    tdim = data.mesh.topology.dim
+    faces = {n: int(g.tag) for n, g in data.physical_groups.items() if g.dim == tdim - 1}
+    vols = {n: int(g.tag) for n, g in data.physical_groups.items() if g.dim == tdim}
+    data.mesh.topology.create_connectivity(tdim - 1, tdim)
+    return FEMMesh(mesh=data.mesh, facet_tags=data.facet_tags, cell_tags=data.cell_tags,
+                   face_ids=faces, cell_ids=vols)

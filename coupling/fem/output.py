@@ -1,0 +1,99 @@
+"""The FE mesh's fields as a series of the one field writer (:class:`dlsm_plugin.io.fields.SeriesWriter`).
+
+``DIR/fem_fields.xdmf`` + ``DIR/fem_fields/{mesh.h5, step_*.h5}``: the mesh's vertices and cells
+(tetrahedra or hexahedra) and, per snapshot, the degree-1 nodal displacement and velocity [m, m/s].
+
+- Degree 1: the points are the dofs' nodes (``V.tabulate_dof_coordinates()``: the P1/Q1 dof order
+  is not the geometry node order) and the cells the dofmap, so values are written as they are.
+- Degree 2: the vertex values (the degree-2 field interpolated to degree 1 on the same mesh, which
+  takes its values at the vertices: a basix Lagrange element numbers its vertex dofs first, in
+  the reference vertex order of the degree-1 element). Mid-edge values are not written.
+- Hexahedra: dolfinx numbers a cell's vertices in tensor-product order, VTK / XDMF around each
+  face: cell columns ``0, 1, 3, 2, 4, 5, 7, 6`` (:data:`HEX_TO_VTK`).
+
+``engine`` (``[fem] engine``): ``"xdmf"`` and ``"vtx"`` both write this series now (``"vtx"``, the
+old default, once meant dolfinx's ADIOS2 ``.bp`` writer; it is accepted so older scenes run).
+Serial only (the series holds the whole mesh).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import dolfinx_solver  # noqa: F401  (must be imported before dolfinx / petsc4py)
+import numpy as np
+from dolfinx import fem
+
+from dlsm_plugin.errors import SceneError
+from dlsm_plugin.io.fields import SeriesWriter
+
+from ..scene_fem import ENGINES
+
+__all__ = ["FieldWriter", "HEX_TO_VTK"]
+
+#: dolfinx (tensor-product) vertex order of a hexahedron -> VTK / XDMF order.
+HEX_TO_VTK = [0, 1, 3, 2, 4, 5, 7, 6]
+_CELLS = {"tetrahedron": ("Tetrahedron", 4), "hexahedron": ("Hexahedron", 8)}
+
+
+class FieldWriter:
+    """Displacement and velocity of a :class:`coupling.fem.region.FEMRegion` every ``every`` steps.
+
+    Args:
+        region: the FEM region.
+        folder: output folder (created).
+        every: write when ``step % every == 0`` (>= 1).
+        engine: ``"xdmf"`` or ``"vtx"`` (the same series; see the module docstring).
+        name: the series' name (``<name>.xdmf``).
+        state: ``{"steps": [...], "times": [...]}`` of snapshots already on disk (resume).
+
+    Attributes:
+        path: ``folder/<name>.xdmf``.
+    """
+
+    def __init__(self, region, folder, every: int = 1, engine: str = "xdmf", name: str = "fem_fields",
+                 state: dict | None = None):
+        if isinstance(every, bool) or int(every) < 1:
+            raise SceneError("output.fields_every", every, "allowed 1 <= every")
+        if engine not in ENGINES:
+            raise SceneError("fem.engine", engine, f"allowed: {', '.join(ENGINES)}")
+        if region.comm.size > 1:
+            raise NotImplementedError("FE field output is serial for now")
+        self.region, self.every, self.engine = region, int(every), engine
+        msh = region.mesh
+        cell = msh.topology.cell_type.name
+        if cell not in _CELLS:
+            raise SceneError("fem.cell", cell, f"field output knows {', '.join(_CELLS)}")
+        cell_type, nv = _CELLS[cell]
+        V = region.V
+        V1 = V if region.degree == 1 else fem.functionspace(msh, ("Lagrange", 1, (3,)))
+        n1 = V1.dofmap.index_map.size_local
+        cells = V1.dofmap.list
+        if region.degree == 1:
+            self._take = None
+        else:                       # P1 node -> the degree-2 node at the same vertex
+            self._take = np.empty(n1, np.int64)
+            self._take[cells[:, :nv]] = V.dofmap.list[:, :nv]
+        if cell == "hexahedron":
+            cells = cells[:, HEX_TO_VTK]
+        self.series = SeriesWriter(folder, name, V1.tabulate_dof_coordinates()[:n1], cells, cell_type,
+                                   {"displacement": 3, "velocity": 3}, title="fem", state=state)
+        self.path: Path = self.series.path
+
+    def due(self, step: int) -> bool:
+        return step % self.every == 0
+
+    def state(self) -> dict:
+        return self.series.state()
+
+    def _nodal(self, x: np.ndarray) -> np.ndarray:
+        x = np.asarray(x).reshape(-1, 3)
+        return x if self._take is None else x[self._take]
+
+    def write(self, step: int, t: float, u: np.ndarray, v: np.ndarray) -> Path:
+        """The snapshot of step ``step`` at time t [s] from u[n], v[n] (owned-dof vectors)."""
+        return self.series.write(step, t, {"displacement": self._nodal(u), "velocity": self._nodal(v)})
+
+    def close(self) -> dict[str, str]:
+        """Complete the index; ``{"fem": "<name>.xdmf"}`` (relative to ``folder``)."""
+        return {"fem": self.series.close().name}

@@ -1,0 +1,130 @@
+"""Probe operators of the FEM region: the field at points, the mean over a node plane and the stress
+at points, as sparse matrices on the FE dofs (from the basis functions at the points)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import dolfinx_solver  # noqa: F401  (must be imported before dolfinx / petsc4py)
+
+import numpy as np
+import scipy.sparse as sp
+from dolfinx import geometry as dgeom
+from mpi4py import MPI
+
+from dlsm_plugin.errors import SceneError
+
+from .mesh import AXES
+
+__all__ = ["NodeProbes"]
+
+
+class NodeProbes:
+    """The probe methods of :class:`coupling.fem.region.FEMRegion` (a base class of it: they use its
+    ``mesh``, ``V``, ``n_dof``, ``node_coordinates``, ``comm``, ``_lam``, ``_mu`` and ``_parallel``)."""
+
+    # what the region provides
+    mesh: Any
+    V: Any
+    comm: Any
+    n_dof: int
+    node_coordinates: np.ndarray
+    _lam: Any
+    _mu: Any
+    _parallel: bool
+
+    def _locate(self, pts: np.ndarray):
+        """Per point: (its index, the first cell found holding it, that cell's geometry nodes, the
+        point's reference coordinates (1, 3)); refuses a point outside the mesh."""
+        msh = self.mesh
+        tree = dgeom.bb_tree(msh, msh.topology.dim)
+        hits = dgeom.compute_colliding_cells(msh, dgeom.compute_collisions_points(tree, pts), pts)
+        cmap, gdofs = msh.geometry.cmaps[0], msh.geometry.dofmaps[0]
+        for i, p in enumerate(pts):
+            cells = hits.links(i)
+            if len(cells) == 0:
+                raise SceneError("probe.points", p.tolist(), "lies outside the FEM mesh")
+            c = int(cells[0])
+            geo = msh.geometry.x[gdofs[c]]
+            yield i, c, geo, cmap.pull_back(p.reshape(1, 3), geo)
+
+    def probe_operator(self, points) -> sp.csr_matrix:
+        """Interpolation matrix P (3 n_points x n_dof): ``(P @ u).reshape(-1, 3)`` is u at points.
+
+        Built from the FE basis functions at the points (pull-back to the reference cell and
+        basix tabulation), so it works for P1/P2 and for velocities too. Serial only.
+        """
+        if self._parallel:
+            raise NotImplementedError("probe_operator is serial for now")
+        pts = np.atleast_2d(np.asarray(points, dtype=float))
+        if pts.shape[1] != 3:
+            raise SceneError("probe.points", points, "must be (n, 3) coordinates in m")
+        if self.V.element.needs_dof_transformations:
+            raise NotImplementedError("elements with dof transformations are not supported")
+        belem = self.V.element.basix_element
+        rows, cols, vals = [], [], []
+        for i, c, _, X in self._locate(pts):
+            phi = belem.tabulate(0, X)[0, 0, :, 0]
+            nodes = self.V.dofmap.cell_dofs(c)
+            for k in range(3):
+                rows.append(np.full(nodes.size, 3 * i + k))
+                cols.append(3 * nodes + k)
+                vals.append(phi)
+        P = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                          shape=(3 * len(pts), self.n_dof))
+        P.eliminate_zeros()
+        return P
+
+    def plane_probe_operator(self, axis: str | int, value: float, tol: float | None = None
+                             ) -> sp.csr_matrix:
+        """Averaging matrix P (3 x n_dof): the mean of u over all nodes with x_axis = value +- tol."""
+        a = AXES[axis] if isinstance(axis, str) else int(axis)
+        if tol is None:
+            span = np.ptp(self.node_coordinates, axis=0).max()
+            tol = 1e-8 * span
+        nodes = np.flatnonzero(np.abs(self.node_coordinates[:, a] - value) <= tol)
+        n_all = self.comm.allreduce(nodes.size, op=MPI.SUM)
+        if n_all == 0:
+            raise SceneError("probe.plane", value, f"no FEM node lies on that plane (tol {tol:g} m)")
+        rows = np.repeat(np.arange(3), nodes.size)
+        cols = np.concatenate([3 * nodes + k for k in range(3)])
+        return sp.csr_matrix((np.full(cols.size, 1.0 / n_all), (rows, cols)), shape=(3, self.n_dof))
+
+    def stress_operator(self, points) -> sp.csr_matrix:
+        """Stress matrix S (6 n_points x n_dof): ``(S @ u).reshape(-1, 6)`` is the Cauchy stress
+        (xx, yy, zz, yz, xz, xy) [Pa] at the points (the gradient in the first cell found, so
+        one-sided on element faces). Serial only.
+        """
+        if self._parallel:
+            raise NotImplementedError("stress_operator is serial for now")
+        pts = np.atleast_2d(np.asarray(points, dtype=float))
+        cmap = self.mesh.geometry.cmaps[0]
+        belem = self.V.element.basix_element
+        Q = self._lam.function_space
+        voigt = ((0, 0), (1, 1), (2, 2), (1, 2), (0, 2), (0, 1))
+        rows, cols, vals = [], [], []
+        for i, c, geo, X in self._locate(pts):
+            dX = 1e-3 * np.eye(3)   # the map is polynomial of degree <= 2 per axis: central
+            J = np.column_stack([(cmap.push_forward(X + e, geo) - cmap.push_forward(X - e, geo))[0] / 2e-3
+                                 for e in dX])          # differences are exact
+            dphi = belem.tabulate(1, X)[1:4, 0, :, 0]    # (3, n) d/dX
+            grad = np.linalg.solve(J.T, dphi)            # (3, n) d/dx
+            nodes = self.V.dofmap.cell_dofs(c)
+            q = Q.dofmap.cell_dofs(c)[0]
+            lam, mu = float(self._lam.x.array[q]), float(self._mu.x.array[q])
+            # eps_ab = (du_a/dx_b + du_b/dx_a)/2 = sum_n (u_n,a grad_b + u_n,b grad_a)/2
+            E = np.zeros((6, 3, nodes.size))            # eps(voigt) per (component, node)
+            for r, (a, b) in enumerate(voigt):
+                E[r, a] += 0.5 * grad[b]
+                E[r, b] += 0.5 * grad[a]
+            S = 2.0 * mu * E
+            S[:3] += lam * (grad[None, :, :] * 1.0)     # lambda tr(eps) on the normal stresses
+            for r in range(6):
+                for k in range(3):
+                    rows.append(np.full(nodes.size, 6 * i + r))
+                    cols.append(3 * nodes + k)
+                    vals.append(S[r, k])
+        St = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                           shape=(6 * len(pts), self.n_dof))
+        St.eliminate_zeros()
+        return St

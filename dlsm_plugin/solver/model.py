@@ -1,0 +1,145 @@
+"""What the one run loop (:class:`dlsm_plugin.solver.simulation.Simulation`) needs from a model.
+
+A :class:`Model` is built from a scene by a builder registered by name in the entry-point group
+``dlsm_plugin.regions`` (:data:`dlsm_plugin.registry.REGIONS`): ``particles`` (this module's
+:func:`build_particle_model`) unless a scene section selects another (``[fem]`` selects
+``coupled``, :mod:`coupling.run_model`) through its ``model`` attribute. :func:`build_model`
+makes that choice.
+
+The loop advances ``model.region`` with :class:`~dlsm_plugin.solver.integrator.CentralDifference`
+and reads the model through three objects:
+
+* ``model.probes(scene.probes, axis)`` -> :class:`Probes`: ``take(u, v)`` before the update of a
+  record step n, ``sample(taken, v)`` after it -> (displacement (k, 3), velocity (k, 3) =
+  (v[n-1/2] + v[n+1/2]) / 2, stress (k, 6)) per probe;
+* ``model.field_writer(out, fields, every, state)`` -> :class:`FieldOutput` (``due(n)``,
+  ``write(n, t, u_n, v_n)`` with the whole model vectors u[n] and v[n], ``state()`` for resume,
+  ``close()`` -> {name: path});
+* ``model.summary(wall, steps_run, fields)`` -> the model's own summary.json entries.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from dlsm_plugin import registry
+from dlsm_plugin.errors import SceneError
+from dlsm_plugin.regions.base import Region
+
+
+@runtime_checkable
+class Probes(Protocol):
+    names: list[str]
+
+    def take(self, u: np.ndarray, v: np.ndarray) -> object:
+        """What a record of step n needs from u[n], v[n-1/2] (before the update)."""
+
+    def sample(self, taken: object, v_after: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(displacement (k, 3), velocity (k, 3), stress (k, 6)) per probe, given v[n+1/2]."""
+
+
+@runtime_checkable
+class FieldOutput(Protocol):
+    def due(self, step: int) -> bool: ...
+
+    def write(self, step: int, t: float, u: np.ndarray, v: np.ndarray) -> None:
+        """Fields of step n at t = n dt from the whole model vectors u[n] and v[n]."""
+
+    def state(self) -> dict:
+        """JSON-able: the snapshots on disk (a resumed run's writer continues from it)."""
+
+    def close(self) -> dict:
+        """{name: path} of the files written."""
+
+
+@runtime_checkable
+class Model(Protocol):
+    name: str              # the registered builder's name ("particles", "coupled")
+    what: str              # how errors name it ("this model")
+    region: Region         # what the integrator advances
+    n_particles: int       # owned particles (the particle-steps/s figure)
+    build_time: float      # s
+
+    def probes(self, probes, axis: int) -> Probes: ...
+
+    def field_writer(self, out: Path, fields, every: int, state: dict | None) -> FieldOutput: ...
+
+    def summary(self, wall: float, steps_run: int, fields: dict) -> dict: ...
+
+
+class ParticleModel:
+    """A scene's particle model: the :class:`~dlsm_plugin.regions.particles.ParticleRegion` of
+    :func:`dlsm_plugin.solver.build.build_region` (or one given)."""
+
+    name = "particles"
+    what = "this model"
+
+    def __init__(self, scene, region=None):
+        import time
+
+        from dlsm_plugin.solver.build import build_region
+
+        self.scene = scene
+        t0 = time.perf_counter()
+        self.region = build_region(scene) if region is None else region
+        self.build_time = time.perf_counter() - t0
+
+    @property
+    def n_particles(self) -> int:
+        return int(self.region.n_owned)
+
+    def probes(self, probes, axis: int):
+        from dlsm_plugin.solver.probes import ParticleProbes, build_probes
+
+        return ParticleProbes(self.region, build_probes(self.region, probes, axis=axis))
+
+    def field_writer(self, out: Path, fields, every: int, state: dict | None = None) -> FieldOutput:
+        from dlsm_plugin.io.fields import FieldWriter
+
+        return FieldWriter(out, self.region, fields, every, state=state)
+
+    def summary(self, wall: float, steps_run: int, fields: dict) -> dict:
+        r = self.region
+        return {
+            "n_particles": r.n_owned,
+            "n_ghosts": r.n_particles - r.n_owned,
+            "n_bonds": int(r.nbr.shape[0] // 2 + r.pairs.n_bonds),
+            "n_joint_bonds": int(r.pairs.n_bonds),
+            "alpha": r.alpha,
+            "shear": r.shear,                 # the lattice formulation; its paper particles:
+            "paper_particles": int(np.count_nonzero(r.paper_particle[: r.n_owned])),
+            "kn": float(np.max(r.kn)) if r.kn.size else 0.0,
+        }
+
+
+def build_particle_model(scene, region=None) -> ParticleModel:
+    """The ``particles`` entry of ``dlsm_plugin.regions``."""
+    return ParticleModel(scene, region)
+
+
+def model_name(scene) -> str:
+    """The registered model a scene asks for: a section's ``model`` (e.g. [fem] -> "coupled"), else "particles"."""
+    name = "particles"
+    for section in getattr(scene, "sections", {}) or {}:
+        chosen = getattr(registry.get(registry.SCENE_SECTIONS, section, section), "model", None)
+        if chosen:
+            name = chosen
+    return name
+
+
+def build_model(scene, region=None) -> Model:
+    """Build the scene's model with the builder registered under :func:`model_name`.
+
+    ``region``: a ParticleRegion built already (particle scenes only)."""
+    name = model_name(scene)
+    if region is not None:
+        if name != "particles":
+            raise SceneError("region", type(region).__name__, f"a scene for the {name!r} model builds its own region")
+        return build_particle_model(scene, region)
+    return registry.get(registry.REGIONS, name, "model")(scene)
+
+
+__all__ = ["FieldOutput", "Model", "ParticleModel", "Probes", "build_model", "build_particle_model", "model_name"]
