@@ -19,11 +19,14 @@ from dlsm_plugin.solver.simulation import Simulation
 
 
 def scene(n: int, shear: str, d: float = 1e-3) -> dict:
-    return {"material": {"density": 2120.0, "youngs_modulus": 27.878e9, "poisson_ratio": 0.2987},
-            "lattice": {"kind": "cubic", "diameter": d, "shear": shear},
-            "domain": {"box": [[0, 0, 0], [n * d, n * d, n * d]], "reduce": False},
-            "boundaries": {"ymin": "viscous", "xmin": "roller", "xmax": "roller"},
-            "source": {"face": "ymax", "pulse": "half-sine", "frequency": 4.2e5}, "time": {"duration": 1e-6}}
+    return {
+        "material": {"density": 2120.0, "youngs_modulus": 27.878e9, "poisson_ratio": 0.2987},
+        "lattice": {"kind": "cubic", "diameter": d, "shear": shear},
+        "domain": {"box": [[0, 0, 0], [n * d, n * d, n * d]], "reduce": False},
+        "boundaries": {"ymin": "viscous", "xmin": "roller", "xmax": "roller"},
+        "source": {"face": "ymax", "pulse": "half-sine", "frequency": 4.2e5},
+        "time": {"duration": 1e-6},
+    }
 
 
 def main(argv=None) -> int:
@@ -46,9 +49,12 @@ def main(argv=None) -> int:
                 ts.append(time.perf_counter() - t)
             n = sim.region.n_owned
             step = float(np.median(ts))
-            print(f"{shear:10s} {n} particles: build + dt {t_build:.1f} s, step {1e3 * step:.1f} ms = "
-                  f"{n / step / 1e6:.2f} M particle-steps/s, dt {sim.dt:.4g} s, paper particles "
-                  f"{int(sim.region.paper_particle[:n].sum())}, fallback rows {sim.region.plan.n_fallback}", flush=True)
+            print(
+                f"{shear:10s} {n} particles: build + dt {t_build:.1f} s, step {1e3 * step:.1f} ms = "
+                f"{n / step / 1e6:.2f} M particle-steps/s, dt {sim.dt:.4g} s, paper particles "
+                f"{int(sim.region.paper_particle[:n].sum())}, fallback rows {sim.region.plan.n_fallback}",
+                flush=True,
+            )
     return 0
 
 

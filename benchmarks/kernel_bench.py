@@ -36,16 +36,23 @@ def main(argv=None) -> int:
     rows = []
     for n in (int(s) for s in a.sizes.split(",")):
         repeats = min(2001, max(a.repeats, int(2e6 / n)))
-        r = run_bench(n, paths=a.paths.split(","), threads=tuple(int(t) for t in a.threads.split(",")),
-                      repeats=repeats, compile_check=not a.no_compile)
+        r = run_bench(
+            n,
+            paths=a.paths.split(","),
+            threads=tuple(int(t) for t in a.threads.split(",")),
+            repeats=repeats,
+            compile_check=not a.no_compile,
+        )
         rows.append(r)
         print(f"\n{r['n_particles']} particles, {r['machine']['cpu']}")
         print("| path | threads | M particle-steps/s | step ms | % of triad | triad GB/s |")
         print("|---|---|---|---|---|---|")
         for p, pr in r["paths"].items():
             for t, tr in pr["threads"].items():
-                print(f"| {p} | {t} | {tr['particle_steps_per_s'] / 1e6:.2f} | {tr['step_median_s'] * 1e3:.1f} "
-                      f"| {100 * tr['fraction_of_triad']:.0f} | {r['triad'][t]['GB_per_s']:.1f} |")
+                print(
+                    f"| {p} | {t} | {tr['particle_steps_per_s'] / 1e6:.2f} | {tr['step_median_s'] * 1e3:.1f} "
+                    f"| {100 * tr['fraction_of_triad']:.0f} | {r['triad'][t]['GB_per_s']:.1f} |"
+                )
         sys.stdout.flush()
     if a.out:
         os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
@@ -73,11 +80,11 @@ def plot(rows, path) -> None:
                 s["rate"].append(tr["particle_steps_per_s"] / 1e6)
                 s["bound"].append(tr["bandwidth_limit_particle_steps_per_s"] / 1e6)
     for (p, t), s in sorted(series.items()):
-        line, = ax.loglog(s["n"], s["rate"], "o-" if t != "1" else "o--",
-                          label=f"{p}, {t} thread{'s' if t != '1' else ''}")
+        (line,) = ax.loglog(
+            s["n"], s["rate"], "o-" if t != "1" else "o--", label=f"{p}, {t} thread{'s' if t != '1' else ''}"
+        )
         if t == max(tt for pp, tt in series if pp == p):
-            ax.loglog(s["n"], s["bound"], ":", color=line.get_color(), lw=1,
-                      label=f"{p}: triad bound, {t} threads")
+            ax.loglog(s["n"], s["bound"], ":", color=line.get_color(), lw=1, label=f"{p}: triad bound, {t} threads")
     ax.set_xlabel("particles")
     ax.set_ylabel("M particle-steps/s (full step, float64)")
     ax.set_title("DLSM step throughput against size (2-core machine)")

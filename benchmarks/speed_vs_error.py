@@ -51,16 +51,18 @@ F = 20e3
 CP = PAPER_ROCK.Cp
 LAM = CP / F
 TRAVEL = 1.25 * LAM
-KN = 400e9              # Pa/m, the |T1| joint
-BAND_D = 10             # coupled rows: DLSM within BAND_D d of the joint (or of the band's middle)
+KN = 400e9  # Pa/m, the |T1| joint
+BAND_D = 10  # coupled rows: DLSM within BAND_D d of the joint (or of the band's middle)
 
 
 #: intact-case pulses: scene keys, the pulse, its length. The paper's half-sine has kinks at both
 #: ends (spectrum ~ omega^-2 up to the grid's cut-off), so its L2 error converges only as
 #: lr^0.5-1 for every method; the smooth Ricker (peak F/2, a similar band) shows the schemes'
 #: own second order.
-INTACT_PULSES = {"half-sine": ({"pulse": "half-sine", "frequency": F}, HalfSine(F), 0.5 / F),
-                 "ricker": ({"pulse": "ricker", "frequency": F / 2}, Ricker(F / 2), 6.0 / F)}
+INTACT_PULSES = {
+    "half-sine": ({"pulse": "half-sine", "frequency": F}, HalfSine(F), 0.5 / F),
+    "ricker": ({"pulse": "ricker", "frequency": F / 2}, Ricker(F / 2), 6.0 / F),
+}
 
 
 def intact_layout(h, pulse="half-sine"):
@@ -91,8 +93,12 @@ def dlsm_intact(lr, pulse="half-sine"):
     r = sim.run(progress=False)
     wall = time.perf_counter() - t0
     v = -r.probes["p"]["velocity"][:, 1]
-    return {"error": intact_error(r.time, v, L, y_probe, pulse), "wall_s": wall,
-            "unknowns": 3 * r.summary["n_particles"], "steps": r.summary["n_steps"]}
+    return {
+        "error": intact_error(r.time, v, L, y_probe, pulse),
+        "wall_s": wall,
+        "unknowns": 3 * r.summary["n_particles"],
+        "steps": r.summary["n_steps"],
+    }
 
 
 def fem_intact(lr, cell, degree, pulse="half-sine"):
@@ -102,13 +108,17 @@ def fem_intact(lr, cell, degree, pulse="half-sine"):
     from dlsm_plugin.solver.integrator import CentralDifference
     from dlsm_plugin.solver.simulation import StepLoop
 
-    h = lr * LAM * degree            # element size: nodes lr * lambda apart
+    h = lr * LAM * degree  # element size: nodes lr * lambda apart
     L, y_probe, dur = intact_layout(h, pulse)
     t0 = time.perf_counter()
     fm = box_mesh(((0, 0, 0), (h, L, h)), (h, h, h), cell=cell)
-    region = FEMRegion(fm, PAPER_ROCK, degree=degree,
-                       boundaries={"xmin": "roller", "xmax": "roller", "zmin": "roller", "zmax": "roller", "ymin": "viscous"},
-                       sources=[PlaneWaveSource("ymax", INTACT_PULSES[pulse][1], "P")])
+    region = FEMRegion(
+        fm,
+        PAPER_ROCK,
+        degree=degree,
+        boundaries={"xmin": "roller", "xmax": "roller", "zmin": "roller", "zmax": "roller", "ymin": "viscous"},
+        sources=[PlaneWaveSource("ymax", INTACT_PULSES[pulse][1], "P")],
+    )
     P = region.plane_probe_operator("y", y_probe)[1]
     dt = 0.9 * region.stable_dt()
     steps = int(np.ceil(dur / dt))
@@ -121,9 +131,13 @@ def fem_intact(lr, cell, degree, pulse="half-sine"):
             integ.advance()
             v[k] = -(P @ (0.5 * (integ.v + v_prev)))[0]
     wall = time.perf_counter() - t0
-    t = dt * np.arange(steps)       # v[n] = (v[n-1/2] + v[n+1/2]) / 2 at t[n] = n dt
-    return {"error": intact_error(t, v, L, y_probe, pulse), "wall_s": wall, "unknowns": int(region.n_dof),
-            "steps": steps}
+    t = dt * np.arange(steps)  # v[n] = (v[n-1/2] + v[n+1/2]) / 2 at t[n] = n dt
+    return {
+        "error": intact_error(t, v, L, y_probe, pulse),
+        "wall_s": wall,
+        "unknowns": int(region.n_dof),
+        "steps": steps,
+    }
 
 
 def dlsm_t1(lr):
@@ -137,14 +151,24 @@ def dlsm_t1(lr):
     t_split = (lay.length - lay.incident_probe) / CP + 0.5 / F + 0.02 / CP
     T = vt.max() / vi[r.time < t_split].max()
     T_ref = vws_t1(lay.length - lay.joints[0])
-    return {"error": float(abs(T / T_ref - 1)), "T": float(T), "T_vws": float(T_ref), "wall_s": wall,
-            "unknowns": 3 * r.summary["n_particles"], "steps": r.summary["n_steps"]}
+    return {
+        "error": float(abs(T / T_ref - 1)),
+        "T": float(T),
+        "T_vws": float(T_ref),
+        "wall_s": wall,
+        "unknowns": 3 * r.summary["n_particles"],
+        "steps": r.summary["n_steps"],
+    }
 
 
 def _coupled_size(summary):
     # unknowns: particle and FE dofs less the interface particles' (slaved to the FE nodes)
-    return {"unknowns": summary["n_dof"] - 3 * summary["n_interface_particles"], "steps": summary["n_steps"],
-            "n_particles": summary["n_particles"], "n_fem_nodes": summary["n_fem_nodes"]}
+    return {
+        "unknowns": summary["n_dof"] - 3 * summary["n_interface_particles"],
+        "steps": summary["n_steps"],
+        "n_particles": summary["n_particles"],
+        "n_fem_nodes": summary["n_fem_nodes"],
+    }
 
 
 def coupled_t1(lr):
@@ -156,8 +180,13 @@ def coupled_t1(lr):
     # DLSM row's reference so that both rows are measured against the same answer
     T_ref = vws_t1(r.layout.length - r.layout.joints[0])
     # total_wall_s: time.perf_counter() around building and running, as in the rows above
-    return {"error": float(abs(r.T / T_ref - 1)), "T": r.T, "T_vws": float(T_ref), "wall_s": r.summary["total_wall_s"],
-            **_coupled_size(r.summary)}
+    return {
+        "error": float(abs(r.T / T_ref - 1)),
+        "T": r.T,
+        "T_vws": float(T_ref),
+        "wall_s": r.summary["total_wall_s"],
+        **_coupled_size(r.summary),
+    }
 
 
 def coupled_intact(lr):
@@ -183,8 +212,12 @@ def cheapest(rows, target):
 
 #: FEM rows: name, cell, degree. HRZ-lumped Q2 bricks are the order-2 spectral element (GLL);
 #: HRZ-lumped P2 tets are positive but less accurate per dof than P1 (coupling/fem.py).
-FEM_ROWS = (("FEM P1 tet", "tetrahedron", 1), ("FEM Q1 hex", "hexahedron", 1),
-            ("FEM P2 tet", "tetrahedron", 2), ("FEM Q2 hex", "hexahedron", 2))
+FEM_ROWS = (
+    ("FEM P1 tet", "tetrahedron", 1),
+    ("FEM Q1 hex", "hexahedron", 1),
+    ("FEM P2 tet", "tetrahedron", 2),
+    ("FEM Q2 hex", "hexahedron", 2),
+)
 
 
 def median_wall(run, *args, budget_s: float = 2.0, repeats: int = 3) -> dict:
@@ -215,13 +248,13 @@ def main(argv=None):
     intact_beyond = [1 / 840, 1 / 1680, 1 / 2520]
     if args.quick:
         lrs, fem_lrs, intact_beyond = [1 / 10, 1 / 20, 1 / 40], [1 / 10, 1 / 20], []
-    coupled_lrs = [lr for lr in lrs if lr <= 1 / 20]     # at 1/10 the DLSM band fills the column
+    coupled_lrs = [lr for lr in lrs if lr <= 1 / 20]  # at 1/10 the DLSM band fills the column
     methods = {"DLSM intact": [], "DLSM |T1|": []}
-    dlsm_intact(1 / 10), dlsm_t1(1 / 10)          # warm up: load the compiled kernels first
+    dlsm_intact(1 / 10), dlsm_t1(1 / 10)  # warm up: load the compiled kernels first
     if not args.no_fem:
-        fem_intact(1 / 10, "tetrahedron", 1)      # and dolfinx's compiled forms
+        fem_intact(1 / 10, "tetrahedron", 1)  # and dolfinx's compiled forms
     if not args.no_coupled:
-        coupled_t1(1 / 20), coupled_intact(1 / 20)   # and the coupled path's (hex forms, interface)
+        coupled_t1(1 / 20), coupled_intact(1 / 20)  # and the coupled path's (hex forms, interface)
     for lr in lrs + intact_beyond:
         methods["DLSM intact"].append({"lr": lr, **median_wall(dlsm_intact, lr)})
         print(f"lr=1/{round(1 / lr)}: DLSM intact {methods['DLSM intact'][-1]}", file=sys.stderr)
@@ -233,8 +266,9 @@ def main(argv=None):
         for name, cell, deg in FEM_ROWS:
             methods[name] = [{"lr": lr, **median_wall(fem_intact, lr, cell, deg)} for lr in fem_lrs]
             print(f"{name}: {methods[name]}", file=sys.stderr)
-        methods["FEM Q1 hex, Ricker"] = [{"lr": lr, **median_wall(fem_intact, lr, "hexahedron", 1, "ricker")}
-                                         for lr in fem_lrs]
+        methods["FEM Q1 hex, Ricker"] = [
+            {"lr": lr, **median_wall(fem_intact, lr, "hexahedron", 1, "ricker")} for lr in fem_lrs
+        ]
     if not args.no_coupled:
         for name, run in (("coupled |T1|", coupled_t1), ("coupled intact", coupled_intact)):
             methods[name] = [{"lr": lr, **median_wall(run, lr)} for lr in coupled_lrs]
@@ -244,11 +278,16 @@ def main(argv=None):
         summary[name] = {}
         for target in (1e-2, 1e-3):
             c = cheapest(rows, target)
-            summary[name][f"{100 * target:g} %"] = None if c is None else {"lr": f"1/{round(1 / c['lr'])}", "wall_s": c["wall_s"], "error": c["error"]}
+            summary[name][f"{100 * target:g} %"] = (
+                None if c is None else {"lr": f"1/{round(1 / c['lr'])}", "wall_s": c["wall_s"], "error": c["error"]}
+            )
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "speed_vs_error.json").write_text(json.dumps({"methods": methods, "cheapest": summary,
-                                                          "machine": os.uname().nodename, "cpus": os.cpu_count()}, indent=2))
+    (out / "speed_vs_error.json").write_text(
+        json.dumps(
+            {"methods": methods, "cheapest": summary, "machine": os.uname().nodename, "cpus": os.cpu_count()}, indent=2
+        )
+    )
     plot(methods, out / "pareto.png")
     print(json.dumps(summary, indent=2))
     return 0

@@ -25,18 +25,22 @@ def main(argv=None) -> int:
     cases["gmsh cylinder, curved free mantle, 20 deg lattice"] = SM.gmsh_case
     if not args.no_coupled:
         cases["coupled FEM / particles / FEM (Q1, h = 2 d)"] = SM.coupled_case
-    lines = ["| case | nu | hybrid: min eig ratio | paper particles | max KE / H | H drift | paper: min eig ratio |",
-             "|---|---|---|---|---|---|---|"]
+    lines = [
+        "| case | nu | hybrid: min eig ratio | paper particles | max KE / H | H drift | paper: min eig ratio |",
+        "|---|---|---|---|---|---|---|",
+    ]
     t0 = time.perf_counter()
     for name, build in cases.items():
         for nu in NUS:
             h = SM.cell(build(nu), "hybrid", steps=args.steps)
             try:
                 p = f"{SM.cell(build(nu), 'paper', steps=0)['min_ratio']:.1e}"
-            except Exception as exc:          # the coupled paper model is refused while building
+            except Exception as exc:  # the coupled paper model is refused while building
                 p = f"refused ({type(exc).__name__})"
-            lines.append(f"| {name} | {nu} | {h['min_ratio']:.1e} | {h['paper_particles']}/{h['n_particles']} "
-                         f"| {h['ke_over_H']:.3f} | {h['H_drift']:.1e} | {p} |")
+            lines.append(
+                f"| {name} | {nu} | {h['min_ratio']:.1e} | {h['paper_particles']}/{h['n_particles']} "
+                f"| {h['ke_over_H']:.3f} | {h['H_drift']:.1e} | {p} |"
+            )
             print(lines[-1], flush=True)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

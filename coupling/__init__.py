@@ -19,8 +19,16 @@ import importlib
 __dlsm_plugin__ = True
 
 _FEM_NAMES = (
-    "FEMMesh", "FEMRegion", "PlaneWaveSource", "FieldWriter", "ColumnResult",
-    "box_mesh", "mesh_from_gmsh", "run_fem_column", "BOX_FACES", "BOUNDARY_KINDS",
+    "FEMMesh",
+    "FEMRegion",
+    "PlaneWaveSource",
+    "FieldWriter",
+    "ColumnResult",
+    "box_mesh",
+    "mesh_from_gmsh",
+    "run_fem_column",
+    "BOX_FACES",
+    "BOUNDARY_KINDS",
 )
 
 _INTERFACE_NAMES = ("CoupledRegion", "Interface", "couple", "find_interface")

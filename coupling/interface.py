@@ -145,14 +145,17 @@ def find_interface(particles, fem, tol: float | None = None) -> Interface:
         geo = gx[gdofs[c]]
         X = cmap.pull_back(pts[pt_of[group]], geo)
         Xref[group] = X
-        dist[group] = _reference_distance(X, cell_type) * float(np.ptp(geo, axis=0).max())   # ~ metres
+        dist[group] = _reference_distance(X, cell_type) * float(np.ptp(geo, axis=0).max())  # ~ metres
     inside = dist >= -tol
     if np.any(dist > tol):
         k = int(np.flatnonzero(dist > tol)[0])
         p = int(cand[pt_of[k]])
-        raise SceneError("coupling.interface", particles.X[p].tolist(),
-                         f"particle {p} lies inside FE cell {int(cells_of[k])}: the particle region "
-                         "and the FEM mesh overlap (they may only touch on faces)")
+        raise SceneError(
+            "coupling.interface",
+            particles.X[p].tolist(),
+            f"particle {p} lies inside FE cell {int(cells_of[k])}: the particle region "
+            "and the FEM mesh overlap (they may only touch on faces)",
+        )
     # first containing cell per point
     hit = np.flatnonzero(inside)
     if hit.size == 0:
@@ -164,14 +167,15 @@ def find_interface(particles, fem, tol: float | None = None) -> Interface:
     rows, cols, vals = [], [], []
     X = _clip_reference(Xref[hit], cell_type)
     for r, c in enumerate(cells_of[hit]):
-        phi = belem.tabulate(0, X[r:r + 1])[0, 0, :, 0]
+        phi = belem.tabulate(0, X[r : r + 1])[0, 0, :, 0]
         nodes = fem.V.dofmap.cell_dofs(int(c))
         keep = np.abs(phi) > 1e-10
         rows.append(np.full(int(keep.sum()), r))
         cols.append(nodes[keep])
         vals.append(phi[keep])
-    N = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                      shape=(slaves.size, n_nodes))
+    N = sp.csr_matrix(
+        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(slaves.size, n_nodes)
+    )
     N.sum_duplicates()
     order = np.argsort(slaves)
     slaves, N = slaves[order], N[order].tocsr()
@@ -180,8 +184,9 @@ def find_interface(particles, fem, tol: float | None = None) -> Interface:
         raise RuntimeError("interface shape functions do not sum to one (bad pull-back)")
     unit = (np.diff(N.indptr) == 1) & np.isclose(N.max(axis=1).toarray().ravel(), 1.0)
     nodes = np.unique(N.indices)
-    log.info("interface: %d particles on %d FE nodes (%d coincide with a node)",
-             slaves.size, nodes.size, int(unit.sum()))
+    log.info(
+        "interface: %d particles on %d FE nodes (%d coincide with a node)", slaves.size, nodes.size, int(unit.sum())
+    )
     return Interface(slaves.astype(np.int64), N, nodes.astype(np.int64), int(unit.sum()))
 
 
@@ -230,7 +235,7 @@ class CoupledRegion:
         self._Nc = Nc.toarray() if small else Nc.tocsr()
         self._NcT = self._Nc.T.copy() if small else Nc.T.tocsr()
 
-        def combine(p_arr, f_arr):   # M_fem + N^T m_p (and the same for the dashpots)
+        def combine(p_arr, f_arr):  # M_fem + N^T m_p (and the same for the dashpots)
             out = np.zeros(self.n_dof)
             if n_p:
                 out[:n3] = p_arr
@@ -244,15 +249,18 @@ class CoupledRegion:
         self.fixed[n3:] = fem.fixed
         if n_p:
             self.fixed[:n3] = particles.fixed
-            held = particles.fixed[sl].astype(float)   # a held interface particle holds its nodes
+            held = particles.fixed[sl].astype(float)  # a held interface particle holds its nodes
             self.fixed[self._itf_dofs] |= (abs(self._NcT) @ held) > 0.0
             self.fixed[sl] = True
         bad = (~self.fixed) & (self.mass <= 0.0)
         if np.any(bad):
             k = int(np.flatnonzero(bad)[0])
-            raise SceneError("coupling.mass", float(self.mass[k]),
-                             f"dof {k} has non-positive lumped mass: the FE face shape functions give "
-                             "negative interface weights; use degree 1 or h = d at the interface")
+            raise SceneError(
+                "coupling.mass",
+                float(self.mass[k]),
+                f"dof {k} has non-positive lumped mass: the FE face shape functions give "
+                "negative interface weights; use degree 1 or h = d at the interface",
+            )
         self._up = np.zeros(self.n_p3)
         self._sources: list[tuple[Callable, np.ndarray, np.ndarray]] = []
         self.time_particles = 0.0
@@ -271,7 +279,7 @@ class CoupledRegion:
 
     def fem_part(self, z: np.ndarray) -> np.ndarray:
         """View of the FE node block of z (3 n_nodes,)."""
-        return z[self.n_p3:]
+        return z[self.n_p3 :]
 
     def fold(self, f: np.ndarray) -> None:
         """Move the force on interface particles onto the FE nodes (N^T) and clear it there."""
@@ -323,7 +331,7 @@ class CoupledRegion:
         dense = []
         for s in self.particles.sources if n3 else ():
             b = np.zeros(self.n_dof)
-            b[:n3].reshape(-1, 3)[s.particles] += (s.weights[:, None] * s.direction[None, :])
+            b[:n3].reshape(-1, 3)[s.particles] += s.weights[:, None] * s.direction[None, :]
             self.fold(b)
             dense.append((s.pulse, b))
         for pulse, values in self.fem.source_forces:
@@ -384,7 +392,7 @@ class CoupledRegion:
             dts.append(dt_g if dt_g >= dt_p else self.fem.stable_dt())
         negative = self.interface.N.nnz and self.interface.N.data.min() < 0.0
         if method == "power" or (method == "auto" and negative):
-            lam = max_eigenvalue(self)      # the particle region's power iteration, on M_z, K_z
+            lam = max_eigenvalue(self)  # the particle region's power iteration, on M_z, K_z
             dts.append(2.0 / math.sqrt(lam) if lam > 0 else math.inf)
         dt = min(dts)
         if method == "auto":

@@ -71,7 +71,7 @@ class CellUnion:
         """The union as a :class:`Box` when it is one (then joint areas are exact)."""
         idx = np.argwhere(self.mask)
         i0, i1 = idx.min(axis=0), idx.max(axis=0) + 1
-        if self.mask[i0[0]:i1[0], i0[1]:i1[1], i0[2]:i1[2]].all():
+        if self.mask[i0[0] : i1[0], i0[1] : i1[1], i0[2] : i1[2]].all():
             lo, hi = self.bounds
             return Box(tuple(lo.tolist()), tuple(hi.tolist()))
         return None
@@ -156,7 +156,7 @@ def build_coupled(scene) -> CoupledModel:
 
     spec: FEMSpec = scene.fem
     domain = scene.domain
-    check_fits(estimate_run_memory(scene))      # before building: refuse what cannot fit
+    check_fits(estimate_run_memory(scene))  # before building: refuse what cannot fit
     times = {}
     t0 = time.perf_counter()
     fem_cells = spec.fem_cells(domain)
@@ -171,8 +171,11 @@ def build_coupled(scene) -> CoupledModel:
 
     t0 = time.perf_counter()
     fmesh = grid_fem_mesh(domain, spec, fem_cells)
-    bnd = {face: kind for face, kind in scene.boundaries.items()
-           if boundary_kind(kind, f"boundaries.{face}").acts and fem_has_face(fmesh, face)}
+    bnd = {
+        face: kind
+        for face, kind in scene.boundaries.items()
+        if boundary_kind(kind, f"boundaries.{face}").acts and fem_has_face(fmesh, face)
+    }
     sources = []
     src = scene.source
     if src is not None and fem_has_face(fmesh, src.face):
@@ -180,32 +183,47 @@ def build_coupled(scene) -> CoupledModel:
         pulse = src.pulse
         if src.quantity == "stress":
             pulse = ScaledPulse(pulse, 1.0 / (scene.material.Zs if shear else scene.material.Z))
-        sources.append(cf.PlaneWaveSource(src.face, pulse, "S" if shear else "P",
-                                          tuple(src.polarization) if shear else None))
-    fem_region = cf.FEMRegion(fmesh, scene.material, degree=spec.degree, boundaries=bnd,
-                              sources=sources, lumping=spec.lumping)
+        sources.append(
+            cf.PlaneWaveSource(src.face, pulse, "S" if shear else "P", tuple(src.polarization) if shear else None)
+        )
+    fem_region = cf.FEMRegion(
+        fmesh, scene.material, degree=spec.degree, boundaries=bnd, sources=sources, lumping=spec.lumping
+    )
     times["fem_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     if particles is not None:
         itf = find_interface(particles, fem_region)
-        expected = np.flatnonzero(CellUnion(tuple(domain.lo), tuple(spec.h), fem_cells).contains(
-            particles.X, tol=1e-6 * scene.diameter))
+        expected = np.flatnonzero(
+            CellUnion(tuple(domain.lo), tuple(spec.h), fem_cells).contains(particles.X, tol=1e-6 * scene.diameter)
+        )
         if not np.array_equal(np.sort(expected), itf.particles):
-            raise RuntimeError(f"interface detection found {itf.n_particles} particles on the FE mesh, "
-                               f"the grid says {expected.size}")
+            raise RuntimeError(
+                f"interface detection found {itf.n_particles} particles on the FE mesh, the grid says {expected.size}"
+            )
         region = CoupledRegion(particles, fem_region, itf)
     else:
         region = CoupledRegion(None, fem_region)
-    check_scene_region(scene, region)     # shear = "paper" with nu > 0.25: refuse an indefinite K
+    check_scene_region(scene, region)  # shear = "paper" with nu > 0.25: refuse an indefinite K
     times["interface_s"] = time.perf_counter() - t0
-    log.info("coupled model: %d particles, %d FE nodes, %d interface particles",
-             region.n_particles, region.n_nodes, region.interface.n_particles)
+    log.info(
+        "coupled model: %d particles, %d FE nodes, %d interface particles",
+        region.n_particles,
+        region.n_nodes,
+        region.interface.n_particles,
+    )
     return CoupledModel(region, particles, fem_region, spec, pdomain, fmesh, times)
 
 
-__all__ = ["CellUnion", "CoupledModel", "build_coupled", "grid_fem_mesh", "fem_has_face", "ScaledPulse",
-           "build_coupled_model"]
+__all__ = [
+    "CellUnion",
+    "CoupledModel",
+    "build_coupled",
+    "grid_fem_mesh",
+    "fem_has_face",
+    "ScaledPulse",
+    "build_coupled_model",
+]
 
 
 def build_coupled_model(scene):

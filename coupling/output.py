@@ -36,8 +36,15 @@ class CoupledFieldWriter:
             None starts new series.
     """
 
-    def __init__(self, region, out: str | Path, every: int, fields=("displacement", "velocity"),
-                 engine: str = "xdmf", state: dict | None = None):
+    def __init__(
+        self,
+        region,
+        out: str | Path,
+        every: int,
+        fields=("displacement", "velocity"),
+        engine: str = "xdmf",
+        state: dict | None = None,
+    ):
         from .fem import FieldWriter as FEMFieldWriter
 
         self.region = region

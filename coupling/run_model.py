@@ -29,12 +29,12 @@ class CoupledProbes:
     """Probe operators on the coupled unknowns (:class:`dlsm_plugin.solver.model.Probes`)."""
 
     names: list[str]
-    P: sp.csr_matrix                # (3 k, n_dof): displacement (or velocity) of each probe
+    P: sp.csr_matrix  # (3 k, n_dof): displacement (or velocity) of each probe
     particle_idx: list[np.ndarray]  # per probe: particles whose stress is averaged (or empty)
     particle_w: list[np.ndarray]
-    fem_probes: np.ndarray          # indices of the probes in the FEM region
-    S_fem: sp.csr_matrix | None     # (6 k_fem, 3 n_nodes): their stress operators, stacked
-    region: object = None           # the CoupledRegion
+    fem_probes: np.ndarray  # indices of the probes in the FEM region
+    S_fem: sp.csr_matrix | None  # (6 k_fem, 3 n_nodes): their stress operators, stacked
+    region: object = None  # the CoupledRegion
 
     def take(self, u: np.ndarray, v: np.ndarray):
         k = len(self.names)
@@ -64,8 +64,9 @@ def build_coupled_probes(model, probes, axis: int) -> CoupledProbes:
     nodes_axis = fem.node_coordinates[:, axis]
     for k, p in enumerate(probes):
         point = np.asarray(p.point, float)
-        in_particles = (model.particle_domain is not None
-                        and bool(model.particle_domain.contains(point[None, :], tol=1e-9 * d)[0]))
+        in_particles = model.particle_domain is not None and bool(
+            model.particle_domain.contains(point[None, :], tol=1e-9 * d)[0]
+        )
         if in_particles:
             ps = build_probes(model.particles, [p], axis=axis)
             idx, w = ps.particles[0], ps.weights[0]
@@ -103,8 +104,9 @@ def build_coupled_probes(model, probes, axis: int) -> CoupledProbes:
 def _mean_rows(A: sp.csr_matrix, block: int) -> sp.csr_matrix:
     """(block, n): the mean of the row blocks of A (rows k, k + block, ... averaged)."""
     m = A.shape[0] // block
-    W = sp.csr_matrix((np.full(A.shape[0], 1.0 / m), (np.tile(np.arange(block), m), np.arange(A.shape[0]))),
-                      shape=(block, A.shape[0]))
+    W = sp.csr_matrix(
+        (np.full(A.shape[0], 1.0 / m), (np.tile(np.arange(block), m), np.arange(A.shape[0]))), shape=(block, A.shape[0])
+    )
     return (W @ A).tocsr()
 
 
@@ -148,20 +150,22 @@ class CoupledRunModel:
         region = self.region
         s = region.summary()
         p = self.particles
-        s.update({
-            "coupled": True,
-            "time_particles_s": region.time_particles,
-            "time_fem_s": region.time_fem,
-            "build_times_s": dict(self.build_times),
-            "fem_node_steps_per_s": region.n_nodes * steps_run / wall if wall > 0 else float("nan"),
-            "fem_h": list(self.spec.h),
-            "fem_cell": self.spec.cell,
-            "fem_regions": [[list(b.lo), list(b.hi)] for b in self.spec.regions],
-            "alpha": p.alpha if p is not None else None,
-            "shear": p.shear if p is not None else None,
-            "paper_particles": int(np.count_nonzero(p.paper_particle[: p.n_owned])) if p is not None else 0,
-            "fields": dict(fields),           # the field writer's files, relative to the run folder
-        })
+        s.update(
+            {
+                "coupled": True,
+                "time_particles_s": region.time_particles,
+                "time_fem_s": region.time_fem,
+                "build_times_s": dict(self.build_times),
+                "fem_node_steps_per_s": region.n_nodes * steps_run / wall if wall > 0 else float("nan"),
+                "fem_h": list(self.spec.h),
+                "fem_cell": self.spec.cell,
+                "fem_regions": [[list(b.lo), list(b.hi)] for b in self.spec.regions],
+                "alpha": p.alpha if p is not None else None,
+                "shear": p.shear if p is not None else None,
+                "paper_particles": int(np.count_nonzero(p.paper_particle[: p.n_owned])) if p is not None else 0,
+                "fields": dict(fields),  # the field writer's files, relative to the run folder
+            }
+        )
         return s
 
 

@@ -67,7 +67,7 @@ class FEMSpec:
         for b in self.regions:
             i0 = np.rint((np.asarray(b.lo) - lo) / h).astype(int)
             i1 = np.rint((np.asarray(b.hi) - lo) / h).astype(int)
-            mask[i0[0]:i1[0], i0[1]:i1[1], i0[2]:i1[2]] = True
+            mask[i0[0] : i1[0], i0[1] : i1[1], i0[2] : i1[2]] = True
         return mask
 
 
@@ -100,8 +100,17 @@ def _whole(x: float, tol: float = 1e-6) -> int | None:
     return int(n) if abs(x - n) <= tol * max(1.0, abs(x)) else None
 
 
-def parse_fem(table: dict, *, domain: Box, diameter: float, rotation_deg: float = 0.0,
-              joints=(), boundaries: dict | None = None, lattice_origin=None, key: str = "fem") -> FEMSpec:
+def parse_fem(
+    table: dict,
+    *,
+    domain: Box,
+    diameter: float,
+    rotation_deg: float = 0.0,
+    joints=(),
+    boundaries: dict | None = None,
+    lattice_origin=None,
+    key: str = "fem",
+) -> FEMSpec:
     """Validate the ``[fem]`` table into a :class:`FEMSpec` (SceneError names key, value, range).
 
     Args:
@@ -141,8 +150,12 @@ def parse_fem(table: dict, *, domain: Box, diameter: float, rotation_deg: float 
     for a, name in enumerate("xyz"):
         n = _whole(size[a] / h[a])
         if n is None or n < 1:
-            raise SceneError(f"{key}.h", hv, f"must divide the domain size {size[a]:g} m along {name} "
-                             f"into whole elements (L/h = {size[a] / h[a]:.6g})")
+            raise SceneError(
+                f"{key}.h",
+                hv,
+                f"must divide the domain size {size[a]:g} m along {name} "
+                f"into whole elements (L/h = {size[a] / h[a]:.6g})",
+            )
         shape.append(n)
     if math.prod(shape) > MAX_CELLS:
         raise SceneError(f"{key}.h", hv, f"gives {math.prod(shape):.3g} grid cells; allowed at most {MAX_CELLS:.0e}")
@@ -159,14 +172,19 @@ def parse_fem(table: dict, *, domain: Box, diameter: float, rotation_deg: float 
         b = _box(f"{rk}.box", r["box"])
         tol = 1e-9 * float(size.max())
         if np.any(np.asarray(b.lo) < lo - tol) or np.any(np.asarray(b.hi) > lo + size + tol):
-            raise SceneError(f"{rk}.box", [list(b.lo), list(b.hi)],
-                             f"must lie inside domain.box {[list(domain.lo), list(domain.hi)]}")
+            raise SceneError(
+                f"{rk}.box",
+                [list(b.lo), list(b.hi)],
+                f"must lie inside domain.box {[list(domain.lo), list(domain.hi)]}",
+            )
         for a, name in enumerate("xyz"):
             for end, x in (("min", b.lo[a]), ("max", b.hi[a])):
                 if _whole((x - lo[a]) / h[a]) is None:
-                    raise SceneError(f"{rk}.box", [list(b.lo), list(b.hi)],
-                                     f"its {name}{end} = {x:g} m must lie on the element grid "
-                                     f"{lo[a]:g} + k * {h[a]:g} m")
+                    raise SceneError(
+                        f"{rk}.box",
+                        [list(b.lo), list(b.hi)],
+                        f"its {name}{end} = {x:g} m must lie on the element grid {lo[a]:g} + k * {h[a]:g} m",
+                    )
         boxes.append(b)
         names.append(str(r.get("name", f"fem{k}")))
     spec = FEMSpec(tuple(boxes), tuple(names), h, tuple(shape), cell, int(degree), lumping, engine)
@@ -174,24 +192,38 @@ def parse_fem(table: dict, *, domain: Box, diameter: float, rotation_deg: float 
     for face, kind in (boundaries or {}).items():
         if kind == "periodic":
             raise SceneError(f"boundaries.{face}", kind, "periodic faces are not available with a [fem] section")
-    if not spec.fem_cells(domain).all():   # particles remain: the interface must be lattice planes
+    if not spec.fem_cells(domain).all():  # particles remain: the interface must be lattice planes
         if lattice_origin is not None:
             off = (np.asarray(lattice_origin, float) - lo) / diameter
             if any(_whole(x) is None for x in off):
-                raise SceneError("lattice.origin", list(lattice_origin),
-                                 "with a [fem] section the lattice nodes must include the domain's min "
-                                 f"corner {list(domain.lo)} (origin = corner + whole multiples of d)")
+                raise SceneError(
+                    "lattice.origin",
+                    list(lattice_origin),
+                    "with a [fem] section the lattice nodes must include the domain's min "
+                    f"corner {list(domain.lo)} (origin = corner + whole multiples of d)",
+                )
         if rotation_deg != 0.0:
-            raise SceneError("lattice.rotation_deg", rotation_deg,
-                             "must be 0 with a [fem] section (the interface is a lattice plane)")
+            raise SceneError(
+                "lattice.rotation_deg",
+                rotation_deg,
+                "must be 0 with a [fem] section (the interface is a lattice plane)",
+            )
         for a, name in enumerate("xyz"):
             if _whole(h[a] / diameter) is None or h[a] < diameter * (1 - 1e-9):
-                raise SceneError(f"{key}.h", hv, f"must be a whole multiple (>= 1) of lattice.diameter "
-                                 f"d = {diameter:g} m along {name} (h/d = {h[a] / diameter:.6g})")
+                raise SceneError(
+                    f"{key}.h",
+                    hv,
+                    f"must be a whole multiple (>= 1) of lattice.diameter "
+                    f"d = {diameter:g} m along {name} (h/d = {h[a] / diameter:.6g})",
+                )
             if degree == 2 and _whole(h[a] / (2 * diameter)) is None:
-                raise SceneError(f"{key}.degree", degree, f"degree 2 next to particles needs h a whole multiple "
-                                 f"of 2 d (every FE node of the interface on a particle); h/d = "
-                                 f"{h[a] / diameter:.6g} along {name}: use degree 1 or an even h/d")
+                raise SceneError(
+                    f"{key}.degree",
+                    degree,
+                    f"degree 2 next to particles needs h a whole multiple "
+                    f"of 2 d (every FE node of the interface on a particle); h/d = "
+                    f"{h[a] / diameter:.6g} along {name}: use degree 1 or an even h/d",
+                )
         _check_joints(joints, boxes, names, domain, key)
     return spec
 
@@ -203,11 +235,14 @@ def _check_joints(joints, boxes, names, domain: Box, key: str) -> None:
     for k, jt in enumerate(joints):
         for b, name in zip(boxes, names):
             inner = Box(tuple(np.asarray(b.lo) + shrink), tuple(np.asarray(b.hi) - shrink))
-            inside = joint_polygon_in_box(jt, inner)   # the joint's surface inside the FEM box
+            inside = joint_polygon_in_box(jt, inner)  # the joint's surface inside the FEM box
             if polygon_area(inside) > 1e-12 * float(domain.size.max()) ** 2:
-                raise SceneError(f"joints[{k}]", {"point": list(jt.point), "normal": list(jt.normal)},
-                                 f"crosses the FEM region '{name}' {[list(b.lo), list(b.hi)]}: joints must "
-                                 "lie in the particle region (give the joint a polygon or move the FEM box)")
+                raise SceneError(
+                    f"joints[{k}]",
+                    {"point": list(jt.point), "normal": list(jt.normal)},
+                    f"crosses the FEM region '{name}' {[list(b.lo), list(b.hi)]}: joints must "
+                    "lie in the particle region (give the joint a polygon or move the FEM box)",
+                )
 
 
 #: Rough bytes per FE node (not measured: dolfinx could not be loaded where the memory model of
@@ -235,20 +270,35 @@ class FEMSection:
         if getattr(scene, "geometry", None) is not None:
             raise SceneError("fem", "[...]", "finite-element volumes need a box [domain] (not [geometry])")
         if scene.jitter:
-            raise SceneError("lattice.jitter", scene.jitter, "must be 0 with a [fem] section (the "
-                             "interface particles sit on finite-element nodes)")
-        return parse_fem(table, domain=scene.domain, diameter=scene.diameter, rotation_deg=scene.rotation_deg,
-                         joints=scene.joints, boundaries=scene.boundaries, lattice_origin=scene.lattice_origin)
+            raise SceneError(
+                "lattice.jitter",
+                scene.jitter,
+                "must be 0 with a [fem] section (the interface particles sit on finite-element nodes)",
+            )
+        return parse_fem(
+            table,
+            domain=scene.domain,
+            diameter=scene.diameter,
+            rotation_deg=scene.rotation_deg,
+            joints=scene.joints,
+            boundaries=scene.boundaries,
+            lattice_origin=scene.lattice_origin,
+        )
 
     def memory(self, spec: FEMSpec, scene) -> dict:
         """The particle share of the domain and the FE part's bytes (FEM_NODE_BYTES per node)."""
         cells = spec.fem_cells(scene.domain)
         share = float(cells.mean()) if cells.size else 0.0
         nodes = float(np.prod(np.asarray(spec.shape) * spec.degree + 1.0)) * share
-        return {"particle_fraction": 1.0 - share if cells.size else 1.0,
-                "bytes": nodes * FEM_NODE_BYTES.get(spec.degree, 40e3), "count": nodes,
-                "what": f"about {nodes:.3g} finite-element nodes",
-                "key": "fem.h", "value": list(spec.h), "hint": "use a larger fem.h or smaller [[fem.regions]]"}
+        return {
+            "particle_fraction": 1.0 - share if cells.size else 1.0,
+            "bytes": nodes * FEM_NODE_BYTES.get(spec.degree, 40e3),
+            "count": nodes,
+            "what": f"about {nodes:.3g} finite-element nodes",
+            "key": "fem.h",
+            "value": list(spec.h),
+            "hint": "use a larger fem.h or smaller [[fem.regions]]",
+        }
 
 
 FEM_SECTION = FEMSection()

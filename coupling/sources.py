@@ -42,7 +42,7 @@ def patch_layer(region, domain, face: str, patch) -> FaceLayer:
         raise SceneError("source.patch", patch, "needs a0 < a1 and b0 < b1")
     d = region.lattice.diameter
     lo, hi = domain.bounds
-    on_face = face_layer(region, BoxPart(domain, domain), face)     # the particles on the face plane
+    on_face = face_layer(region, BoxPart(domain, domain), face)  # the particles on the face plane
     idx = on_face.particles if on_face is not None else np.zeros(0, np.int64)
     X = region.X[idx]
 
@@ -85,8 +85,13 @@ def fem_patch_force(fem_region, domain, face: str, patch, impedance: float) -> t
     tol = 1e-9 * float(domain.size.max())
 
     def on_patch(x):
-        return ((np.abs(x[axis] - plane) < tol) & (x[a] > a0 - tol) & (x[a] < a1 + tol)
-                & (x[b] > b0 - tol) & (x[b] < b1 + tol))
+        return (
+            (np.abs(x[axis] - plane) < tol)
+            & (x[a] > a0 - tol)
+            & (x[a] < a1 + tol)
+            & (x[b] > b0 - tol)
+            & (x[b] < b1 + tol)
+        )
 
     facets = np.sort(dmesh.locate_entities_boundary(msh, fdim, on_patch)).astype(np.int32)
     if facets.size == 0:

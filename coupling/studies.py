@@ -33,8 +33,17 @@ def material_table(m=PAPER_ROCK) -> dict:
     return {"density": m.rho, "youngs_modulus": m.E, "poisson_ratio": m.nu}
 
 
-def column(length: float, d: float, width: float, frequency: float, duration: float, probes: dict,
-           pulse: str = "half-sine", joints=(), kn: float = 0.0) -> dict:
+def column(
+    length: float,
+    d: float,
+    width: float,
+    frequency: float,
+    duration: float,
+    probes: dict,
+    pulse: str = "half-sine",
+    joints=(),
+    kn: float = 0.0,
+) -> dict:
     """A roller column along y (source on ymax, viscous ymin) as a scene dict."""
     s = {
         "material": material_table(),
@@ -50,8 +59,15 @@ def column(length: float, d: float, width: float, frequency: float, duration: fl
     return s
 
 
-def fem_layers(width: float, length: float, h: float, particle_slabs, cell: str = "hexahedron",
-               degree: int = 1, hy: float | None = None) -> dict:
+def fem_layers(
+    width: float,
+    length: float,
+    h: float,
+    particle_slabs,
+    cell: str = "hexahedron",
+    degree: int = 1,
+    hy: float | None = None,
+) -> dict:
     """A ``[fem]`` table: FEM everywhere along the column except the given particle slabs.
 
     Args:
@@ -67,15 +83,26 @@ def fem_layers(width: float, length: float, h: float, particle_slabs, cell: str 
     return {"h": [h, hy, h], "cell": cell, "degree": degree, "regions": regions}
 
 
-def free_block(width: int = 8, length: int = 16, fem_y: int = 8, h: int = 1, cell: str = "hexahedron",
-               degree: int = 1, d: float = 1e-3) -> dict:
+def free_block(
+    width: int = 8,
+    length: int = 16,
+    fem_y: int = 8,
+    h: int = 1,
+    cell: str = "hexahedron",
+    degree: int = 1,
+    d: float = 1e-3,
+) -> dict:
     """A free block ``width x length x width`` d (no source) as a scene dict: FEM (h = ``h`` d)
     below y = ``fem_y`` d, particles above."""
     s = column(length * d, d, width * d, 1.0, 1.0, {})
     s["boundaries"] = {}
     del s["source"]
-    s["fem"] = {"h": h * d, "cell": cell, "degree": degree,
-                "regions": [{"box": [[0, 0, 0], [width * d, fem_y * d, width * d]]}]}
+    s["fem"] = {
+        "h": h * d,
+        "cell": cell,
+        "degree": degree,
+        "regions": [{"box": [[0, 0, 0], [width * d, fem_y * d, width * d]]}],
+    }
     return s
 
 
@@ -91,7 +118,7 @@ def energy_history(model, centre, radius: float, n_steps: int = 10_000) -> np.nd
     c = np.asarray(centre)
 
     def bump(X):
-        return (1e-6 * np.exp(-np.sum((X - c) ** 2, axis=1) / radius ** 2)[:, None] * np.array([1.0, 0.5, -0.3])).ravel()
+        return (1e-6 * np.exp(-np.sum((X - c) ** 2, axis=1) / radius**2)[:, None] * np.array([1.0, 0.5, -0.3])).ravel()
 
     integ = CentralDifference(R, 0.8 * R.stable_dt())
     integ.u[:] = np.concatenate([bump(model.particles.X), bump(model.fem.node_coordinates)])
@@ -99,7 +126,7 @@ def energy_history(model, centre, radius: float, n_steps: int = 10_000) -> np.nd
     H = np.zeros(n_steps)
     u_prev = integ.u
     with StepLoop(integ, n_steps + 1, progress=False) as loop:
-        for n in loop:                  # the force at u[n] is in integ.f (closed: f_int only)
+        for n in loop:  # the force at u[n] is in integ.f (closed: f_int only)
             if n:
                 H[n - 1] = shadow_energy(R.mass, integ.v, u_prev, integ.f)
             if n == n_steps:
@@ -132,9 +159,16 @@ def _run(scene: dict):
 # --------------------------------------------------------------------------------------------
 # Spurious reflection of an intact FEM | DLSM | FEM column
 # --------------------------------------------------------------------------------------------
-def sandwich_column(h_over_d: int, pulse_d: float = 20.0, d: float = 1e-3, cell: str = "hexahedron",
-                    degree: int = 1, pulse: str = "half-sine", core_d: int = 40,
-                    all_fem: bool = False) -> tuple[dict, dict]:
+def sandwich_column(
+    h_over_d: int,
+    pulse_d: float = 20.0,
+    d: float = 1e-3,
+    cell: str = "hexahedron",
+    degree: int = 1,
+    pulse: str = "half-sine",
+    core_d: int = 40,
+    all_fem: bool = False,
+) -> tuple[dict, dict]:
     """FEM | DLSM | FEM intact plane-wave column (roller sides, one element of h = ``h_over_d`` d wide).
 
     FEM 40 d above and below a DLSM core ``core_d`` d long; a half-sine ``pulse_d`` lattice
@@ -165,14 +199,15 @@ def sandwich_column(h_over_d: int, pulse_d: float = 20.0, d: float = 1e-3, cell:
 class Reflection:
     h_over_d: int
     pulse_d: float
-    R_fem_to_dlsm: float      # max |reflected| / max |incident|, first interface (FEM above DLSM)
-    R_dlsm_to_fem: float      # second interface (DLSM above FEM), seen after crossing the first
+    R_fem_to_dlsm: float  # max |reflected| / max |incident|, first interface (FEM above DLSM)
+    R_dlsm_to_fem: float  # second interface (DLSM above FEM), seen after crossing the first
     dt: float
     wall_s: float
 
 
-def reflection_ratios(t: np.ndarray, v: np.ndarray, v_ref: np.ndarray, times: dict,
-                      d: float = 1e-3) -> tuple[float, float]:
+def reflection_ratios(
+    t: np.ndarray, v: np.ndarray, v_ref: np.ndarray, times: dict, d: float = 1e-3
+) -> tuple[float, float]:
     """(FEM -> DLSM, DLSM -> FEM) spurious reflection seen by the sandwich column's probe.
 
     Args:
@@ -194,8 +229,15 @@ def reflection_ratios(t: np.ndarray, v: np.ndarray, v_ref: np.ndarray, times: di
     return float(diff[w1].max() / inc), float(diff[w2].max() / inc)
 
 
-def interface_reflection(h_over_d: int, pulse_d: float = 20.0, d: float = 1e-3, cell: str = "hexahedron",
-                         degree: int = 1, pulse: str = "half-sine", core_d: int = 40) -> Reflection:
+def interface_reflection(
+    h_over_d: int,
+    pulse_d: float = 20.0,
+    d: float = 1e-3,
+    cell: str = "hexahedron",
+    degree: int = 1,
+    pulse: str = "half-sine",
+    core_d: int = 40,
+) -> Reflection:
     """Spurious reflection at the two interfaces of an intact sandwich column (:func:`sandwich_column`).
 
     The pulse enters through ymax in the upper FEM layer; the probe sits 20 d above the first
@@ -238,9 +280,18 @@ class JointedResult:
         return float(np.linalg.norm(v - other.v_transmitted) / np.linalg.norm(other.v_transmitted))
 
 
-def jointed_scene(kn: float, n_joints: int = 1, spacing: float = 0.0, lr: float = cases.LR_PAPER,
-                  coupling: str | None = "core", h_over_d: int = 1, hy_over_d: int | None = None,
-                  margin_d: int = 10, cell: str = "hexahedron", tail_pulses: float = 1.5) -> tuple[dict, dict]:
+def jointed_scene(
+    kn: float,
+    n_joints: int = 1,
+    spacing: float = 0.0,
+    lr: float = cases.LR_PAPER,
+    coupling: str | None = "core",
+    h_over_d: int = 1,
+    hy_over_d: int | None = None,
+    margin_d: int = 10,
+    cell: str = "hexahedron",
+    tail_pulses: float = 1.5,
+) -> tuple[dict, dict]:
     """The paper's jointed column (layout of ``dlsm_plugin.validation.cases.jointed_layout``) with
     roller sides, one element wide, and FEM outside the particles.
 
@@ -256,21 +307,22 @@ def jointed_scene(kn: float, n_joints: int = 1, spacing: float = 0.0, lr: float 
     lay = cases.jointed_layout(n_joints, spacing if n_joints > 1 else 0.0, d)
     w = h_over_d * d
     hy = (hy_over_d or h_over_d) * d
-    L = math.ceil(lay.length / hy - 1e-9) * hy   # the same column for every coupling choice
+    L = math.ceil(lay.length / hy - 1e-9) * hy  # the same column for every coupling choice
     dur = (L - lay.transmitted_probe) / CP + (1.0 + tail_pulses) * 0.5 / cases.F_PAPER
     probes = {"incident": lay.incident_probe, "transmitted": lay.transmitted_probe}
     scene = column(L, d, w, cases.F_PAPER, dur, probes, joints=lay.joints[::-1], kn=kn)
     if coupling is not None:
         js = sorted(lay.joints)
         groups = [(js[0], js[-1])] if coupling == "core" else [(y, y) for y in js]
-        slabs = [(math.floor((a - margin_d * d) / hy + 1e-9) * hy, math.ceil((b + margin_d * d) / hy - 1e-9) * hy)
-                 for a, b in groups]
+        slabs = [
+            (math.floor((a - margin_d * d) / hy + 1e-9) * hy, math.ceil((b + margin_d * d) / hy - 1e-9) * hy)
+            for a, b in groups
+        ]
         scene["fem"] = fem_layers(w, L, w, slabs, cell, hy=hy)
     return scene, {"layout": lay, "d": d, "length": L}
 
 
-def jointed_run(kn: float, n_joints: int = 1, spacing: float = 0.0, lr: float = cases.LR_PAPER,
-                **kw) -> JointedResult:
+def jointed_run(kn: float, n_joints: int = 1, spacing: float = 0.0, lr: float = cases.LR_PAPER, **kw) -> JointedResult:
     """Run :func:`jointed_scene`; |T| = peak transmitted / peak incident, against VWS."""
     scene, info = jointed_scene(kn, n_joints, spacing, lr, **kw)
     lay, L = info["layout"], info["length"]
@@ -283,8 +335,15 @@ def jointed_run(kn: float, n_joints: int = 1, spacing: float = 0.0, lr: float = 
     T = float(np.abs(v_tr).max()) / inc_peak
     ys = sorted(lay.joints, reverse=True)
     pos = np.array([L - y for y in ys])
-    ref = vws.transmitted_transient(HalfSine(cases.F_PAPER), r.time[1] - r.time[0], kn, pos, PAPER_ROCK,
-                                    observe_offset=ys[-1] - lay.transmitted_probe, t_end=r.time[-1] + 1e-12)
+    ref = vws.transmitted_transient(
+        HalfSine(cases.F_PAPER),
+        r.time[1] - r.time[0],
+        kn,
+        pos,
+        PAPER_ROCK,
+        observe_offset=ys[-1] - lay.transmitted_probe,
+        t_end=r.time[-1] + 1e-12,
+    )
     v_ref = np.interp(r.time - pos[0] / CP, ref.time, ref.transmitted, left=0.0, right=0.0)
     return JointedResult(T, ref.T, T / ref.T - 1.0, r.time, v_tr, v_ref, r.summary, lay, info["d"])
 
@@ -292,8 +351,17 @@ def jointed_run(kn: float, n_joints: int = 1, spacing: float = 0.0, lr: float = 
 # --------------------------------------------------------------------------------------------
 # 3D patch source: DLSM against FEM
 # --------------------------------------------------------------------------------------------
-def patch_scene(d: float, n: int = 36, depth: int = 36, patch: int = 16, pulse_d: float = 40.0,
-                probes=None, pulse: str = "half-sine", radii=(10, 20), angles=(0, 30, 45)) -> tuple[dict, dict]:
+def patch_scene(
+    d: float,
+    n: int = 36,
+    depth: int = 36,
+    patch: int = 16,
+    pulse_d: float = 40.0,
+    probes=None,
+    pulse: str = "half-sine",
+    radii=(10, 20),
+    angles=(0, 30, 45),
+) -> tuple[dict, dict]:
     """A quarter of a block with a square velocity source centred on its ymax face.
 
     The block is ``n d x depth d x n d``; xmin and zmin are the symmetry planes (rollers) through
@@ -325,8 +393,14 @@ def patch_scene(d: float, n: int = 36, depth: int = 36, patch: int = 16, pulse_d
         "material": material_table(),
         "lattice": {"kind": "cubic", "diameter": d},
         "domain": {"box": [[0.0, 0.0, 0.0], [W, H, W]]},
-        "boundaries": {"xmin": "roller", "zmin": "roller", "xmax": "viscous", "zmax": "viscous",
-                       "ymin": "viscous", "ymax": "viscous"},
+        "boundaries": {
+            "xmin": "roller",
+            "zmin": "roller",
+            "xmax": "viscous",
+            "zmax": "viscous",
+            "ymin": "viscous",
+            "ymax": "viscous",
+        },
         "probes": [{"name": k, "point": v} for k, v in probes.items()],
         "time": {"duration": t_end, "safety": 0.8},
     }
@@ -339,10 +413,10 @@ class PatchComparison:
     names: list
     points: dict
     time: np.ndarray
-    v_dlsm: np.ndarray          # (n_t, k, 3)
+    v_dlsm: np.ndarray  # (n_t, k, 3)
     v_fem: np.ndarray
-    l2: dict                    # probe -> relative L2 of the velocity vector, DLSM vs FEM
-    peak: dict                  # probe -> max |v| (FEM)
+    l2: dict  # probe -> relative L2 of the velocity vector, DLSM vs FEM
+    peak: dict  # probe -> max |v| (FEM)
     sizes: dict
     wall: dict
 
@@ -363,9 +437,18 @@ def _record(integ, n_steps, P):
     return out
 
 
-def patch_comparison(d: float = 1e-3, n: int = 36, depth: int = 36, patch: int = 16, pulse_d: float = 40.0,
-                     fem_h_over_d: float = 1.0, cell: str = "hexahedron", degree: int = 1,
-                     pulse: str = "half-sine", **scene_kw) -> PatchComparison:
+def patch_comparison(
+    d: float = 1e-3,
+    n: int = 36,
+    depth: int = 36,
+    patch: int = 16,
+    pulse_d: float = 40.0,
+    fem_h_over_d: float = 1.0,
+    cell: str = "hexahedron",
+    degree: int = 1,
+    pulse: str = "half-sine",
+    **scene_kw,
+) -> PatchComparison:
     """DLSM and FEM on the same intact block with a square patch source (see :func:`patch_scene`).
 
     Both run at the same step (0.8 of the smaller critical step); probes are the nearest particle
@@ -391,8 +474,7 @@ def patch_comparison(d: float = 1e-3, n: int = 36, depth: int = 36, patch: int =
     add_particle_patch_source(P, scene.domain, "ymax", info["patch"], pulse)
     t1 = time.perf_counter()
     fmesh = cf.box_mesh((scene.domain.lo, scene.domain.hi), fem_h_over_d * d, cell=cell)
-    F = cf.FEMRegion(fmesh, scene.material, degree=degree,
-                     boundaries={k: scene.boundaries[k] for k in cf.BOX_FACES})
+    F = cf.FEMRegion(fmesh, scene.material, degree=degree, boundaries={k: scene.boundaries[k] for k in cf.BOX_FACES})
     C = CoupledRegion(None, F)
     dofs, vals = fem_patch_force(F, scene.domain, "ymax", info["patch"], scene.material.Z)
     C.add_force(pulse, dofs, vals)
@@ -411,11 +493,33 @@ def patch_comparison(d: float = 1e-3, n: int = 36, depth: int = 36, patch: int =
     t5 = time.perf_counter()
     l2 = {k: float(np.linalg.norm(vd[:, i] - vf[:, i]) / np.linalg.norm(vf[:, i])) for i, k in enumerate(names)}
     peak = {k: float(np.abs(vf[:, i]).max()) for i, k in enumerate(names)}
-    return PatchComparison(names, info["probes"], dt * np.arange(n_steps), vd, vf, l2, peak,
-                           {"n_particles": P.n_particles, "n_fem_nodes": F.n_nodes, "n_steps": n_steps, "dt": dt},
-                           {"dlsm_build_s": t1 - t0, "fem_build_s": t2 - t1, "dlsm_run_s": t4 - t3, "fem_run_s": t5 - t4})
+    return PatchComparison(
+        names,
+        info["probes"],
+        dt * np.arange(n_steps),
+        vd,
+        vf,
+        l2,
+        peak,
+        {"n_particles": P.n_particles, "n_fem_nodes": F.n_nodes, "n_steps": n_steps, "dt": dt},
+        {"dlsm_build_s": t1 - t0, "fem_build_s": t2 - t1, "dlsm_run_s": t4 - t3, "fem_run_s": t5 - t4},
+    )
 
 
-__all__ = ["JointedResult", "PatchComparison", "Reflection", "column", "energy_history", "fem_layers", "free_block",
-           "interface_reflection", "jointed_run", "jointed_scene", "material_table", "patch_comparison", "patch_scene",
-           "reflection_ratios", "sandwich_column"]
+__all__ = [
+    "JointedResult",
+    "PatchComparison",
+    "Reflection",
+    "column",
+    "energy_history",
+    "fem_layers",
+    "free_block",
+    "interface_reflection",
+    "jointed_run",
+    "jointed_scene",
+    "material_table",
+    "patch_comparison",
+    "patch_scene",
+    "reflection_ratios",
+    "sandwich_column",
+]

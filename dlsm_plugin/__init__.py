@@ -16,10 +16,13 @@ from dlsm_plugin.errors import RunFailed, SceneError  # noqa: E402
 from dlsm_plugin.material import PAPER_ROCK, Material  # noqa: E402
 
 _LAZY = {
-    "load_scene": "dlsm_plugin.scene.parse", "parse_scene": "dlsm_plugin.scene.parse",
+    "load_scene": "dlsm_plugin.scene.parse",
+    "parse_scene": "dlsm_plugin.scene.parse",
     "Scene": "dlsm_plugin.scene.parse",
-    "Simulation": "dlsm_plugin.solver.simulation", "RunResult": "dlsm_plugin.solver.simulation",
-    "run_scene": "dlsm_plugin.solver.simulation", "write_run": "dlsm_plugin.solver.simulation",
+    "Simulation": "dlsm_plugin.solver.simulation",
+    "RunResult": "dlsm_plugin.solver.simulation",
+    "run_scene": "dlsm_plugin.solver.simulation",
+    "write_run": "dlsm_plugin.solver.simulation",
 }
 
 __all__ = ["PAPER_ROCK", "Material", "RunFailed", "SceneError", "__version__", *_LAZY]

@@ -26,8 +26,9 @@ class RunFailed(RuntimeError):
         super().__init__(failure.message())
 
 
-def require_range(key: str, value: float, lo: float | None = None, hi: float | None = None,
-                  lo_open: bool = True, hi_open: bool = True) -> float:
+def require_range(
+    key: str, value: float, lo: float | None = None, hi: float | None = None, lo_open: bool = True, hi_open: bool = True
+) -> float:
     """Check ``lo < value < hi`` (open or closed ends) and return ``float(value)``."""
     try:
         v = float(value)

@@ -32,10 +32,8 @@ class Material:
     def __post_init__(self):
         p = f"material{'.' + self.name if self.name != 'rock' else ''}"
         object.__setattr__(self, "density", require_range(f"{p}.density", self.density, 0.0, None))
-        object.__setattr__(self, "youngs_modulus",
-                           require_range(f"{p}.youngs_modulus", self.youngs_modulus, 0.0, None))
-        object.__setattr__(self, "poisson_ratio",
-                           require_range(f"{p}.poisson_ratio", self.poisson_ratio, -1.0, 0.5))
+        object.__setattr__(self, "youngs_modulus", require_range(f"{p}.youngs_modulus", self.youngs_modulus, 0.0, None))
+        object.__setattr__(self, "poisson_ratio", require_range(f"{p}.poisson_ratio", self.poisson_ratio, -1.0, 0.5))
 
     # Short aliases with the paper's symbols.
     @property

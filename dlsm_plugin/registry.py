@@ -20,12 +20,12 @@ from importlib.metadata import entry_points
 from dlsm_plugin.errors import SceneError
 
 PULSES = "dlsm_plugin.pulses"
-REGIONS = "dlsm_plugin.regions"                 # model builders: build(scene) -> a solver Model
-SCENE_SECTIONS = "dlsm_plugin.scene_sections"   # scene sections the core does not know ([fem])
-BOUNDARIES = "dlsm_plugin.boundaries"           # boundary kinds: dlsm_plugin.boundaries.kinds.BoundaryKind
-LATTICES = "dlsm_plugin.lattices"               # lattices: an object with build(geometry, ...) -> Lattice
-BOND_LAWS = "dlsm_plugin.bond_laws"             # bond laws: dlsm_plugin.bonds.law.BondLaw objects
-JOINT_LAWS = "dlsm_plugin.joint_laws"           # joint laws: classes with keys, from_params (joints/laws.py)
+REGIONS = "dlsm_plugin.regions"  # model builders: build(scene) -> a solver Model
+SCENE_SECTIONS = "dlsm_plugin.scene_sections"  # scene sections the core does not know ([fem])
+BOUNDARIES = "dlsm_plugin.boundaries"  # boundary kinds: dlsm_plugin.boundaries.kinds.BoundaryKind
+LATTICES = "dlsm_plugin.lattices"  # lattices: an object with build(geometry, ...) -> Lattice
+BOND_LAWS = "dlsm_plugin.bond_laws"  # bond laws: dlsm_plugin.bonds.law.BondLaw objects
+JOINT_LAWS = "dlsm_plugin.joint_laws"  # joint laws: classes with keys, from_params (joints/laws.py)
 
 _LOCAL: dict[str, dict[str, object]] = {}
 _LOADED: dict[tuple[str, str], object] = {}
@@ -48,8 +48,9 @@ def names(group: str) -> list[str]:
     """Every name in ``group`` (installed entry points and :func:`register`ed parts), sorted."""
     known = set(_entry_points(group)) | set(_LOCAL.get(group, {}))
     if not known:
-        raise RuntimeError(f"no parts registered in {group!r}: dlsm-plugin's entry points are missing; "
-                           "reinstall it (pip install -e .)")
+        raise RuntimeError(
+            f"no parts registered in {group!r}: dlsm-plugin's entry points are missing; reinstall it (pip install -e .)"
+        )
     return sorted(known)
 
 
@@ -78,9 +79,23 @@ def _check_own_package(ep) -> None:
         return
     module = importlib.import_module(top)
     if not getattr(module, "__dlsm_plugin__", False):
-        raise RuntimeError(f"the package {top!r} found at {getattr(module, '__file__', '?')} is not "
-                           f"dlsm-plugin's (another installed package has the same name and comes first on "
-                           f"sys.path); uninstall it or put dlsm-plugin's first")
+        raise RuntimeError(
+            f"the package {top!r} found at {getattr(module, '__file__', '?')} is not "
+            f"dlsm-plugin's (another installed package has the same name and comes first on "
+            f"sys.path); uninstall it or put dlsm-plugin's first"
+        )
 
 
-__all__ = ["PULSES", "REGIONS", "SCENE_SECTIONS", "BOUNDARIES", "LATTICES", "BOND_LAWS", "JOINT_LAWS", "get", "names", "register", "unregister"]
+__all__ = [
+    "PULSES",
+    "REGIONS",
+    "SCENE_SECTIONS",
+    "BOUNDARIES",
+    "LATTICES",
+    "BOND_LAWS",
+    "JOINT_LAWS",
+    "get",
+    "names",
+    "register",
+    "unregister",
+]

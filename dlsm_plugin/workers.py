@@ -105,7 +105,7 @@ def _launch(kernel, b: np.ndarray, args: tuple) -> None:
         return
     pool = _executor(nchunk - 1)
     futures = [pool.submit(kernel, *args, int(b[c]), int(b[c + 1])) for c in range(1, nchunk)]
-    kernel(*args, int(b[0]), int(b[1]))          # the calling thread takes the first chunk
+    kernel(*args, int(b[0]), int(b[1]))  # the calling thread takes the first chunk
     for fu in futures:
         fu.result()
 
@@ -117,7 +117,7 @@ def run(kernel, chunks: Chunks, *args) -> None:
 
 def run_items(kernel, n: int, *args, min_per_thread: int = MIN_ITEMS_PER_THREAD) -> None:
     """kernel(*args, lo, hi) over items [0, n) of unit cost, one chunk per thread."""
-    if n < 2 * min_per_thread:                   # one chunk: no thread, no split
+    if n < 2 * min_per_thread:  # one chunk: no thread, no split
         if n > 0:
             kernel(*args, 0, n)
         return

@@ -52,17 +52,35 @@ def render(out: Path, fraction: float = 0.62) -> Path:
 
     pl = pv.Plotter(off_screen=True, window_size=(1100, 1300))
     clim = (0.0, 1.0)
-    pl.add_mesh(fe, scalars="|v| (m/s)", cmap="viridis", clim=clim, show_edges=True, edge_color="#444444",
-                line_width=0.3, scalar_bar_args={"title": "|v| (m/s)", "vertical": True,
-                                                     "position_x": 0.86, "position_y": 0.25})
-    pl.add_mesh(pts, scalars="|v| (m/s)", cmap="viridis", clim=clim, point_size=7,
-                render_points_as_spheres=True, show_scalar_bar=False)
+    pl.add_mesh(
+        fe,
+        scalars="|v| (m/s)",
+        cmap="viridis",
+        clim=clim,
+        show_edges=True,
+        edge_color="#444444",
+        line_width=0.3,
+        scalar_bar_args={"title": "|v| (m/s)", "vertical": True, "position_x": 0.86, "position_y": 0.25},
+    )
+    pl.add_mesh(
+        pts,
+        scalars="|v| (m/s)",
+        cmap="viridis",
+        clim=clim,
+        point_size=7,
+        render_points_as_spheres=True,
+        show_scalar_bar=False,
+    )
     for _name, tri, _, _ in joint_surfaces(scene):
-        surf = pv.PolyData(tri.reshape(-1, 3), np.hstack([np.full((len(tri), 1), 3), np.arange(3 * len(tri)).reshape(-1, 3)]))
+        surf = pv.PolyData(
+            tri.reshape(-1, 3), np.hstack([np.full((len(tri), 1), 3), np.arange(3 * len(tri)).reshape(-1, 3)])
+        )
         pl.add_mesh(surf.clip(normal=(0, 0, 1), origin=(0, 0, zcut), invert=True), color="#dddddd", opacity=0.6)
-    pl.add_text(f"FEM block (Q1, h = 2 d) around a DLSM core with 3 joints\n"
-                f"half-sine P wave from the top, t = {integ.t * 1e6:.1f} us; cut at z = {zcut * 1e3:.0f} mm",
-                font_size=10)
+    pl.add_text(
+        f"FEM block (Q1, h = 2 d) around a DLSM core with 3 joints\n"
+        f"half-sine P wave from the top, t = {integ.t * 1e6:.1f} us; cut at z = {zcut * 1e3:.0f} mm",
+        font_size=10,
+    )
     pl.camera_position = [(0.13, 0.14, 0.16), (0.024, 0.048, 0.018), (0.0, 1.0, 0.0)]
     out.parent.mkdir(parents=True, exist_ok=True)
     pl.screenshot(str(out))

@@ -18,7 +18,7 @@ import gmsh
 
 LENGTH = 0.100
 RADIUS = 0.025
-JOINTS = {"joint_a": (0.035, 30.0), "joint_b": (0.070, -25.0)}   # x of the centre (m), tilt about z (deg)
+JOINTS = {"joint_a": (0.035, 30.0), "joint_b": (0.070, -25.0)}  # x of the centre (m), tilt about z (deg)
 MESH_SIZE = 0.005
 
 
@@ -27,9 +27,9 @@ def build():
     cyl = occ.addCylinder(0, 0, 0, LENGTH, 0, 0, RADIUS)
     disks = {}
     for name, (xc, tilt) in JOINTS.items():
-        dk = occ.addDisk(xc, 0, 0, 2.5 * RADIUS, 2.5 * RADIUS)          # in the xy plane, normal z
-        occ.rotate([(2, dk)], xc, 0, 0, 0, 1, 0, math.pi / 2)           # normal along x
-        occ.rotate([(2, dk)], xc, 0, 0, 0, 0, 1, math.radians(tilt))    # tilted about z
+        dk = occ.addDisk(xc, 0, 0, 2.5 * RADIUS, 2.5 * RADIUS)  # in the xy plane, normal z
+        occ.rotate([(2, dk)], xc, 0, 0, 0, 1, 0, math.pi / 2)  # normal along x
+        occ.rotate([(2, dk)], xc, 0, 0, 0, 0, 1, math.radians(tilt))  # tilted about z
         disks[name] = dk
     _, pieces = occ.fragment([(3, cyl)], [(2, t) for t in disks.values()])
     occ.synchronize()

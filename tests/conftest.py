@@ -12,8 +12,20 @@ import pytest  # noqa: E402
 from dlsm_plugin.material import PAPER_ROCK  # noqa: E402
 
 
-def column_scene(length=0.2, width_cells=1, d=1e-3, frequency=None, wavelength_d=60, pulse="half-sine",
-                 duration=None, probes=(), joints=(), rotation=0.0, bottom="viscous", **extra) -> dict:
+def column_scene(
+    length=0.2,
+    width_cells=1,
+    d=1e-3,
+    frequency=None,
+    wavelength_d=60,
+    pulse="half-sine",
+    duration=None,
+    probes=(),
+    joints=(),
+    rotation=0.0,
+    bottom="viscous",
+    **extra,
+) -> dict:
     """A plane-wave column along -y (roller sides), as a scene dict."""
     Cp = PAPER_ROCK.Cp
     f = Cp / (wavelength_d * d) if frequency is None else frequency

@@ -76,8 +76,8 @@ def block_with_joint(size=0.03, joint=(0.01, 0.02, 0.01, 0.02), height=0.0155, t
     occ = gmsh.model.occ
     v = occ.addBox(0, 0, 0, size, size, size)
     x0, x1, z0, z1 = joint
-    r = occ.addRectangle(x0, z0, 0, x1 - x0, z1 - z0)          # in the xy plane of its own frame
-    occ.rotate([(2, r)], 0, 0, 0, 1, 0, 0, math.pi / 2)        # -> the xz plane (y = 0), normal -y
+    r = occ.addRectangle(x0, z0, 0, x1 - x0, z1 - z0)  # in the xy plane of its own frame
+    occ.rotate([(2, r)], 0, 0, 0, 1, 0, 0, math.pi / 2)  # -> the xz plane (y = 0), normal -y
     occ.translate([(2, r)], 0, height, 0)
     # rotate maps (x, y) -> (x, 0, y): z = y, as wanted
     if tilt_deg:

@@ -20,8 +20,19 @@ ROOT = Path(__file__).resolve().parents[1]
 #: The built-in parts of each group, as the issue that made the registry lists them.
 BUILT_IN = {
     "dlsm_plugin.pulses": {"half-sine", "sine", "ricker", "tabulated"},
-    "dlsm_plugin.boundaries": {"free", "roller", "fixed", "viscous", "periodic", "fixed-x", "fixed-y", "fixed-z",
-                               "fixed-xy", "fixed-xz", "fixed-yz"},
+    "dlsm_plugin.boundaries": {
+        "free",
+        "roller",
+        "fixed",
+        "viscous",
+        "periodic",
+        "fixed-x",
+        "fixed-y",
+        "fixed-z",
+        "fixed-xy",
+        "fixed-xz",
+        "fixed-yz",
+    },
     "dlsm_plugin.bond_laws": {"dlsm"},
     "dlsm_plugin.joint_laws": {"linear"},
     "dlsm_plugin.lattices": {"cubic"},
@@ -63,10 +74,15 @@ def test_every_public_module_declares_its_api(package):
         if path.name.startswith("_") and path.name != "__init__.py":
             continue
         tree = ast.parse(path.read_text())
-        if path.name == "__init__.py" and not tree.body[1:]:      # an empty package marker (docstring only)
+        if path.name == "__init__.py" and not tree.body[1:]:  # an empty package marker (docstring only)
             continue
-        names = {t.id for node in tree.body if isinstance(node, (ast.Assign, ast.AnnAssign))
-                 for t in (node.targets if isinstance(node, ast.Assign) else [node.target]) if isinstance(t, ast.Name)}
+        names = {
+            t.id
+            for node in tree.body
+            if isinstance(node, (ast.Assign, ast.AnnAssign))
+            for t in (node.targets if isinstance(node, ast.Assign) else [node.target])
+            if isinstance(t, ast.Name)
+        }
         if "__all__" not in names:
             missing.append(str(path.relative_to(ROOT)))
     assert not missing, "no __all__ in: " + ", ".join(missing)
@@ -75,21 +91,27 @@ def test_every_public_module_declares_its_api(package):
 @pytest.mark.parametrize("scene", ["examples/single_joint.toml", "examples/coupled_jointed_core.toml"])
 def test_reading_a_scene_loads_no_kernels(scene):
     """Parsing a TOML scene (a box scene, a coupled one) imports neither Numba nor dolfinx."""
-    code = ("import sys; from dlsm_plugin.scene import load_scene; load_scene(sys.argv[1]); "
-            "print(sorted(m for m in ('numba', 'llvmlite', 'dolfinx') if m in sys.modules))")
-    out = subprocess.run([sys.executable, "-c", code, str(ROOT / scene)], capture_output=True, text=True,
-                         timeout=120, check=True).stdout.strip()
+    code = (
+        "import sys; from dlsm_plugin.scene import load_scene; load_scene(sys.argv[1]); "
+        "print(sorted(m for m in ('numba', 'llvmlite', 'dolfinx') if m in sys.modules))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code, str(ROOT / scene)], capture_output=True, text=True, timeout=120, check=True
+    ).stdout.strip()
     assert out == "[]", f"loading {scene} imported {out}"
 
 
 def test_a_foreign_coupling_package_is_refused(tmp_path):
     """Another package named ``coupling`` ahead of ours on sys.path is named, not loaded as ours."""
     (tmp_path / "coupling").mkdir()
-    (tmp_path / "coupling" / "__init__.py").write_text("")          # someone else's coupling
-    code = ("from dlsm_plugin import registry\n"
-            "try:\n    registry.get(registry.SCENE_SECTIONS, 'fem', 'fem')\n"
-            "except RuntimeError as exc:\n    print(exc)\n")
+    (tmp_path / "coupling" / "__init__.py").write_text("")  # someone else's coupling
+    code = (
+        "from dlsm_plugin import registry\n"
+        "try:\n    registry.get(registry.SCENE_SECTIONS, 'fem', 'fem')\n"
+        "except RuntimeError as exc:\n    print(exc)\n"
+    )
     env = {**__import__("os").environ, "PYTHONPATH": str(tmp_path)}
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=env, cwd=tmp_path,
-                         check=True).stdout
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=env, cwd=tmp_path, check=True
+    ).stdout
     assert "is not dlsm-plugin's" in out and str(tmp_path / "coupling") in out

@@ -47,15 +47,20 @@ def test_bad_scene_exits_2_with_the_expected_message(path, tmp_path, capsys):
     assert rc == 2, err
     assert _expected(path) in err, err
     assert "Traceback" not in err
-    assert err.startswith("error: ") and err.count("\n") == 1, err   # one line
+    assert err.startswith("error: ") and err.count("\n") == 1, err  # one line
     assert not (tmp_path / "out" / "probes.h5").exists()
 
 
 def test_bad_scene_through_a_subprocess(tmp_path):
     path = HERE / "bad_scenes" / "poisson_half.toml"
     env = dict(os.environ, NUMBA_THREADING_LAYER="omp")
-    proc = subprocess.run([sys.executable, "-m", "dlsm_plugin.cli", "run", str(path), "--out", str(tmp_path / "o")],
-                          capture_output=True, text=True, env=env, timeout=300)
+    proc = subprocess.run(
+        [sys.executable, "-m", "dlsm_plugin.cli", "run", str(path), "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
     assert proc.returncode == 2, proc.stderr
     assert _expected(path) in proc.stderr
     assert "Traceback" not in proc.stderr
@@ -94,12 +99,18 @@ VALID = {
 }
 
 _scalars = st.one_of(
-    st.none(), st.booleans(), st.integers(-10**6, 10**6), st.text(max_size=8),
+    st.none(),
+    st.booleans(),
+    st.integers(-(10**6), 10**6),
+    st.text(max_size=8),
     st.floats(allow_nan=True, allow_infinity=True),
     st.sampled_from(["ymin", "viscous", "cubic", "plane", "p", "half-sine", "velocity", "stress", "rock"]),
 )
-_values = st.recursive(_scalars, lambda c: st.one_of(st.lists(c, max_size=4), st.dictionaries(st.text(max_size=6), c, max_size=3)),
-                       max_leaves=8)
+_values = st.recursive(
+    _scalars,
+    lambda c: st.one_of(st.lists(c, max_size=4), st.dictionaries(st.text(max_size=6), c, max_size=3)),
+    max_leaves=8,
+)
 
 
 def _paths(obj, prefix=()):
@@ -161,7 +172,7 @@ VALID_GMSH = {
 @st.composite
 def mutated_gmsh_scenes(draw):
     scene = copy.deepcopy(VALID_GMSH)
-    paths = [p for p in _paths(scene) if p and p[0] != "geometry"]   # keep the model (gmsh is slow)
+    paths = [p for p in _paths(scene) if p and p[0] != "geometry"]  # keep the model (gmsh is slow)
     path = draw(st.sampled_from(paths))
     parent = scene
     for k in path[:-1]:
@@ -196,7 +207,7 @@ def test_mutated_gmsh_scene_is_a_scene_or_a_scene_error(data):
 
 # --- second round: memory, coarse lattices, directions, placement at round-off -------------------
 
-LONG = HERE / "bad_scenes" / "duration_too_long.toml"     # a valid scene but for its duration
+LONG = HERE / "bad_scenes" / "duration_too_long.toml"  # a valid scene but for its duration
 
 
 def _run_text(text: str, tmp_path, capsys) -> str:
@@ -215,18 +226,39 @@ def _no_build(monkeypatch):
 
     def build_region(scene):
         raise AssertionError("built a model that does not fit")
+
     monkeypatch.setattr(build, "build_region", build_region)
 
 
-@pytest.mark.parametrize("duration,limit,needles", [
-    ("1e-5", "1e5", ["lattice.diameter = 0.001: the run needs about", "KiB of memory (275 particles at",
-                     "more than the 97.7 KiB available (DLSM_MEMORY_LIMIT)", "use a larger lattice.diameter"]),
-    ("1e-2", "2e6", ["time.duration = 0.01: the run needs about", "probe records", "records of 1 probe",
-                     "(DLSM_MEMORY_LIMIT)", "shorten time.duration or raise time.record_every"]),
-])
+@pytest.mark.parametrize(
+    "duration,limit,needles",
+    [
+        (
+            "1e-5",
+            "1e5",
+            [
+                "lattice.diameter = 0.001: the run needs about",
+                "KiB of memory (275 particles at",
+                "more than the 97.7 KiB available (DLSM_MEMORY_LIMIT)",
+                "use a larger lattice.diameter",
+            ],
+        ),
+        (
+            "1e-2",
+            "2e6",
+            [
+                "time.duration = 0.01: the run needs about",
+                "probe records",
+                "records of 1 probe",
+                "(DLSM_MEMORY_LIMIT)",
+                "shorten time.duration or raise time.record_every",
+            ],
+        ),
+    ],
+)
 def test_memory_limit_names_the_key_that_drives_the_estimate(duration, limit, needles, tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("DLSM_MEMORY_LIMIT", limit)
-    _no_build(monkeypatch)                       # refused from the scene alone, before building
+    _no_build(monkeypatch)  # refused from the scene alone, before building
     err = _run_text(LONG.read_text().replace("duration = 1e9", f"duration = {duration}"), tmp_path, capsys)
     for needle in needles:
         assert needle in err, (needle, err)
@@ -255,9 +287,9 @@ def test_exact_step_count_is_checked_before_the_probe_records(monkeypatch):
 
     data = copy.deepcopy(VALID)
     del data["output"]
-    data["time"]["duration"] = 1e-3              # ~5000 steps: ~0.6 MB of probe records
+    data["time"]["duration"] = 1e-3  # ~5000 steps: ~0.6 MB of probe records
     scene = parse_scene(data)
-    region = build_region(scene)                  # a given region skips the estimate before building
+    region = build_region(scene)  # a given region skips the estimate before building
     monkeypatch.setenv("DLSM_MEMORY_LIMIT", "1e5")
     with pytest.raises(SceneError, match=r"time\.duration = 0\.001: the probe records and field output need") as exc:
         Simulation(scene, region=region)
@@ -278,8 +310,14 @@ def test_memory_estimate_matches_a_built_model(side, rotation):
     from dlsm_plugin.solver.memory import estimate_run_memory
     from dlsm_plugin.solver.build import build_region
 
-    scene = parse_scene({"material": VALID["material"], "lattice": {"diameter": 1e-3, "rotation_deg": rotation},
-                         "domain": {"box": [[0, 0, 0], [side] * 3]}, "time": {"duration": 1e-6}})
+    scene = parse_scene(
+        {
+            "material": VALID["material"],
+            "lattice": {"diameter": 1e-3, "rotation_deg": rotation},
+            "domain": {"box": [[0, 0, 0], [side] * 3]},
+            "time": {"duration": 1e-6},
+        }
+    )
     region = build_region(scene)
     seen, kept = set(), 5 * 8 * region.n_dof
     for obj in (region.lattice, region, region.plan):
@@ -289,7 +327,7 @@ def test_memory_estimate_matches_a_built_model(side, rotation):
                 kept += v.nbytes
     est = estimate_run_memory(scene)
     if rotation == 0.0:
-        assert est["counts"]["particles"] == region.n_particles       # prod(side / d + 1): exact
+        assert est["counts"]["particles"] == region.n_particles  # prod(side / d + 1): exact
     assert est["counts"]["particles"] == pytest.approx(region.n_particles, rel=0.15)
     assert est["particles"] + est["bonds"] + est["plans"] == pytest.approx(kept, rel=0.2)
     assert est["total"] > kept and set(est) >= {"particles", "bonds", "plans", "probes", "fields", "fem", "total"}
@@ -309,8 +347,8 @@ def test_huge_and_tiny_vectors_are_directions():
     for big in (1e200, 1e-200, 1.0):
         data = copy.deepcopy(VALID)
         data["joints"][0]["normal"] = [big, big, 0.0]
-        data["joints"][0]["point"] = [0.002, 0.0055, 0.0]          # x + y = 7.5 d: between lattice planes
-        data["source"]["polarization"] = [big, 5 * big, big]       # along the face: (1, 0, 1) / sqrt 2
+        data["joints"][0]["point"] = [0.002, 0.0055, 0.0]  # x + y = 7.5 d: between lattice planes
+        data["source"]["polarization"] = [big, 5 * big, big]  # along the face: (1, 0, 1) / sqrt 2
         scene = parse_scene(data)
         assert scene.joints[0].normal == pytest.approx((2**-0.5, 2**-0.5, 0.0), abs=1e-15)
         assert scene.source.polarization == pytest.approx((2**-0.5, 0.0, 2**-0.5), abs=1e-15)
@@ -327,14 +365,16 @@ def test_probe_outside_by_round_off_is_on_the_face():
 
     d = VALID["lattice"]["diameter"]
     data = copy.deepcopy(VALID)
-    data["probes"] = [{"name": "top", "point": [0.002, 0.01 + 1e-10 * d, 0.002 + 1e-10 * d]},
-                      {"name": "top_plane", "point": [0.002, 0.01 + 1e-10 * d, 0.002], "average": "plane"}]
+    data["probes"] = [
+        {"name": "top", "point": [0.002, 0.01 + 1e-10 * d, 0.002 + 1e-10 * d]},
+        {"name": "top_plane", "point": [0.002, 0.01 + 1e-10 * d, 0.002], "average": "plane"},
+    ]
     scene = parse_scene(data)
     region = build_region(scene)
     ps = build_probes(region, scene.probes, axis=1)
     assert region.X[ps.particles[0][0]].tolist() == pytest.approx([0.002, 0.01, 0.002])
     assert ps.particles[1].size == 25 and max(abs(region.X[ps.particles[1], 1] - 0.01)) < 1e-15
-    data["probes"][0]["point"][1] = 0.01 + 1e-6 * d                # beyond round-off: outside
+    data["probes"][0]["point"][1] = 0.01 + 1e-6 * d  # beyond round-off: outside
     with pytest.raises(SceneError, match=r"probes\[0\]\.point = .*must lie inside domain\.box"):
         parse_scene(data)
 
@@ -343,16 +383,27 @@ def test_joint_through_particle_centres_is_refused_only_inside_its_polygon():
     from dlsm_plugin.solver.build import build_region
 
     data = copy.deepcopy(VALID)
-    data["joints"][0]["point"] = [0.0, 0.005, 0.0]                   # the lattice plane y = 5 d
-    with pytest.raises(SceneError, match=r"joints\[0\]\.point = \[0\.0, 0\.005, 0\.0\]: puts the joint plane "
-                                         r"through 25 particle centres.*by d/2 = 0\.0005 m"):
+    data["joints"][0]["point"] = [0.0, 0.005, 0.0]  # the lattice plane y = 5 d
+    with pytest.raises(
+        SceneError,
+        match=r"joints\[0\]\.point = \[0\.0, 0\.005, 0\.0\]: puts the joint plane "
+        r"through 25 particle centres.*by d/2 = 0\.0005 m",
+    ):
         build_region(parse_scene(data))
     # a polygon between the particles of that plane holds none of them: accepted (deterministic)
-    data["joints"][0]["polygon"] = [[0.0012, 0.005, 0.0012], [0.0018, 0.005, 0.0012], [0.0018, 0.005, 0.0018],
-                                    [0.0012, 0.005, 0.0018]]
-    with pytest.raises(SceneError, match="cuts no bond"):           # no bond crosses inside it either
+    data["joints"][0]["polygon"] = [
+        [0.0012, 0.005, 0.0012],
+        [0.0018, 0.005, 0.0012],
+        [0.0018, 0.005, 0.0018],
+        [0.0012, 0.005, 0.0018],
+    ]
+    with pytest.raises(SceneError, match="cuts no bond"):  # no bond crosses inside it either
         build_region(parse_scene(data))
-    data["joints"][0]["polygon"] = [[0.0005, 0.005, 0.0005], [0.0015, 0.005, 0.0005], [0.0015, 0.005, 0.0015],
-                                    [0.0005, 0.005, 0.0015]]          # holds the particle (1, 5, 1) mm
+    data["joints"][0]["polygon"] = [
+        [0.0005, 0.005, 0.0005],
+        [0.0015, 0.005, 0.0005],
+        [0.0015, 0.005, 0.0015],
+        [0.0005, 0.005, 0.0015],
+    ]  # holds the particle (1, 5, 1) mm
     with pytest.raises(SceneError, match="through 1 particle centres"):
         build_region(parse_scene(data))

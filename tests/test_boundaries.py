@@ -61,8 +61,11 @@ def test_built_in_kinds_say_what_they_hold_and_absorb():
 def test_unknown_kind_lists_the_registered_ones(plugin_kind):
     s = column_scene(length=0.01)
     s["boundaries"]["ymin"] = "sticky"
-    with pytest.raises(SceneError, match=r"boundaries\.ymin = 'sticky': allowed: free, roller, fixed, viscous, "
-                                         r"periodic, fixed-x.*fixed-yz, viscous-plane$"):
+    with pytest.raises(
+        SceneError,
+        match=r"boundaries\.ymin = 'sticky': allowed: free, roller, fixed, viscous, "
+        r"periodic, fixed-x.*fixed-yz, viscous-plane$",
+    ):
         parse_scene(s)
 
 
@@ -80,9 +83,13 @@ def test_plugin_kind_on_a_box_face_builds_and_runs(plugin_kind):
 
 
 def _gmsh_scene(ymin: str) -> dict:
-    return {"geometry": {"builder": f"{MODELS}:box", "parameters": {"size": [0.004, 0.006, 0.004]}},
-            "material": ROCK, "lattice": {"diameter": D},
-            "boundaries": {"ymin": ymin, "xmin": "roller"}, "time": {"duration": 1e-6}}
+    return {
+        "geometry": {"builder": f"{MODELS}:box", "parameters": {"size": [0.004, 0.006, 0.004]}},
+        "material": ROCK,
+        "lattice": {"diameter": D},
+        "boundaries": {"ymin": ymin, "xmin": "roller"},
+        "time": {"duration": 1e-6},
+    }
 
 
 def test_plugin_kind_on_a_gmsh_surface(plugin_kind):
@@ -99,7 +106,7 @@ def test_plugin_kind_on_a_gmsh_surface(plugin_kind):
 
 @pytest.mark.fem
 def test_plugin_kind_on_fe_and_particle_faces_of_a_coupled_scene(plugin_kind):
-    pytest.importorskip("dolfinx_solver")         # before dolfinx (it loads the real-PETSc build)
+    pytest.importorskip("dolfinx_solver")  # before dolfinx (it loads the real-PETSc build)
     from coupling.model import build_coupled
 
     def model(kind):
@@ -133,7 +140,7 @@ def test_face_layers_share_the_face_area():
     low = Box((0.0, 0.0, 0.0), (0.003, 0.003, 0.003))
     assert face_layer(region, BoxPart(box, low), "ymax") is not None
     empty = build_region(parse_scene(column_scene(length=0.006, width_cells=3, d=D)))
-    empty.X = empty.X - np.array([0.0, 0.1, 0.0])    # moved off the ymax plane
+    empty.X = empty.X - np.array([0.0, 0.1, 0.0])  # moved off the ymax plane
     assert face_layer(empty, BoxPart(box, low), "ymax") is None
     with pytest.raises(SceneError, match=r"boundaries\.ymax = 'ymax': no particle lies on this face"):
         face_layer(empty, box, "ymax")

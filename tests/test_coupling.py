@@ -65,17 +65,32 @@ def _scene_with(fem=None, **changes):
     return s
 
 
-@pytest.mark.parametrize("fem, key, match", [
-    ({"regions": [{"box": [[0, 0, 0], [0.002, 0.01, 0.002]]}]}, "fem.h", "required"),
-    ({"h": 3e-3, "regions": [{"box": [[0, 0, 0], [0.002, 0.01, 0.002]]}]}, "fem.h", "divide the domain"),
-    ({"h": 1e-3, "regions": [{"box": [[0, 0, 0], [0.002, 0.0105, 0.002]]}]}, "fem.regions[0].box", "element grid"),
-    ({"h": 1e-3, "regions": [{"box": [[0, 0, 0], [0.002, 0.03, 0.002]]}]}, "fem.regions[0].box", "inside domain"),
-    ({"h": 1e-3, "regions": []}, "fem.regions", "at least one"),
-    ({"h": 1e-3, "cell": "prism", "regions": [{"box": [[0, 0, 0], [0.002, 0.01, 0.002]]}]}, "fem.cell", "hexahedron"),
-    ({"h": 1e-3, "degree": 3, "regions": [{"box": [[0, 0, 0], [0.002, 0.01, 0.002]]}]}, "fem.degree", "1, 2"),
-    ({"h": 1e-3, "degree": 2, "regions": [{"box": [[0, 0, 0], [0.002, 0.01, 0.002]]}]}, "fem.degree", "multiple of 2 d"),
-    ({"h": 1e-3, "regoins": [], "regions": [{"box": [[0, 0, 0], [0.002, 0.01, 0.002]]}]}, "fem.regoins", "did you mean 'regions'"),
-])
+@pytest.mark.parametrize(
+    "fem, key, match",
+    [
+        ({"regions": [{"box": [[0, 0, 0], [0.002, 0.01, 0.002]]}]}, "fem.h", "required"),
+        ({"h": 3e-3, "regions": [{"box": [[0, 0, 0], [0.002, 0.01, 0.002]]}]}, "fem.h", "divide the domain"),
+        ({"h": 1e-3, "regions": [{"box": [[0, 0, 0], [0.002, 0.0105, 0.002]]}]}, "fem.regions[0].box", "element grid"),
+        ({"h": 1e-3, "regions": [{"box": [[0, 0, 0], [0.002, 0.03, 0.002]]}]}, "fem.regions[0].box", "inside domain"),
+        ({"h": 1e-3, "regions": []}, "fem.regions", "at least one"),
+        (
+            {"h": 1e-3, "cell": "prism", "regions": [{"box": [[0, 0, 0], [0.002, 0.01, 0.002]]}]},
+            "fem.cell",
+            "hexahedron",
+        ),
+        ({"h": 1e-3, "degree": 3, "regions": [{"box": [[0, 0, 0], [0.002, 0.01, 0.002]]}]}, "fem.degree", "1, 2"),
+        (
+            {"h": 1e-3, "degree": 2, "regions": [{"box": [[0, 0, 0], [0.002, 0.01, 0.002]]}]},
+            "fem.degree",
+            "multiple of 2 d",
+        ),
+        (
+            {"h": 1e-3, "regoins": [], "regions": [{"box": [[0, 0, 0], [0.002, 0.01, 0.002]]}]},
+            "fem.regoins",
+            "did you mean 'regions'",
+        ),
+    ],
+)
 def test_bad_fem_section_names_key(fem, key, match):
     with pytest.raises(SceneError, match=match) as err:
         parse_scene(_scene_with(fem))
@@ -111,8 +126,8 @@ def test_rotated_lattice_and_joints_in_fem_are_refused():
 def test_interface_is_found_and_mass_is_conserved(h, coincident):
     m = _model(free_block(h=h))
     itf = m.region.interface
-    assert itf.n_particles == 81                 # the 9 x 9 lattice plane y = 8 d
-    assert itf.coincident == coincident          # every (h/d)-th particle sits on an FE node
+    assert itf.n_particles == 81  # the 9 x 9 lattice plane y = 8 d
+    assert itf.coincident == coincident  # every (h/d)-th particle sits on an FE node
     # masses: half tributary volume + FE lumped mass, nothing lost or doubled
     total = m.region.mass.sum() / 3
     assert total == pytest.approx(PAPER_ROCK.rho * 8 * 16 * 8 * D**3, rel=1e-12)
@@ -120,8 +135,9 @@ def test_interface_is_found_and_mass_is_conserved(h, coincident):
     assert np.all(m.region.fixed[m.region._slave_dofs]) and np.all(m.region.mass[m.region._slave_dofs] == 0)
 
 
-@pytest.mark.parametrize("cell, h", [("hexahedron", 1), ("hexahedron", 2), ("hexahedron", 4),
-                                     ("tetrahedron", 1), ("tetrahedron", 2)])
+@pytest.mark.parametrize(
+    "cell, h", [("hexahedron", 1), ("hexahedron", 2), ("hexahedron", 4), ("tetrahedron", 1), ("tetrahedron", 2)]
+)
 def test_uniform_strain_leaves_no_interface_force(cell, h):
     # Each side carries exactly its half of a uniform stress (lattice face weights 1/2 on the
     # particle side, consistent nodal forces on the FE side, N^T moving the in-between particles'
@@ -136,7 +152,7 @@ def test_uniform_strain_leaves_no_interface_force(cell, h):
     Xn = m.fem.node_coordinates[R.interface.nodes]
     away = np.all((Xn[:, [0, 2]] > 4.5 * D) & (Xn[:, [0, 2]] < 11.5 * D), axis=1)
     dofs = (R.n_p3 + 3 * R.interface.nodes[away][:, None] + np.arange(3)).ravel()
-    one_side = np.abs(m.fem.K @ u[R.n_p3:]).max()
+    one_side = np.abs(m.fem.K @ u[R.n_p3 :]).max()
     assert away.any()
     assert np.abs(f[dofs]).max() < 1e-7 * one_side
 
@@ -146,8 +162,8 @@ def test_closed_coupled_system_conserves_energy():
     # no dashpots or sources; a smooth initial displacement; 10^4 steps at 0.8 dt_crit
     H = energy_history(_model(free_block(width=6, length=8, fem_y=4, h=2)), [3e-3, 4e-3, 3e-3], 2e-3)
     assert H[0] > 0
-    assert np.abs(H / H[0] - 1).max() < 1e-3      # the issue's bar
-    assert np.abs(H / H[0] - 1).max() < 1e-9      # symmetric K_z: exact to round-off
+    assert np.abs(H / H[0] - 1).max() < 1e-3  # the issue's bar
+    assert np.abs(H / H[0] - 1).max() < 1e-9  # symmetric K_z: exact to round-off
 
 
 @pytest.mark.parametrize("h, cell, degree", [(1, "hexahedron", 1), (2, "tetrahedron", 1), (2, "hexahedron", 2)])
@@ -165,14 +181,14 @@ def test_integration_blows_up_just_above_the_critical_step():
     m = _model(free_block(width=4, length=8, fem_y=4, h=2))
     R = m.region
     rng = np.random.default_rng(1)
-    dt_true = R.stable_dt("power") * math.sqrt(1.02)   # undo the power iteration's 2 % margin
+    dt_true = R.stable_dt("power") * math.sqrt(1.02)  # undo the power iteration's 2 % margin
     for factor, bounded in ((0.98, True), (1.15, False)):
         integ = CentralDifference(R, factor * dt_true)
         integ.u[:] = 1e-9 * rng.standard_normal(R.n_dof)
         integ.u[R.fixed] = 0.0
         for _ in range(3000):
             integ.step()
-            if np.abs(integ.u).max() > 1e-6:     # grown 1000x: unstable (stop before overflow)
+            if np.abs(integ.u).max() > 1e-6:  # grown 1000x: unstable (stop before overflow)
                 break
         assert (np.abs(integ.u).max() < 1e-6) == bounded, factor
 
@@ -186,8 +202,7 @@ def test_fem_only_scene_transmits_the_exact_pulse():
     f = 20e3
     lam = CP / f
     h = lam / 80
-    s = column_scene(length=2 * lam, width_cells=2, d=h, frequency=f,
-                     probes=[("a", 1.5 * lam), ("b", 0.5 * lam)])
+    s = column_scene(length=2 * lam, width_cells=2, d=h, frequency=f, probes=[("a", 1.5 * lam), ("b", 0.5 * lam)])
     s["domain"]["box"][1] = [2 * h, 2 * lam, 2 * h]
     s["fem"] = {"h": h, "regions": [{"box": s["domain"]["box"]}]}
     sim = Simulation(parse_scene(s))
@@ -217,8 +232,9 @@ def test_spurious_reflection_at_the_interfaces(record_property):
     assert figures[4] > 10 * figures[1]
 
 
-@pytest.mark.parametrize("n_joints, xi, kn, tol", [(1, 0.0, 2000e9, 0.005), (1, 0.0, 559e9, 0.005),
-                                                    (4, 0.2, 1000e9, 0.01)])
+@pytest.mark.parametrize(
+    "n_joints, xi, kn, tol", [(1, 0.0, 2000e9, 0.005), (1, 0.0, 559e9, 0.005), (4, 0.2, 1000e9, 0.01)]
+)
 def test_jointed_coupled_column_matches_vws(n_joints, xi, kn, tol, record_property):
     from coupling.studies import jointed_run
     from dlsm_plugin.validation import cases
@@ -227,7 +243,7 @@ def test_jointed_coupled_column_matches_vws(n_joints, xi, kn, tol, record_proper
     r = jointed_run(kn, n_joints, spacing, lr=1 / 100, coupling="core")
     record_property("T", r.T)
     record_property("T_vws", r.T_vws)
-    assert r.summary["n_interface_particles"] == 8          # two interfaces of a 2 x 2 column
+    assert r.summary["n_interface_particles"] == 8  # two interfaces of a 2 x 2 column
     assert abs(r.T_error) < tol, (r.T, r.T_vws)
 
 
@@ -287,8 +303,13 @@ def test_dlsm_run_writes_both_regions(tmp_path):
     scene = tmp_path / "coupled.toml"
     scene.write_text(COUPLED_TOML)
     out = tmp_path / "out"
-    proc = subprocess.run([sys.executable, "-m", "dlsm_plugin.cli", "run", str(scene), "--out", str(out), "--quiet"],
-                          capture_output=True, text=True, cwd=ROOT, timeout=600)
+    proc = subprocess.run(
+        [sys.executable, "-m", "dlsm_plugin.cli", "run", str(scene), "--out", str(out), "--quiet"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stderr
     summ = json.loads((out / "summary.json").read_text())
     assert summ["coupled"] and summ["n_particles"] == 3 * 3 * 21 and summ["n_fem_nodes"] == 2 * 2 * 6
@@ -313,7 +334,7 @@ def test_example_scene_builds_with_its_interface():
     # the core 16 x 32 x 16 mm at d = 1 mm: every particle on its six faces is on the FE mesh
     n_surface = 17 * 33 * 17 - 15 * 31 * 15
     assert m.region.interface.n_particles == n_surface
-    assert m.region.interface.coincident == 9 * 17 * 9 - 7 * 15 * 7    # every other one, h = 2 d
+    assert m.region.interface.coincident == 9 * 17 * 9 - 7 * 15 * 7  # every other one, h = 2 d
     assert m.particles.pairs.n_bonds > 0
 
 

@@ -29,9 +29,9 @@ from dlsm_plugin.regions.base import Region  # noqa: E402
 pytestmark = pytest.mark.fem
 log = logging.getLogger(__name__)
 
-F = 20e3                       # the paper's half-sine frequency (Hz)
+F = 20e3  # the paper's half-sine frequency (Hz)
 CP = PAPER_ROCK.Cp
-LAM = CP / F                   # wavelength Cp/f = 0.21 m; the half-sine itself is LAM/2 long
+LAM = CP / F  # wavelength Cp/f = 0.21 m; the half-sine itself is LAM/2 long
 ROLLERS = {"xmin": "roller", "xmax": "roller", "zmin": "roller", "zmax": "roller"}
 
 
@@ -63,14 +63,21 @@ def column():
     # dispersed kinks leave a small ripple: measured peak error 0.08-0.34 %, relative L2 error
     # 1.1-1.8 %, both first order in h (40/LAM gives 0.9 % and 2.9-3.7 %). Hence peak < 1 %
     # (3x margin) and L2 < 2.5 %.
-    return cf.run_fem_column(HalfSine(F), length=2 * LAM, h=LAM / 80, cell="hexahedron",
-                             probes_y=[1.5 * LAM, LAM, 0.2 * LAM])
+    return cf.run_fem_column(
+        HalfSine(F), length=2 * LAM, h=LAM / 80, cell="hexahedron", probes_y=[1.5 * LAM, LAM, 0.2 * LAM]
+    )
 
 
 def test_column_velocity_is_the_delayed_pulse(column, record_property):
     err = column.errors()
-    log.info("FEM column (Q1, h = lambda/80, %d dofs, %d steps, %.2f s): peak errors %s, L2 %s",
-             column.n_dof, column.t_v.size, column.wall_time, err["peak"], err["l2"])
+    log.info(
+        "FEM column (Q1, h = lambda/80, %d dofs, %d steps, %.2f s): peak errors %s, L2 %s",
+        column.n_dof,
+        column.t_v.size,
+        column.wall_time,
+        err["peak"],
+        err["l2"],
+    )
     record_property("peak_error", err["peak"].tolist())
     record_property("l2_error", err["l2"].tolist())
     assert np.all(err["peak"] < 0.01)
@@ -82,8 +89,7 @@ def test_column_velocity_is_the_delayed_pulse(column, record_property):
 def test_column_tetrahedra_agree(record_property):
     # P1 tets are not exactly 1D (the Kuhn split is not symmetric in the cross-section) and run
     # at C = 0.66: measured peak 0.1-0.8 %, L2 1.6-2.8 % at the same resolution.
-    r = cf.run_fem_column(HalfSine(F), length=2 * LAM, h=LAM / 80, cell="tetrahedron",
-                          probes_y=[1.5 * LAM, 0.2 * LAM])
+    r = cf.run_fem_column(HalfSine(F), length=2 * LAM, h=LAM / 80, cell="tetrahedron", probes_y=[1.5 * LAM, 0.2 * LAM])
     err = r.errors()
     record_property("tet_peak_error", err["peak"].tolist())
     assert np.all(err["peak"] < 0.015)
@@ -96,9 +102,15 @@ def test_absorbing_face_leaves_no_energy(column):
     e = column.energy
     assert e[-1] < 1e-3 * e.max()
     # Sanity of the check itself: a fixed ymin face reflects the whole pulse.
-    r = cf.run_fem_column(HalfSine(F), length=LAM, h=LAM / 40, cell="hexahedron",
-                          probes_y=[0.5 * LAM], wave_boundary="fixed",
-                          t_end=1.5 * LAM / CP + 0.5 / F)
+    r = cf.run_fem_column(
+        HalfSine(F),
+        length=LAM,
+        h=LAM / 40,
+        cell="hexahedron",
+        probes_y=[0.5 * LAM],
+        wave_boundary="fixed",
+        t_end=1.5 * LAM / CP + 0.5 / F,
+    )
     assert r.energy[-1] > 0.5 * r.energy.max()
 
 
@@ -114,13 +126,20 @@ def _smooth_u0(region, seed=0):
     return u
 
 
-@pytest.mark.parametrize("cell, degree, bnd, n_steps", [
-    ("tetrahedron", 1, {**ROLLERS, "ymin": "roller", "ymax": "roller"}, 10_000),
-    ("hexahedron", 2, {"xmin": "fixed"}, 10_000),          # others free
-])
+@pytest.mark.parametrize(
+    "cell, degree, bnd, n_steps",
+    [
+        ("tetrahedron", 1, {**ROLLERS, "ymin": "roller", "ymax": "roller"}, 10_000),
+        ("hexahedron", 2, {"xmin": "fixed"}, 10_000),  # others free
+    ],
+)
 def test_closed_model_conserves_discrete_energy(cell, degree, bnd, n_steps):
-    region = cf.FEMRegion(cf.box_mesh(((0, 0, 0), (1, 1, 1)), 0.5 if degree == 2 else 1 / 3, cell),
-                          PAPER_ROCK, degree=degree, boundaries=bnd)
+    region = cf.FEMRegion(
+        cf.box_mesh(((0, 0, 0), (1, 1, 1)), 0.5 if degree == 2 else 1 / 3, cell),
+        PAPER_ROCK,
+        degree=degree,
+        boundaries=bnd,
+    )
     assert not region.damping.any()
     dt = 0.9 * region.stable_dt()
     integ = CentralDifference(region, dt)
@@ -155,10 +174,11 @@ def _max_displacement(region, factor, n_steps=2000):
 
 
 def test_stable_dt_is_the_critical_step():
-    region = cf.FEMRegion(cf.box_mesh(((0, 0, 0), (1, 1, 1)), 0.5, "tetrahedron"), PAPER_ROCK,
-                          boundaries={"ymin": "fixed"})
-    assert _max_displacement(region, 0.95) < 1e-4       # started at ~4e-6
-    assert not _max_displacement(region, 1.05) < 1e-2   # grows ~1.9x per step
+    region = cf.FEMRegion(
+        cf.box_mesh(((0, 0, 0), (1, 1, 1)), 0.5, "tetrahedron"), PAPER_ROCK, boundaries={"ymin": "fixed"}
+    )
+    assert _max_displacement(region, 0.95) < 1e-4  # started at ~4e-6
+    assert not _max_displacement(region, 1.05) < 1e-2  # grows ~1.9x per step
 
 
 def test_stable_dt_matches_dense_eigenvalue():
@@ -177,24 +197,23 @@ def test_stable_dt_matches_dense_eigenvalue():
 # ------------------------------------------------------------------------------------------
 # Lumping, faces, sources, probes
 # ------------------------------------------------------------------------------------------
-@pytest.mark.parametrize("cell, degree", [("tetrahedron", 1), ("tetrahedron", 2),
-                                          ("hexahedron", 1), ("hexahedron", 2)])
+@pytest.mark.parametrize("cell, degree", [("tetrahedron", 1), ("tetrahedron", 2), ("hexahedron", 1), ("hexahedron", 2)])
 def test_lumped_mass_dashpot_and_source_totals(cell, degree):
     fm = cf.box_mesh(((0, 0, 0), (1, 2, 0.5)), 0.25, cell)
     src = cf.PlaneWaveSource("ymax", HalfSine(F), "P")
     r = cf.FEMRegion(fm, PAPER_ROCK, degree=degree, boundaries={"xmin": "viscous"}, sources=[src])
     assert isinstance(r, Region)
     assert r.n_dof == 3 * r.node_coordinates.shape[0]
-    assert np.all(r.mass > 0)                            # HRZ for P2: no zero/negative corners
+    assert np.all(r.mass > 0)  # HRZ for P2: no zero/negative corners
     assert r.mass.sum() / 3 == pytest.approx(PAPER_ROCK.rho * 1.0, rel=1e-12)
     c = r.damping.reshape(-1, 3).sum(axis=0)
     zp, zs = PAPER_ROCK.Z, PAPER_ROCK.Zs
     # xmin (area 1) + ymax (area 0.5): normal gets rho Cp, tangential rho Cs
     assert c == pytest.approx([zp * 1.0 + zs * 0.5, zs * 1.0 + zp * 0.5, zs * 1.5], rel=1e-12)
     b = r.source_forces[0][1].reshape(-1, 3).sum(axis=0)
-    assert b == pytest.approx([0.0, -2.0 * zp * 0.5, 0.0], abs=1e-6 * zp)   # inward = -y
+    assert b == pytest.approx([0.0, -2.0 * zp * 0.5, 0.0], abs=1e-6 * zp)  # inward = -y
     f = np.zeros(r.n_dof)
-    r.external_force(0.25 / F, f)                        # v_in = 1 at the half-sine's crest
+    r.external_force(0.25 / F, f)  # v_in = 1 at the half-sine's crest
     assert f.reshape(-1, 3).sum(axis=0)[1] == pytest.approx(-2 * zp * 0.5, rel=1e-12)
     # on the source face the source coefficient is twice the dashpot (2 Z v_in vs Z v)
     nodes = np.setdiff1d(r.face_nodes("ymax"), r.face_nodes("xmin"))
@@ -227,7 +246,7 @@ def test_shear_source_and_boundary_errors():
         with pytest.raises(SceneError):
             cf.FEMRegion(fm, PAPER_ROCK, **kw)
     with pytest.raises(SceneError):
-        cf.FEMRegion(fm, {"rock": PAPER_ROCK})            # a mapping needs cell tags
+        cf.FEMRegion(fm, {"rock": PAPER_ROCK})  # a mapping needs cell tags
     with pytest.raises(SceneError):
         cf.box_mesh(((0, 0, 0), (1, -1, 1)), 0.5)
     with pytest.raises(SceneError):
@@ -249,10 +268,12 @@ def test_probe_operator_interpolates(cell, degree):
     r = cf.FEMRegion(cf.box_mesh(((0, 0, 0), (1, 2, 1)), 0.5, cell), PAPER_ROCK, degree=degree)
     x = r.node_coordinates
     pts = np.array([[0.3, 0.7, 0.2], [0.9, 1.95, 0.55], [1.0, 0.0, 1.0]])
+
     def field(p):
         if degree == 1:
             return np.column_stack([p[:, 0] + 2 * p[:, 1], -p[:, 2], 3 * p[:, 0] - p[:, 1] + 1])
         return np.column_stack([p[:, 0] * p[:, 1], p[:, 2] ** 2, p[:, 0] - p[:, 1] ** 2])
+
     P = r.probe_operator(pts)
     assert P.shape == (9, r.n_dof)
     assert np.allclose((P @ field(x).ravel()).reshape(-1, 3), field(pts), atol=1e-12)
@@ -277,7 +298,7 @@ def test_gmsh_two_materials_and_inclined_faces(tmp_path):
         occ.addBox(0, 0, 0, 1, 1, 1)
         occ.addBox(0, 1, 0, 1, 1, 1)
         occ.fragment([(3, 1)], [(3, 2)])
-        occ.rotate(occ.getEntities(3), 0, 0, 0, 0, 0, 1, math.pi / 6)   # inclined faces
+        occ.rotate(occ.getEntities(3), 0, 0, 0, 0, 0, 1, math.pi / 6)  # inclined faces
         occ.synchronize()
         vols = sorted(gmsh.model.getEntities(3), key=lambda e: gmsh.model.occ.getCenterOfMass(*e)[1])
         gmsh.model.addPhysicalGroup(3, [vols[0][1]], 1, "lower")
@@ -318,8 +339,10 @@ def _series(xdmf):
         return points, cells, [reader.read_data(k)[:2] for k in range(reader.num_steps)]
 
 
-@pytest.mark.parametrize("cell, degree, engine", [("hexahedron", 1, "xdmf"), ("hexahedron", 2, "vtx"),
-                                                  ("tetrahedron", 1, "xdmf"), ("tetrahedron", 2, "xdmf")])
+@pytest.mark.parametrize(
+    "cell, degree, engine",
+    [("hexahedron", 1, "xdmf"), ("hexahedron", 2, "vtx"), ("tetrahedron", 1, "xdmf"), ("tetrahedron", 2, "xdmf")],
+)
 def test_field_writer_series_reads_back(tmp_path, cell, degree, engine):
     # nodal values of a smooth field at the vertices, on cells in VTK order, read by meshio and VTK
     h = (0.5, 0.25, 0.5)
@@ -336,7 +359,7 @@ def test_field_writer_series_reads_back(tmp_path, cell, degree, engine):
     assert w.close() == {"fem": "fem_fields.xdmf"} and w.path == tmp_path / "fem_fields.xdmf"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["fem_fields", "fem_fields.xdmf"]
     points, cells, steps = _series(tmp_path / "fem_fields.xdmf")
-    assert points.shape == (3 * 5 * 3, 3)                  # the vertices
+    assert points.shape == (3 * 5 * 3, 3)  # the vertices
     assert [t for t, _ in steps] == pytest.approx([0.0, 2e-6, 4e-6])
     for k, (_, data) in enumerate(steps):
         assert np.allclose(data["displacement"], 2 * k * f(points), rtol=0, atol=1e-14)
@@ -352,12 +375,12 @@ def test_field_writer_series_reads_back(tmp_path, cell, degree, engine):
     else:
         assert kind == "tetra" and conn.shape == (6 * 2 * 4 * 2, 4)
         vol = np.abs(np.einsum("ij,ij->i", p[:, 1] - p[:, 0], np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 0]))) / 6
-    assert vol.sum() == pytest.approx(1.0)                  # the cells tile the box
+    assert vol.sum() == pytest.approx(1.0)  # the cells tile the box
 
     import vtk
     from vtkmodules.vtkCommonExecutionModel import vtkStreamingDemandDrivenPipeline as S
 
-    reader = vtk.vtkXdmfReader()                 # what ParaView uses for XDMF
+    reader = vtk.vtkXdmfReader()  # what ParaView uses for XDMF
     reader.SetFileName(str(tmp_path / "fem_fields.xdmf"))
     reader.UpdateInformation()
     assert len(reader.GetOutputInformation(0).Get(S.TIME_STEPS())) == 3
@@ -374,7 +397,7 @@ def test_field_writer_resumes_and_refuses_bad_input(tmp_path):
     for n in range(3):
         w.write(n, n * 1.0, n * u, u)
     state = w.state()
-    w.write(3, 3.0, 3 * u, u)               # after the checkpoint: redone by the resumed run
+    w.write(3, 3.0, 3 * u, u)  # after the checkpoint: redone by the resumed run
     w = cf.FieldWriter(r, tmp_path, every=1, state=state)
     assert len(_series(tmp_path / "fem_fields.xdmf")[2]) == 3
     w.write(3, 3.0, 30 * u, u)
@@ -388,8 +411,9 @@ def test_field_writer_resumes_and_refuses_bad_input(tmp_path):
 
 
 def test_column_writes_fields(tmp_path):
-    r = cf.run_fem_column(HalfSine(F), length=LAM / 2, h=LAM / 20, probes_y=[0.25 * LAM],
-                          output=tmp_path / "col", output_every=5)
+    r = cf.run_fem_column(
+        HalfSine(F), length=LAM / 2, h=LAM / 20, probes_y=[0.25 * LAM], output=tmp_path / "col", output_every=5
+    )
     assert r.fields == tmp_path / "col" / "fem_fields.xdmf" and r.failure is None
     steps = _series(r.fields)[2]
     assert len(steps) == (r.t_u.size - 1) // 5 + 1
@@ -400,16 +424,19 @@ def test_the_run_guard_watches_an_fem_run():
     # the column's loop (StepLoop) stops a run that goes wrong and says where: a NaN set by hand
     from dlsm_plugin.solver.simulation import StepLoop
 
-    r = cf.FEMRegion(cf.box_mesh(((0, 0, 0), (1, 2, 1)), 0.5, "hexahedron"), PAPER_ROCK,
-                     sources=[cf.PlaneWaveSource("ymax", HalfSine(F))])
+    r = cf.FEMRegion(
+        cf.box_mesh(((0, 0, 0), (1, 2, 1)), 0.5, "hexahedron"),
+        PAPER_ROCK,
+        sources=[cf.PlaneWaveSource("ymax", HalfSine(F))],
+    )
     integ = CentralDifference(r, 0.9 * r.stable_dt())
     loop = StepLoop(integ, 100, progress=False, dt_critical=r.stable_dt())
-    assert loop.guard.kind == "energy"              # the FE sources bound the injected energy
+    assert loop.guard.kind == "energy"  # the FE sources bound the injected energy
     node = int(np.argmin(np.linalg.norm(r.node_coordinates - [0.5, 1.0, 0.5], axis=1)))
     with loop:
         for n in loop:
             integ.advance()
-            if n == 30:         # found at the check after step 32, one element around the node
+            if n == 30:  # found at the check after step 32, one element around the node
                 integ.v[3 * node + 1] = np.nan
     assert loop.failure is not None and integ.step_index == 32 and "non-finite" in loop.failure.what
     assert loop.failure.position == pytest.approx(tuple(r.node_coordinates[node]))

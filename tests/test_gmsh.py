@@ -40,6 +40,7 @@ def _builder(name: str, **params) -> dict:
 
 # --- filling volumes -----------------------------------------------------------------------------
 
+
 def test_box_from_geo_msh_and_builder_fills_exactly(tmp_path):
     import gmsh
 
@@ -54,13 +55,13 @@ def test_box_from_geo_msh_and_builder_fills_exactly(tmp_path):
     finally:
         gmsh.finalize()
     doms["msh"] = load_domain({"gmsh": "box.msh"}, tmp_path)
-    d = 2.5e-3                                   # 8 cells per side
+    d = 2.5e-3  # 8 cells per side
     for how, dom in doms.items():
         assert dom.volume == pytest.approx(8e-6, rel=1e-12), how
         lat = cubic_lattice(dom, d, origin=[0, 0, 0])
-        assert lat.n_particles == 9**3, how       # nodes on the faces are inside
-        assert lat.volume.sum() == pytest.approx(8e-6, rel=1e-12), how   # faces on lattice planes: exact
-        assert sorted(lat.volume / d**3 * 8)[:8] == [1.0] * 8              # corners own 1/8
+        assert lat.n_particles == 9**3, how  # nodes on the faces are inside
+        assert lat.volume.sum() == pytest.approx(8e-6, rel=1e-12), how  # faces on lattice planes: exact
+        assert sorted(lat.volume / d**3 * 8)[:8] == [1.0] * 8  # corners own 1/8
 
 
 @pytest.mark.parametrize("d", [1e-3, 0.5e-3])
@@ -69,7 +70,7 @@ def test_particle_count_of_a_cylinder_matches_volume_over_d3(d):
     lat = cubic_lattice(dom, d, origin=[0, 0, 0])
     V = dom.volume
     A = sum(dom.surface_area(s) for s in dom.surface_names)
-    assert V == pytest.approx(math.pi * 0.01**2 * 0.02, rel=2e-3)            # the mesh's chords
+    assert V == pytest.approx(math.pi * 0.01**2 * 0.02, rel=2e-3)  # the mesh's chords
     # the count differs from V/d^3 by boundary nodes only: a layer d/2 thick holds A/(2 d^2) of them
     layer = A / (2 * d**2)
     err = lat.n_particles - V / d**3
@@ -80,21 +81,24 @@ def test_particle_count_of_a_cylinder_matches_volume_over_d3(d):
 
 # --- heterogeneous materials ---------------------------------------------------------------------
 
+
 def test_two_layer_column_transmits_and_reflects_as_the_impedances_predict():
     """A P pulse (lambda = 60 d) crosses from rock 1 into rock 2 (Z2/Z1 = 1.66) in a 1-cell column."""
     d = 1e-3
     m1, m2 = PAPER_ROCK, Material(2700.0, 60e9, PAPER_ROCK.nu)
     Z1, Z2 = m1.Z, m2.Z
     f = m1.Cp / (60 * d)
-    L, yi, yA, yB = 0.14, 0.0605, 0.100, 0.020        # interface between lattice planes
+    L, yi, yA, yB = 0.14, 0.0605, 0.100, 0.020  # interface between lattice planes
     scene = {
         "geometry": _builder("two_layer_column", width=d, length=L, interface=yi),
         "materials": {"upper": ROCK, "lower": {"density": m2.rho, "youngs_modulus": m2.E, "poisson_ratio": m2.nu}},
         "lattice": {"diameter": d, "origin": [0, 0, 0]},
         "source": {"surface": "ymax", "pulse": "half-sine", "frequency": f},
         "boundaries": {"ymin": "viscous", "xmin": "roller", "xmax": "roller", "zmin": "roller", "zmax": "roller"},
-        "probes": [{"name": "A", "point": [d / 2, yA, d / 2], "average": "plane"},
-                   {"name": "B", "point": [d / 2, yB, d / 2], "average": "plane"}],
+        "probes": [
+            {"name": "A", "point": [d / 2, yA, d / 2], "average": "plane"},
+            {"name": "B", "point": [d / 2, yB, d / 2], "average": "plane"},
+        ],
         "time": {"duration": (L - yi) / m1.Cp + (yi - yB) / m2.Cp + 0.75 / f + 1e-5},
     }
     sim = Simulation(parse_scene(scene))
@@ -111,7 +115,7 @@ def test_two_layer_column_transmits_and_reflects_as_the_impedances_predict():
     tR = tA + 2 * (yA - yi) / m1.Cp
     inc = (t > tA - 0.2 * half) & (t < tA + 1.4 * half)
     ref = (t > tR - 0.2 * half) & (t < tR + 1.4 * half)
-    assert tR - tA > 1.5 * half                                   # incident and reflected apart at A
+    assert tR - tA > 1.5 * half  # incident and reflected apart at A
     v_i = vA[inc][np.argmax(np.abs(vA[inc]))]
     v_r = vA[ref][np.argmax(np.abs(vA[ref]))]
     v_t = vB[np.argmax(np.abs(vB))]
@@ -127,6 +131,7 @@ def test_two_layer_column_transmits_and_reflects_as_the_impedances_predict():
 
 # --- finite joints -------------------------------------------------------------------------------
 
+
 def _cut_set(region):
     p = region.pairs
     Xi, Xj = region.X[p.i], region.X[p.j]
@@ -139,8 +144,10 @@ def test_finite_joint_cuts_only_the_bonds_through_its_triangles(tilt):
     x0, x1, h = 0.0102, 0.0198, 0.0155
     gm = {
         "geometry": _builder("block_with_joint", size=size, joint=[x0, x1, x0, x1], height=h, tilt_deg=tilt),
-        "material": ROCK, "lattice": {"diameter": d, "origin": [0, 0, 0]},
-        "joints": [{"surface": "joint", "kn": 1e12, "ks": 5e11}], "time": {"duration": 1e-6},
+        "material": ROCK,
+        "lattice": {"diameter": d, "origin": [0, 0, 0]},
+        "joints": [{"surface": "joint", "kn": 1e12, "ks": 5e11}],
+        "time": {"duration": 1e-6},
     }
     a = math.radians(tilt)
     c = np.array([0.015, h, 0.015])
@@ -148,9 +155,13 @@ def test_finite_joint_cuts_only_the_bonds_through_its_triangles(tilt):
     rot = np.array([[1, 0, 0], [0, math.cos(a), -math.sin(a)], [0, math.sin(a), math.cos(a)]])
     poly = [list(c + rot @ (p - c)) for p in corners]
     normal = list(rot @ np.array([0.0, 1.0, 0.0]))
-    bx = {"material": ROCK, "lattice": {"diameter": d}, "domain": {"box": [[0, 0, 0], [size] * 3]},
-          "joints": [{"point": list(c), "normal": normal, "kn": 1e12, "ks": 5e11, "polygon": poly}],
-          "time": {"duration": 1e-6}}
+    bx = {
+        "material": ROCK,
+        "lattice": {"diameter": d},
+        "domain": {"box": [[0, 0, 0], [size] * 3]},
+        "joints": [{"point": list(c), "normal": normal, "kn": 1e12, "ks": 5e11, "polygon": poly}],
+        "time": {"duration": 1e-6},
+    }
     cut_g, pg = _cut_set(build_region(parse_scene(gm)))
     cut_b, pb = _cut_set(build_region(parse_scene(bx)))
     assert cut_g == cut_b and len(cut_g) > 100
@@ -167,23 +178,29 @@ def test_gmsh_joint_through_particle_centres_keeps_them_on_its_plus_side():
     # count on its + side (+y), so it cuts what a box joint at y = 14.75 d cuts; a point/normal
     # joint on that plane is refused
     d, size, h = 1e-3, 0.03, 0.015
-    x0, x1 = 0.0104, 0.0196                       # edges 0.4 d from the nodes: the same bonds either way
+    x0, x1 = 0.0104, 0.0196  # edges 0.4 d from the nodes: the same bonds either way
     gm = {
         "geometry": _builder("block_with_joint", size=size, joint=[x0, x1, x0, x1], height=h),
-        "material": ROCK, "lattice": {"diameter": d, "origin": [0, 0, 0]},
-        "joints": [{"surface": "joint", "kn": 1e12, "ks": 5e11}], "time": {"duration": 1e-6},
+        "material": ROCK,
+        "lattice": {"diameter": d, "origin": [0, 0, 0]},
+        "joints": [{"surface": "joint", "kn": 1e12, "ks": 5e11}],
+        "time": {"duration": 1e-6},
     }
     y = h - 0.25 * d
     poly = [[x0, y, x0], [x1, y, x0], [x1, y, x1], [x0, y, x1]]
-    bx = {"material": ROCK, "lattice": {"diameter": d}, "domain": {"box": [[0, 0, 0], [size] * 3]},
-          "joints": [{"point": [0.015, y, 0.015], "normal": [0, 1, 0], "kn": 1e12, "ks": 5e11, "polygon": poly}],
-          "time": {"duration": 1e-6}}
+    bx = {
+        "material": ROCK,
+        "lattice": {"diameter": d},
+        "domain": {"box": [[0, 0, 0], [size] * 3]},
+        "joints": [{"point": [0.015, y, 0.015], "normal": [0, 1, 0], "kn": 1e12, "ks": 5e11, "polygon": poly}],
+        "time": {"duration": 1e-6},
+    }
     region = build_region(parse_scene(gm))
     cut_g, pg = _cut_set(region)
     cut_b, pb = _cut_set(build_region(parse_scene(bx)))
     assert cut_g == cut_b and len(cut_g) > 100
     assert np.sort(pg.kn) == pytest.approx(np.sort(pb.kn), rel=1e-9)
-    assert np.all(np.maximum(region.X[pg.i, 1], region.X[pg.j, 1]) == pytest.approx(h))   # the + side: y = h
+    assert np.all(np.maximum(region.X[pg.i, 1], region.X[pg.j, 1]) == pytest.approx(h))  # the + side: y = h
     bx["joints"][0]["point"][1] = h
     for v in bx["joints"][0]["polygon"]:
         v[1] = h
@@ -192,6 +209,7 @@ def test_gmsh_joint_through_particle_centres_keeps_them_on_its_plus_side():
 
 
 # --- inclined faces: the 3x3 dashpot --------------------------------------------------------------
+
 
 def _rotated_block(angle):
     d = 2e-3
@@ -220,7 +238,7 @@ def test_inclined_viscous_faces_behave_like_aligned_ones():
     n = np.searchsorted(r0.time, 4e-5)
     for k in r0.probes:
         v0 = r0.probes[k]["velocity"][:n]
-        v1 = r1.probes[k]["velocity"][:n] @ R          # back into the block's frame
+        v1 = r1.probes[k]["velocity"][:n] @ R  # back into the block's frame
         assert np.abs(v1 - v0).max() < 0.01 * np.abs(v0).max(), k
     # absorbing and stable: after the pulse has left, little remains (the aligned model's level)
     late0 = np.abs(r0.probes["mid"]["velocity"][-50:]).max()
@@ -229,6 +247,7 @@ def test_inclined_viscous_faces_behave_like_aligned_ones():
 
 
 # --- the examples ------------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("name", ["cylinder_two_joints", "block_finite_joint"])
 def test_gmsh_example_runs_end_to_end(name, tmp_path):

@@ -107,8 +107,14 @@ def test_finite_joint_cuts_only_inside_its_polygon():
     d = 1e-3
     s = column_scene(length=0.01, width_cells=8, d=d)
     del s["source"]
-    s["joints"] = [{"point": [0, 0.0045, 0], "normal": [0, 1, 0], "kn": 1e12,
-                    "polygon": [[0.002, 0.0045, 0.002], [0.006, 0.0045, 0.002], [0.006, 0.0045, 0.006], [0.002, 0.0045, 0.006]]}]
+    s["joints"] = [
+        {
+            "point": [0, 0.0045, 0],
+            "normal": [0, 1, 0],
+            "kn": 1e12,
+            "polygon": [[0.002, 0.0045, 0.002], [0.006, 0.0045, 0.002], [0.006, 0.0045, 0.006], [0.002, 0.0045, 0.006]],
+        }
+    ]
     region = build_region(parse_scene(s))
     mid = 0.5 * (region.X[region.pairs.i] + region.X[region.pairs.j])
     assert region.pairs.n_bonds > 0

@@ -125,7 +125,7 @@ def test_plan_structure(dlsm_box, dlsm_plan):
         assert info["fallback_rows"] > 0 and np.all(mixed[plan.perm[plan.slow_rows].astype(np.int64)])
     else:
         assert info["fallback_rows"] == 0
-        assert info["runs"] == 3 * 8 * 9               # each x-row: 2 ends + 1 interior run
+        assert info["runs"] == 3 * 8 * 9  # each x-row: 2 ends + 1 interior run
     # A^-1 of the plan (refitted from bond types) against the row kernels' fit of the raw CSR;
     # bond vectors are snapped at 2^-42 (the plan has exact zeros where the region has round-off)
     fit = np.zeros((box.n_particles, 6))
@@ -139,7 +139,7 @@ def test_plan_matches_reference(box, plan):
     f_ref = _ref_force(box, u)
     assert _rel(_force(plan, u), f_ref) < 1e-12
     f_region = np.zeros_like(u)
-    box.internal_force(u, f_region)                     # the region's path (plan + joint bonds)
+    box.internal_force(u, f_region)  # the region's path (plan + joint bonds)
     assert _rel(f_region, f_ref) < 1e-12
     assert _rel(plan.strain(), ref.strain(box.X, box.indptr, box.nbr, u)) < 1e-12
 
@@ -166,7 +166,7 @@ def test_rigid_motions_give_no_force(box, plan):
     scale = float(np.abs(box.kn).max()) * 1e-6
     t = np.tile([1e-6, -2e-6, 0.5e-6], box.n_particles)
     assert np.abs(_force(plan, t)).max() < 1e-9 * scale
-    w = np.array([0.3, -0.2, 0.5]) * 1e-3               # infinitesimal rotation u = w x X
+    w = np.array([0.3, -0.2, 0.5]) * 1e-3  # infinitesimal rotation u = w x X
     r = np.cross(w, box.X).reshape(-1)
     assert np.abs(_force(plan, r)).max() < 1e-9 * scale * np.abs(box.X).max() / D
 
@@ -242,10 +242,11 @@ def test_uniform_strain_has_no_interior_force():
     u = (R.X @ eps.T).reshape(-1)
     f = _force(P, u).reshape(-1, 3)
     gi = R.lattice.grid_index - R.lattice.grid_index.min(axis=0)
-    deep = np.all((gi >= 2) & (gi <= 4), axis=1)        # two layers away from every face
+    deep = np.all((gi >= 2) & (gi <= 4), axis=1)  # two layers away from every face
     assert np.abs(f[deep]).max() < 1e-10 * np.abs(f).max()
-    np.testing.assert_allclose(P.strain()[:, [0, 1, 2]], np.tile(np.diag(eps), (R.n_particles, 1)),
-                               rtol=1e-10, atol=1e-18)
+    np.testing.assert_allclose(
+        P.strain()[:, [0, 1, 2]], np.tile(np.diag(eps), (R.n_particles, 1)), rtol=1e-10, atol=1e-18
+    )
 
 
 @pytest.mark.parametrize("shear", ["hybrid", "volumetric", "paper"])
@@ -264,14 +265,13 @@ def test_plan_matches_row_kernels(kind, shear):
         if kind == "joint":
             cut = (X[rows, 0] < 2.5 * D) != (X[nb, 0] < 2.5 * D)
             R = ParticleRegion(L, np.zeros(L.n_particles, int), [PAPER_ROCK], rock_mask=~cut, shear=shear)
-        else:   # nu = 0.2 beside 0.2987: shear springs (ks > 0) and volumetric particles in one model
+        else:  # nu = 0.2 beside 0.2987: shear springs (ks > 0) and volumetric particles in one model
             other = Material(density=2500.0, youngs_modulus=50e9, poisson_ratio=0.2)
             R = ParticleRegion(L, (X[:, 1] > 2 * D).astype(int), [PAPER_ROCK, other], shear=shear)
     else:
         R = _region((5, 6, 7), shear=shear)
     # an irregular packing has one bond type per entry: force the row-kernel fallback here
-    P = CP.plan_region(R, order=None if kind == "morton" else "lattice",
-                      max_types=64 if kind == "jitter" else None)
+    P = CP.plan_region(R, order=None if kind == "morton" else "lattice", max_types=64 if kind == "jitter" else None)
     assert P.mode == ("rows" if kind == "jitter" else "runs")
     rng = np.random.default_rng(4)
     u = rng.standard_normal(R.n_dof) * 1e-6
@@ -279,9 +279,9 @@ def test_plan_matches_row_kernels(kind, shear):
     R.internal_force(u.copy(), f0)
     f = _force(P, u.copy())
     own = slice(0, 3 * R.n_owned)
-    tol = 1e-12 if kind != "rotated" else 1e-11        # rotated: bond vectors snapped at 2^-42 d
+    tol = 1e-12 if kind != "rotated" else 1e-11  # rotated: bond vectors snapped at 2^-42 d
     assert _rel(f[own], f0[own]) < tol
-    assert np.all(f[3 * R.n_owned:] == 0.0)
+    assert np.all(f[3 * R.n_owned :] == 0.0)
     if kind != "periodic":
         assert _rel(f, _ref_force(R, u)) < tol
 
@@ -349,8 +349,24 @@ def test_cli_bench_prints_one_json_object(capsys):
 
     from dlsm_plugin.cli import main
 
-    assert main(["bench", "--particles", "1000", "--path", "all", "--threads", "1", "--repeats", "2",
-                 "--no-compile", "--json"]) == 0
+    assert (
+        main(
+            [
+                "bench",
+                "--particles",
+                "1000",
+                "--path",
+                "all",
+                "--threads",
+                "1",
+                "--repeats",
+                "2",
+                "--no-compile",
+                "--json",
+            ]
+        )
+        == 0
+    )
     res = json.loads(capsys.readouterr().out)
     assert res["path"] == "csr" and res["threads"] == [1] and res["n_particles"] == 1000
     assert res["particle_steps_per_s"] > 0 and set(res["paths"]) == {"csr", "stencil", "rows"}
@@ -378,6 +394,6 @@ def test_thread_pool_survives_fork(monkeypatch):
     if workers.n_threads() < 2:
         pytest.skip("one thread: the pool is never used")
     monkeypatch.setattr(workers, "MIN_STREAM_PER_THREAD", 16)
-    assert _threaded_update(0) == 500.0                  # the parent's pool now has threads
+    assert _threaded_update(0) == 500.0  # the parent's pool now has threads
     with mp.get_context("fork").Pool(2) as pool:
         assert pool.map_async(_threaded_update, range(4)).get(timeout=60) == [500.0] * 4

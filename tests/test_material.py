@@ -25,10 +25,15 @@ def test_spring_constants_eqs_1_2():
     assert lattice_constants(m, 15.0 / 1e-3, "paper") == (kn, ks, 0.0)
 
 
-@pytest.mark.parametrize("field,value,needle", [
-    ("density", 0.0, "material.density"), ("youngs_modulus", -1e9, "material.youngs_modulus"),
-    ("poisson_ratio", 0.5, "-1 < value < 0.5"), ("poisson_ratio", -1.0, "material.poisson_ratio"),
-])
+@pytest.mark.parametrize(
+    "field,value,needle",
+    [
+        ("density", 0.0, "material.density"),
+        ("youngs_modulus", -1e9, "material.youngs_modulus"),
+        ("poisson_ratio", 0.5, "-1 < value < 0.5"),
+        ("poisson_ratio", -1.0, "material.poisson_ratio"),
+    ],
+)
 def test_bad_material_names_field_and_range(field, value, needle):
     kw = dict(density=2000.0, youngs_modulus=1e9, poisson_ratio=0.2)
     kw[field] = value

@@ -24,8 +24,12 @@ HERE = Path(__file__).parent
 
 
 def _scene_file(tmp_path, **output):
-    s = column_scene(length=0.03, d=1e-3, probes=[("near", 0.02)],
-                     joints=[{"point": [0.0, 0.0155, 0.0], "normal": [0.0, 1.0, 0.0], "kn": 5e12, "ks": 2e12}])
+    s = column_scene(
+        length=0.03,
+        d=1e-3,
+        probes=[("near", 0.02)],
+        joints=[{"point": [0.0, 0.0155, 0.0], "normal": [0.0, 1.0, 0.0], "kn": 5e12, "ks": 2e12}],
+    )
     s["output"] = {"fields_every": 20, "fields": ["displacement", "velocity", "strain", "stress"], **output}
     path = tmp_path / "column.toml"
     write_toml(path, s)
@@ -56,7 +60,7 @@ def test_field_series_reads_back_with_meshio_and_vtk(run_dir):
     import vtk
     from vtkmodules.vtkCommonExecutionModel import vtkStreamingDemandDrivenPipeline as S
 
-    reader = vtk.vtkXdmfReader()                 # what ParaView uses for XDMF
+    reader = vtk.vtkXdmfReader()  # what ParaView uses for XDMF
     reader.SetFileName(str(run_dir / "fields.xdmf"))
     reader.UpdateInformation()
     ts = reader.GetOutputInformation(0).Get(S.TIME_STEPS())
@@ -109,8 +113,15 @@ def test_long_series_index_is_rewritten_geometrically_and_always_complete(tmp_pa
     assert indexed == [1, 2, 3, 4, 4, 6, 6, 6, 9, 9, 9, 9, 9, 14, 14, 14, 14, 14, 14, 14]
     assert w.close() == tmp_path / "s.xdmf" and len(read_fields(tmp_path / "s.xdmf")[1]) == 20
     # a resumed series (state of 10 on disk) is indexed as that state at once, then carries on
-    w = SeriesWriter(tmp_path, "s", pts, np.arange(4).reshape(-1, 1), "Polyvertex", {"v": 3},
-                     state={"steps": list(range(10)), "times": [0.1 * k for k in range(10)]})
+    w = SeriesWriter(
+        tmp_path,
+        "s",
+        pts,
+        np.arange(4).reshape(-1, 1),
+        "Polyvertex",
+        {"v": 3},
+        state={"steps": list(range(10)), "times": [0.1 * k for k in range(10)]},
+    )
     assert len(read_fields(tmp_path / "s.xdmf")[1]) == 10
     w.write(10, 1.0, {"v": -pts})
     w.close()
@@ -138,7 +149,7 @@ def test_joints_surface_mesh(tmp_path, run_dir):
     mesh = meshio.read(run_dir / "joints.vtu")
     tri = mesh.points[mesh.cells_dict["triangle"]]
     area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum()
-    assert area == pytest.approx(1e-3 * 1e-3)                       # the joint inside the 1 x 1 mm column
+    assert area == pytest.approx(1e-3 * 1e-3)  # the joint inside the 1 x 1 mm column
     assert np.allclose(mesh.points[:, 1], 0.0155)
     assert set(mesh.cell_data_dict["kn"]["triangle"]) == {5e12}
     # the same as XDMF (meshio's writer: its .h5 beside the file, not in the working folder)

@@ -17,19 +17,24 @@ from conftest import column_scene
 def test_reduced_column_matches_full_width_to_round_off(rotation, periods):
     d = 1e-3
     w, angle = periodic_width(rotation, d)
-    s = column_scene(length=0.12, d=d, rotation=angle, frequency=PAPER_F(d),
-                     probes=[("inc", 0.09), ("tr", 0.03)],
-                     joints=[{"point": [0, 0.0605, 0], "normal": [0, 1, 0], "kn": 2e12, "ks": 1e12}])
+    s = column_scene(
+        length=0.12,
+        d=d,
+        rotation=angle,
+        frequency=PAPER_F(d),
+        probes=[("inc", 0.09), ("tr", 0.03)],
+        joints=[{"point": [0, 0.0605, 0], "normal": [0, 1, 0], "kn": 2e12, "ks": 1e12}],
+    )
     s["boundaries"].update(xmin="periodic", xmax="periodic", zmin="periodic", zmax="periodic")
     s["domain"]["box"] = [[0, 0, 0], [periods[0] * w, 0.12, periods[1] * d]]
     for p in s["probes"]:
         p["point"] = [0.37 * periods[0] * w, p["point"][1], 0.61 * periods[1] * d]
-    s["time"]["dt"] = 1.5e-7          # the same step for both (the automatic one is estimated per model)
+    s["time"]["dt"] = 1.5e-7  # the same step for both (the automatic one is estimated per model)
     s["domain"]["reduce"] = False
     full = parse_scene(s)
     reduced, info = reduce_scene(full)
     s["domain"]["reduce"] = True
-    assert Simulation(parse_scene(s)).reduction == info    # what `dlsm run` does by default
+    assert Simulation(parse_scene(s)).reduction == info  # what `dlsm run` does by default
     assert info["reduced"] and info["factor"] == pytest.approx(periods[0] * periods[1])
     t0 = time.perf_counter()
     r_full = Simulation(full).run(progress=False)
@@ -52,8 +57,8 @@ def PAPER_F(d):
 
 
 def test_scenes_that_are_not_uniform_are_left_alone():
-    s = column_scene(length=0.02, width_cells=4, d=1e-3)      # roller sides: no exact reduction
+    s = column_scene(length=0.02, width_cells=4, d=1e-3)  # roller sides: no exact reduction
     assert not reduce_scene(parse_scene(s))[1]["reduced"]
     s["boundaries"].update(xmin="periodic", xmax="periodic", zmin="periodic", zmax="periodic")
-    s["joints"] = [{"point": [0, 0.01, 0], "normal": [0.6, 0.8, 0], "kn": 1e12}]   # inclined joint
+    s["joints"] = [{"point": [0, 0.01, 0], "normal": [0.6, 0.8, 0], "kn": 1e12}]  # inclined joint
     assert not reduce_scene(parse_scene(s))[1]["reduced"]

@@ -17,14 +17,14 @@ from dlsm_plugin.solver.simulation import Simulation
 
 from conftest import column_scene, write_toml
 
-PLUGIN = Path(__file__).resolve().parents[1] / "examples" / "plugin_example"     # the package's folder
+PLUGIN = Path(__file__).resolve().parents[1] / "examples" / "plugin_example"  # the package's folder
 
 
 def _plugin_module(name: str):
     """The example plugin's module ``name`` loaded from its file (as if installed)."""
     spec = importlib.util.spec_from_file_location(f"dlsm_example_{name}", PLUGIN / "dlsm_example_plugin" / f"{name}.py")
     mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod                      # dataclasses look their module up there
+    sys.modules[spec.name] = mod  # dataclasses look their module up there
     spec.loader.exec_module(mod)
     return mod
 
@@ -45,7 +45,7 @@ def test_unknown_pulse_is_refused_with_the_known_names():
 @pytest.fixture
 def gaussian():
     mod = _plugin_module("pulses")
-    registry.register(registry.PULSES, "gaussian", mod.Gaussian)      # the test hook (pip install -e does the same)
+    registry.register(registry.PULSES, "gaussian", mod.Gaussian)  # the test hook (pip install -e does the same)
     yield mod.Gaussian
     registry.unregister(registry.PULSES, "gaussian")
     sys.modules.pop(mod.__name__, None)
@@ -90,8 +90,11 @@ def test_bond_law_by_name():
     with pytest.raises(SceneError, match=r"lattice\.bond_law = 'lsm': allowed: central, dlsm"):
         parse_scene(s)
     s["lattice"].update(bond_law="dlsm", shear="cauchy")
-    with pytest.raises(SceneError, match=r"lattice\.shear = 'cauchy': allowed: 'hybrid', 'volumetric', 'paper' "
-                                         r"\('hybrid' and 'volumetric' are stable for every nu"):
+    with pytest.raises(
+        SceneError,
+        match=r"lattice\.shear = 'cauchy': allowed: 'hybrid', 'volumetric', 'paper' "
+        r"\('hybrid' and 'volumetric' are stable for every nu",
+    ):
         parse_scene(s)
     s["lattice"].update(bond_law="central", shear="hybrid")
     with pytest.raises(SceneError, match=r"lattice\.shear = 'hybrid': the bond law 'central' has no shear"):
@@ -109,13 +112,13 @@ def test_joint_laws_by_name_and_their_keys():
     assert "linear" in registry.names(registry.JOINT_LAWS)
     s = column_scene(length=0.1, joints=[_joint(kn=1e12)])
     j = parse_scene(s).joints[0]
-    assert (j.kn, j.ks) == (1e12, 1e12)                             # law = "linear" by default, ks = kn
+    assert (j.kn, j.ks) == (1e12, 1e12)  # law = "linear" by default, ks = kn
     s["joints"][0].update(law="linear", ks=0.0)
     assert parse_scene(s).joints[0].ks == 0.0
     s["joints"][0]["law"] = "lineer"
     with pytest.raises(SceneError, match=r"joints\[0\]\.law = 'lineer': allowed: linear"):
         parse_scene(s)
-    s["joints"][0].update(law="linear", thickness=1e-3)              # another law's key
+    s["joints"][0].update(law="linear", thickness=1e-3)  # another law's key
     with pytest.raises(SceneError, match=r"joints\[0\]\.thickness = 0\.001: unknown key .*known: .*kn, ks, law"):
         parse_scene(s)
 
@@ -127,7 +130,7 @@ def test_plugin_joint_law_keys_are_its_own(infilled):
     s["joints"][0].update(fill_poisson_ratio=0.5)
     with pytest.raises(SceneError, match=r"joints\[0\]\.fill_poisson_ratio = 0\.5: allowed -1 < value < 0\.5"):
         parse_scene(s)
-    s["joints"][0].update(fill_poisson_ratio=0.3, kn=1e12)           # the linear law's key
+    s["joints"][0].update(fill_poisson_ratio=0.3, kn=1e12)  # the linear law's key
     with pytest.raises(SceneError, match=r"joints\[0\]\.kn = 1000000000000\.0: unknown key .*fill_poisson_ratio"):
         parse_scene(s)
 
@@ -147,17 +150,20 @@ def test_plugin_joint_law_is_the_linear_joint_of_its_stiffness(infilled):
     d, L, yj = 1e-3, 0.1, 0.0505
     f = PAPER_ROCK.Cp / (120 * d)
     runs = {}
-    for name, params in (("infilled", dict(law="infilled", thickness=2e-3, fill_youngs_modulus=1e9,
-                                           fill_poisson_ratio=0.3)), ("linear", dict(kn=law.kn, ks=law.ks))):
-        s = column_scene(length=L, d=d, frequency=f, probes=[("incident", 0.08), ("transmitted", 0.03)],
-                         joints=[_joint(**params)])
+    for name, params in (
+        ("infilled", dict(law="infilled", thickness=2e-3, fill_youngs_modulus=1e9, fill_poisson_ratio=0.3)),
+        ("linear", dict(kn=law.kn, ks=law.ks)),
+    ):
+        s = column_scene(
+            length=L, d=d, frequency=f, probes=[("incident", 0.08), ("transmitted", 0.03)], joints=[_joint(**params)]
+        )
         runs[name] = Simulation(parse_scene(s)).run(progress=False)
     a, b = runs["infilled"], runs["linear"]
     for probe in ("incident", "transmitted"):
         np.testing.assert_array_equal(a.probes[probe]["velocity"], b.probes[probe]["velocity"])
     vi = -a.probes["incident"]["velocity"][:, 1]
     vt = -a.probes["transmitted"]["velocity"][:, 1]
-    t_incident = (L - 0.5 * (yj + 0.08)) / PAPER_ROCK.Cp + 0.5 / f     # before the reflection returns
+    t_incident = (L - 0.5 * (yj + 0.08)) / PAPER_ROCK.Cp + 0.5 / f  # before the reflection returns
     T = vws.transmitted_transient(HalfSine(f), 1e-8, law.kn, [L - yj]).T
     assert vt.max() / vi[a.time < t_incident].max() == pytest.approx(T, rel=2e-3)
 
@@ -174,27 +180,50 @@ def test_installed_plugin_is_found_by_its_entry_point(tmp_path):
 
     pytest.importorskip("setuptools")
     target = tmp_path / "site"
-    subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation",
-                    "--no-index", "--target", str(target), str(PLUGIN)], check=True)
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "install",
+            "--quiet",
+            "--no-deps",
+            "--no-build-isolation",
+            "--no-index",
+            "--target",
+            str(target),
+            str(PLUGIN),
+        ],
+        check=True,
+    )
     env = dict(os.environ, PYTHONPATH=str(target))
     cli = [sys.executable, "-c", "import sys; from dlsm_plugin.cli import main; sys.exit(main(sys.argv[1:]))"]
     fill = dict(thickness=2e-3, fill_youngs_modulus=1e9, fill_poisson_ratio=0.3)
-    kn, ks = 1e9 * 0.7 / (1.3 * 0.4) / 2e-3, 1e9 / 2.6 / 2e-3        # M_f / t, G_f / t
+    kn, ks = 1e9 * 0.7 / (1.3 * 0.4) / 2e-3, 1e9 / 2.6 / 2e-3  # M_f / t, G_f / t
     probes = {}
     for name, law in (("infilled", dict(law="infilled", **fill)), ("linear", dict(kn=kn, ks=ks))):
-        s = column_scene(length=0.02, d=1e-3, probes=[("far", 0.005)],
-                         joints=[{"point": [0.0, 0.0105, 0.0], "normal": [0.0, 1.0, 0.0], **law}])
+        s = column_scene(
+            length=0.02,
+            d=1e-3,
+            probes=[("far", 0.005)],
+            joints=[{"point": [0.0, 0.0105, 0.0], "normal": [0.0, 1.0, 0.0], **law}],
+        )
         s["source"]["pulse"] = "gaussian"
         scene = tmp_path / f"{name}.toml"
         write_toml(scene, s)
         out = tmp_path / name
-        r = subprocess.run(cli + ["run", str(scene), "--out", str(out), "--quiet"], env=env,
-                           capture_output=True, text=True)
+        r = subprocess.run(
+            cli + ["run", str(scene), "--out", str(out), "--quiet"], env=env, capture_output=True, text=True
+        )
         assert r.returncode == 0, r.stderr
         assert json.loads((out / "summary.json").read_text())["completed"]
         probes[name] = read_probes_h5(out / "probes.h5")[1]["far"]["velocity"]
-    assert np.abs(probes["linear"]).max() > 1e-2                   # the pulse has crossed the joint
+    assert np.abs(probes["linear"]).max() > 1e-2  # the pulse has crossed the joint
     np.testing.assert_array_equal(probes["infilled"], probes["linear"])
-    r = subprocess.run(cli + ["vws", "--pulse", "gaussian", "--frequency", "2e4", "--kn", "1e12", "--json"],
-                       env=env, capture_output=True, text=True)
+    r = subprocess.run(
+        cli + ["vws", "--pulse", "gaussian", "--frequency", "2e4", "--kn", "1e12", "--json"],
+        env=env,
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 0, r.stderr

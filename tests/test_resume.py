@@ -25,8 +25,12 @@ HERE = Path(__file__).parent
 
 
 def _column(**extra):
-    s = column_scene(length=0.05, d=1e-3, probes=[("near", 0.04), ("far", 0.01)],
-                     joints=[{"point": [0.0, 0.0255, 0.0], "normal": [0.0, 1.0, 0.0], "kn": 5e12, "ks": 2e12}])
+    s = column_scene(
+        length=0.05,
+        d=1e-3,
+        probes=[("near", 0.04), ("far", 0.01)],
+        joints=[{"point": [0.0, 0.0255, 0.0], "normal": [0.0, 1.0, 0.0], "kn": 5e12, "ks": 2e12}],
+    )
     s["output"] = {"fields_every": 25, "fields": ["velocity", "stress"]}
     s.update(extra)
     return s
@@ -36,8 +40,10 @@ def _rotated():
     # inclined viscous faces: the explicit off-diagonal dashpots carry state (v[n-3/2]) across the checkpoint
     d = 2e-3
     return {
-        "geometry": {"builder": str(HERE / "gmsh_models.py") + ":rotated_box",
-                     "parameters": {"size": [0.02, 0.02, d], "angle_deg": 30.0}},
+        "geometry": {
+            "builder": str(HERE / "gmsh_models.py") + ":rotated_box",
+            "parameters": {"size": [0.02, 0.02, d], "angle_deg": 30.0},
+        },
         "material": {"density": 2120.0, "youngs_modulus": 27.878e9, "poisson_ratio": 0.2987},
         "lattice": {"diameter": d, "origin": [0.0, 0.0, 0.0], "rotation_deg": 30.0},
         "source": {"surface": "ymax", "pulse": "half-sine", "frequency": 2e5},
@@ -66,15 +72,22 @@ def _h5_arrays(path):
 def _coupled():
     # FEM above, particles with a joint below: the coupled [fem] model through the same checkpoints
     pytest.importorskip("dolfinx_solver")
-    s = column_scene(length=0.03, width_cells=2, d=1e-3, wavelength_d=20, probes=[("fem", 0.025), ("dlsm", 0.005)],
-                     joints=[{"point": [0.0, 0.0105, 0.0], "normal": [0.0, 1.0, 0.0], "kn": 5e12, "ks": 2e12}])
+    s = column_scene(
+        length=0.03,
+        width_cells=2,
+        d=1e-3,
+        wavelength_d=20,
+        probes=[("fem", 0.025), ("dlsm", 0.005)],
+        joints=[{"point": [0.0, 0.0105, 0.0], "normal": [0.0, 1.0, 0.0], "kn": 5e12, "ks": 2e12}],
+    )
     s["fem"] = {"h": 2e-3, "regions": [{"box": [[0, 0.016, 0], [2e-3, 0.03, 2e-3]]}]}
     s["output"] = {"fields_every": 20, "fields": ["velocity", "stress"]}
     return s
 
 
-@pytest.mark.parametrize("make", [_column, _rotated, _coupled],
-                         ids=["box-column-with-joint", "gmsh-inclined-dashpots", "coupled-fem"])
+@pytest.mark.parametrize(
+    "make", [_column, _rotated, _coupled], ids=["box-column-with-joint", "gmsh-inclined-dashpots", "coupled-fem"]
+)
 def test_resumed_run_is_bit_identical(make, tmp_path):
     ref_dir, cut_dir = tmp_path / "ref", tmp_path / "cut"
     sim_ref, ref = _run_through(make(), ref_dir)
@@ -87,7 +100,7 @@ def test_resumed_run_is_bit_identical(make, tmp_path):
     sim_cut, part = _run_through(make(), cut_dir, stop_after=stop)
     assert part.interrupted and not part.summary["completed"]
     assert (cut_dir / "checkpoint.npz").is_file()
-    t_part, _ = read_probes_h5(cut_dir / "probes.h5")        # flushed: the records so far
+    t_part, _ = read_probes_h5(cut_dir / "probes.h5")  # flushed: the records so far
     assert len(t_part) == len(part.time) > 0
     with h5py.File(cut_dir / "probes.h5") as h5:
         assert not h5.attrs["completed"]
@@ -103,7 +116,7 @@ def test_resumed_run_is_bit_identical(make, tmp_path):
     a, b = _h5_arrays(ref_dir / "probes.h5"), _h5_arrays(cut_dir / "probes.h5")
     assert a.keys() == b.keys()
     for k in a:
-        assert np.array_equal(a[k], b[k]), k                 # bit-identical
+        assert np.array_equal(a[k], b[k]), k  # bit-identical
     assert sim._field_state == sim_ref._field_state and len(sim._field_state["steps"]) > 2
     series = ["fields"] + (["fem_fields"] if make is _coupled else [])
     for name in series:
@@ -132,13 +145,13 @@ def test_periodic_checkpoints(tmp_path):
     s["output"]["checkpoint_every"] = 20
     sim, r = _run_through(s, tmp_path, stop_after=50)
     ck = np.load(tmp_path / "checkpoint.npz")
-    assert int(ck["step_index"]) == 50                         # the interruption's, after the periodic ones
+    assert int(ck["step_index"]) == 50  # the interruption's, after the periodic ones
 
 
 def test_sigint_to_a_subprocess_then_resume(tmp_path):
     """SIGINT during ``dlsm run``: exit 130, probes flushed, checkpoint; ``--resume`` == uninterrupted."""
     s = column_scene(length=0.1, d=1e-3, probes=[("mid", 0.05)])
-    s["time"]["duration"] = 8000 * 1.5e-7                     # 8k steps: long enough to be interrupted
+    s["time"]["duration"] = 8000 * 1.5e-7  # 8k steps: long enough to be interrupted
     s["time"]["dt"] = 1.5e-7
     s["time"]["record_every"] = 20
     s["output"] = {"checkpoint_every": 200}
@@ -146,8 +159,13 @@ def test_sigint_to_a_subprocess_then_resume(tmp_path):
     write_toml(scene_path, s)
     out = tmp_path / "cut"
     env = dict(os.environ, NUMBA_THREADING_LAYER="omp")
-    proc = subprocess.Popen([sys.executable, "-m", "dlsm_plugin.cli", "run", str(scene_path), "--out", str(out), "--quiet"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "dlsm_plugin.cli", "run", str(scene_path), "--out", str(out), "--quiet"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
     t0 = time.time()
     while not (out / "checkpoint.npz").exists():
         assert proc.poll() is None, proc.communicate()
@@ -163,7 +181,7 @@ def test_sigint_to_a_subprocess_then_resume(tmp_path):
     assert len(t_part) == int(ck["rec_count"])
 
     assert main(["run", str(scene_path), "--out", str(out), "--resume", "--quiet"]) == 0
-    assert not (out / "checkpoint.npz").exists()              # a finished run leaves no checkpoint
+    assert not (out / "checkpoint.npz").exists()  # a finished run leaves no checkpoint
     ref = tmp_path / "ref"
     assert main(["run", str(scene_path), "--out", str(ref), "--quiet"]) == 0
     a, b = _h5_arrays(ref / "probes.h5"), _h5_arrays(out / "probes.h5")

@@ -59,7 +59,7 @@ def test_nan_in_one_particle_stops_the_run_there(inject, found, tmp_path):
 
     f = r.failure
     assert f is not None and not r.summary["completed"] and not r.interrupted
-    assert f.what == "non-finite velocity" and f.particle == i      # where it began, not where it spread
+    assert f.what == "non-finite velocity" and f.particle == i  # where it began, not where it spread
     assert f.position == pytest.approx(tuple(X[i]))
     # found at the next check or before the checkpoint due after 60 steps: no checkpoint of that
     # state is written, the one of step 40 stays
@@ -69,8 +69,13 @@ def test_nan_in_one_particle_stops_the_run_there(inject, found, tmp_path):
     assert r.time[-1] < found * sim.dt
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["completed"] is False
-    assert summary["failure"] == {"step": found, "time": pytest.approx(found * sim.dt), "what": "non-finite velocity",
-                                  "particle": i, "position": pytest.approx(list(X[i]))}
+    assert summary["failure"] == {
+        "step": found,
+        "time": pytest.approx(found * sim.dt),
+        "what": "non-finite velocity",
+        "particle": i,
+        "position": pytest.approx(list(X[i])),
+    }
     with h5py.File(tmp_path / "probes.h5") as h5:
         assert not h5.attrs["completed"]
 
@@ -102,8 +107,11 @@ def test_unstable_step_is_caught():
 
 def test_dlsm_run_exits_3_and_writes_the_failure(tmp_path, monkeypatch, capsys):
     # a step 1.5 x the critical one, as if the scene had asked for it
-    monkeypatch.setattr(simulation, "choose_step",
-                        lambda tc, dt_crit, what="": (1.5 * dt_crit, math.ceil(tc.duration / (1.5 * dt_crit))))
+    monkeypatch.setattr(
+        simulation,
+        "choose_step",
+        lambda tc, dt_crit, what="": (1.5 * dt_crit, math.ceil(tc.duration / (1.5 * dt_crit))),
+    )
     out = tmp_path / "run"
     assert main(["run", str(ROOT / "examples" / "single_joint.toml"), "--out", str(out), "--quiet"]) == 3
     err = capsys.readouterr().err.strip().splitlines()[-1]
@@ -125,9 +133,15 @@ def test_example_run_does_not_trip_the_guard():
 
 def test_energy_bound_holds_without_the_margin():
     """KE <= B / (1 - (dt/dt_crit)^2) at every step: the bound is rigorous, the margin is slack."""
-    sim = Simulation(parse_scene(column_scene(length=0.05, d=1e-3,
-                                              joints=[{"point": [0.0, 0.0255, 0.0], "normal": [0.0, 1.0, 0.0],
-                                                       "kn": 5e12, "ks": 2e12}])))
+    sim = Simulation(
+        parse_scene(
+            column_scene(
+                length=0.05,
+                d=1e-3,
+                joints=[{"point": [0.0, 0.0255, 0.0], "normal": [0.0, 1.0, 0.0], "kn": 5e12, "ks": 2e12}],
+            )
+        )
+    )
     guard = RunGuard(sim.integrator, sim.dt_critical, sim.n_steps)
     integ, m = sim.integrator, sim.region.mass
     worst = 0.0
@@ -148,8 +162,11 @@ def test_a_model_without_source_stays_at_rest():
 
 def test_coupled_run_reports_the_failure(monkeypatch):
     pytest.importorskip("dolfinx_solver")
-    monkeypatch.setattr(simulation, "choose_step",
-                        lambda tc, dt_crit, what="": (1.5 * dt_crit, math.ceil(tc.duration / (1.5 * dt_crit))))
+    monkeypatch.setattr(
+        simulation,
+        "choose_step",
+        lambda tc, dt_crit, what="": (1.5 * dt_crit, math.ceil(tc.duration / (1.5 * dt_crit))),
+    )
     s = column_scene(length=0.06, width_cells=2, d=1e-3, wavelength_d=40, probes=[("fem", 0.045), ("dlsm", 0.015)])
     s["fem"] = {"h": 2e-3, "regions": [{"box": [[0, 0.03, 0], [2e-3, 0.06, 2e-3]]}]}
     sim = Simulation(parse_scene(s))
@@ -162,8 +179,11 @@ def test_coupled_run_reports_the_failure(monkeypatch):
 
 
 def test_dlsm_validate_reports_a_failed_run_as_a_failure(tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(simulation, "choose_step",
-                        lambda tc, dt_crit, what="": (1.5 * dt_crit, math.ceil(tc.duration / (1.5 * dt_crit))))
+    monkeypatch.setattr(
+        simulation,
+        "choose_step",
+        lambda tc, dt_crit, what="": (1.5 * dt_crit, math.ceil(tc.duration / (1.5 * dt_crit))),
+    )
     assert main(["validate", "--out", str(tmp_path), "--quick", "--only", "intact_lr"]) == 3
     assert "error: run failed at step " in capsys.readouterr().err
     assert not (tmp_path / "report.md").exists()

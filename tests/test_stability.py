@@ -49,9 +49,11 @@ def test_poisson_ratio_matrix(nu):
     va, vb = -r.probes["a"]["velocity"][:, 1], -r.probes["b"]["velocity"][:, 1]
     speed = 0.15 / (_arrival(r.time, vb) - _arrival(r.time, va))
     err = speed / mat.Cp - 1
-    print(f"nu={nu}: dt={sim.dt:.3e} s (dt_crit {sim.dt_critical:.3e}, sqrt(m/3kn) {np.sqrt(mat.rho * D**3 / (3 * sim.region.kn.max())):.3e}), "
-          f"Cp error {100 * err:+.3f} %, peak {vb.max():.4f}")
-    assert np.all(np.isfinite(vb)) and np.abs(vb).max() < 1.1     # no blow-up
+    print(
+        f"nu={nu}: dt={sim.dt:.3e} s (dt_crit {sim.dt_critical:.3e}, sqrt(m/3kn) {np.sqrt(mat.rho * D**3 / (3 * sim.region.kn.max())):.3e}), "
+        f"Cp error {100 * err:+.3f} %, peak {vb.max():.4f}"
+    )
+    assert np.all(np.isfinite(vb)) and np.abs(vb).max() < 1.1  # no blow-up
     assert abs(err) < 1e-2
     # dt_crit against the complete lattice's 2 / omega_max (Fourier symbol): the hybrid column is the
     # paper's lattice inside where nu <= 0.36 (certified) and volumetric at its two ends and above.
@@ -71,7 +73,7 @@ def _block_moduli(region, L):
     """(E, nu) of a block [0, L]^3 from its static uniaxial-strain response (K solved densely)."""
     K = stiffness_matrix(region)
     X = region.X
-    on = lambda a, v: np.flatnonzero(np.abs(X[:, a] - v) < 1e-9)   # noqa: E731
+    on = lambda a, v: np.flatnonzero(np.abs(X[:, a] - v) < 1e-9)  # noqa: E731
     A, e = L * L, 1e-4
     fixed = np.zeros(region.n_dof, bool)
     for a in range(3):
@@ -115,8 +117,15 @@ def test_joint_stiffness_matrix(Kn):
     d = lam / 100
     kn = Kn * 2 * np.pi * 20e3 * PAPER_ROCK.Z
     y_j = 0.1005
-    s = periodic(column_scene(length=0.25, d=d, frequency=20e3, probes=[("inc", 0.2), ("tr", 0.05)],
-                              joints=[{"point": [0, (np.floor(y_j / d) + 0.5) * d, 0], "normal": [0, 1, 0], "kn": kn}]))
+    s = periodic(
+        column_scene(
+            length=0.25,
+            d=d,
+            frequency=20e3,
+            probes=[("inc", 0.2), ("tr", 0.05)],
+            joints=[{"point": [0, (np.floor(y_j / d) + 0.5) * d, 0], "normal": [0, 1, 0], "kn": kn}],
+        )
+    )
     s["domain"]["box"] = [[0, 0, 0], [d, round(0.25 / d) * d, d]]
     for p in s["probes"]:
         p["point"] = [d / 2, round(p["point"][1] / d) * d, d / 2]
@@ -131,7 +140,9 @@ def test_joint_stiffness_matrix(Kn):
     ymax = s["domain"]["box"][1][1]
     yj = s["joints"][0]["point"][1]
     T_ref = vws.transmitted_transient(HalfSine(20e3), 1e-8, kn, [ymax - yj]).T
-    print(f"Kn={Kn:g}: dt={sim.dt:.3e} s, |T| DLSM {T:.5f} VWS {T_ref:.5f}, error {T - T_ref:+.2e} ({100 * (T / T_ref - 1):+.3f} %)")
+    print(
+        f"Kn={Kn:g}: dt={sim.dt:.3e} s, |T| DLSM {T:.5f} VWS {T_ref:.5f}, error {T - T_ref:+.2e} ({100 * (T / T_ref - 1):+.3f} %)"
+    )
     assert np.all(np.isfinite(vt)) and np.abs(vt).max() <= 1.01
     # lr = 1/100: the half-sine's peak itself drifts by up to 0.23 % over the column (lattice dispersion,
     # docs/validation.md Fig 5 table), which is all that is left as Kn -> infinity; 0.1 % more for the
@@ -144,8 +155,16 @@ def test_joint_at_angle_to_the_lattice(rotation):
     # the joint plane y = const at `rotation` to the lattice axes (a rotated periodic column), lr = 1/60
     lam = PAPER_ROCK.Cp / 20e3
     d = lam / 60
-    s = periodic(column_scene(length=round(0.25 / d) * d, d=d, frequency=20e3, probes=[("inc", 0.2), ("tr", 0.05)],
-                              joints=[{"point": [0, 0.1003, 0], "normal": [0, 1, 0], "kn": 400e9}]), rotation)
+    s = periodic(
+        column_scene(
+            length=round(0.25 / d) * d,
+            d=d,
+            frequency=20e3,
+            probes=[("inc", 0.2), ("tr", 0.05)],
+            joints=[{"point": [0, 0.1003, 0], "normal": [0, 1, 0], "kn": 400e9}],
+        ),
+        rotation,
+    )
     s["lattice"]["diameter"] = d
     w, _ = periodic_width(rotation, d)
     s["domain"]["box"] = [[0, 0, 0], [w, round(0.25 / d) * d, d]]
@@ -158,9 +177,11 @@ def test_joint_at_angle_to_the_lattice(rotation):
     vt = -r.probes["tr"]["velocity"][:, 1]
     T = vt.max() / vi[r.time < 0.1 / PAPER_ROCK.Cp + 25e-6].max()
     T_ref = vws.transmitted_transient(HalfSine(20e3), 1e-8, 400e9, [s["domain"]["box"][1][1] - 0.1003]).T
-    print(f"rotation {rotation}: {r.summary['n_particles']} particles, dt={sim.dt:.3e}, |T1| {T:.5f} vs VWS {T_ref:.5f} ({100 * (T / T_ref - 1):+.3f} %)")
+    print(
+        f"rotation {rotation}: {r.summary['n_particles']} particles, dt={sim.dt:.3e}, |T1| {T:.5f} vs VWS {T_ref:.5f} ({100 * (T / T_ref - 1):+.3f} %)"
+    )
     assert np.abs(vt).max() < 1.0
-    assert T == pytest.approx(T_ref, rel=1e-2)   # Table 1's bar (at lr = 1/420 it is met to 0.14 %)
+    assert T == pytest.approx(T_ref, rel=1e-2)  # Table 1's bar (at lr = 1/420 it is met to 0.14 %)
 
 
 @pytest.mark.parametrize("nu_target", [0.25, 0.3, 0.49])
@@ -171,9 +192,11 @@ def test_irregular_packing_elastic_constants_and_stability(nu_target):
     lat = cubic_lattice(Box((0, 0, 0), (6.0, 6.0, 6.0)), 1.0, jitter=0.15, seed=3)
     region = ParticleRegion(lat, np.zeros(lat.n_particles, int), [mat])
     E, nu, K = _block_moduli(region, 6.0)
-    print(f"irregular packing (jitter 0.15 d): E error {100 * (E / mat.E - 1):+.2f} %, nu {nu:.4f} (target {nu_target}), alpha d = {lat.alpha():.3f}")
+    print(
+        f"irregular packing (jitter 0.15 d): E error {100 * (E / mat.E - 1):+.2f} %, nu {nu:.4f} (target {nu_target}), alpha d = {lat.alpha():.3f}"
+    )
     assert abs(E / mat.E - 1) < 0.1 and abs(nu - nu_target) < 0.05
-    assert np.linalg.eigvalsh(K)[0] > -1e-12 * np.abs(K).max()      # positive semi-definite
+    assert np.linalg.eigvalsh(K)[0] > -1e-12 * np.abs(K).max()  # positive semi-definite
     # stable with the automatic step over 2000 steps, energy conserved (K stays symmetric)
     integ = CentralDifference(region, 0.8 * region.stable_dt())
     integ.u[:] = 1e-6 * np.random.default_rng(0).standard_normal(region.n_dof)
@@ -195,7 +218,7 @@ def test_hundred_thousand_steps_bounded_energy():
     lat = cubic_lattice(Box((0, 0, 0), (4.0, 4.0, 4.0)), 1.0)
     region = ParticleRegion(lat, np.zeros(lat.n_particles, int), [mat])
     integ = CentralDifference(region, 0.95 * region.stable_dt())
-    integ.u[:] = 1e-6 * np.random.default_rng(1).standard_normal(region.n_dof)   # every mode excited
+    integ.u[:] = 1e-6 * np.random.default_rng(1).standard_normal(region.n_dof)  # every mode excited
     integ.compute_force()
     Hs = []
     for n in range(100_000):
@@ -222,7 +245,7 @@ def test_coupled_interface_at_h_4d_long_run():
 
     t_start = time.perf_counter()
     threads = numba.get_num_threads()
-    numba.set_num_threads(1)        # a small model on a shared 2-core machine (as tests/test_coupling.py)
+    numba.set_num_threads(1)  # a small model on a shared 2-core machine (as tests/test_coupling.py)
     try:
         scene, times = sandwich_column(4, pulse_d=20.0, d=D)
         assert "dt" not in scene["time"]
@@ -243,7 +266,7 @@ def test_coupled_interface_at_h_4d_long_run():
             rec.append(_record(integ, min(chunk, sim.n_steps - integ.step_index), sim.probes.P))
             v_max = max(v_max, float(np.abs(integ.v).max()))
             if not np.all(np.isfinite(integ.v)) or v_max > 1e3:
-                break                                        # blown up: stop before overflow
+                break  # blown up: stop before overflow
             # shadow energy H[n-1/2] of the state (u[n], v[n-1/2]): u[n-1] = u[n] - dt v[n-1/2]
             R.internal_force(integ.u, f)
             H.append(shadow_energy(R.mass, integ.v, integ.u - dt * integ.v, f))
@@ -258,14 +281,16 @@ def test_coupled_interface_at_h_4d_long_run():
     finally:
         numba.set_num_threads(threads)
     t_H, H = np.array(t_H), np.array(H) / E_in
-    after = t_H > T_pulse + dt                        # the source has stopped
-    i_in = np.argmin(np.abs(t_H - 30 * D / PAPER_ROCK.Cp))   # pulse all in, not yet at the core (40 d down)
+    after = t_H > T_pulse + dt  # the source has stopped
+    i_in = np.argmin(np.abs(t_H - 30 * D / PAPER_ROCK.Cp))  # pulse all in, not yet at the core (40 d down)
     wall = time.perf_counter() - t_start
-    print(f"coupled h = 4 d: {integ.step_index} steps, dt={dt:.3e} s (dt_crit {sim.dt_critical:.3e}), "
-          f"reflection FEM->DLSM {100 * R1:.2f} % DLSM->FEM {100 * R2:.2f} % (80 d pulse "
-          f"{100 * long_pulse.R_fem_to_dlsm:.2f} % / {100 * long_pulse.R_dlsm_to_fem:.2f} %), max |v| {v_max:.4f} m/s, "
-          f"energy/E_in {H[i_in]:.4f} (pulse in), {H[np.argmin(np.abs(t_H - 3 * L / PAPER_ROCK.Cp))]:.2e} (3 transits), "
-          f"{H[-1]:.2e} (end), max rise {np.diff(H[after]).max():+.1e}; {wall:.1f} s ({t_loop:.1f} s long run)")
+    print(
+        f"coupled h = 4 d: {integ.step_index} steps, dt={dt:.3e} s (dt_crit {sim.dt_critical:.3e}), "
+        f"reflection FEM->DLSM {100 * R1:.2f} % DLSM->FEM {100 * R2:.2f} % (80 d pulse "
+        f"{100 * long_pulse.R_fem_to_dlsm:.2f} % / {100 * long_pulse.R_dlsm_to_fem:.2f} %), max |v| {v_max:.4f} m/s, "
+        f"energy/E_in {H[i_in]:.4f} (pulse in), {H[np.argmin(np.abs(t_H - 3 * L / PAPER_ROCK.Cp))]:.2e} (3 transits), "
+        f"{H[-1]:.2e} (end), max rise {np.diff(H[after]).max():+.1e}; {wall:.1f} s ({t_loop:.1f} s long run)"
+    )
     # no blow-up: the incident wave is 1 m/s; Q1 at h = 4 d carries the 20 d half-sine on only 5
     # elements and its dispersion makes the slope jumps ring, overshooting by 9-14 % (measured:
     # 8.7 % in this run's FEM layers checked at every step, 7.9 % sampled every 10 steps as here;
@@ -314,13 +339,14 @@ def test_stability_matrix_cell(case, nu):
     assert r["ke_over_H"] <= SM.KE_BOUND and r["H_drift"] < 1e-9
 
 
-@pytest.mark.parametrize("case", ["free faces, 30 deg lattice", "soft joint 1e-3 M/d, free faces",
-                                  "irregular packing (jitter 0.15 d)"])
+@pytest.mark.parametrize(
+    "case", ["free faces, 30 deg lattice", "soft joint 1e-3 M/d, free faces", "irregular packing (jitter 0.15 d)"]
+)
 def test_paper_formulation_is_refused_where_indefinite(case):
     from dlsm_plugin.errors import SceneError
 
     s = SM.CASES[case](0.49)
-    assert SM.cell(s, "paper", steps=0)["min_ratio"] < -1e-4       # the review's cases: -4e-4 ... -4e-2
+    assert SM.cell(s, "paper", steps=0)["min_ratio"] < -1e-4  # the review's cases: -4e-4 ... -4e-2
     s["lattice"]["shear"] = "paper"
     with pytest.raises(SceneError, match="lattice.shear"):
         Simulation(parse_scene(s))
@@ -345,21 +371,25 @@ def _review_scene(nu, rotation, joints=(), shear="hybrid"):
     """The outside review's hard cases: an 8 x 30 x 8 d box, free sides, a 1 m/s half-sine P wave
     from ymax (40 d long), viscous ymin, 150 transit times (> 5000 steps)."""
     mat = Material(2500.0, 30e9, nu)
-    s = {"material": {"density": mat.rho, "youngs_modulus": mat.E, "poisson_ratio": nu},
-         "lattice": {"kind": "cubic", "diameter": D, "rotation_deg": rotation, "shear": shear},
-         "domain": {"box": [[0, 0, 0], [8 * D, 30 * D, 8 * D]]},
-         "source": {"face": "ymax", "pulse": "half-sine", "frequency": mat.Cp / (40 * D)},
-         "boundaries": {"ymin": "viscous"},
-         "probes": [{"name": "mid", "point": [4 * D, 15 * D, 4 * D], "average": "plane"}],
-         "time": {"duration": 150 * 30 * D / mat.Cp}}
+    s = {
+        "material": {"density": mat.rho, "youngs_modulus": mat.E, "poisson_ratio": nu},
+        "lattice": {"kind": "cubic", "diameter": D, "rotation_deg": rotation, "shear": shear},
+        "domain": {"box": [[0, 0, 0], [8 * D, 30 * D, 8 * D]]},
+        "source": {"face": "ymax", "pulse": "half-sine", "frequency": mat.Cp / (40 * D)},
+        "boundaries": {"ymin": "viscous"},
+        "probes": [{"name": "mid", "point": [4 * D, 15 * D, 4 * D], "average": "plane"}],
+        "time": {"duration": 150 * 30 * D / mat.Cp},
+    }
     if joints:
         s["joints"] = [dict(j, kn=j["kn"] * mat.p_modulus / D, ks=j["kn"] * mat.p_modulus / D) for j in joints]
     return s
 
 
-REVIEW = {"nu 0.45, 30 deg lattice, free sides": (0.45, 30.0, ()),
-          "nu 0.49, soft joint, aligned": (0.49, 0.0, ({"point": [0, 15.5 * D, 0], "normal": [0, 1, 0], "kn": 1e-3},)),
-          "nu 0.47, 45 deg lattice, joint": (0.47, 45.0, ({"point": [0, 15.3 * D, 0], "normal": [0, 1, 0], "kn": 1.0},))}
+REVIEW = {
+    "nu 0.45, 30 deg lattice, free sides": (0.45, 30.0, ()),
+    "nu 0.49, soft joint, aligned": (0.49, 0.0, ({"point": [0, 15.5 * D, 0], "normal": [0, 1, 0], "kn": 1e-3},)),
+    "nu 0.47, 45 deg lattice, joint": (0.47, 45.0, ({"point": [0, 15.3 * D, 0], "normal": [0, 1, 0], "kn": 1.0},)),
+}
 
 
 @pytest.mark.parametrize("case", list(REVIEW))

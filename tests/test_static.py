@@ -22,7 +22,7 @@ def _solve(K, fixed, u_prescribed):
     free = ~fixed
     u = u_prescribed.copy()
     u[free] = np.linalg.solve(K[np.ix_(free, free)], -K[np.ix_(free, fixed)] @ u_prescribed[fixed])
-    return u, K @ u   # displacement and the reactions (K u = external force)
+    return u, K @ u  # displacement and the reactions (K u = external force)
 
 
 @pytest.mark.parametrize("nu", [0.0, 0.2, 0.2987, 0.4])
@@ -30,9 +30,9 @@ def test_block_recovers_E_and_nu(lattice, nu):
     mat = Material(2000.0, 10e9, nu)
     region = ParticleRegion(lattice, np.zeros(lattice.n_particles, int), [mat])
     K = stiffness_matrix(region)
-    assert np.abs(K - K.T).max() <= 1e-12 * np.abs(K).max()   # potential-based: K symmetric
+    assert np.abs(K - K.T).max() <= 1e-12 * np.abs(K).max()  # potential-based: K symmetric
     X = region.X
-    on = lambda axis, v: np.flatnonzero(np.abs(X[:, axis] - v) < 1e-9)   # noqa: E731
+    on = lambda axis, v: np.flatnonzero(np.abs(X[:, axis] - v) < 1e-9)  # noqa: E731
     L, A, eps = N * 1.0, (N * 1.0) ** 2, 1e-4
 
     # uniaxial strain: rollers on all faces, the top pushed down by eps L; interior solved for
@@ -43,8 +43,8 @@ def test_block_recovers_E_and_nu(lattice, nu):
         fixed[3 * on(axis, L) + axis] = True
     up[3 * on(1, L) + 1] = -eps * L
     _, R = _solve(K, fixed, up)
-    M = -R[3 * on(1, L) + 1].sum() / A / eps            # sigma_yy / eps_yy = lambda + 2G
-    lam = -R[3 * on(0, L) + 0].sum() / A / eps          # sigma_xx / eps_yy = lambda
+    M = -R[3 * on(1, L) + 1].sum() / A / eps  # sigma_yy / eps_yy = lambda + 2G
+    lam = -R[3 * on(0, L) + 0].sum() / A / eps  # sigma_xx / eps_yy = lambda
 
     # simple shear: u_x = gamma y on the whole boundary, interior free
     bnd = np.zeros(lattice.n_particles, bool)

@@ -26,11 +26,11 @@ from dlsm_plugin.errors import SceneError
 from dlsm_plugin.material import PAPER_ROCK, Material
 from dlsm_plugin.sources.pulses import HalfSine, SineCycles
 
-F = 20e3                      # the paper's pulse frequency (Hz)
+F = 20e3  # the paper's pulse frequency (Hz)
 W0 = 2.0 * math.pi * F
 CP, Z = PAPER_ROCK.Cp, PAPER_ROCK.Z
-LAM = CP / F                  # wavelength (m)
-DT = 1.0 / (2000 * F)         # 1000 samples per half-sine
+LAM = CP / F  # wavelength (m)
+DT = 1.0 / (2000 * F)  # 1000 samples per half-sine
 
 
 def kn_of(Kn):
@@ -94,7 +94,7 @@ def joints_characteristics(v_i, dt, kn, delays, Z):
 def transfer_matrix(omega, kn, positions, Z, Cp):
     """(T, R) by a product of 2x2 matrices on (right, left) amplitudes: exact but unstable at
     high frequency and large N, so only used here at low frequency for 3 joints."""
-    A = np.array([[1.0, 1.0], [-Z, Z]], dtype=complex)      # (a, b) -> (v, sigma)
+    A = np.array([[1.0, 1.0], [-Z, Z]], dtype=complex)  # (a, b) -> (v, sigma)
     Ai = np.linalg.inv(A)
     out_T, out_R = [], []
     for om in np.atleast_1d(omega):
@@ -157,7 +157,7 @@ def test_single_joint_matches_time_domain_ode(kn):
     res = vws.transmitted_transient(HalfSine(F), DT, kn, [0.0], t_end=t_end)
     ref_t = single_joint_ode(res.incident, DT, kn, Z)
     assert rel_l2(res.transmitted, ref_t) < 1e-4
-    assert rel_l2(res.reflected, res.incident - ref_t) < 1e-4     # R = 1 - T
+    assert rel_l2(res.reflected, res.incident - ref_t) < 1e-4  # R = 1 - T
 
 
 def test_paper_table1_case():
@@ -251,8 +251,7 @@ def test_observe_offset_is_a_pure_delay():
     """Observing 40 samples of travel beyond the outer joints shifts both waves by 40 samples."""
     x = vws.joint_set_positions(4, 0.2 * LAM)
     base = vws.transmitted_transient(HalfSine(F), DT, 1000e9, x, t_end=8 / F)
-    off = vws.transmitted_transient(HalfSine(F), DT, 1000e9, x, t_end=8 / F,
-                                    observe_offset=40 * DT * CP)
+    off = vws.transmitted_transient(HalfSine(F), DT, 1000e9, x, t_end=8 / F, observe_offset=40 * DT * CP)
     assert np.max(np.abs(off.transmitted[40:] - base.transmitted[:-40])) < 1e-9
     assert np.max(np.abs(off.reflected[40:] - base.reflected[:-40])) < 1e-9
     assert np.all(off.reflected[:40] == 0.0)
@@ -282,9 +281,11 @@ def test_energy_conservation_per_frequency(n):
 
 
 @settings(max_examples=25, deadline=None)
-@given(st.lists(st.floats(0.001, 2.0), min_size=1, max_size=12),
-       st.lists(st.floats(-3.0, 6.0), min_size=1, max_size=12),
-       st.floats(0.0, 100.0))
+@given(
+    st.lists(st.floats(0.001, 2.0), min_size=1, max_size=12),
+    st.lists(st.floats(-3.0, 6.0), min_size=1, max_size=12),
+    st.floats(0.0, 100.0),
+)
 def test_energy_conservation_property(spacings_in_lambda, log_Kn, w_over_w0):
     n = min(len(spacings_in_lambda), len(log_Kn))
     x = np.concatenate([[0.0], np.cumsum(spacings_in_lambda[: n - 1])]) * LAM
@@ -316,22 +317,25 @@ def test_transient_stack_of_30_joints_is_clean():
 
 
 # --------------------------------------------------------------------------- validation
-@pytest.mark.parametrize("call, key", [
-    (lambda: vws.transfer_functions(W0, -1.0, [0.0], Z, CP), "vws.kn"),
-    (lambda: vws.transfer_functions(W0, [1e9, 1e9], [0.0, 1.0, 2.0], Z, CP), "vws.kn"),
-    (lambda: vws.transfer_functions(W0, 1e9, [0.0, 0.0], Z, CP), "vws.positions"),
-    (lambda: vws.joint_set_positions(0, 1.0), "vws.n_joints"),
-    (lambda: vws.joint_set_positions(2.5, 1.0), "vws.n_joints"),
-    (lambda: vws.joint_set_positions(3, -0.1), "vws.spacing"),
-    (lambda: vws.joint_set_positions(3), "vws.spacing"),
-    (lambda: vws.spacing_from_xi(0.0, F, CP), "vws.xi"),
-    (lambda: vws.spacing_from_xi(0.2, -F, CP), "vws.frequency"),
-    (lambda: vws.wavelength(0.0, CP), "vws.frequency"),
-    (lambda: vws.t1_harmonic(-1.0), "vws.Kn"),
-    (lambda: vws.transmitted_transient(HalfSine(F), 0.0, 1e9, [0.0]), "vws.dt"),
-    (lambda: vws.transmitted_transient(np.zeros(10), DT, 1e9, [0.0]), "vws.pulse"),
-    (lambda: vws.transmitted_transient(HalfSine(F), DT, 1e9, [0.0], observe_offset=-1), "vws.observe_offset"),
-])
+@pytest.mark.parametrize(
+    "call, key",
+    [
+        (lambda: vws.transfer_functions(W0, -1.0, [0.0], Z, CP), "vws.kn"),
+        (lambda: vws.transfer_functions(W0, [1e9, 1e9], [0.0, 1.0, 2.0], Z, CP), "vws.kn"),
+        (lambda: vws.transfer_functions(W0, 1e9, [0.0, 0.0], Z, CP), "vws.positions"),
+        (lambda: vws.joint_set_positions(0, 1.0), "vws.n_joints"),
+        (lambda: vws.joint_set_positions(2.5, 1.0), "vws.n_joints"),
+        (lambda: vws.joint_set_positions(3, -0.1), "vws.spacing"),
+        (lambda: vws.joint_set_positions(3), "vws.spacing"),
+        (lambda: vws.spacing_from_xi(0.0, F, CP), "vws.xi"),
+        (lambda: vws.spacing_from_xi(0.2, -F, CP), "vws.frequency"),
+        (lambda: vws.wavelength(0.0, CP), "vws.frequency"),
+        (lambda: vws.t1_harmonic(-1.0), "vws.Kn"),
+        (lambda: vws.transmitted_transient(HalfSine(F), 0.0, 1e9, [0.0]), "vws.dt"),
+        (lambda: vws.transmitted_transient(np.zeros(10), DT, 1e9, [0.0]), "vws.pulse"),
+        (lambda: vws.transmitted_transient(HalfSine(F), DT, 1e9, [0.0], observe_offset=-1), "vws.observe_offset"),
+    ],
+)
 def test_bad_inputs_raise_scene_error(call, key):
     with pytest.raises(SceneError) as exc:
         call()
@@ -353,8 +357,24 @@ def run_cli(parser, argv, capsys):
 
 
 def test_cli_json_paper_fig9_case(parser, capsys):
-    rc, out, _ = run_cli(parser, ["vws", "--kn", "1000e9", "--joints", "8", "--xi", "0.2",
-                                  "--frequency", "20e3", "--pulse", "half-sine", "--json"], capsys)
+    rc, out, _ = run_cli(
+        parser,
+        [
+            "vws",
+            "--kn",
+            "1000e9",
+            "--joints",
+            "8",
+            "--xi",
+            "0.2",
+            "--frequency",
+            "20e3",
+            "--pulse",
+            "half-sine",
+            "--json",
+        ],
+        capsys,
+    )
     assert rc == 0
     d = json.loads(out)
     spacing = 0.2 * LAM
@@ -374,8 +394,11 @@ def test_cli_spacing_equals_xi_and_material_flags(parser, capsys):
     _, a, _ = run_cli(parser, common + ["--xi", "0.25"], capsys)
     _, b, _ = run_cli(parser, common + ["--spacing", str(0.25 * LAM)], capsys)
     assert json.loads(a)["T"] == pytest.approx(json.loads(b)["T"], abs=1e-9)
-    _, c, _ = run_cli(parser, common + ["--xi", "0.25", "--density", "2700",
-                                        "--youngs-modulus", "50e9", "--poisson-ratio", "0.25"], capsys)
+    _, c, _ = run_cli(
+        parser,
+        common + ["--xi", "0.25", "--density", "2700", "--youngs-modulus", "50e9", "--poisson-ratio", "0.25"],
+        capsys,
+    )
     mc = json.loads(c)["material"]
     assert mc["Cp"] == pytest.approx(Material(2700, 50e9, 0.25).Cp)
     assert json.loads(c)["T"] != pytest.approx(json.loads(a)["T"], abs=1e-3)
@@ -383,35 +406,57 @@ def test_cli_spacing_equals_xi_and_material_flags(parser, capsys):
 
 def test_cli_human_summary_and_files(parser, capsys, tmp_path):
     csv_path = tmp_path / "w.csv"
-    rc, out, _ = run_cli(parser, ["vws", "--kn", "400e9", "--frequency", "20e3",
-                                  "--out", str(csv_path)], capsys)
+    rc, out, _ = run_cli(parser, ["vws", "--kn", "400e9", "--frequency", "20e3", "--out", str(csv_path)], capsys)
     assert rc == 0 and "peak ratio T = 0.6625" in out
     with open(csv_path) as fh:
         rows = [r for r in csv.reader(fh) if r and not r[0].startswith("#")]
     assert rows[0] == ["time", "incident", "transmitted", "reflected"]
     data = np.array(rows[1:], dtype=float)
     assert np.max(np.abs(data[:, 2])) / np.max(np.abs(data[:, 1])) == pytest.approx(0.6625, abs=1e-4)
-    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]   # atomic: no leftovers
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]  # atomic: no leftovers
     h5py = pytest.importorskip("h5py")
     h5_path = tmp_path / "w.h5"
-    assert run_cli(parser, ["vws", "--kn", "400e9", "--frequency", "20e3", "--pulse", "sine",
-                            "--cycles", "2", "--amplitude", "3", "--out", str(h5_path)], capsys)[0] == 0
+    assert (
+        run_cli(
+            parser,
+            [
+                "vws",
+                "--kn",
+                "400e9",
+                "--frequency",
+                "20e3",
+                "--pulse",
+                "sine",
+                "--cycles",
+                "2",
+                "--amplitude",
+                "3",
+                "--out",
+                str(h5_path),
+            ],
+            capsys,
+        )[0]
+        == 0
+    )
     with h5py.File(h5_path) as h5:
         assert set(h5) == {"time", "incident", "transmitted", "reflected"}
         assert np.max(np.abs(h5["incident"][:])) == pytest.approx(3.0, rel=1e-6)
         assert h5.attrs["joints"] == 1
 
 
-@pytest.mark.parametrize("argv, key", [
-    (["--kn", "-5", "--frequency", "20e3"], "--kn"),
-    (["--kn", "1e12", "--joints", "3", "--frequency", "20e3"], "--xi/--spacing"),
-    (["--kn", "1e12", "--joints", "3", "--xi", "0.2", "--spacing", "0.1", "--frequency", "20e3"], "--xi/--spacing"),
-    (["--kn", "1e12", "--joints", "0", "--frequency", "20e3"], "--joints"),
-    (["--kn", "1e12", "--joints", "2", "--xi", "-0.2", "--frequency", "20e3"], "vws.xi"),
-    (["--kn", "1e12", "--frequency=-20e3"], "vws.frequency"),
-    (["--kn", "1e12", "--frequency", "20e3", "--poisson-ratio", "0.5"], "material.poisson_ratio"),
-    (["--kn", "1e12", "--frequency", "20e3", "--out", "w.txt"], "--out"),
-])
+@pytest.mark.parametrize(
+    "argv, key",
+    [
+        (["--kn", "-5", "--frequency", "20e3"], "--kn"),
+        (["--kn", "1e12", "--joints", "3", "--frequency", "20e3"], "--xi/--spacing"),
+        (["--kn", "1e12", "--joints", "3", "--xi", "0.2", "--spacing", "0.1", "--frequency", "20e3"], "--xi/--spacing"),
+        (["--kn", "1e12", "--joints", "0", "--frequency", "20e3"], "--joints"),
+        (["--kn", "1e12", "--joints", "2", "--xi", "-0.2", "--frequency", "20e3"], "vws.xi"),
+        (["--kn", "1e12", "--frequency=-20e3"], "vws.frequency"),
+        (["--kn", "1e12", "--frequency", "20e3", "--poisson-ratio", "0.5"], "material.poisson_ratio"),
+        (["--kn", "1e12", "--frequency", "20e3", "--out", "w.txt"], "--out"),
+    ],
+)
 def test_cli_errors_exit_2(parser, capsys, argv, key):
     rc, out, err = run_cli(parser, ["vws"] + argv, capsys)
     assert rc == 2 and out == ""

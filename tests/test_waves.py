@@ -64,8 +64,9 @@ def test_viscous_boundary_reflects_under_2_percent():
     window = 0.35 / Cp
 
     def probe(length, bottom):
-        s = column_scene(length=length, d=d, frequency=f, probes=[("mid", length - 0.1)], duration=window,
-                         bottom=bottom)
+        s = column_scene(
+            length=length, d=d, frequency=f, probes=[("mid", length - 0.1)], duration=window, bottom=bottom
+        )
         r = Simulation(parse_scene(s)).run(progress=False)
         return -r.probes["mid"]["velocity"][:, 1]
 
@@ -114,6 +115,6 @@ def test_dt_above_critical_is_refused():
     from dlsm_plugin import SceneError
 
     s = column_scene(length=0.02, d=1e-3)
-    s["time"]["dt"] = 1.0e-6   # d / Cp = 2.4e-7
+    s["time"]["dt"] = 1.0e-6  # d / Cp = 2.4e-7
     with pytest.raises(SceneError, match="critical step"):
         Simulation(parse_scene(s))

@@ -20,5 +20,15 @@ from .mesh import BOX_FACES, FEMMesh, box_mesh, mesh_from_gmsh
 from .output import FieldWriter
 from .region import FEMRegion
 
-__all__ = ["BOUNDARY_KINDS", "BOX_FACES", "ColumnResult", "FEMMesh", "FEMRegion", "FieldWriter",
-           "PlaneWaveSource", "box_mesh", "mesh_from_gmsh", "run_fem_column"]
+__all__ = [
+    "BOUNDARY_KINDS",
+    "BOX_FACES",
+    "ColumnResult",
+    "FEMMesh",
+    "FEMRegion",
+    "FieldWriter",
+    "PlaneWaveSource",
+    "box_mesh",
+    "mesh_from_gmsh",
+    "run_fem_column",
+]

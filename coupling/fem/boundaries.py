@@ -106,12 +106,13 @@ class FaceTerms:
                 raise SceneError("fem.source", s, "must be a PlaneWaveSource")
             kind = bnd.get(s.face, "viscous")
             if kind != "viscous":
-                raise SceneError(f"boundary.{s.face}", kind,
-                                 "a source face must be viscous (it absorbs returning waves)")
+                raise SceneError(
+                    f"boundary.{s.face}", kind, "a source face must be viscous (it absorbs returning waves)"
+                )
             bnd[s.face] = "viscous"
         n = ufl.FacetNormal(self.mesh)
         ones = ufl.as_vector([1.0, 1.0, 1.0])
-        for name, kind_name in bnd.items():   # dlsm_plugin.boundaries.kinds: what each kind holds, absorbs
+        for name, kind_name in bnd.items():  # dlsm_plugin.boundaries.kinds: what each kind holds, absorbs
             key = f"boundary.{name}"
             kind = boundary_kind(kind_name, key)
             if kind.periodic:
@@ -126,24 +127,25 @@ class FaceTerms:
             if kind.holds == "normal":
                 axis = int(np.argmax(n2))
                 if n2[axis] < area * (1.0 - 1e-9):
-                    raise SceneError(key, kind.name, f"{kind.name} needs an axis-aligned plane face (it holds "
-                                                     "the normal component)")
+                    raise SceneError(
+                        key, kind.name, f"{kind.name} needs an axis-aligned plane face (it holds the normal component)"
+                    )
             for k in kind.components(axis):
                 self.fixed[3 * nodes + k] = True
             if kind.absorbing:  # diagonal of A (Zp n n^T + Zs (I - n n^T))
                 nsq = ufl.as_vector([n[0] ** 2, n[1] ** 2, n[2] ** 2])
                 self.damping += self._lump(self._zs * ones + (self._zp - self._zs) * nsq, ds)
                 if n2.max() < area * (1.0 - 1e-9):
-                    log.warning("face %s is not axis-aligned: diagonal Lysmer dashpot is an "
-                                "approximation there", name)
+                    log.warning("face %s is not axis-aligned: diagonal Lysmer dashpot is an approximation there", name)
         for s in sources:
             facets, ds = self._face(s.face, f"source.{s.face}")
             if s.wave == "P":
-                b = 2.0 * self._lump(-self._zp * n, ds)          # inward normal = -n
+                b = 2.0 * self._lump(-self._zp * n, ds)  # inward normal = -n
             elif s.wave == "S":
                 if s.direction is None:
-                    raise SceneError(f"source.{s.face}.direction", None,
-                                     "an S source needs a tangential polarisation vector")
+                    raise SceneError(
+                        f"source.{s.face}.direction", None, "an S source needs a tangential polarisation vector"
+                    )
                 d = np.asarray(s.direction, dtype=float).reshape(3)
                 if not np.linalg.norm(d) > 0:
                     raise SceneError(f"source.{s.face}.direction", s.direction, "must be non-zero")
@@ -151,8 +153,7 @@ class FaceTerms:
                 area, _ = self._face_geometry(s.face, ds, f"source.{s.face}")
                 dn = self._lump(ufl.dot(ufl.as_vector(d.tolist()), n) ** 2 * ones, ds)
                 if self.comm.allreduce(float(dn.sum()), op=MPI.SUM) / 3.0 > 1e-10 * area:
-                    raise SceneError(f"source.{s.face}.direction", s.direction,
-                                     "must be tangential to the face")
+                    raise SceneError(f"source.{s.face}.direction", s.direction, "must be tangential to the face")
                 b = 2.0 * self._lump(self._zs * ufl.as_vector(d.tolist()), ds)
             else:
                 raise SceneError(f"source.{s.face}.wave", s.wave, "allowed 'P' or 'S'")

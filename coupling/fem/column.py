@@ -80,12 +80,23 @@ class ColumnResult:
         return {"peak": np.abs(pk - pe) / pe, "l2": l2}
 
 
-def run_fem_column(pulse, *, length: float, h: float, material: Material = PAPER_ROCK,
-                   width_cells: int = 2, cell: str = "hexahedron", degree: int = 1,
-                   probes_y: Sequence[float] | None = None, t_end: float | None = None,
-                   dt_factor: float = 0.9, plane_average: bool = False,
-                   output: str | os.PathLike | None = None, output_every: int = 10,
-                   wave_boundary: str = "viscous") -> ColumnResult:
+def run_fem_column(
+    pulse,
+    *,
+    length: float,
+    h: float,
+    material: Material = PAPER_ROCK,
+    width_cells: int = 2,
+    cell: str = "hexahedron",
+    degree: int = 1,
+    probes_y: Sequence[float] | None = None,
+    t_end: float | None = None,
+    dt_factor: float = 0.9,
+    plane_average: bool = False,
+    output: str | os.PathLike | None = None,
+    output_every: int = 10,
+    wave_boundary: str = "viscous",
+) -> ColumnResult:
     """FEM-only plane P-wave column: source on ymax, absorbing ymin, rollers on the four sides.
 
     The box is ``[0, w] x [0, length] x [0, w]`` with w = width_cells * h. Runs
@@ -119,16 +130,14 @@ def run_fem_column(pulse, *, length: float, h: float, material: Material = PAPER
         t_end = 1.2 * length / material.Cp + float(dur)
     w = width_cells * h
     fmesh = box_mesh(((0.0, 0.0, 0.0), (w, length, w)), (h, h, h), cell=cell)
-    bnd = {"xmin": "roller", "xmax": "roller", "zmin": "roller", "zmax": "roller",
-           "ymin": wave_boundary}
-    region = FEMRegion(fmesh, material, degree=degree, boundaries=bnd,
-                       sources=[PlaneWaveSource("ymax", pulse, "P")])
+    bnd = {"xmin": "roller", "xmax": "roller", "zmin": "roller", "zmax": "roller", "ymin": wave_boundary}
+    region = FEMRegion(fmesh, material, degree=degree, boundaries=bnd, sources=[PlaneWaveSource("ymax", pulse, "P")])
     if plane_average:
         P = sp.vstack([region.plane_probe_operator("y", yy)[1] for yy in y]).tocsr()
     else:
         pts = np.column_stack([np.full(y.size, 0.5 * w), y, np.full(y.size, 0.5 * w)])
-        P = region.probe_operator(pts)[1::3]         # y components
-    sign = -1.0                                       # propagation along -y (inward from ymax)
+        P = region.probe_operator(pts)[1::3]  # y components
+    sign = -1.0  # propagation along -y (inward from ymax)
     dt_crit = region.stable_dt()
     dt = dt_factor * dt_crit
     n_steps = int(math.ceil(t_end / dt))
@@ -140,7 +149,7 @@ def run_fem_column(pulse, *, length: float, h: float, material: Material = PAPER
     loop = StepLoop(integ, n_steps, progress=False, dt_critical=dt_crit)
     try:
         with loop:
-            for n in loop:          # the forces at u[n] are computed: advance to n + 1
+            for n in loop:  # the forces at u[n] are computed: advance to n + 1
                 due = writer is not None and writer.due(n)
                 if due:
                     u_n, v_before = integ.u.copy(), integ.v.copy()
@@ -159,14 +168,26 @@ def run_fem_column(pulse, *, length: float, h: float, material: Material = PAPER
         log.warning("FEM column: %s", loop.failure.message())
     log.info("FEM column: %d steps of %.4g s, %d dofs, %.2f s", done, dt, region.n_dof, wall)
     t_u = dt * np.arange(1, done + 1)
-    return ColumnResult(y=y, y_source=float(length), t_v=t_u - 0.5 * dt, v=Vv[:done], t_u=t_u, u=U[:done],
-                        energy=E[:done], dt=dt, dt_crit=dt_crit, n_dof=region.n_dof, wall_time=wall,
-                        pulse=pulse, Cp=material.Cp, fields=None if writer is None else writer.path,
-                        failure=loop.failure)
+    return ColumnResult(
+        y=y,
+        y_source=float(length),
+        t_v=t_u - 0.5 * dt,
+        v=Vv[:done],
+        t_u=t_u,
+        u=U[:done],
+        energy=E[:done],
+        dt=dt,
+        dt_crit=dt_crit,
+        n_dof=region.n_dof,
+        wall_time=wall,
+        pulse=pulse,
+        Cp=material.Cp,
+        fields=None if writer is None else writer.path,
+        failure=loop.failure,
+    )
 
 
 def _fint(region: FEMRegion, u: np.ndarray) -> np.ndarray:
     f = np.empty(region.n_dof)
     region.internal_force(u, f)
     return f
-

@@ -89,13 +89,11 @@ def box_mesh(box, h, cell: str = "tetrahedron", comm: MPI.Comm | None = None) ->
     val = np.concatenate(tags)
     order = np.argsort(idx, kind="stable")
     ft = dmesh.meshtags(msh, fdim, idx[order], val[order])
-    log.info("box mesh %s cells of %s, %d x %d x %d", msh.topology.index_map(tdim).size_global,
-             cell, *n)
+    log.info("box mesh %s cells of %s, %d x %d x %d", msh.topology.index_map(tdim).size_global, cell, *n)
     return FEMMesh(mesh=msh, facet_tags=ft, face_ids=dict(BOX_FACES))
 
 
-def mesh_from_gmsh(model_or_path, comm: MPI.Comm | None = None, rank: int = 0,
-                   gdim: int = 3) -> FEMMesh:
+def mesh_from_gmsh(model_or_path, comm: MPI.Comm | None = None, rank: int = 0, gdim: int = 3) -> FEMMesh:
     """Mesh, cell tags, facet tags and physical names from gmsh (``dolfinx.io.gmsh``).
 
     Args:
@@ -123,5 +121,4 @@ def mesh_from_gmsh(model_or_path, comm: MPI.Comm | None = None, rank: int = 0,
     faces = {n: int(g.tag) for n, g in data.physical_groups.items() if g.dim == tdim - 1}
     vols = {n: int(g.tag) for n, g in data.physical_groups.items() if g.dim == tdim}
     data.mesh.topology.create_connectivity(tdim - 1, tdim)
-    return FEMMesh(mesh=data.mesh, facet_tags=data.facet_tags, cell_tags=data.cell_tags,
-                   face_ids=faces, cell_ids=vols)
+    return FEMMesh(mesh=data.mesh, facet_tags=data.facet_tags, cell_tags=data.cell_tags, face_ids=faces, cell_ids=vols)

@@ -51,8 +51,9 @@ class FieldWriter:
         path: ``folder/<name>.xdmf``.
     """
 
-    def __init__(self, region, folder, every: int = 1, engine: str = "xdmf", name: str = "fem_fields",
-                 state: dict | None = None):
+    def __init__(
+        self, region, folder, every: int = 1, engine: str = "xdmf", name: str = "fem_fields", state: dict | None = None
+    ):
         if isinstance(every, bool) or int(every) < 1:
             raise SceneError("output.fields_every", every, "allowed 1 <= every")
         if engine not in ENGINES:
@@ -71,13 +72,21 @@ class FieldWriter:
         cells = V1.dofmap.list
         if region.degree == 1:
             self._take = None
-        else:                       # P1 node -> the degree-2 node at the same vertex
+        else:  # P1 node -> the degree-2 node at the same vertex
             self._take = np.empty(n1, np.int64)
             self._take[cells[:, :nv]] = V.dofmap.list[:, :nv]
         if cell == "hexahedron":
             cells = cells[:, HEX_TO_VTK]
-        self.series = SeriesWriter(folder, name, V1.tabulate_dof_coordinates()[:n1], cells, cell_type,
-                                   {"displacement": 3, "velocity": 3}, title="fem", state=state)
+        self.series = SeriesWriter(
+            folder,
+            name,
+            V1.tabulate_dof_coordinates()[:n1],
+            cells,
+            cell_type,
+            {"displacement": 3, "velocity": 3},
+            title="fem",
+            state=state,
+        )
         self.path: Path = self.series.path
 
     def due(self, step: int) -> bool:

@@ -70,13 +70,13 @@ class NodeProbes:
                 rows.append(np.full(nodes.size, 3 * i + k))
                 cols.append(3 * nodes + k)
                 vals.append(phi)
-        P = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                          shape=(3 * len(pts), self.n_dof))
+        P = sp.csr_matrix(
+            (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(3 * len(pts), self.n_dof)
+        )
         P.eliminate_zeros()
         return P
 
-    def plane_probe_operator(self, axis: str | int, value: float, tol: float | None = None
-                             ) -> sp.csr_matrix:
+    def plane_probe_operator(self, axis: str | int, value: float, tol: float | None = None) -> sp.csr_matrix:
         """Averaging matrix P (3 x n_dof): the mean of u over all nodes with x_axis = value +- tol."""
         a = AXES[axis] if isinstance(axis, str) else int(axis)
         if tol is None:
@@ -104,27 +104,29 @@ class NodeProbes:
         voigt = ((0, 0), (1, 1), (2, 2), (1, 2), (0, 2), (0, 1))
         rows, cols, vals = [], [], []
         for i, c, geo, X in self._locate(pts):
-            dX = 1e-3 * np.eye(3)   # the map is polynomial of degree <= 2 per axis: central
-            J = np.column_stack([(cmap.push_forward(X + e, geo) - cmap.push_forward(X - e, geo))[0] / 2e-3
-                                 for e in dX])          # differences are exact
-            dphi = belem.tabulate(1, X)[1:4, 0, :, 0]    # (3, n) d/dX
-            grad = np.linalg.solve(J.T, dphi)            # (3, n) d/dx
+            dX = 1e-3 * np.eye(3)  # the map is polynomial of degree <= 2 per axis: central
+            J = np.column_stack(
+                [(cmap.push_forward(X + e, geo) - cmap.push_forward(X - e, geo))[0] / 2e-3 for e in dX]
+            )  # differences are exact
+            dphi = belem.tabulate(1, X)[1:4, 0, :, 0]  # (3, n) d/dX
+            grad = np.linalg.solve(J.T, dphi)  # (3, n) d/dx
             nodes = self.V.dofmap.cell_dofs(c)
             q = Q.dofmap.cell_dofs(c)[0]
             lam, mu = float(self._lam.x.array[q]), float(self._mu.x.array[q])
             # eps_ab = (du_a/dx_b + du_b/dx_a)/2 = sum_n (u_n,a grad_b + u_n,b grad_a)/2
-            E = np.zeros((6, 3, nodes.size))            # eps(voigt) per (component, node)
+            E = np.zeros((6, 3, nodes.size))  # eps(voigt) per (component, node)
             for r, (a, b) in enumerate(voigt):
                 E[r, a] += 0.5 * grad[b]
                 E[r, b] += 0.5 * grad[a]
             S = 2.0 * mu * E
-            S[:3] += lam * (grad[None, :, :] * 1.0)     # lambda tr(eps) on the normal stresses
+            S[:3] += lam * (grad[None, :, :] * 1.0)  # lambda tr(eps) on the normal stresses
             for r in range(6):
                 for k in range(3):
                     rows.append(np.full(nodes.size, 6 * i + r))
                     cols.append(3 * nodes + k)
                     vals.append(S[r, k])
-        St = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                           shape=(6 * len(pts), self.n_dof))
+        St = sp.csr_matrix(
+            (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(6 * len(pts), self.n_dof)
+        )
         St.eliminate_zeros()
         return St

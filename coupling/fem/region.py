@@ -84,10 +84,17 @@ class FEMRegion(FaceTerms, NodeProbes):
         V: the dolfinx function space.
     """
 
-    def __init__(self, fmesh: FEMMesh, material, *, degree: int = 1,
-                 boundaries: Mapping[str, str] | None = None,
-                 sources: Sequence[PlaneWaveSource] = (), lumping: str = "auto",
-                 space: fem.FunctionSpace | None = None):
+    def __init__(
+        self,
+        fmesh: FEMMesh,
+        material,
+        *,
+        degree: int = 1,
+        boundaries: Mapping[str, str] | None = None,
+        sources: Sequence[PlaneWaveSource] = (),
+        lumping: str = "auto",
+        space: fem.FunctionSpace | None = None,
+    ):
         t0 = time.perf_counter()
         self.fmesh = fmesh
         msh = fmesh.mesh
@@ -95,7 +102,7 @@ class FEMRegion(FaceTerms, NodeProbes):
         self.comm = msh.comm
         if msh.topology.dim != 3 or msh.geometry.dim != 3:
             raise SceneError("fem.mesh", f"tdim={msh.topology.dim}", "a 3D volume mesh is required")
-        if space is not None:   # the user's own vector Lagrange space on this mesh
+        if space is not None:  # the user's own vector Lagrange space on this mesh
             if space.mesh is not msh or space.dofmap.index_map_bs != 3:
                 raise SceneError("fem.space", space, "must be a 3-vector Lagrange space on fmesh.mesh")
             degree = int(space.element.basix_element.degree)
@@ -127,7 +134,7 @@ class FEMRegion(FaceTerms, NodeProbes):
         # beyond the dofmap's, so a Function's ghost layout does not fit K's columns)
         self._xcol = la.vector(colmap, bs=3)
         if not self._parallel:
-            K = (0.5 * (K + K.T)).tocsr()   # exact symmetry: the scheme then conserves energy
+            K = (0.5 * (K + K.T)).tocsr()  # exact symmetry: the scheme then conserves energy
         K.sort_indices()
         self.K = K
         self._Kneg = (-K).tocsr()
@@ -135,24 +142,32 @@ class FEMRegion(FaceTerms, NodeProbes):
         ones = ufl.as_vector([1.0, 1.0, 1.0])
         self.mass = self._lump(self._rho * ones, ufl.dx)
         if np.any(self.mass <= 0.0):
-            raise SceneError("fem.lumping", self.lumping,
-                             f"gives {int(np.sum(self.mass <= 0))} non-positive nodal masses; "
-                             "use 'hrz' for degree 2")
+            raise SceneError(
+                "fem.lumping",
+                self.lumping,
+                f"gives {int(np.sum(self.mass <= 0))} non-positive nodal masses; use 'hrz' for degree 2",
+            )
         self.damping = np.zeros(self.n_dof)
         self.fixed = np.zeros(self.n_dof, dtype=bool)
         self._sources: list[tuple[Callable, np.ndarray]] = []
         self.boundaries = self._apply_boundaries(dict(boundaries or {}), list(sources))
         self._dt_crit: float | None = None
-        log.info("FEM region: P%d, %d nodes, %d dofs, %s lumping, K nnz %d, built in %.2f s",
-                 self.degree, self.n_nodes, self.n_dof, self.lumping, self.K.nnz,
-                 time.perf_counter() - t0)
+        log.info(
+            "FEM region: P%d, %d nodes, %d dofs, %s lumping, K nnz %d, built in %.2f s",
+            self.degree,
+            self.n_nodes,
+            self.n_dof,
+            self.lumping,
+            self.K.nnz,
+            time.perf_counter() - t0,
+        )
 
     # ---------------------------------------------------------------- materials
     def _set_materials(self, material) -> None:
         msh, tdim = self.mesh, self.mesh.topology.dim
         cmap = msh.topology.index_map(tdim)
         n_cells = cmap.size_local + cmap.num_ghosts
-        props = np.full((n_cells, 5), np.nan)      # rho, lambda, G, Zp, Zs per cell
+        props = np.full((n_cells, 5), np.nan)  # rho, lambda, G, Zp, Zs per cell
 
         def row(m: Material):
             return [m.rho, m.lame_lambda, m.G, m.Z, m.Zs]
@@ -163,8 +178,9 @@ class FEMRegion(FaceTerms, NodeProbes):
         elif isinstance(material, Mapping) and len(material) > 0:
             ct = self.fmesh.cell_tags
             if ct is None:
-                raise SceneError("fem.material", list(material),
-                                 "a per-volume material mapping needs cell tags on the mesh")
+                raise SceneError(
+                    "fem.material", list(material), "a per-volume material mapping needs cell tags on the mesh"
+                )
             self.materials = {}
             for key, mat in material.items():
                 if not isinstance(mat, Material):
@@ -174,20 +190,21 @@ class FEMRegion(FaceTerms, NodeProbes):
                 elif key in self.fmesh.cell_ids:
                     tag = self.fmesh.cell_ids[key]
                 else:
-                    raise SceneError("fem.material", key,
-                                     f"known volumes: {', '.join(self.fmesh.cell_ids) or '(none)'}")
+                    raise SceneError(
+                        "fem.material", key, f"known volumes: {', '.join(self.fmesh.cell_ids) or '(none)'}"
+                    )
                 cells = ct.find(tag)
                 if self.comm.allreduce(cells.size, op=MPI.SUM) == 0:
                     raise SceneError("fem.material", key, "tags no cell of the mesh")
                 props[cells] = row(mat)
                 self.materials[key] = mat
         else:
-            raise SceneError("fem.material", material,
-                             "must be a Material or a non-empty mapping volume -> Material")
+            raise SceneError("fem.material", material, "must be a Material or a non-empty mapping volume -> Material")
         missing = int(np.isnan(props[: cmap.size_local, 0]).sum())
         if self.comm.allreduce(missing, op=MPI.SUM):
-            raise SceneError("fem.material", list(self.materials),
-                             f"every cell needs a material: {missing} cells are not covered")
+            raise SceneError(
+                "fem.material", list(self.materials), f"every cell needs a material: {missing} cells are not covered"
+            )
         Q = fem.functionspace(msh, ("DG", 0))
         dofs = Q.dofmap.list[:, 0]
         fields = []
@@ -202,7 +219,7 @@ class FEMRegion(FaceTerms, NodeProbes):
     def _assemble_matrix(self, a, colmap: bool = False):
         A = fem.assemble_matrix(fem.form(a))
         A.scatter_reverse()
-        S = A.to_scipy().tocsr()     # BSR (3x3 blocks) -> CSR, owned rows, local columns
+        S = A.to_scipy().tocsr()  # BSR (3x3 blocks) -> CSR, owned rows, local columns
         return (S, A.index_map(1)) if colmap else S
 
     def _assemble_vector(self, L) -> np.ndarray:
@@ -221,8 +238,9 @@ class FEMRegion(FaceTerms, NodeProbes):
         if self.lumping == "rowsum":
             return self._assemble_vector(ufl.inner(coef, w) * measure)
         u = ufl.TrialFunction(self.V)
-        D = self._assemble_matrix(ufl.inner(ufl.as_vector([coef[i] * u[i] for i in range(3)]), w)
-                                  * measure).diagonal()[: self.n_dof]
+        D = self._assemble_matrix(ufl.inner(ufl.as_vector([coef[i] * u[i] for i in range(3)]), w) * measure).diagonal()[
+            : self.n_dof
+        ]
         M1 = self._assemble_matrix(ufl.inner(u, w) * measure)
         tot = self.comm.allreduce(float(M1.sum()), op=MPI.SUM)
         tr = self.comm.allreduce(float(M1.diagonal()[: self.n_dof].sum()), op=MPI.SUM)
@@ -278,8 +296,7 @@ class FEMRegion(FaceTerms, NodeProbes):
         if free.size <= 600:
             return float(np.linalg.eigvalsh(A.toarray())[-1])
         v0 = np.random.default_rng(0).standard_normal(free.size)
-        return float(spla.eigsh(A, k=1, which="LA", tol=1e-10, v0=v0,
-                                return_eigenvectors=False)[0])
+        return float(spla.eigsh(A, k=1, which="LA", tol=1e-10, v0=v0, return_eigenvectors=False)[0])
 
     def _lambda_max_gershgorin(self) -> float:
         x = self._xcol

@@ -153,8 +153,15 @@ def t1_complex(omega, kn, Z):
 
 
 # --------------------------------------------------------------------------- joint stack
-def _stack(omega: np.ndarray, kn: np.ndarray, spacings: np.ndarray, Z: float, Cp: float,
-           include_delay: bool = True, block: int = 4096):
+def _stack(
+    omega: np.ndarray,
+    kn: np.ndarray,
+    spacings: np.ndarray,
+    Z: float,
+    Cp: float,
+    include_delay: bool = True,
+    block: int = 4096,
+):
     """Backward recursion (VWS-3) over the joints; returns (T, R) arrays over omega.
 
     ``omega`` may be complex with Im(omega) <= 0 (the causal half-plane): then |p_j| <= 1 and the
@@ -162,27 +169,28 @@ def _stack(omega: np.ndarray, kn: np.ndarray, spacings: np.ndarray, Z: float, Cp
     exp(-i omega sum(s)/Cp) is left out of T (the transient solver applies it as a time shift).
     The frequencies are processed in blocks of ``block`` so the work arrays stay in cache.
     """
-    w = np.asarray(omega).reshape(-1)   # real, or complex omega - i sigma (exponential window)
+    w = np.asarray(omega).reshape(-1)  # real, or complex omega - i sigma (exponential window)
     T_out = np.empty(w.shape, dtype=complex)
     R_out = np.empty(w.shape, dtype=complex)
     kn = np.asarray(kn, dtype=float)
     spacings = np.asarray(spacings, dtype=float)
     for lo in range(0, w.size, block):
-        T_out[lo:lo + block], R_out[lo:lo + block] = _stack_block(
-            w[lo:lo + block], kn, spacings, Z, Cp, include_delay)
+        T_out[lo : lo + block], R_out[lo : lo + block] = _stack_block(
+            w[lo : lo + block], kn, spacings, Z, Cp, include_delay
+        )
     return T_out, R_out
 
 
 def _stack_block(w, kn, spacings, Z, Cp, include_delay):
     iwZ = 1j * w * Z
-    joint_cache: dict[float, tuple] = {}    # kn -> (t, r, t^2): joint sets usually share kn
-    phase_cache: dict[float, tuple] = {}    # s -> (p, p^2)
+    joint_cache: dict[float, tuple] = {}  # kn -> (t, r, t^2): joint sets usually share kn
+    phase_cache: dict[float, tuple] = {}  # s -> (p, p^2)
 
     def joint(kj):
         if kj not in joint_cache:
-            x = iwZ * (0.5 / kj)             # i omega Z / (2 kn)
-            t = 1.0 / (1.0 + x)              # = 2kn / (2kn + i omega Z); t(0) = 1 exactly
-            joint_cache[kj] = (t, x * t, t * t)   # r = x t, full relative accuracy when small
+            x = iwZ * (0.5 / kj)  # i omega Z / (2 kn)
+            t = 1.0 / (1.0 + x)  # = 2kn / (2kn + i omega Z); t(0) = 1 exactly
+            joint_cache[kj] = (t, x * t, t * t)  # r = x t, full relative accuracy when small
         return joint_cache[kj]
 
     def phase(sj):
@@ -201,7 +209,7 @@ def _stack_block(w, kn, spacings, Z, Cp, include_delay):
         np.multiply(p2, R, out=p2R)
         np.multiply(r, p2R, out=inv_D)
         np.subtract(1.0, inv_D, out=inv_D)
-        np.divide(1.0, inv_D, out=inv_D)    # 1/D; |r|, |R|, |p| <= 1 and D = 0 only if all are 1
+        np.divide(1.0, inv_D, out=inv_D)  # 1/D; |r|, |R|, |p| <= 1 and D = 0 only if all are 1
         np.multiply(p2R, inv_D, out=p2R)
         np.multiply(p2R, t2, out=p2R)
         np.add(r, p2R, out=R)
@@ -310,9 +318,18 @@ def _next_pow2(n: int) -> int:
     return 1 << max(int(n) - 1, 1).bit_length()
 
 
-def transmitted_transient(pulse_or_samples, dt: float, kn, positions, material: Material | None = None,
-                          *, observe_offset: float = 0.0, t_end: float | None = None,
-                          wrap_tol: float = 1e-8, max_fft: int = 1 << 23) -> VWSResult:
+def transmitted_transient(
+    pulse_or_samples,
+    dt: float,
+    kn,
+    positions,
+    material: Material | None = None,
+    *,
+    observe_offset: float = 0.0,
+    t_end: float | None = None,
+    wrap_tol: float = 1e-8,
+    max_fft: int = 1 << 23,
+) -> VWSResult:
     """Transient transmitted and reflected waves across the joints (VWS-4).
 
     The incident velocity is sampled, Fourier transformed (zero padded), multiplied by T or R
@@ -359,11 +376,13 @@ def transmitted_transient(pulse_or_samples, dt: float, kn, positions, material: 
         try:
             incident_full = np.asarray(pulse_or_samples, dtype=float).reshape(-1)
         except (TypeError, ValueError):
-            raise SceneError("vws.pulse", type(pulse_or_samples).__name__,
-                             "must be a pulse (callable) or an array of velocity samples") from None
+            raise SceneError(
+                "vws.pulse",
+                type(pulse_or_samples).__name__,
+                "must be a pulse (callable) or an array of velocity samples",
+            ) from None
         if incident_full.size < 2 or not np.all(np.isfinite(incident_full)):
-            raise SceneError("vws.pulse", f"{incident_full.size} samples",
-                             "needs at least 2 finite velocity samples")
+            raise SceneError("vws.pulse", f"{incident_full.size} samples", "needs at least 2 finite velocity samples")
         n_in = incident_full.size
         dur = (n_in - 1) * dt
     peak_in = float(np.max(np.abs(incident_full)))
@@ -417,30 +436,49 @@ def transmitted_transient(pulse_or_samples, dt: float, kn, positions, material: 
 
     n_fft = _next_pow2(2 * (max(xt.size, xr.size) + max(need_t, need_r)))
     if 2 * n_fft > max_fft:
-        raise SceneError("vws.t_end", t_end, f"needs an FFT of {2 * n_fft} points: allowed at most "
-                         f"{max_fft} (raise dt or shorten t_end)")
+        raise SceneError(
+            "vws.t_end",
+            t_end,
+            f"needs an FFT of {2 * n_fft} points: allowed at most {max_fft} (raise dt or shorten t_end)",
+        )
     prev = solve(n_fft)
     while True:
         n_fft *= 2
         cur = solve(n_fft)
-        err = max(float(np.max(np.abs(cur[0] - prev[0]), initial=0.0)),
-                  float(np.max(np.abs(cur[1] - prev[1]), initial=0.0))) / peak_in
+        err = (
+            max(
+                float(np.max(np.abs(cur[0] - prev[0]), initial=0.0)),
+                float(np.max(np.abs(cur[1] - prev[1]), initial=0.0)),
+            )
+            / peak_in
+        )
         prev = cur
         if err <= wrap_tol:
             break
         if 2 * n_fft > max_fft:
-            warnings.warn(f"VWS wrap-around error {err:.2e} above wrap_tol {wrap_tol:.1e} at the FFT "
-                          f"length limit {n_fft}; raise dt or max_fft", RuntimeWarning, stacklevel=2)
+            warnings.warn(
+                f"VWS wrap-around error {err:.2e} above wrap_tol {wrap_tol:.1e} at the FFT "
+                f"length limit {n_fft}; raise dt or max_fft",
+                RuntimeWarning,
+                stacklevel=2,
+            )
             break
 
     transmitted = np.zeros(n_out)
     reflected = np.zeros(n_out)
-    transmitted[mt:mt + need_t] = prev[0]
-    reflected[mr:mr + need_r] = prev[1]
+    transmitted[mt : mt + need_t] = prev[0]
+    reflected[mr : mr + need_r] = prev[1]
     incident = np.zeros(n_out)
     m_inc = min(n_in, n_out)
     incident[:m_inc] = incident_full[:m_inc]
-    return VWSResult(time=time, incident=incident, transmitted=transmitted, reflected=reflected,
-                     T=float(np.max(np.abs(transmitted))) / peak_in,
-                     R=float(np.max(np.abs(reflected))) / peak_in,
-                     delay=delay_t, observe_offset=offset, wrap_error=err)
+    return VWSResult(
+        time=time,
+        incident=incident,
+        transmitted=transmitted,
+        reflected=reflected,
+        T=float(np.max(np.abs(transmitted))) / peak_in,
+        R=float(np.max(np.abs(reflected))) / peak_in,
+        delay=delay_t,
+        observe_offset=offset,
+        wrap_error=err,
+    )

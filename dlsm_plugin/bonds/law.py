@@ -21,13 +21,13 @@ import numpy as np
 class BondConstants:
     """Per-entry and per-particle constants of a region's rock bonds (CSR entries of the kept bonds)."""
 
-    kn: np.ndarray            # (nnz,) float32 normal stiffness, N/m
-    ks: np.ndarray            # (nnz,) float32 shear stiffness, N/m (0: no shear term)
-    vol: np.ndarray           # (n,) float64 volumetric stiffness lambda_v V_i, N m (0: none)
-    paper: np.ndarray         # (n,) bool: the particle carries the law's full form (DLSM: the paper's)
-    one_i: np.ndarray         # (k,) int64 particle of each one-sided term
-    one_kappa: np.ndarray     # (k,) stiffness of the one-sided term [N/m]
-    one_dx: np.ndarray        # (k, 3) bond vector [m]
+    kn: np.ndarray  # (nnz,) float32 normal stiffness, N/m
+    ks: np.ndarray  # (nnz,) float32 shear stiffness, N/m (0: no shear term)
+    vol: np.ndarray  # (n,) float64 volumetric stiffness lambda_v V_i, N m (0: none)
+    paper: np.ndarray  # (n,) bool: the particle carries the law's full form (DLSM: the paper's)
+    one_i: np.ndarray  # (k,) int64 particle of each one-sided term
+    one_kappa: np.ndarray  # (k,) stiffness of the one-sided term [N/m]
+    one_dx: np.ndarray  # (k, 3) bond vector [m]
 
 
 @runtime_checkable
@@ -49,13 +49,21 @@ class BondLaw(Protocol):
     #: the law's ``[lattice] shear`` choices (empty: the key is refused) and the default one
     formulations: tuple[str, ...]
     default_formulation: str
-    formulation_help: str     # appended to the list of formulations when ``shear`` is refused
+    formulation_help: str  # appended to the list of formulations when ``shear`` is refused
 
     def check_materials(self, materials, key: str = "material") -> None:
         """Raise a SceneError naming ``key.<field>`` if the law cannot model a material."""
 
-    def constants(self, lattice, keep: np.ndarray, material_of: np.ndarray, materials, alpha: float,
-                  formulation: str, fixed: np.ndarray | None = None) -> BondConstants:
+    def constants(
+        self,
+        lattice,
+        keep: np.ndarray,
+        material_of: np.ndarray,
+        materials,
+        alpha: float,
+        formulation: str,
+        fixed: np.ndarray | None = None,
+    ) -> BondConstants:
         """The rock bonds' constants (``keep``: the lattice's CSR entries that are rock bonds;
         ``alpha``: Eq 3 of the intact lattice; ``fixed``: (3n,) held dofs, if the law uses them)."""
 

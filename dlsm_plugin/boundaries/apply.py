@@ -24,8 +24,12 @@ def normal_axis(layer: FaceLayer, kind: BoundaryKind, key: str) -> int:
     axis = int(np.argmax(np.abs(n)))
     if not layer.is_planar() or abs(abs(n[axis]) - 1.0) > 1e-6:
         what = "a roller needs" if kind.name == "roller" else f"'{kind.name}' holds the normal component: it needs"
-        raise SceneError(key, kind.name, f"{what} a planar surface normal to x, y or z (surface '{layer.name}' has "
-                                         f"normal {np.round(n, 4).tolist()}); use viscous, fixed or free")
+        raise SceneError(
+            key,
+            kind.name,
+            f"{what} a planar surface normal to x, y or z (surface '{layer.name}' has "
+            f"normal {np.round(n, 4).tolist()}); use viscous, fixed or free",
+        )
     return axis
 
 

@@ -53,8 +53,8 @@ class OffDiagonalDashpot:
     :meth:`load_state`. Calls at the same ``t`` are idempotent.
     """
 
-    particles: np.ndarray          # (k,) int64
-    C: np.ndarray                  # (k, 3, 3) off-diagonal parts, zero diagonal
+    particles: np.ndarray  # (k,) int64
+    C: np.ndarray  # (k, 3, 3) off-diagonal parts, zero diagonal
 
     def __post_init__(self):
         self._v_prev = np.zeros((len(self.particles), 3))
@@ -70,8 +70,11 @@ class OffDiagonalDashpot:
         _off_diagonal_dashpot(self.particles, self.C, v, self._v_prev, f)
 
     def state(self) -> dict:
-        return {"v_prev": self._v_prev.copy(), "v_last": self._v_last.copy(),
-                "t_last": np.float64(np.nan if self._t_last is None else self._t_last)}
+        return {
+            "v_prev": self._v_prev.copy(),
+            "v_last": self._v_last.copy(),
+            "t_last": np.float64(np.nan if self._t_last is None else self._t_last),
+        }
 
     def load_state(self, state: dict) -> None:
         self._v_prev[:] = state["v_prev"]

@@ -40,9 +40,9 @@ class FaceLayer:
     ``normal`` is (3,) for a plane face, or (k, 3), one per particle, for a gmsh surface.
     """
 
-    particles: np.ndarray   # (k,) int64
-    area: np.ndarray        # (k,) tributary face area [m^2]
-    normal: np.ndarray      # (3,) or (k, 3) outward unit normal(s)
+    particles: np.ndarray  # (k,) int64
+    area: np.ndarray  # (k,) tributary face area [m^2]
+    normal: np.ndarray  # (3,) or (k, 3) outward unit normal(s)
     name: str = ""
 
     @property
@@ -112,8 +112,9 @@ def _surface_layer(region: ParticleRegion, domain: GmshDomain, name: str, key: s
     return FaceLayer(idx, area, nrm[idx], name)
 
 
-def add_plane_wave_source(region: ParticleRegion, layer: FaceLayer, pulse, quantity: str = "velocity",
-                          polarization: str | np.ndarray = "p") -> SourceTerm:
+def add_plane_wave_source(
+    region: ParticleRegion, layer: FaceLayer, pulse, quantity: str = "velocity", polarization: str | np.ndarray = "p"
+) -> SourceTerm:
     """Plane wave entering through an absorbing plane face: F_i = 2 Z A_i v_in(t) (or 2 A_i sigma_in)."""
     mat = region.material_of[layer.particles]
     inward = -layer.normal

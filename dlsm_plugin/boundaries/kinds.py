@@ -41,8 +41,10 @@ class BoundaryKind:
             raise ValueError(f"a boundary kind needs a name, got {self.name!r}")
         h = self.holds
         if not isinstance(h, str) or not (h in HOLDS or (h and set(h) <= set("xyz") and len(set(h)) == len(h))):
-            raise ValueError(f"boundary kind {self.name!r}: holds must be one of {', '.join(HOLDS)} "
-                             f"or global components such as 'yz', got {h!r}")
+            raise ValueError(
+                f"boundary kind {self.name!r}: holds must be one of {', '.join(HOLDS)} "
+                f"or global components such as 'yz', got {h!r}"
+            )
         if self.periodic and (h != "none" or self.absorbing):
             raise ValueError(f"boundary kind {self.name!r}: a periodic face neither holds nor absorbs")
 
@@ -105,5 +107,21 @@ def kind_names(periodic: bool = True) -> list[str]:
     return [n for n in names if not boundary_kind(n, "boundaries").periodic]
 
 
-__all__ = ["HOLDS", "BoundaryKind", "FREE", "ROLLER", "FIXED", "VISCOUS", "PERIODIC", "FIXED_X", "FIXED_Y",
-           "FIXED_Z", "FIXED_XY", "FIXED_XZ", "FIXED_YZ", "BUILT_IN", "boundary_kind", "kind_names"]
+__all__ = [
+    "HOLDS",
+    "BoundaryKind",
+    "FREE",
+    "ROLLER",
+    "FIXED",
+    "VISCOUS",
+    "PERIODIC",
+    "FIXED_X",
+    "FIXED_Y",
+    "FIXED_Z",
+    "FIXED_XY",
+    "FIXED_XZ",
+    "FIXED_YZ",
+    "BUILT_IN",
+    "boundary_kind",
+    "kind_names",
+]

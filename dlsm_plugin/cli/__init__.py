@@ -20,7 +20,9 @@ COMMANDS = ("run", "vws", "validate", "bench", "plot")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="dlsm", description="Distinct Lattice Spring Model for stress waves in jointed rock")
+    parser = argparse.ArgumentParser(
+        prog="dlsm", description="Distinct Lattice Spring Model for stress waves in jointed rock"
+    )
     parser.add_argument("--version", action="version", version=f"dlsm-plugin {__version__}")
     parser.add_argument("-v", "--verbose", action="store_true", help="log more")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -39,8 +41,9 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("NUMBA_THREADING_LAYER", "omp")
     parser = build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
-                        format="%(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s"
+    )
     try:
         mod = importlib.import_module(f"dlsm_plugin.cli.{args.command}")
         return int(mod.run(args) or 0)

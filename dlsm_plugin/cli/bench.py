@@ -10,13 +10,19 @@ from dlsm_plugin.errors import SceneError
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
-        "bench", help="particle-steps/s of the DLSM step (strain, forces, update; float64)",
+        "bench",
+        help="particle-steps/s of the DLSM step (strain, forces, update; float64)",
         description="Time full DLSM steps on a box lattice of about --particles particles, next to "
-                    "a STREAM triad of the same size, and report one JSON object with --json.")
+        "a STREAM triad of the same size, and report one JSON object with --json.",
+    )
     p.add_argument("--particles", type=int, default=1_000_000, help="about this many particles (a near-cubic box)")
-    p.add_argument("--path", choices=("csr", "stencil", "rows", "all"), default="csr",
-                   help="csr: general run kernels (default); stencil: regular-lattice path; "
-                        "rows: simple row kernels (baseline); all: every path")
+    p.add_argument(
+        "--path",
+        choices=("csr", "stencil", "rows", "all"),
+        default="csr",
+        help="csr: general run kernels (default); stencil: regular-lattice path; "
+        "rows: simple row kernels (baseline); all: every path",
+    )
     p.add_argument("--threads", default="1,2", help="comma-separated thread counts (default 1,2)")
     p.add_argument("--repeats", type=int, default=11, help="timed steps per figure (median)")
     p.add_argument("--no-compile", action="store_true", help="skip the cold/cached compile subprocesses")
@@ -42,8 +48,13 @@ def run(args) -> int:
     if args.repeats < 1:
         raise SceneError("--repeats", args.repeats, "at least 1")
     paths = ("csr", "stencil", "rows") if args.path == "all" else (args.path,)
-    res = run_bench(args.particles, paths=paths, threads=_threads(args.threads), repeats=args.repeats,
-                    compile_check=not args.no_compile)
+    res = run_bench(
+        args.particles,
+        paths=paths,
+        threads=_threads(args.threads),
+        repeats=args.repeats,
+        compile_check=not args.no_compile,
+    )
     if args.json:
         print(json.dumps(res))
         return 0
@@ -53,9 +64,11 @@ def run(args) -> int:
     for p, r in res["paths"].items():
         for t, tr in r["threads"].items():
             passes = ", ".join(f"{k} {v * 1e3:.1f}" for k, v in tr["pass_median_s"].items())
-            print(f"  {p:8s} {t} thread(s): {tr['particle_steps_per_s'] / 1e6:6.2f} M particle-steps/s "
-                  f"(step {tr['step_median_s'] * 1e3:.1f} ms; {passes} ms; "
-                  f"{100 * tr.get('fraction_of_triad', float('nan')):.0f} % of triad)")
+            print(
+                f"  {p:8s} {t} thread(s): {tr['particle_steps_per_s'] / 1e6:6.2f} M particle-steps/s "
+                f"(step {tr['step_median_s'] * 1e3:.1f} ms; {passes} ms; "
+                f"{100 * tr.get('fraction_of_triad', float('nan')):.0f} % of triad)"
+            )
         if "scaling" in r:
             print(f"  {p:8s} scaling {r['scaling']:.2f}x")
     if "compile" in res:

@@ -31,7 +31,7 @@ def add_parser(sub):
 def run(args) -> int:
     try:
         return _run(args)
-    except KeyboardInterrupt:        # Ctrl-C while building (the time loop handles it itself)
+    except KeyboardInterrupt:  # Ctrl-C while building (the time loop handles it itself)
         import sys
 
         print("interrupted before the time loop: nothing to resume", file=sys.stderr)
@@ -50,10 +50,13 @@ def _run(args) -> int:
     if out.exists() and not out.is_dir():
         raise SceneError("--out", str(out), "is a file; give a folder")
     if resume:
-        read_checkpoint(out / CHECKPOINT_NAME)        # a clear error before any work if there is none
+        read_checkpoint(out / CHECKPOINT_NAME)  # a clear error before any work if there is none
     elif out.exists() and any(out.iterdir()) and not args.force:
-        raise SceneError("--out", str(out), "exists and is not empty; pass --force to overwrite "
-                                            "(or --resume to continue an interrupted run)")
+        raise SceneError(
+            "--out",
+            str(out),
+            "exists and is not empty; pass --force to overwrite (or --resume to continue an interrupted run)",
+        )
     scene = load_scene(args.scene)
     sim = Simulation(scene)
     if resume:
@@ -69,14 +72,20 @@ def _run(args) -> int:
     if result.interrupted:
         import sys
 
-        print(f"interrupted at step {result.summary['steps_done']} of {result.summary['n_steps']}: "
-              f"probes flushed, checkpoint in {out / CHECKPOINT_NAME}; continue with --resume", file=sys.stderr)
+        print(
+            f"interrupted at step {result.summary['steps_done']} of {result.summary['n_steps']}: "
+            f"probes flushed, checkpoint in {out / CHECKPOINT_NAME}; continue with --resume",
+            file=sys.stderr,
+        )
         return 128 + result.signum if result.signum else 1
     (out / CHECKPOINT_NAME).unlink(missing_ok=True)
     s = result.summary
     if not args.quiet:
-        print(json.dumps({k: s[k] for k in ("n_particles", "n_bonds", "dt", "n_steps", "wall_time_s",
-                                              "particle_steps_per_s")}))
+        print(
+            json.dumps(
+                {k: s[k] for k in ("n_particles", "n_bonds", "dt", "n_steps", "wall_time_s", "particle_steps_per_s")}
+            )
+        )
     return 0
 
 
@@ -87,7 +96,7 @@ def _report_failure(result, ckpt: Path) -> None:
     import numpy as np
 
     dt = result.summary["dt"]
-    probes = (f"probes up to step {round(result.time[-1] / dt)}" if len(result.time) else "no probe records")
+    probes = f"probes up to step {round(result.time[-1] / dt)}" if len(result.time) else "no probe records"
     if ckpt.exists():
         with np.load(ckpt) as z:
             kept = f"checkpoint of step {int(z['step_index'])} kept in {ckpt}"

@@ -24,8 +24,9 @@ def run(args) -> int:
         if name not in STUDIES:
             raise SceneError("--only", name, f"known studies: {', '.join(STUDIES)}")
     cfg = SuiteConfig.quick_config() if args.quick else SuiteConfig()
-    results = run_suite(cfg, only=tuple(args.only) if args.only else None,
-                        progress=lambda msg: print(msg, file=sys.stderr, flush=True))
+    results = run_suite(
+        cfg, only=tuple(args.only) if args.only else None, progress=lambda msg: print(msg, file=sys.stderr, flush=True)
+    )
     report = write_report(results, Path(args.out))
     crit = criteria(results)
     for c, ok, m in crit:

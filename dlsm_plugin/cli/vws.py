@@ -31,9 +31,11 @@ SAMPLES_PER_PERIOD = 2000
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Register the ``vws`` subcommand on ``subparsers`` and return its parser."""
     p = subparsers.add_parser(
-        "vws", help="analytical P-wave transmission across parallel joints (VWS)",
+        "vws",
+        help="analytical P-wave transmission across parallel joints (VWS)",
         description="Virtual wave source solution: normally incident P-wave across N parallel "
-                    "linear-elastic joints (displacement discontinuity), all multiple reflections.")
+        "linear-elastic joints (displacement discontinuity), all multiple reflections.",
+    )
     p.add_argument("--kn", type=float, required=True, help="joint normal stiffness (Pa/m)")
     p.add_argument("--joints", type=int, default=1, help="number of parallel joints (default 1)")
     p.add_argument("--xi", type=float, default=None, help="joint spacing / incident wavelength")
@@ -44,15 +46,16 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--amplitude", type=float, default=1.0, help="pulse amplitude (m/s), default 1")
     p.add_argument("--cycles", type=float, default=1.0, help="cycles of the sine pulse, default 1")
     p.add_argument("--density", type=float, default=PAPER_ROCK.density, help="rock density (kg/m^3)")
-    p.add_argument("--youngs-modulus", type=float, default=PAPER_ROCK.youngs_modulus,
-                   help="rock Young's modulus (Pa)")
-    p.add_argument("--poisson-ratio", type=float, default=PAPER_ROCK.poisson_ratio,
-                   help="rock Poisson's ratio")
-    p.add_argument("--dt", type=float, default=None,
-                   help=f"sampling step (s); default 1/({SAMPLES_PER_PERIOD} f)")
-    p.add_argument("--observe-offset", type=float, default=0.0,
-                   help="observe the transmitted wave this far (m) after the last joint and the "
-                        "reflected wave this far before the first")
+    p.add_argument("--youngs-modulus", type=float, default=PAPER_ROCK.youngs_modulus, help="rock Young's modulus (Pa)")
+    p.add_argument("--poisson-ratio", type=float, default=PAPER_ROCK.poisson_ratio, help="rock Poisson's ratio")
+    p.add_argument("--dt", type=float, default=None, help=f"sampling step (s); default 1/({SAMPLES_PER_PERIOD} f)")
+    p.add_argument(
+        "--observe-offset",
+        type=float,
+        default=0.0,
+        help="observe the transmitted wave this far (m) after the last joint and the "
+        "reflected wave this far before the first",
+    )
     p.add_argument("--t-end", type=float, default=None, help="end of the output window (s)")
     p.add_argument("--out", default=None, help="write the waveforms to FILE (.csv or .h5)")
     p.add_argument("--json", action="store_true", help="print a JSON object")
@@ -61,12 +64,17 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def _solve(args):
-    material = Material(density=args.density, youngs_modulus=args.youngs_modulus,
-                        poisson_ratio=args.poisson_ratio)
+    material = Material(density=args.density, youngs_modulus=args.youngs_modulus, poisson_ratio=args.poisson_ratio)
     n = vws._check_int("--joints", args.joints, 1)
     kn = require_range("--kn", args.kn, 0.0, None)
-    pulse = make_pulse(args.pulse, frequency=args.frequency, amplitude=args.amplitude,
-                       cycles=args.cycles, file=args.pulse_file, key="vws")
+    pulse = make_pulse(
+        args.pulse,
+        frequency=args.frequency,
+        amplitude=args.amplitude,
+        cycles=args.cycles,
+        file=args.pulse_file,
+        key="vws",
+    )
     f = getattr(pulse, "frequency", 0.0) or None
     if args.xi is not None and args.spacing is not None:
         raise SceneError("--xi/--spacing", f"{args.xi}/{args.spacing}", "give one of them, not both")
@@ -87,8 +95,9 @@ def _solve(args):
     else:
         dt = 1.0 / (SAMPLES_PER_PERIOD * f) if f else pulse.duration / (SAMPLES_PER_PERIOD / 2)
     positions = vws.joint_set_positions(n, spacing)
-    res = vws.transmitted_transient(pulse, dt, kn, positions, material,
-                                    observe_offset=args.observe_offset, t_end=args.t_end)
+    res = vws.transmitted_transient(
+        pulse, dt, kn, positions, material, observe_offset=args.observe_offset, t_end=args.t_end
+    )
     Kn = vws.normalized_stiffness(kn, f, material.Z) if f else None
     summary = {
         "T": res.T,
@@ -107,8 +116,13 @@ def _solve(args):
         "observe_offset": res.observe_offset,
         "delay": res.delay,
         "wrap_error": res.wrap_error,
-        "material": {"density": material.density, "youngs_modulus": material.youngs_modulus,
-                     "poisson_ratio": material.poisson_ratio, "Cp": material.Cp, "Z": material.Z},
+        "material": {
+            "density": material.density,
+            "youngs_modulus": material.youngs_modulus,
+            "poisson_ratio": material.poisson_ratio,
+            "Cp": material.Cp,
+            "Z": material.Z,
+        },
         "out": None,
     }
     return res, summary
@@ -129,10 +143,17 @@ def write_waveforms(path, res: vws.VWSResult, meta: dict | None = None) -> Path:
     with atomic_path(path) as tmp:
         if ext == ".csv":
             head = "# dlsm vws " + " ".join(f"{k}={v}" for k, v in flat.items())
-            np.savetxt(tmp, cols, delimiter=",", fmt="%.12e", comments="",
-                       header=head + "\ntime,incident,transmitted,reflected")
+            np.savetxt(
+                tmp,
+                cols,
+                delimiter=",",
+                fmt="%.12e",
+                comments="",
+                header=head + "\ntime,incident,transmitted,reflected",
+            )
         else:
             import h5py
+
             with h5py.File(tmp, "w") as h5:
                 for name, col in zip(("time", "incident", "transmitted", "reflected"), cols.T):
                     h5.create_dataset(name, data=col)
@@ -150,8 +171,7 @@ def run(args) -> int:
     try:
         res, summary = _solve(args)
         if args.out:
-            summary["out"] = str(write_waveforms(args.out, res, {k: v for k, v in summary.items()
-                                                                 if k != "material"}))
+            summary["out"] = str(write_waveforms(args.out, res, {k: v for k, v in summary.items() if k != "material"}))
     except SceneError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -159,10 +179,14 @@ def run(args) -> int:
         print(json.dumps(summary, indent=2))
     else:
         s = summary
-        print(f"VWS: {s['joints']} joint(s), kn = {s['kn']:.6g} Pa/m, spacing = {_fmt(s['spacing'])} m "
-              f"(xi = {_fmt(s['xi'])}, wavelength = {_fmt(s['wavelength'])} m)")
-        print(f"  rock: Cp = {s['material']['Cp']:.6g} m/s, Z = {s['material']['Z']:.6g} kg/(m^2 s); "
-              f"pulse {s['pulse']} f = {_fmt(s['frequency'])} Hz")
+        print(
+            f"VWS: {s['joints']} joint(s), kn = {s['kn']:.6g} Pa/m, spacing = {_fmt(s['spacing'])} m "
+            f"(xi = {_fmt(s['xi'])}, wavelength = {_fmt(s['wavelength'])} m)"
+        )
+        print(
+            f"  rock: Cp = {s['material']['Cp']:.6g} m/s, Z = {s['material']['Z']:.6g} kg/(m^2 s); "
+            f"pulse {s['pulse']} f = {_fmt(s['frequency'])} Hz"
+        )
         print(f"  Kn = {_fmt(s['Kn'])}, |T1| harmonic = {_fmt(s['T1_harmonic'])}")
         print(f"  peak ratio T = {s['T']:.6f}, R = {s['R']:.6f}")
         if s["out"]:

@@ -187,10 +187,10 @@ def _nearest_triangle(points, lo, inv_h, shape, indptr, items, tri, out_d, out_t
 class GmshModel:
     """Plain arrays read from gmsh (SI units assumed: the model is in metres)."""
 
-    nodes: np.ndarray                                   # (N, 3)
-    volumes: dict[str, np.ndarray]                      # name -> (k, 4) node indices
-    surfaces: dict[str, np.ndarray]                     # name -> (k, 3) node indices
-    source: str = ""                                    # what it was read from
+    nodes: np.ndarray  # (N, 3)
+    volumes: dict[str, np.ndarray]  # name -> (k, 4) node indices
+    surfaces: dict[str, np.ndarray]  # name -> (k, 3) node indices
+    source: str = ""  # what it was read from
     surface_blocks: dict = field(default_factory=dict)  # name -> [(k_i, 3), ...] per geometric entity
 
 
@@ -203,8 +203,9 @@ class _Grid:
         self.inv_h = 1.0 / self.h
         span = np.asarray(hi, float) - self.lo
         self.shape = np.maximum(np.ceil(span * self.inv_h).astype(np.int64) + 1, 1)
-        self.indptr, self.items = _bucket(self.lo, self.inv_h, self.shape, np.ascontiguousarray(bb_lo),
-                                          np.ascontiguousarray(bb_hi))
+        self.indptr, self.items = _bucket(
+            self.lo, self.inv_h, self.shape, np.ascontiguousarray(bb_lo), np.ascontiguousarray(bb_hi)
+        )
 
 
 def _grid_size(lo, hi, n_items: int, typical: float) -> float:
@@ -229,20 +230,23 @@ class GmshDomain:
         self.surface_names = list(model.surfaces)
         tets = [model.volumes[n] for n in self.volume_names]
         self._tets = np.concatenate(tets).astype(np.int64) if tets else np.zeros((0, 4), np.int64)
-        self._tet_group = np.concatenate([np.full(len(t), k, np.int32) for k, t in enumerate(tets)]) \
-            if tets else np.zeros(0, np.int32)
+        self._tet_group = (
+            np.concatenate([np.full(len(t), k, np.int32) for k, t in enumerate(tets)])
+            if tets
+            else np.zeros(0, np.int32)
+        )
         used = self.nodes[np.unique(self._tets)] if self._tets.size else self.nodes
         self._lo, self._hi = used.min(axis=0), used.max(axis=0)
-        V = self.nodes[self._tets]                              # (m, 4, 3)
+        V = self.nodes[self._tets]  # (m, 4, 3)
         T = np.stack([V[:, 1] - V[:, 0], V[:, 2] - V[:, 0], V[:, 3] - V[:, 0]], axis=2)  # columns
         det = np.linalg.det(T) if len(T) else np.zeros(0)
         self._tet_volume = np.abs(det) / 6.0
         ok = np.abs(det) > 1e-300
         Tinv = np.zeros_like(T)
         Tinv[ok] = np.linalg.inv(T[ok])
-        g = np.concatenate([-Tinv.sum(axis=1, keepdims=True), Tinv], axis=1)    # (m, 4, 3) grad lambda
+        g = np.concatenate([-Tinv.sum(axis=1, keepdims=True), Tinv], axis=1)  # (m, 4, 3) grad lambda
         gn = np.linalg.norm(g, axis=2)
-        self._gradn = np.where(gn > 0, 1.0 / np.maximum(gn, 1e-300), 0.0)        # face distance per lambda
+        self._gradn = np.where(gn > 0, 1.0 / np.maximum(gn, 1e-300), 0.0)  # face distance per lambda
         self._v0 = np.ascontiguousarray(V[:, 0]) if len(V) else np.zeros((0, 3))
         self._Tinv = np.ascontiguousarray(Tinv)
         if len(V):
@@ -266,8 +270,20 @@ class GmshDomain:
         if self._grid is None or p.shape[0] == 0:
             return out
         g = self._grid
-        _locate(p, g.lo, g.inv_h, g.shape, g.indptr, g.items, self._v0, self._Tinv, self._gradn,
-                self._tet_group, float(tol) + 1e-12 * self._scale, out)
+        _locate(
+            p,
+            g.lo,
+            g.inv_h,
+            g.shape,
+            g.indptr,
+            g.items,
+            self._v0,
+            self._Tinv,
+            self._gradn,
+            self._tet_group,
+            float(tol) + 1e-12 * self._scale,
+            out,
+        )
         return out
 
     def contains(self, points: np.ndarray, tol: float = 0.0) -> np.ndarray:
@@ -353,10 +369,9 @@ class GmshDomain:
         delta = (0.05 * size)[:, None]
         plus = self.contains(cen + delta * nrm)
         minus = self.contains(cen - delta * nrm)
-        flip = plus & ~minus               # inside lies along +n: the outward normal is -n
+        flip = plus & ~minus  # inside lies along +n: the outward normal is -n
         nrm[flip] *= -1.0
-        data = {"tri": np.ascontiguousarray(t), "normal": nrm, "on_boundary": plus != minus,
-                "area": 0.5 * area2}
+        data = {"tri": np.ascontiguousarray(t), "normal": nrm, "on_boundary": plus != minus, "area": 0.5 * area2}
         self._surface_cache[name] = data
         return data
 
@@ -376,8 +391,7 @@ class GmshDomain:
         lo = tri.min(axis=(0, 1)) - radius
         hi = tri.max(axis=(0, 1)) + radius
         typical = 0.5 * float(np.median(np.ptp(tri, axis=1).max(axis=1))) + radius
-        grid = _Grid(lo, hi, _grid_size(lo, hi, len(tri), typical), tri.min(axis=1) - radius,
-                     tri.max(axis=1) + radius)
+        grid = _Grid(lo, hi, _grid_size(lo, hi, len(tri), typical), tri.min(axis=1) - radius, tri.max(axis=1) + radius)
         dist = np.full(p.shape[0], np.inf)
         tid = np.full(p.shape[0], -1, np.int64)
         _nearest_triangle(p, grid.lo, grid.inv_h, grid.shape, grid.indptr, grid.items, tri, dist, tid)
@@ -387,8 +401,9 @@ class GmshDomain:
         normal[hit] = data["normal"][tid[hit]]
         return dist, normal
 
-    def segments_cross(self, name: str, a: np.ndarray, b: np.ndarray, point: np.ndarray,
-                       normal: np.ndarray, tol: float = 0.0) -> np.ndarray:
+    def segments_cross(
+        self, name: str, a: np.ndarray, b: np.ndarray, point: np.ndarray, normal: np.ndarray, tol: float = 0.0
+    ) -> np.ndarray:
         """Which segments a-b cross the planar surface ``name`` (through its triangles, not the plane).
 
         A segment crosses when its ends lie on opposite sides of the plane (an end within ``tol``
@@ -422,8 +437,9 @@ def check_name(domain: GmshDomain, key: str, name, kind: str, value=None, as_key
         near = difflib.get_close_matches(str(name), names, n=1)
         hint = f"; did you mean '{near[0]}'?" if near else ""
         what = f"no physical {kind} '{name}'" if as_key else f"no physical {kind} of this name"
-        raise SceneError(key, value if as_key else name, f"the gmsh model has {what}{hint} "
-                                                         f"(known: {', '.join(names) or 'none'})")
+        raise SceneError(
+            key, value if as_key else name, f"the gmsh model has {what}{hint} (known: {', '.join(names) or 'none'})"
+        )
     return name
 
 

@@ -23,7 +23,7 @@ from dlsm_plugin.geometry.gmsh import GmshDomain, GmshModel
 # ----------------------------------------------------------------------------------------------
 
 _CACHE: dict = {}
-_TET_TYPES = {4: 4, 11: 4, 29: 4, 30: 4}       # gmsh element type -> corner nodes used
+_TET_TYPES = {4: 4, 11: 4, 29: 4, 30: 4}  # gmsh element type -> corner nodes used
 _TRI_TYPES = {2: 3, 9: 3, 20: 3, 21: 3}
 
 
@@ -38,8 +38,13 @@ def resolve_path(spec: str, base_dir: Path, key: str) -> Path:
     raise SceneError(key, spec, f"no such file (looked in {Path(base_dir).resolve()} and {Path.cwd()})")
 
 
-def load_gmsh_model(gmsh_file: str | None = None, builder: str | None = None, base_dir: Path | str = ".",
-                    mesh_size: float | None = None, parameters: dict | None = None) -> GmshModel:
+def load_gmsh_model(
+    gmsh_file: str | None = None,
+    builder: str | None = None,
+    base_dir: Path | str = ".",
+    mesh_size: float | None = None,
+    parameters: dict | None = None,
+) -> GmshModel:
     """Read a gmsh model (``.geo`` meshed here, ``.msh``) or build one with ``"file.py:function"``.
 
     The builder is called as ``function(**parameters)`` with gmsh initialised and an empty model;
@@ -95,8 +100,12 @@ def load_gmsh_model(gmsh_file: str | None = None, builder: str | None = None, ba
                 b = np.array(gmsh.model.getBoundingBox(-1, -1), float)
                 n_est = float(np.prod(np.maximum(b[3:] - b[:3], mesh_size))) / mesh_size**3 * 6.0
                 if n_est > 2e7:
-                    raise SceneError("geometry.mesh_size", mesh_size, f"would make about {n_est:.2g} tetrahedra "
-                                     f"for a model of {np.round(b[3:] - b[:3], 6).tolist()} m; use a larger size")
+                    raise SceneError(
+                        "geometry.mesh_size",
+                        mesh_size,
+                        f"would make about {n_est:.2g} tetrahedra "
+                        f"for a model of {np.round(b[3:] - b[:3], 6).tolist()} m; use a larger size",
+                    )
             try:
                 gmsh.model.mesh.generate(3)
             except Exception as exc:
@@ -106,7 +115,7 @@ def load_gmsh_model(gmsh_file: str | None = None, builder: str | None = None, ba
         if started:
             gmsh.finalize()
     if not model.volumes:
-        raise SceneError(key, gmsh_file or builder, "defines no physical volume (Physical Volume(\"name\") = {...})")
+        raise SceneError(key, gmsh_file or builder, 'defines no physical volume (Physical Volume("name") = {...})')
     _CACHE[cache_key] = model
     return model
 
@@ -165,7 +174,7 @@ def _extract(gmsh, source: str) -> GmshModel:
                 if etype not in table:
                     continue
                 nper = gmsh.model.mesh.getElementProperties(etype)[3]
-                conn = np.asarray(en, np.int64).reshape(-1, nper)[:, :table[etype]]
+                conn = np.asarray(en, np.int64).reshape(-1, nper)[:, : table[etype]]
                 ent_blocks.append(index[conn])
             if ent_blocks:
                 blocks.append(np.concatenate(ent_blocks))
@@ -193,8 +202,9 @@ def load_domain(table: dict, base_dir: Path | str = ".") -> GmshDomain:
     key = "geometry.gmsh" if "gmsh" in table else "geometry.builder"
     for name, tets in model.volumes.items():
         if len(tets) == 0:
-            raise SceneError(key, table.get("gmsh") or table.get("builder"),
-                             f"physical volume '{name}' is empty (no tetrahedra)")
+            raise SceneError(
+                key, table.get("gmsh") or table.get("builder"), f"physical volume '{name}' is empty (no tetrahedra)"
+            )
     return GmshDomain(model)
 
 

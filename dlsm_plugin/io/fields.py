@@ -52,8 +52,15 @@ from dlsm_plugin.io.files import atomic_path
 
 log = logging.getLogger(__name__)
 
-__all__ = ["CELL_TYPES", "FieldWriter", "PARTICLE_FIELDS", "SeriesWriter", "joint_surfaces", "read_fields",
-           "write_joints_mesh"]
+__all__ = [
+    "CELL_TYPES",
+    "FieldWriter",
+    "PARTICLE_FIELDS",
+    "SeriesWriter",
+    "joint_surfaces",
+    "read_fields",
+    "write_joints_mesh",
+]
 
 XDMF_NAME = "fields.xdmf"
 FIELDS_DIR = "fields"
@@ -85,8 +92,7 @@ def _item(dtype, shape, ref: str) -> str:
     dtype = np.dtype(dtype)
     kind = "Int" if np.issubdtype(dtype, np.integer) else "Float"
     dims = " ".join(str(s) for s in shape)
-    return (f'<DataItem DataType="{kind}" Dimensions="{dims}" Format="HDF" '
-            f'Precision="{dtype.itemsize}">{ref}</DataItem>')
+    return f'<DataItem DataType="{kind}" Dimensions="{dims}" Format="HDF" Precision="{dtype.itemsize}">{ref}</DataItem>'
 
 
 class SeriesWriter:
@@ -106,9 +112,19 @@ class SeriesWriter:
             starts a new series and clears old snapshot files.
     """
 
-    def __init__(self, out: str | Path, name: str, points: np.ndarray, cells: np.ndarray, cell_type: str,
-                 fields: dict[str, int], static: dict | None = None, attrs: dict | None = None,
-                 title: str | None = None, state: dict | None = None):
+    def __init__(
+        self,
+        out: str | Path,
+        name: str,
+        points: np.ndarray,
+        cells: np.ndarray,
+        cell_type: str,
+        fields: dict[str, int],
+        static: dict | None = None,
+        attrs: dict | None = None,
+        title: str | None = None,
+        state: dict | None = None,
+    ):
         if cell_type not in CELL_TYPES:
             raise ValueError(f"cell_type {cell_type!r}: allowed {', '.join(CELL_TYPES)}")
         self.out = Path(out)
@@ -125,8 +141,10 @@ class SeriesWriter:
             self.steps = [int(s) for s in state.get("steps", [])]
             self.times = [float(t) for t in state.get("times", [])]
         self.dir.mkdir(parents=True, exist_ok=True)
-        mesh = {"geometry": np.ascontiguousarray(points, dtype=float),
-                "topology": np.ascontiguousarray(cells, dtype=np.int64)}
+        mesh = {
+            "geometry": np.ascontiguousarray(points, dtype=float),
+            "topology": np.ascontiguousarray(cells, dtype=np.int64),
+        }
         mesh.update({k: np.ascontiguousarray(a) for k, a in (static or {}).items()})
         self.n = mesh["geometry"].shape[0]
         if mesh["topology"].shape[1] != CELL_TYPES[cell_type]:
@@ -137,22 +155,32 @@ class SeriesWriter:
         self._mesh_xml = (
             f'        <Geometry GeometryType="XYZ">{_item(g.dtype, g.shape, ref + "geometry")}</Geometry>\n'
             f'        <Topology TopologyType="{cell_type}" NumberOfElements="{top.shape[0]}" '
-            f'NodesPerElement="{top.shape[1]}">{_item(top.dtype, top.shape, ref + "topology")}</Topology>')
-        self._static_xml = [f'        <Attribute Name="{key}" AttributeType="Scalar" Center="Node">'
-                            f'{_item(a.dtype, a.shape, ref + key)}</Attribute>'
-                            for key, a in mesh.items() if key not in ("geometry", "topology")]
+            f'NodesPerElement="{top.shape[1]}">{_item(top.dtype, top.shape, ref + "topology")}</Topology>'
+        )
+        self._static_xml = [
+            f'        <Attribute Name="{key}" AttributeType="Scalar" Center="Node">'
+            f"{_item(a.dtype, a.shape, ref + key)}</Attribute>"
+            for key, a in mesh.items()
+            if key not in ("geometry", "topology")
+        ]
         self._blocks = [self._step_xml(s, t) for s, t in zip(self.steps, self.times)]
-        self._write_index()          # now: an old index never names files this series replaces
+        self._write_index()  # now: an old index never names files this series replaces
 
     def _step_xml(self, step: int, t: float) -> str:
         """One step's Grid: the mesh datasets every step names (no copies), its time and its files."""
         ref = f"{self.name}/step_{step:07d}.h5:/"
-        lines = ['      <Grid Name="step" GridType="Uniform">', self._mesh_xml,
-                 f'        <Time Value="{float(t)!r}"/>', *self._static_xml]
+        lines = [
+            '      <Grid Name="step" GridType="Uniform">',
+            self._mesh_xml,
+            f'        <Time Value="{float(t)!r}"/>',
+            *self._static_xml,
+        ]
         for name, k in self.fields.items():
-            lines.append(f'        <Attribute Name="{name}" AttributeType="{_ATTRIBUTE[k]}" Center="Node">'
-                         f'{_item(np.float64, (self.n, k), ref + name)}</Attribute>')
-        lines.append('      </Grid>')
+            lines.append(
+                f'        <Attribute Name="{name}" AttributeType="{_ATTRIBUTE[k]}" Center="Node">'
+                f"{_item(np.float64, (self.n, k), ref + name)}</Attribute>"
+            )
+        lines.append("      </Grid>")
         return "\n".join(lines)
 
     def state(self) -> dict:
@@ -161,12 +189,13 @@ class SeriesWriter:
 
     def write(self, step: int, t: float, arrays: dict) -> Path:
         """One snapshot (atomic) of the declared fields, each (n, components); then the index when due."""
-        data = {name: np.ascontiguousarray(arrays[name], dtype=float).reshape(self.n, k)
-                for name, k in self.fields.items()}
+        data = {
+            name: np.ascontiguousarray(arrays[name], dtype=float).reshape(self.n, k) for name, k in self.fields.items()
+        }
         path = self.dir / f"step_{step:07d}.h5"
         _h5_write(path, data, {"time": t, "step": step})
         redo = bool(self.steps) and step <= self.steps[-1]
-        if redo:                                          # a resumed run redoing a step: replace it
+        if redo:  # a resumed run redoing a step: replace it
             keep = sum(1 for s in self.steps if s < step)
             del self.steps[keep:], self.times[keep:], self._blocks[keep:]
         self.steps.append(int(step))
@@ -185,10 +214,14 @@ class SeriesWriter:
         return self.path
 
     def _write_index(self) -> None:
-        head = ['<?xml version="1.0"?>', '<Xdmf Version="3.0">', '  <Domain>',
-                f'    <Grid Name="{self.title}" GridType="Collection" CollectionType="Temporal">']
-        with atomic_path(self.path) as tmp, open(tmp, "w") as f:    # step by step: no copy of the whole
-            f.writelines(line + "\n" for line in (*head, *self._blocks, '    </Grid>', '  </Domain>', '</Xdmf>'))
+        head = [
+            '<?xml version="1.0"?>',
+            '<Xdmf Version="3.0">',
+            "  <Domain>",
+            f'    <Grid Name="{self.title}" GridType="Collection" CollectionType="Temporal">',
+        ]
+        with atomic_path(self.path) as tmp, open(tmp, "w") as f:  # step by step: no copy of the whole
+            f.writelines(line + "\n" for line in (*head, *self._blocks, "    </Grid>", "  </Domain>", "</Xdmf>"))
         self._indexed, self._stale = len(self.steps), False
 
     def close(self) -> Path:
@@ -211,18 +244,26 @@ class FieldWriter:
         name: the series' name.
     """
 
-    def __init__(self, out: str | Path, region, fields, every: int, state: dict | None = None,
-                 name: str = FIELDS_DIR):
+    def __init__(self, out: str | Path, region, fields, every: int, state: dict | None = None, name: str = FIELDS_DIR):
         self.region = region
         self.fields = tuple(fields)
         self.every = int(every)
         self.n = n = int(getattr(region, "n_owned", region.n_particles))
         self.series = SeriesWriter(
-            out, name, region.X[:n], np.arange(n, dtype=np.int64).reshape(-1, 1), "Polyvertex",
+            out,
+            name,
+            region.X[:n],
+            np.arange(n, dtype=np.int64).reshape(-1, 1),
+            "Polyvertex",
             {f: PARTICLE_FIELDS[f] for f in self.fields},
-            static={"material": np.asarray(region.material_of[:n], np.int32),
-                    "volume": np.asarray(region.lattice.volume[:n], float)},
-            attrs={"diameter": region.lattice.diameter}, title="particles", state=state)
+            static={
+                "material": np.asarray(region.material_of[:n], np.int32),
+                "volume": np.asarray(region.lattice.volume[:n], float),
+            },
+            attrs={"diameter": region.lattice.diameter},
+            title="particles",
+            state=state,
+        )
 
     def due(self, step: int) -> bool:
         return step % self.every == 0
@@ -267,7 +308,7 @@ def joint_surfaces(scene, region=None) -> list[tuple[str, np.ndarray, float, flo
             if len(poly) < 3:
                 continue
             tri = np.stack([np.repeat(poly[:1], len(poly) - 2, axis=0), poly[1:-1], poly[2:]], axis=1)
-        else:   # a plane joint in a gmsh model: a square patch over the model's bounds, for display
+        else:  # a plane joint in a gmsh model: a square patch over the model's bounds, for display
             lo, hi = dom.bounds
             n = np.asarray(jt.normal)
             a = np.eye(3)[np.argmin(np.abs(n))]
@@ -298,9 +339,11 @@ def write_joints_mesh(path: str | Path, scene, region=None) -> Path | None:
         jid.append(np.full(len(tri), k, np.int32))
         kn.append(np.full(len(tri), kn_k))
         ks.append(np.full(len(tri), ks_k))
-    mesh = meshio.Mesh(np.concatenate(pts), [("triangle", np.concatenate(cells))],
-                       cell_data={"joint": [np.concatenate(jid)], "kn": [np.concatenate(kn)],
-                                  "ks": [np.concatenate(ks)]})
+    mesh = meshio.Mesh(
+        np.concatenate(pts),
+        [("triangle", np.concatenate(cells))],
+        cell_data={"joint": [np.concatenate(jid)], "kn": [np.concatenate(kn)], "ks": [np.concatenate(ks)]},
+    )
     path = Path(path)
     fmt = "vtu" if path.suffix == ".vtu" else "xdmf"
     if fmt == "xdmf":

@@ -39,10 +39,20 @@ def _scalar(data: np.ndarray, component: str, t6: dict) -> np.ndarray:
     return np.linalg.norm(data, axis=1) if c is None else data[:, c]
 
 
-def render_snapshot(xdmf: str | Path, png: str | Path, field: str = "velocity", index: int = -1,
-                    time: float | None = None, component: str = "magnitude", joints: str | Path | None = "auto",
-                    window_size=(1200, 800), point_size: float | None = None, clim=None,
-                    camera: str = "iso", clip: str | None = "octant") -> Path:
+def render_snapshot(
+    xdmf: str | Path,
+    png: str | Path,
+    field: str = "velocity",
+    index: int = -1,
+    time: float | None = None,
+    component: str = "magnitude",
+    joints: str | Path | None = "auto",
+    window_size=(1200, 800),
+    point_size: float | None = None,
+    clim=None,
+    camera: str = "iso",
+    clip: str | None = "octant",
+) -> Path:
     """Render one snapshot of a field series to PNG (off-screen).
 
     Args:
@@ -97,15 +107,27 @@ def render_snapshot(xdmf: str | Path, png: str | Path, field: str = "velocity", 
     vmax = float(np.abs(values).max()) if values.size else 1.0
     if clim is None:
         clim = (-vmax, vmax) if component not in ("magnitude", "mises") and values.min() < 0 else (0.0, vmax or 1.0)
-    plotter.add_mesh(cloud, scalars=f"{field} {component}", render_points_as_spheres=True, point_size=point_size,
-                     cmap="coolwarm" if clim[0] < 0 else "viridis", clim=clim,
-                     scalar_bar_args={"title": f"{field} ({component})", "color": "black", "vertical": True,
-                                      "position_x": 0.87, "position_y": 0.2, "height": 0.6})
+    plotter.add_mesh(
+        cloud,
+        scalars=f"{field} {component}",
+        render_points_as_spheres=True,
+        point_size=point_size,
+        cmap="coolwarm" if clim[0] < 0 else "viridis",
+        clim=clim,
+        scalar_bar_args={
+            "title": f"{field} ({component})",
+            "color": "black",
+            "vertical": True,
+            "position_x": 0.87,
+            "position_y": 0.2,
+            "height": 0.6,
+        },
+    )
     jpath = xdmf.parent / "joints.vtu" if joints == "auto" else (Path(joints) if joints else None)
     if jpath is not None and jpath.is_file():
         jmesh = pv.read(str(jpath))
         plotter.add_mesh(jmesh, color="orange", opacity=0.35, show_edges=False)
-        if clip in ("x", "y", "z"):          # the joints' trace on the section, just in front of it
+        if clip in ("x", "y", "z"):  # the joints' trace on the section, just in front of it
             a = "xyz".index(clip)
             normal = np.eye(3)[a]
             trace = jmesh.slice(normal=normal, origin=c)
@@ -133,8 +155,14 @@ def render_snapshot(xdmf: str | Path, png: str | Path, field: str = "velocity", 
     return png
 
 
-def plot_probes(h5: str | Path, png: str | Path, quantity: str = "velocity", component: str | None = None,
-                probes=None, time_unit: float = 1e-6) -> Path:
+def plot_probes(
+    h5: str | Path,
+    png: str | Path,
+    quantity: str = "velocity",
+    component: str | None = None,
+    probes=None,
+    time_unit: float = 1e-6,
+) -> Path:
     """Probe histories from ``probes.h5`` (one line per probe) to PNG.
 
     Args:

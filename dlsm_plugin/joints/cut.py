@@ -96,7 +96,9 @@ def _in_polygon(points: np.ndarray, poly: np.ndarray, normal: np.ndarray) -> np.
     return inside
 
 
-def cut_bonds(lattice, joints, material, domain, material_of=None, materials=None) -> tuple[np.ndarray | None, PairBonds]:
+def cut_bonds(
+    lattice, joints, material, domain, material_of=None, materials=None
+) -> tuple[np.ndarray | None, PairBonds]:
     """Find the bonds the joints cut; return the rock-bond mask (CSR entries) and joint pair bonds.
 
     A joint with a ``surface`` (a planar gmsh physical surface, looked up in ``domain``) cuts only
@@ -121,7 +123,7 @@ def cut_bonds(lattice, joints, material, domain, material_of=None, materials=Non
     w = lattice.bond_weight
     X = lattice.positions
     ne = rows.size
-    comp_n = np.zeros(ne)                  # summed joint compliances 1/kn [m/Pa]
+    comp_n = np.zeros(ne)  # summed joint compliances 1/kn [m/Pa]
     comp_s = np.zeros(ne)
     normal = np.zeros((ne, 3))
     area = np.zeros(ne)
@@ -130,12 +132,12 @@ def cut_bonds(lattice, joints, material, domain, material_of=None, materials=Non
     for k, jt in enumerate(joints):
         n = np.asarray(jt.normal, float)
         p0 = np.asarray(jt.point, float)
-        s = (X - p0) @ n                   # signed distance of every particle to the plane
+        s = (X - p0) @ n  # signed distance of every particle to the plane
         on = np.abs(s) <= tol
         surface = getattr(jt, "surface", "")
         if on.any() and not surface:
             _refuse_on_plane(k, jt, X, on, lattice.diameter)
-        s[on] = 0.0                        # on the plane: the + side, whatever the round-off
+        s[on] = 0.0  # on the plane: the + side, whatever the round-off
         si, sj = s[rows], s[cols]
         idx = np.flatnonzero((si >= 0) != (sj >= 0))
         if idx.size and jt.polygon is not None:
@@ -146,10 +148,17 @@ def cut_bonds(lattice, joints, material, domain, material_of=None, materials=Non
             idx = idx[domain.segments_cross(surface, X[rows[idx]], X[cols[idx]], p0, n, tol=tol)]
         if idx.size == 0:
             if surface:
-                raise SceneError(f"joints[{k}].surface", surface, "cuts no bond of the lattice (a joint smaller "
-                                 f"than the particle spacing d = {lattice.diameter:g} m, or outside the volumes?)")
-            raise SceneError(f"joints[{k}]", {"point": list(jt.point), "normal": list(jt.normal)},
-                             "cuts no bond of the lattice (is it inside the domain?)")
+                raise SceneError(
+                    f"joints[{k}].surface",
+                    surface,
+                    "cuts no bond of the lattice (a joint smaller "
+                    f"than the particle spacing d = {lattice.diameter:g} m, or outside the volumes?)",
+                )
+            raise SceneError(
+                f"joints[{k}]",
+                {"point": list(jt.point), "normal": list(jt.normal)},
+                "cuts no bond of the lattice (is it inside the domain?)",
+            )
         if surface:
             A = domain.surface_area(surface)
         else:
@@ -177,8 +186,9 @@ def cut_bonds(lattice, joints, material, domain, material_of=None, materials=Non
         rock_n, rock_s = lstar / m0.p_modulus, lstar / m0.G
     kn_b = area[c] / (comp_n[c] + rock_n)
     ks_b = area[c] / (comp_s[c] + rock_s)
-    pairs = PairBonds(i=rows[c].astype(np.int64), j=cols[c].astype(np.int64), normal=np.ascontiguousarray(normal[c]),
-                      kn=kn_b, ks=ks_b)
+    pairs = PairBonds(
+        i=rows[c].astype(np.int64), j=cols[c].astype(np.int64), normal=np.ascontiguousarray(normal[c]), kn=kn_b, ks=ks_b
+    )
     return ~cut_any, pairs
 
 
@@ -188,11 +198,14 @@ def _refuse_on_plane(k: int, jt, X: np.ndarray, on: np.ndarray, d: float) -> Non
     if jt.polygon is not None:
         idx = idx[_in_polygon(X[idx], np.array(jt.polygon, float), np.asarray(jt.normal, float))]
     if idx.size:
-        raise SceneError(f"joints[{k}].point", list(jt.point),
-                         f"puts the joint plane through {idx.size} particle centres (e.g. "
-                         f"{[float(f'{c:.6g}') for c in X[idx[0]]]}, within {ON_PLANE:g} d of the plane), whose side "
-                         f"round-off would decide; move the joint off the lattice plane, e.g. by d/2 = {0.5 * d:g} m "
-                         "along its normal (halfway between lattice planes, as in the validated scenes)")
+        raise SceneError(
+            f"joints[{k}].point",
+            list(jt.point),
+            f"puts the joint plane through {idx.size} particle centres (e.g. "
+            f"{[float(f'{c:.6g}') for c in X[idx[0]]]}, within {ON_PLANE:g} d of the plane), whose side "
+            f"round-off would decide; move the joint off the lattice plane, e.g. by d/2 = {0.5 * d:g} m "
+            "along its normal (halfway between lattice planes, as in the validated scenes)",
+        )
 
 
 def _crossings_per_cell(lattice, n: np.ndarray) -> float:

@@ -21,6 +21,7 @@ from typing import ClassVar, Protocol, runtime_checkable
 
 from dlsm_plugin.errors import SceneError, require_range
 
+
 @runtime_checkable
 class JointLaw(Protocol):
     """What a joint law's instances have (see the module docstring)."""

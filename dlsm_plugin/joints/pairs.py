@@ -1,6 +1,6 @@
 """Joint pair bonds: the cut bonds of :func:`dlsm_plugin.joints.cut.cut_bonds` as pair springs (Eqs 5-6).
 
-    f_i += kn_b (du.n) n + ks_b (du - (du.n) n),    du = u_j - u_i, n the joint normal
+f_i += kn_b (du.n) n + ks_b (du - (du.n) n),    du = u_j - u_i, n the joint normal
 """
 
 from __future__ import annotations
@@ -14,11 +14,11 @@ import numpy as np
 class PairBonds:
     """Joint bonds (virtual joint plane): one row per direction of each cut bond."""
 
-    i: np.ndarray        # (m,) int64 owning particle
-    j: np.ndarray        # (m,) int64 partner
-    normal: np.ndarray   # (m, 3) joint normal
-    kn: np.ndarray       # (m,) normal stiffness [N/m]
-    ks: np.ndarray       # (m,) shear stiffness [N/m]
+    i: np.ndarray  # (m,) int64 owning particle
+    j: np.ndarray  # (m,) int64 partner
+    normal: np.ndarray  # (m, 3) joint normal
+    kn: np.ndarray  # (m,) normal stiffness [N/m]
+    ks: np.ndarray  # (m,) shear stiffness [N/m]
 
     @classmethod
     def empty(cls) -> "PairBonds":

@@ -101,6 +101,7 @@ class Lattice:
         per_particle = np.bincount(self.rows(), weights=0.5 * l2, minlength=self.n_particles)[:n]
         return float(per_particle[full].sum() / (full.sum() * self.diameter**3))
 
+
 def fit_matrices(positions: np.ndarray, rows: np.ndarray, neighbours: np.ndarray, n: int) -> np.ndarray:
     """(n, 3, 3) A_i = sum_j dx_ij (x) dx_ij over the listed entries (the least-squares strain fit)."""
     dx = positions[neighbours] - positions[rows]
@@ -143,7 +144,7 @@ def cell_fraction(domain, centres: np.ndarray, d: float, rotation: np.ndarray) -
         s = (np.arange(_SUBSAMPLES) + 0.5) / _SUBSAMPLES - 0.5
         sub = np.array(list(itertools.product(s, s, s))) * d @ rotation.T
         for start in range(0, todo.size, 65536):
-            idx = todo[start:start + 65536]
+            idx = todo[start : start + 65536]
             pts = (centres[idx, None, :] + sub[None, :, :]).reshape(-1, 3)
             # sub-points on a face (45 deg lattices put some exactly there) count as inside,
             # whatever the last bit of their coordinates: equivalent cells get equal fractions
@@ -173,8 +174,12 @@ def lattice_period(size: float, axis: int, d: float, rotation: np.ndarray, key: 
     p = rotation.T @ e / d
     pi = np.round(p)
     if np.abs(p - pi).max() > 1e-6:
-        raise SceneError(key, size, "a periodic side must be a lattice period: for rotation theta about z, "
-                         "width = d sqrt(a^2 + b^2) with tan(theta) = b/a integers (see lattice.periodic_width)")
+        raise SceneError(
+            key,
+            size,
+            "a periodic side must be a lattice period: for rotation theta about z, "
+            "width = d sqrt(a^2 + b^2) with tan(theta) = b/a integers (see lattice.periodic_width)",
+        )
     return pi.astype(np.int64)
 
 
@@ -198,8 +203,15 @@ def periodic_width(rotation_deg: float, d: float, max_cells: int = 64) -> tuple[
     return d * math.hypot(a, b), math.degrees(math.atan2(b, a))
 
 
-def cubic_lattice(domain, diameter: float, rotation_deg: float = 0.0, origin=None,
-                  periodic=(False, False, False), jitter: float = 0.0, seed: int = 0) -> Lattice:
+def cubic_lattice(
+    domain,
+    diameter: float,
+    rotation_deg: float = 0.0,
+    origin=None,
+    periodic=(False, False, False),
+    jitter: float = 0.0,
+    seed: int = 0,
+) -> Lattice:
     """Fill ``domain`` with a simple cubic 6+12 lattice of spacing ``diameter``.
 
     Args:
@@ -219,8 +231,11 @@ def cubic_lattice(domain, diameter: float, rotation_deg: float = 0.0, origin=Non
     periodic = np.asarray(periodic, bool)
     lo, hi = domain.bounds
     origin = lo if origin is None else np.asarray(origin, float)
-    periods = [lattice_period(hi[a] - lo[a], a, d, rot, f"domain.box ({'xyz'[a]} side, periodic)")
-               for a in range(3) if periodic[a]]
+    periods = [
+        lattice_period(hi[a] - lo[a], a, d, rot, f"domain.box ({'xyz'[a]} side, periodic)")
+        for a in range(3)
+        if periodic[a]
+    ]
     corners = np.array(list(itertools.product(*zip(lo, hi))))
     local = (corners - origin) @ rot  # corners in lattice coordinates
     imin = np.floor(local.min(axis=0) / d - 1e-9).astype(np.int64)
@@ -237,7 +252,7 @@ def cubic_lattice(domain, diameter: float, rotation_deg: float = 0.0, origin=Non
         ijk = np.stack([gi.ravel(), gj.ravel(), np.full(gi.size, k)], axis=1)
         x = origin + (ijk * d) @ rot.T
         keep = domain.contains(x, tol=tol) if _accepts_tol(domain) else domain.contains(x)
-        for a in np.flatnonzero(periodic):       # half-open [lo, hi) along periodic axes
+        for a in np.flatnonzero(periodic):  # half-open [lo, hi) along periodic axes
             keep &= x[:, a] < hi[a] - tol
         ijk_all.append(ijk[keep])
     ijk = np.concatenate(ijk_all)
@@ -287,8 +302,8 @@ def cubic_lattice(domain, diameter: float, rotation_deg: float = 0.0, origin=Non
     counts = has.sum(axis=1)
     n_total = n + ghost_master.size
     indptr = np.zeros(n_total + 1, dtype=np.int64)
-    np.cumsum(counts, out=indptr[1:n + 1])
-    indptr[n + 1:] = indptr[n]
+    np.cumsum(counts, out=indptr[1 : n + 1])
+    indptr[n + 1 :] = indptr[n]
     neighbours = nb[has]
     rows = np.repeat(np.arange(n), counts)
     all_ijk = np.concatenate([ijk, ghost_ijk])
@@ -317,13 +332,24 @@ def cubic_lattice(domain, diameter: float, rotation_deg: float = 0.0, origin=Non
         positions = positions + move
         all_pos = np.concatenate([positions, positions[ghost_master] + (all_pos[n:] - all_pos[ghost_master])])
     gid = np.concatenate([np.arange(n, dtype=np.int64), ghost_master])
-    return Lattice(positions=all_pos, volume=volume, grid_index=all_ijk, indptr=indptr,
-                   neighbours=neighbours, bond_weight=bond_weight, diameter=d, rotation=rot,
-                   global_id=gid, n_owned=n, ghost_master=ghost_master)
+    return Lattice(
+        positions=all_pos,
+        volume=volume,
+        grid_index=all_ijk,
+        indptr=indptr,
+        neighbours=neighbours,
+        bond_weight=bond_weight,
+        diameter=d,
+        rotation=rot,
+        global_id=gid,
+        n_owned=n,
+        ghost_master=ghost_master,
+    )
 
 
 def _accepts_tol(domain) -> bool:
     import inspect
+
     try:
         return "tol" in inspect.signature(domain.contains).parameters
     except (TypeError, ValueError):
@@ -337,14 +363,34 @@ class CubicLattice:
 
     name: str = "cubic"
 
-    def build(self, geometry, diameter: float, rotation_deg: float = 0.0, origin=None,
-              periodic=(False, False, False), jitter: float = 0.0, seed: int = 0) -> Lattice:
+    def build(
+        self,
+        geometry,
+        diameter: float,
+        rotation_deg: float = 0.0,
+        origin=None,
+        periodic=(False, False, False),
+        jitter: float = 0.0,
+        seed: int = 0,
+    ) -> Lattice:
         """The lattice filling ``geometry`` (``bounds``, ``contains``); arguments as :func:`cubic_lattice`."""
-        return cubic_lattice(geometry, diameter, rotation_deg, origin=origin, periodic=periodic, jitter=jitter,
-                             seed=seed)
+        return cubic_lattice(
+            geometry, diameter, rotation_deg, origin=origin, periodic=periodic, jitter=jitter, seed=seed
+        )
 
 
 CUBIC = CubicLattice()
 
-__all__ = ["CUBIC_OFFSETS", "Lattice", "CubicLattice", "CUBIC", "cubic_lattice", "fit_matrices", "rotation_z",
-           "morton_order", "cell_fraction", "lattice_period", "periodic_width"]
+__all__ = [
+    "CUBIC_OFFSETS",
+    "Lattice",
+    "CubicLattice",
+    "CUBIC",
+    "cubic_lattice",
+    "fit_matrices",
+    "rotation_z",
+    "morton_order",
+    "cell_fraction",
+    "lattice_period",
+    "periodic_width",
+]

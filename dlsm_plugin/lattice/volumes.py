@@ -17,8 +17,15 @@ from dlsm_plugin.lattice.cubic import Lattice, fit_matrices
 log = logging.getLogger(__name__)
 
 
-def cell_density(domain, positions: np.ndarray, d: float, rotation: np.ndarray,
-                 rho_of_volume: np.ndarray, rho_particle: np.ndarray, subsamples: int = 4) -> np.ndarray:
+def cell_density(
+    domain,
+    positions: np.ndarray,
+    d: float,
+    rotation: np.ndarray,
+    rho_of_volume: np.ndarray,
+    rho_particle: np.ndarray,
+    subsamples: int = 4,
+) -> np.ndarray:
     """Density of each particle's cell averaged over the volumes it overlaps (interface cells):
     rho_i = sum_k rho(x_k) / n over the ``subsamples``^3 sub-cell points x_k inside the volumes."""
     corners = np.array(list(itertools.product((-0.5, 0.5), repeat=3))) * d @ rotation.T
@@ -30,7 +37,7 @@ def cell_density(domain, positions: np.ndarray, d: float, rotation: np.ndarray,
     s = (np.arange(subsamples) + 0.5) / subsamples - 0.5
     sub = np.array(list(itertools.product(s, s, s))) * d @ rotation.T
     for start in range(0, mixed.size, 16384):
-        idx = mixed[start:start + 16384]
+        idx = mixed[start : start + 16384]
         loc = domain.locate((positions[idx, None, :] + sub[None]).reshape(-1, 3)).reshape(len(idx), -1)
         inside = loc >= 0
         r = np.where(inside, rho_of_volume[np.maximum(loc, 0)], 0.0)
@@ -61,9 +68,17 @@ def prune_lattice(lattice: Lattice) -> Lattice:
         indptr = np.zeros(keep.size + 1, np.int64)
         np.cumsum(counts, out=indptr[1:])
         log.info("dropped %d particles without a 3D bond star", int(bad.sum()))
-        lat = Lattice(positions=lat.positions[keep], volume=lat.volume[keep], grid_index=lat.grid_index[keep],
-                      indptr=indptr, neighbours=c, bond_weight=lat.bond_weight[ok], diameter=lat.diameter,
-                      rotation=lat.rotation, global_id=lat.global_id[keep])
+        lat = Lattice(
+            positions=lat.positions[keep],
+            volume=lat.volume[keep],
+            grid_index=lat.grid_index[keep],
+            indptr=indptr,
+            neighbours=c,
+            bond_weight=lat.bond_weight[ok],
+            diameter=lat.diameter,
+            rotation=lat.rotation,
+            global_id=lat.global_id[keep],
+        )
     return lat
 
 

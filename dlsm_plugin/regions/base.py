@@ -16,9 +16,9 @@ import numpy as np
 @runtime_checkable
 class Region(Protocol):
     n_dof: int
-    mass: np.ndarray      # (n_dof,) lumped mass [kg]
-    damping: np.ndarray   # (n_dof,) diagonal dashpot coefficients [N s/m] (absorbing faces)
-    fixed: np.ndarray     # (n_dof,) bool, dofs held at zero displacement
+    mass: np.ndarray  # (n_dof,) lumped mass [kg]
+    damping: np.ndarray  # (n_dof,) diagonal dashpot coefficients [N s/m] (absorbing faces)
+    fixed: np.ndarray  # (n_dof,) bool, dofs held at zero displacement
 
     def internal_force(self, u: np.ndarray, f: np.ndarray) -> None:
         """Overwrite ``f`` with the internal force -K u [N]."""

@@ -31,18 +31,26 @@ DEFAULT_BOND_LAW = "dlsm"
 class SourceTerm:
     """Force F_i(t) = amplitude_i * direction * pulse(t) on a set of particles."""
 
-    particles: np.ndarray   # (k,) int64
-    weights: np.ndarray     # (k,) N per unit of pulse value (e.g. 2 Z A_i for a velocity pulse)
-    direction: np.ndarray   # (3,) unit vector of the applied force
-    pulse: Callable         # v_in(t)
+    particles: np.ndarray  # (k,) int64
+    weights: np.ndarray  # (k,) N per unit of pulse value (e.g. 2 Z A_i for a velocity pulse)
+    direction: np.ndarray  # (3,) unit vector of the applied force
+    pulse: Callable  # v_in(t)
 
 
 class ParticleRegion:
     """DLSM region. Build with :func:`particle_region`; arrays are plain numpy."""
 
-    def __init__(self, lattice: Lattice, material_of: np.ndarray, materials: list[Material],
-                 pairs: PairBonds | None = None, rock_mask: np.ndarray | None = None,
-                 shear: str | None = None, defer_formulation: bool = False, bond_law=DEFAULT_BOND_LAW):
+    def __init__(
+        self,
+        lattice: Lattice,
+        material_of: np.ndarray,
+        materials: list[Material],
+        pairs: PairBonds | None = None,
+        rock_mask: np.ndarray | None = None,
+        shear: str | None = None,
+        defer_formulation: bool = False,
+        bond_law=DEFAULT_BOND_LAW,
+    ):
         self.lattice = lattice
         # the bond law: a registered name (``[lattice] bond_law``) or a BondLaw object
         law = registry.get(registry.BOND_LAWS, bond_law, "lattice.bond_law") if isinstance(bond_law, str) else bond_law
@@ -58,11 +66,11 @@ class ParticleRegion:
         self.n_dof = 3 * n
         self.X = np.ascontiguousarray(lattice.positions)
         rho = np.array([m.rho for m in materials])[self.material_of]
-        self.mass3 = rho * lattice.volume                      # (n,) kg
-        self.mass = np.repeat(self.mass3, 3)                    # (3n,)
+        self.mass3 = rho * lattice.volume  # (n,) kg
+        self.mass = np.repeat(self.mass3, 3)  # (3n,)
         self.damping = np.zeros(self.n_dof)
         self.fixed = np.zeros(self.n_dof, dtype=bool)
-        self.fixed[3 * self.n_owned:] = True     # ghosts copy their master's state (see _halo)
+        self.fixed[3 * self.n_owned :] = True  # ghosts copy their master's state (see _halo)
         self.sources: list[SourceTerm] = []
         # extra per-particle forces, each called as term(t, f) (adds into the flat f), e.g. the
         # explicit off-diagonal dashpot of an inclined viscous surface (gmsh_geometry.OffDiagonalDashpot)
@@ -84,11 +92,12 @@ class ParticleRegion:
             self._set_constants(self._constants())
         self.pairs = PairBonds.empty() if pairs is None else pairs
         self._check_fits()
-        self._plan: BondPlan | None = None      # built on first use (self.plan)
+        self._plan: BondPlan | None = None  # built on first use (self.plan)
 
     def _constants(self, fixed: np.ndarray | None = None):
-        return self.law.constants(self.lattice, self._keep, self.material_of, self.materials, self.alpha,
-                                  self.shear, fixed=fixed)
+        return self.law.constants(
+            self.lattice, self._keep, self.material_of, self.materials, self.alpha, self.shear, fixed=fixed
+        )
 
     def _set_constants(self, bc) -> None:
         self.kn = bc.kn
@@ -117,7 +126,7 @@ class ParticleRegion:
         """Every owned particle's rock bonds span 3D (its least-squares strain fit exists)."""
         rows = np.repeat(np.arange(self.n_particles), np.diff(self.indptr))
         det = np.linalg.det(fit_matrices(self.X, rows, self.nbr, self.n_particles)[: self.n_owned])
-        scale = self.lattice.diameter ** 6
+        scale = self.lattice.diameter**6
         bad = np.flatnonzero(~(np.abs(det) > 1e-9 * scale))
         if bad.size:
             b = int(bad[0])
@@ -146,13 +155,13 @@ class ParticleRegion:
     def _halo(self, a: np.ndarray) -> None:
         """Ghost rows take their master's values (periodic images now; the MPI halo exchange later)."""
         if self.ghost_master.size:
-            np.take(a, self.ghost_master, axis=0, out=a[self.n_owned:])
+            np.take(a, self.ghost_master, axis=0, out=a[self.n_owned :])
 
     # Region interface ---------------------------------------------------------------------
     def internal_force(self, u: np.ndarray, f: np.ndarray) -> None:
         u2 = u.reshape(-1, 3)
         f2 = f.reshape(-1, 3)
-        self._halo(u2)          # ghost images (read by joint pair bonds and outputs)
+        self._halo(u2)  # ghost images (read by joint pair bonds and outputs)
         self.plan.force(u2, f2)
         self.pairs.add_forces(u2, f2)
 
@@ -211,7 +220,7 @@ def max_eigenvalue(region, iterations: int = 200, rtol: float = 1e-4, seed: int 
     lam = 0.0
     for k in range(iterations):
         region.internal_force(s * x, f)
-        y = -s * f              # B x
+        y = -s * f  # B x
         y[~free] = 0.0
         lam = float(np.dot(x, y))
         ny = np.linalg.norm(y)

@@ -61,8 +61,9 @@ def extreme_eigenvalues(region, k: int = 4, tol: float = 1e-9, dense_below: int 
     lmax = float(eigsh(B, k=1, which="LA", return_eigenvectors=False, tol=1e-6)[0])
     shifted = LinearOperator(B.shape, matvec=lambda x: lmax * np.ravel(x) - B @ np.ravel(x), dtype=np.float64)
     try:
-        top = eigsh(shifted, k=k, which="LA", return_eigenvectors=False, tol=tol,
-                    ncv=min(n - 1, max(4 * k, 40)), maxiter=3000)
+        top = eigsh(
+            shifted, k=k, which="LA", return_eigenvectors=False, tol=tol, ncv=min(n - 1, max(4 * k, 40)), maxiter=3000
+        )
     except ArpackNoConvergence as exc:
         top = exc.eigenvalues if len(exc.eigenvalues) else np.array([lmax])
     return np.sort(lmax - np.asarray(top)), lmax
@@ -78,10 +79,14 @@ def check_definite(region, key: str = "lattice.shear", value: str = "paper") -> 
     """Raise a SceneError naming ``key`` if the model's K has a negative eigenvalue; return the ratio."""
     ratio = smallest_eigenvalue_ratio(region)
     if ratio < -INDEFINITE_RATIO:
-        raise SceneError(key, value, f"makes this model's stiffness indefinite (smallest/largest eigenvalue "
-                         f"{ratio:.3g}): with nu > 0.25 the paper's negative shear springs are unstable where "
-                         "a neighbourhood is incomplete (free faces, joints, rotation, jitter); use "
-                         "shear = 'hybrid' (the default) or 'volumetric', stable for every nu")
+        raise SceneError(
+            key,
+            value,
+            f"makes this model's stiffness indefinite (smallest/largest eigenvalue "
+            f"{ratio:.3g}): with nu > 0.25 the paper's negative shear springs are unstable where "
+            "a neighbourhood is incomplete (free faces, joints, rotation, jitter); use "
+            "shear = 'hybrid' (the default) or 'volumetric', stable for every nu",
+        )
     return ratio
 
 
@@ -97,11 +102,18 @@ def check_scene_region(scene, region):
     springs) does not prove it definite; only then is the spectrum computed."""
     law = registry.get(registry.BOND_LAWS, getattr(scene, "bond_law", "dlsm"), "lattice.bond_law")
     if law.may_be_indefinite(getattr(scene, "shear", law.default_formulation), scene_materials(scene)):
-        part = getattr(region, "particles", region)          # the particle part of a coupled region
+        part = getattr(region, "particles", region)  # the particle part of a coupled region
         if part is None or not law.certified_definite(part):
             check_definite(region)
     return region
 
 
-__all__ = ["INDEFINITE_RATIO", "check_definite", "check_scene_region", "extreme_eigenvalues",
-           "mass_scaled_operator", "scene_materials", "smallest_eigenvalue_ratio"]
+__all__ = [
+    "INDEFINITE_RATIO",
+    "check_definite",
+    "check_scene_region",
+    "extreme_eigenvalues",
+    "mass_scaled_operator",
+    "scene_materials",
+    "smallest_eigenvalue_ratio",
+]

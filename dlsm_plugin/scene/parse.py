@@ -25,8 +25,18 @@ SECTIONS = {
     "material": {"density", "youngs_modulus", "poisson_ratio", "name"},
     "lattice": {"kind", "diameter", "rotation_deg", "origin", "shear", "jitter", "seed", "bond_law"},
     "domain": {"box", "reduce"},
-    "source": {"face", "surface", "quantity", "pulse", "frequency", "amplitude", "cycles", "file", "delay",
-               "polarization"},
+    "source": {
+        "face",
+        "surface",
+        "quantity",
+        "pulse",
+        "frequency",
+        "amplitude",
+        "cycles",
+        "file",
+        "delay",
+        "polarization",
+    },
     "boundaries": set(FACES),
     "probes": {"name", "point", "average"},
     "time": {"duration", "safety", "dt", "record_every"},
@@ -34,7 +44,7 @@ SECTIONS = {
     "output": {"fields_every", "fields", "checkpoint_every"},
     # gmsh geometry (see dlsm_plugin.geometry.gmsh): physical volumes / surfaces by name
     "geometry": {"gmsh", "builder", "mesh_size", "parameters"},
-    "materials": set(),          # [materials.<physical volume>]: keys as [material]
+    "materials": set(),  # [materials.<physical volume>]: keys as [material]
 }
 # Sections the core does not know (e.g. [fem], coupling.scene_fem) are parts named in the entry-point
 # group dlsm_plugin.scene_sections (registry.SCENE_SECTIONS): an object with ``name``,
@@ -47,11 +57,11 @@ PROBE_AVERAGES = ("particle", "plane")
 
 @dataclass(frozen=True)
 class Source:
-    face: str                    # a box face, or "" for a gmsh surface source
+    face: str  # a box face, or "" for a gmsh surface source
     pulse: object
     quantity: str = "velocity"
-    polarization: object = "p"   # "p" or a 3-vector for a shear wave
-    surface: str = ""            # a gmsh physical surface (planar)
+    polarization: object = "p"  # "p" or a 3-vector for a shear wave
+    surface: str = ""  # a gmsh physical surface (planar)
     normal: tuple | None = None  # outward unit normal of the source surface
 
     def axis(self) -> int:
@@ -65,7 +75,7 @@ class Source:
 class Probe:
     name: str
     point: tuple[float, float, float]
-    average: str = "particle"    # nearest particle, or the lattice plane across the column
+    average: str = "particle"  # nearest particle, or the lattice plane across the column
 
 
 @dataclass(frozen=True)
@@ -76,10 +86,10 @@ class Joint:
     normal: tuple[float, float, float]
     kn: float
     ks: float
-    polygon: tuple | None = None   # optional finite extent: vertices (m) in the plane
+    polygon: tuple | None = None  # optional finite extent: vertices (m) in the plane
     name: str = ""
-    surface: str = ""              # a planar gmsh physical surface (finite: cuts only bonds through it)
-    law: object = None             # its joint law (registry.JOINT_LAWS); kn, ks are the law's stiffnesses
+    surface: str = ""  # a planar gmsh physical surface (finite: cuts only bonds through it)
+    law: object = None  # its joint law (registry.JOINT_LAWS); kn, ks are the law's stiffnesses
 
 
 @dataclass(frozen=True)
@@ -92,9 +102,9 @@ class TimeControl:
 
 @dataclass(frozen=True)
 class Output:
-    fields_every: int = 0            # 0: no field output
+    fields_every: int = 0  # 0: no field output
     fields: tuple[str, ...] = ("displacement", "velocity")
-    checkpoint_every: int = 0        # 0: checkpoints only on SIGINT/SIGTERM
+    checkpoint_every: int = 0  # 0: checkpoints only on SIGINT/SIGTERM
 
 
 @dataclass(frozen=True)
@@ -110,17 +120,17 @@ class Scene:
     lattice_kind: str = "cubic"
     joints: tuple[Joint, ...] = ()
     output: Output = field(default_factory=Output)
-    geometry: object | None = None   # a gmsh_geometry.GmshDomain (then domain is the same object)
-    materials: dict = field(default_factory=dict)   # physical volume name -> Material (gmsh)
+    geometry: object | None = None  # a gmsh_geometry.GmshDomain (then domain is the same object)
+    materials: dict = field(default_factory=dict)  # physical volume name -> Material (gmsh)
     lattice_origin: tuple | None = None
-    sections: dict = field(default_factory=dict)   # scene sections by name (registry.SCENE_SECTIONS) -> value
+    sections: dict = field(default_factory=dict)  # scene sections by name (registry.SCENE_SECTIONS) -> value
     path: str | None = None
     raw: dict | None = field(default=None, repr=False, compare=False)
-    reduce: bool = True              # [domain] reduce: shrink periodic plane-wave columns (reduction.py)
-    shear: str = "hybrid"            # [lattice] shear: the lattice formulation (formulation.py)
-    jitter: float = 0.0              # [lattice] jitter: irregular packing, particles moved by up to jitter d
-    jitter_seed: int = 0             # [lattice] seed of the jitter
-    bond_law: str = "dlsm"           # [lattice] bond_law: the rock bonds' law (registry.BOND_LAWS)
+    reduce: bool = True  # [domain] reduce: shrink periodic plane-wave columns (reduction.py)
+    shear: str = "hybrid"  # [lattice] shear: the lattice formulation (formulation.py)
+    jitter: float = 0.0  # [lattice] jitter: irregular packing, particles moved by up to jitter d
+    jitter_seed: int = 0  # [lattice] seed of the jitter
+    bond_law: str = "dlsm"  # [lattice] bond_law: the rock bonds' law (registry.BOND_LAWS)
 
     def with_(self, **changes) -> "Scene":
         return replace(self, **changes)
@@ -173,8 +183,11 @@ def parse_scene(data: dict, base_dir: Path | None = None, path: str | None = Non
     if gmsh_scene and "domain" in data:
         raise SceneError("domain", "[...]", "give either [domain] box = ... or [geometry] gmsh = ..., not both")
     if "materials" in data and not gmsh_scene:
-        raise SceneError("materials", "[...]", "[materials.<volume>] names gmsh physical volumes: it needs "
-                                               "[geometry]; a box scene has one [material]")
+        raise SceneError(
+            "materials",
+            "[...]",
+            "[materials.<volume>] names gmsh physical volumes: it needs [geometry]; a box scene has one [material]",
+        )
     required = ("lattice", "time") + (() if gmsh_scene else ("domain", "material"))
     for sec in required:
         if sec not in data:
@@ -195,8 +208,11 @@ def parse_scene(data: dict, base_dir: Path | None = None, path: str | None = Non
     lattice_opts = _lattice_options(lat)
 
     if gmsh_scene:
-        return _with_sections(replace(_parse_gmsh_scene(data, base_dir, path, material, d, rot, kind, origin),
-                                      **lattice_opts), data, extra)
+        return _with_sections(
+            replace(_parse_gmsh_scene(data, base_dir, path, material, d, rot, kind, origin), **lattice_opts),
+            data,
+            extra,
+        )
 
     dom = data["domain"]
     _check_keys("domain", dom, SECTIONS["domain"])
@@ -215,28 +231,37 @@ def parse_scene(data: dict, base_dir: Path | None = None, path: str | None = Non
     boundaries = {}
     for face in FACES:
         kindb = bnd.get(face, "free")
-        boundary_kind(kindb, f"boundaries.{face}")      # a registered kind (dlsm_plugin.boundaries)
+        boundary_kind(kindb, f"boundaries.{face}")  # a registered kind (dlsm_plugin.boundaries)
         boundaries[face] = kindb
     for axis in "xyz":
         lo_k, hi_k = boundaries[f"{axis}min"], boundaries[f"{axis}max"]
         lo_p, hi_p = (boundary_kind(k, "boundaries").periodic for k in (lo_k, hi_k))
         if lo_p != hi_p:
-            raise SceneError(f"boundaries.{axis}min" if not lo_p else f"boundaries.{axis}max",
-                             lo_k if not lo_p else hi_k,
-                             f"must be '{lo_k if lo_p else hi_k}' like its opposite face {axis}min/{axis}max")
+            raise SceneError(
+                f"boundaries.{axis}min" if not lo_p else f"boundaries.{axis}max",
+                lo_k if not lo_p else hi_k,
+                f"must be '{lo_k if lo_p else hi_k}' like its opposite face {axis}min/{axis}max",
+            )
 
     source = _parse_source(data, base_dir, boundaries, "face", _box_source_face)
     # a probe outside the box by round-off (1e-9 d, or 1e-12 of the largest side) is on its face
     probe_tol = max(1e-9 * d, 1e-12 * max(box.size))
-    probes = _parse_probes(data, box, lambda p: box.contains(p[None, :], tol=probe_tol)[0],
-                           f"must lie inside domain.box {[list(box.lo), list(box.hi)]}")
+    probes = _parse_probes(
+        data,
+        box,
+        lambda p: box.contains(p[None, :], tol=probe_tol)[0],
+        f"must lie inside domain.box {[list(box.lo), list(box.hi)]}",
+    )
     time_control = _parse_time(data)
 
     joints = []
     for k, key, j in _joint_tables(data):
         if "surface" in j:
-            raise SceneError(f"{key}.surface", j["surface"], "names a gmsh surface: it needs [geometry]; "
-                                                              "a box scene gives point, normal (and polygon)")
+            raise SceneError(
+                f"{key}.surface",
+                j["surface"],
+                "names a gmsh surface: it needs [geometry]; a box scene gives point, normal (and polygon)",
+            )
         point, normal = _joint_plane(key, j)
         normal = tuple(float(x) for x in normal)
         law = _joint_law(key, j).from_params(j, key)
@@ -248,10 +273,28 @@ def parse_scene(data: dict, base_dir: Path | None = None, path: str | None = Non
             poly = tuple(_vec3(f"{key}.polygon[{i}]", v) for i, v in enumerate(poly))
         joints.append(Joint(point, normal, kn, ks, poly, str(j.get("name", f"joint{k}")), law=law))
 
-    return _with_sections(Scene(material=material, diameter=d, domain=box, source=source, boundaries=boundaries,
-                 probes=probes, time=time_control, rotation_deg=rot,
-                 lattice_kind=kind, joints=tuple(joints), output=_parse_output(data), lattice_origin=origin,
-                 path=path, raw=data, reduce=reduce, **lattice_opts), data, extra)
+    return _with_sections(
+        Scene(
+            material=material,
+            diameter=d,
+            domain=box,
+            source=source,
+            boundaries=boundaries,
+            probes=probes,
+            time=time_control,
+            rotation_deg=rot,
+            lattice_kind=kind,
+            joints=tuple(joints),
+            output=_parse_output(data),
+            lattice_origin=origin,
+            path=path,
+            raw=data,
+            reduce=reduce,
+            **lattice_opts,
+        ),
+        data,
+        extra,
+    )
 
 
 def _with_sections(scene: Scene, data: dict, names) -> Scene:
@@ -270,12 +313,17 @@ def _lattice_options(lat: dict) -> dict:
     law = registry.get(registry.BOND_LAWS, bond_law, "lattice.bond_law")
     forms = tuple(law.formulations)
     if not forms and "shear" in lat:
-        raise SceneError("lattice.shear", lat["shear"], f"the bond law {bond_law!r} has no shear formulations: "
-                         "leave the key out")
+        raise SceneError(
+            "lattice.shear", lat["shear"], f"the bond law {bond_law!r} has no shear formulations: leave the key out"
+        )
     shear = lat.get("shear", law.default_formulation)
     if forms and shear not in forms:
-        raise SceneError("lattice.shear", shear, f"allowed: {', '.join(repr(x) for x in forms)} "
-                         + getattr(law, "formulation_help", f"(the formulations of bond_law = {bond_law!r})"))
+        raise SceneError(
+            "lattice.shear",
+            shear,
+            f"allowed: {', '.join(repr(x) for x in forms)} "
+            + getattr(law, "formulation_help", f"(the formulations of bond_law = {bond_law!r})"),
+        )
     jitter = require_range("lattice.jitter", lat.get("jitter", 0.0), 0.0, 0.3, lo_open=False, hi_open=False)
     seed = lat.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
@@ -288,13 +336,14 @@ def _lattice_options(lat: dict) -> dict:
 def _material(key: str, table) -> Material:
     """A [material] / [materials.<volume>] table -> Material, errors naming ``key``."""
     _check_keys(key, table, SECTIONS["material"])
-    vals = {k: require_range(f"{key}.{k}", _require(key, table, k), *lim)
-            for k, lim in (("density", (0.0, None)), ("youngs_modulus", (0.0, None)), ("poisson_ratio", (-1.0, 0.5)))}
+    vals = {
+        k: require_range(f"{key}.{k}", _require(key, table, k), *lim)
+        for k, lim in (("density", (0.0, None)), ("youngs_modulus", (0.0, None)), ("poisson_ratio", (-1.0, 0.5)))
+    }
     name = table.get("name", "rock")
     if not isinstance(name, str):
         raise SceneError(f"{key}.name", name, "must be a string")
-    return Material(density=vals["density"], youngs_modulus=vals["youngs_modulus"],
-                    poisson_ratio=vals["poisson_ratio"])
+    return Material(density=vals["density"], youngs_modulus=vals["youngs_modulus"], poisson_ratio=vals["poisson_ratio"])
 
 
 def _int_at_least(key: str, value, lo: int, what: str = "") -> int:
@@ -354,7 +403,9 @@ def _parse_source(data: dict, base_dir: Path, boundaries: dict, where: str, loca
     pulse, quantity = _parse_pulse(s, base_dir)
     pol = _polarization(s.get("polarization", "p"), inward)
     if boundaries.get(bname, "free") not in ("free", "viscous"):
-        raise SceneError(f"boundaries.{bname}", boundaries[bname], f"the source {where} must be viscous or free (it absorbs)")
+        raise SceneError(
+            f"boundaries.{bname}", boundaries[bname], f"the source {where} must be viscous or free (it absorbs)"
+        )
     boundaries[bname] = "viscous"
     return Source(pulse=pulse, quantity=quantity, polarization=pol, **place)
 
@@ -362,8 +413,11 @@ def _parse_source(data: dict, base_dir: Path, boundaries: dict, where: str, loca
 def _box_source_face(s: dict):
     """``locate`` of :func:`_parse_source` in a box scene: source.face."""
     if "surface" in s:
-        raise SceneError("source.surface", s["surface"], "names a gmsh surface: it needs [geometry]; "
-                                                         f"a box scene uses source.face ({', '.join(FACES)})")
+        raise SceneError(
+            "source.surface",
+            s["surface"],
+            f"names a gmsh surface: it needs [geometry]; a box scene uses source.face ({', '.join(FACES)})",
+        )
     face = _require("source", s, "face")
     if not isinstance(face, str) or face not in FACES:
         raise SceneError("source.face", face, f"allowed: {', '.join(FACES)}")
@@ -435,8 +489,12 @@ def _parse_output(data: dict) -> Output:
     for fname in fields:
         if not isinstance(fname, str) or fname not in FIELD_NAMES:
             raise SceneError("output.fields", fname, f"allowed: {', '.join(FIELD_NAMES)}")
-    ckpt = _int_at_least("output.checkpoint_every", out.get("checkpoint_every", 0), 0,
-                         " (steps between checkpoints; 0: only on SIGINT/SIGTERM)")
+    ckpt = _int_at_least(
+        "output.checkpoint_every",
+        out.get("checkpoint_every", 0),
+        0,
+        " (steps between checkpoints; 0: only on SIGINT/SIGTERM)",
+    )
     return Output(every, tuple(dict.fromkeys(fields)), ckpt)
 
 
@@ -444,14 +502,20 @@ def _parse_pulse(s: dict, base_dir: Path):
     quantity = s.get("quantity", "velocity")
     if not isinstance(quantity, str) or quantity not in ("velocity", "stress"):
         raise SceneError("source.quantity", quantity, "allowed: velocity, stress")
-    pname = s.get("pulse", "half-sine")         # a registered pulse (make_pulse refuses others)
+    pname = s.get("pulse", "half-sine")  # a registered pulse (make_pulse refuses others)
     file = s.get("file")
     if file is not None:
         if not isinstance(file, str):
             raise SceneError("source.file", file, "must be a file name (string)")
         file = str((base_dir / file).resolve())
-    pulse = make_pulse(pname, frequency=s.get("frequency"), amplitude=s.get("amplitude", 1.0),
-                       cycles=s.get("cycles", 1.0), file=file, delay=s.get("delay"))
+    pulse = make_pulse(
+        pname,
+        frequency=s.get("frequency"),
+        amplitude=s.get("amplitude", 1.0),
+        cycles=s.get("cycles", 1.0),
+        file=file,
+        delay=s.get("delay"),
+    )
     return pulse, quantity
 
 
@@ -476,13 +540,17 @@ def _parse_gmsh_scene(data: dict, base_dir: Path, path, material, d, rot, kind, 
     geo = data["geometry"]
     _check_keys("geometry", geo, SECTIONS["geometry"])
     if ("gmsh" in geo) == ("builder" in geo):
-        raise SceneError("geometry", {k: geo[k] for k in ("gmsh", "builder") if k in geo},
-                         "give exactly one of gmsh = 'model.geo' (or .msh) and builder = 'file.py:function'")
+        raise SceneError(
+            "geometry",
+            {k: geo[k] for k in ("gmsh", "builder") if k in geo},
+            "give exactly one of gmsh = 'model.geo' (or .msh) and builder = 'file.py:function'",
+        )
     dom = load_domain(geo, base_dir)
     lo, hi = dom.bounds
     if np.any(hi - lo < d * (1 - 1e-9)):
-        raise SceneError("lattice.diameter", d, f"must not exceed the smallest extent {float((hi - lo).min()):g} m "
-                                                "of the gmsh model")
+        raise SceneError(
+            "lattice.diameter", d, f"must not exceed the smallest extent {float((hi - lo).min()):g} m of the gmsh model"
+        )
 
     mats_t = data.get("materials", {})
     if not isinstance(mats_t, dict):
@@ -494,8 +562,11 @@ def _parse_gmsh_scene(data: dict, base_dir: Path, path, material, d, rot, kind, 
     for vname in dom.volume_names:
         if vname not in materials:
             if material is None:
-                raise SceneError(f"materials.{vname}", None, f"physical volume '{vname}' has no material: add "
-                                                             f"[materials.{vname}] or a default [material]")
+                raise SceneError(
+                    f"materials.{vname}",
+                    None,
+                    f"physical volume '{vname}' has no material: add [materials.{vname}] or a default [material]",
+                )
             materials[vname] = material
     if material is None:
         material = materials[dom.volume_names[0]]
@@ -504,7 +575,7 @@ def _parse_gmsh_scene(data: dict, base_dir: Path, path, material, d, rot, kind, 
     if not isinstance(bnd, dict):
         raise SceneError("boundaries", bnd, "must be a table of <physical surface> = <kind>")
     boundaries = {}
-    allowed_kinds = kind_names(periodic=False)      # periodic sides need a box
+    allowed_kinds = kind_names(periodic=False)  # periodic sides need a box
     for sname, kindb in bnd.items():
         key = f"boundaries.{sname}"
         check_name(dom, key, sname, "surface", value=kindb, as_key=True)
@@ -516,8 +587,12 @@ def _parse_gmsh_scene(data: dict, base_dir: Path, path, material, d, rot, kind, 
 
     source = _parse_source(data, base_dir, boundaries, "surface", lambda s: _gmsh_source_surface(dom, s))
     tol = 1e-9 * d
-    probes = _parse_probes(data, dom, lambda p: bool(dom.contains(p[None, :], tol=tol)[0]),
-                           "lies outside every physical volume of the gmsh model")
+    probes = _parse_probes(
+        data,
+        dom,
+        lambda p: bool(dom.contains(p[None, :], tol=tol)[0]),
+        "lies outside every physical volume of the gmsh model",
+    )
     time_control = _parse_time(data)
 
     joints = []
@@ -530,22 +605,40 @@ def _parse_gmsh_scene(data: dict, base_dir: Path, path, material, d, rot, kind, 
         if "surface" in j:
             for other in ("point", "normal", "polygon"):
                 if other in j:
-                    raise SceneError(f"{key}.{other}", j[other], "give either surface or point/normal/polygon, not both")
+                    raise SceneError(
+                        f"{key}.{other}", j[other], "give either surface or point/normal/polygon, not both"
+                    )
             sname = check_name(dom, f"{key}.surface", j["surface"], "surface")
             plane = dom.surface_plane(sname)
             if plane is None:
                 raise SceneError(f"{key}.surface", sname, "a joint must be a planar surface")
-            joints.append(Joint(tuple(map(float, plane[0])), tuple(map(float, plane[1])), kn, ks, None, name, sname, law))
+            joints.append(
+                Joint(tuple(map(float, plane[0])), tuple(map(float, plane[1])), kn, ks, None, name, sname, law)
+            )
             continue
         point, normal = _joint_plane(key, j)
         if "polygon" in j:
             raise SceneError(f"{key}.polygon", j["polygon"], "with [geometry] give a finite joint as a gmsh surface")
         joints.append(Joint(point, tuple(normal), kn, ks, None, name, law=law))
 
-    return Scene(material=material, diameter=d, domain=dom, source=source, boundaries=boundaries, probes=probes,
-                 time=time_control, rotation_deg=rot, lattice_kind=kind, joints=tuple(joints),
-                 output=_parse_output(data), geometry=dom, materials=materials, lattice_origin=origin,
-                 path=path, raw=data)
+    return Scene(
+        material=material,
+        diameter=d,
+        domain=dom,
+        source=source,
+        boundaries=boundaries,
+        probes=probes,
+        time=time_control,
+        rotation_deg=rot,
+        lattice_kind=kind,
+        joints=tuple(joints),
+        output=_parse_output(data),
+        geometry=dom,
+        materials=materials,
+        lattice_origin=origin,
+        path=path,
+        raw=data,
+    )
 
 
 def _outward(dom, sname: str, normal) -> np.ndarray:
@@ -568,6 +661,15 @@ def load_scene(path: str | Path) -> Scene:
 
 
 __all__ = [
-    "FIELD_NAMES", "Joint", "Output", "PROBE_AVERAGES", "Probe", "SECTIONS", "Scene", "Source", "TimeControl",
-    "load_scene", "parse_scene",
+    "FIELD_NAMES",
+    "Joint",
+    "Output",
+    "PROBE_AVERAGES",
+    "Probe",
+    "SECTIONS",
+    "Scene",
+    "Source",
+    "TimeControl",
+    "load_scene",
+    "parse_scene",
 ]

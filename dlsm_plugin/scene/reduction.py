@@ -28,8 +28,10 @@ def _min_period(size: float, axis: int, d: float, rot: np.ndarray) -> float | No
 
 def _sections_reducible(scene) -> bool:
     """Whether every section of the scene allows the reduction (a section's ``reducible``, default true)."""
-    return all(getattr(registry.get(registry.SCENE_SECTIONS, name, name), "reducible", True)
-               for name in (getattr(scene, "sections", None) or {}))
+    return all(
+        getattr(registry.get(registry.SCENE_SECTIONS, name, name), "reducible", True)
+        for name in (getattr(scene, "sections", None) or {})
+    )
 
 
 def reduce_scene(scene):
@@ -58,9 +60,17 @@ def reduce_scene(scene):
     if np.allclose(new_hi, hi):
         return scene, info
     size = new_hi - lo
-    probes = tuple(replace(p, point=tuple(float(c) for c in lo + np.where(np.arange(3) == axis, np.asarray(p.point) - lo,
-                                                             np.mod(np.asarray(p.point) - lo, size))))
-                   for p in scene.probes)
+    probes = tuple(
+        replace(
+            p,
+            point=tuple(
+                float(c)
+                for c in lo
+                + np.where(np.arange(3) == axis, np.asarray(p.point) - lo, np.mod(np.asarray(p.point) - lo, size))
+            ),
+        )
+        for p in scene.probes
+    )
     factor = float(np.prod((hi - lo) / size))
     reduced = replace(scene, domain=Box(tuple(lo), tuple(new_hi)), probes=probes)
     return reduced, {"reduced": True, "factor": factor, "box": [lo.tolist(), new_hi.tolist()]}

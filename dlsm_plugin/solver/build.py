@@ -50,22 +50,42 @@ def build_particles(scene: Scene, geometry) -> ParticleRegion:
     coupled builder checks the whole coupled region)."""
     lattice = build_lattice(scene, geometry)
     material_of, materials, rho_of_volume = _materials(scene, geometry, lattice)
-    rock_mask, pairs = cut_bonds(lattice, scene.joints, scene.material, getattr(geometry, "box", geometry),
-                                 material_of=material_of, materials=materials)
+    rock_mask, pairs = cut_bonds(
+        lattice,
+        scene.joints,
+        scene.material,
+        getattr(geometry, "box", geometry),
+        material_of=material_of,
+        materials=materials,
+    )
     try:
-        region = ParticleRegion(lattice, material_of, materials, pairs=pairs, rock_mask=rock_mask,
-                                shear=scene.shear, defer_formulation=True, bond_law=scene.bond_law)
+        region = ParticleRegion(
+            lattice,
+            material_of,
+            materials,
+            pairs=pairs,
+            rock_mask=rock_mask,
+            shear=scene.shear,
+            defer_formulation=True,
+            bond_law=scene.bond_law,
+        )
     except ValueError as exc:
         if isinstance(exc, SceneError):
             raise
         raise _fill_error(scene, geometry, exc) from None
-    if len(materials) > 1:      # cells across two volumes: their mean density
-        rho = cell_density(geometry, lattice.positions, lattice.diameter, lattice.rotation, rho_of_volume,
-                           np.array([m.rho for m in materials])[material_of])
+    if len(materials) > 1:  # cells across two volumes: their mean density
+        rho = cell_density(
+            geometry,
+            lattice.positions,
+            lattice.diameter,
+            lattice.rotation,
+            rho_of_volume,
+            np.array([m.rho for m in materials])[material_of],
+        )
         region.mass3 = rho * lattice.volume
         region.mass = np.repeat(region.mass3, 3)
     apply_boundaries(region, geometry, scene.boundaries)
-    region.update_formulation()      # held dofs can certify paper particles beside them (hybrid)
+    region.update_formulation()  # held dofs can certify paper particles beside them (hybrid)
     if scene.source is not None:
         add_source(region, geometry, scene.source)
     return region
@@ -75,13 +95,21 @@ def build_lattice(scene: Scene, geometry):
     """The ``[lattice] kind`` filling ``geometry``; periodic along the axes whose min face is a
     periodic kind; in gmsh volumes, nodes without a 3D bond star (sharp corners) are dropped."""
     kind: Any = registry.get(registry.LATTICES, scene.lattice_kind, "lattice.kind")
-    periodic = tuple(boundary_kind(scene.boundaries.get(f"{a}min", "free"), f"boundaries.{a}min").periodic
-                     for a in "xyz")
-    origin = getattr(geometry, "lattice_origin", None)      # fixed by the geometry (a coupled scene's FE grid)
+    periodic = tuple(
+        boundary_kind(scene.boundaries.get(f"{a}min", "free"), f"boundaries.{a}min").periodic for a in "xyz"
+    )
+    origin = getattr(geometry, "lattice_origin", None)  # fixed by the geometry (a coupled scene's FE grid)
     if origin is None:
         origin = getattr(scene, "lattice_origin", None)
-    lattice = kind.build(geometry, scene.diameter, scene.rotation_deg, origin=origin, periodic=periodic,
-                         jitter=scene.jitter, seed=scene.jitter_seed)
+    lattice = kind.build(
+        geometry,
+        scene.diameter,
+        scene.rotation_deg,
+        origin=origin,
+        periodic=periodic,
+        jitter=scene.jitter,
+        seed=scene.jitter_seed,
+    )
     if isinstance(geometry, GmshDomain) and lattice.ghost_master.size == 0:
         lattice = prune_lattice(lattice)
     return lattice
@@ -105,13 +133,16 @@ def _materials(scene: Scene, geometry, lattice):
         return np.zeros(lattice.n_particles, np.int32), [scene.material], None
     dom, d = geometry, lattice.diameter
     vid = dom.locate(lattice.positions, tol=1e-9 * d)
-    if np.any(vid < 0):   # cannot happen for nodes the lattice kept; be safe at tolerance edges
+    if np.any(vid < 0):  # cannot happen for nodes the lattice kept; be safe at tolerance edges
         vid[vid < 0] = 0
     counts = np.bincount(vid, minlength=len(dom.volume_names))
     for k, name in enumerate(dom.volume_names):
         if counts[k] == 0:
-            raise SceneError("lattice.diameter", d, f"physical volume '{name}' (volume {dom.volume_of(name):.3g} m^3) "
-                                                    "holds no particle; use a smaller d")
+            raise SceneError(
+                "lattice.diameter",
+                d,
+                f"physical volume '{name}' (volume {dom.volume_of(name):.3g} m^3) holds no particle; use a smaller d",
+            )
     materials, mat_of_volume = [], np.zeros(len(dom.volume_names), np.int32)
     for k, name in enumerate(dom.volume_names):
         m = scene.materials.get(name, scene.material)
@@ -124,8 +155,11 @@ def _materials(scene: Scene, geometry, lattice):
 def _fill_error(scene: Scene, geometry, exc: Exception) -> SceneError:
     """The error for a particle left without a 3D bond star."""
     if isinstance(geometry, GmshDomain):
-        return SceneError("lattice.diameter", scene.diameter, f"leaves a particle without a 3D bond star ({exc}); "
-                                                              "try another d or lattice.origin")
+        return SceneError(
+            "lattice.diameter",
+            scene.diameter,
+            f"leaves a particle without a 3D bond star ({exc}); try another d or lattice.origin",
+        )
     return coarse_lattice_error(scene, exc)
 
 
@@ -133,10 +167,12 @@ def coarse_lattice_error(scene: Scene, exc: Exception) -> SceneError:
     """The error for a lattice too coarse for its box (a particle without a 3D bond star, e.g. a
     lattice as wide as the box at 45 deg): name the two keys to change."""
     box = [list(scene.domain.lo), list(scene.domain.hi)]
-    return SceneError("lattice.diameter", scene.diameter,
-                      f"is too coarse for domain.box = {box} at lattice.rotation_deg = {scene.rotation_deg:g} "
-                      f"({exc}); use a smaller lattice.diameter or a larger domain.box")
+    return SceneError(
+        "lattice.diameter",
+        scene.diameter,
+        f"is too coarse for domain.box = {box} at lattice.rotation_deg = {scene.rotation_deg:g} "
+        f"({exc}); use a smaller lattice.diameter or a larger domain.box",
+    )
 
 
-__all__ = ["build_region", "build_particles", "build_lattice", "add_source", "scene_geometry",
-           "coarse_lattice_error"]
+__all__ = ["build_region", "build_particles", "build_lattice", "add_source", "scene_geometry", "coarse_lattice_error"]

@@ -53,7 +53,13 @@ def _recorder_arrays(rec) -> dict:
     n_rec = rec.time.shape[0]
     names = list(_REC_FIELDS)
     for k, v in vars(rec).items():
-        if not k.startswith("_") and k not in names and isinstance(v, np.ndarray) and v.ndim >= 1 and v.shape[0] == n_rec:
+        if (
+            not k.startswith("_")
+            and k not in names
+            and isinstance(v, np.ndarray)
+            and v.ndim >= 1
+            and v.shape[0] == n_rec
+        ):
             names.append(k)
     return {k: getattr(rec, k) for k in names}
 
@@ -62,14 +68,19 @@ def write_checkpoint(path: str | Path, sim, field_state: dict | None = None) -> 
     """Write ``sim``'s state to ``path`` atomically; returns the path."""
     integ, rec = sim.integrator, sim.recorder
     arrays = {
-        "u": integ.u, "v": integ.v, "f": integ.f,
-        "t": np.float64(integ.t), "step_index": np.int64(integ.step_index),
-        "dt": np.float64(sim.dt), "n_steps": np.int64(sim.n_steps),
+        "u": integ.u,
+        "v": integ.v,
+        "f": integ.f,
+        "t": np.float64(integ.t),
+        "step_index": np.int64(integ.step_index),
+        "dt": np.float64(sim.dt),
+        "n_steps": np.int64(sim.n_steps),
         "rec_count": np.int64(rec.count),
-        "fingerprint": np.str_(scene_fingerprint(sim.scene)), "version": np.str_(__version__),
+        "fingerprint": np.str_(scene_fingerprint(sim.scene)),
+        "version": np.str_(__version__),
     }
     for k, a in _recorder_arrays(rec).items():
-        arrays[f"rec_{k}"] = a[:rec.count]
+        arrays[f"rec_{k}"] = a[: rec.count]
     for k, term in enumerate(getattr(sim.region, "force_terms", ())):
         if hasattr(term, "state"):
             for key, val in term.state().items():
@@ -88,8 +99,11 @@ def write_checkpoint(path: str | Path, sim, field_state: dict | None = None) -> 
 def read_checkpoint(path: str | Path) -> dict:
     path = Path(path)
     if not path.is_file():
-        raise SceneError("--resume", str(path.parent), f"there is no {path.name} to resume from (the run "
-                                                       "finished, or never wrote one)")
+        raise SceneError(
+            "--resume",
+            str(path.parent),
+            f"there is no {path.name} to resume from (the run finished, or never wrote one)",
+        )
     try:
         with np.load(path, allow_pickle=False) as z:
             return {k: z[k] for k in z.files}
@@ -106,8 +120,11 @@ def restore(sim, path: str | Path) -> dict:
 
     ck = read_checkpoint(path)
     if str(ck["fingerprint"]) != scene_fingerprint(sim.scene):
-        raise SceneError("--resume", str(path), "was written for a different scene (or gmsh model); "
-                                                "run without --resume (and with --force) to start again")
+        raise SceneError(
+            "--resume",
+            str(path),
+            "was written for a different scene (or gmsh model); run without --resume (and with --force) to start again",
+        )
     integ = sim.integrator
     if ck["u"].shape != integ.u.shape:
         raise SceneError("--resume", str(path), f"holds {ck['u'].size} dofs, the model has {integ.u.size}")
@@ -133,7 +150,7 @@ def restore(sim, path: str | Path) -> dict:
     for k, term in enumerate(getattr(sim.region, "force_terms", ())):
         if hasattr(term, "load_state"):
             prefix = f"term{k}_"
-            term.load_state({key[len(prefix):]: val for key, val in ck.items() if key.startswith(prefix)})
+            term.load_state({key[len(prefix) :]: val for key, val in ck.items() if key.startswith(prefix)})
     log.info("resumed at step %d of %d (t = %g s)", integ.step_index, sim.n_steps, integ.t)
     return ck
 

@@ -29,11 +29,11 @@ class CentralDifference:
         self.dt = float(dt)
         n = region.n_dof
         self.u = np.zeros(n)
-        self.v = np.zeros(n)          # v[n-1/2]
+        self.v = np.zeros(n)  # v[n-1/2]
         self.f = np.zeros(n)
         self.t = 0.0
         self.step_index = 0
-        self.terms = getattr(region, "force_terms", [])    # regions.base.ForceTerm: term(t, u, v, f)
+        self.terms = getattr(region, "force_terms", [])  # regions.base.ForceTerm: term(t, u, v, f)
         m, c = region.mass, region.damping
         free = ~region.fixed
         with np.errstate(divide="ignore", invalid="ignore"):

@@ -17,7 +17,7 @@ from dlsm_plugin.bonds.jit import CHUNK as _CHUNK
 @njit(**_CHUNK)
 def _central_difference_update(u, v, f, a, b, dt, lo, hi):
     """v = a v + b f; u += dt v (flat arrays; a, b fold mass, dashpot and fixed dofs)."""
-    for k in range(np.uint64(lo), np.uint64(hi)):   # unsigned: no wraparound check
+    for k in range(np.uint64(lo), np.uint64(hi)):  # unsigned: no wraparound check
         vk = a[k] * v[k] + b[k] * f[k]
         v[k] = vk
         u[k] += dt * vk
@@ -25,14 +25,15 @@ def _central_difference_update(u, v, f, a, b, dt, lo, hi):
 
 def central_difference_update(u, v, f, a, b, dt):
     """v = a v + b f; u += dt v over all dofs (flat arrays)."""
-    workers.run_items(_central_difference_update, u.shape[0], u, v, f, a, b, dt,
-                      min_per_thread=workers.MIN_STREAM_PER_THREAD)
+    workers.run_items(
+        _central_difference_update, u.shape[0], u, v, f, a, b, dt, min_per_thread=workers.MIN_STREAM_PER_THREAD
+    )
 
 
 @njit(**_CHUNK)
 def _stream_triad(a, b, c, s, lo, hi):
     """a = b + s c (the STREAM triad; the bandwidth probe of ``dlsm bench``)."""
-    for k in range(np.uint64(lo), np.uint64(hi)):   # unsigned: no wraparound check
+    for k in range(np.uint64(lo), np.uint64(hi)):  # unsigned: no wraparound check
         a[k] = b[k] + s * c[k]
 
 

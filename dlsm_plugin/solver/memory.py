@@ -60,19 +60,19 @@ import numpy as np
 from dlsm_plugin import registry
 from dlsm_plugin.errors import SceneError
 
-PARTICLE_BYTES = 272          # per particle: lattice, region and integrator per-particle arrays
-ENTRY_BYTES = 28              # per CSR bond entry (lattice + region)
-ENTRIES_PER_PARTICLE = 18     # 6 + 12 bonds, both ends
-PLAN_BYTES = 400              # per particle: the CSR run plan
-BUILD_BYTES = 1880            # per particle: the build's peak above the kept arrays
-RECORD_BYTES = 16             # per probe record: t and its copy in the result
-PROBE_RECORD_BYTES = 96       # per probe and record: u, v (3 each) and stress (6), float64
-FIELD_BASE_BYTES = 60         # per particle: u, v copies of a snapshot step, the mesh arrays
+PARTICLE_BYTES = 272  # per particle: lattice, region and integrator per-particle arrays
+ENTRY_BYTES = 28  # per CSR bond entry (lattice + region)
+ENTRIES_PER_PARTICLE = 18  # 6 + 12 bonds, both ends
+PLAN_BYTES = 400  # per particle: the CSR run plan
+BUILD_BYTES = 1880  # per particle: the build's peak above the kept arrays
+RECORD_BYTES = 16  # per probe record: t and its copy in the result
+PROBE_RECORD_BYTES = 96  # per probe and record: u, v (3 each) and stress (6), float64
+FIELD_BASE_BYTES = 60  # per particle: u, v copies of a snapshot step, the mesh arrays
 FIELD_BYTES = {"displacement": 24, "velocity": 24, "strain": 48, "stress": 48}
 FIELD_WORK_BYTES = {"displacement": 6, "velocity": 0, "strain": 72, "stress": 112}
-XDMF_BYTES = 2370             # per snapshot, plus XDMF_FIELD_BYTES per field (the rewritten index)
+XDMF_BYTES = 2370  # per snapshot, plus XDMF_FIELD_BYTES per field (the rewritten index)
 XDMF_FIELD_BYTES = 640
-DT_CRITICAL_MAX = 1.4         # the largest measured critical step of the lattice, in d / Cp
+DT_CRITICAL_MAX = 1.4  # the largest measured critical step of the lattice, in d / Cp
 
 
 def _particles_estimate(scene) -> float:
@@ -112,8 +112,7 @@ def _steps_estimate(scene) -> float:
     return float(np.ceil(np.float64(t.duration) / (t.safety * DT_CRITICAL_MAX * scene.diameter / cp)))
 
 
-def estimate_run_memory(scene, n_steps: int | None = None, n_particles: int | None = None,
-                        built: bool = False) -> dict:
+def estimate_run_memory(scene, n_steps: int | None = None, n_particles: int | None = None, built: bool = False) -> dict:
     """Bytes per part of a scene's run (see the module docstring), ``total``, and ``counts``.
 
     Args:
@@ -122,7 +121,7 @@ def estimate_run_memory(scene, n_steps: int | None = None, n_particles: int | No
         built: the model exists already (its parts count 0: it is in memory): what is left to
             allocate are the probe records and the field buffers.
     """
-    with np.errstate(over="ignore", invalid="ignore"):     # a huge scene may give inf: refused
+    with np.errstate(over="ignore", invalid="ignore"):  # a huge scene may give inf: refused
         n = float(n_particles) if n_particles is not None else _particles_estimate(scene)
         steps = float(n_steps) if n_steps is not None else _steps_estimate(scene)
     k = len(scene.probes)
@@ -131,8 +130,9 @@ def estimate_run_memory(scene, n_steps: int | None = None, n_particles: int | No
     arrays = index = snapshots = 0.0
     if out.fields_every > 0:
         snapshots = float(np.floor(steps / out.fields_every)) + 1.0
-        per_particle = (FIELD_BASE_BYTES + sum(FIELD_BYTES[f] for f in out.fields)
-                        + max(FIELD_WORK_BYTES[f] for f in out.fields))
+        per_particle = (
+            FIELD_BASE_BYTES + sum(FIELD_BYTES[f] for f in out.fields) + max(FIELD_WORK_BYTES[f] for f in out.fields)
+        )
         index = snapshots * (XDMF_BYTES + XDMF_FIELD_BYTES * len(out.fields))
         arrays = n * per_particle
     parts = section_memory(scene)
@@ -146,12 +146,21 @@ def estimate_run_memory(scene, n_steps: int | None = None, n_particles: int | No
         "fields": arrays + index,
         "fem": model * sum(float(p.get("bytes", 0.0)) for p in parts),
     }
-    est["total"] = (est["particles"] + est["bonds"] + est["plans"] + max(est["build"], est["probes"] + est["fields"])
-                    + est["fem"])
-    est["counts"] = {"particles": n, "steps": steps, "records": records, "probes": k, "snapshots": snapshots,
-                     "field_arrays": arrays, "field_index": index, "built": built,
-                     "sections": parts,
-                     "values": {"lattice.diameter": scene.diameter, "time.duration": scene.time.duration}}
+    est["total"] = (
+        est["particles"] + est["bonds"] + est["plans"] + max(est["build"], est["probes"] + est["fields"]) + est["fem"]
+    )
+    est["counts"] = {
+        "particles": n,
+        "steps": steps,
+        "records": records,
+        "probes": k,
+        "snapshots": snapshots,
+        "field_arrays": arrays,
+        "field_index": index,
+        "built": built,
+        "sections": parts,
+        "values": {"lattice.diameter": scene.diameter, "time.duration": scene.time.duration},
+    }
     return est
 
 
@@ -180,9 +189,10 @@ def available_memory() -> tuple[float | None, str]:
             avail, where = float(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")), "free physical memory"
         except (ValueError, OSError, AttributeError):
             return None, ""
-    for limit_file, usage_file in (("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory.current"),
-                                   ("/sys/fs/cgroup/memory/memory.limit_in_bytes",
-                                    "/sys/fs/cgroup/memory/memory.usage_in_bytes")):
+    for limit_file, usage_file in (
+        ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory.current"),
+        ("/sys/fs/cgroup/memory/memory.limit_in_bytes", "/sys/fs/cgroup/memory/memory.usage_in_bytes"),
+    ):
         try:
             with open(limit_file) as f:
                 limit = f.read().strip()
@@ -225,19 +235,27 @@ def check_fits(estimate: dict, available: float | None = None, where: str = "") 
         return
     c = estimate["counts"]
     per_step = estimate["probes"] + c["field_index"]
-    parts = {"model": estimate["particles"] + estimate["bonds"] + estimate["plans"] + estimate["build"]
-             + c["field_arrays"], "steps": per_step, "fem": estimate["fem"]}
+    parts = {
+        "model": estimate["particles"] + estimate["bonds"] + estimate["plans"] + estimate["build"] + c["field_arrays"],
+        "steps": per_step,
+        "fem": estimate["fem"],
+    }
     part = max(parts, key=lambda p: (math.isinf(parts[p]), parts[p]))
     fields = c["snapshots"] > 0
     if part == "model":
         key, hint = "lattice.diameter", "use a larger lattice.diameter or a smaller domain"
-        what = (f"{c['particles']:.3g} particles at {_per_particle_peak()} B each while building" if not c["built"]
-                else f"field snapshots of {c['particles']:.3g} particles")
+        what = (
+            f"{c['particles']:.3g} particles at {_per_particle_peak()} B each while building"
+            if not c["built"]
+            else f"field snapshots of {c['particles']:.3g} particles"
+        )
     elif part == "steps":
         key = "time.duration"
         hint = "shorten time.duration or raise time.record_every" + (" or output.fields_every" if fields else "")
-        what = (f"{c['steps']:.3g} steps: probe records {format_bytes(estimate['probes'])} for {c['records']:.3g} "
-                f"records of {c['probes']} probe(s)")
+        what = (
+            f"{c['steps']:.3g} steps: probe records {format_bytes(estimate['probes'])} for {c['records']:.3g} "
+            f"records of {c['probes']} probe(s)"
+        )
         if fields:
             what += f", field output index {format_bytes(c['field_index'])} for {c['snapshots']:.3g} snapshots"
     else:

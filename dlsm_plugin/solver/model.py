@@ -57,11 +57,11 @@ class FieldOutput(Protocol):
 
 @runtime_checkable
 class Model(Protocol):
-    name: str              # the registered builder's name ("particles", "coupled")
-    what: str              # how errors name it ("this model")
-    region: Region         # what the integrator advances
-    n_particles: int       # owned particles (the particle-steps/s figure)
-    build_time: float      # s
+    name: str  # the registered builder's name ("particles", "coupled")
+    what: str  # how errors name it ("this model")
+    region: Region  # what the integrator advances
+    n_particles: int  # owned particles (the particle-steps/s figure)
+    build_time: float  # s
 
     def probes(self, probes, axis: int) -> Probes: ...
 
@@ -109,7 +109,7 @@ class ParticleModel:
             "n_bonds": int(r.nbr.shape[0] // 2 + r.pairs.n_bonds),
             "n_joint_bonds": int(r.pairs.n_bonds),
             "alpha": r.alpha,
-            "shear": r.shear,                 # the lattice formulation; its paper particles:
+            "shear": r.shear,  # the lattice formulation; its paper particles:
             "paper_particles": int(np.count_nonzero(r.paper_particle[: r.n_owned])),
             "kn": float(np.max(r.kn)) if r.kn.size else 0.0,
         }

@@ -20,8 +20,8 @@ from dlsm_plugin.errors import SceneError
 @dataclass
 class ProbeSet:
     names: list[str]
-    particles: list[np.ndarray]   # per probe, particle indices
-    weights: list[np.ndarray]     # per probe, weights summing to 1
+    particles: list[np.ndarray]  # per probe, particle indices
+    weights: list[np.ndarray]  # per probe, weights summing to 1
 
     @property
     def all_particles(self) -> np.ndarray:
@@ -68,13 +68,12 @@ class ParticleProbes:
         self._W = np.zeros((len(self.names), idx.size))
         start = 0
         for p, w in enumerate(probe_set.weights):
-            self._W[p, start:start + w.size] = w
+            self._W[p, start : start + w.size] = w
             start += w.size
 
     def take(self, u: np.ndarray, v: np.ndarray):
         idx = self._idx
-        return (self._W @ u.reshape(-1, 3)[idx], v.reshape(-1, 3)[idx].copy(),
-                self._W @ self.region.stress(idx))
+        return (self._W @ u.reshape(-1, 3)[idx], v.reshape(-1, 3)[idx].copy(), self._W @ self.region.stress(idx))
 
     def sample(self, taken, v_after: np.ndarray):
         disp, v_before, stress = taken
@@ -105,9 +104,14 @@ class ProbeRecorder:
 
     def as_dict(self) -> dict:
         n = self.count
-        return {name: {"velocity": self.velocity[:n, k], "displacement": self.displacement[:n, k],
-                       "stress": self.stress[:n, k]}
-                for k, name in enumerate(self.names)}
+        return {
+            name: {
+                "velocity": self.velocity[:n, k],
+                "displacement": self.displacement[:n, k],
+                "stress": self.stress[:n, k],
+            }
+            for k, name in enumerate(self.names)
+        }
 
 
 __all__ = ["ParticleProbes", "ProbeRecorder", "ProbeSet", "build_probes"]

@@ -76,12 +76,12 @@ def _weighted_square_sum(m, v):
 class RunFailure:
     """Where and when a run went wrong (``summary["failure"]``, :attr:`RunResult.failure`)."""
 
-    step: int                  # steps done when it was found
-    time: float                # s
+    step: int  # steps done when it was found
+    time: float  # s
     what: str
-    position: tuple            # (x, y, z) m of the particle or node where it started
+    position: tuple  # (x, y, z) m of the particle or node where it started
     particle: int | None = None
-    node: int | None = None    # FE node (coupled runs)
+    node: int | None = None  # FE node (coupled runs)
 
     def where(self) -> str:
         xyz = ", ".join(f"{c:.6g}" for c in self.position)
@@ -91,8 +91,13 @@ class RunFailure:
         return f"run failed at step {self.step} (t = {self.time:.6g} s): {self.what} at {self.where()}"
 
     def as_dict(self) -> dict:
-        out = {"step": self.step, "time": self.time, "what": self.what, "particle": self.particle,
-               "position": [float(c) for c in self.position]}
+        out = {
+            "step": self.step,
+            "time": self.time,
+            "what": self.what,
+            "particle": self.particle,
+            "position": [float(c) for c in self.position],
+        }
         if self.node is not None:
             out["node"] = self.node
         return out
@@ -111,7 +116,7 @@ def _pulse_series(pulse, t: np.ndarray) -> np.ndarray:
 
 def _sources(region):
     """[(pulse, dofs, values)] of the region's sources over its dofs, or None if it cannot list them."""
-    if hasattr(region, "source_dofs"):              # coupling.interface.CoupledRegion
+    if hasattr(region, "source_dofs"):  # coupling.interface.CoupledRegion
         return region.source_dofs()
     if not hasattr(region, "sources"):
         return None
@@ -188,17 +193,17 @@ class RunGuard:
         parts = [getattr(region, "particles", None), region] if hasattr(region, "n_p3") else [region]
         forced = any(getattr(p, "force_terms", None) for p in parts if p is not None)
         sources = _sources(region)
-        if sources is not None:                         # held dofs do not move
+        if sources is not None:  # held dofs do not move
             sources = [(pulse, d[free[d]], v[free[d]]) for pulse, d, v in sources]
-        t = np.arange(max(int(n_steps), 0)) * dt        # the step times t_n the forces are taken at
+        t = np.arange(max(int(n_steps), 0)) * dt  # the step times t_n the forces are taken at
         r2 = (dt / dt_critical) ** 2 if dt_critical > 0 else math.inf
-        self.limit = np.full(t.size + 1, math.inf)      # the KE limit after s steps [J]
+        self.limit = np.full(t.size + 1, math.inf)  # the KE limit after s steps [J]
         self.v_limit = math.inf
         self.kind = "finite"
         if sources is None:
             return
         if not forced and r2 < 1.0 and not np.any(c[free] < 0.0) and all(np.all(c[d] > 0.0) for _, d, _ in sources):
-            power = np.zeros(t.size)                    # S sum_s C_s p_s(t_n)^2 [W]
+            power = np.zeros(t.size)  # S sum_s C_s p_s(t_n)^2 [W]
             for pulse, d, v in sources:
                 if d.size:
                     power += len(sources) * float(np.sum(v * v / (4.0 * c[d]))) * _pulse_series(pulse, t) ** 2
@@ -207,16 +212,16 @@ class RunGuard:
             self.limit = MARGIN * self.limit / (1.0 - r2) + TINY
             self.kind = "energy"
             return
-        v_in = 0.0                                      # the largest incident velocity [m/s]
+        v_in = 0.0  # the largest incident velocity [m/s]
         c_eff = np.where(c > 0.0, c, self.mass / dt_critical)
         for pulse, d, v in sources:
             if d.size:
                 scale = float(np.max(np.abs(v) / (2.0 * c_eff[d])))
                 v_in = max(v_in, scale * float(np.max(np.abs(_pulse_series(pulse, t)), initial=0.0)))
-        if forced and v_in == 0.0:                      # force terms, no amplitude to scale them by
+        if forced and v_in == 0.0:  # force terms, no amplitude to scale them by
             return
         self.v_limit = VELOCITY_FACTOR * v_in
-        self.limit[:] = 0.5 * float(np.sum(self.mass[free])) * self.v_limit ** 2 + TINY
+        self.limit[:] = 0.5 * float(np.sum(self.mass[free])) * self.v_limit**2 + TINY
         self.kind = "velocity"
 
     def check(self, steps_done: int, thorough: bool = False) -> RunFailure | None:
@@ -249,8 +254,10 @@ class RunGuard:
             elif limit <= TINY:
                 what = f"kinetic energy {ke:.3g} J where the sources have injected nothing"
             else:
-                what = (f"kinetic energy {ke:.3g} J above {limit:.3g} J: something moves faster than "
-                        f"{self.v_limit:.3g} m/s ({VELOCITY_FACTOR:g} x the largest incident velocity)")
+                what = (
+                    f"kinetic energy {ke:.3g} J above {limit:.3g} J: something moves faster than "
+                    f"{self.v_limit:.3g} m/s ({VELOCITY_FACTOR:g} x the largest incident velocity)"
+                )
         else:
             size2 = np.where(owned, np.sum(u.reshape(-1, 3) ** 2, axis=1), -1.0)
             p = int(np.argmax(size2))

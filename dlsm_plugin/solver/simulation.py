@@ -40,10 +40,10 @@ class RunResult:
     probes: dict
     summary: dict
     region: Region = field(repr=False)
-    interrupted: bool = False          # stopped early (signal or stop_after_steps); a checkpoint was written
-    signum: int | None = None          # the signal that stopped it, if any
+    interrupted: bool = False  # stopped early (signal or stop_after_steps); a checkpoint was written
+    signum: int | None = None  # the signal that stopped it, if any
     failure: RunFailure | None = None  # the run went wrong and stopped there (no checkpoint of it)
-    model: Model | None = field(default=None, repr=False)   # the run's model (coupled: .particles, .fem, ...)
+    model: Model | None = field(default=None, repr=False)  # the run's model (coupled: .particles, .fem, ...)
 
 
 def choose_step(time_control, dt_critical: float, what: str = "this model") -> tuple[float, int]:
@@ -51,9 +51,12 @@ def choose_step(time_control, dt_critical: float, what: str = "this model") -> t
     dt_max = time_control.safety * dt_critical
     if time_control.dt is not None:
         if time_control.dt > dt_critical:
-            raise SceneError("time.dt", time_control.dt,
-                             f"exceeds the critical step {dt_critical:.6g} s of {what} "
-                             f"(allowed: 0 < dt <= {dt_critical:.6g} s; with safety {time_control.safety}: {dt_max:.6g} s)")
+            raise SceneError(
+                "time.dt",
+                time_control.dt,
+                f"exceeds the critical step {dt_critical:.6g} s of {what} "
+                f"(allowed: 0 < dt <= {dt_critical:.6g} s; with safety {time_control.safety}: {dt_max:.6g} s)",
+            )
         dt = time_control.dt
     else:
         dt = dt_max
@@ -74,14 +77,22 @@ class StepLoop:
     that step with ``failure`` set (a :class:`~dlsm_plugin.solver.run_guard.RunFailure`; not ``interrupted``).
     """
 
-    def __init__(self, integ, n_steps: int, stop_after_steps: int | None = None, handle_signals: bool = False,
-                 progress: bool | None = None, report=None, dt_critical: float | None = None):
+    def __init__(
+        self,
+        integ,
+        n_steps: int,
+        stop_after_steps: int | None = None,
+        handle_signals: bool = False,
+        progress: bool | None = None,
+        report=None,
+        dt_critical: float | None = None,
+    ):
         from dlsm_plugin.solver.checkpoint import StopRequest
 
         self.integ, self.n_steps, self.report = integ, n_steps, report
         self.guard = None if dt_critical is None else RunGuard(integ, dt_critical, n_steps)
         self.failure = None
-        self._checked = (-1, False)             # (steps, thorough) of the last check
+        self._checked = (-1, False)  # (steps, thorough) of the last check
         self.first = integ.step_index
         self.stop_at = n_steps if stop_after_steps is None else min(n_steps, self.first + int(stop_after_steps))
         self.show = sys.stderr.isatty() if progress is None else progress
@@ -113,7 +124,7 @@ class StepLoop:
         every = self.guard.every if self.guard is not None else 0
         for n in range(self.first, self.n_steps):
             if n >= self.stop_at or self._stop.signum is not None:
-                self.interrupted = self.sound()     # a failed state is a failure, not a checkpoint
+                self.interrupted = self.sound()  # a failed state is a failure, not a checkpoint
                 return
             self.integ.compute_force()
             yield n
@@ -141,7 +152,7 @@ class Simulation:
             scene, self.reduction = reduce_scene(scene)
         self.scene = scene
         if region is None:
-            check_fits(estimate_run_memory(scene))      # before building: refuse what cannot fit
+            check_fits(estimate_run_memory(scene))  # before building: refuse what cannot fit
         self.model = build_model(scene, region)
         self.region = self.model.region
         self.build_time = self.model.build_time
@@ -152,10 +163,10 @@ class Simulation:
         axis = scene.source.axis() if scene.source is not None else 1
         self.probes = self.model.probes(scene.probes, axis)
         every = scene.time.record_every
-        check_fits(estimate_run_memory(scene, self.n_steps, self.model.n_particles, built=True))   # exact step count
+        check_fits(estimate_run_memory(scene, self.n_steps, self.model.n_particles, built=True))  # exact step count
         self.recorder = ProbeRecorder(self.probes.names, self.n_steps // every + 1)
         self.integrator = CentralDifference(self.region, self.dt)
-        self._field_state = None       # field snapshots already on disk (set by restore)
+        self._field_state = None  # field snapshots already on disk (set by restore)
         self._first_step = 0
 
     def restore(self, path: str | Path) -> None:
@@ -175,8 +186,13 @@ class Simulation:
         write_run(self._result(float("nan"), interrupted=True, steps_run=0), out, self.scene)
         return path
 
-    def run(self, progress: bool | None = None, out: str | Path | None = None,
-            stop_after_steps: int | None = None, handle_signals: bool = False) -> RunResult:
+    def run(
+        self,
+        progress: bool | None = None,
+        out: str | Path | None = None,
+        stop_after_steps: int | None = None,
+        handle_signals: bool = False,
+    ) -> RunResult:
         """Advance to ``time.duration`` (from the restored step, after :meth:`restore`).
 
         Args:
@@ -200,8 +216,9 @@ class Simulation:
             begin()
         fields = None
         if out is not None and self.scene.output.fields_every > 0:
-            fields = self.model.field_writer(out, self.scene.output.fields, self.scene.output.fields_every,
-                                             self._field_state)
+            fields = self.model.field_writer(
+                out, self.scene.output.fields, self.scene.output.fields_every, self._field_state
+            )
         ckpt_every = self.scene.output.checkpoint_every if out is not None else 0
         first = integ.step_index
 
@@ -210,8 +227,9 @@ class Simulation:
                 _progress(n_done, self.n_steps, elapsed, done=n_done - first)
 
         paths: dict = {}
-        loop = StepLoop(integ, self.n_steps, stop_after_steps, handle_signals, progress, report,
-                        dt_critical=self.dt_critical)
+        loop = StepLoop(
+            integ, self.n_steps, stop_after_steps, handle_signals, progress, report, dt_critical=self.dt_critical
+        )
         try:
             with loop:
                 for n in loop:
@@ -245,31 +263,41 @@ class Simulation:
             log.info("%s", loop.failure.message())
         return self._result(wall, loop.interrupted, steps_run, loop.signum, loop.failure, paths)
 
-    def _result(self, wall: float, interrupted: bool, steps_run: int, signum: int | None = None,
-                failure: RunFailure | None = None, fields: dict | None = None) -> RunResult:
+    def _result(
+        self,
+        wall: float,
+        interrupted: bool,
+        steps_run: int,
+        signum: int | None = None,
+        failure: RunFailure | None = None,
+        fields: dict | None = None,
+    ) -> RunResult:
         rec, steps = self.recorder, self.n_steps
         summary = {"dlsm_plugin_version": __version__, "model": self.model.name}
         summary.update(self.model.summary(wall, steps_run, fields or {}))
-        summary.update({
-            "dt": self.dt,
-            "dt_critical": self.dt_critical,
-            "n_steps": steps,
-            "duration": steps * self.dt,
-            "wall_time_s": wall,
-            "build_time_s": self.build_time,
-            "dt_estimate_time_s": self.dt_time,
-            "particle_steps_per_s": self.model.n_particles * steps_run / wall if wall > 0 else float("nan"),
-            "reduction": self.reduction,
-            "diameter": self.scene.diameter,
-            "completed": not interrupted and failure is None and self.integrator.step_index >= steps,
-            "steps_done": self.integrator.step_index,
-        })
+        summary.update(
+            {
+                "dt": self.dt,
+                "dt_critical": self.dt_critical,
+                "n_steps": steps,
+                "duration": steps * self.dt,
+                "wall_time_s": wall,
+                "build_time_s": self.build_time,
+                "dt_estimate_time_s": self.dt_time,
+                "particle_steps_per_s": self.model.n_particles * steps_run / wall if wall > 0 else float("nan"),
+                "reduction": self.reduction,
+                "diameter": self.scene.diameter,
+                "completed": not interrupted and failure is None and self.integrator.step_index >= steps,
+                "steps_done": self.integrator.step_index,
+            }
+        )
         if self._first_step:
             summary["resumed_from_step"] = self._first_step
         if failure is not None:
             summary["failure"] = failure.as_dict()
-        return RunResult(rec.time[:rec.count].copy(), rec.as_dict(), summary, self.region, interrupted, signum,
-                         failure, self.model)
+        return RunResult(
+            rec.time[: rec.count].copy(), rec.as_dict(), summary, self.region, interrupted, signum, failure, self.model
+        )
 
 
 def _progress(n, total, elapsed, end=False, done=None):
@@ -299,8 +327,11 @@ def write_run(result: RunResult, out: str | Path, scene: Scene) -> None:
     probes = {name: dict(fields) for name, fields in result.probes.items()}
     for p in scene.probes:
         probes[p.name]["point"] = p.point
-    attrs = {"dlsm_plugin_version": __version__, "units": "SI",
-             "scene": json.dumps(scene.raw, default=str) if scene.raw else ""}
+    attrs = {
+        "dlsm_plugin_version": __version__,
+        "units": "SI",
+        "scene": json.dumps(scene.raw, default=str) if scene.raw else "",
+    }
     # the scene file itself, and how far the run got (a flushed, interrupted run says so)
     if scene.path and Path(scene.path).is_file():
         attrs["scene_toml"] = Path(scene.path).read_text()

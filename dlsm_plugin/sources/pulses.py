@@ -37,8 +37,9 @@ class HalfSine:
 
     def __call__(self, t):
         t = np.asarray(t, dtype=float)
-        return np.where((t >= 0.0) & (t <= self.duration),
-                        self.amplitude * np.sin(2.0 * np.pi * self.frequency * t), 0.0)
+        return np.where(
+            (t >= 0.0) & (t <= self.duration), self.amplitude * np.sin(2.0 * np.pi * self.frequency * t), 0.0
+        )
 
 
 @dataclass(frozen=True)
@@ -55,13 +56,13 @@ class SineCycles:
 
     @classmethod
     def from_params(cls, frequency=None, amplitude=1.0, cycles=1.0, key="source", **_):
-        return cls(need_frequency("sine", frequency, key), amplitude,
-                   require_range(f"{key}.cycles", cycles, 0.0, None))
+        return cls(need_frequency("sine", frequency, key), amplitude, require_range(f"{key}.cycles", cycles, 0.0, None))
 
     def __call__(self, t):
         t = np.asarray(t, dtype=float)
-        return np.where((t >= 0.0) & (t <= self.duration),
-                        self.amplitude * np.sin(2.0 * np.pi * self.frequency * t), 0.0)
+        return np.where(
+            (t >= 0.0) & (t <= self.duration), self.amplitude * np.sin(2.0 * np.pi * self.frequency * t), 0.0
+        )
 
 
 @dataclass(frozen=True)
@@ -87,8 +88,9 @@ class Ricker:
     @classmethod
     def from_params(cls, frequency=None, amplitude=1.0, delay=None, key="source", **_):
         f = need_frequency("ricker", frequency, key)
-        return cls(f, amplitude, None if delay is None else require_range(f"{key}.delay", delay, 0.0, None,
-                                                                          lo_open=False))
+        return cls(
+            f, amplitude, None if delay is None else require_range(f"{key}.delay", delay, 0.0, None, lo_open=False)
+        )
 
     def __call__(self, t):
         tau = np.pi * self.frequency * (np.asarray(t, dtype=float) - self.t0)
@@ -106,7 +108,7 @@ class Tabulated:
     times: tuple = field(repr=False)
     values: tuple = field(repr=False)
     amplitude: float = 1.0
-    frequency: float = 0.0   # nominal, for resolution checks; 0 means "estimate from the table"
+    frequency: float = 0.0  # nominal, for resolution checks; 0 means "estimate from the table"
 
     @property
     def duration(self) -> float:
@@ -150,9 +152,15 @@ def pulse_names() -> list[str]:
     return registry.names(registry.PULSES)
 
 
-def make_pulse(name: str, frequency: float | None = None, amplitude: float = 1.0,
-               cycles: float = 1.0, file: str | None = None, delay: float | None = None,
-               key: str = "source"):
+def make_pulse(
+    name: str,
+    frequency: float | None = None,
+    amplitude: float = 1.0,
+    cycles: float = 1.0,
+    file: str | None = None,
+    delay: float | None = None,
+    key: str = "source",
+):
     """Build a registered pulse by name (its class's ``from_params``), validating its parameters.
 
     A pulse class registered in ``dlsm_plugin.sources.pulses`` is a frozen dataclass with ``duration`` and
@@ -160,8 +168,7 @@ def make_pulse(name: str, frequency: float | None = None, amplitude: float = 1.0
     that checks what it needs (errors name ``key.<parameter>``)."""
     cls = registry.get(registry.PULSES, name, f"{key}.pulse")
     amplitude = require_range(f"{key}.amplitude", amplitude)
-    return cls.from_params(frequency=frequency, amplitude=amplitude, cycles=cycles, file=file, delay=delay,
-                           key=key)
+    return cls.from_params(frequency=frequency, amplitude=amplitude, cycles=cycles, file=file, delay=delay, key=key)
 
 
 def need_frequency(name: str, frequency, key: str) -> float:

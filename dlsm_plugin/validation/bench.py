@@ -33,20 +33,21 @@ PATHS = ("csr", "stencil", "rows")
 # the box
 # ---------------------------------------------------------------------------------------------
 
+
 @dataclass
 class BoxArrays:
     """The arrays of a ParticleRegion for a box lattice (see :func:`box_arrays`)."""
 
     shape: tuple[int, int, int]
     d: float
-    X: np.ndarray            # (n, 3)
-    grid_index: np.ndarray   # (n, 3)
-    indptr: np.ndarray       # (n+1,) int64
-    nbr: np.ndarray          # (nnz,) int32
-    kn: np.ndarray           # (nnz,) float32
-    ks: np.ndarray           # (nnz,) float32
-    mass3: np.ndarray        # (n,) kg
-    vol: np.ndarray          # (n,) volumetric stiffness lambda_v V_i [N m] (zeros for nu <= 0.25)
+    X: np.ndarray  # (n, 3)
+    grid_index: np.ndarray  # (n, 3)
+    indptr: np.ndarray  # (n+1,) int64
+    nbr: np.ndarray  # (nnz,) int32
+    kn: np.ndarray  # (nnz,) float32
+    ks: np.ndarray  # (nnz,) float32
+    mass3: np.ndarray  # (n,) kg
+    vol: np.ndarray  # (n,) volumetric stiffness lambda_v V_i [N m] (zeros for nu <= 0.25)
 
     @property
     def n(self) -> int:
@@ -61,8 +62,7 @@ def box_shape(n_particles: int) -> tuple[int, int, int]:
     return (a, b, c)
 
 
-def box_arrays(shape, d: float = 1e-3, material=None, order: str = "morton",
-               shear: str = "paper") -> BoxArrays:
+def box_arrays(shape, d: float = 1e-3, material=None, order: str = "morton", shear: str = "paper") -> BoxArrays:
     """ParticleRegion arrays of a box of shape (nx, ny, nz) particles, spacing d.
 
     ``order``: "morton" (as :func:`dlsm_plugin.lattice.cubic.cubic_lattice` stores them) or "lattice"
@@ -94,21 +94,31 @@ def box_arrays(shape, d: float = 1e-3, material=None, order: str = "morton",
     indptr = np.zeros(n + 1, np.int64)
     np.cumsum(counts, out=indptr[1:])
     # bond weight: 1/2 for every zero-offset axis on which the particle sits on a box face
-    face = (g == 0) | (g == ext - 1)                              # (n, 3)
-    zero = CUBIC_OFFSETS[None, :, :] == 0                         # (1, 18, 3)
+    face = (g == 0) | (g == ext - 1)  # (n, 3)
+    zero = CUBIC_OFFSETS[None, :, :] == 0  # (1, 18, 3)
     w = np.prod(np.where(zero & face[:, None, :], 0.5, 1.0), axis=2)[ok]
     kn0, ks0, lv0 = lattice_constants(mat, 15.0 / d, shear)
     kn_b = 2.0 * kn0 * kn0 / (kn0 + kn0)
     ks_b = 0.5 * (ks0 + ks0)
     frac = np.prod(np.where(face, 0.5, 1.0), axis=1)
-    return BoxArrays(shape=(nx, ny, nz), d=d, X=(g * d).astype(np.float64), grid_index=g,
-                     indptr=indptr, nbr=nb[ok].astype(np.int32), kn=(w * kn_b).astype(np.float32),
-                     ks=(w * ks_b).astype(np.float32), mass3=mat.rho * d**3 * frac, vol=lv0 * d**3 * frac)
+    return BoxArrays(
+        shape=(nx, ny, nz),
+        d=d,
+        X=(g * d).astype(np.float64),
+        grid_index=g,
+        indptr=indptr,
+        nbr=nb[ok].astype(np.int32),
+        kn=(w * kn_b).astype(np.float32),
+        ks=(w * ks_b).astype(np.float32),
+        mass3=mat.rho * d**3 * frac,
+        vol=lv0 * d**3 * frac,
+    )
 
 
 # ---------------------------------------------------------------------------------------------
 # measurement helpers
 # ---------------------------------------------------------------------------------------------
+
 
 def _timeit(fn, repeats: int, warmup: int = 2) -> dict:
     for _ in range(warmup):
@@ -158,13 +168,18 @@ def _machine() -> dict:
                     break
     except OSError:
         pass
-    return {"cpu": model, "logical_cpus": os.cpu_count(), "python": platform.python_version(),
-            "numba_threading_layer": os.environ.get("NUMBA_THREADING_LAYER", "")}
+    return {
+        "cpu": model,
+        "logical_cpus": os.cpu_count(),
+        "python": platform.python_version(),
+        "numba_threading_layer": os.environ.get("NUMBA_THREADING_LAYER", ""),
+    }
 
 
 # ---------------------------------------------------------------------------------------------
 # the three paths
 # ---------------------------------------------------------------------------------------------
+
 
 class _Step:
     """One path's state and its step / pass callables."""
@@ -187,8 +202,10 @@ class _Step:
         t0 = time.perf_counter()
         if path == "csr":
             from dlsm_plugin.bonds.dlsm.csr_plan import lattice_order, plan_csr
-            self.plan = plan_csr(box.X, box.indptr, box.nbr, box.kn, box.ks, order=lattice_order(box.grid_index),
-                                 vol=box.vol)
+
+            self.plan = plan_csr(
+                box.X, box.indptr, box.nbr, box.kn, box.ks, order=lattice_order(box.grid_index), vol=box.vol
+            )
             self.u, self.v, self.f, self.a, self.b = u, np.zeros(3 * n), np.zeros(3 * n), a, b
             p = self.plan
             u2 = self.u.reshape(-1, 3)
@@ -204,6 +221,7 @@ class _Step:
             self.info = p.describe()
         elif path == "stencil":
             from dlsm_plugin.bonds.dlsm.kernels_stencil import stencil_plan
+
             st = stencil_plan(box.X, box.grid_index, box.indptr, box.nbr, box.kn, box.ks, box.d, vol=box.vol)
             self.plan = st
             self.u = st.to_grid(u)
@@ -229,10 +247,12 @@ class _Step:
             u2 = self.u.reshape(-1, 3)
             f2 = self.f.reshape(-1, 3)
             self.passes = {
-                "strain+normal": lambda: K.strain_and_normal_forces(u2, self.X, self.indptr, self.nbr, self.kn,
-                                                                    self.Ainv, self.eps, f2),
-                "shear": lambda: K.shear_stress_pass(self.eps, self.X, self.indptr, self.nbr, self.ks, self.vol,
-                                                        self.Ainv, self.Q),
+                "strain+normal": lambda: K.strain_and_normal_forces(
+                    u2, self.X, self.indptr, self.nbr, self.kn, self.Ainv, self.eps, f2
+                ),
+                "shear": lambda: K.shear_stress_pass(
+                    self.eps, self.X, self.indptr, self.nbr, self.ks, self.vol, self.Ainv, self.Q
+                ),
                 "force": lambda: K.add_shear_forces(self.Q, self.X, self.indptr, self.nbr, f2),
                 "update": self._update_flat,
             }
@@ -240,6 +260,7 @@ class _Step:
             def force():
                 for k in ("strain+normal", "shear", "force"):
                     self.passes[k]()
+
             self.force = force
             self.info = {}
         else:
@@ -250,8 +271,10 @@ class _Step:
         """v = a v + b f; u += dt v on the flat dofs (stencil: the flattened grid fields, a = b = 0
         on ghost cells keeps them 0)."""
         from dlsm_plugin.solver.kernels import central_difference_update
-        central_difference_update(self.u.reshape(-1), self.v.reshape(-1), self.f.reshape(-1), self.a.reshape(-1),
-                                  self.b.reshape(-1), self.dt)
+
+        central_difference_update(
+            self.u.reshape(-1), self.v.reshape(-1), self.f.reshape(-1), self.a.reshape(-1), self.b.reshape(-1), self.dt
+        )
 
     def step(self):
         self.force()
@@ -267,9 +290,14 @@ def measure_path(path: str, box: BoxArrays, threads=(1, 2), repeats: int = 11) -
     import numba
 
     s = _Step(path, box)
-    s.step()                                      # compile / warm
-    out = {"path": path, "setup_s": s.setup_s, "plan": s.info, "threads": {},
-           "bytes_per_particle_step_model": BYTES_PER_PARTICLE[path]}
+    s.step()  # compile / warm
+    out = {
+        "path": path,
+        "setup_s": s.setup_s,
+        "plan": s.info,
+        "threads": {},
+        "bytes_per_particle_step_model": BYTES_PER_PARTICLE[path],
+    }
     nmax = numba.config.NUMBA_NUM_THREADS
     for t in threads:
         if t > nmax:
@@ -283,7 +311,8 @@ def measure_path(path: str, box: BoxArrays, threads=(1, 2), repeats: int = 11) -
         rate = box.n / step["median_s"]
         gbs = rate * BYTES_PER_PARTICLE[path] / 1e9
         out["threads"][str(t)] = {
-            "step_median_s": step["median_s"], "step_min_s": step["min_s"],
+            "step_median_s": step["median_s"],
+            "step_min_s": step["min_s"],
             "particle_steps_per_s": rate,
             "particle_steps_per_s_best": box.n / step["min_s"],
             "pass_median_s": passes,
@@ -324,15 +353,27 @@ def compile_times(paths) -> dict:
         env.setdefault("NUMBA_THREADING_LAYER", "omp")
         out = {}
         for label in ("cold", "cached"):
-            r = subprocess.run([sys.executable, "-c", _COMPILE_SNIPPET, ",".join(paths)], env=env,
-                               capture_output=True, text=True, check=True)
+            r = subprocess.run(
+                [sys.executable, "-c", _COMPILE_SNIPPET, ",".join(paths)],
+                env=env,
+                capture_output=True,
+                text=True,
+                check=True,
+            )
             out[label] = json.loads(r.stdout.strip().splitlines()[-1])
     return {p: {"cold_s": out["cold"][p], "cached_s": out["cached"][p]} for p in paths} | {
-        "import_s": {"cold": out["cold"]["import_s"], "cached": out["cached"]["import_s"]}}
+        "import_s": {"cold": out["cold"]["import_s"], "cached": out["cached"]["import_s"]}
+    }
 
 
-def run_bench(n_particles: int = 1_000_000, paths=("csr",), threads=(1, 2), repeats: int = 11,
-              compile_check: bool = True, d: float = 1e-3) -> dict:
+def run_bench(
+    n_particles: int = 1_000_000,
+    paths=("csr",),
+    threads=(1, 2),
+    repeats: int = 11,
+    compile_check: bool = True,
+    d: float = 1e-3,
+) -> dict:
     """The whole benchmark as one JSON-able dict (see module docstring)."""
     import numba
 
@@ -341,15 +382,26 @@ def run_bench(n_particles: int = 1_000_000, paths=("csr",), threads=(1, 2), repe
     t = time.perf_counter()
     box = box_arrays(shape, d=d)
     build_s = time.perf_counter() - t
-    res = {"n_particles": box.n, "box": list(shape), "dtype": "float64", "build_s": build_s,
-           "machine": _machine(), "numba_threads_max": numba.config.NUMBA_NUM_THREADS}
+    res = {
+        "n_particles": box.n,
+        "box": list(shape),
+        "dtype": "float64",
+        "build_s": build_s,
+        "machine": _machine(),
+        "numba_threads_max": numba.config.NUMBA_NUM_THREADS,
+    }
     res["paths"] = {}
     for p in paths:
         res["paths"][p] = measure_path(p, box, threads=threads, repeats=repeats)
-    res["triad"] = {t_: {"array_MB": 8 * 3 * box.n / 1e6,
-                         "GB_per_s": float(np.median([g for r in res["paths"].values()
-                                                      for g in r["threads"][t_]["triad_GB_per_s"]]))}
-                    for t_ in res["paths"][paths[0]]["threads"]}
+    res["triad"] = {
+        t_: {
+            "array_MB": 8 * 3 * box.n / 1e6,
+            "GB_per_s": float(
+                np.median([g for r in res["paths"].values() for g in r["threads"][t_]["triad_GB_per_s"]])
+            ),
+        }
+        for t_ in res["paths"][paths[0]]["threads"]
+    }
     if compile_check:
         res["compile"] = compile_times(paths)
     main = res["paths"][paths[0]]
@@ -362,5 +414,14 @@ def run_bench(n_particles: int = 1_000_000, paths=("csr",), threads=(1, 2), repe
     return res
 
 
-__all__ = ["BYTES_PER_PARTICLE", "BoxArrays", "PATHS", "box_arrays", "box_shape", "compile_times", "measure_path",
-           "run_bench", "triad_bandwidth"]
+__all__ = [
+    "BYTES_PER_PARTICLE",
+    "BoxArrays",
+    "PATHS",
+    "box_arrays",
+    "box_shape",
+    "compile_times",
+    "measure_path",
+    "run_bench",
+    "triad_bandwidth",
+]

@@ -18,9 +18,9 @@ import numpy as np
 from dlsm_plugin.lattice.cubic import periodic_width
 from dlsm_plugin.material import PAPER_ROCK
 
-F_PAPER = 20e3          # Hz, the joint cases' half-sine
+F_PAPER = 20e3  # Hz, the joint cases' half-sine
 LR_PAPER = 1.0 / 420.0  # d / wavelength in the joint cases
-D_PAPER = 0.5e-3        # m, particle diameter of the paper
+D_PAPER = 0.5e-3  # m, particle diameter of the paper
 
 
 def material_table(m=PAPER_ROCK) -> dict:
@@ -42,8 +42,9 @@ class ColumnLayout:
     transmitted_probe: float
 
 
-def jointed_layout(n_joints: int, spacing: float, d: float, margin: float = 0.05,
-                   incident_gap: float = 0.1) -> ColumnLayout:
+def jointed_layout(
+    n_joints: int, spacing: float, d: float, margin: float = 0.05, incident_gap: float = 0.1
+) -> ColumnLayout:
     """ymin=0 | margin | transmitted probe | margin | joints (top first) | gap | incident probe | margin | source."""
     y_tr = snap(margin, d)
     y_last = snap(y_tr + margin, d, half=True)
@@ -53,8 +54,16 @@ def jointed_layout(n_joints: int, spacing: float, d: float, margin: float = 0.05
     return ColumnLayout(length, joints, y_inc, y_tr)
 
 
-def column_scene(length: float, d: float, pulse: dict, duration: float, probes: dict,
-                 joints=(), kn: float = 0.0, rotation_deg: float = 0.0) -> dict:
+def column_scene(
+    length: float,
+    d: float,
+    pulse: dict,
+    duration: float,
+    probes: dict,
+    joints=(),
+    kn: float = 0.0,
+    rotation_deg: float = 0.0,
+) -> dict:
     """A periodic column along y, one lattice period wide, source on ymax, viscous ymin."""
     w, rotation_deg = periodic_width(rotation_deg, d)
     scene = {
@@ -62,7 +71,13 @@ def column_scene(length: float, d: float, pulse: dict, duration: float, probes: 
         "lattice": {"kind": "cubic", "diameter": d, "rotation_deg": rotation_deg},
         "domain": {"box": [[0.0, 0.0, 0.0], [w, length, d]]},
         "source": {"face": "ymax", "quantity": "velocity", "amplitude": 1.0, **pulse},
-        "boundaries": {"ymin": "viscous", "xmin": "periodic", "xmax": "periodic", "zmin": "periodic", "zmax": "periodic"},
+        "boundaries": {
+            "ymin": "viscous",
+            "xmin": "periodic",
+            "xmax": "periodic",
+            "zmin": "periodic",
+            "zmax": "periodic",
+        },
         "probes": [{"name": n, "point": [w / 2, y, d / 2], "average": "plane"} for n, y in probes.items()],
         "time": {"duration": duration, "safety": 0.8},
     }
@@ -71,8 +86,9 @@ def column_scene(length: float, d: float, pulse: dict, duration: float, probes: 
     return scene
 
 
-def intact_scene(lr: float, d: float = D_PAPER, length: float = 0.4, n_probes: int = 7,
-                 pulse: str = "half-sine") -> tuple[dict, dict]:
+def intact_scene(
+    lr: float, d: float = D_PAPER, length: float = 0.4, n_probes: int = 7, pulse: str = "half-sine"
+) -> tuple[dict, dict]:
     """The paper's Fig 4 column (0.4 m, d = 0.5 mm); the frequency sets lr = d / wavelength."""
     Cp = PAPER_ROCK.Cp
     f = lr * Cp / d
@@ -82,8 +98,14 @@ def intact_scene(lr: float, d: float = D_PAPER, length: float = 0.4, n_probes: i
     return column_scene(L, d, {"pulse": pulse, "frequency": f}, dur, ys), {"frequency": f, "probes": ys, "length": L}
 
 
-def jointed_scene(kn: float, n_joints: int = 1, spacing: float = 0.0, lr: float = LR_PAPER,
-                  rotation_deg: float = 0.0, tail_pulses: float = 1.5):
+def jointed_scene(
+    kn: float,
+    n_joints: int = 1,
+    spacing: float = 0.0,
+    lr: float = LR_PAPER,
+    rotation_deg: float = 0.0,
+    tail_pulses: float = 1.5,
+):
     """Half-sine at 20 kHz across ``n_joints`` joints of stiffness ``kn`` (Pa/m)."""
     Cp = PAPER_ROCK.Cp
     wavelength = Cp / F_PAPER
@@ -92,8 +114,16 @@ def jointed_scene(kn: float, n_joints: int = 1, spacing: float = 0.0, lr: float 
     pulse_dur = 0.5 / F_PAPER
     dur = (lay.length - lay.transmitted_probe) / Cp + (1.0 + tail_pulses) * pulse_dur
     probes = {"incident": lay.incident_probe, "transmitted": lay.transmitted_probe}
-    scene = column_scene(lay.length, d, {"pulse": "half-sine", "frequency": F_PAPER}, dur, probes,
-                         joints=lay.joints[::-1], kn=kn, rotation_deg=rotation_deg)
+    scene = column_scene(
+        lay.length,
+        d,
+        {"pulse": "half-sine", "frequency": F_PAPER},
+        dur,
+        probes,
+        joints=lay.joints[::-1],
+        kn=kn,
+        rotation_deg=rotation_deg,
+    )
     return scene, {"layout": lay, "d": d}
 
 
@@ -103,6 +133,15 @@ def stiffness_for_Kn(Kn: float, frequency: float = F_PAPER) -> float:
 
 
 __all__ = [
-    "D_PAPER", "F_PAPER", "LR_PAPER", "ColumnLayout", "column_scene", "intact_scene", "jointed_layout",
-    "jointed_scene", "material_table", "snap", "stiffness_for_Kn",
+    "D_PAPER",
+    "F_PAPER",
+    "LR_PAPER",
+    "ColumnLayout",
+    "column_scene",
+    "intact_scene",
+    "jointed_layout",
+    "jointed_scene",
+    "material_table",
+    "snap",
+    "stiffness_for_Kn",
 ]

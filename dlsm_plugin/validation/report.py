@@ -81,7 +81,7 @@ def plot_all(results: dict, out: Path) -> list[str]:
         fig, ax = plt.subplots(figsize=(5.5, 3.8))
         for N in sorted({r["N"] for r in rows}):
             rr = [r for r in rows if r["N"] == N]
-            line, = ax.plot([r["xi"] for r in rr], [r["T_vws"] for r in rr], "-", lw=1)
+            (line,) = ax.plot([r["xi"] for r in rr], [r["T_vws"] for r in rr], "-", lw=1)
             ax.plot([r["xi"] for r in rr], [r["T_dlsm"] for r in rr], "o", color=line.get_color(), label=f"N={N}")
         ax.set_xlabel("xi = spacing / wavelength")
         ax.set_ylabel("|TN|, kn = 1000 GPa/m")
@@ -91,14 +91,19 @@ def plot_all(results: dict, out: Path) -> list[str]:
         _save(fig, out / "fig9_TN_vs_xi.png")
         files.append("fig9_TN_vs_xi.png")
     if "waveforms" in st:
-        for key, title in (("fig8", "Fig 8: one joint, kn = 2000 GPa/m"), ("fig10", "Fig 10: 8 joints, xi = 0.2, kn = 2000 GPa/m")):
+        for key, title in (
+            ("fig8", "Fig 8: one joint, kn = 2000 GPa/m"),
+            ("fig10", "Fig 10: 8 joints, xi = 0.2, kn = 2000 GPa/m"),
+        ):
             w = st["waveforms"].get(key)
             if not w:
                 continue
             s = w["series"]
             fig, ax = plt.subplots(figsize=(6, 3.4))
             ax.plot(1e6 * np.asarray(s["time"]), s["vws"], "k-", lw=1.5, label="VWS")
-            ax.plot(1e6 * np.asarray(s["time"]), s["dlsm"], "r--", lw=1.2, label=f"DLSM (L2 {100 * w['waveform_l2']:.2f} %)")
+            ax.plot(
+                1e6 * np.asarray(s["time"]), s["dlsm"], "r--", lw=1.2, label=f"DLSM (L2 {100 * w['waveform_l2']:.2f} %)"
+            )
             ax.set_xlabel("time (us)")
             ax.set_ylabel("transmitted velocity (m/s)")
             ax.set_title(title)
@@ -122,26 +127,43 @@ def criteria(results: dict) -> list[tuple[str, bool, str]]:
     if "single_joint" in st:
         fine = st["single_joint"]["fine"]
         worst = max(abs(r["T_error"]) for r in fine)
-        out.append((f"|T1| within 0.5 % of VWS over Kn {min(r['Kn'] for r in fine)}..{max(r['Kn'] for r in fine)}{tag}",
-                    worst < 5e-3, f"worst {100 * worst:.3f} %"))
+        out.append(
+            (
+                f"|T1| within 0.5 % of VWS over Kn {min(r['Kn'] for r in fine)}..{max(r['Kn'] for r in fine)}{tag}",
+                worst < 5e-3,
+                f"worst {100 * worst:.3f} %",
+            )
+        )
         coarse = st["single_joint"].get("coarse", [])
         if coarse:
             worst = max(abs(r["T_error"]) for r in coarse)
-            out.append((f"|T1| at lr=1/{round(1 / coarse[0]['lr'])} within 1.5 % of VWS", worst < 1.5e-2,
-                        f"worst {100 * worst:.3f} %, {np.mean([r['wall_s'] for r in coarse]):.2f} s per run"))
+            out.append(
+                (
+                    f"|T1| at lr=1/{round(1 / coarse[0]['lr'])} within 1.5 % of VWS",
+                    worst < 1.5e-2,
+                    f"worst {100 * worst:.3f} %, {np.mean([r['wall_s'] for r in coarse]):.2f} s per run",
+                )
+            )
     if "rotation" in st:
         rows = st["rotation"]["rows"]
         worst = max(abs(r["T_error"]) for r in rows)
         out.append((f"Table 1: every rotation within 1 % of VWS{tag}", worst < 1e-2, f"worst {100 * worst:.3f} %"))
-        out.append(("Table 1: spread over the angles under 0.5 %", st["rotation"]["spread"] < 5e-3,
-                    f"{100 * st['rotation']['spread']:.3f} %"))
+        out.append(
+            (
+                "Table 1: spread over the angles under 0.5 %",
+                st["rotation"]["spread"] < 5e-3,
+                f"{100 * st['rotation']['spread']:.3f} %",
+            )
+        )
     if "joint_set" in st:
         worst = max(abs(r["T_error"]) for r in st["joint_set"]["rows"])
         out.append((f"|TN| within 1 % of VWS{tag}", worst < 1e-2, f"worst {100 * worst:.3f} %"))
     if "waveforms" in st:
         for key in ("fig8", "fig10"):
             w = st["waveforms"][key]
-            out.append((f"{key} waveform relative L2 under 3 %", w["waveform_l2"] < 3e-2, f"{100 * w['waveform_l2']:.3f} %"))
+            out.append(
+                (f"{key} waveform relative L2 under 3 %", w["waveform_l2"] < 3e-2, f"{100 * w['waveform_l2']:.3f} %")
+            )
     return out
 
 
@@ -167,53 +189,96 @@ def write_report(results: dict, out: Path) -> Path:
         with atomic_path(out / "waveforms.npz") as tmp:
             with open(tmp, "wb") as fh:
                 np.savez(fh, **series)
-    lines = ["# DLSM validation report", "",
-             f"Paper's rock: rho = {PAPER_ROCK.rho} kg/m^3, E = {PAPER_ROCK.E / 1e9:.3f} GPa, nu = {PAPER_ROCK.nu}, "
-             f"Cp = {PAPER_ROCK.Cp:.2f} m/s, Z = {PAPER_ROCK.Z:.4e} kg/(m^2 s). "
-             f"Mode: {'quick' if results['config'].get('quick') else 'full'}. "
-             f"Wall time: {sum(results['wall_s'].values()):.0f} s.", "", "## Acceptance figures", "",
-             "| criterion | measured | pass |", "|---|---|---|"]
+    lines = [
+        "# DLSM validation report",
+        "",
+        f"Paper's rock: rho = {PAPER_ROCK.rho} kg/m^3, E = {PAPER_ROCK.E / 1e9:.3f} GPa, nu = {PAPER_ROCK.nu}, "
+        f"Cp = {PAPER_ROCK.Cp:.2f} m/s, Z = {PAPER_ROCK.Z:.4e} kg/(m^2 s). "
+        f"Mode: {'quick' if results['config'].get('quick') else 'full'}. "
+        f"Wall time: {sum(results['wall_s'].values()):.0f} s.",
+        "",
+        "## Acceptance figures",
+        "",
+        "| criterion | measured | pass |",
+        "|---|---|---|",
+    ]
     lines += [f"| {c} | {m} | {'yes' if p else '**NO**'} |" for c, p, m in crit]
     st = results["studies"]
     if "intact_lr" in st:
-        lines += ["", "## Fig 5: intact column, error against lr", "", "![](fig5_error_vs_lr.png)", "",
-                  "| lr | f (Hz) | L2 mean | L2 max | peak mean | peak max | particles | steps | wall (s) |",
-                  "|---|---|---|---|---|---|---|---|---|"]
-        lines += [f"| {r['d_over_lambda']} | {r['frequency_Hz']:.4g} | {100 * r['l2_error_mean']:.3f} % | "
-                  f"{100 * r['l2_error_max']:.3f} % | {100 * r['peak_error_mean']:.3f} % | {100 * r['peak_error_max']:.3f} % | "
-                  f"{r['n_particles']} | {r['n_steps']} | {r['wall_s']:.2f} |" for r in st["intact_lr"]["rows"]]
+        lines += [
+            "",
+            "## Fig 5: intact column, error against lr",
+            "",
+            "![](fig5_error_vs_lr.png)",
+            "",
+            "| lr | f (Hz) | L2 mean | L2 max | peak mean | peak max | particles | steps | wall (s) |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+        lines += [
+            f"| {r['d_over_lambda']} | {r['frequency_Hz']:.4g} | {100 * r['l2_error_mean']:.3f} % | "
+            f"{100 * r['l2_error_max']:.3f} % | {100 * r['peak_error_mean']:.3f} % | {100 * r['peak_error_max']:.3f} % | "
+            f"{r['n_particles']} | {r['n_steps']} | {r['wall_s']:.2f} |"
+            for r in st["intact_lr"]["rows"]
+        ]
     if "single_joint" in st:
         lines += ["", "## Fig 7: |T1| against Kn", "", "![](fig7_T1_vs_Kn.png)", ""]
         for rows in st["single_joint"].values():
             if not rows:
                 continue
-            lines += [f"lr = 1/{round(1 / rows[0]['lr'])}:", "", "| Kn | kn (GPa/m) | DLSM | VWS | error | harmonic |T1| | wall (s) |",
-                      "|---|---|---|---|---|---|---|"]
-            lines += [f"| {r['Kn']:g} | {r['kn_Pa_per_m'] / 1e9:.1f} | {r['T_dlsm']:.5f} | {r['T_vws']:.5f} | {_pct(r['T_error'])} | "
-                      f"{r['T1_harmonic']:.5f} | {r['wall_s']:.2f} |" for r in rows]
+            lines += [
+                f"lr = 1/{round(1 / rows[0]['lr'])}:",
+                "",
+                "| Kn | kn (GPa/m) | DLSM | VWS | error | harmonic |T1| | wall (s) |",
+                "|---|---|---|---|---|---|---|",
+            ]
+            lines += [
+                f"| {r['Kn']:g} | {r['kn_Pa_per_m'] / 1e9:.1f} | {r['T_dlsm']:.5f} | {r['T_vws']:.5f} | {_pct(r['T_error'])} | "
+                f"{r['T1_harmonic']:.5f} | {r['wall_s']:.2f} |"
+                for r in rows
+            ]
             lines.append("")
     if "rotation" in st:
         paper = st["rotation"]["paper"]
-        lines += ["## Table 1: lattice rotation (kn = 400 GPa/m)", "", "![](table1_rotation.png)", "",
-                  "| rotation | DLSM | VWS | error | paper's DLSM | paper's error vs VWS |", "|---|---|---|---|---|---|"]
+        lines += [
+            "## Table 1: lattice rotation (kn = 400 GPa/m)",
+            "",
+            "![](table1_rotation.png)",
+            "",
+            "| rotation | DLSM | VWS | error | paper's DLSM | paper's error vs VWS |",
+            "|---|---|---|---|---|---|",
+        ]
         for r in st["rotation"]["rows"]:
             p = paper.get(str(int(r["rotation_deg"])))
             pe = _pct(p / r["T_vws"] - 1) if p else ""
-            lines.append(f"| {r['rotation_deg']:g} deg ({r['rotation_exact_deg']:.3f}, period {r['width'] / r['d']:.2f} d) | {r['T_dlsm']:.5f} | {r['T_vws']:.5f} | {_pct(r['T_error'])} | {p or ''} | {pe} |")
+            lines.append(
+                f"| {r['rotation_deg']:g} deg ({r['rotation_exact_deg']:.3f}, period {r['width'] / r['d']:.2f} d) | {r['T_dlsm']:.5f} | {r['T_vws']:.5f} | {_pct(r['T_error'])} | {p or ''} | {pe} |"
+            )
         lines += ["", f"Spread over the angles: {100 * st['rotation']['spread']:.3f} %.", ""]
     if "joint_set" in st:
-        lines += ["## Fig 9: |TN| against xi (kn = 1000 GPa/m)", "", "![](fig9_TN_vs_xi.png)", "",
-                  "| N | xi | DLSM | VWS | error | particles | wall (s) |", "|---|---|---|---|---|---|---|"]
-        lines += [f"| {r['N']} | {r['xi']:g} | {r['T_dlsm']:.5f} | {r['T_vws']:.5f} | {_pct(r['T_error'])} | {r['n_particles']} | {r['wall_s']:.2f} |"
-                  for r in st["joint_set"]["rows"]]
+        lines += [
+            "## Fig 9: |TN| against xi (kn = 1000 GPa/m)",
+            "",
+            "![](fig9_TN_vs_xi.png)",
+            "",
+            "| N | xi | DLSM | VWS | error | particles | wall (s) |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        lines += [
+            f"| {r['N']} | {r['xi']:g} | {r['T_dlsm']:.5f} | {r['T_vws']:.5f} | {_pct(r['T_error'])} | {r['n_particles']} | {r['wall_s']:.2f} |"
+            for r in st["joint_set"]["rows"]
+        ]
         lines.append("")
     if "waveforms" in st:
         lines += ["## Figs 8 and 10: transmitted waveforms (kn = 2000 GPa/m)", ""]
         for key in ("fig8", "fig10"):
             w = st["waveforms"][key]
-            lines += [f"![]({key}_waveform.png)", "",
-                      f"{key}: N = {w['N']}, |T| DLSM {w['T_dlsm']:.5f} vs VWS {w['T_vws']:.5f} ({_pct(w['T_error'])}), "
-                      f"waveform relative L2 {100 * w['waveform_l2']:.3f} %.", ""]
+            lines += [
+                f"![]({key}_waveform.png)",
+                "",
+                f"{key}: N = {w['N']}, |T| DLSM {w['T_dlsm']:.5f} vs VWS {w['T_vws']:.5f} ({_pct(w['T_error'])}), "
+                f"waveform relative L2 {100 * w['waveform_l2']:.3f} %.",
+                "",
+            ]
     lines += ["Files: " + ", ".join(files + ["results.json"]), ""]
     with atomic_path(out / "report.md") as tmp:
         tmp.write_text("\n".join(lines))

@@ -18,7 +18,7 @@ import time
 import numpy as np
 
 D = 1e-3
-N = 6                      # cells per side of the cube cases
+N = 6  # cells per side of the cube cases
 
 
 def _material(nu: float) -> dict:
@@ -26,10 +26,13 @@ def _material(nu: float) -> dict:
 
 
 def _cube(nu: float, rot: float = 0.0, faces: dict | None = None, joints=(), lattice=None) -> dict:
-    s = {"material": _material(nu), "lattice": {"kind": "cubic", "diameter": D, "rotation_deg": rot},
-         "domain": {"box": [[0.0, 0.0, 0.0], [N * D, N * D, N * D]], "reduce": False},
-         "boundaries": {f: "free" for f in ("xmin", "xmax", "ymin", "ymax", "zmin", "zmax")},
-         "time": {"duration": 1e-5}}
+    s = {
+        "material": _material(nu),
+        "lattice": {"kind": "cubic", "diameter": D, "rotation_deg": rot},
+        "domain": {"box": [[0.0, 0.0, 0.0], [N * D, N * D, N * D]], "reduce": False},
+        "boundaries": {f: "free" for f in ("xmin", "xmax", "ymin", "ymax", "zmin", "zmax")},
+        "time": {"duration": 1e-5},
+    }
     s["boundaries"].update(faces or {})
     s["lattice"].update(lattice or {})
     if joints:
@@ -55,14 +58,32 @@ CASES = {
     "free faces": lambda nu: _cube(nu),
     "free faces, 30 deg lattice": lambda nu: _cube(nu, rot=30.0),
     "fixed / roller / viscous / periodic faces": lambda nu: _cube(
-        nu, faces={"xmin": "fixed", "xmax": "roller", "ymin": "viscous", "zmin": "periodic", "zmax": "periodic"}),
+        nu, faces={"xmin": "fixed", "xmax": "roller", "ymin": "viscous", "zmin": "periodic", "zmax": "periodic"}
+    ),
     "soft joint 1e-3 M/d, free faces": lambda nu: _cube(nu, joints=[_joint(nu, 1e-3)]),
-    "stiff joint 1e3 M/d, 45 deg lattice": lambda nu: _cube(nu, rot=45.0, joints=[_joint(nu, 1e3, point=(0, 3.3 * D, 0))]),
+    "stiff joint 1e3 M/d, 45 deg lattice": lambda nu: _cube(
+        nu, rot=45.0, joints=[_joint(nu, 1e3, point=(0, 3.3 * D, 0))]
+    ),
     "oblique joint (normal 1,1,0), M/d": lambda nu: _cube(
-        nu, joints=[_joint(nu, 1.0, normal=(1.0, 1.0, 0.0), point=(3.3 * D, 3.0 * D, 0.0))]),
-    "finite joint, 15 deg lattice": lambda nu: _cube(nu, rot=15.0, joints=[_joint(
-        nu, 1e-2, point=(0, 3.4 * D, 0), polygon=[[1.2 * D, 3.4 * D, 1.2 * D], [4.8 * D, 3.4 * D, 1.2 * D],
-                                                   [4.8 * D, 3.4 * D, 4.8 * D], [1.2 * D, 3.4 * D, 4.8 * D]])]),
+        nu, joints=[_joint(nu, 1.0, normal=(1.0, 1.0, 0.0), point=(3.3 * D, 3.0 * D, 0.0))]
+    ),
+    "finite joint, 15 deg lattice": lambda nu: _cube(
+        nu,
+        rot=15.0,
+        joints=[
+            _joint(
+                nu,
+                1e-2,
+                point=(0, 3.4 * D, 0),
+                polygon=[
+                    [1.2 * D, 3.4 * D, 1.2 * D],
+                    [4.8 * D, 3.4 * D, 1.2 * D],
+                    [4.8 * D, 3.4 * D, 4.8 * D],
+                    [1.2 * D, 3.4 * D, 4.8 * D],
+                ],
+            )
+        ],
+    ),
     "irregular packing (jitter 0.15 d)": lambda nu: _cube(nu, lattice={"jitter": 0.15, "seed": 1}),
 }
 
@@ -72,10 +93,15 @@ def gmsh_case(nu: float) -> dict:
     curved-surface case."""
     from pathlib import Path
 
-    return {"geometry": {"builder": f"{Path(__file__).with_name('gmsh_cases.py')}:cylinder",
-                         "parameters": {"radius": 3.5 * D, "length": 7 * D}},
-            "material": _material(nu), "lattice": {"kind": "cubic", "diameter": D, "rotation_deg": 20.0},
-            "time": {"duration": 1e-5}}
+    return {
+        "geometry": {
+            "builder": f"{Path(__file__).with_name('gmsh_cases.py')}:cylinder",
+            "parameters": {"radius": 3.5 * D, "length": 7 * D},
+        },
+        "material": _material(nu),
+        "lattice": {"kind": "cubic", "diameter": D, "rotation_deg": 20.0},
+        "time": {"duration": 1e-5},
+    }
 
 
 def coupled_case(nu: float) -> dict:
@@ -98,7 +124,7 @@ def build(scene_dict: dict, shear: str = "hybrid"):
 
     s = {**scene_dict, "lattice": {**scene_dict["lattice"], "shear": shear}}
     scene = parse_scene(s)
-    if scene.fem is not None:          # coupled: built as a run builds it (the paper's form is checked there)
+    if scene.fem is not None:  # coupled: built as a run builds it (the paper's form is checked there)
         return Simulation(scene).region
     return build_particles(scene, scene_geometry(scene))
 
@@ -107,7 +133,7 @@ def energy_run(region, steps: int = 10_000, safety: float = 0.8, seed: int = 0) 
     """Undamped central differences from a random displacement: max KE / H[1/2] and the drift of H."""
     from dlsm_plugin.solver.integrator import CentralDifference, shadow_energy
 
-    region.damping[:] = 0.0                 # undamped: H must be conserved exactly
+    region.damping[:] = 0.0  # undamped: H must be conserved exactly
     dt = safety * region.stable_dt()
     integ = CentralDifference(region, dt)
     rng = np.random.default_rng(seed)
@@ -141,9 +167,13 @@ def cell(scene_dict: dict, shear: str = "hybrid", steps: int = 10_000) -> dict:
     t0 = time.perf_counter()
     region = build(scene_dict, shear)
     w, lmax = extreme_eigenvalues(region, k=1, dense_below=3500)
-    part = getattr(region, "particles", region)       # a coupled region's particle part
-    out = {"shear": shear, "n_particles": int(part.n_owned), "min_ratio": float(w[0] / lmax),
-           "paper_particles": int(part.paper_particle[: part.n_owned].sum())}
+    part = getattr(region, "particles", region)  # a coupled region's particle part
+    out = {
+        "shear": shear,
+        "n_particles": int(part.n_owned),
+        "min_ratio": float(w[0] / lmax),
+        "paper_particles": int(part.paper_particle[: part.n_owned].sum()),
+    }
     out.update(energy_run(region, steps) if steps else {})
     out["wall_s"] = time.perf_counter() - t0
     return out

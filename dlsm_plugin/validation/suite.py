@@ -43,15 +43,25 @@ class SuiteConfig:
 
     @classmethod
     def quick_config(cls) -> "SuiteConfig":
-        return cls(quick=True, intact_lr=(1 / 10, 1 / 20, 1 / 40, 1 / 100), Kn=(0.1, 0.5, 2.0),
-                   lr_joint=1 / 100, lr_coarse=1 / 50, rotations=(0.0, 15.0, 30.0, 45.0), rotation_lr=1 / 200, joint_counts=(2, 4), xis=(0.1, 0.5), joint_set_lr=1 / 100)
+        return cls(
+            quick=True,
+            intact_lr=(1 / 10, 1 / 20, 1 / 40, 1 / 100),
+            Kn=(0.1, 0.5, 2.0),
+            lr_joint=1 / 100,
+            lr_coarse=1 / 50,
+            rotations=(0.0, 15.0, 30.0, 45.0),
+            rotation_lr=1 / 200,
+            joint_counts=(2, 4),
+            xis=(0.1, 0.5),
+            joint_set_lr=1 / 100,
+        )
 
 
 def _run(scene_dict: dict):
     sim = Simulation(parse_scene(scene_dict))
     t0 = time.perf_counter()
     r = sim.run(progress=False)
-    if r.failure is not None:         # a study of a run that went wrong is no pass
+    if r.failure is not None:  # a study of a run that went wrong is no pass
         raise RunFailed(r.failure)
     r.summary["total_wall_s"] = time.perf_counter() - t0 + sim.build_time + sim.dt_time
     return r
@@ -75,11 +85,20 @@ def study_intact_lr(cfg: SuiteConfig) -> dict:
             exact = pulse(r.time - (L - y) / Cp)
             l2s.append(_rel_l2(v, exact))
             peaks.append(abs(v.max() - 1.0))
-        rows.append({"lr": lr, "d_over_lambda": f"1/{round(1 / lr)}", "frequency_Hz": info["frequency"],
-                     "l2_error_mean": float(np.mean(l2s)), "l2_error_max": float(np.max(l2s)),
-                     "peak_error_mean": float(np.mean(peaks)), "peak_error_max": float(np.max(peaks)),
-                     "n_particles": r.summary["n_particles"], "n_steps": r.summary["n_steps"],
-                     "wall_s": r.summary["wall_time_s"]})
+        rows.append(
+            {
+                "lr": lr,
+                "d_over_lambda": f"1/{round(1 / lr)}",
+                "frequency_Hz": info["frequency"],
+                "l2_error_mean": float(np.mean(l2s)),
+                "l2_error_max": float(np.max(l2s)),
+                "peak_error_mean": float(np.mean(peaks)),
+                "peak_error_max": float(np.max(peaks)),
+                "n_particles": r.summary["n_particles"],
+                "n_steps": r.summary["n_steps"],
+                "wall_s": r.summary["wall_time_s"],
+            }
+        )
         log.info("intact lr=1/%d: L2 %.3g%%", round(1 / lr), 100 * np.mean(l2s))
     return {"rows": rows}
 
@@ -92,22 +111,42 @@ def _jointed_run(kn, n_joints=1, spacing=0.0, lr=cases.LR_PAPER, rotation_deg=0.
     v_inc = -r.probes["incident"]["velocity"][:, 1]
     v_tr = -r.probes["transmitted"]["velocity"][:, 1]
     # the incident probe sees the incident pulse first; the reflection arrives 2 gap / Cp later
-    t_split = (lay.length - lay.incident_probe) / Cp + 0.5 / cases.F_PAPER + 0.2 * (lay.incident_probe - lay.joints[-1]) / Cp
+    t_split = (
+        (lay.length - lay.incident_probe) / Cp + 0.5 / cases.F_PAPER + 0.2 * (lay.incident_probe - lay.joints[-1]) / Cp
+    )
     inc_peak = float(np.abs(v_inc[r.time < t_split]).max())
     T = float(np.abs(v_tr).max()) / inc_peak
     # VWS along the propagation coordinate s = ymax - y (first joint at the top)
     ys = sorted(lay.joints, reverse=True)
     pos = np.array([lay.length - y for y in ys])
-    ref = vws.transmitted_transient(HalfSine(cases.F_PAPER), r.time[1] - r.time[0], kn, pos, PAPER_ROCK,
-                                    observe_offset=ys[-1] - lay.transmitted_probe,
-                                    t_end=r.time[-1] + 1e-12)
+    ref = vws.transmitted_transient(
+        HalfSine(cases.F_PAPER),
+        r.time[1] - r.time[0],
+        kn,
+        pos,
+        PAPER_ROCK,
+        observe_offset=ys[-1] - lay.transmitted_probe,
+        t_end=r.time[-1] + 1e-12,
+    )
     t0 = pos[0] / Cp  # the incident pulse reaches the first joint
     ref_on_grid = np.interp(r.time - t0, ref.time, ref.transmitted, left=0.0, right=0.0)
-    return {"T_dlsm": T, "T_vws": ref.T, "T_error": T / ref.T - 1.0, "incident_peak": inc_peak,
-            "waveform_l2": _rel_l2(v_tr, ref_on_grid), "time": r.time, "v_transmitted": v_tr,
-            "v_vws": ref_on_grid, "n_particles": r.summary["n_particles"], "n_steps": r.summary["n_steps"],
-            "wall_s": r.summary["wall_time_s"], "total_wall_s": r.summary["total_wall_s"], "d": info["d"],
-            "rotation_exact_deg": scene["lattice"]["rotation_deg"], "width": scene["domain"]["box"][1][0]}
+    return {
+        "T_dlsm": T,
+        "T_vws": ref.T,
+        "T_error": T / ref.T - 1.0,
+        "incident_peak": inc_peak,
+        "waveform_l2": _rel_l2(v_tr, ref_on_grid),
+        "time": r.time,
+        "v_transmitted": v_tr,
+        "v_vws": ref_on_grid,
+        "n_particles": r.summary["n_particles"],
+        "n_steps": r.summary["n_steps"],
+        "wall_s": r.summary["wall_time_s"],
+        "total_wall_s": r.summary["total_wall_s"],
+        "d": info["d"],
+        "rotation_exact_deg": scene["lattice"]["rotation_deg"],
+        "width": scene["domain"]["box"][1][0],
+    }
 
 
 def _strip(res: dict) -> dict:
@@ -122,8 +161,9 @@ def study_single_joint(cfg: SuiteConfig) -> dict:
         for Kn in cfg.Kn:
             kn = Kn * omega * Z
             res = _jointed_run(kn, lr=lr)
-            rows.append({"Kn": Kn, "kn_Pa_per_m": kn, "T1_harmonic": float(vws.t1_harmonic(Kn)), "lr": lr,
-                         **_strip(res)})
+            rows.append(
+                {"Kn": Kn, "kn_Pa_per_m": kn, "T1_harmonic": float(vws.t1_harmonic(Kn)), "lr": lr, **_strip(res)}
+            )
             log.info("single joint Kn=%.3g lr=1/%d: T %.5f vs VWS %.5f", Kn, round(1 / lr), res["T_dlsm"], res["T_vws"])
         out[label] = rows
     return out
@@ -136,8 +176,11 @@ def study_rotation(cfg: SuiteConfig) -> dict:
         rows.append({"rotation_deg": rot, "lr": cfg.rotation_lr, **_strip(res)})
         log.info("rotation %g: T %.5f vs VWS %.5f", rot, res["T_dlsm"], res["T_vws"])
     Ts = np.array([r["T_dlsm"] for r in rows])
-    return {"rows": rows, "spread": float((Ts.max() - Ts.min()) / Ts.mean()),
-            "paper": {"0": 0.6558, "15": 0.6518, "30": 0.6522, "45": 0.6552}}
+    return {
+        "rows": rows,
+        "spread": float((Ts.max() - Ts.min()) / Ts.mean()),
+        "paper": {"0": 0.6558, "15": 0.6518, "30": 0.6522, "45": 0.6552},
+    }
 
 
 def study_joint_set(cfg: SuiteConfig) -> dict:
@@ -157,14 +200,25 @@ def study_waveforms(cfg: SuiteConfig) -> dict:
     out = {}
     for key, N in (("fig8", 1), ("fig10", 8)):
         res = _jointed_run(2000e9, N, 0.2 * wavelength, lr=lr, tail_pulses=4.0)
-        out[key] = {"N": N, "xi": 0.2 if N > 1 else None, "kn_Pa_per_m": 2000e9, "lr": lr, **_strip(res),
-                    "series": {"time": res["time"], "dlsm": res["v_transmitted"], "vws": res["v_vws"]}}
+        out[key] = {
+            "N": N,
+            "xi": 0.2 if N > 1 else None,
+            "kn_Pa_per_m": 2000e9,
+            "lr": lr,
+            **_strip(res),
+            "series": {"time": res["time"], "dlsm": res["v_transmitted"], "vws": res["v_vws"]},
+        }
         log.info("waveform %s: L2 %.3g%%", key, 100 * res["waveform_l2"])
     return out
 
 
-STUDIES = {"intact_lr": study_intact_lr, "single_joint": study_single_joint, "rotation": study_rotation,
-           "joint_set": study_joint_set, "waveforms": study_waveforms}
+STUDIES = {
+    "intact_lr": study_intact_lr,
+    "single_joint": study_single_joint,
+    "rotation": study_rotation,
+    "joint_set": study_joint_set,
+    "waveforms": study_waveforms,
+}
 
 
 def run_suite(cfg: SuiteConfig, only: tuple[str, ...] | None = None, progress=None) -> dict:
@@ -183,6 +237,12 @@ def run_suite(cfg: SuiteConfig, only: tuple[str, ...] | None = None, progress=No
 
 
 __all__ = [
-    "STUDIES", "SuiteConfig", "run_suite", "study_intact_lr", "study_joint_set", "study_rotation",
-    "study_single_joint", "study_waveforms",
+    "STUDIES",
+    "SuiteConfig",
+    "run_suite",
+    "study_intact_lr",
+    "study_joint_set",
+    "study_rotation",
+    "study_single_joint",
+    "study_waveforms",
 ]

@@ -36,9 +36,13 @@ class CentralLaw:
     def check_materials(self, materials, key: str = "material") -> None:
         for m in materials:
             if abs(m.nu - CAUCHY_NU) > 1e-12:
-                raise SceneError(f"{key}.poisson_ratio", m.nu, "the bond law 'central' (normal springs only) "
-                                 "models nu = 0.25 only (the Cauchy relation of a central-force lattice); use "
-                                 "lattice.bond_law = 'dlsm' for any other nu")
+                raise SceneError(
+                    f"{key}.poisson_ratio",
+                    m.nu,
+                    "the bond law 'central' (normal springs only) "
+                    "models nu = 0.25 only (the Cauchy relation of a central-force lattice); use "
+                    "lattice.bond_law = 'dlsm' for any other nu",
+                )
 
     def constants(self, lattice, keep, material_of, materials, alpha, formulation_name="", fixed=None):
         """kn per rock entry (Eq 1, boundary weight w; series between materials), ks = 0, no volumetric energy."""
@@ -50,9 +54,15 @@ class CentralLaw:
         a, b = kn_m[material_of[rows]], kn_m[material_of[nb]]
         kn_b = np.where(material_of[rows] == material_of[nb], 0.5 * (a + b), 2.0 * a * b / (a + b))
         n = lattice.n_particles
-        return BondConstants(kn=(w * kn_b).astype(np.float32), ks=np.zeros(rows.size, np.float32), vol=np.zeros(n),
-                             paper=np.zeros(n, bool), one_i=np.zeros(0, np.int64), one_kappa=np.zeros(0),
-                             one_dx=np.zeros((0, 3)))
+        return BondConstants(
+            kn=(w * kn_b).astype(np.float32),
+            ks=np.zeros(rows.size, np.float32),
+            vol=np.zeros(n),
+            paper=np.zeros(n, bool),
+            one_i=np.zeros(0, np.int64),
+            one_kappa=np.zeros(0),
+            one_dx=np.zeros((0, 3)),
+        )
 
     def depends_on_fixed(self, formulation_name: str) -> bool:
         return False

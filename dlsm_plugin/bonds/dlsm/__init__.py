@@ -33,8 +33,7 @@ class DLSMLaw:
     def constants(self, lattice, keep, material_of, materials, alpha, formulation_name, fixed=None):
         """kn, ks per rock entry, the volumetric stiffness per particle and the one-sided terms
         (:func:`.formulation.bond_constants`)."""
-        return formulation.bond_constants(lattice, keep, material_of, materials, alpha, formulation_name,
-                                          fixed=fixed)
+        return formulation.bond_constants(lattice, keep, material_of, materials, alpha, formulation_name, fixed=fixed)
 
     def depends_on_fixed(self, formulation_name: str) -> bool:
         """The hybrid's star certificates see the held dofs."""
@@ -52,12 +51,14 @@ class DLSMLaw:
         return plan
 
     def reference_force(self, region, u) -> np.ndarray:
-        return reference.internal_force(region.X, region.indptr, region.nbr, region.kn, region.ks, u,
-                                        region.vol_stiffness, region.one_sided)
+        return reference.internal_force(
+            region.X, region.indptr, region.nbr, region.kn, region.ks, u, region.vol_stiffness, region.one_sided
+        )
 
     def energy(self, region, u) -> float:
-        return reference.energy(region.X, region.indptr, region.nbr, region.kn, region.ks, u, region.vol_stiffness,
-                                region.one_sided)
+        return reference.energy(
+            region.X, region.indptr, region.nbr, region.kn, region.ks, u, region.vol_stiffness, region.one_sided
+        )
 
     def may_be_indefinite(self, formulation_name: str, materials) -> bool:
         """Only the paper's formulation with some nu > 0.25 can be indefinite."""

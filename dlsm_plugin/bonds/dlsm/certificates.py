@@ -53,8 +53,8 @@ def bulk_star_form(kn_springs: float, ks: float) -> np.ndarray:
     for (a, b), c in zip(bonds, counts):
         v = nodes[b] - nodes[a]
         g = np.zeros(57)
-        g[3 * b:3 * b + 3] = v / np.linalg.norm(v)
-        g[3 * a:3 * a + 3] -= v / np.linalg.norm(v)
+        g[3 * b : 3 * b + 3] = v / np.linalg.norm(v)
+        g[3 * a : 3 * a + 3] -= v / np.linalg.norm(v)
         H += (kn_springs / c) * np.outer(g, g)
     dx = nodes[1:]
     Ainv = np.linalg.inv(dx.T @ dx)
@@ -71,7 +71,7 @@ def bulk_star_form(kn_springs: float, ks: float) -> np.ndarray:
         n = x / np.sqrt(l2)
         P = np.eye(3) - np.outer(n, n)
         M = np.einsum("ab,bcx,c->ax", P, E, n)
-        H += (ks / 2.0) * l2 * (M.T @ M)     # (ks/4) l^2 |M u|^2 = 1/2 u^T (ks/2 l^2 M^T M) u
+        H += (ks / 2.0) * l2 * (M.T @ M)  # (ks/4) l^2 |M u|^2 = 1/2 u^T (ks/2 l^2 M^T M) u
     return H
 
 
@@ -84,7 +84,7 @@ def bulk_star_certified(material) -> tuple[bool, float]:
     the paper's ks is positive semi-definite. Returns (certified, smallest/largest eigenvalue)."""
     key = round(float(material.nu), 12)
     if key not in _CERT:
-        alpha = 15.0                                # d = 1: the form scales with E d
+        alpha = 15.0  # d = 1: the form scales with E d
         _, ks, _ = lattice_constants(material, alpha, "paper")
         kn_v, _, _ = lattice_constants(material, alpha, "volumetric")
         w = np.linalg.eigvalsh(bulk_star_form(kn_v, ks))
@@ -114,8 +114,12 @@ def star_certified(lattice, keep, centres, kn_v, ks, held, chunk: int = 8192) ->
     ip = np.zeros(n + 1, np.int64)
     np.cumsum(np.bincount(rows, minlength=n), out=ip[1:])
     slot = np.arange(rows.size) - ip[rows]
-    inexact = np.abs((lattice.positions[nb] - lattice.positions[rows])
-                     - (gi[nb] - gi[rows]) * d @ lattice.rotation.T).max(axis=1) > 1e-9 * d
+    inexact = (
+        np.abs((lattice.positions[nb] - lattice.positions[rows]) - (gi[nb] - gi[rows]) * d @ lattice.rotation.T).max(
+            axis=1
+        )
+        > 1e-9 * d
+    )
     # per particle, its rock row by slot: lattice offset code + 27 x bond weight (-1: no entry)
     table = np.full((n, 18), -1.0)
     table[rows, slot] = ((gi[nb] - gi[rows] + 1) * np.array([1, 3, 9])).sum(axis=1) + 27.0 * w
@@ -124,7 +128,7 @@ def star_certified(lattice, keep, centres, kn_v, ks, held, chunk: int = 8192) ->
     rng = np.random.default_rng(20261216)
     mult = rng.integers(1, 2**63, size=(2, 19 * 18 + 57 + 2), dtype=np.uint64) | np.uint64(1)
     for c0 in range(0, centres.size, chunk):
-        cs = centres[c0:c0 + chunk]
+        cs = centres[c0 : c0 + chunk]
         m = cs.size
         nodes = np.full((m, 19), -1, np.int64)
         nodes[:, 0] = cs
@@ -132,20 +136,21 @@ def star_certified(lattice, keep, centres, kn_v, ks, held, chunk: int = 8192) ->
         for k in range(18):
             has = deg > k
             nodes[has, k + 1] = nb[ip[cs[has]] + k]
-        rowsig = np.where((nodes >= 0)[:, :, None], table[np.maximum(nodes, 0)], -2.0)   # (m, 19, 18)
+        rowsig = np.where((nodes >= 0)[:, :, None], table[np.maximum(nodes, 0)], -2.0)  # (m, 19, 18)
         hv = held[3 * np.maximum(nodes, 0)[:, :, None] + np.arange(3)] & (nodes >= 0)[:, :, None]
-        sig = np.concatenate([rowsig.reshape(m, -1), hv.reshape(m, -1).astype(float),
-                              kn_v[cs][:, None], ks[cs][:, None]], axis=1)
+        sig = np.concatenate(
+            [rowsig.reshape(m, -1), hv.reshape(m, -1).astype(float), kn_v[cs][:, None], ks[cs][:, None]], axis=1
+        )
         bits = np.ascontiguousarray(sig + 0.0).view(np.uint64)
         with np.errstate(over="ignore"):
-            for r in range(2):                     # two independent hashes: mix each word, then sum
-                sig_h[c0:c0 + m, r] = mix64(bits, mult[r][None, :]).sum(axis=1, dtype=np.uint64)
+            for r in range(2):  # two independent hashes: mix each word, then sum
+                sig_h[c0 : c0 + m, r] = mix64(bits, mult[r][None, :]).sum(axis=1, dtype=np.uint64)
     ex = np.flatnonzero(exact)
     if ex.size:
         key = sig_h[ex, 0]
         _, first, inv = np.unique(key, return_index=True, return_inverse=True)
         inv = inv.reshape(-1)
-        if not np.array_equal(sig_h[ex, 1], sig_h[ex[first], 1][inv]):    # pragma: no cover
+        if not np.array_equal(sig_h[ex, 1], sig_h[ex[first], 1][inv]):  # pragma: no cover
             raise RuntimeError("star signature hash collision")
         res = _star_forms_certified(lattice, keep, centres[ex[first]], kn_v, ks, held)
         out[ex] = res[inv]
@@ -182,7 +187,7 @@ def _star_forms_certified(lattice, keep, centres, kn_v, ks, held, chunk: int = 1
     # so a reduced periodic column certifies exactly like the full-width one
     master = np.arange(n, dtype=np.int64)
     if lattice.ghost_master.size:
-        master[lattice.n_owned:] = lattice.ghost_master
+        master[lattice.n_owned :] = lattice.ghost_master
 
     def code(off):
         return ((off + 1) * np.array([1, 3, 9])).sum(axis=-1)
@@ -191,12 +196,12 @@ def _star_forms_certified(lattice, keep, centres, kn_v, ks, held, chunk: int = 1
     order = np.argsort(key, kind="stable")
     key_s, w_s = key[order], w[order]
     _, _, counts = _bulk_star()
-    c_face, c_edge = counts.max(), counts.min()      # 10 (|o| = 1), 8 (|o| = sqrt 2)
+    c_face, c_edge = counts.max(), counts.min()  # 10 (|o| = 1), 8 (|o| = sqrt 2)
     la, lb = np.triu_indices(19, 1)
     out = np.zeros(len(centres), bool)
     d = lattice.diameter
     for c0 in range(0, len(centres), chunk):
-        cs = np.asarray(centres[c0:c0 + chunk])
+        cs = np.asarray(centres[c0 : c0 + chunk])
         m = cs.size
         deg = ip[cs + 1] - ip[cs]
         nodes = np.full((m, 19), -1, np.int64)
@@ -221,25 +226,25 @@ def _star_forms_certified(lattice, keep, centres, kn_v, ks, held, chunk: int = 1
                 continue
             K = coef[:, p, None, None] * nv[:, p, :, None] * nv[:, p, None, :]
             a, b = 3 * la[p], 3 * lb[p]
-            H[:, a:a + 3, a:a + 3] += K
-            H[:, b:b + 3, b:b + 3] += K
-            H[:, a:a + 3, b:b + 3] -= K
-            H[:, b:b + 3, a:a + 3] -= K
+            H[:, a : a + 3, a : a + 3] += K
+            H[:, b : b + 3, b : b + 3] += K
+            H[:, a : a + 3, b : b + 3] -= K
+            H[:, b : b + 3, a : a + 3] -= K
         # the centre's least-squares strain as a map of the 57 dofs, and its one-sided shear energy
         valid = nodes[:, 1:] >= 0
         dx = np.where(valid[:, :, None], X[np.maximum(nodes[:, 1:], 0)] - X[cs][:, None, :], 0.0)
         A = np.einsum("mja,mjb->mab", dx, dx)
         Ainv = np.linalg.inv(A + np.where(np.abs(np.linalg.det(A)) > 0, 0.0, 1.0)[:, None, None] * np.eye(3))
-        y = np.einsum("mja,mab->mjb", dx, Ainv)                      # dx_j A^-1
+        y = np.einsum("mja,mab->mjb", dx, Ainv)  # dx_j A^-1
         L = np.zeros((m, 3, 3, 57))
         for a in range(3):
-            L[:, a, :, 3 + a::3] = np.swapaxes(y, 1, 2)
+            L[:, a, :, 3 + a :: 3] = np.swapaxes(y, 1, 2)
             L[:, a, :, a] = -y.sum(axis=1)
         Es = 0.5 * (L + np.swapaxes(L, 1, 2))
         l2 = np.einsum("mja,mja->mj", dx, dx)
         nj = dx / np.sqrt(np.where(l2 > 0, l2, 1.0))[:, :, None]
         P = np.eye(3)[None, None] - nj[:, :, :, None] * nj[:, :, None, :]
-        Mj = np.einsum("mjab,mbcx,mjc->mjax", P, Es, nj)               # P eps n_j: (m, 18, 3, 57)
+        Mj = np.einsum("mjab,mbcx,mjc->mjax", P, Es, nj)  # P eps n_j: (m, 18, 3, 57)
         wj = np.zeros((m, 18))
         for k in range(18):
             has = deg > k
@@ -262,7 +267,7 @@ def _star_forms_certified(lattice, keep, centres, kn_v, ks, held, chunk: int = 1
         wmin = np.linalg.eigvalsh(H[first])[:, 0] / scale[first]
         # PSD up to round-off (rigid modes are exact zeros); a star without a 3D fit is not certified
         ok = (wmin > -1e-10) & (np.abs(np.linalg.det(A[first])) > 1e-12 * d**6)
-        out[c0:c0 + m] = ok[inv.reshape(-1)]
+        out[c0 : c0 + m] = ok[inv.reshape(-1)]
     return out
 
 
@@ -278,7 +283,7 @@ def paper_stars_certified(region) -> bool:
     if np.all(ks_p >= 0):
         return True
     held = np.asarray(region.fixed, bool).copy()
-    held[3 * region.n_owned:] = False
+    held[3 * region.n_owned :] = False
     centres = np.flatnonzero(ks_p[: region.n_owned] < 0)
     if centres.size > 2_000_000:
         return False

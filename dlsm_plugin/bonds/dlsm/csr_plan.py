@@ -14,23 +14,36 @@ import numpy as np
 
 from dlsm_plugin import workers
 from dlsm_plugin.bonds.dlsm.hashing import hash_words
-from dlsm_plugin.bonds.dlsm.kernels import (NSLOT, _copy_columns, _local_stiffness, _rows_force, _rows_shear,
-                                            _rows_strain, _runs_force, _runs_shear, _runs_strain,
-                                            _runs_volumetric, add_shear_forces, gather_soa, inverse_fit_matrices,
-                                            shear_stress_pass, strain_and_normal_forces)
+from dlsm_plugin.bonds.dlsm.kernels import (
+    NSLOT,
+    _copy_columns,
+    _local_stiffness,
+    _rows_force,
+    _rows_shear,
+    _rows_strain,
+    _runs_force,
+    _runs_shear,
+    _runs_strain,
+    _runs_volumetric,
+    add_shear_forces,
+    gather_soa,
+    inverse_fit_matrices,
+    shear_stress_pass,
+    strain_and_normal_forces,
+)
 
-_CHUNK_ROWS = 4096          # plan rows per chunk: the chunk's keys (~3 MB) stay in cache
+_CHUNK_ROWS = 4096  # plan rows per chunk: the chunk's keys (~3 MB) stay in cache
 
 
 def _entry_keys(X, nbr, kn, ks, rows, src, q):
     """(k, 5) keys (dx snapped to multiples of q, kn, ks) of caller entries ``src`` of rows ``rows``."""
-    key = np.empty((5, src.shape[0]))          # component-major: contiguous columns of the view
+    key = np.empty((5, src.shape[0]))  # component-major: contiguous columns of the view
     np.subtract(X[nbr[src]], X[rows], out=key[:3].T)
     if q > 0.0:
         np.multiply(np.round(key[:3] / q), q, out=key[:3])
     key[3] = kn[src]
     key[4] = ks[src]
-    key[key == 0.0] = 0.0                      # -0.0 -> 0.0
+    key[key == 0.0] = 0.0  # -0.0 -> 0.0
     return key.T
 
 
@@ -65,8 +78,8 @@ def _bond_types(X, indptr, nbr, kn, ks, perm, pinv, ip, q):
     uh = s[np.concatenate([[True], s[1:] != s[:-1]])] if nnz else s
     et = np.searchsorted(uh, h).astype(np.int64)
     first = np.empty(uh.shape[0], np.int64)
-    first[et] = np.arange(nnz)                 # one entry of each type
-    if not np.array_equal(h2, h2[first][et]):    # pragma: no cover
+    first[et] = np.arange(nnz)  # one entry of each type
+    if not np.array_equal(h2, h2[first][et]):  # pragma: no cover
         raise RuntimeError("bond-type hash collision")
     a_of = np.searchsorted(ip, first, side="right") - 1
     i_of = perm[a_of]
@@ -77,12 +90,12 @@ def _bond_types(X, indptr, nbr, kn, ks, perm, pinv, ip, q):
 def _row_slots(ip, nb, et, opp, nt, r0, r1, slow, P, M, Tt, L):
     """Pair slots of rows [r0, r1) into P, M, Tt, L (n, nslot); marks rows that fit none in ``slow``."""
     nslot = P.shape[1]
-    cnt = np.diff(ip[r0:r1 + 1])
+    cnt = np.diff(ip[r0 : r1 + 1])
     e0 = int(ip[r0])
     nnz = int(ip[r1]) - e0
-    row = np.repeat(np.arange(r1 - r0, dtype=np.int64), cnt)        # chunk-local row
-    e = np.arange(nnz, dtype=np.int64)                               # chunk-local entry
-    t = et[e0:e0 + nnz]
+    row = np.repeat(np.arange(r1 - r0, dtype=np.int64), cnt)  # chunk-local row
+    e = np.arange(nnz, dtype=np.int64)  # chunk-local entry
+    t = et[e0 : e0 + nnz]
     # a bond and its opposite (type opp[t]) share the key (row, min(t, opp t)): after one sort
     # the two entries of a pair slot are neighbours (the entry index rides in the low 6 bits)
     o = opp[t]
@@ -91,15 +104,15 @@ def _row_slots(ip, nb, et, opp, nt, r0, r1, slow, P, M, Tt, L):
     start = ip[r0:r1] - e0
     sk = np.sort(((row * nt + pid) << 6) | np.where(rs[row], 0, e - start[row]))
     grp = sk >> 6
-    se = start[grp // nt] + (sk & 63)             # entry of each sorted key
+    se = start[grp // nt] + (sk & 63)  # entry of each sorted key
     same_next = np.zeros(nnz, bool)
     same_next[:-1] = grp[1:] == grp[:-1]
     triple = same_next[:-1] & same_next[1:]
     if triple.any():
-        rs[row[se[:-1][triple]]] = True           # three bonds on one axis: not a slot pattern
+        rs[row[se[:-1][triple]]] = True  # three bonds on one axis: not a slot pattern
     pair = np.flatnonzero(same_next)
-    a, b = se[pair], se[pair + 1]                  # a < b (sorted by local index)
-    bad = t[a] == t[b]                             # a repeated bond vector
+    a, b = se[pair], se[pair + 1]  # a < b (sorted by local index)
+    bad = t[a] == t[b]  # a repeated bond vector
     if bad.any():
         rs[row[a[bad]]] = True
     partner = np.full(nnz, -1, np.int64)
@@ -114,7 +127,7 @@ def _row_slots(ip, nb, et, opp, nt, r0, r1, slow, P, M, Tt, L):
     keep = ~rs[orow]
     oi, orow, rank = oi[keep], orow[keep], rank[keep]
     grow = orow + r0
-    nbl = nb[e0:e0 + nnz]
+    nbl = nb[e0 : e0 + nnz]
     P[grow, rank] = nbl[oi] - grow
     pf = partner[oi] >= 0
     M[grow[pf], rank[pf]] = nbl[partner[oi[pf]]] - grow[pf]
@@ -140,7 +153,7 @@ def _build_runs(ip, nb, et, opp, n, nslot):
     L = np.zeros((n, nslot), bool)
     for r0 in range(0, n, _CHUNK_ROWS):
         _row_slots(ip, nb, et, opp, nt, r0, min(n, r0 + _CHUNK_ROWS), slow, P, M, Tt, L)
-    fast = ~slow & (cnt > 0)                   # rows without bonds (ghost images) are in no run
+    fast = ~slow & (cnt > 0)  # rows without bonds (ghost images) are in no run
     same = np.zeros(n, bool)
     if n > 1:
         same[1:] = fast[1:] & fast[:-1]
@@ -151,8 +164,15 @@ def _build_runs(ip, nb, et, opp, n, nslot):
     run_id = np.cumsum(start) - 1
     lens = np.bincount(run_id[fast], minlength=starts.size)
     stops = starts + lens
-    return (starts, stops, P[starts].reshape(-1), M[starts].reshape(-1), Tt[starts].reshape(-1),
-            L[starts].reshape(-1), np.flatnonzero(slow))
+    return (
+        starts,
+        stops,
+        P[starts].reshape(-1),
+        M[starts].reshape(-1),
+        Tt[starts].reshape(-1),
+        L[starts].reshape(-1),
+        np.flatnonzero(slow),
+    )
 
 
 def _row_fit(ip, et, T, rows):
@@ -164,8 +184,16 @@ def _row_fit(ip, et, T, rows):
     off = np.cumsum(lens) - lens
     idx = np.repeat(ip[rows] - off, lens) + np.arange(int(lens.sum()))
     x = T[et[idx], :3]
-    prod = np.column_stack([x[:, 0] * x[:, 0], x[:, 1] * x[:, 1], x[:, 2] * x[:, 2],
-                            x[:, 1] * x[:, 2], x[:, 0] * x[:, 2], x[:, 0] * x[:, 1]])
+    prod = np.column_stack(
+        [
+            x[:, 0] * x[:, 0],
+            x[:, 1] * x[:, 1],
+            x[:, 2] * x[:, 2],
+            x[:, 1] * x[:, 2],
+            x[:, 0] * x[:, 2],
+            x[:, 0] * x[:, 1],
+        ]
+    )
     ne = lens > 0
     if ne.any():
         A[ne] = np.add.reduceat(prod, off[ne], axis=0)
@@ -182,8 +210,17 @@ def _fit_inverse(A):
     det = a00 * c00 + a01 * c01 + a02 * c02
     with np.errstate(divide="ignore", invalid="ignore"):
         det = np.where(det == 0.0, np.nan, det)
-        out = np.stack([c00 / det, (a00 * a22 - a02 * a02) / det, (a00 * a11 - a01 * a01) / det,
-                        (a01 * a02 - a00 * a12) / det, c02 / det, c01 / det], axis=1)
+        out = np.stack(
+            [
+                c00 / det,
+                (a00 * a22 - a02 * a02) / det,
+                (a00 * a11 - a01 * a01) / det,
+                (a01 * a02 - a00 * a12) / det,
+                c02 / det,
+                c01 / det,
+            ],
+            axis=1,
+        )
     return out
 
 
@@ -197,39 +234,39 @@ class CSRPlan:
 
     mode: str
     n: int
-    perm: np.ndarray          # (n,) uint64: plan index -> caller index
-    pinv: np.ndarray          # (n,) int64: caller index -> plan index
-    T: np.ndarray             # (2 nt, 6) bond types; rows nt.. have halved shear constants
-    run_start: np.ndarray     # (nr,) int64
-    run_stop: np.ndarray      # (nr,) int64 (runs need not tile: fallback rows sit between)
-    sp: np.ndarray            # (nr*NSLOT,) uint64
-    sm: np.ndarray            # (nr*NSLOT,) uint64
-    st: np.ndarray            # (nr*NSLOT,) int64
-    mb: np.ndarray            # (nr*NSLOT,) uint64
-    sb: np.ndarray            # (nr*NSLOT,) int64
-    ra: np.ndarray            # (nr, 6) A^-1 per run
-    rz: np.ndarray            # (nr, 3) 2 sum dx per run
-    slow_rows: np.ndarray     # (k,) int64 plan indices of the fallback rows
-    slow_ip: np.ndarray       # (k+1,) int64
-    slow_nb: np.ndarray       # (m,) int64
-    slow_et: np.ndarray       # (m,) int64
-    slow_ra: np.ndarray       # (k, 6)
-    ghost: np.ndarray         # (g,) int64 plan indices of ghost images
-    master: np.ndarray        # (g,) int64 plan indices of their masters
-    Ainv: np.ndarray          # (n, 6) caller order (nan for rows without a fit: empty/singular)
-    U: np.ndarray             # work: (3, m) displacement, plan order ("rows": unused)
-    E: np.ndarray             # work: (6, m) strain, plan order ("rows": (n, 6) caller order)
-    Q: np.ndarray             # work: (9, m) S A^-1, plan order ("rows": (n, 9))
-    F: np.ndarray             # work: (3, m) normal forces, plan order
-    rows_args: tuple = ()     # "rows": (X, indptr, nbr, kn, ks)
-    run_chunks: workers.Chunks | None = None    # runs split over threads by particle count
-    slow_chunks: workers.Chunks | None = None   # fallback rows split over threads
-    idle: np.ndarray | None = None   # caller indices of rows without bonds (ghosts): f = 0 there
-    CV: np.ndarray | None = None     # volumetric c_i = lambda_v V_i, plan order ("rows": caller order)
-    has_shear: bool = True           # some bond has ks != 0 (else pass B is the streaming volumetric one)
-    loc_idx: np.ndarray | None = None   # (k,) particles with one-sided shear shares (plan order; "rows": caller)
-    loc_C: np.ndarray | None = None     # (k, 36) their S += C eps matrices
-    loc_A: np.ndarray | None = None     # (k, 6) their A^-1
+    perm: np.ndarray  # (n,) uint64: plan index -> caller index
+    pinv: np.ndarray  # (n,) int64: caller index -> plan index
+    T: np.ndarray  # (2 nt, 6) bond types; rows nt.. have halved shear constants
+    run_start: np.ndarray  # (nr,) int64
+    run_stop: np.ndarray  # (nr,) int64 (runs need not tile: fallback rows sit between)
+    sp: np.ndarray  # (nr*NSLOT,) uint64
+    sm: np.ndarray  # (nr*NSLOT,) uint64
+    st: np.ndarray  # (nr*NSLOT,) int64
+    mb: np.ndarray  # (nr*NSLOT,) uint64
+    sb: np.ndarray  # (nr*NSLOT,) int64
+    ra: np.ndarray  # (nr, 6) A^-1 per run
+    rz: np.ndarray  # (nr, 3) 2 sum dx per run
+    slow_rows: np.ndarray  # (k,) int64 plan indices of the fallback rows
+    slow_ip: np.ndarray  # (k+1,) int64
+    slow_nb: np.ndarray  # (m,) int64
+    slow_et: np.ndarray  # (m,) int64
+    slow_ra: np.ndarray  # (k, 6)
+    ghost: np.ndarray  # (g,) int64 plan indices of ghost images
+    master: np.ndarray  # (g,) int64 plan indices of their masters
+    Ainv: np.ndarray  # (n, 6) caller order (nan for rows without a fit: empty/singular)
+    U: np.ndarray  # work: (3, m) displacement, plan order ("rows": unused)
+    E: np.ndarray  # work: (6, m) strain, plan order ("rows": (n, 6) caller order)
+    Q: np.ndarray  # work: (9, m) S A^-1, plan order ("rows": (n, 9))
+    F: np.ndarray  # work: (3, m) normal forces, plan order
+    rows_args: tuple = ()  # "rows": (X, indptr, nbr, kn, ks)
+    run_chunks: workers.Chunks | None = None  # runs split over threads by particle count
+    slow_chunks: workers.Chunks | None = None  # fallback rows split over threads
+    idle: np.ndarray | None = None  # caller indices of rows without bonds (ghosts): f = 0 there
+    CV: np.ndarray | None = None  # volumetric c_i = lambda_v V_i, plan order ("rows": caller order)
+    has_shear: bool = True  # some bond has ks != 0 (else pass B is the streaming volumetric one)
+    loc_idx: np.ndarray | None = None  # (k,) particles with one-sided shear shares (plan order; "rows": caller)
+    loc_C: np.ndarray | None = None  # (k, 36) their S += C eps matrices
+    loc_A: np.ndarray | None = None  # (k, 6) their A^-1
 
     @property
     def n_runs(self) -> int:
@@ -252,9 +289,14 @@ class CSRPlan:
 
     def describe(self) -> dict:
         lens = self.run_stop - self.run_start
-        return {"mode": self.mode, "n": self.n, "bond_types": max(0, self.T.shape[0] // 2 - 1),
-                "runs": int(lens.size), "mean_run": float(lens.mean()) if lens.size else 0.0,
-                "fallback_rows": int(self.n_fallback)}
+        return {
+            "mode": self.mode,
+            "n": self.n,
+            "bond_types": max(0, self.T.shape[0] // 2 - 1),
+            "runs": int(lens.size),
+            "mean_run": float(lens.mean()) if lens.size else 0.0,
+            "fallback_rows": int(self.n_fallback),
+        }
 
 
 def soa_stride(n: int) -> int:
@@ -290,17 +332,53 @@ def _rows_plan(X, indptr, nbr, kn, ks, cv, ghost, master) -> CSRPlan:
     if ghost.size:
         Ainv[ghost] = Ainv[master]
     ident = np.arange(n)
-    return CSRPlan(mode="rows", n=n, perm=ident.astype(np.uint64), pinv=ident, T=np.zeros((0, 6)),
-                   run_start=z, run_stop=z, sp=zu, sm=zu, st=z, mb=zu, sb=z, ra=np.zeros((0, 6)),
-                   rz=np.zeros((0, 3)), slow_rows=z, slow_ip=np.zeros(1, np.int64), slow_nb=z,
-                   slow_et=z, slow_ra=np.zeros((0, 6)), ghost=ghost, master=master, Ainv=Ainv,
-                   U=np.zeros((0, 0)), E=np.zeros((n, 6)), Q=np.zeros((n, 9)), F=np.zeros((0, 0)),
-                   rows_args=(X, indptr, nbr32, np.ascontiguousarray(kn), np.ascontiguousarray(ks)),
-                   CV=np.ascontiguousarray(cv, np.float64), has_shear=bool(np.any(ks != 0)))
+    return CSRPlan(
+        mode="rows",
+        n=n,
+        perm=ident.astype(np.uint64),
+        pinv=ident,
+        T=np.zeros((0, 6)),
+        run_start=z,
+        run_stop=z,
+        sp=zu,
+        sm=zu,
+        st=z,
+        mb=zu,
+        sb=z,
+        ra=np.zeros((0, 6)),
+        rz=np.zeros((0, 3)),
+        slow_rows=z,
+        slow_ip=np.zeros(1, np.int64),
+        slow_nb=z,
+        slow_et=z,
+        slow_ra=np.zeros((0, 6)),
+        ghost=ghost,
+        master=master,
+        Ainv=Ainv,
+        U=np.zeros((0, 0)),
+        E=np.zeros((n, 6)),
+        Q=np.zeros((n, 9)),
+        F=np.zeros((0, 0)),
+        rows_args=(X, indptr, nbr32, np.ascontiguousarray(kn), np.ascontiguousarray(ks)),
+        CV=np.ascontiguousarray(cv, np.float64),
+        has_shear=bool(np.any(ks != 0)),
+    )
 
 
-def plan_csr(X, indptr, nbr, kn, ks, order=None, ghost_master=None, n_owned=None,
-             snap: float = 2.0**-42, max_types: int | None = None, vol=None, one_sided=None) -> CSRPlan:
+def plan_csr(
+    X,
+    indptr,
+    nbr,
+    kn,
+    ks,
+    order=None,
+    ghost_master=None,
+    n_owned=None,
+    snap: float = 2.0**-42,
+    max_types: int | None = None,
+    vol=None,
+    one_sided=None,
+) -> CSRPlan:
     """Compile a CSR bond list into run-kernel arrays.
 
     Args:
@@ -359,7 +437,7 @@ def plan_csr(X, indptr, nbr, kn, ks, order=None, ghost_master=None, n_owned=None
     T[1:nt, 4] = 0.5 * uniq[:, 4]
     T[1:nt, 5] = 0.5 * uniq[:, 4] / l2
     T[nt:, :] = T[:nt, :]
-    T[nt:, 4:6] *= 0.5                         # a lone bond counted as a pair with itself
+    T[nt:, 4:6] *= 0.5  # a lone bond counted as a pair with itself
     # opposite type (-dx, same constants), -1 if none
     neg = uniq.copy()
     neg[:, :3] *= -1.0
@@ -369,10 +447,10 @@ def plan_csr(X, indptr, nbr, kn, ks, order=None, ghost_master=None, n_owned=None
     rev = np.full(both.shape[0], -1, np.int64)
     rev[inv[: uniq.shape[0]]] = np.arange(uniq.shape[0]) + 1
     opp = np.full(nt, -1, np.int64)
-    opp[1:] = rev[inv[uniq.shape[0]:]]
+    opp[1:] = rev[inv[uniq.shape[0] :]]
 
     starts, stops, s_p, s_m, s_t, s_1, slow = _build_runs(ip, nb, et, opp, n, NSLOT)
-    sp = s_p.astype(np.uint64)                 # two's complement offsets
+    sp = s_p.astype(np.uint64)  # two's complement offsets
     sm = s_m.astype(np.uint64)
     sb = np.where(s_1, s_t + nt, s_t)
     mb = np.where(s_1, s_p, s_m).astype(np.uint64)
@@ -381,11 +459,11 @@ def plan_csr(X, indptr, nbr, kn, ks, order=None, ghost_master=None, n_owned=None
     ra = _fit_inverse(A_run)
     slow_ra = _fit_inverse(A_slow)
     rz = 2.0 * S_run
-    scnt = ip[slow + 1] - ip[slow]             # fallback rows, compact CSR
+    scnt = ip[slow + 1] - ip[slow]  # fallback rows, compact CSR
     sip = np.zeros(slow.size + 1, np.int64)
     np.cumsum(scnt, out=sip[1:])
     sidx = np.repeat(ip[slow] - sip[:-1], scnt) + np.arange(int(sip[-1]))
-    lens = stops - starts                      # per-particle A^-1 in caller order
+    lens = stops - starts  # per-particle A^-1 in caller order
     first = np.cumsum(lens) - lens
     members = np.repeat(starts - first, lens) + np.arange(int(lens.sum()))
     Ainv_plan = np.full((n, 6), np.nan)
@@ -398,15 +476,42 @@ def plan_csr(X, indptr, nbr, kn, ks, order=None, ghost_master=None, n_owned=None
     m = soa_stride(n)
     CV = np.zeros(m)
     CV[:n] = cv[perm]
-    return _with_local(CSRPlan(
-        mode="runs", n=n, perm=perm.astype(np.uint64), pinv=pinv, T=T, run_start=starts,
-        run_stop=stops, sp=sp, sm=sm, st=s_t, mb=mb, sb=sb, ra=ra, rz=rz, slow_rows=slow,
-        slow_ip=sip, slow_nb=nb[sidx].copy(), slow_et=et[sidx].copy(), slow_ra=slow_ra,
-        ghost=pinv[ghost_c], master=pinv[master_c], Ainv=Ainv,
-        U=np.zeros((3, m)), E=np.zeros((6, m)), Q=np.zeros((9, m)), F=np.zeros((3, m)),
-        run_chunks=workers.Chunks(stops - starts), slow_chunks=workers.Chunks(int(slow.size)),
-        idle=np.sort(perm[np.diff(ip) == 0]).astype(np.int64), CV=CV, has_shear=bool(np.any(ks != 0))),
-        one_sided)
+    return _with_local(
+        CSRPlan(
+            mode="runs",
+            n=n,
+            perm=perm.astype(np.uint64),
+            pinv=pinv,
+            T=T,
+            run_start=starts,
+            run_stop=stops,
+            sp=sp,
+            sm=sm,
+            st=s_t,
+            mb=mb,
+            sb=sb,
+            ra=ra,
+            rz=rz,
+            slow_rows=slow,
+            slow_ip=sip,
+            slow_nb=nb[sidx].copy(),
+            slow_et=et[sidx].copy(),
+            slow_ra=slow_ra,
+            ghost=pinv[ghost_c],
+            master=pinv[master_c],
+            Ainv=Ainv,
+            U=np.zeros((3, m)),
+            E=np.zeros((6, m)),
+            Q=np.zeros((9, m)),
+            F=np.zeros((3, m)),
+            run_chunks=workers.Chunks(stops - starts),
+            slow_chunks=workers.Chunks(int(slow.size)),
+            idle=np.sort(perm[np.diff(ip) == 0]).astype(np.int64),
+            CV=CV,
+            has_shear=bool(np.any(ks != 0)),
+        ),
+        one_sided,
+    )
 
 
 def _with_local(plan: CSRPlan, one_sided) -> CSRPlan:
@@ -432,10 +537,19 @@ def plan_region(region, order: str | np.ndarray | None = "lattice", **kw) -> CSR
         if order != "lattice":
             raise ValueError(f"order must be 'lattice', None or a permutation, not {order!r}")
         order = lattice_order(region.lattice.grid_index, getattr(region, "n_owned", None))
-    return plan_csr(region.X, region.indptr, region.nbr, region.kn, region.ks, order=order,
-                    vol=getattr(region, "vol_stiffness", None), one_sided=getattr(region, "one_sided", None),
-                    ghost_master=getattr(region, "ghost_master", None),
-                    n_owned=getattr(region, "n_owned", None), **kw)
+    return plan_csr(
+        region.X,
+        region.indptr,
+        region.nbr,
+        region.kn,
+        region.ks,
+        order=order,
+        vol=getattr(region, "vol_stiffness", None),
+        one_sided=getattr(region, "one_sided", None),
+        ghost_master=getattr(region, "ghost_master", None),
+        n_owned=getattr(region, "n_owned", None),
+        **kw,
+    )
 
 
 def internal_force_csr(u: np.ndarray, f: np.ndarray, plan: CSRPlan) -> None:
@@ -476,7 +590,7 @@ def internal_force_csr(u: np.ndarray, f: np.ndarray, plan: CSRPlan) -> None:
     force_pass(p, f2)
     if p.idle is not None and p.idle.size:
         lo, hi = int(p.idle[0]), int(p.idle[-1]) + 1
-        if hi - lo == p.idle.size:               # ghosts: the contiguous tail
+        if hi - lo == p.idle.size:  # ghosts: the contiguous tail
             f2[lo:hi] = 0.0
         else:
             f2[p.idle] = 0.0
@@ -486,30 +600,38 @@ def strain_pass(p: CSRPlan) -> None:
     """Pass A of a "runs" plan: strain E and normal forces F from U (threads: :mod:`workers`)."""
     workers.run(_runs_strain, p.run_chunks, p.U, p.run_start, p.run_stop, p.sp, p.sm, p.st, p.T, p.ra, p.E, p.F)
     if p.slow_rows.size:
-        workers.run(_rows_strain, p.slow_chunks, p.U, p.slow_rows, p.slow_ip, p.slow_nb, p.slow_et, p.T,
-                    p.slow_ra, p.E, p.F)
+        workers.run(
+            _rows_strain, p.slow_chunks, p.U, p.slow_rows, p.slow_ip, p.slow_nb, p.slow_et, p.T, p.slow_ra, p.E, p.F
+        )
 
 
 def shear_pass(p: CSRPlan) -> None:
     """Pass B of a "runs" plan: Q = S A^-1 from the strain E (streaming when no bond has ks != 0)."""
     if p.has_shear:
-        workers.run(_runs_shear, p.run_chunks, p.E, p.run_start, p.run_stop, p.sp, p.mb, p.sb, p.T, p.ra,
-                    p.CV, p.Q)
+        workers.run(_runs_shear, p.run_chunks, p.E, p.run_start, p.run_stop, p.sp, p.mb, p.sb, p.T, p.ra, p.CV, p.Q)
     else:
         workers.run(_runs_volumetric, p.run_chunks, p.E, p.run_start, p.run_stop, p.ra, p.CV, p.Q)
     if p.slow_rows.size:
-        workers.run(_rows_shear, p.slow_chunks, p.E, p.slow_rows, p.slow_ip, p.slow_nb, p.slow_et, p.T,
-                    p.slow_ra, p.CV, p.Q)
+        workers.run(
+            _rows_shear, p.slow_chunks, p.E, p.slow_rows, p.slow_ip, p.slow_nb, p.slow_et, p.T, p.slow_ra, p.CV, p.Q
+        )
 
 
 def force_pass(p: CSRPlan, f2: np.ndarray) -> None:
     """Pass C of a "runs" plan: f (n, 3), caller order, from F and Q."""
-    workers.run(_runs_force, p.run_chunks, p.Q, p.F, p.run_start, p.run_stop, p.sp, p.sm, p.st, p.T, p.rz,
-                p.perm, f2)
+    workers.run(_runs_force, p.run_chunks, p.Q, p.F, p.run_start, p.run_stop, p.sp, p.sm, p.st, p.T, p.rz, p.perm, f2)
     if p.slow_rows.size:
-        workers.run(_rows_force, p.slow_chunks, p.Q, p.F, p.slow_rows, p.slow_ip, p.slow_nb, p.slow_et, p.T,
-                    p.perm, f2)
+        workers.run(_rows_force, p.slow_chunks, p.Q, p.F, p.slow_rows, p.slow_ip, p.slow_nb, p.slow_et, p.T, p.perm, f2)
 
 
-__all__ = ["CSRPlan", "force_pass", "internal_force_csr", "lattice_order", "plan_csr", "plan_region",
-           "shear_pass", "soa_stride", "strain_pass"]
+__all__ = [
+    "CSRPlan",
+    "force_pass",
+    "internal_force_csr",
+    "lattice_order",
+    "plan_csr",
+    "plan_region",
+    "shear_pass",
+    "soa_stride",
+    "strain_pass",
+]

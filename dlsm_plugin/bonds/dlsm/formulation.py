@@ -56,13 +56,20 @@ def complete_neighbourhoods(lattice, keep: np.ndarray) -> np.ndarray:
     good = keep & (lattice.bond_weight == 1.0) & (np.abs(dx - exact).max(axis=1) <= 1e-9 * d)
     ok = np.bincount(rows[good], minlength=n) == len(CUBIC_OFFSETS)
     if lattice.ghost_master.size:
-        ok[lattice.n_owned:] = ok[lattice.ghost_master]
+        ok[lattice.n_owned :] = ok[lattice.ghost_master]
     return ok
 
 
-def paper_particles(lattice, keep, material_of, materials: list[Material], shear: str,
-                    fixed: np.ndarray | None = None, alpha: float | None = None,
-                    max_stars: int = 200_000) -> np.ndarray:
+def paper_particles(
+    lattice,
+    keep,
+    material_of,
+    materials: list[Material],
+    shear: str,
+    fixed: np.ndarray | None = None,
+    alpha: float | None = None,
+    max_stars: int = 200_000,
+) -> np.ndarray:
     """(n,) bool: which particles carry the paper's form (see the module docstring).
 
     Hybrid: a particle is a paper particle when its star form (certificates.star_certified) is positive
@@ -87,8 +94,8 @@ def paper_particles(lattice, keep, material_of, materials: list[Material], shear
     deep = c1 & (np.bincount(rows[bad], minlength=n) == 0)
     mixed = np.bincount(rows[other], minlength=n) > 0
     if lattice.ghost_master.size:
-        deep[lattice.n_owned:] = deep[lattice.ghost_master]
-        mixed[lattice.n_owned:] = mixed[lattice.ghost_master]
+        deep[lattice.n_owned :] = deep[lattice.ghost_master]
+        mixed[lattice.n_owned :] = mixed[lattice.ghost_master]
     paper = low_nu | (certified & deep)
     cand = np.flatnonzero(certified & ~deep & ~mixed & ~low_nu)
     cand = cand[cand < lattice.n_owned]
@@ -97,16 +104,17 @@ def paper_particles(lattice, keep, material_of, materials: list[Material], shear
         kn_v = np.array([lattice_constants(m, a, "volumetric")[0] for m in materials])
         ks_p = np.array([lattice_constants(m, a, "paper")[1] for m in materials])
         held = np.zeros(3 * n, bool) if fixed is None else np.asarray(fixed, bool).copy()
-        held[3 * lattice.n_owned:] = False            # ghosts: independent nodes (a weaker claim)
+        held[3 * lattice.n_owned :] = False  # ghosts: independent nodes (a weaker claim)
         ok = star_certified(lattice, keep, cand, kn_v[material_of], ks_p[material_of], held)
         paper[cand[ok]] = True
         if lattice.ghost_master.size:
-            paper[lattice.n_owned:] = paper[lattice.ghost_master]
+            paper[lattice.n_owned :] = paper[lattice.ghost_master]
     return paper
 
 
-def bond_constants(lattice, keep, material_of, materials: list[Material], alpha: float,
-                   shear: str, fixed: np.ndarray | None = None) -> BondConstants:
+def bond_constants(
+    lattice, keep, material_of, materials: list[Material], alpha: float, shear: str, fixed: np.ndarray | None = None
+) -> BondConstants:
     """kn, ks per rock entry, the volumetric stiffness per particle and the one-sided terms."""
     check_shear(shear)
     m = len(materials)
@@ -119,7 +127,7 @@ def bond_constants(lattice, keep, material_of, materials: list[Material], alpha:
     nb = lattice.neighbours[keep]
     w = lattice.bond_weight[keep]
     mi, mj = material_of[rows], material_of[nb]
-    kn_i = np.where(paper, kn_p[material_of], kn_v[material_of])         # per particle
+    kn_i = np.where(paper, kn_p[material_of], kn_v[material_of])  # per particle
     ks_i = np.where(paper, ks_p[material_of], 0.0)
     a, b = kn_i[rows], kn_i[nb]
     kn_b = np.where(mi == mj, 0.5 * (a + b), 2.0 * a * b / (a + b))
@@ -129,9 +137,15 @@ def bond_constants(lattice, keep, material_of, materials: list[Material], alpha:
     one = np.flatnonzero(one)
     dx = lattice.positions[nb[one]] - lattice.positions[rows[one]]
     vol = np.where(paper, 0.0, lv[material_of]) * (lattice.volume * volumetric_fraction(lattice, keep))
-    return BondConstants(kn=(w * kn_b).astype(np.float32), ks=(w * ks_b).astype(np.float32), vol=vol,
-                         paper=paper, one_i=rows[one].astype(np.int64),
-                         one_kappa=(w[one] * ks_i[rows[one]]).astype(np.float64), one_dx=dx)
+    return BondConstants(
+        kn=(w * kn_b).astype(np.float32),
+        ks=(w * ks_b).astype(np.float32),
+        vol=vol,
+        paper=paper,
+        one_i=rows[one].astype(np.int64),
+        one_kappa=(w[one] * ks_i[rows[one]]).astype(np.float64),
+        one_dx=dx,
+    )
 
 
 def volumetric_fraction(lattice, keep) -> np.ndarray:
@@ -160,7 +174,7 @@ def volumetric_fraction(lattice, keep) -> np.ndarray:
         lam[ok] = np.linalg.eigvals(np.linalg.solve(Aa[ok], Ac[ok])).real.max(axis=1)
     frac[has] = np.clip(1.0 - lam, 0.0, 1.0)
     if lattice.ghost_master.size:
-        frac[lattice.n_owned:] = frac[lattice.ghost_master]
+        frac[lattice.n_owned :] = frac[lattice.ghost_master]
     return frac
 
 
@@ -178,7 +192,7 @@ def one_sided_matrices(one_i, one_kappa, one_dx) -> tuple[np.ndarray, np.ndarray
     for k, (p, q) in enumerate(VOIGT):
         Ek = np.zeros((3, 3))
         Ek[p, q] = Ek[q, p] = 1.0
-        t = np.einsum("mab,bc,mc->ma", P, Ek, one_dx)                  # P E_k dx
+        t = np.einsum("mab,bc,mc->ma", P, Ek, one_dx)  # P E_k dx
         M = t[:, :, None] * one_dx[:, None, :]
         C[:, :, k] = to_voigt(0.25 * one_kappa[:, None, None] * (M + np.swapaxes(M, 1, 2)))
     # sum per particle
@@ -188,5 +202,11 @@ def one_sided_matrices(one_i, one_kappa, one_dx) -> tuple[np.ndarray, np.ndarray
     return parts.astype(np.int64), out.reshape(parts.size, 36)
 
 
-__all__ = ["bond_constants", "check_shear", "complete_neighbourhoods", "one_sided_matrices", "paper_particles",
-           "volumetric_fraction"]
+__all__ = [
+    "bond_constants",
+    "check_shear",
+    "complete_neighbourhoods",
+    "one_sided_matrices",
+    "paper_particles",
+    "volumetric_fraction",
+]

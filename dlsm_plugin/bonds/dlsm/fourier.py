@@ -16,14 +16,14 @@ def bulk_symbol_eigenvalues(kn: float, ks: float, lam_v: float, d: float, k: np.
 
     dx = CUBIC_OFFSETS * d
     A_inv = np.linalg.inv(dx.T @ dx)
-    ph = np.asarray(k, float) @ dx.T                                 # (m, 18)
-    gam = np.einsum("ab,mb->ma", A_inv, np.sin(ph) @ dx)            # eps = sym(a (x) i gam)
+    ph = np.asarray(k, float) @ dx.T  # (m, 18)
+    gam = np.einsum("ab,mb->ma", A_inv, np.sin(ph) @ dx)  # eps = sym(a (x) i gam)
     l2 = np.einsum("ja,ja->j", dx, dx)
     n = dx / np.sqrt(l2)[:, None]
     D = np.einsum("mj,ja,jb->mab", kn * (1.0 - np.cos(ph)), n, n)
     if ks:
-        P = np.eye(3)[None] - n[:, :, None] * n[:, None, :]         # (18, 3, 3)
-        gn = gam @ n.T                                                # (m, 18)
+        P = np.eye(3)[None] - n[:, :, None] * n[:, None, :]  # (18, 3, 3)
+        gn = gam @ n.T  # (m, 18)
         Pg = np.einsum("jab,mb->mja", P, gam)
         B = 0.5 * (gn[:, :, None, None] * P[None] + Pg[:, :, :, None] * n[None, :, None, :])
         D += np.einsum("mj,mjca,mjcb->mab", 0.5 * ks * l2 * np.cos(0.5 * ph) ** 2, B, B)

@@ -62,6 +62,7 @@ NSLOT = 9
 # Row kernels (the simple scalar path; any CSR, any order)
 # ---------------------------------------------------------------------------------------------
 
+
 @njit(**_CHUNK)
 def _strain_and_normal_forces(u, X, indptr, nbr, kn, Ainv, eps, f, lo, hi):
     """Pass A: local strain eps_i (least squares) and normal bond forces f_i (overwritten)."""
@@ -275,6 +276,7 @@ def inverse_fit_matrices(X, indptr, nbr, Ainv):
 # pass mb (sm, or sp for a lone bond, which then counts twice with halved constants, type sb). T (nt, 6): dx0 dx1 dx2, kn/l^2, ks/2, ks/(2 l^2);
 # row 0 is the null bond. ra (nr, 6) A^-1 of the run's rows, rz (nr, 3) 2 sum_j dx_ij.
 
+
 @njit(**_PT)
 def _slot_x(sp, sm, st, T, s):
     t = st[s]
@@ -300,17 +302,27 @@ def _strain_slot(U0, U1, U2, i, u, c, g):
     x0 = c[2]
     x1 = c[3]
     x2 = c[4]
-    d0 = p0 - m0          # (u+ - u) (x) dx + (u- - u) (x) (-dx)
+    d0 = p0 - m0  # (u+ - u) (x) dx + (u- - u) (x) (-dx)
     d1 = p1 - m1
     d2 = p2 - m2
-    s0 = p0 + m0 - u[0]   # u[0..2] hold 2 u_i: kn ((u+ - u).dx) dx + kn ((u- - u).(-dx)) (-dx)
+    s0 = p0 + m0 - u[0]  # u[0..2] hold 2 u_i: kn ((u+ - u).dx) dx + kn ((u- - u).(-dx)) (-dx)
     s1 = p1 + m1 - u[1]
     s2 = p2 + m2 - u[2]
     cc = c[5] * (s0 * x0 + s1 * x1 + s2 * x2)
-    return (g[0] + d0 * x0, g[1] + d0 * x1, g[2] + d0 * x2,
-            g[3] + d1 * x0, g[4] + d1 * x1, g[5] + d1 * x2,
-            g[6] + d2 * x0, g[7] + d2 * x1, g[8] + d2 * x2,
-            g[9] + cc * x0, g[10] + cc * x1, g[11] + cc * x2)
+    return (
+        g[0] + d0 * x0,
+        g[1] + d0 * x1,
+        g[2] + d0 * x2,
+        g[3] + d1 * x0,
+        g[4] + d1 * x1,
+        g[5] + d1 * x2,
+        g[6] + d2 * x0,
+        g[7] + d2 * x1,
+        g[8] + d2 * x2,
+        g[9] + cc * x0,
+        g[10] + cc * x1,
+        g[11] + cc * x2,
+    )
 
 
 @njit(**_PT)
@@ -336,8 +348,14 @@ def _shear_slot(E0, E1, E2, E3, E4, E5, i, e, c, s):
     w0 = h * t0 - cc * x0
     w1 = h * t1 - cc * x1
     w2 = h * t2 - cc * x2
-    return (s[0] + w0 * x0, s[1] + w1 * x1, s[2] + w2 * x2,
-            s[3] + (w1 * x2 + w2 * x1), s[4] + (w0 * x2 + w2 * x0), s[5] + (w0 * x1 + w1 * x0))
+    return (
+        s[0] + w0 * x0,
+        s[1] + w1 * x1,
+        s[2] + w2 * x2,
+        s[3] + (w1 * x2 + w2 * x1),
+        s[4] + (w0 * x2 + w2 * x0),
+        s[5] + (w0 * x1 + w1 * x0),
+    )
 
 
 @njit(**_PT)
@@ -347,9 +365,11 @@ def _force_slot(Q, i, c, f):
     x0 = c[2]
     x1 = c[3]
     x2 = c[4]
-    return (f[0] + (Q[0, jp] - Q[0, jm]) * x0 + (Q[1, jp] - Q[1, jm]) * x1 + (Q[2, jp] - Q[2, jm]) * x2,
-            f[1] + (Q[3, jp] - Q[3, jm]) * x0 + (Q[4, jp] - Q[4, jm]) * x1 + (Q[5, jp] - Q[5, jm]) * x2,
-            f[2] + (Q[6, jp] - Q[6, jm]) * x0 + (Q[7, jp] - Q[7, jm]) * x1 + (Q[8, jp] - Q[8, jm]) * x2)
+    return (
+        f[0] + (Q[0, jp] - Q[0, jm]) * x0 + (Q[1, jp] - Q[1, jm]) * x1 + (Q[2, jp] - Q[2, jm]) * x2,
+        f[1] + (Q[3, jp] - Q[3, jm]) * x0 + (Q[4, jp] - Q[4, jm]) * x1 + (Q[5, jp] - Q[5, jm]) * x2,
+        f[2] + (Q[6, jp] - Q[6, jm]) * x0 + (Q[7, jp] - Q[7, jm]) * x1 + (Q[8, jp] - Q[8, jm]) * x2,
+    )
 
 
 _Z6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
@@ -557,9 +577,11 @@ def _runs_force(Q, F, r0, r1, sp, sm, st, T, rz, perm, f, lo, hi):
         z2 = rz[r, 2]
         for q in range(m):
             i = i0 + np.uint64(q)
-            a = (F[0, i] + Q[0, i] * z0 + Q[1, i] * z1 + Q[2, i] * z2,
-                 F[1, i] + Q[3, i] * z0 + Q[4, i] * z1 + Q[5, i] * z2,
-                 F[2, i] + Q[6, i] * z0 + Q[7, i] * z1 + Q[8, i] * z2)
+            a = (
+                F[0, i] + Q[0, i] * z0 + Q[1, i] * z1 + Q[2, i] * z2,
+                F[1, i] + Q[3, i] * z0 + Q[4, i] * z1 + Q[5, i] * z2,
+                F[2, i] + Q[6, i] * z0 + Q[7, i] * z1 + Q[8, i] * z2,
+            )
             a = _force_slot(Q, i, c0, a)
             a = _force_slot(Q, i, c1, a)
             a = _force_slot(Q, i, c2, a)
@@ -736,7 +758,7 @@ def _rows_force(Q, F, rows, ip, nb, et, T, perm, f, lo, hi):
 @njit(**_CHUNK)
 def _gather_soa(u, perm, U, lo, hi):
     """U[c, i] = u[perm[i], c] (u (n, 3) caller order -> U (3, >= n) plan order)."""
-    for i in range(np.uint64(lo), np.uint64(hi)):   # unsigned: no wraparound check
+    for i in range(np.uint64(lo), np.uint64(hi)):  # unsigned: no wraparound check
         p = perm[i]
         U[0, i] = u[p, 0]
         U[1, i] = u[p, 1]
@@ -751,12 +773,18 @@ def gather_soa(u, perm, U):
 @njit(**_CHUNK)
 def _copy_columns(A, dst, src, lo, hi):
     """A[:, dst[k]] = A[:, src[k]] (ghost images take their master's values)."""
-    for k in range(np.uint64(lo), np.uint64(hi)):   # unsigned: no wraparound check
+    for k in range(np.uint64(lo), np.uint64(hi)):  # unsigned: no wraparound check
         d = dst[k]
         s = src[k]
         for c in range(A.shape[0]):
             A[c, d] = A[c, s]
 
 
-__all__ = ["NSLOT", "add_shear_forces", "gather_soa", "inverse_fit_matrices", "shear_stress_pass",
-           "strain_and_normal_forces"]
+__all__ = [
+    "NSLOT",
+    "add_shear_forces",
+    "gather_soa",
+    "inverse_fit_matrices",
+    "shear_stress_pass",
+    "strain_and_normal_forces",
+]

@@ -62,6 +62,7 @@ _U1 = np.uint64(1)
 # per-point pieces (inlined; o = pair direction, literal)
 # ---------------------------------------------------------------------------------------------
 
+
 @njit(**_PT)
 def _a_pair(U0, U1, U2, jp, jm, u, o0, o1, o2, il2, knp, knm, g):
     p0 = U0[jp]
@@ -76,10 +77,20 @@ def _a_pair(U0, U1, U2, jp, jm, u, o0, o1, o2, il2, knp, knm, g):
     cp = (p0 - u[0]) * o0 + (p1 - u[1]) * o1 + (p2 - u[2]) * o2
     cm = (m0 - u[0]) * o0 + (m1 - u[1]) * o1 + (m2 - u[2]) * o2
     c = (knp * cp + knm * cm) * il2
-    return (g[0] + d0 * o0, g[1] + d0 * o1, g[2] + d0 * o2,
-            g[3] + d1 * o0, g[4] + d1 * o1, g[5] + d1 * o2,
-            g[6] + d2 * o0, g[7] + d2 * o1, g[8] + d2 * o2,
-            g[9] + c * o0, g[10] + c * o1, g[11] + c * o2)
+    return (
+        g[0] + d0 * o0,
+        g[1] + d0 * o1,
+        g[2] + d0 * o2,
+        g[3] + d1 * o0,
+        g[4] + d1 * o1,
+        g[5] + d1 * o2,
+        g[6] + d2 * o0,
+        g[7] + d2 * o1,
+        g[8] + d2 * o2,
+        g[9] + c * o0,
+        g[10] + c * o1,
+        g[11] + c * o2,
+    )
 
 
 @njit(**_PT)
@@ -98,16 +109,32 @@ def _b_pair(ER, t, jp, jm, e, o0, o1, o2, il2, kp, km, s):
     w0 = t0 - c * o0
     w1 = t1 - c * o1
     w2 = t2 - c * o2
-    return (s[0] + w0 * o0, s[1] + w1 * o1, s[2] + w2 * o2,
-            s[3] + 0.5 * (w1 * o2 + w2 * o1), s[4] + 0.5 * (w0 * o2 + w2 * o0),
-            s[5] + 0.5 * (w0 * o1 + w1 * o0))
+    return (
+        s[0] + w0 * o0,
+        s[1] + w1 * o1,
+        s[2] + w2 * o2,
+        s[3] + 0.5 * (w1 * o2 + w2 * o1),
+        s[4] + 0.5 * (w0 * o2 + w2 * o0),
+        s[5] + 0.5 * (w0 * o1 + w1 * o0),
+    )
 
 
 @njit(**_PT)
 def _c_pair(QR, t, jp, jm, o0, o1, o2, f):
-    return (f[0] + (QR[t, 0, jp] - QR[t, 0, jm]) * o0 + (QR[t, 1, jp] - QR[t, 1, jm]) * o1 + (QR[t, 2, jp] - QR[t, 2, jm]) * o2,
-            f[1] + (QR[t, 3, jp] - QR[t, 3, jm]) * o0 + (QR[t, 4, jp] - QR[t, 4, jm]) * o1 + (QR[t, 5, jp] - QR[t, 5, jm]) * o2,
-            f[2] + (QR[t, 6, jp] - QR[t, 6, jm]) * o0 + (QR[t, 7, jp] - QR[t, 7, jm]) * o1 + (QR[t, 8, jp] - QR[t, 8, jm]) * o2)
+    return (
+        f[0]
+        + (QR[t, 0, jp] - QR[t, 0, jm]) * o0
+        + (QR[t, 1, jp] - QR[t, 1, jm]) * o1
+        + (QR[t, 2, jp] - QR[t, 2, jm]) * o2,
+        f[1]
+        + (QR[t, 3, jp] - QR[t, 3, jm]) * o0
+        + (QR[t, 4, jp] - QR[t, 4, jm]) * o1
+        + (QR[t, 5, jp] - QR[t, 5, jm]) * o2,
+        f[2]
+        + (QR[t, 6, jp] - QR[t, 6, jm]) * o0
+        + (QR[t, 7, jp] - QR[t, 7, jm]) * o1
+        + (QR[t, 8, jp] - QR[t, 8, jm]) * o2,
+    )
 
 
 _Z6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
@@ -228,19 +255,69 @@ def _c_point(QR, FR, t, R, i, cst, d, wn, F, w):
 def _rows9(b_m, b_0, b_p, j, nxp):
     """Offsets of the 9 rows (dz, dy) in {-1,0,1}^2 around row j of the planes at b_m, b_0, b_p."""
     r = np.uint64(j) * nxp
-    return (b_m + r - nxp, b_m + r, b_m + r + nxp,
-            b_0 + r - nxp, b_0 + r, b_0 + r + nxp,
-            b_p + r - nxp, b_p + r, b_p + r + nxp)
+    return (
+        b_m + r - nxp,
+        b_m + r,
+        b_m + r + nxp,
+        b_0 + r - nxp,
+        b_0 + r,
+        b_0 + r + nxp,
+        b_p + r - nxp,
+        b_p + r,
+        b_p + r + nxp,
+    )
 
 
 @njit(**_PT)
 def _cst(C, k):
-    return (C[k, 0], C[k, 1], C[k, 2], C[k, 3], C[k, 4], C[k, 5], C[k, 6], C[k, 7], C[k, 8],
-            C[k, 9], C[k, 10], C[k, 11], C[k, 12], C[k, 13], C[k, 14], C[k, 15], C[k, 16], C[k, 17],
-            C[k, 18], C[k, 19], C[k, 20], C[k, 21], C[k, 22], C[k, 23], C[k, 24], C[k, 25], C[k, 26],
-            C[k, 27], C[k, 28], C[k, 29], C[k, 30], C[k, 31], C[k, 32], C[k, 33], C[k, 34], C[k, 35],
-            C[k, 36], C[k, 37], C[k, 38], C[k, 39], C[k, 40], C[k, 41], C[k, 42], C[k, 43], C[k, 44],
-            C[k, 45])
+    return (
+        C[k, 0],
+        C[k, 1],
+        C[k, 2],
+        C[k, 3],
+        C[k, 4],
+        C[k, 5],
+        C[k, 6],
+        C[k, 7],
+        C[k, 8],
+        C[k, 9],
+        C[k, 10],
+        C[k, 11],
+        C[k, 12],
+        C[k, 13],
+        C[k, 14],
+        C[k, 15],
+        C[k, 16],
+        C[k, 17],
+        C[k, 18],
+        C[k, 19],
+        C[k, 20],
+        C[k, 21],
+        C[k, 22],
+        C[k, 23],
+        C[k, 24],
+        C[k, 25],
+        C[k, 26],
+        C[k, 27],
+        C[k, 28],
+        C[k, 29],
+        C[k, 30],
+        C[k, 31],
+        C[k, 32],
+        C[k, 33],
+        C[k, 34],
+        C[k, 35],
+        C[k, 36],
+        C[k, 37],
+        C[k, 38],
+        C[k, 39],
+        C[k, 40],
+        C[k, 41],
+        C[k, 42],
+        C[k, 43],
+        C[k, 44],
+        C[k, 45],
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -248,6 +325,7 @@ def _cst(C, k):
 # loop body keeps the kernel's noalias arrays and LLVM vectorizes the x-loops without runtime
 # alias checks); the two x-end particles of a row run the same point code in scalar form.
 # ---------------------------------------------------------------------------------------------
+
 
 @njit(**_INL)
 def _plane_strain(U0, U1, U2, k, ny, nx, nxp, pl, C, rcls, xcls, d, ER, FR, t, slot):
@@ -339,12 +417,10 @@ def _stencil_force(U, F, nx, ny, nz, nxp, d, C, rcls, xcls, slabs, ER, FR, QR, l
                 if kb < 1 or kb > nz:
                     _zero_slot(QR, t, kb % 3, pl_i)
                 else:
-                    _plane_shear(ER, t, kb, ny, nx, nxp_u, pl, C, rcls, xcls, (kb - 1) % 3, kb % 3,
-                                 (kb + 1) % 3, QR)
+                    _plane_shear(ER, t, kb, ny, nx, nxp_u, pl, C, rcls, xcls, (kb - 1) % 3, kb % 3, (kb + 1) % 3, QR)
             kc = s - 1
             if kc >= k0 and kc < k1:
-                _plane_force(QR, FR, t, kc, ny, nx, nxp_u, pl, C, rcls, xcls, d, (kc - 1) % 3,
-                             kc % 3, (kc + 1) % 3, F)
+                _plane_force(QR, FR, t, kc, ny, nx, nxp_u, pl, C, rcls, xcls, d, (kc - 1) % 3, kc % 3, (kc + 1) % 3, F)
 
 
 def stencil_force(U, F, nx, ny, nz, nxp, d, C, rcls, xcls, slabs, ER, FR, QR):
@@ -356,7 +432,7 @@ def stencil_force(U, F, nx, ny, nz, nxp, d, C, rcls, xcls, slabs, ER, FR, QR):
 @njit(**_CHUNK)
 def _scatter_to_grid(a, idx, G, lo, hi):
     """G[c, idx[p]] = a[p, c] (a (n, 3) particle order -> grid)."""
-    for p in range(np.uint64(lo), np.uint64(hi)):   # unsigned: no wraparound check
+    for p in range(np.uint64(lo), np.uint64(hi)):  # unsigned: no wraparound check
         q = idx[p]
         for c in range(a.shape[1]):
             G[c, q] = a[p, c]
@@ -370,7 +446,7 @@ def scatter_to_grid(a, idx, G):
 @njit(**_CHUNK)
 def _gather_from_grid(G, idx, a, lo, hi):
     """a[p, c] = G[c, idx[p]]."""
-    for p in range(np.uint64(lo), np.uint64(hi)):   # unsigned: no wraparound check
+    for p in range(np.uint64(lo), np.uint64(hi)):  # unsigned: no wraparound check
         q = idx[p]
         for c in range(a.shape[1]):
             a[p, c] = G[c, q]
@@ -387,8 +463,10 @@ def gather_from_grid(G, idx, a):
 # ---------------------------------------------------------------------------------------------
 
 #: the 9 pair directions (+ side); bond 2k is +PAIRS[k], bond 2k+1 is -PAIRS[k]
-PAIRS = np.array([(1, 0, 0), (0, 1, 0), (0, 0, 1), (1, 1, 0), (1, -1, 0), (1, 0, 1), (1, 0, -1),
-                  (0, 1, 1), (0, 1, -1)], dtype=np.int64)
+PAIRS = np.array(
+    [(1, 0, 0), (0, 1, 0), (0, 0, 1), (1, 1, 0), (1, -1, 0), (1, 0, 1), (1, 0, -1), (0, 1, 1), (0, 1, -1)],
+    dtype=np.int64,
+)
 DIRS = np.empty((18, 3), dtype=np.int64)
 DIRS[0::2] = PAIRS
 DIRS[1::2] = -PAIRS
@@ -415,7 +493,7 @@ def _dirs_of(diff: np.ndarray, sv: np.ndarray, order: np.ndarray) -> np.ndarray:
     return np.where(sv[j] == diff, order[j], -1)
 
 
-_PLAN_ROWS = 1 << 12                  # particles per chunk of the per-entry arrays (L2-sized)
+_PLAN_ROWS = 1 << 12  # particles per chunk of the per-entry arrays (L2-sized)
 _SEED1 = np.uint64(0x243F6A8885A308D3)
 _SEED2 = np.uint64(0x13198A2E03707344)
 _NOT_LATTICE = "stencil path: a CSR entry is not a 6+12 lattice bond"
@@ -432,7 +510,7 @@ def _class_keys(gi0, ext, code, sv, order, indptr, nbr, kn, ks):
     """
     n = gi0.shape[0]
     cnt_all = np.diff(indptr)
-    if n and int(cnt_all.max()) > 18:             # > 18 entries: one repeats or is no lattice bond
+    if n and int(cnt_all.max()) > 18:  # > 18 entries: one repeats or is no lattice bond
         raise ValueError(_NOT_LATTICE)
     h = np.zeros(n, np.uint64)
     h2 = np.zeros(n, np.uint64)
@@ -460,7 +538,7 @@ def _class_keys(gi0, ext, code, sv, order, indptr, nbr, kn, ks):
         w[:, 0] = k
         w[:, 1] = knf.view(np.uint64)
         w[:, 2] = ksf.view(np.uint64)
-        nan = np.isnan(knf) | np.isnan(ksf)          # NaN != its class row in an exact check
+        nan = np.isnan(knf) | np.isnan(ksf)  # NaN != its class row in an exact check
         if nan.any():
             bad[p0:p1] |= np.bincount(lr, weights=nan, minlength=p1 - p0) > 0
         has = cnt > 0
@@ -489,17 +567,18 @@ def _class_constants(rows: np.ndarray, d: float) -> np.ndarray:
     """(ncls, 54) kn/ks/presence rows -> (ncls, NCONST) kernel constants."""
     m = rows.shape[0]
     C = np.zeros((m, NCONST))
-    C[:, C_KN:C_KN + 18] = rows[:, 0:18]
-    C[:, C_K:C_K + 18] = rows[:, 18:36] * (d * d / 4.0)
+    C[:, C_KN : C_KN + 18] = rows[:, 0:18]
+    C[:, C_K : C_K + 18] = rows[:, 18:36] * (d * d / 4.0)
     pres = rows[:, 36:54]
     x = DIRS.astype(np.float64) * d
     A = np.einsum("ck,ka,kb->cab", pres, x, x)
     S = pres @ x
     with np.errstate(divide="ignore", invalid="ignore"):
         Ai = np.linalg.inv(np.where(np.abs(np.linalg.det(A))[:, None, None] > 0, A, np.nan))
-    C[:, C_AI:C_AI + 6] = np.stack([Ai[:, 0, 0], Ai[:, 1, 1], Ai[:, 2, 2], Ai[:, 1, 2], Ai[:, 0, 2],
-                                    Ai[:, 0, 1]], axis=1)
-    C[:, C_S:C_S + 3] = S
+    C[:, C_AI : C_AI + 6] = np.stack(
+        [Ai[:, 0, 0], Ai[:, 1, 1], Ai[:, 2, 2], Ai[:, 1, 2], Ai[:, 0, 2], Ai[:, 0, 1]], axis=1
+    )
+    C[:, C_S : C_S + 3] = S
     return C
 
 
@@ -510,17 +589,17 @@ class StencilPlan:
     nx: int
     ny: int
     nz: int
-    nxp: int                  # row stride (>= nx + 2)
-    m: int                    # row length of the (k, m) grid field arrays
+    nxp: int  # row stride (>= nx + 2)
+    m: int  # row length of the (k, m) grid field arrays
     d: float
-    idx: np.ndarray           # (n,) int64 flat grid cell of every particle (caller order)
-    C: np.ndarray             # (ncls, NCONST) class constants
-    rcls: np.ndarray          # (nz+2, ny+2) class of the x-interior of each grid row
-    xcls: np.ndarray          # (nz+2, ny+2, 2) classes of the two x-end particles
-    slabs: np.ndarray         # (t+1,) z-plane ranges of the per-thread wavefronts
-    ER: np.ndarray            # (t, 6, 3 pl) strain rings (3 planes)
-    FR: np.ndarray            # (t, 3, 3 pl) normal-force rings
-    QR: np.ndarray            # (t, 9, 3 pl) Q rings
+    idx: np.ndarray  # (n,) int64 flat grid cell of every particle (caller order)
+    C: np.ndarray  # (ncls, NCONST) class constants
+    rcls: np.ndarray  # (nz+2, ny+2) class of the x-interior of each grid row
+    xcls: np.ndarray  # (nz+2, ny+2, 2) classes of the two x-end particles
+    slabs: np.ndarray  # (t+1,) z-plane ranges of the per-thread wavefronts
+    ER: np.ndarray  # (t, 6, 3 pl) strain rings (3 planes)
+    FR: np.ndarray  # (t, 3, 3 pl) normal-force rings
+    QR: np.ndarray  # (t, 9, 3 pl) Q rings
 
     @property
     def n(self) -> int:
@@ -550,8 +629,22 @@ class StencilPlan:
 
     def force(self, U: np.ndarray, F: np.ndarray) -> None:
         """F = -K U on grid fields (3, m)."""
-        stencil_force(U, F, self.nx, self.ny, self.nz, self.nxp, self.d, self.C, self.rcls,
-                      self.xcls, self.slabs, self.ER, self.FR, self.QR)
+        stencil_force(
+            U,
+            F,
+            self.nx,
+            self.ny,
+            self.nz,
+            self.nxp,
+            self.d,
+            self.C,
+            self.rcls,
+            self.xcls,
+            self.slabs,
+            self.ER,
+            self.FR,
+            self.QR,
+        )
 
     def internal_force(self, u: np.ndarray, f: np.ndarray) -> None:
         """Region-style call: flat u (caller order) -> flat f (converts both ways; for tests)."""
@@ -561,8 +654,7 @@ class StencilPlan:
         f.reshape(self.n, 3)[:] = self.from_grid(F)
 
 
-def stencil_plan(X, grid_index, indptr, nbr, kn, ks, diameter, n_threads: int | None = None,
-                 vol=None) -> StencilPlan:
+def stencil_plan(X, grid_index, indptr, nbr, kn, ks, diameter, n_threads: int | None = None, vol=None) -> StencilPlan:
     """Build the stencil plan of a box-aligned 6+12 lattice from its CSR arrays.
 
     ``kn``/``ks`` are the per-entry stiffnesses of the CSR path (e.g. ParticleRegion.kn/ks) and
@@ -595,15 +687,17 @@ def stencil_plan(X, grid_index, indptr, nbr, kn, ks, diameter, n_threads: int | 
     uh = srt[np.concatenate([[True], srt[1:] != srt[:-1]])]
     cls = np.searchsorted(uh, h).astype(np.int64)
     reps = np.empty(uh.shape[0], np.int64)
-    reps[cls] = np.arange(n)                    # one particle of each class
-    if not np.array_equal(h2, h2[reps][cls]):    # pragma: no cover
+    reps[cls] = np.arange(n)  # one particle of each class
+    if not np.array_equal(h2, h2[reps][cls]):  # pragma: no cover
         raise RuntimeError("stencil path: bond-class hash collision")
     rows = _class_rows(reps, code, sv, order, indptr, nbr, kn, ks)
     bad_list = np.flatnonzero(bad_p)
     if bad_list.size:
         bad = int(bad_list[0])
-        raise ValueError(f"stencil path: particle {bad} at {X[bad]} has bonds the box stencil cannot "
-                         "represent (joints, holes or mixed stiffnesses along a row)")
+        raise ValueError(
+            f"stencil path: particle {bad} at {X[bad]} has bonds the box stencil cannot "
+            "represent (joints, holes or mixed stiffnesses along a row)"
+        )
     C = _class_constants(rows, d)
     cv = np.zeros(n) if vol is None else np.asarray(vol, np.float64)
     C[:, C_CV] = cv[reps]
@@ -614,7 +708,7 @@ def stencil_plan(X, grid_index, indptr, nbr, kn, ks, diameter, n_threads: int | 
     nxp = nx + 2
     nxp += (-nxp) % 4
     ny2, nz2 = ny + 2, nz + 2
-    pos = gi - lo + 1                                    # padded coordinates
+    pos = gi - lo + 1  # padded coordinates
     idx = (pos[:, 2] * ny2 + pos[:, 1]) * nxp + pos[:, 0]
     m = soa_stride(nz2 * ny2 * nxp)
     grid_cls = np.full((nz2, ny2, nxp), -1, np.int64)
@@ -633,9 +727,22 @@ def stencil_plan(X, grid_index, indptr, nbr, kn, ks, diameter, n_threads: int | 
     t = max(1, min(t, nz))
     slabs = np.round(np.linspace(1, nz + 1, t + 1)).astype(np.int64)
     r = soa_stride(3 * pl)
-    return StencilPlan(nx=nx, ny=ny, nz=nz, nxp=nxp, m=m, d=d, idx=idx.astype(np.int64), C=C,
-                       rcls=rcls, xcls=xcls, slabs=slabs, ER=np.zeros((t, 6, r)),
-                       FR=np.zeros((t, 3, r)), QR=np.zeros((t, 9, r)))
+    return StencilPlan(
+        nx=nx,
+        ny=ny,
+        nz=nz,
+        nxp=nxp,
+        m=m,
+        d=d,
+        idx=idx.astype(np.int64),
+        C=C,
+        rcls=rcls,
+        xcls=xcls,
+        slabs=slabs,
+        ER=np.zeros((t, 6, r)),
+        FR=np.zeros((t, 3, r)),
+        QR=np.zeros((t, 9, r)),
+    )
 
 
 def stencil_plan_from_region(region, n_threads: int | None = None) -> StencilPlan:
@@ -646,11 +753,22 @@ def stencil_plan_from_region(region, n_threads: int | None = None) -> StencilPla
         raise ValueError("stencil path: the region has periodic ghosts; use the CSR path")
     one = getattr(region, "one_sided", None)
     if one is not None and len(one[0]):
-        raise ValueError("stencil path: the region has one-sided shear shares (hybrid formulation with "
-                         "paper and volumetric particles); use the CSR path or [lattice] shear = 'paper'")
+        raise ValueError(
+            "stencil path: the region has one-sided shear shares (hybrid formulation with "
+            "paper and volumetric particles); use the CSR path or [lattice] shear = 'paper'"
+        )
     lat = region.lattice
-    return stencil_plan(region.X, lat.grid_index, region.indptr, region.nbr, region.kn, region.ks,
-                        lat.diameter, n_threads=n_threads, vol=getattr(region, "vol_stiffness", None))
+    return stencil_plan(
+        region.X,
+        lat.grid_index,
+        region.indptr,
+        region.nbr,
+        region.kn,
+        region.ks,
+        lat.diameter,
+        n_threads=n_threads,
+        vol=getattr(region, "vol_stiffness", None),
+    )
 
 
 __all__ = ["StencilPlan", "stencil_force", "stencil_plan", "stencil_plan_from_region"]

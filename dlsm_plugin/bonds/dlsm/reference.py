@@ -65,7 +65,7 @@ def strain(X, indptr, nbr, u) -> np.ndarray:
     rows = _rows(indptr)
     dx = X[nbr] - X[rows]
     du = u[nbr] - u[rows]
-    G = _row_sum(rows, du[:, :, None] * dx[:, None, :], n)           # sum du (x) dx
+    G = _row_sum(rows, du[:, :, None] * dx[:, None, :], n)  # sum du (x) dx
     H = np.einsum("iab,ibc->iac", G, fit_inverse(X, indptr, nbr))
     return to_voigt(0.5 * (H + np.swapaxes(H, 1, 2)))
 
@@ -82,8 +82,8 @@ def energy(X, indptr, nbr, kn, ks, u, cv=None, one_sided=None) -> float:
     nrm = dx / np.sqrt(l2)[:, None]
     eps = from_voigt(strain(X, indptr, nbr, u))
     eb = 0.5 * (eps[rows] + eps[nbr])
-    t = np.einsum("iab,ib->ia", eb, nrm)                              # eps_b n
-    w = t - np.einsum("ia,ia->i", t, nrm)[:, None] * nrm              # P eps_b n
+    t = np.einsum("iab,ib->ia", eb, nrm)  # eps_b n
+    w = t - np.einsum("ia,ia->i", t, nrm)[:, None] * nrm  # P eps_b n
     kn = np.asarray(kn, float)
     ks = np.asarray(ks, float)
     per_entry = 0.5 * kn * np.einsum("ia,ia->i", du, nrm) ** 2 + 0.5 * ks * l2 * np.einsum("ia,ia->i", w, w)
@@ -92,9 +92,9 @@ def energy(X, indptr, nbr, kn, ks, u, cv=None, one_sided=None) -> float:
         i, kappa, dxo = one_sided
         l2o = np.einsum("ij,ij->i", dxo, dxo)
         t = np.einsum("iab,ib->ia", eps[i], dxo)
-        w = t - (np.einsum("ia,ia->i", t, dxo) / l2o)[:, None] * dxo    # P eps_i dx
+        w = t - (np.einsum("ia,ia->i", t, dxo) / l2o)[:, None] * dxo  # P eps_i dx
         vol += float(np.sum(0.25 * kappa * np.einsum("ia,ia->i", w, w)))
-    return float(0.5 * per_entry.sum()) + vol                         # every bond has 2 entries
+    return float(0.5 * per_entry.sum()) + vol  # every bond has 2 entries
 
 
 def internal_force(X, indptr, nbr, kn, ks, u, cv=None, one_sided=None) -> np.ndarray:
@@ -118,9 +118,9 @@ def internal_force(X, indptr, nbr, kn, ks, u, cv=None, one_sided=None) -> np.nda
     w = t - (np.einsum("ia,ia->i", t, dx) / l2)[:, None] * dx
     M = 0.5 * ks[:, None, None] * w[:, :, None] * dx[:, None, :]
     S = _row_sum(rows, 0.5 * (M + np.swapaxes(M, 1, 2)), n)
-    if cv is not None:                      # dU_v/d eps_i = cv_i tr(eps_i) I
+    if cv is not None:  # dU_v/d eps_i = cv_i tr(eps_i) I
         S += (np.asarray(cv, float) * np.trace(eps, axis1=1, axis2=2))[:, None, None] * np.eye(3)
-    if one_sided is not None and len(one_sided[0]):   # dU/d eps_i = (kappa/2) sym((P eps_i dx) (x) dx)
+    if one_sided is not None and len(one_sided[0]):  # dU/d eps_i = (kappa/2) sym((P eps_i dx) (x) dx)
         i, kappa, dxo = one_sided
         l2o = np.einsum("ij,ij->i", dxo, dxo)
         t = np.einsum("iab,ib->ia", eps[i], dxo)

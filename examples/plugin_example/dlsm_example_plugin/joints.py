@@ -18,16 +18,18 @@ from dlsm_plugin.joints.laws import require_key
 
 @dataclass(frozen=True)
 class Infilled:
-    thickness: float              # t [m]
-    fill_youngs_modulus: float    # E_f [Pa]
-    fill_poisson_ratio: float     # nu_f [-]
+    thickness: float  # t [m]
+    fill_youngs_modulus: float  # E_f [Pa]
+    fill_poisson_ratio: float  # nu_f [-]
 
     keys = ("thickness", "fill_youngs_modulus", "fill_poisson_ratio")
 
     @classmethod
     def from_params(cls, table: dict, key: str) -> "Infilled":
-        vals = [require_range(f"{key}.{k}", require_key(key, table, k), *lim)
-                for k, lim in zip(cls.keys, ((0.0, None), (0.0, None), (-1.0, 0.5)))]
+        vals = [
+            require_range(f"{key}.{k}", require_key(key, table, k), *lim)
+            for k, lim in zip(cls.keys, ((0.0, None), (0.0, None), (-1.0, 0.5)))
+        ]
         return cls(*vals)
 
     @property

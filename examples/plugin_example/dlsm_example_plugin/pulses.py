@@ -25,7 +25,7 @@ class Gaussian:
 
     @property
     def duration(self) -> float:
-        return 2.0 * self.t0           # exp(-(1.5 pi)^2) = 2e-10 of the peak at both ends
+        return 2.0 * self.t0  # exp(-(1.5 pi)^2) = 2e-10 of the peak at both ends
 
     @classmethod
     def from_params(cls, frequency=None, amplitude=1.0, key="source", **_):
@@ -34,7 +34,7 @@ class Gaussian:
     def __call__(self, t):
         t = np.asarray(t, dtype=float)
         tau = math.pi * self.frequency * (t - self.t0)
-        return np.where((t >= 0.0) & (t <= self.duration), self.amplitude * np.exp(-tau**2), 0.0)
+        return np.where((t >= 0.0) & (t <= self.duration), self.amplitude * np.exp(-(tau**2)), 0.0)
 
 
 __all__ = ["Gaussian"]
