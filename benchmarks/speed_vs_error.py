@@ -211,7 +211,7 @@ def cheapest(rows, target):
 
 
 #: FEM rows: name, cell, degree. HRZ-lumped Q2 bricks are the order-2 spectral element (GLL);
-#: HRZ-lumped P2 tets are positive but less accurate per dof than P1 (coupling/fem.py).
+#: HRZ-lumped P2 tets are positive but less accurate per dof than P1 (coupling/fem/region.py).
 FEM_ROWS = (
     ("FEM P1 tet", "tetrahedron", 1),
     ("FEM Q1 hex", "hexahedron", 1),

@@ -22,13 +22,12 @@ _FEM_NAMES = (
     "FEMMesh",
     "FEMRegion",
     "PlaneWaveSource",
-    "FieldWriter",
+    "FEMFieldWriter",
     "ColumnResult",
     "box_mesh",
     "mesh_from_gmsh",
     "run_fem_column",
     "BOX_FACES",
-    "BOUNDARY_KINDS",
 )
 
 _INTERFACE_NAMES = ("CoupledRegion", "Interface", "couple", "find_interface")

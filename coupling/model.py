@@ -20,6 +20,7 @@ from dlsm_plugin.regions.particles import ParticleRegion
 from dlsm_plugin.regions.stability import check_scene_region
 from dlsm_plugin.solver.build import build_particles
 from dlsm_plugin.solver.memory import check_fits, estimate_run_memory
+from dlsm_plugin.sources.pulses import Pulse
 
 from . import fem as cf
 from .interface import CoupledRegion, find_interface
@@ -136,7 +137,7 @@ def fem_has_face(fmesh: "cf.FEMMesh", face: str) -> bool:
 class ScaledPulse:
     """``scale * pulse(t)`` (a stress source entering the FE face as 2 Z (sigma / Z))."""
 
-    pulse: object
+    pulse: Pulse
     scale: float
 
     @property

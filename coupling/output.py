@@ -4,7 +4,7 @@ In the run folder ``DIR`` (:mod:`dlsm_plugin.io.fields`)::
 
     fields.xdmf, fields/            the particles, as in a particle run (``[output] fields``)
     fem_fields.xdmf, fem_fields/    the FE mesh: degree-1 nodal displacement and velocity
-                                    (:class:`coupling.fem.FieldWriter`)
+                                    (:class:`coupling.fem.FEMFieldWriter`)
 
 Both series hold the same steps and times (t = n dt, u[n] and v[n] = (v[n-1/2] + v[n+1/2]) / 2),
 so ParaView shows the two files opened together as one model. The particle values of interface
@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dlsm_plugin.io.fields import FieldWriter as ParticleFieldWriter
+from dlsm_plugin.io.fields import ParticleFieldWriter
 
 __all__ = ["CoupledFieldWriter"]
 
@@ -45,7 +45,7 @@ class CoupledFieldWriter:
         engine: str = "xdmf",
         state: dict | None = None,
     ):
-        from .fem import FieldWriter as FEMFieldWriter
+        from .fem import FEMFieldWriter
 
         self.region = region
         self.every = int(every)

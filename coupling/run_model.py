@@ -16,12 +16,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
 
 from dlsm_plugin.errors import SceneError
 from dlsm_plugin.solver.probes import build_probes
+
+if TYPE_CHECKING:
+    from .interface import CoupledRegion
 
 
 @dataclass
@@ -34,7 +38,7 @@ class CoupledProbes:
     particle_w: list[np.ndarray]
     fem_probes: np.ndarray  # indices of the probes in the FEM region
     S_fem: sp.csr_matrix | None  # (6 k_fem, 3 n_nodes): their stress operators, stacked
-    region: object = None  # the CoupledRegion
+    region: CoupledRegion | None = None
 
     def take(self, u: np.ndarray, v: np.ndarray):
         k = len(self.names)
@@ -47,6 +51,7 @@ class CoupledProbes:
     def stress(self, z: np.ndarray) -> np.ndarray:
         """(k, 6) stress at u[n]: FE stress operators, particle stress of the last force evaluation."""
         out = np.zeros((len(self.names), 6))
+        assert self.region is not None  # build_coupled_probes gives it
         if self.S_fem is not None:
             out[self.fem_probes] = (self.S_fem @ self.region.fem_part(z)).reshape(-1, 6)
         for i, idx in enumerate(self.particle_idx):
@@ -60,13 +65,15 @@ def build_coupled_probes(model, probes, axis: int) -> CoupledProbes:
     ``model``: the :class:`coupling.model.CoupledModel`."""
     region, fem = model.region, model.fem
     d = model.particles.lattice.diameter if model.particles is not None else None
-    rows, names, pidx, pw, S = [], [], [], [], []
+    rows, names, pidx, pw = [], [], [], []
+    S: list[sp.csr_matrix | None] = []  # per probe: its FE stress operator (None: in the particles)
     nodes_axis = fem.node_coordinates[:, axis]
     for k, p in enumerate(probes):
         point = np.asarray(p.point, float)
-        in_particles = model.particle_domain is not None and bool(
-            model.particle_domain.contains(point[None, :], tol=1e-9 * d)[0]
-        )
+        in_particles = False
+        if model.particle_domain is not None:
+            assert d is not None  # a particle domain comes with its particles
+            in_particles = bool(model.particle_domain.contains(point[None, :], tol=1e-9 * d)[0])
         if in_particles:
             ps = build_probes(model.particles, [p], axis=axis)
             idx, w = ps.particles[0], ps.weights[0]

@@ -47,7 +47,8 @@ class FEMSpec:
         h: element size per axis [m].
         shape: grid cells per axis over the domain.
         cell, degree, lumping: the FE discretisation (see :class:`coupling.fem.FEMRegion`).
-        engine: field writer for the FEM fields (``"vtx"`` or ``"xdmf"``).
+        engine: ``"vtx"`` or ``"xdmf"``, accepted for older scenes: both write ``fem_fields.xdmf``
+            (:mod:`coupling.fem.output`).
     """
 
     regions: tuple[Box, ...]
@@ -129,7 +130,8 @@ def parse_fem(
     if isinstance(hv, list):
         if len(hv) != 3:
             raise SceneError(f"{key}.h", hv, "must be one number or three [hx, hy, hz]")
-        h = tuple(require_range(f"{key}.h[{i}]", x, 0.0, None) for i, x in enumerate(hv))
+        hx, hy, hz = (require_range(f"{key}.h[{i}]", x, 0.0, None) for i, x in enumerate(hv))
+        h = (hx, hy, hz)
     else:
         h = (require_range(f"{key}.h", hv, 0.0, None),) * 3
     cell = table.get("cell", "hexahedron")
@@ -187,7 +189,7 @@ def parse_fem(
                     )
         boxes.append(b)
         names.append(str(r.get("name", f"fem{k}")))
-    spec = FEMSpec(tuple(boxes), tuple(names), h, tuple(shape), cell, int(degree), lumping, engine)
+    spec = FEMSpec(tuple(boxes), tuple(names), h, (shape[0], shape[1], shape[2]), cell, int(degree), lumping, engine)
 
     for face, kind in (boundaries or {}).items():
         if kind == "periodic":

@@ -1,4 +1,4 @@
-"""Scenes and measurements of the coupled FEM-DLSM model (used by tests/test_coupling.py and
+"""Scenes and measurements of the coupled FEM-DLSM model (used by tests/coupling/test_coupling.py and
 benchmarks/coupling_study.py).
 
 * :func:`sandwich_column` - FEM | DLSM | FEM plane-wave column (roller sides) as a scene dict.
@@ -15,6 +15,7 @@ benchmarks/coupling_study.py).
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass
@@ -245,10 +246,10 @@ def interface_reflection(
     at the probe is exactly what comes back from the interfaces: first from FEM -> DLSM, then,
     2 core / Cp later, from DLSM -> FEM (:func:`reflection_ratios`).
     """
-    kw = dict(d=d, cell=cell, degree=degree, pulse=pulse, core_d=core_d)
-    scene, times = sandwich_column(h_over_d, pulse_d, **kw)
+    column = functools.partial(sandwich_column, d=d, cell=cell, degree=degree, pulse=pulse, core_d=core_d)
+    scene, times = column(h_over_d, pulse_d)
     sim, r = _run(scene)
-    ref, _ = sandwich_column(h_over_d, pulse_d, all_fem=True, **kw)
+    ref, _ = column(h_over_d, pulse_d, all_fem=True)
     ref["time"]["dt"] = sim.dt
     _, r0 = _run(ref)
     R1, R2 = reflection_ratios(r.time, r.probes["top"]["velocity"][:, 1], r0.probes["top"]["velocity"][:, 1], times, d)
@@ -456,6 +457,7 @@ def patch_comparison(
     """
     import scipy.sparse as sp
 
+    from dlsm_plugin.geometry.box import Box
     from dlsm_plugin.solver.integrator import CentralDifference
     from dlsm_plugin.scene.parse import parse_scene
     from dlsm_plugin.solver.build import build_region
@@ -466,18 +468,19 @@ def patch_comparison(
 
     s, info = patch_scene(d, n, depth, patch, pulse_d, pulse=pulse, **scene_kw)
     scene = parse_scene(s)
-    pulse = info["pulse"]
+    assert isinstance(scene.domain, Box)  # patch_scene is a box scene
+    source_pulse = info["pulse"]  # the pulse object of the ``pulse`` name
     names = list(info["probes"])
     pts = np.array([info["probes"][k] for k in names])
     t0 = time.perf_counter()
     P = build_region(scene)
-    add_particle_patch_source(P, scene.domain, "ymax", info["patch"], pulse)
+    add_particle_patch_source(P, scene.domain, "ymax", info["patch"], source_pulse)
     t1 = time.perf_counter()
     fmesh = cf.box_mesh((scene.domain.lo, scene.domain.hi), fem_h_over_d * d, cell=cell)
     F = cf.FEMRegion(fmesh, scene.material, degree=degree, boundaries={k: scene.boundaries[k] for k in cf.BOX_FACES})
     C = CoupledRegion(None, F)
     dofs, vals = fem_patch_force(F, scene.domain, "ymax", info["patch"], scene.material.Z)
-    C.add_force(pulse, dofs, vals)
+    C.add_force(source_pulse, dofs, vals)
     t2 = time.perf_counter()
     dt = 0.8 * min(P.stable_dt(), C.stable_dt())
     n_steps = int(math.ceil(scene.time.duration / dt))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import SupportsFloat, cast
+
 
 class SceneError(ValueError):
     """A scene, CLI or API value is wrong.
@@ -27,11 +29,17 @@ class RunFailed(RuntimeError):
 
 
 def require_range(
-    key: str, value: float, lo: float | None = None, hi: float | None = None, lo_open: bool = True, hi_open: bool = True
+    key: str,
+    value: object,
+    lo: float | None = None,
+    hi: float | None = None,
+    lo_open: bool = True,
+    hi_open: bool = True,
 ) -> float:
-    """Check ``lo < value < hi`` (open or closed ends) and return ``float(value)``."""
+    """Check ``lo < value < hi`` (open or closed ends) and return ``float(value)``; ``value`` may be
+    anything a scene gives (not a number: a SceneError)."""
     try:
-        v = float(value)
+        v = float(cast(SupportsFloat, value))  # not float-convertible: TypeError / ValueError, caught
     except (TypeError, ValueError):
         raise SceneError(key, value, "must be a number") from None
     if v != v or v in (float("inf"), float("-inf")):

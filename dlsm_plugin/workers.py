@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import os
 import threading
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 
 import numba
@@ -95,7 +96,7 @@ class Chunks:
         return self._bounds
 
 
-def _launch(kernel, b: np.ndarray, args: tuple) -> None:
+def _launch(kernel: Callable[..., None], b: np.ndarray, args: tuple) -> None:
     """kernel(*args, b[c], b[c+1]) for every chunk c; chunks after the first go to the pool."""
     nchunk = b.shape[0] - 1
     if nchunk < 1:
@@ -110,7 +111,7 @@ def _launch(kernel, b: np.ndarray, args: tuple) -> None:
         fu.result()
 
 
-def run(kernel, chunks: Chunks, *args) -> None:
+def run(kernel: Callable[..., None], chunks: Chunks, *args) -> None:
     """kernel(*args, lo, hi) over every chunk of ``chunks``."""
     _launch(kernel, chunks.bounds(), args)
 

@@ -15,7 +15,7 @@ from dlsm_plugin.sources.pulses import HalfSine, make_pulse
 from dlsm_plugin.scene.parse import parse_scene
 from dlsm_plugin.solver.simulation import Simulation
 
-from conftest import column_scene, write_toml
+from tests.support import column_scene, write_toml
 
 PLUGIN = Path(__file__).resolve().parents[1] / "examples" / "plugin_example"  # the package's folder
 

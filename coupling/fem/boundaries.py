@@ -28,10 +28,7 @@ from dlsm_plugin.errors import SceneError
 
 log = logging.getLogger(__name__)
 
-__all__ = ["BOUNDARY_KINDS", "FaceTerms", "PlaneWaveSource"]
-
-#: Boundary kinds a face may have (unnamed faces are free).
-BOUNDARY_KINDS = ("free", "roller", "fixed", "viscous")
+__all__ = ["FaceTerms", "PlaneWaveSource"]
 
 
 @dataclass(frozen=True)

@@ -26,7 +26,7 @@ from dlsm_plugin.solver.simulation import StepLoop
 
 from .boundaries import PlaneWaveSource
 from .mesh import box_mesh
-from .output import FieldWriter
+from .output import FEMFieldWriter
 from .region import FEMRegion
 
 log = logging.getLogger(__name__)
@@ -145,7 +145,7 @@ def run_fem_column(
     U = np.empty((n_steps, y.size))
     Vv = np.empty((n_steps, y.size))
     E = np.empty(n_steps)
-    writer = FieldWriter(region, output, every=output_every) if output is not None else None
+    writer = FEMFieldWriter(region, output, every=output_every) if output is not None else None
     loop = StepLoop(integ, n_steps, progress=False, dt_critical=dt_crit)
     try:
         with loop:

@@ -29,14 +29,14 @@ from dlsm_plugin.io.fields import SeriesWriter
 
 from ..scene_fem import ENGINES
 
-__all__ = ["FieldWriter", "HEX_TO_VTK"]
+__all__ = ["FEMFieldWriter", "HEX_TO_VTK"]
 
 #: dolfinx (tensor-product) vertex order of a hexahedron -> VTK / XDMF order.
 HEX_TO_VTK = [0, 1, 3, 2, 4, 5, 7, 6]
 _CELLS = {"tetrahedron": ("Tetrahedron", 4), "hexahedron": ("Hexahedron", 8)}
 
 
-class FieldWriter:
+class FEMFieldWriter:
     """Displacement and velocity of a :class:`coupling.fem.region.FEMRegion` every ``every`` steps.
 
     Args:

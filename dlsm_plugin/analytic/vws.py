@@ -181,7 +181,9 @@ def _stack(
     return T_out, R_out
 
 
-def _stack_block(w, kn, spacings, Z, Cp, include_delay):
+def _stack_block(
+    w: np.ndarray, kn, spacings, Z: float, Cp: float, include_delay: bool
+) -> tuple[np.ndarray, np.ndarray]:
     iwZ = 1j * w * Z
     joint_cache: dict[float, tuple] = {}  # kn -> (t, r, t^2): joint sets usually share kn
     phase_cache: dict[float, tuple] = {}  # s -> (p, p^2)

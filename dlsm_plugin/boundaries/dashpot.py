@@ -12,7 +12,7 @@ small numba kernel listed in ``ParticleRegion.force_terms``). The split is secon
 (the plain lagged v[n-1/2] would be first order: 1.6 % against 0.9 % at lambda = 15 d) and
 stable because C_off is bounded by the diagonal part (|C_off| dt / m ~ (Cp - Cs) dt / d < 1 at
 the Courant limit). A block rotated 30 deg with its lattice, every x/y face inclined, reproduces
-the aligned block's probe histories to 0.5 % at lambda = 30 d (tests/test_gmsh.py). On a face
+the aligned block's probe histories to 0.5 % at lambda = 30 d (tests/geometry/test_gmsh.py). On a face
 normal to x, y or z C_off vanishes and C_i is the diagonal box-face dashpot exactly (rho Cp A on
 the normal dof, rho Cs A on the tangents). Rotating the dofs of surface particles into the face
 frame would make it exact but needs a per-particle frame in the integrator, which all regions share.

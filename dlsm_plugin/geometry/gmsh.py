@@ -252,7 +252,7 @@ class GmshDomain:
         if len(V):
             typical = 0.5 * float(np.median(np.ptp(V, axis=1).max(axis=1)))
             h = _grid_size(self._lo, self._hi, len(V), typical)
-            self._grid = _Grid(self._lo, self._hi, h, V.min(axis=1), V.max(axis=1))
+            self._grid: _Grid | None = _Grid(self._lo, self._hi, h, V.min(axis=1), V.max(axis=1))
         else:
             self._grid = None
         self._scale = float(np.linalg.norm(self._hi - self._lo))
@@ -310,11 +310,13 @@ class GmshDomain:
         like separate box faces (an edge particle gets the dashpot or roller of both).
         """
         if not hasattr(self, "_parts"):
-            self._parts, self._part_names = {}, {}
+            self._parts: dict[str, np.ndarray] = {}  # part name -> its triangles (node indices)
+            self._part_names: dict[str, list[str]] = {}  # surface -> its part names
         if name in self._part_names:
             return self._part_names[name]
         blocks = self.model.surface_blocks.get(name) or [self.model.surfaces[name]]
-        planes, curved = [], []
+        planes: list[tuple[np.ndarray, np.ndarray, list[np.ndarray]]] = []  # (point, normal, blocks)
+        curved: list[np.ndarray] = []
         for b in blocks:
             pts = self.nodes[np.unique(b)]
             c = pts.mean(axis=0)

@@ -92,6 +92,7 @@ def load_gmsh_model(
             except Exception as exc:
                 raise SceneError(key, gmsh_file, f"gmsh could not read it ({exc})") from None
         else:
+            assert builder is not None  # func comes from builder
             _run_builder(path, func, builder, key, parameters or {})
         if gmsh.model.getDimension() < 3 and not gmsh.model.getEntities(3):
             raise SceneError(key, gmsh_file or builder, "the model has no volume (dimension 3 entity)")
@@ -123,6 +124,7 @@ def load_gmsh_model(
 def _run_builder(path: Path, func: str, spec: str, key: str, parameters: dict) -> None:
     name = f"_dlsm_builder_{hashlib.sha1(str(path).encode()).hexdigest()[:12]}"
     modspec = importlib.util.spec_from_file_location(name, path)
+    assert modspec is not None and modspec.loader is not None  # a .py path has a source loader
     module = importlib.util.module_from_spec(modspec)
     sys.modules[name] = module
     try:

@@ -10,10 +10,10 @@ One writer, :class:`SeriesWriter`, writes every series. A series named ``NAME`` 
 
 Series of a run (``[output] fields_every``):
 
-    fields.xdmf, fields/        particles (:class:`FieldWriter`): Polyvertex cells, static material
+    fields.xdmf, fields/        particles (:class:`ParticleFieldWriter`): Polyvertex cells, static material
                                 index and volume, the fields of ``[output] fields``
     fem_fields.xdmf, fem_fields/  the FE mesh of a coupled run or an FEM column
-                                (:class:`coupling.fem.FieldWriter`): tetrahedra or hexahedra,
+                                (:class:`coupling.fem.FEMFieldWriter`): tetrahedra or hexahedra,
                                 degree-1 nodal displacement and velocity
     joints.vtu                  joint surfaces (triangles) with cell data joint, kn, ks
 
@@ -54,7 +54,7 @@ log = logging.getLogger(__name__)
 
 __all__ = [
     "CELL_TYPES",
-    "FieldWriter",
+    "ParticleFieldWriter",
     "PARTICLE_FIELDS",
     "SeriesWriter",
     "joint_surfaces",
@@ -231,7 +231,7 @@ class SeriesWriter:
         return path
 
 
-class FieldWriter:
+class ParticleFieldWriter:
     """Particle snapshots every ``every`` steps into ``out`` as the series ``fields`` (module docstring).
 
     Args:

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -58,7 +58,7 @@ class Lattice:
     rotation: np.ndarray
     global_id: np.ndarray
     n_owned: int = -1
-    ghost_master: np.ndarray = None
+    ghost_master: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
     def __post_init__(self):
         if self.n_owned < 0:
@@ -189,7 +189,7 @@ def periodic_width(rotation_deg: float, d: float, max_cells: int = 64) -> tuple[
     Uses the best rational approximation b/a of tan(theta) with a + b <= max_cells.
     """
     t = math.tan(math.radians(rotation_deg))
-    best = None
+    best: tuple[float, int, int] | None = None
     for a in range(1, max_cells + 1):
         b = round(t * a)
         if b < 0 or a + b > max_cells:
@@ -197,6 +197,8 @@ def periodic_width(rotation_deg: float, d: float, max_cells: int = 64) -> tuple[
         err = abs(math.degrees(math.atan2(b, a)) - rotation_deg)
         if best is None or err < best[0] - 1e-9:
             best = (err, a, b)
+    if best is None:  # tan(theta) < -1/2 or too steep: no b/a >= 0 with a + b <= max_cells
+        raise ValueError(f"no lattice period for rotation_deg = {rotation_deg} with a + b <= {max_cells} cells")
     _, a, b = best
     g = math.gcd(a, b) or 1
     a, b = a // g, b // g

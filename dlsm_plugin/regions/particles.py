@@ -72,8 +72,8 @@ class ParticleRegion:
         self.fixed = np.zeros(self.n_dof, dtype=bool)
         self.fixed[3 * self.n_owned :] = True  # ghosts copy their master's state (see _halo)
         self.sources: list[SourceTerm] = []
-        # extra per-particle forces, each called as term(t, f) (adds into the flat f), e.g. the
-        # explicit off-diagonal dashpot of an inclined viscous surface (gmsh_geometry.OffDiagonalDashpot)
+        # extra forces, each called by the integrator as term(t, u, v, f) (adds into the flat f), e.g.
+        # the explicit off-diagonal dashpot of an inclined viscous surface (boundaries.dashpot)
         self.force_terms: list = []
         # rock bonds: all lattice bonds except those cut by joints (rock_mask False)
         rows = lattice.rows()

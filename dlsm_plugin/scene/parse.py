@@ -11,6 +11,7 @@ import difflib
 import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING, Protocol, cast
 
 import numpy as np
 
@@ -20,6 +21,10 @@ from dlsm_plugin.errors import SceneError, require_range
 from dlsm_plugin.geometry.box import FACES, Box
 from dlsm_plugin.material import Material
 from dlsm_plugin.sources.pulses import make_pulse
+
+if TYPE_CHECKING:
+    from dlsm_plugin.bonds.law import BondLaw
+    from dlsm_plugin.geometry.gmsh import GmshDomain
 
 SECTIONS = {
     "material": {"density", "youngs_modulus", "poisson_ratio", "name"},
@@ -53,6 +58,15 @@ SECTIONS = {
 # ``reducible`` (scene.reduction). Their values are Scene.sections[name].
 FIELD_NAMES = ("displacement", "velocity", "strain", "stress")
 PROBE_AVERAGES = ("particle", "plane")
+
+
+class SceneSection(Protocol):
+    """A registered scene section (see the comment above; ``model``, ``memory``, ``reducible`` optional)."""
+
+    name: str
+
+    def parse(self, table: dict, scene: Scene) -> object:
+        """The section's value (Scene.sections[name]) from its table, checked against the rest of the scene."""
 
 
 @dataclass(frozen=True)
@@ -111,7 +125,7 @@ class Output:
 class Scene:
     material: Material
     diameter: float
-    domain: Box
+    domain: Box | GmshDomain  # a gmsh scene's domain is its geometry
     source: Source | None
     boundaries: dict
     probes: tuple[Probe, ...]
@@ -120,7 +134,7 @@ class Scene:
     lattice_kind: str = "cubic"
     joints: tuple[Joint, ...] = ()
     output: Output = field(default_factory=Output)
-    geometry: object | None = None  # a gmsh_geometry.GmshDomain (then domain is the same object)
+    geometry: object | None = None  # a geometry.gmsh.GmshDomain (then domain is the same object)
     materials: dict = field(default_factory=dict)  # physical volume name -> Material (gmsh)
     lattice_origin: tuple | None = None
     sections: dict = field(default_factory=dict)  # scene sections by name (registry.SCENE_SECTIONS) -> value
@@ -158,7 +172,12 @@ def _vec3(key: str, value) -> tuple[float, float, float]:
         raise SceneError(key, value, "must be three numbers [x, y, z]") from None
     if arr.shape != (3,) or not np.all(np.isfinite(arr)):
         raise SceneError(key, value, "must be three finite numbers [x, y, z]")
-    return tuple(float(x) for x in arr)
+    return _xyz(arr)
+
+
+def _xyz(a) -> tuple[float, float, float]:
+    """The three entries of a 3-vector as floats."""
+    return float(a[0]), float(a[1]), float(a[2])
 
 
 def _require(section: str, table: dict, key: str):
@@ -213,6 +232,7 @@ def parse_scene(data: dict, base_dir: Path | None = None, path: str | None = Non
             data,
             extra,
         )
+    assert material is not None  # [material] is required without [geometry]
 
     dom = data["domain"]
     _check_keys("domain", dom, SECTIONS["domain"])
@@ -301,8 +321,13 @@ def _with_sections(scene: Scene, data: dict, names) -> Scene:
     """The scene with its registered sections parsed (each against the rest of the scene)."""
     if not names:
         return scene
-    sections = {name: registry.get(registry.SCENE_SECTIONS, name, name).parse(data[name], scene) for name in names}
+    sections = {name: _section(name).parse(data[name], scene) for name in names}
     return replace(scene, sections=sections)
+
+
+def _section(name: str) -> SceneSection:
+    """The registered scene section ``name`` (registry.SCENE_SECTIONS)."""
+    return cast(SceneSection, registry.get(registry.SCENE_SECTIONS, name, name))
 
 
 def _lattice_options(lat: dict) -> dict:
@@ -310,7 +335,7 @@ def _lattice_options(lat: dict) -> dict:
     ``jitter_seed``. The bond law is a registered part (its object loads no kernels); ``shear`` is one
     of its formulations (a law without any refuses the key)."""
     bond_law = lat.get("bond_law", "dlsm")
-    law = registry.get(registry.BOND_LAWS, bond_law, "lattice.bond_law")
+    law = cast("BondLaw", registry.get(registry.BOND_LAWS, bond_law, "lattice.bond_law"))
     forms = tuple(law.formulations)
     if not forms and "shear" in lat:
         raise SceneError(
@@ -612,9 +637,7 @@ def _parse_gmsh_scene(data: dict, base_dir: Path, path, material, d, rot, kind, 
             plane = dom.surface_plane(sname)
             if plane is None:
                 raise SceneError(f"{key}.surface", sname, "a joint must be a planar surface")
-            joints.append(
-                Joint(tuple(map(float, plane[0])), tuple(map(float, plane[1])), kn, ks, None, name, sname, law)
-            )
+            joints.append(Joint(_xyz(plane[0]), _xyz(plane[1]), kn, ks, None, name, sname, law))
             continue
         point, normal = _joint_plane(key, j)
         if "polygon" in j:

@@ -166,6 +166,7 @@ def _fill_error(scene: Scene, geometry, exc: Exception) -> SceneError:
 def coarse_lattice_error(scene: Scene, exc: Exception) -> SceneError:
     """The error for a lattice too coarse for its box (a particle without a 3D bond star, e.g. a
     lattice as wide as the box at 45 deg): name the two keys to change."""
+    assert not isinstance(scene.domain, GmshDomain)  # a box scene (gmsh scenes: _fill_error)
     box = [list(scene.domain.lo), list(scene.domain.hi)]
     return SceneError(
         "lattice.diameter",

@@ -32,7 +32,7 @@ integrator 120), 17.5-17.7 CSR entries per particle; with the volumetric shear s
 2 922-2 962 B (volumetric), ``resource.getrusage(ru_maxrss)`` above the process before the build
 2 419-2 520 B and 2 932-3 032 B per particle, the same for gmsh and box scenes; the figures above
 give 3 056 B per particle at the peak. Field buffers: ``tracemalloc`` around one
-:meth:`dlsm_plugin.io.fields.FieldWriter.write` (80-266 B per particle for one to four fields) and
+:meth:`dlsm_plugin.io.fields.ParticleFieldWriter.write` (80-266 B per particle for one to four fields) and
 around ``write_xdmf`` of 10 000 snapshots (3 565 / 4 836 B per snapshot for two / four fields).
 
 Particles: a box holds prod(side / d + 1) lattice nodes (exact for an aligned lattice, close for a
@@ -54,6 +54,7 @@ from __future__ import annotations
 
 import math
 import os
+from typing import Any
 
 import numpy as np
 
@@ -137,7 +138,7 @@ def estimate_run_memory(scene, n_steps: int | None = None, n_particles: int | No
         arrays = n * per_particle
     parts = section_memory(scene)
     model = 0.0 if built else 1.0
-    est = {
+    est: dict[str, Any] = {
         "particles": model * n * PARTICLE_BYTES,
         "bonds": model * n * ENTRIES_PER_PARTICLE * ENTRY_BYTES,
         "plans": model * n * PLAN_BYTES,
@@ -195,13 +196,13 @@ def available_memory() -> tuple[float | None, str]:
     ):
         try:
             with open(limit_file) as f:
-                limit = f.read().strip()
+                cap = f.read().strip()
             with open(usage_file) as f:
                 usage = float(f.read().strip())
         except (OSError, ValueError):
             continue
-        if limit.isdigit() and float(limit) - usage < avail:
-            avail, where = max(0.0, float(limit) - usage), "the cgroup memory limit"
+        if cap.isdigit() and float(cap) - usage < avail:
+            avail, where = max(0.0, float(cap) - usage), "the cgroup memory limit"
         break
     return avail, where
 

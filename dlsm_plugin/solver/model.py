@@ -20,8 +20,9 @@ and reads the model through three objects:
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
-from typing import Protocol, runtime_checkable
+from typing import Protocol, cast, runtime_checkable
 
 import numpy as np
 
@@ -45,8 +46,8 @@ class Probes(Protocol):
 class FieldOutput(Protocol):
     def due(self, step: int) -> bool: ...
 
-    def write(self, step: int, t: float, u: np.ndarray, v: np.ndarray) -> None:
-        """Fields of step n at t = n dt from the whole model vectors u[n] and v[n]."""
+    def write(self, step: int, t: float, u: np.ndarray, v: np.ndarray) -> object:
+        """Fields of step n at t = n dt from the whole model vectors u[n] and v[n] (what it returns is unused)."""
 
     def state(self) -> dict:
         """JSON-able: the snapshots on disk (a resumed run's writer continues from it)."""
@@ -60,8 +61,11 @@ class Model(Protocol):
     name: str  # the registered builder's name ("particles", "coupled")
     what: str  # how errors name it ("this model")
     region: Region  # what the integrator advances
-    n_particles: int  # owned particles (the particle-steps/s figure)
     build_time: float  # s
+
+    @property
+    def n_particles(self) -> int:
+        """Owned particles (the particle-steps/s figure)."""
 
     def probes(self, probes, axis: int) -> Probes: ...
 
@@ -97,9 +101,9 @@ class ParticleModel:
         return ParticleProbes(self.region, build_probes(self.region, probes, axis=axis))
 
     def field_writer(self, out: Path, fields, every: int, state: dict | None = None) -> FieldOutput:
-        from dlsm_plugin.io.fields import FieldWriter
+        from dlsm_plugin.io.fields import ParticleFieldWriter
 
-        return FieldWriter(out, self.region, fields, every, state=state)
+        return ParticleFieldWriter(out, self.region, fields, every, state=state)
 
     def summary(self, wall: float, steps_run: int, fields: dict) -> dict:
         r = self.region
@@ -139,7 +143,8 @@ def build_model(scene, region=None) -> Model:
         if name != "particles":
             raise SceneError("region", type(region).__name__, f"a scene for the {name!r} model builds its own region")
         return build_particle_model(scene, region)
-    return registry.get(registry.REGIONS, name, "model")(scene)
+    build = cast(Callable[..., Model], registry.get(registry.REGIONS, name, "model"))  # a builder(scene)
+    return build(scene)
 
 
 __all__ = ["FieldOutput", "Model", "ParticleModel", "Probes", "build_model", "build_particle_model", "model_name"]

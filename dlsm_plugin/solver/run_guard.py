@@ -132,8 +132,12 @@ def _sources(region):
 
 def _points(region):
     """(positions (k, 3), owned (k,) bool, describe(point) -> dict): the points carrying dofs 3p..3p+2."""
-    particles = getattr(region, "particles", None) if hasattr(region, "n_p3") else region
-    fem = getattr(region, "fem", None) if hasattr(region, "n_p3") else None
+    if hasattr(region, "n_p3"):  # a coupled region: its particles, then its FE nodes
+        particles, fem = getattr(region, "particles", None), getattr(region, "fem", None)
+    elif hasattr(region, "node_coordinates"):  # an FE region alone
+        particles, fem = None, region
+    else:
+        particles, fem = region, None
     parts, owned = [], []
     n_p = 0
     if particles is not None:

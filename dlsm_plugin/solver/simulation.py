@@ -91,7 +91,7 @@ class StepLoop:
 
         self.integ, self.n_steps, self.report = integ, n_steps, report
         self.guard = None if dt_critical is None else RunGuard(integ, dt_critical, n_steps)
-        self.failure = None
+        self.failure: RunFailure | None = None
         self._checked = (-1, False)  # (steps, thorough) of the last check
         self.first = integ.step_index
         self.stop_at = n_steps if stop_after_steps is None else min(n_steps, self.first + int(stop_after_steps))
@@ -166,7 +166,7 @@ class Simulation:
         check_fits(estimate_run_memory(scene, self.n_steps, self.model.n_particles, built=True))  # exact step count
         self.recorder = ProbeRecorder(self.probes.names, self.n_steps // every + 1)
         self.integrator = CentralDifference(self.region, self.dt)
-        self._field_state = None  # field snapshots already on disk (set by restore)
+        self._field_state: dict | None = None  # field snapshots already on disk (set by restore)
         self._first_step = 0
 
     def restore(self, path: str | Path) -> None:
@@ -243,8 +243,10 @@ class Simulation:
                     else:
                         integ.advance()
                     if snap:
+                        assert fields is not None  # snap: fields.due(n)
                         fields.write(n, n * self.dt, u_n, 0.5 * (v_before + integ.v))
                     if ckpt_every and (n + 1) % ckpt_every == 0 and n + 1 < self.n_steps and loop.sound():
+                        assert out is not None  # ckpt_every is 0 without out
                         self.save_checkpoint(out, fields)
         finally:
             if fields is not None:
@@ -273,7 +275,7 @@ class Simulation:
         fields: dict | None = None,
     ) -> RunResult:
         rec, steps = self.recorder, self.n_steps
-        summary = {"dlsm_plugin_version": __version__, "model": self.model.name}
+        summary: dict[str, object] = {"dlsm_plugin_version": __version__, "model": self.model.name}
         summary.update(self.model.summary(wall, steps_run, fields or {}))
         summary.update(
             {

@@ -13,11 +13,37 @@ from __future__ import annotations
 import csv
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Protocol, cast
 
 import numpy as np
 
 from dlsm_plugin import registry
 from dlsm_plugin.errors import SceneError, require_range
+
+
+class Pulse(Protocol):
+    """An incident pulse: ``pulse(t)`` (ndarray, the amplitude's units) with support ``duration`` (s)."""
+
+    @property
+    def duration(self) -> float: ...
+
+    def __call__(self, t) -> np.ndarray: ...
+
+
+class PulseClass(Protocol):
+    """What the group ``dlsm_plugin.pulses`` registers: a pulse class with a ``from_params`` classmethod."""
+
+    def from_params(
+        self,
+        *,
+        frequency: float | None,
+        amplitude: float,
+        cycles: float,
+        file: str | None,
+        delay: float | None,
+        key: str,
+    ) -> Pulse:
+        """The pulse; :func:`make_pulse` passes every parameter by name (a class takes those it needs)."""
 
 
 @dataclass(frozen=True)
@@ -160,13 +186,13 @@ def make_pulse(
     file: str | None = None,
     delay: float | None = None,
     key: str = "source",
-):
+) -> Pulse:
     """Build a registered pulse by name (its class's ``from_params``), validating its parameters.
 
     A pulse class registered in ``dlsm_plugin.sources.pulses`` is a frozen dataclass with ``duration`` and
     ``__call__(t)``, and a classmethod ``from_params(frequency, amplitude, cycles, file, delay, key)``
     that checks what it needs (errors name ``key.<parameter>``)."""
-    cls = registry.get(registry.PULSES, name, f"{key}.pulse")
+    cls = cast(PulseClass, registry.get(registry.PULSES, name, f"{key}.pulse"))
     amplitude = require_range(f"{key}.amplitude", amplitude)
     return cls.from_params(frequency=frequency, amplitude=amplitude, cycles=cycles, file=file, delay=delay, key=key)
 
@@ -178,4 +204,14 @@ def need_frequency(name: str, frequency, key: str) -> float:
     return require_range(f"{key}.frequency", frequency, 0.0, None)
 
 
-__all__ = ["HalfSine", "Ricker", "SineCycles", "Tabulated", "make_pulse", "need_frequency", "pulse_names"]
+__all__ = [
+    "HalfSine",
+    "Pulse",
+    "PulseClass",
+    "Ricker",
+    "SineCycles",
+    "Tabulated",
+    "make_pulse",
+    "need_frequency",
+    "pulse_names",
+]

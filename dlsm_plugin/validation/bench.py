@@ -23,8 +23,13 @@ import sys
 import tempfile
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from dlsm_plugin.bonds.dlsm.csr_plan import CSRPlan
+    from dlsm_plugin.bonds.dlsm.kernels_stencil import StencilPlan
 
 PATHS = ("csr", "stencil", "rows")
 
@@ -123,12 +128,12 @@ def box_arrays(shape, d: float = 1e-3, material=None, order: str = "morton", she
 def _timeit(fn, repeats: int, warmup: int = 2) -> dict:
     for _ in range(warmup):
         fn()
-    ts = []
+    times = []
     for _ in range(repeats):
         t = time.perf_counter()
         fn()
-        ts.append(time.perf_counter() - t)
-    ts = np.array(ts)
+        times.append(time.perf_counter() - t)
+    ts = np.array(times)
     return {"median_s": float(np.median(ts)), "min_s": float(ts.min()), "repeats": int(repeats)}
 
 
@@ -203,7 +208,7 @@ class _Step:
         if path == "csr":
             from dlsm_plugin.bonds.dlsm.csr_plan import lattice_order, plan_csr
 
-            self.plan = plan_csr(
+            self.plan: CSRPlan | StencilPlan = plan_csr(
                 box.X, box.indptr, box.nbr, box.kn, box.ks, order=lattice_order(box.grid_index), vol=box.vol
             )
             self.u, self.v, self.f, self.a, self.b = u, np.zeros(3 * n), np.zeros(3 * n), a, b
@@ -291,7 +296,7 @@ def measure_path(path: str, box: BoxArrays, threads=(1, 2), repeats: int = 11) -
 
     s = _Step(path, box)
     s.step()  # compile / warm
-    out = {
+    out: dict[str, Any] = {
         "path": path,
         "setup_s": s.setup_s,
         "plan": s.info,

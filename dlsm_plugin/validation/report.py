@@ -188,7 +188,8 @@ def write_report(results: dict, out: Path) -> Path:
     if series:
         with atomic_path(out / "waveforms.npz") as tmp:
             with open(tmp, "wb") as fh:
-                np.savez(fh, **series)
+                # numpy's stub lets a ** dict fill savez's allow_pickle: bool; the keys are "<study>_<series>"
+                np.savez(fh, **series)  # type: ignore[arg-type]
     lines = [
         "# DLSM validation report",
         "",

@@ -7,13 +7,14 @@ builds its model, finds the smallest eigenvalues of B = M^-1/2 K M^-1/2 (dense: 
 discrete energy H[1/2] by more than 1 / (1 - 0.8^2) = 2.78 (the largest KE/H of a stable mode at
 0.8 dt_crit), and H is conserved. An indefinite K makes KE grow without bound.
 
-Used by tests/test_stability.py (a subset) and ``benchmarks/stability_matrix.py`` (the table of
+Used by tests/validation/test_stability_matrix.py (a subset) and ``benchmarks/stability_matrix.py`` (the table of
 docs/validation.md).
 """
 
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import numpy as np
 
@@ -26,7 +27,7 @@ def _material(nu: float) -> dict:
 
 
 def _cube(nu: float, rot: float = 0.0, faces: dict | None = None, joints=(), lattice=None) -> dict:
-    s = {
+    s: dict[str, Any] = {
         "material": _material(nu),
         "lattice": {"kind": "cubic", "diameter": D, "rotation_deg": rot},
         "domain": {"box": [[0.0, 0.0, 0.0], [N * D, N * D, N * D]], "reduce": False},
@@ -131,6 +132,8 @@ def build(scene_dict: dict, shear: str = "hybrid"):
 
 def energy_run(region, steps: int = 10_000, safety: float = 0.8, seed: int = 0) -> dict:
     """Undamped central differences from a random displacement: max KE / H[1/2] and the drift of H."""
+    if steps < 2:
+        raise ValueError(f"energy_run: steps = {steps}; the energy drift needs steps >= 2")
     from dlsm_plugin.solver.integrator import CentralDifference, shadow_energy
 
     region.damping[:] = 0.0  # undamped: H must be conserved exactly
@@ -156,6 +159,7 @@ def energy_run(region, steps: int = 10_000, safety: float = 0.8, seed: int = 0) 
         un = integ.u.copy() if n == steps - 1 else None
         integ.advance()
         region.internal_force(integ.u, integ.f)
+    assert un is not None  # copied at the last step, n = steps - 1
     H = shadow_energy(region.mass, integ.v, un, integ.f)
     return {"ke_over_H": ke_max / H0, "H_drift": abs(H / H0 - 1.0), "steps": steps, "dt": dt}
 

@@ -598,6 +598,7 @@ def internal_force_csr(u: np.ndarray, f: np.ndarray, plan: CSRPlan) -> None:
 
 def strain_pass(p: CSRPlan) -> None:
     """Pass A of a "runs" plan: strain E and normal forces F from U (threads: :mod:`workers`)."""
+    assert p.run_chunks is not None and p.slow_chunks is not None  # set for a "runs" plan
     workers.run(_runs_strain, p.run_chunks, p.U, p.run_start, p.run_stop, p.sp, p.sm, p.st, p.T, p.ra, p.E, p.F)
     if p.slow_rows.size:
         workers.run(
@@ -607,6 +608,7 @@ def strain_pass(p: CSRPlan) -> None:
 
 def shear_pass(p: CSRPlan) -> None:
     """Pass B of a "runs" plan: Q = S A^-1 from the strain E (streaming when no bond has ks != 0)."""
+    assert p.run_chunks is not None and p.slow_chunks is not None  # set for a "runs" plan
     if p.has_shear:
         workers.run(_runs_shear, p.run_chunks, p.E, p.run_start, p.run_stop, p.sp, p.mb, p.sb, p.T, p.ra, p.CV, p.Q)
     else:
@@ -619,6 +621,7 @@ def shear_pass(p: CSRPlan) -> None:
 
 def force_pass(p: CSRPlan, f2: np.ndarray) -> None:
     """Pass C of a "runs" plan: f (n, 3), caller order, from F and Q."""
+    assert p.run_chunks is not None and p.slow_chunks is not None  # set for a "runs" plan
     workers.run(_runs_force, p.run_chunks, p.Q, p.F, p.run_start, p.run_stop, p.sp, p.sm, p.st, p.T, p.rz, p.perm, f2)
     if p.slow_rows.size:
         workers.run(_rows_force, p.slow_chunks, p.Q, p.F, p.slow_rows, p.slow_ip, p.slow_nb, p.slow_et, p.T, p.perm, f2)

@@ -19,9 +19,9 @@ from dlsm_plugin.io.files import read_probes_h5
 from dlsm_plugin.scene.parse import parse_scene
 from dlsm_plugin.solver.simulation import Simulation, write_run
 
-from conftest import column_scene, write_toml
+from tests.support import column_scene, TESTS, write_toml
 
-HERE = Path(__file__).parent
+HERE = TESTS
 
 
 def _column(**extra):
@@ -148,6 +148,7 @@ def test_periodic_checkpoints(tmp_path):
     assert int(ck["step_index"]) == 50  # the interruption's, after the periodic ones
 
 
+@pytest.mark.slow
 def test_sigint_to_a_subprocess_then_resume(tmp_path):
     """SIGINT during ``dlsm run``: exit 130, probes flushed, checkpoint; ``--resume`` == uninterrupted."""
     s = column_scene(length=0.1, d=1e-3, probes=[("mid", 0.05)])

@@ -1,7 +1,6 @@
 """Every example scene runs through `dlsm run` and checks its key number."""
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,8 +11,9 @@ from dlsm_plugin.io.files import read_probes_h5
 from dlsm_plugin.material import PAPER_ROCK
 from dlsm_plugin.sources.pulses import HalfSine
 from dlsm_plugin.scene.parse import load_scene
+from tests.support import ROOT
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+EXAMPLES = ROOT / "examples"
 
 
 def run_example(name, tmp_path):
@@ -22,6 +22,7 @@ def run_example(name, tmp_path):
     return read_probes_h5(out / "probes.h5"), json.loads((out / "summary.json").read_text())
 
 
+@pytest.mark.slow
 def test_intact_column_example(tmp_path):
     (t, probes), summary = run_example("intact_column", tmp_path)
     for key in ("n_particles", "n_bonds", "dt", "n_steps", "wall_time_s", "particle_steps_per_s"):
@@ -39,7 +40,10 @@ def _peak_ratio(t, probes, t_incident):
     return vt.max() / vi[t < t_incident].max()
 
 
-@pytest.mark.parametrize("name,tol", [("single_joint", 5e-3), ("joint_set", 1e-2), ("rotated_lattice", 1e-2)])
+@pytest.mark.parametrize(
+    "name,tol",
+    [("single_joint", 5e-3), ("joint_set", 1e-2), pytest.param("rotated_lattice", 1e-2, marks=pytest.mark.slow)],
+)
 def test_jointed_examples_match_vws(name, tol, tmp_path):
     # the issue's bars at lr ~ 1/420: |T1| within 0.5 %, |TN| and rotated lattices within 1 %
     (t, probes), _ = run_example(name, tmp_path)

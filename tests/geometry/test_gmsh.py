@@ -1,15 +1,13 @@
 """gmsh geometry: volumes filled with particles, named surfaces for boundaries, source and joints,
-heterogeneous materials, and the two gmsh examples end to end."""
+heterogeneous materials (the two gmsh examples end to end: tests/end_to_end/test_gmsh_examples.py)."""
 
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from dlsm_plugin.cli import main
 from dlsm_plugin.errors import SceneError
 from dlsm_plugin.geometry.gmsh_file import load_domain
 from dlsm_plugin.lattice.cubic import cubic_lattice
@@ -17,9 +15,9 @@ from dlsm_plugin.material import PAPER_ROCK, Material
 from dlsm_plugin.scene.parse import parse_scene
 from dlsm_plugin.solver.build import build_region
 from dlsm_plugin.solver.simulation import Simulation
+from tests.support import TESTS
 
-HERE = Path(__file__).parent
-EXAMPLES = HERE.parent / "examples"
+HERE = TESTS
 MODELS = str(HERE / "gmsh_models.py")
 ROCK = {"density": PAPER_ROCK.rho, "youngs_modulus": PAPER_ROCK.E, "poisson_ratio": PAPER_ROCK.nu}
 
@@ -244,29 +242,3 @@ def test_inclined_viscous_faces_behave_like_aligned_ones():
     late0 = np.abs(r0.probes["mid"]["velocity"][-50:]).max()
     late1 = np.abs(r1.probes["mid"]["velocity"][-50:]).max()
     assert late1 < 0.05 and late1 < 2 * late0 + 1e-3
-
-
-# --- the examples ------------------------------------------------------------------------------
-
-
-@pytest.mark.parametrize("name", ["cylinder_two_joints", "block_finite_joint"])
-def test_gmsh_example_runs_end_to_end(name, tmp_path):
-    import json
-
-    import meshio
-
-    from dlsm_plugin.io.fields import read_fields
-    from dlsm_plugin.io.plots import render_snapshot
-
-    out = tmp_path / name
-    assert main(["run", str(EXAMPLES / f"{name}.toml"), "--out", str(out), "--quiet"]) == 0
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["completed"] and summary["n_joint_bonds"] > 0
-    points, steps = read_fields(out / "fields.xdmf")
-    assert points.shape == (summary["n_particles"], 3) and len(steps) > 5
-    t, data = steps[len(steps) // 2]
-    assert data["velocity"].shape == points.shape and np.abs(data["velocity"]).max() > 0.1
-    joints = meshio.read(out / "joints.vtu")
-    assert joints.cells_dict["triangle"].shape[0] > 0
-    png = render_snapshot(out / "fields.xdmf", tmp_path / f"{name}.png", index=len(steps) // 2)
-    assert png.stat().st_size > 10_000

@@ -10,7 +10,7 @@ from dlsm_plugin.scene.reduction import reduce_scene
 from dlsm_plugin.scene.parse import parse_scene
 from dlsm_plugin.solver.simulation import Simulation
 
-from conftest import column_scene
+from tests.support import column_scene
 
 
 @pytest.mark.parametrize("rotation,periods", [(0.0, (4, 3)), (45.0, (3, 2))])

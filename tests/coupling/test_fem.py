@@ -352,7 +352,7 @@ def test_field_writer_series_reads_back(tmp_path, cell, degree, engine):
         return np.column_stack([np.sin(x[:, 0] + 2 * x[:, 1]), x[:, 2] ** 2, x[:, 0] * x[:, 1] - x[:, 2]])
 
     u = f(r.node_coordinates).ravel()
-    w = cf.FieldWriter(r, tmp_path, every=2, engine=engine)
+    w = cf.FEMFieldWriter(r, tmp_path, every=2, engine=engine)
     for n in range(5):
         if w.due(n):
             w.write(n, n * 1e-6, n * u, -u)
@@ -393,21 +393,21 @@ def test_field_writer_series_reads_back(tmp_path, cell, degree, engine):
 def test_field_writer_resumes_and_refuses_bad_input(tmp_path):
     r = cf.FEMRegion(cf.box_mesh(((0, 0, 0), (1, 1, 1)), 0.5, "hexahedron"), PAPER_ROCK)
     u = np.ones(r.n_dof)
-    w = cf.FieldWriter(r, tmp_path, every=1)
+    w = cf.FEMFieldWriter(r, tmp_path, every=1)
     for n in range(3):
         w.write(n, n * 1.0, n * u, u)
     state = w.state()
     w.write(3, 3.0, 3 * u, u)  # after the checkpoint: redone by the resumed run
-    w = cf.FieldWriter(r, tmp_path, every=1, state=state)
+    w = cf.FEMFieldWriter(r, tmp_path, every=1, state=state)
     assert len(_series(tmp_path / "fem_fields.xdmf")[2]) == 3
     w.write(3, 3.0, 30 * u, u)
     w.close()
     steps = _series(tmp_path / "fem_fields.xdmf")[2]
     assert [t for t, _ in steps] == [0.0, 1.0, 2.0, 3.0] and steps[3][1]["displacement"].max() == 30.0
     with pytest.raises(SceneError, match="fem.engine"):
-        cf.FieldWriter(r, tmp_path, engine="bp")
+        cf.FEMFieldWriter(r, tmp_path, engine="bp")
     with pytest.raises(SceneError, match="fields_every"):
-        cf.FieldWriter(r, tmp_path, every=0)
+        cf.FEMFieldWriter(r, tmp_path, every=0)
 
 
 def test_column_writes_fields(tmp_path):
@@ -440,6 +440,7 @@ def test_the_run_guard_watches_an_fem_run():
                 integ.v[3 * node + 1] = np.nan
     assert loop.failure is not None and integ.step_index == 32 and "non-finite" in loop.failure.what
     assert loop.failure.position == pytest.approx(tuple(r.node_coordinates[node]))
+    assert loop.failure.node == node and loop.failure.particle is None  # named an FE node, not a particle
 
 
 def test_package_import_is_light():

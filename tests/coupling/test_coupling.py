@@ -16,14 +16,13 @@ import json
 import math
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 pytest.importorskip("dolfinx_solver")
 
-from conftest import column_scene  # noqa: E402
+from tests.support import ROOT, column_scene  # noqa: E402
 from coupling.studies import energy_history, free_block  # noqa: E402
 from dlsm_plugin.errors import SceneError  # noqa: E402
 from dlsm_plugin.solver.integrator import CentralDifference  # noqa: E402
@@ -32,7 +31,6 @@ from dlsm_plugin.scene.parse import parse_scene  # noqa: E402
 from dlsm_plugin.solver.simulation import Simulation  # noqa: E402
 
 pytestmark = pytest.mark.fem
-ROOT = Path(__file__).resolve().parents[1]
 CP = PAPER_ROCK.Cp
 D = 1e-3
 

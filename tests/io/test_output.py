@@ -13,14 +13,11 @@ import pytest
 from dlsm_plugin import __version__
 from dlsm_plugin.cli import main
 from dlsm_plugin.io import fields as fields_mod
-from dlsm_plugin.io.fields import FieldWriter, SeriesWriter, read_fields, write_joints_mesh
+from dlsm_plugin.io.fields import ParticleFieldWriter, SeriesWriter, read_fields, write_joints_mesh
 from dlsm_plugin.scene.parse import load_scene, parse_scene
 from dlsm_plugin.solver.build import build_region
-from dlsm_plugin.solver.simulation import Simulation, _progress
 
-from conftest import column_scene, write_toml
-
-HERE = Path(__file__).parent
+from tests.support import column_scene, write_toml
 
 
 def _scene_file(tmp_path, **output):
@@ -86,7 +83,7 @@ def test_strain_and_stress_use_the_xdmf_tensor6_order(tmp_path):
     u = region.X @ E.T
     f = np.zeros(region.n_dof)
     region.internal_force(u.ravel(), f)
-    w = FieldWriter(tmp_path, region, ("strain", "stress"), 1)
+    w = ParticleFieldWriter(tmp_path, region, ("strain", "stress"), 1)
     w.write(0, 0.0, u, np.zeros_like(u))
     _, steps = read_fields(tmp_path / "fields.xdmf")
     strain, stress = steps[0][1]["strain"], steps[0][1]["stress"]
@@ -177,14 +174,3 @@ def test_plot_errors_are_scene_errors(run_dir, tmp_path, capsys):
     assert main(["plot", str(run_dir), "--field", "pressure", "--snapshot-only", "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert "--field = 'pressure'" in err and "Traceback" not in err
-
-
-def test_progress_bar(capsys):
-    _progress(500, 1000, 2.0, done=500)
-    err = capsys.readouterr().err
-    assert "500/1000 steps" in err and "250 steps/s" in err and "ETA   2.0 s" in err
-    # quiet when stderr is not a terminal (as under pytest) or when asked
-    s = column_scene(length=0.01, d=1e-3)
-    Simulation(parse_scene(s)).run()
-    Simulation(parse_scene(s)).run(progress=False)
-    assert capsys.readouterr().err == ""

@@ -19,11 +19,13 @@ def quick_results():
     return run_suite(SuiteConfig.quick_config())
 
 
+@pytest.mark.slow
 def test_quick_suite_meets_every_acceptance_figure(quick_results):
     failed = [(c, m) for c, ok, m in criteria(quick_results) if not ok]
     assert not failed, failed
 
 
+@pytest.mark.slow
 def test_single_joint_matches_vws(quick_results):
     # lr = 1/100: the 20 kHz half-sine spans 50 particles per half wavelength; dispersion shifts |T1|
     # by < 0.1 %, inside the 0.5 % bar
@@ -35,6 +37,7 @@ def test_single_joint_matches_vws(quick_results):
         assert r["T1_harmonic"] < r["T_dlsm"] < 1.0
 
 
+@pytest.mark.slow
 def test_intact_error_falls_with_lr(quick_results):
     rows = sorted(quick_results["studies"]["intact_lr"]["rows"], key=lambda r: -r["lr"])
     errs = [r["l2_error_mean"] for r in rows]

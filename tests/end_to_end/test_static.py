@@ -8,7 +8,7 @@ from dlsm_plugin.lattice.cubic import cubic_lattice
 from dlsm_plugin.material import Material
 from dlsm_plugin.regions.particles import ParticleRegion
 
-from conftest import stiffness_matrix
+from tests.support import stiffness_matrix
 
 N = 6  # cells per side: 343 particles, K is 1029 x 1029
 

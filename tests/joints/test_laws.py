@@ -3,13 +3,12 @@
 import numpy as np
 import pytest
 
-from dlsm_plugin import SceneError
 from dlsm_plugin.lattice.cubic import periodic_width
 from dlsm_plugin.material import PAPER_ROCK
 from dlsm_plugin.scene.parse import parse_scene
 from dlsm_plugin.solver.build import build_region
 
-from conftest import column_scene, stiffness_matrix
+from tests.support import column_scene, stiffness_matrix
 
 M, G = PAPER_ROCK.p_modulus, PAPER_ROCK.G
 
@@ -95,29 +94,3 @@ def test_law_on_rotated_lattices(rotation, ratio):
     comp_0, _ = column_compliance(intact, w, d, n_cells * d, 1)
     extra = (comp_j - comp_0 - 1 / kn) / (d / M)
     assert 0.0 <= extra < 0.6, extra
-
-
-def test_joint_that_cuts_no_bond_is_refused():
-    s = column_scene(length=0.02, d=1e-3, joints=[{"point": [0, 0.5, 0], "normal": [0, 1, 0], "kn": 1e12}])
-    with pytest.raises(SceneError, match="cuts no bond"):
-        build_region(parse_scene(s))
-
-
-def test_finite_joint_cuts_only_inside_its_polygon():
-    d = 1e-3
-    s = column_scene(length=0.01, width_cells=8, d=d)
-    del s["source"]
-    s["joints"] = [
-        {
-            "point": [0, 0.0045, 0],
-            "normal": [0, 1, 0],
-            "kn": 1e12,
-            "polygon": [[0.002, 0.0045, 0.002], [0.006, 0.0045, 0.002], [0.006, 0.0045, 0.006], [0.002, 0.0045, 0.006]],
-        }
-    ]
-    region = build_region(parse_scene(s))
-    mid = 0.5 * (region.X[region.pairs.i] + region.X[region.pairs.j])
-    assert region.pairs.n_bonds > 0
-    assert np.all((mid[:, 0] > 0.002 - d) & (mid[:, 0] < 0.006 + d) & (mid[:, 2] > 0.002 - d) & (mid[:, 2] < 0.006 + d))
-    # 4 x 4 mm of joint: about 5 cut bonds per d^2 (one face and four edge bonds per column)
-    assert region.pairs.n_bonds == pytest.approx(5 * 16, rel=0.3)

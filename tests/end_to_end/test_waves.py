@@ -9,7 +9,7 @@ from dlsm_plugin.scene.parse import parse_scene
 from dlsm_plugin.solver.build import build_region
 from dlsm_plugin.solver.simulation import Simulation
 
-from conftest import column_scene
+from tests.support import column_scene
 
 Cp, Cs = PAPER_ROCK.Cp, PAPER_ROCK.Cs
 

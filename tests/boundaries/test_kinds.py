@@ -3,25 +3,23 @@ function: a plugin kind works on box faces, gmsh surfaces and FE faces without t
 
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from dlsm_plugin import registry
-from dlsm_plugin.boundaries.apply import apply_boundary
-from dlsm_plugin.boundaries.faces import FaceLayer, face_layer
+from dlsm_plugin.boundaries.faces import face_layer
 from dlsm_plugin.boundaries.kinds import FIXED_YZ, ROLLER, VISCOUS, BoundaryKind, boundary_kind
 from dlsm_plugin.errors import SceneError
-from dlsm_plugin.geometry.box import Box, BoxPart
+from dlsm_plugin.geometry.box import BoxPart
 from dlsm_plugin.material import PAPER_ROCK
 from dlsm_plugin.scene.parse import parse_scene
 from dlsm_plugin.solver.build import build_region
 from dlsm_plugin.solver.simulation import Simulation
 
-from conftest import column_scene
+from tests.support import column_scene, TESTS
 
-MODELS = str(Path(__file__).parent / "gmsh_models.py")
+MODELS = str(TESTS / "gmsh_models.py")
 ROCK = {"density": PAPER_ROCK.rho, "youngs_modulus": PAPER_ROCK.E, "poisson_ratio": PAPER_ROCK.nu}
 D = 1e-3
 #: A plugin kind: absorbing in the face plane's x and y, out-of-plane z held (a plane-strain slab).
@@ -123,44 +121,3 @@ def test_plugin_kind_on_fe_and_particle_faces_of_a_coupled_scene(plugin_kind):
     assert np.all(extra % 3 == 2) and np.array_equal(extra // 3, nodes[~ref.fem.fixed.reshape(-1, 3)[nodes, 2]])
     layer = face_layer(ref.particles, BoxPart(box, ref.particle_domain), "xmin")
     _check_plugin_face(m.particles, ref.particles, layer.particles)
-
-
-def test_face_layers_share_the_face_area():
-    """Box face: A V_i / sum V; the particle part of a coupled scene: 2 V_i / d (the same areas on an
-    aligned lattice filling the box); a part that does not reach the face: no layer."""
-    s = parse_scene(column_scene(length=0.006, width_cells=3, d=D))
-    region = build_region(s)
-    box = s.domain
-    for face in ("xmin", "ymax"):
-        full = face_layer(region, box, face)
-        part = face_layer(region, BoxPart(box, box), face)
-        assert np.array_equal(full.particles, part.particles)
-        assert np.allclose(full.area, part.area, rtol=1e-12) and np.isclose(full.area.sum(), box.face_area(face))
-        assert set(np.round(full.area / D**2, 12)) == {0.25, 0.5, 1.0}
-    low = Box((0.0, 0.0, 0.0), (0.003, 0.003, 0.003))
-    assert face_layer(region, BoxPart(box, low), "ymax") is not None
-    empty = build_region(parse_scene(column_scene(length=0.006, width_cells=3, d=D)))
-    empty.X = empty.X - np.array([0.0, 0.1, 0.0])  # moved off the ymax plane
-    assert face_layer(empty, BoxPart(box, low), "ymax") is None
-    with pytest.raises(SceneError, match=r"boundaries\.ymax = 'ymax': no particle lies on this face"):
-        face_layer(empty, box, "ymax")
-
-
-def test_dashpot_on_an_inclined_face_is_the_rotated_aligned_one():
-    """The one dispatcher: an aligned face gets the diagonal dashpot (rho Cp A normal, rho Cs A
-    tangential) and no explicit term; an inclined one the 3x3 blocks, off-diagonal part explicit."""
-    region = build_region(parse_scene(column_scene(length=0.004, width_cells=2, d=D, bottom="free")))
-    region.damping[:] = 0.0
-    p = np.array([0, 1])
-    apply_boundary(region, FaceLayer(p, np.array([1e-6, 2e-6]), np.array([0.0, -1.0, 0.0])), "viscous", "k")
-    m = region.materials[0]
-    assert np.array_equal(region.damping.reshape(-1, 3)[p], np.array([[m.Zs, m.Z, m.Zs]]) * [[1e-6], [2e-6]])
-    assert not region.force_terms
-    region.damping[:] = 0.0
-    n = np.array([[np.cos(0.5), np.sin(0.5), 0.0]] * 2)
-    apply_boundary(region, FaceLayer(p, np.array([1e-6, 1e-6]), n, "tilted"), "viscous", "k")
-    (term,) = region.force_terms
-    C = 1e-6 * (m.Z * np.outer(n[0], n[0]) + m.Zs * (np.eye(3) - np.outer(n[0], n[0])))
-    assert np.allclose(region.damping.reshape(-1, 3)[p], np.diag(C)) and np.allclose(term.C[0], C - np.diag(np.diag(C)))
-    with pytest.raises(SceneError, match=r"k = 'roller': a roller needs a planar surface normal to x, y or z"):
-        apply_boundary(region, FaceLayer(p, np.array([1e-6, 1e-6]), n, "tilted"), "roller", "k")

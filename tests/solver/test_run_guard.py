@@ -4,21 +4,18 @@ from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
 
 import h5py
 import numpy as np
 import pytest
 
-from conftest import column_scene
+from tests.support import ROOT, column_scene
 from dlsm_plugin.solver import simulation
 from dlsm_plugin.cli import main
 from dlsm_plugin.solver.integrator import CentralDifference
 from dlsm_plugin.solver.run_guard import CHECK_EVERY, MARGIN, RunGuard
 from dlsm_plugin.scene.parse import load_scene, parse_scene
 from dlsm_plugin.solver.simulation import Simulation, write_run
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def _periodic_column(**extra):

@@ -1,0 +1,1 @@
+"""The test suite; its folders mirror the package layers (docs/architecture.md, "Tests")."""

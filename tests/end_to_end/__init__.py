@@ -1,0 +1,1 @@
+"""Whole scenes through the CLI and physics checks that span layers."""

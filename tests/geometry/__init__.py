@@ -1,0 +1,1 @@
+"""Tests of dlsm_plugin.geometry."""
