@@ -70,13 +70,20 @@ def mutated_scenes(draw):
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(mutated_scenes())
 def test_mutated_scene_is_a_scene_or_a_scene_error(data):
+    scene = _scene_or_scene_error(data)
+    if scene is not None:
+        assert scene.diameter > 0 and math.isfinite(scene.time.duration)
+
+
+def _scene_or_scene_error(data) -> Scene | None:
+    """The parsed scene, or None when it was refused with a SceneError that says something."""
     try:
         scene = parse_scene(data)
     except SceneError as exc:
         assert str(exc)
-        return
+        return None
     assert isinstance(scene, Scene)
-    assert scene.diameter > 0 and math.isfinite(scene.time.duration)
+    return scene
 
 
 VALID_GMSH = {
@@ -120,12 +127,7 @@ def test_valid_gmsh_scene_parses():
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(mutated_gmsh_scenes())
 def test_mutated_gmsh_scene_is_a_scene_or_a_scene_error(data):
-    try:
-        scene = parse_scene(data)
-    except SceneError as exc:
-        assert str(exc)
-        return
-    assert isinstance(scene, Scene)
+    _scene_or_scene_error(data)
 
 
 def test_huge_and_tiny_vectors_are_directions():
