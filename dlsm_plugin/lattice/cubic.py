@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dlsm_plugin.errors import SceneError, require_range
+from dlsm_plugin.geometry.box import Box, BoxPart
 
 #: Neighbour offsets of the simple cubic 6 + 12 lattice, in units of d.
 CUBIC_OFFSETS = np.array(
@@ -82,7 +83,13 @@ class Lattice:
 
     def bond_vectors(self) -> np.ndarray:
         """(nnz, 3) reference vectors x_j - x_i of every CSR entry."""
-        return self.positions[self.neighbours] - self.positions[self.rows()]
+        from dlsm_plugin.lattice.kernels import csr_bond_vectors
+
+        return csr_bond_vectors(
+            np.ascontiguousarray(self.positions, np.float64),
+            np.asarray(self.indptr, np.int64),
+            np.asarray(self.neighbours, np.int64),
+        )
 
     def alpha(self) -> float:
         """Geometry coefficient sum(l_i^2)/V (Eq 3) of the lattice's real bonds and volume.
@@ -98,18 +105,19 @@ class Lattice:
         full = (count == count.max()) & (self.volume[:n] >= self.diameter**3 * (1 - 1e-12))
         if not full.any():
             return float(0.5 * np.sum(self.bond_weight * l2) / np.sum(self.volume[:n]))
-        per_particle = np.bincount(self.rows(), weights=0.5 * l2, minlength=self.n_particles)[:n]
+        from dlsm_plugin.lattice.kernels import row_sums
+
+        per_particle = row_sums(np.asarray(self.indptr, np.int64), 0.5 * l2)[:n]
         return float(per_particle[full].sum() / (full.sum() * self.diameter**3))
 
 
 def fit_matrices(positions: np.ndarray, rows: np.ndarray, neighbours: np.ndarray, n: int) -> np.ndarray:
     """(n, 3, 3) A_i = sum_j dx_ij (x) dx_ij over the listed entries (the least-squares strain fit)."""
-    dx = positions[neighbours] - positions[rows]
-    A = np.empty((n, 3, 3))
-    for a in range(3):
-        for b in range(a, 3):
-            A[:, a, b] = A[:, b, a] = np.bincount(rows, weights=dx[:, a] * dx[:, b], minlength=n)
-    return A
+    from dlsm_plugin.lattice.kernels import fit_sums
+
+    return fit_sums(
+        np.ascontiguousarray(positions, np.float64), np.asarray(rows, np.int64), np.asarray(neighbours, np.int64), n
+    )
 
 
 def rotation_z(deg: float) -> np.ndarray:
@@ -134,8 +142,16 @@ def cell_fraction(domain, centres: np.ndarray, d: float, rotation: np.ndarray) -
     Cells whose 8 corners are inside count as full (exact for convex domains); the others are
     sampled at 4^3 sub-cell centres, which is exact for faces on lattice planes.
     """
-    frac = np.ones(len(centres))
     corners = np.array(list(itertools.product((-0.5, 0.5), repeat=3))) * d @ rotation.T
+    box = _as_box(domain)
+    if box is not None:  # the same tests, compiled
+        from dlsm_plugin.lattice.kernels import box_cell_fraction
+
+        s = (np.arange(_SUBSAMPLES) + 0.5) / _SUBSAMPLES - 0.5
+        sub = np.array(list(itertools.product(s, s, s))) * d @ rotation.T
+        c = np.ascontiguousarray(centres, np.float64)
+        return box_cell_fraction(c, *box, np.ascontiguousarray(corners), np.ascontiguousarray(sub), 1e-9 * d)
+    frac = np.ones(len(centres))
     inside = np.ones(len(centres), dtype=bool)
     for c in corners:
         inside &= domain.contains(centres + c)
@@ -151,6 +167,21 @@ def cell_fraction(domain, centres: np.ndarray, d: float, rotation: np.ndarray) -
             hit = domain.contains(pts, tol=1e-9 * d) if _accepts_tol(domain) else domain.contains(pts)
             frac[idx] = hit.reshape(len(idx), -1).mean(axis=1)
     return frac
+
+
+def _as_box(domain):
+    """(lo, hi, fixed axes, their values) when ``domain`` is a :class:`Box` (also as the part of a
+    :class:`BoxPart`, or seen through :class:`_Periodic`), else None (the generic path)."""
+    fixed, value = np.zeros(3, np.bool_), np.zeros(3)
+    if isinstance(domain, _Periodic):
+        fixed, value = domain.periodic.copy(), domain.mid.copy()
+        domain = domain.domain
+    if isinstance(domain, BoxPart):
+        domain = domain.part
+    if type(domain) is not Box:
+        return None
+    lo, hi = domain.bounds
+    return lo, hi, fixed, value
 
 
 class _Periodic:
@@ -228,6 +259,8 @@ def cubic_lattice(
             cut by the boundary move only along it, so faces stay flat. Eqs 1-3 then hold only on
             average (alpha from the real bond lengths); tests measure the E and nu error.
     """
+    from dlsm_plugin.lattice.kernels import neighbour_table, partial_entries
+
     d = require_range("lattice.diameter", diameter, 0.0, None)
     rot = rotation_z(require_range("lattice.rotation_deg", rotation_deg, -360.0, 360.0))
     periodic = np.asarray(periodic, bool)
@@ -278,8 +311,7 @@ def cubic_lattice(
         out[ok] = lookup[cc[:, 0], cc[:, 1], cc[:, 2]]
         return out
 
-    cand = rel[:, None, :] + CUBIC_OFFSETS[None, :, :]
-    nb = find(cand)
+    nb = neighbour_table(lookup, rel, CUBIC_OFFSETS)
     ghost_master = np.zeros(0, dtype=np.int64)
     ghost_ijk = np.zeros((0, 3), dtype=np.int64)
     if periods:
@@ -288,7 +320,7 @@ def cubic_lattice(
             shifts = [s + m * p for s in shifts for m in (-1, 0, 1)]
         miss = np.argwhere(nb < 0)
         master = np.full(len(miss), -1, dtype=np.int64)
-        cm = cand[miss[:, 0], miss[:, 1]]
+        cm = rel[miss[:, 0]] + CUBIC_OFFSETS[miss[:, 1]]
         for s in shifts:
             if not s.any():
                 continue
@@ -307,7 +339,6 @@ def cubic_lattice(
     np.cumsum(counts, out=indptr[1 : n + 1])
     indptr[n + 1 :] = indptr[n]
     neighbours = nb[has]
-    rows = np.repeat(np.arange(n), counts)
     all_ijk = np.concatenate([ijk, ghost_ijk])
     all_pos = origin + (all_ijk * d) @ rot.T
 
@@ -318,9 +349,9 @@ def cubic_lattice(
     # cell can be partial (exact for convex domains).
     frac_all = np.concatenate([frac, frac[ghost_master]])
     bond_weight = np.ones(neighbours.shape[0])
-    edge = np.flatnonzero((frac_all[rows] < 1.0) | (frac_all[neighbours] < 1.0))
+    edge, edge_row = partial_entries(indptr, neighbours, frac_all)
     if edge.size:
-        mid = 0.5 * (all_pos[rows[edge]] + all_pos[neighbours[edge]])
+        mid = 0.5 * (all_pos[edge_row] + all_pos[neighbours[edge]])
         bond_weight[edge] = cell_fraction(frac_domain, mid, d, rot)
     if jitter:
         jitter = require_range("lattice.jitter", jitter, 0.0, 0.3, lo_open=False, hi_open=False)

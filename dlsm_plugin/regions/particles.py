@@ -76,9 +76,10 @@ class ParticleRegion:
         # the explicit off-diagonal dashpot of an inclined viscous surface (boundaries.dashpot)
         self.force_terms: list = []
         # rock bonds: all lattice bonds except those cut by joints (rock_mask False)
-        rows = lattice.rows()
+        from dlsm_plugin.lattice.kernels import row_counts
+
         keep = np.ones(lattice.neighbours.shape[0], bool) if rock_mask is None else rock_mask
-        counts = np.bincount(rows[keep], minlength=n)
+        counts = row_counts(lattice.indptr, keep)
         self.indptr = np.zeros(n + 1, dtype=np.int64)
         np.cumsum(counts, out=self.indptr[1:])
         self.nbr = lattice.neighbours[keep].astype(np.int32)
@@ -181,12 +182,15 @@ class ParticleRegion:
     def stress(self, particles: np.ndarray | None = None) -> np.ndarray:
         """Cauchy stress (k, 6) (xx,yy,zz,yz,xz,xy) [Pa] from the last computed strain."""
         idx = np.arange(self.n_particles) if particles is None else np.asarray(particles)
-        eps = self.plan.strain(idx)
-        lam = np.array([m.lame_lambda for m in self.materials])[self.material_of[idx]]
-        mu = np.array([m.G for m in self.materials])[self.material_of[idx]]
-        tr = eps[:, 0] + eps[:, 1] + eps[:, 2]
+        return self.strain_stress(self.plan.strain(idx), idx)
+
+    def strain_stress(self, eps: np.ndarray, particles: np.ndarray) -> np.ndarray:
+        """Cauchy stress (..., k, 6) = lambda tr(eps) I + 2 mu eps of strains (..., k, 6) of ``particles``."""
+        lam = np.array([m.lame_lambda for m in self.materials])[self.material_of[particles]]
+        mu = np.array([m.G for m in self.materials])[self.material_of[particles]]
+        tr = eps[..., 0] + eps[..., 1] + eps[..., 2]
         s = 2.0 * mu[:, None] * eps
-        s[:, :3] += (lam * tr)[:, None]
+        s[..., :3] += (lam * tr)[..., None]
         return s
 
     def potential_energy(self, u: np.ndarray) -> float:

@@ -13,6 +13,7 @@ objects named in ``[boundaries]`` (group ``dlsm_plugin.boundaries``).
 
 from __future__ import annotations
 
+import time
 from dataclasses import replace
 from typing import Any
 
@@ -45,11 +46,27 @@ def build_region(scene: Scene) -> ParticleRegion:
     return check_scene_region(scene, build_particles(scene, scene_geometry(scene)))
 
 
-def build_particles(scene: Scene, geometry) -> ParticleRegion:
+class _Stages:
+    """Seconds per build stage into ``timings`` (a dict, or None: nothing recorded)."""
+
+    def __init__(self, timings: dict | None):
+        self.timings, self.t0 = timings, time.perf_counter()
+
+    def mark(self, stage: str) -> None:
+        if self.timings is not None:
+            t = time.perf_counter()
+            self.timings[stage] = self.timings.get(stage, 0.0) + t - self.t0
+            self.t0 = t
+
+
+def build_particles(scene: Scene, geometry, timings: dict | None = None) -> ParticleRegion:
     """The particle region of ``scene`` filling ``geometry``, without the definiteness check (the
-    coupled builder checks the whole coupled region)."""
+    coupled builder checks the whole coupled region). ``timings``: a dict that receives the
+    seconds of each stage (lattice, joints, region, boundaries, formulation, source)."""
+    clock = _Stages(timings)
     lattice = build_lattice(scene, geometry)
     material_of, materials, rho_of_volume = _materials(scene, geometry, lattice)
+    clock.mark("lattice")
     rock_mask, pairs = cut_bonds(
         lattice,
         scene.joints,
@@ -58,6 +75,7 @@ def build_particles(scene: Scene, geometry) -> ParticleRegion:
         material_of=material_of,
         materials=materials,
     )
+    clock.mark("joints")
     try:
         region = ParticleRegion(
             lattice,
@@ -84,10 +102,14 @@ def build_particles(scene: Scene, geometry) -> ParticleRegion:
         )
         region.mass3 = rho * lattice.volume
         region.mass = np.repeat(region.mass3, 3)
+    clock.mark("region")
     apply_boundaries(region, geometry, scene.boundaries)
+    clock.mark("boundaries")
     region.update_formulation()  # held dofs can certify paper particles beside them (hybrid)
+    clock.mark("formulation")
     if scene.source is not None:
         add_source(region, geometry, scene.source)
+    clock.mark("source")
     return region
 
 

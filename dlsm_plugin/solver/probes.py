@@ -79,6 +79,18 @@ class ParticleProbes:
         disp, v_before, stress = taken
         return disp, self._W @ (0.5 * (v_before + v_after.reshape(-1, 3)[self._idx])), stress
 
+    @property
+    def particles(self) -> np.ndarray:
+        """The probed particles (caller indices), in the row order of :meth:`sample_rows`."""
+        return self._idx
+
+    def sample_rows(self, u: np.ndarray, v_before: np.ndarray, v_after: np.ndarray, eps: np.ndarray):
+        """:meth:`take` then :meth:`sample` of R records at once from their probed rows (R, k, 3)
+        of u[n], v[n-1/2], v[n+1/2] and strains (R, k, 6): the same operations, so the same floats
+        (a stacked matmul is one product per record). Returns (R, p, 3), (R, p, 3), (R, p, 6)."""
+        W = self._W
+        return W @ u, W @ (0.5 * (v_before + v_after)), W @ self.region.strain_stress(eps, self._idx)
+
 
 class ProbeRecorder:
     """Probe histories every ``every`` steps in preallocated arrays (t, displacement, velocity, stress)."""
@@ -101,6 +113,16 @@ class ProbeRecorder:
         self.velocity[c] = velocity
         self.stress[c] = stress
         self.count += 1
+
+    def record_many(self, t, displacement, velocity, stress):
+        """:meth:`record` of R records at once (arrays with R rows)."""
+        c = self.count
+        r = max(0, min(len(t), self.time.shape[0] - c))
+        self.time[c : c + r] = t[:r]
+        self.displacement[c : c + r] = displacement[:r]
+        self.velocity[c : c + r] = velocity[:r]
+        self.stress[c : c + r] = stress[:r]
+        self.count += r
 
     def as_dict(self) -> dict:
         n = self.count

@@ -70,7 +70,8 @@ class StepLoop:
     (``integ.step_index``) to ``n_steps - 1``, each with its forces computed. It stops early after
     ``stop_after_steps`` steps or, with ``handle_signals``, on SIGINT / SIGTERM: then ``interrupted``
     is true (``signum``: the signal). ``show`` is ``progress`` (None: whether stderr is a terminal);
-    when true, ``report(n + 1, elapsed)`` runs after a step at most every 0.5 s.
+    when true, ``report(n + 1, elapsed)`` runs after a step at most every 0.5 s. :meth:`spans` hands
+    out the same steps in spans, forces not computed (the fused path, :mod:`dlsm_plugin.solver.fused`).
 
     With ``dt_critical`` a :class:`~dlsm_plugin.solver.run_guard.RunGuard` watches the run (every
     ``CHECK_EVERY`` steps, on :meth:`sound` and after the last step): on trouble the loop stops at
@@ -120,19 +121,35 @@ class StepLoop:
         return self.failure is None
 
     def __iter__(self):
+        for n, _ in self.spans(lambda n, limit: n + 1):
+            self.integ.compute_force()
+            yield n
+
+    def spans(self, end_of, most: int = 64):
+        """The steps in spans: yields (n, m) for steps n..m-1 to advance, forces not computed.
+
+        ``end_of(n, limit)`` picks the end m (n < m <= limit); ``limit`` stops a span at the next
+        guard check, the stop step, the last step and ``most`` steps. Stops, signals, the guard and
+        progress act between spans (iterating the loop itself: spans of one step).
+        """
         last = self.t_start
         every = self.guard.every if self.guard is not None else 0
-        for n in range(self.first, self.n_steps):
+        n = self.first
+        while n < self.n_steps:
             if n >= self.stop_at or self._stop.signum is not None:
                 self.interrupted = self.sound()  # a failed state is a failure, not a checkpoint
                 return
-            self.integ.compute_force()
-            yield n
-            if every and (self.failure is not None or ((n + 1) % every == 0 and not self.sound(False))):
+            limit = min(self.n_steps, self.stop_at, n + most)
+            if every:
+                limit = min(limit, (n // every + 1) * every)
+            m = end_of(n, limit)
+            yield n, m
+            n = m
+            if every and (self.failure is not None or (n % every == 0 and not self.sound(False))):
                 return
             if self.show and self.report is not None and _time.perf_counter() - last > 0.5:
                 last = _time.perf_counter()
-                self.report(n + 1, last - self.t_start)
+                self.report(n, last - self.t_start)
         self.sound()
 
 
@@ -142,9 +159,19 @@ class Simulation:
     The model is built by :func:`dlsm_plugin.solver.model.build_model` (``model``: the
     particles, or the coupled model of a ``[fem]`` scene); ``region`` is what the integrator
     advances, ``probes`` the probe operator, ``recorder`` the probe histories.
+
+    ``stepping``: "auto" (or "fused") runs a small particle model many steps per compiled call
+    where that applies (:mod:`dlsm_plugin.solver.fused`, the same floats), "python" step by step;
+    ``summary["stepping"]`` says which ran.
     """
 
-    def __init__(self, scene: Scene, region: Region | None = None):
+    def __init__(self, scene: Scene, region: Region | None = None, stepping: str = "auto"):
+        from dlsm_plugin.solver.fused import STEPPING
+
+        if stepping not in STEPPING:
+            raise SceneError("stepping", stepping, f"allowed: {', '.join(STEPPING)}")
+        self.stepping = stepping
+        self._stepped = "python"  # what the last run used (summary.json "stepping")
         self.reduction = {"reduced": False, "factor": 1.0}
         if region is None and scene.reduce:
             from dlsm_plugin.scene.reduction import reduce_scene
@@ -230,24 +257,52 @@ class Simulation:
         loop = StepLoop(
             integ, self.n_steps, stop_after_steps, handle_signals, progress, report, dt_critical=self.dt_critical
         )
+
+        def step(n):  # step n, its forces computed
+            snap = fields is not None and fields.due(n)
+            if snap:
+                u_n, v_before = integ.u.copy(), integ.v.copy()
+            if n % every == 0:
+                taken = probes.take(integ.u, integ.v)
+                integ.advance()
+                rec.record(n * self.dt, *probes.sample(taken, integ.v))
+            else:
+                integ.advance()
+            if snap:
+                assert fields is not None  # snap: fields.due(n)
+                fields.write(n, n * self.dt, u_n, 0.5 * (v_before + integ.v))
+
+        def checkpoint(n):  # after step n
+            if ckpt_every and (n + 1) % ckpt_every == 0 and n + 1 < self.n_steps and loop.sound():
+                assert out is not None  # ckpt_every is 0 without out
+                self.save_checkpoint(out, fields)
+
+        def span_end(n, limit):  # a span stops before a field snapshot and after a checkpoint
+            if fields is not None and fields.due(n):
+                return n + 1
+            m = n + 1
+            while m < limit and not (ckpt_every and m % ckpt_every == 0) and not (fields is not None and fields.due(m)):
+                m += 1
+            return m
+
+        from dlsm_plugin.solver.fused import MAX_SPAN, FusedStepper
+
+        fused = FusedStepper.of(self, self.stepping)
+        self._stepped = "python" if fused is None else "fused"
         try:
             with loop:
-                for n in loop:
-                    snap = fields is not None and fields.due(n)
-                    if snap:
-                        u_n, v_before = integ.u.copy(), integ.v.copy()
-                    if n % every == 0:
-                        taken = probes.take(integ.u, integ.v)
-                        integ.advance()
-                        rec.record(n * self.dt, *probes.sample(taken, integ.v))
-                    else:
-                        integ.advance()
-                    if snap:
-                        assert fields is not None  # snap: fields.due(n)
-                        fields.write(n, n * self.dt, u_n, 0.5 * (v_before + integ.v))
-                    if ckpt_every and (n + 1) % ckpt_every == 0 and n + 1 < self.n_steps and loop.sound():
-                        assert out is not None  # ckpt_every is 0 without out
-                        self.save_checkpoint(out, fields)
+                if fused is None:
+                    for n in loop:
+                        step(n)
+                        checkpoint(n)
+                else:
+                    for n0, n1 in loop.spans(span_end, MAX_SPAN):
+                        if fields is not None and fields.due(n0):  # a snapshot: the per-step path
+                            integ.compute_force()
+                            step(n0)
+                        else:
+                            fused.advance(n0, n1)
+                        checkpoint(n1 - 1)
         finally:
             if fields is not None:
                 paths = fields.close()
@@ -291,6 +346,7 @@ class Simulation:
                 "diameter": self.scene.diameter,
                 "completed": not interrupted and failure is None and self.integrator.step_index >= steps,
                 "steps_done": self.integrator.step_index,
+                "stepping": self._stepped,
             }
         )
         if self._first_step:

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from dlsm_plugin.bonds.dlsm.hashing import mix64
 from dlsm_plugin.bonds.dlsm.springs import lattice_constants
 
 
@@ -93,58 +92,42 @@ def bulk_star_certified(material) -> tuple[bool, float]:
     return _CERT[key]
 
 
-def star_certified(lattice, keep, centres, kn_v, ks, held, chunk: int = 8192) -> np.ndarray:
+def star_certified(lattice, keep, centres, kn_v, ks, held) -> np.ndarray:
     """(k,) bool: is the star form Phi of each particle in ``centres`` positive semi-definite?
 
     Stars on the exact lattice (no jitter) whose nodes, bonds, weights, held dofs and constants
     agree have the same form: they are grouped by that signature first and one of each group is
     solved (:func:`_star_forms_certified`, which describes the form).
     """
+    from dlsm_plugin.bonds.dlsm.setup_kernels import star_signatures
+    from dlsm_plugin.lattice.kernels import bond_deviations, offset_codes, row_counts
+
     centres = np.asarray(centres, np.int64)
     n = lattice.n_particles
     keep = np.asarray(keep, bool)
-    rows = lattice.rows()[keep]
-    nb = lattice.neighbours[keep]
-    w = lattice.bond_weight[keep]
-    gi = lattice.grid_index
     d = lattice.diameter
     out = np.zeros(centres.size, bool)
     if not centres.size:
         return out
+    nb = lattice.neighbours[keep]
+    w = lattice.bond_weight[keep]
     ip = np.zeros(n + 1, np.int64)
-    np.cumsum(np.bincount(rows, minlength=n), out=ip[1:])
-    slot = np.arange(rows.size) - ip[rows]
-    inexact = (
-        np.abs((lattice.positions[nb] - lattice.positions[rows]) - (gi[nb] - gi[rows]) * d @ lattice.rotation.T).max(
-            axis=1
-        )
-        > 1e-9 * d
-    )
-    # per particle, its rock row by slot: lattice offset code + 27 x bond weight (-1: no entry)
-    table = np.full((n, 18), -1.0)
-    table[rows, slot] = ((gi[nb] - gi[rows] + 1) * np.array([1, 3, 9])).sum(axis=1) + 27.0 * w
-    exact = np.bincount(rows[inexact], minlength=n)[centres] == 0
-    sig_h = np.zeros((centres.size, 2), np.uint64)
+    np.cumsum(row_counts(lattice.indptr, keep), out=ip[1:])
+    exact = row_counts(lattice.indptr, keep & (bond_deviations(lattice) > 1e-9 * d))[centres] == 0
     rng = np.random.default_rng(20261216)
     mult = rng.integers(1, 2**63, size=(2, 19 * 18 + 57 + 2), dtype=np.uint64) | np.uint64(1)
-    for c0 in range(0, centres.size, chunk):
-        cs = centres[c0 : c0 + chunk]
-        m = cs.size
-        nodes = np.full((m, 19), -1, np.int64)
-        nodes[:, 0] = cs
-        deg = ip[cs + 1] - ip[cs]
-        for k in range(18):
-            has = deg > k
-            nodes[has, k + 1] = nb[ip[cs[has]] + k]
-        rowsig = np.where((nodes >= 0)[:, :, None], table[np.maximum(nodes, 0)], -2.0)  # (m, 19, 18)
-        hv = held[3 * np.maximum(nodes, 0)[:, :, None] + np.arange(3)] & (nodes >= 0)[:, :, None]
-        sig = np.concatenate(
-            [rowsig.reshape(m, -1), hv.reshape(m, -1).astype(float), kn_v[cs][:, None], ks[cs][:, None]], axis=1
-        )
-        bits = np.ascontiguousarray(sig + 0.0).view(np.uint64)
-        with np.errstate(over="ignore"):
-            for r in range(2):  # two independent hashes: mix each word, then sum
-                sig_h[c0 : c0 + m, r] = mix64(bits, mult[r][None, :]).sum(axis=1, dtype=np.uint64)
+    codes = offset_codes(np.ascontiguousarray(lattice.grid_index, np.int64), ip, np.ascontiguousarray(nb, np.int64))
+    sig_h = star_signatures(
+        centres,
+        ip,
+        np.ascontiguousarray(nb, np.int64),
+        codes,
+        np.ascontiguousarray(w, np.float64),
+        np.ascontiguousarray(held, np.bool_),
+        np.ascontiguousarray(kn_v, np.float64),
+        np.ascontiguousarray(ks, np.float64),
+        mult,
+    )
     ex = np.flatnonzero(exact)
     if ex.size:
         key = sig_h[ex, 0]
@@ -174,15 +157,16 @@ def _star_forms_certified(lattice, keep, centres, kn_v, ks, held, chunk: int = 1
     """
     import hashlib
 
+    from dlsm_plugin.bonds.dlsm.setup_kernels import row_entries
+    from dlsm_plugin.lattice.kernels import offset_codes, row_counts
+
     n = lattice.n_particles
-    rows_all = lattice.rows()
-    rows = rows_all[keep]
     nb = lattice.neighbours[keep]
     w = lattice.bond_weight[keep]
     X = lattice.positions
     gi = lattice.grid_index
     ip = np.zeros(n + 1, np.int64)
-    np.cumsum(np.bincount(rows, minlength=n), out=ip[1:])
+    np.cumsum(row_counts(lattice.indptr, np.asarray(keep, np.bool_)), out=ip[1:])
     # bonds are looked up by (owning row, lattice offset): a ghost image's bonds are its master's,
     # so a reduced periodic column certifies exactly like the full-width one
     master = np.arange(n, dtype=np.int64)
@@ -192,9 +176,7 @@ def _star_forms_certified(lattice, keep, centres, kn_v, ks, held, chunk: int = 1
     def code(off):
         return ((off + 1) * np.array([1, 3, 9])).sum(axis=-1)
 
-    key = rows.astype(np.int64) * 27 + code(gi[nb] - gi[rows])
-    order = np.argsort(key, kind="stable")
-    key_s, w_s = key[order], w[order]
+    codes = offset_codes(np.ascontiguousarray(gi, np.int64), ip, np.ascontiguousarray(nb, np.int64))
     _, _, counts = _bulk_star()
     c_face, c_edge = counts.max(), counts.min()  # 10 (|o| = 1), 8 (|o| = sqrt 2)
     la, lb = np.triu_indices(19, 1)
@@ -212,10 +194,9 @@ def _star_forms_certified(lattice, keep, centres, kn_v, ks, held, chunk: int = 1
         ga, gb = nodes[:, la], nodes[:, lb]
         off = gi[np.maximum(gb, 0)] - gi[np.maximum(ga, 0)]
         near = (ga >= 0) & (gb >= 0) & (np.abs(off).max(axis=2) <= 1)
-        q = master[np.maximum(ga, 0)] * 27 + code(np.clip(off, -1, 1))
-        pos = np.clip(np.searchsorted(key_s, q), 0, key_s.size - 1)
-        exists = near & (key_s[pos] == q)
-        wp = np.where(exists, w_s[pos], 0.0)
+        found = row_entries(master[np.maximum(ga, 0)], code(np.clip(off, -1, 1)), ip, codes)
+        exists = near & (found >= 0)
+        wp = np.where(exists, w[np.maximum(found, 0)], 0.0)
         dv = X[np.maximum(gb, 0)] - X[np.maximum(ga, 0)]
         nv = dv / np.maximum(np.linalg.norm(dv, axis=2), 1e-300)[:, :, None]
         o2 = np.sum((gi[np.maximum(gb, 0)] - gi[np.maximum(ga, 0)]) ** 2, axis=2)

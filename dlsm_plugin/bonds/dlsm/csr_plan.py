@@ -11,12 +11,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from dlsm_plugin import workers
-from dlsm_plugin.bonds.dlsm.hashing import hash_words
+from dlsm_plugin.bonds.dlsm.hashing import WORD_MULTIPLIERS
 from dlsm_plugin.bonds.dlsm.kernels import (
     NSLOT,
     _copy_columns,
+    _gather_soa,
     _local_stiffness,
     _rows_force,
     _rows_shear,
@@ -31,8 +33,7 @@ from dlsm_plugin.bonds.dlsm.kernels import (
     shear_stress_pass,
     strain_and_normal_forces,
 )
-
-_CHUNK_ROWS = 4096  # plan rows per chunk: the chunk's keys (~3 MB) stay in cache
+from dlsm_plugin.bonds.dlsm.setup_kernels import hash_row
 
 
 def _entry_keys(X, nbr, kn, ks, rows, src, q):
@@ -47,16 +48,51 @@ def _entry_keys(X, nbr, kn, ks, rows, src, q):
     return key.T
 
 
-def _plan_chunks(indptr, perm, ip):
-    """(plan entry range, caller rows, caller entries) per chunk of plan rows."""
-    n = perm.shape[0]
-    cnt = np.diff(ip)
-    for a0 in range(0, n, _CHUNK_ROWS):
-        a1 = min(n, a0 + _CHUNK_ROWS)
-        c = cnt[a0:a1]
-        rows = np.repeat(perm[a0:a1], c)
-        src = np.repeat(indptr[perm[a0:a1]] - ip[a0:a1], c) + np.arange(ip[a0], ip[a1])
-        yield ip[a0], ip[a1], rows, src
+@njit(cache=True, nogil=True)
+def _entry_hashes(X, indptr, nbr, kn, ks, perm, pinv, ip, q, K):  # pragma: no cover - compiled
+    """(plan neighbour, hash, second hash) of every plan entry, plan order: the :func:`_entry_keys`
+    words (dx snapped to multiples of q, kn, ks; -0 as +0) through ``setup_kernels.hash_row``."""
+    nnz = ip[ip.shape[0] - 1]
+    nb = np.empty(nnz, np.int64)
+    h = np.empty(nnz, np.uint64)
+    h2 = np.empty(nnz, np.uint64)
+    key = np.empty(5)
+    w = key.view(np.uint64)
+    for a in range(perm.shape[0]):
+        i = perm[a]
+        for k in range(ip[a + 1] - ip[a]):
+            src = indptr[i] + k
+            j = nbr[src]
+            e = ip[a] + k
+            nb[e] = pinv[j]
+            for c in range(3):
+                key[c] = X[j, c] - X[i, c]
+                if q > 0.0:
+                    key[c] = np.rint(key[c] / q) * q
+            key[3] = kn[src]
+            key[4] = ks[src]
+            for c in range(5):
+                if key[c] == 0.0:
+                    key[c] = 0.0
+            h[e] = hash_row(w, np.uint64(0x243F6A8885A308D3), K, False)
+            h2[e] = hash_row(w, np.uint64(0x13198A2E03707344), K, True)
+    return nb, h, h2
+
+
+@njit(cache=True, nogil=True)
+def _type_ids(uh, h, h2):  # pragma: no cover - compiled
+    """(type of each entry: its hash's index in the sorted unique ``uh``, the last entry of each
+    type, whether the second hashes ``h2`` agree within every type)."""
+    nnz = h.shape[0]
+    et = np.searchsorted(uh, h)
+    first = np.empty(uh.shape[0], np.int64)
+    for e in range(nnz):
+        first[et[e]] = e
+    agree = True
+    for e in range(nnz):
+        if h2[e] != h2[first[et[e]]]:
+            agree = False
+    return et.astype(np.int64), first, agree
 
 
 def _bond_types(X, indptr, nbr, kn, ks, perm, pinv, ip, q):
@@ -66,20 +102,11 @@ def _bond_types(X, indptr, nbr, kn, ks, perm, pinv, ip, q):
     agree within every group (a collision of both for two different keys: ~nt^2 2^-128).
     """
     nnz = int(ip[-1])
-    nb = np.empty(nnz, np.int64)
-    h = np.empty(nnz, np.uint64)
-    h2 = np.empty(nnz, np.uint64)
-    for e0, e1, rows, src in _plan_chunks(indptr, perm, ip):
-        nb[e0:e1] = pinv[nbr[src]]
-        bits = _entry_keys(X, nbr, kn, ks, rows, src, q).view(np.uint64)
-        h[e0:e1] = hash_words(bits, np.uint64(0x243F6A8885A308D3))
-        h2[e0:e1] = hash_words(bits[:, ::-1], np.uint64(0x13198A2E03707344))
+    nb, h, h2 = _entry_hashes(X, indptr, nbr, kn, ks, perm, pinv, ip, q, WORD_MULTIPLIERS)
     s = np.sort(h)
     uh = s[np.concatenate([[True], s[1:] != s[:-1]])] if nnz else s
-    et = np.searchsorted(uh, h).astype(np.int64)
-    first = np.empty(uh.shape[0], np.int64)
-    first[et] = np.arange(nnz)  # one entry of each type
-    if not np.array_equal(h2, h2[first][et]):  # pragma: no cover
+    et, first, agree = _type_ids(uh, h, h2)  # first: one entry of each type
+    if not agree:  # pragma: no cover
         raise RuntimeError("bond-type hash collision")
     a_of = np.searchsorted(ip, first, side="right") - 1
     i_of = perm[a_of]
@@ -87,52 +114,68 @@ def _bond_types(X, indptr, nbr, kn, ks, perm, pinv, ip, q):
     return nb, et, rep
 
 
-def _row_slots(ip, nb, et, opp, nt, r0, r1, slow, P, M, Tt, L):
-    """Pair slots of rows [r0, r1) into P, M, Tt, L (n, nslot); marks rows that fit none in ``slow``."""
+@njit(cache=True, nogil=True)
+def _row_slots(ip, nb, et, opp, slow, P, M, Tt, L):  # pragma: no cover - compiled
+    """Pair slots of every row into P, M, Tt, L (n, nslot); marks rows that fit none in ``slow``.
+
+    A bond and its opposite (type opp[t]) share the key min(t, opp t); a row's entries sorted by
+    (key, entry) put the two entries of a pair slot side by side, the earlier one owning it.
+    Three bonds on one key, a repeated bond vector or more than nslot slots: a fallback row.
+    """
     nslot = P.shape[1]
-    cnt = np.diff(ip[r0 : r1 + 1])
-    e0 = int(ip[r0])
-    nnz = int(ip[r1]) - e0
-    row = np.repeat(np.arange(r1 - r0, dtype=np.int64), cnt)  # chunk-local row
-    e = np.arange(nnz, dtype=np.int64)  # chunk-local entry
-    t = et[e0 : e0 + nnz]
-    # a bond and its opposite (type opp[t]) share the key (row, min(t, opp t)): after one sort
-    # the two entries of a pair slot are neighbours (the entry index rides in the low 6 bits)
-    o = opp[t]
-    pid = np.where(o >= 0, np.minimum(t, o), t)
-    rs = slow[r0:r1]
-    start = ip[r0:r1] - e0
-    sk = np.sort(((row * nt + pid) << 6) | np.where(rs[row], 0, e - start[row]))
-    grp = sk >> 6
-    se = start[grp // nt] + (sk & 63)  # entry of each sorted key
-    same_next = np.zeros(nnz, bool)
-    same_next[:-1] = grp[1:] == grp[:-1]
-    triple = same_next[:-1] & same_next[1:]
-    if triple.any():
-        rs[row[se[:-1][triple]]] = True  # three bonds on one axis: not a slot pattern
-    pair = np.flatnonzero(same_next)
-    a, b = se[pair], se[pair + 1]  # a < b (sorted by local index)
-    bad = t[a] == t[b]  # a repeated bond vector
-    if bad.any():
-        rs[row[a[bad]]] = True
-    partner = np.full(nnz, -1, np.int64)
-    partner[a] = b
-    owner = np.ones(nnz, bool)
-    owner[b] = False
-    nsl = np.bincount(row[owner], minlength=r1 - r0)
-    rs |= nsl > nslot
-    oi = np.flatnonzero(owner)
-    orow = row[oi]
-    rank = np.arange(oi.size) - (np.cumsum(nsl) - nsl)[orow]
-    keep = ~rs[orow]
-    oi, orow, rank = oi[keep], orow[keep], rank[keep]
-    grow = orow + r0
-    nbl = nb[e0 : e0 + nnz]
-    P[grow, rank] = nbl[oi] - grow
-    pf = partner[oi] >= 0
-    M[grow[pf], rank[pf]] = nbl[partner[oi[pf]]] - grow[pf]
-    Tt[grow, rank] = t[oi]
-    L[grow, rank] = ~pf
+    key = np.empty(64, np.int64)
+    loc = np.empty(64, np.int64)
+    partner = np.empty(64, np.int64)
+    owner = np.empty(64, np.bool_)
+    for r in range(ip.shape[0] - 1):
+        if slow[r]:
+            continue
+        e0 = ip[r]
+        c = ip[r + 1] - e0
+        for k in range(c):  # insertion sort by (key, entry)
+            t = et[e0 + k]
+            o = opp[t]
+            pid = min(t, o) if o >= 0 else t
+            m = k
+            while m > 0 and key[m - 1] > pid:
+                key[m] = key[m - 1]
+                loc[m] = loc[m - 1]
+                m -= 1
+            key[m] = pid
+            loc[m] = k
+        partner[:c] = -1
+        owner[:c] = True
+        bad = False
+        k = 0
+        while k < c:
+            g = k
+            while g + 1 < c and key[g + 1] == key[k]:
+                g += 1
+            if g - k >= 2:  # three bonds on one axis: not a slot pattern
+                bad = True
+            elif g - k == 1:
+                a, b = loc[k], loc[k + 1]
+                if et[e0 + a] == et[e0 + b]:  # a repeated bond vector
+                    bad = True
+                partner[a] = b
+                owner[b] = False
+            k = g + 1
+        nsl = 0
+        for k in range(c):
+            nsl += owner[k]
+        if bad or nsl > nslot:
+            slow[r] = True
+            continue
+        rank = 0
+        for k in range(c):
+            if not owner[k]:
+                continue
+            P[r, rank] = nb[e0 + k] - r
+            if partner[k] >= 0:
+                M[r, rank] = nb[e0 + partner[k]] - r
+            Tt[r, rank] = et[e0 + k]
+            L[r, rank] = partner[k] < 0
+            rank += 1
 
 
 def _build_runs(ip, nb, et, opp, n, nslot):
@@ -146,13 +189,11 @@ def _build_runs(ip, nb, et, opp, n, nslot):
     """
     cnt = np.diff(ip)
     slow = cnt > 64
-    nt = int(max(et.max(initial=0), opp.max(initial=0))) + 1
     P = np.zeros((n, nslot), np.int64)
     M = np.zeros((n, nslot), np.int64)
     Tt = np.zeros((n, nslot), np.int64)
     L = np.zeros((n, nslot), bool)
-    for r0 in range(0, n, _CHUNK_ROWS):
-        _row_slots(ip, nb, et, opp, nt, r0, min(n, r0 + _CHUNK_ROWS), slow, P, M, Tt, L)
+    _row_slots(ip, nb, et, opp, slow, P, M, Tt, L)
     fast = ~slow & (cnt > 0)  # rows without bonds (ghost images) are in no run
     same = np.zeros(n, bool)
     if n > 1:
@@ -596,6 +637,65 @@ def internal_force_csr(u: np.ndarray, f: np.ndarray, plan: CSRPlan) -> None:
             f2[p.idle] = 0.0
 
 
+def serial_force_args(p: CSRPlan) -> tuple | None:
+    """The arrays :func:`internal_force_serial` reads for a "runs" plan (None for a "rows" plan).
+
+    Taken anew for every run: they are the plan's own arrays (its work arrays included)."""
+    if p.mode != "runs":
+        return None
+    z = np.zeros(0, np.int64)
+    if p.loc_idx is None or p.loc_C is None or p.loc_A is None:
+        loc: tuple = (z, np.zeros((0, 36)), np.zeros((0, 6)))
+    else:
+        loc = (p.loc_idx, p.loc_C, p.loc_A)
+    idle = z if p.idle is None else p.idle
+    return (
+        *(p.perm, p.U, p.ghost, p.master, p.run_start, p.run_stop, p.sp, p.sm, p.st, p.T, p.ra, p.E, p.F),
+        *(p.slow_rows, p.slow_ip, p.slow_nb, p.slow_et, p.slow_ra, p.has_shear, p.mb, p.sb, p.CV, p.Q),
+        *loc,
+        *(p.rz, idle),
+    )
+
+
+@njit(cache=True, nogil=True)
+def internal_force_serial(u2, f2, a):
+    """:func:`internal_force_csr` of a "runs" plan on the calling thread, callable from compiled code
+    (``a``: :func:`serial_force_args`): the same kernels in the same order, so the same floats
+    (every kernel writes its own items only, so threads never change a result)."""
+    perm, U, ghost, master, r0, r1, sp, sm, st, T, ra, E, F = a[:13]
+    rows, ip, nb, et, sra, has_shear, mb, sb, CV, Q, lidx, lC, lA, rz, idle = a[13:]
+    zero = np.int64(0)
+    ng, nr, ns = ghost.shape[0], r0.shape[0], rows.shape[0]
+    _gather_soa(u2, perm, U, zero, perm.shape[0])
+    if ng:
+        _copy_columns(U, ghost, master, zero, ng)
+    if nr:
+        _runs_strain(U, r0, r1, sp, sm, st, T, ra, E, F, zero, nr)
+    if ns:
+        _rows_strain(U, rows, ip, nb, et, T, sra, E, F, zero, ns)
+    if ng:
+        _copy_columns(E, ghost, master, zero, ng)
+    if nr:
+        if has_shear:
+            _runs_shear(E, r0, r1, sp, mb, sb, T, ra, CV, Q, zero, nr)
+        else:
+            _runs_volumetric(E, r0, r1, ra, CV, Q, zero, nr)
+    if ns:
+        _rows_shear(E, rows, ip, nb, et, T, sra, CV, Q, zero, ns)
+    if lidx.shape[0]:
+        _local_stiffness(E, lidx, lC, lA, Q, zero, lidx.shape[0])
+    if ng:
+        _copy_columns(Q, ghost, master, zero, ng)
+    if nr:
+        _runs_force(Q, F, r0, r1, sp, sm, st, T, rz, perm, f2, zero, nr)
+    if ns:
+        _rows_force(Q, F, rows, ip, nb, et, T, perm, f2, zero, ns)
+    for k in idle:
+        f2[k, 0] = 0.0
+        f2[k, 1] = 0.0
+        f2[k, 2] = 0.0
+
+
 def strain_pass(p: CSRPlan) -> None:
     """Pass A of a "runs" plan: strain E and normal forces F from U (threads: :mod:`workers`)."""
     assert p.run_chunks is not None and p.slow_chunks is not None  # set for a "runs" plan
@@ -631,9 +731,11 @@ __all__ = [
     "CSRPlan",
     "force_pass",
     "internal_force_csr",
+    "internal_force_serial",
     "lattice_order",
     "plan_csr",
     "plan_region",
+    "serial_force_args",
     "shear_pass",
     "soa_stride",
     "strain_pass",

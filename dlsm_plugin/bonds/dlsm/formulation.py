@@ -45,16 +45,11 @@ def complete_neighbourhoods(lattice, keep: np.ndarray) -> np.ndarray:
     """(n,) bool: the particle has its 18 lattice bonds as rock bonds, at full weight, on exact
     lattice vectors (an irregular packing has none); ghosts take their master's value."""
     from dlsm_plugin.lattice.cubic import CUBIC_OFFSETS
+    from dlsm_plugin.lattice.kernels import bond_deviations, row_counts
 
-    n = lattice.n_particles
-    rows = lattice.rows()
-    nb = lattice.neighbours
     d = lattice.diameter
-    gi = lattice.grid_index
-    exact = (gi[nb] - gi[rows]) * d @ lattice.rotation.T
-    dx = lattice.positions[nb] - lattice.positions[rows]
-    good = keep & (lattice.bond_weight == 1.0) & (np.abs(dx - exact).max(axis=1) <= 1e-9 * d)
-    ok = np.bincount(rows[good], minlength=n) == len(CUBIC_OFFSETS)
+    good = keep & (lattice.bond_weight == 1.0) & (bond_deviations(lattice) <= 1e-9 * d)
+    ok = row_counts(lattice.indptr, good) == len(CUBIC_OFFSETS)
     if lattice.ghost_master.size:
         ok[lattice.n_owned :] = ok[lattice.ghost_master]
     return ok
@@ -86,13 +81,10 @@ def paper_particles(
     if shear == "volumetric":
         return low_nu
     certified = np.array([bulk_star_certified(m)[0] for m in materials])[material_of]
-    rows = lattice.rows()[keep]
-    nb = lattice.neighbours[keep]
+    from dlsm_plugin.bonds.dlsm.setup_kernels import star_depth
+
     c1 = complete_neighbourhoods(lattice, keep)
-    other = material_of[nb] != material_of[rows]
-    bad = ~c1[nb] | other
-    deep = c1 & (np.bincount(rows[bad], minlength=n) == 0)
-    mixed = np.bincount(rows[other], minlength=n) > 0
+    deep, mixed = star_depth(lattice.indptr, lattice.neighbours, np.asarray(keep, np.bool_), c1, material_of)
     if lattice.ghost_master.size:
         deep[lattice.n_owned :] = deep[lattice.ghost_master]
         mixed[lattice.n_owned :] = mixed[lattice.ghost_master]
@@ -122,28 +114,26 @@ def bond_constants(
     for k, mat in enumerate(materials):
         kn_p[k], ks_p[k], _ = lattice_constants(mat, alpha, "paper")
         kn_v[k], _, lv[k] = lattice_constants(mat, alpha, "volumetric")
+    from dlsm_plugin.bonds.dlsm.setup_kernels import entry_constants
+
     paper = paper_particles(lattice, keep, material_of, materials, shear, fixed, alpha)
-    rows = lattice.rows()[keep]
-    nb = lattice.neighbours[keep]
-    w = lattice.bond_weight[keep]
-    mi, mj = material_of[rows], material_of[nb]
     kn_i = np.where(paper, kn_p[material_of], kn_v[material_of])  # per particle
     ks_i = np.where(paper, ks_p[material_of], 0.0)
-    a, b = kn_i[rows], kn_i[nb]
-    kn_b = np.where(mi == mj, 0.5 * (a + b), 2.0 * a * b / (a + b))
-    both = paper[rows] & paper[nb]
-    ks_b = np.where(both, 0.5 * (ks_i[rows] + ks_i[nb]), 0.0)
-    one = paper[rows] & ~paper[nb] & (ks_i[rows] != 0.0)
-    one = np.flatnonzero(one)
-    dx = lattice.positions[nb[one]] - lattice.positions[rows[one]]
+    w_all = np.ascontiguousarray(lattice.bond_weight, np.float64)
+    kn, ks, one_flag = entry_constants(
+        lattice.indptr, lattice.neighbours, np.asarray(keep, np.bool_), w_all, material_of, kn_i, ks_i, paper
+    )
+    one = np.flatnonzero(one_flag)  # CSR entries (in order) with a one-sided share
+    one_i = np.searchsorted(lattice.indptr, one, side="right") - 1
+    dx = lattice.positions[lattice.neighbours[one]] - lattice.positions[one_i]
     vol = np.where(paper, 0.0, lv[material_of]) * (lattice.volume * volumetric_fraction(lattice, keep))
     return BondConstants(
-        kn=(w * kn_b).astype(np.float32),
-        ks=(w * ks_b).astype(np.float32),
+        kn=kn,
+        ks=ks,
         vol=vol,
         paper=paper,
-        one_i=rows[one].astype(np.int64),
-        one_kappa=(w[one] * ks_i[rows[one]]).astype(np.float64),
+        one_i=one_i.astype(np.int64),
+        one_kappa=(w_all[one] * ks_i[one_i]).astype(np.float64),
         one_dx=dx,
     )
 

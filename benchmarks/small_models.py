@@ -1,0 +1,147 @@
+"""Small models: the fused path (many steps per compiled call) against the per-step loop (docs/performance.md).
+
+    .venv/bin/python benchmarks/small_models.py [--repeats 5] [--sizes 1000 10000] [--compile]
+
+Models: examples/joint_set.toml (1090 particles, periodic sides, 8 joints) and intact columns of
+about N particles (3 x 3 or 5 x 5 in cross-section, roller sides, viscous base, a half-sine source,
+two plane probes). One Simulation per model runs ``stop_after_steps`` spans alternately with
+``stepping = "python"`` and ``"fused"`` (the state moves on; a step costs the same); each figure is
+the median over the repeats of one span's wall time per step, run() overhead included.
+``--compile`` also times the first run of each path in a fresh process with an empty Numba cache
+(compiling everything) and with the cache filled. The machine's load average is printed before and after.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+ROCK = {"density": 2120.0, "youngs_modulus": 27.878e9, "poisson_ratio": 0.2987}
+
+
+def column(n: int, d: float = 1e-3) -> dict:
+    """An intact column of about n particles: 3 x 3 (below 8000 particles, else 5 x 5) in cross-section."""
+    w = 2 if n < 8000 else 4  # cells across: w + 1 particles
+    length = (round(n / (w + 1) ** 2) - 1) * d
+    return {
+        "material": ROCK,
+        "lattice": {"kind": "cubic", "diameter": d},
+        "domain": {"box": [[0.0, 0.0, 0.0], [w * d, length, w * d]], "reduce": False},
+        "source": {"face": "ymax", "pulse": "half-sine", "frequency": 3900.0 / (60 * d)},
+        "boundaries": {"ymin": "viscous", "xmin": "roller", "xmax": "roller", "zmin": "roller", "zmax": "roller"},
+        "probes": [
+            {"name": "near", "point": [0.0, 0.8 * length, 0.0], "average": "plane"},
+            {"name": "far", "point": [0.0, 0.2 * length, 0.0], "average": "plane"},
+        ],
+        "time": {"duration": 1e-5},  # measure() sets it
+    }
+
+
+def joint_set() -> dict:
+    import tomllib
+
+    s = tomllib.loads((ROOT / "examples" / "joint_set.toml").read_text())
+    return s
+
+
+def measure(name: str, scene: dict, repeats: int) -> dict:
+    from dlsm_plugin.scene.parse import parse_scene
+    from dlsm_plugin.solver.simulation import Simulation
+
+    scene["time"]["duration"] = 1e-12  # one step: learn dt, then size the run to what is measured
+    probe = Simulation(parse_scene(scene))
+    n = probe.model.n_particles
+    steps = max(50, int(2e6 / n))
+    scene["time"]["duration"] = (2 * (repeats + 1) * steps + 1) * probe.dt
+    sim = Simulation(parse_scene(scene), region=probe.region)
+    times: dict[str, list[float]] = {"python": [], "fused": []}
+    used = {}
+    for k in range(repeats + 1):  # the first round warms up (and compiles if the cache is empty)
+        for mode in ("python", "fused"):
+            sim.stepping = mode
+            t0 = time.perf_counter()
+            r = sim.run(progress=False, stop_after_steps=steps)
+            wall = time.perf_counter() - t0
+            used[mode] = r.summary["stepping"]
+            if k:
+                times[mode].append(wall / steps)
+    out = {"model": name, "particles": n, "plan_rows": int(sim.region.plan.n), "steps_per_span": steps}
+    for mode, ts in times.items():
+        ms = 1e3 * float(np.median(ts))
+        out[mode] = {"stepping": used[mode], "ms_per_step": ms, "Mparticle_steps_per_s": n / ms / 1e3}
+    out["speedup"] = out["python"]["ms_per_step"] / out["fused"]["ms_per_step"]
+    return out
+
+
+_FIRST_RUN = """
+import json, sys, time
+t0 = time.perf_counter()
+from dlsm_plugin.scene.parse import load_scene
+from dlsm_plugin.solver.simulation import Simulation
+sim = Simulation(load_scene(sys.argv[1]), stepping=sys.argv[2])
+t1 = time.perf_counter()
+r = sim.run(progress=False)
+t2 = time.perf_counter()
+print(json.dumps({"build_s": t1 - t0, "run_s": t2 - t1, "stepping": r.summary["stepping"]}))
+"""
+
+
+def first_runs() -> list[dict]:
+    """The first run of examples/joint_set.toml per path: empty Numba cache, then filled."""
+    rows = []
+    scene = str(ROOT / "examples" / "joint_set.toml")
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        for mode in ("python", "fused"):
+            for state in ("cold", "warm"):
+                if state == "cold":
+                    for p in Path(cache).iterdir():
+                        subprocess.run(["rm", "-rf", str(p)], check=True)
+                res = subprocess.run(
+                    [sys.executable, "-c", _FIRST_RUN, scene, mode], env=env, capture_output=True, text=True, check=True
+                )
+                rows.append({"path": mode, "cache": state, **json.loads(res.stdout.strip().splitlines()[-1])})
+    return rows
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--sizes", type=int, nargs="*", default=[1000, 10000])
+    ap.add_argument("--compile", action="store_true", help="also time first runs with an empty Numba cache")
+    args = ap.parse_args(argv)
+    import numba
+
+    print(f"cores {os.cpu_count()}, numba threads {numba.get_num_threads()}, load {os.getloadavg()}")
+    models = [("joint_set.toml", joint_set())] + [(f"column {n}", column(n)) for n in args.sizes]
+    for name, scene in models:
+        r = measure(name, scene, args.repeats)
+        print(
+            f"{r['model']:>16} {r['particles']:>7} particles ({r['plan_rows']} rows): "
+            f"python {r['python']['ms_per_step']:.3f} ms/step {r['python']['Mparticle_steps_per_s']:.2f} M/s, "
+            f"fused {r['fused']['ms_per_step']:.3f} ms/step {r['fused']['Mparticle_steps_per_s']:.2f} M/s "
+            f"({r['fused']['stepping']}), x{r['speedup']:.2f}",
+            flush=True,
+        )
+    if args.compile:
+        for row in first_runs():
+            print(
+                f"first run, {row['path']:>6} path, {row['cache']} cache: build {row['build_s']:.2f} s, "
+                f"run {row['run_s']:.2f} s ({row['stepping']})",
+                flush=True,
+            )
+    print(f"load {os.getloadavg()}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

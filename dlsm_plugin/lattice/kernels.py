@@ -1,0 +1,196 @@
+"""Compiled loops of the set-up (lattice, fits, bond checks): Numba, ``cache=True``, no fastmath.
+
+Each loop does the floating-point operations of the NumPy expression it replaces, in the same
+order (sums over a particle's entries in CSR order, as ``np.bincount`` adds them), so the built
+arrays are bit-identical; it only avoids the (nnz, 3) temporaries and their page faults. Imported
+by the functions that use it (reading a scene loads no Numba).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+_OPT = dict(cache=True, nogil=True)
+
+
+@njit(**_OPT)
+def neighbour_table(lookup, rel, offsets):  # pragma: no cover - compiled
+    """(n, k) particle index at ``rel[i] + offsets[k]`` in the dense ``lookup`` grid (-1: none)."""
+    n, k = rel.shape[0], offsets.shape[0]
+    e0, e1, e2 = lookup.shape
+    out = np.full((n, k), -1, np.int64)
+    for i in range(n):
+        for s in range(k):
+            a = rel[i, 0] + offsets[s, 0]
+            b = rel[i, 1] + offsets[s, 1]
+            c = rel[i, 2] + offsets[s, 2]
+            if 0 <= a < e0 and 0 <= b < e1 and 0 <= c < e2:
+                out[i, s] = lookup[a, b, c]
+    return out
+
+
+@njit(**_OPT)
+def fit_sums(positions, rows, neighbours, n):  # pragma: no cover - compiled
+    """(n, 3, 3) A_i = sum_j dx_ij (x) dx_ij over the listed entries, in entry order."""
+    A = np.zeros((n, 3, 3))
+    for e in range(rows.shape[0]):
+        i, j = rows[e], neighbours[e]
+        d0 = positions[j, 0] - positions[i, 0]
+        d1 = positions[j, 1] - positions[i, 1]
+        d2 = positions[j, 2] - positions[i, 2]
+        A[i, 0, 0] += d0 * d0
+        A[i, 0, 1] += d0 * d1
+        A[i, 0, 2] += d0 * d2
+        A[i, 1, 1] += d1 * d1
+        A[i, 1, 2] += d1 * d2
+        A[i, 2, 2] += d2 * d2
+    for i in range(n):
+        A[i, 1, 0] = A[i, 0, 1]
+        A[i, 2, 0] = A[i, 0, 2]
+        A[i, 2, 1] = A[i, 1, 2]
+    return A
+
+
+@njit(**_OPT)
+def partial_entries(indptr, neighbours, frac):  # pragma: no cover - compiled
+    """(entries, their rows) of the CSR entries with an end whose cell fraction is below 1, in order."""
+    k = 0
+    for i in range(indptr.shape[0] - 1):
+        for e in range(indptr[i], indptr[i + 1]):
+            k += frac[i] < 1.0 or frac[neighbours[e]] < 1.0
+    idx = np.empty(k, np.int64)
+    row = np.empty(k, np.int64)
+    k = 0
+    for i in range(indptr.shape[0] - 1):
+        for e in range(indptr[i], indptr[i + 1]):
+            if frac[i] < 1.0 or frac[neighbours[e]] < 1.0:
+                idx[k] = e
+                row[k] = i
+                k += 1
+    return idx, row
+
+
+@njit(**_OPT)
+def row_counts(indptr, mask):  # pragma: no cover - compiled
+    """(n,) number of entries with ``mask`` in each CSR row."""
+    out = np.zeros(indptr.shape[0] - 1, np.int64)
+    for i in range(out.shape[0]):
+        for e in range(indptr[i], indptr[i + 1]):
+            out[i] += mask[e]
+    return out
+
+
+@njit(**_OPT)
+def row_sums(indptr, values):  # pragma: no cover - compiled
+    """(n,) sum of each CSR row's ``values``, added in entry order from 0 (as ``np.bincount``)."""
+    out = np.zeros(indptr.shape[0] - 1)
+    for i in range(out.shape[0]):
+        for e in range(indptr[i], indptr[i + 1]):
+            out[i] += values[e]
+    return out
+
+
+@njit(**_OPT)
+def csr_bond_vectors(positions, indptr, neighbours):  # pragma: no cover - compiled
+    """(nnz, 3) x_j - x_i of every CSR entry (row i, column j)."""
+    out = np.empty((neighbours.shape[0], 3))
+    for i in range(indptr.shape[0] - 1):
+        for e in range(indptr[i], indptr[i + 1]):
+            j = neighbours[e]
+            for a in range(3):
+                out[e, a] = positions[j, a] - positions[i, a]
+    return out
+
+
+@njit(**_OPT)
+def lattice_deviation(positions, grid_index, indptr, neighbours, rotation, d):  # pragma: no cover - compiled
+    """(nnz,) max over components of |(x_j - x_i) - (g_j - g_i) d R^T| per CSR entry: how far a
+    bond is from its exact lattice vector (0 up to round-off on a regular lattice)."""
+    out = np.zeros(neighbours.shape[0])
+    for i in range(indptr.shape[0] - 1):
+        for e in range(indptr[i], indptr[i + 1]):
+            j = neighbours[e]
+            o0 = (grid_index[j, 0] - grid_index[i, 0]) * d
+            o1 = (grid_index[j, 1] - grid_index[i, 1]) * d
+            o2 = (grid_index[j, 2] - grid_index[i, 2]) * d
+            m = 0.0
+            for a in range(3):
+                x = o0 * rotation[a, 0] + o1 * rotation[a, 1] + o2 * rotation[a, 2]
+                v = abs((positions[j, a] - positions[i, a]) - x)
+                if v > m:
+                    m = v
+            out[e] = m
+    return out
+
+
+@njit(**_OPT)
+def offset_codes(grid_index, indptr, neighbours):  # pragma: no cover - compiled
+    """(nnz,) lattice offset code sum_a (g_j - g_i + 1)_a 3^a of every CSR entry (0..26 for a 6+12 bond)."""
+    out = np.empty(neighbours.shape[0], np.int64)
+    for i in range(indptr.shape[0] - 1):
+        for e in range(indptr[i], indptr[i + 1]):
+            j = neighbours[e]
+            out[e] = (
+                (grid_index[j, 0] - grid_index[i, 0] + 1)
+                + 3 * (grid_index[j, 1] - grid_index[i, 1] + 1)
+                + 9 * (grid_index[j, 2] - grid_index[i, 2] + 1)
+            )
+    return out
+
+
+@njit(**_OPT)
+def box_cell_fraction(centres, lo, hi, fixed, value, corners, sub, tol):  # pragma: no cover - compiled
+    """(k,) fraction of each cell in the box [lo, hi] as ``cubic.cell_fraction`` computes it for
+    a :class:`~dlsm_plugin.geometry.box.Box`: 1 if its ``corners`` are all inside (no tolerance),
+    else the share of its ``sub`` points inside within ``tol``. Axes with ``fixed`` take ``value``
+    instead of the point's coordinate (the periodic axes of ``cubic._Periodic``)."""
+    k = centres.shape[0]
+    out = np.ones(k)
+    p = np.empty(3)
+    for i in range(k):
+        inside = True
+        for c in range(corners.shape[0]):
+            for a in range(3):
+                p[a] = value[a] if fixed[a] else centres[i, a] + corners[c, a]
+            for a in range(3):
+                if not (p[a] >= lo[a] - 0.0 and p[a] <= hi[a] + 0.0):
+                    inside = False
+        if inside:
+            continue
+        hits = 0
+        for c in range(sub.shape[0]):
+            ok = True
+            for a in range(3):
+                p[a] = value[a] if fixed[a] else centres[i, a] + sub[c, a]
+                if not (p[a] >= lo[a] - tol and p[a] <= hi[a] + tol):
+                    ok = False
+            if ok:
+                hits += 1
+        out[i] = hits / sub.shape[0]
+    return out
+
+
+def bond_deviations(lattice) -> np.ndarray:
+    """(nnz,) :func:`lattice_deviation` of every CSR entry of a :class:`~dlsm_plugin.lattice.cubic.Lattice` [m]."""
+    return lattice_deviation(
+        np.ascontiguousarray(lattice.positions, np.float64),
+        np.ascontiguousarray(lattice.grid_index, np.int64),
+        np.ascontiguousarray(lattice.indptr, np.int64),
+        np.ascontiguousarray(lattice.neighbours, np.int64),
+        np.ascontiguousarray(lattice.rotation, np.float64),
+        float(lattice.diameter),
+    )
+
+
+__all__ = [
+    "bond_deviations",
+    "box_cell_fraction",
+    "csr_bond_vectors",
+    "fit_sums",
+    "lattice_deviation",
+    "neighbour_table",
+    "offset_codes",
+    "row_counts",
+    "row_sums",
+]

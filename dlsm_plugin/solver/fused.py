@@ -1,0 +1,288 @@
+"""Fused stepping: many steps of a small particle model in one compiled call.
+
+A step of the per-step loop (:class:`~dlsm_plugin.solver.integrator.CentralDifference` driven by
+:class:`~dlsm_plugin.solver.simulation.StepLoop`) is about fifteen Python-level calls around the
+kernels and thread launches: on examples/joint_set.toml (1090 particles) they take more time than
+the kernels (benchmarks/small_models.py; docs/performance.md). :func:`_advance` runs a span
+of steps n0..n1-1 in one call instead, doing what the loop does, in its order, with the same
+compiled kernels:
+
+    ghost halo u[n_owned:] = u[ghost_master];  f = f_int(u[n])  (the DLSM plan's passes,
+    :func:`dlsm_plugin.bonds.dlsm.csr_plan.internal_force_serial`);  f += joint pair bonds;
+    f[particles] += (weights p(t_n)) direction per source (skipped where p(t_n) = 0);
+    v = a v + b f,  u += dt v  (:func:`dlsm_plugin.solver.kernels._central_difference_update`)
+
+and, at the record steps inside the span, keeps the probed rows of u[n], v[n-1/2], v[n+1/2] and
+the strain at u[n]; :meth:`ParticleProbes.sample_rows` turns them into records afterwards with the
+per-step loop's NumPy products. Every float is the one the per-step loop gives (tests/solver/
+test_fused.py compares both bit for bit). The pulse values p(t_n) come from the pulse's scalar
+call, as in the per-step loop: a vectorised call is not always the same (the Ricker wavelet's
+array ``exp`` differs in the last bit at some times).
+
+Spans end where the run loop must act: at every run-guard check (every 16 steps), a checkpoint,
+a field snapshot (that step runs on the per-step path), the stop step and a signal. The fused path
+applies to a particle model without force terms (e.g. the off-diagonal dashpots of inclined faces)
+whose bond plan offers a serial compiled force (the DLSM "runs" plan), when it runs on one thread
+or has at most :data:`FUSED_MAX_PARTICLES` particles (above, the threaded per-step kernels can be faster).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import numpy as np
+from numba import njit
+
+from dlsm_plugin import workers
+from dlsm_plugin.bonds import jit as _jit
+from dlsm_plugin.bonds.dlsm import csr_plan as _csr_plan
+from dlsm_plugin.bonds.dlsm import kernels as _dlsm_kernels
+from dlsm_plugin.bonds.dlsm.csr_plan import CSRPlan, internal_force_serial, serial_force_args
+from dlsm_plugin.joints import kernels as _joint_kernels
+from dlsm_plugin.joints.kernels import pair_forces
+from dlsm_plugin.joints.pairs import PairBonds
+from dlsm_plugin.regions.particles import ParticleRegion
+from dlsm_plugin.solver import kernels as _step_kernels
+from dlsm_plugin.solver.integrator import CentralDifference
+from dlsm_plugin.solver.kernels import _central_difference_update
+from dlsm_plugin.solver.probes import ParticleProbes
+
+#: above this many owned particles (and with more than one thread) the threaded per-step path is
+#: faster than one thread running the whole span (benchmarks/small_models.py)
+FUSED_MAX_PARTICLES = 20000
+#: the most steps of one span (the run guard cuts them to 16 in a Simulation)
+MAX_SPAN = 64
+#: what ``stepping`` may ask for: "auto" (fused where it applies), "fused" (the same), "python"
+STEPPING = ("auto", "fused", "python")
+
+
+@njit(cache=True, nogil=True)
+def _advance(
+    u,
+    v,
+    f,
+    a,
+    b,
+    dt,
+    n_owned,
+    ghost_master,
+    plan_args,
+    pairs,
+    src_idx,
+    src_ptr,
+    src_w,
+    src_dir,
+    values,
+    record,
+    probe_idx,
+    probe_col,
+    E,
+    u_rec,
+    vb_rec,
+    va_rec,
+    e_rec,
+    tmp,
+):
+    """Steps j = 0..len(values)-1 of a span (module docstring); returns the records kept.
+
+    ``values`` (k, S): p_s(t_n) of every step and source; ``record`` (k,): whether a step records.
+    """
+    n = u.shape[0] // 3
+    u2 = u.reshape((n, 3))
+    v2 = v.reshape((n, 3))
+    f2 = f.reshape((n, 3))
+    pair_i, pair_j, pair_n, pair_kn, pair_ks = pairs
+    zero = np.int64(0)
+    ndof = u.shape[0]
+    r = 0
+    for j in range(values.shape[0]):
+        for g in range(ghost_master.shape[0]):
+            m = ghost_master[g]
+            u2[n_owned + g, 0] = u2[m, 0]
+            u2[n_owned + g, 1] = u2[m, 1]
+            u2[n_owned + g, 2] = u2[m, 2]
+        internal_force_serial(u2, f2, plan_args)
+        if pair_i.shape[0]:
+            pair_forces(u2, pair_i, pair_j, pair_n, pair_kn, pair_ks, f2)
+        for s in range(values.shape[1]):
+            value = values[j, s]
+            if value != 0.0:  # f[idx] += x: every row from the old f, the last of a repeated index wins
+                for k in range(src_ptr[s], src_ptr[s + 1]):
+                    p = src_idx[k]
+                    w = src_w[k] * value
+                    for c in range(3):
+                        tmp[k, c] = f2[p, c] + w * src_dir[s, c]
+                for k in range(src_ptr[s], src_ptr[s + 1]):
+                    p = src_idx[k]
+                    for c in range(3):
+                        f2[p, c] = tmp[k, c]
+        if record[j]:
+            for q in range(probe_idx.shape[0]):
+                p = probe_idx[q]
+                for c in range(3):
+                    u_rec[r, q, c] = u2[p, c]
+                    vb_rec[r, q, c] = v2[p, c]
+                for c in range(6):
+                    e_rec[r, q, c] = E[c, probe_col[q]]
+        _central_difference_update(u, v, f, a, b, dt, zero, ndof)
+        if record[j]:
+            for q in range(probe_idx.shape[0]):
+                p = probe_idx[q]
+                for c in range(3):
+                    va_rec[r, q, c] = v2[p, c]
+            r += 1
+    return r
+
+
+def _watch_callees(dispatcher, *modules) -> None:
+    """Make a cached kernel's Numba cache stale when a module whose kernels it calls changes.
+
+    Numba compares only the source stamp of the function's own file with its cache index, while
+    a compiled caller holds copies of its callees: after an edit of kernels.py the fused path
+    would run the old kernels. The stamp gets the SHA-256 of ``modules``' files added (Numba
+    internals; left alone where they differ)."""
+    cache_file = getattr(getattr(dispatcher, "_cache", None), "_cache_file", None)
+    stamp = getattr(cache_file, "_source_stamp", None)
+    if cache_file is None or stamp is None:
+        return
+    digests = (hashlib.sha256(Path(str(m.__file__)).read_bytes()).hexdigest() for m in modules)
+    cache_file._source_stamp = (stamp, *digests)
+
+
+_watch_callees(internal_force_serial, _dlsm_kernels, _jit)
+_watch_callees(_advance, _csr_plan, _dlsm_kernels, _joint_kernels, _step_kernels, _jit)
+
+
+def _as_built(obj, cls, *methods) -> bool:
+    """Whether ``obj``'s ``methods`` are ``cls``'s own (not overridden by a subclass or an instance)."""
+    return all(
+        getattr(type(obj), m, None) is getattr(cls, m) and m not in getattr(obj, "__dict__", {}) for m in methods
+    )
+
+
+def _float_rows(x, shape_tail: tuple) -> bool:
+    x = np.asarray(x)
+    return x.dtype == np.float64 and x.shape[1:] == shape_tail
+
+
+class FusedStepper:
+    """Advance a :class:`~dlsm_plugin.solver.simulation.Simulation`'s particle model span by span.
+
+    Build with :meth:`of` (None where the fused path does not apply); :meth:`advance` runs steps
+    n0..n1-1 from the integrator's state and records their probes into the simulation's recorder.
+    """
+
+    def __init__(self, sim, plan_args: tuple):
+        self.sim = sim
+        integ, region, probes = sim.integrator, sim.region, sim.probes
+        self.integ, self.region, self.probes, self.rec = integ, region, probes, sim.recorder
+        self.every = int(sim.scene.time.record_every)
+        self.plan_args = plan_args
+        plan = region.plan
+        self.E = plan.E
+        self.ghost_master = np.ascontiguousarray(region.ghost_master, dtype=np.int64)
+        pr = region.pairs
+        self.pairs = (pr.i, pr.j, pr.normal, pr.kn, pr.ks)
+        srcs = region.sources
+        self.pulses = [s.pulse for s in srcs]
+        self.src_idx = np.concatenate([np.asarray(s.particles, np.int64) for s in srcs] or [np.zeros(0, np.int64)])
+        self.src_ptr = np.zeros(len(srcs) + 1, np.int64)
+        np.cumsum([np.asarray(s.particles).shape[0] for s in srcs], out=self.src_ptr[1:])
+        self.src_w = np.concatenate([np.asarray(s.weights) for s in srcs] or [np.zeros(0)])
+        self.src_dir = np.array([np.asarray(s.direction) for s in srcs], np.float64).reshape(len(srcs), 3)
+        self.tmp = np.zeros((self.src_idx.shape[0], 3))
+        idx = probes.particles
+        self.probe_idx = np.ascontiguousarray(idx, dtype=np.int64)
+        self.probe_col = np.ascontiguousarray(plan.pinv[idx], dtype=np.int64)
+        k = idx.shape[0]
+        self.u_rec = np.zeros((MAX_SPAN, k, 3))
+        self.vb_rec = np.zeros((MAX_SPAN, k, 3))
+        self.va_rec = np.zeros((MAX_SPAN, k, 3))
+        self.e_rec = np.zeros((MAX_SPAN, k, 6))
+        self.values = np.zeros((MAX_SPAN, len(srcs)))
+
+    @classmethod
+    def of(cls, sim, stepping: str = "auto") -> FusedStepper | None:
+        """The fused stepper of a simulation, or None where it does not apply (module docstring)."""
+        if stepping == "python":
+            return None
+        region, integ = sim.region, sim.integrator
+        if not isinstance(region, ParticleRegion) or not isinstance(sim.probes, ParticleProbes) or integ.terms:
+            return None
+        if not (
+            _as_built(region, ParticleRegion, "internal_force", "external_force")
+            and _as_built(integ, CentralDifference, "compute_force", "advance")
+        ):
+            return None  # a step changed by a subclass or by hand: it runs as written
+        if not (
+            _as_built(region.pairs, PairBonds, "add_forces") and _as_built(sim.probes, ParticleProbes, "take", "sample")
+        ):
+            return None
+        if getattr(sim.model, "begin", None) is not None:
+            return None
+        if stepping == "auto" and workers.n_threads() > 1 and region.n_owned > FUSED_MAX_PARTICLES:
+            return None
+        plan = region.plan
+        args = serial_force_args(plan) if isinstance(plan, CSRPlan) and _as_built(plan, CSRPlan, "force") else None
+        if args is None:
+            return None
+        gm = np.asarray(region.ghost_master)
+        if gm.shape[0] != region.n_particles - region.n_owned or np.any(gm >= region.n_owned) or np.any(gm < 0):
+            return None
+        for s in region.sources:
+            if not (_float_rows(s.weights, ()) and np.asarray(s.direction).shape == (3,)):
+                return None
+            if np.asarray(s.particles).ndim != 1 or np.asarray(s.weights).shape != np.asarray(s.particles).shape:
+                return None
+        return cls(sim, args)
+
+    def advance(self, n0: int, n1: int) -> None:
+        """Steps n0..n1-1 (n0 = the integrator's step index, n1 - n0 <= :data:`MAX_SPAN`)."""
+        integ, dt = self.integ, self.integ.dt
+        k = n1 - n0
+        values = self.values[:k]
+        t = integ.t  # the per-step loop's time of step n0, then (n + 1) dt after each step
+        for j in range(k):
+            if j:
+                t = (n0 + j) * dt
+            for s, pulse in enumerate(self.pulses):
+                values[j, s] = float(pulse(t))
+        steps = np.arange(n0, n1)
+        record = steps % self.every == 0
+        r = _advance(
+            integ.u,
+            integ.v,
+            integ.f,
+            integ._a,
+            integ._b,
+            dt,
+            self.region.n_owned,
+            self.ghost_master,
+            self.plan_args,
+            self.pairs,
+            self.src_idx,
+            self.src_ptr,
+            self.src_w,
+            self.src_dir,
+            values,
+            record,
+            self.probe_idx,
+            self.probe_col,
+            self.E,
+            self.u_rec,
+            self.vb_rec,
+            self.va_rec,
+            self.e_rec,
+            self.tmp,
+        )
+        integ.t = n1 * dt
+        integ.step_index = n1
+        if r:
+            disp, vel, stress = self.probes.sample_rows(
+                self.u_rec[:r], self.vb_rec[:r], self.va_rec[:r], self.e_rec[:r]
+            )
+            self.rec.record_many(steps[record] * self.sim.dt, disp, vel, stress)  # the loop's record times
+
+
+__all__ = ["FUSED_MAX_PARTICLES", "MAX_SPAN", "STEPPING", "FusedStepper"]
