@@ -65,19 +65,25 @@ class ParticleProbes:
         self.names = list(probe_set.names)
         idx = probe_set.all_particles
         self._idx = idx
-        self._W = np.zeros((len(self.names), idx.size))
-        start = 0
-        for p, w in enumerate(probe_set.weights):
-            self._W[p, start : start + w.size] = w
-            start += w.size
+        # each probe's particles are one segment of idx: its weights, and where each segment starts
+        self._w = np.concatenate(probe_set.weights) if probe_set.weights else np.zeros(0)
+        sizes = [w.size for w in probe_set.weights]
+        self._starts = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64) if sizes else np.zeros(0, np.int64)
+
+    def _sums(self, x: np.ndarray) -> np.ndarray:
+        """(..., p, c): each probe's weighted sum over its rows of x (..., m, c), summed in row order
+        (a segmented sum: the cost is that of the probed rows, whatever the number of probes)."""
+        if self._starts.size == 0:
+            return np.zeros((*x.shape[:-2], 0, x.shape[-1]))
+        return np.add.reduceat(x * self._w[:, None], self._starts, axis=-2)
 
     def take(self, u: np.ndarray, v: np.ndarray):
         idx = self._idx
-        return (self._W @ u.reshape(-1, 3)[idx], v.reshape(-1, 3)[idx].copy(), self._W @ self.region.stress(idx))
+        return (self._sums(u.reshape(-1, 3)[idx]), v.reshape(-1, 3)[idx].copy(), self._sums(self.region.stress(idx)))
 
     def sample(self, taken, v_after: np.ndarray):
         disp, v_before, stress = taken
-        return disp, self._W @ (0.5 * (v_before + v_after.reshape(-1, 3)[self._idx])), stress
+        return disp, self._sums(0.5 * (v_before + v_after.reshape(-1, 3)[self._idx])), stress
 
     @property
     def particles(self) -> np.ndarray:
@@ -87,9 +93,12 @@ class ParticleProbes:
     def sample_rows(self, u: np.ndarray, v_before: np.ndarray, v_after: np.ndarray, eps: np.ndarray):
         """:meth:`take` then :meth:`sample` of R records at once from their probed rows (R, k, 3)
         of u[n], v[n-1/2], v[n+1/2] and strains (R, k, 6): the same operations, so the same floats
-        (a stacked matmul is one product per record). Returns (R, p, 3), (R, p, 3), (R, p, 6)."""
-        W = self._W
-        return W @ u, W @ (0.5 * (v_before + v_after)), W @ self.region.strain_stress(eps, self._idx)
+        (the segmented sums run record by record). Returns (R, p, 3), (R, p, 3), (R, p, 6)."""
+        return (
+            self._sums(u),
+            self._sums(0.5 * (v_before + v_after)),
+            self._sums(self.region.strain_stress(eps, self._idx)),
+        )
 
 
 class ProbeRecorder:
