@@ -112,7 +112,7 @@ def main(argv=None) -> int:
     print(
         f"{region.n_owned} particles ({args.across} x {round(args.particles / args.across**2)} x {args.across}, "
         f"d = {D * 1e3:g} mm), {args.steps} steps, median of {args.repeats}; "
-        f"probes of (b)-(d) read {n_idx} particle rows (dense weights 1000 x {n_idx}: {8e-6 * 1000 * n_idx:.0f} MB)"
+        f"probes of (b)-(d) read {n_idx} particle rows"
     )
     print("\n| case | ms/step | overhead vs (a) |\n|---|---|---|")
     for c, what in CASES.items():
