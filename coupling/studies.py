@@ -22,7 +22,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dlsm_plugin.analytic import vws
 from dlsm_plugin.material import PAPER_ROCK
 from dlsm_plugin.sources.pulses import HalfSine, Ricker
 from dlsm_plugin.validation import cases
@@ -328,24 +327,7 @@ def jointed_run(kn: float, n_joints: int = 1, spacing: float = 0.0, lr: float = 
     scene, info = jointed_scene(kn, n_joints, spacing, lr, **kw)
     lay, L = info["layout"], info["length"]
     _, r = _run(scene)
-    v_inc = -r.probes["incident"]["velocity"][:, 1]
-    v_tr = -r.probes["transmitted"]["velocity"][:, 1]
-    # as dlsm_plugin.validation.suite: the incident probe sees the incident pulse first
-    t_split = (L - lay.incident_probe) / CP + 0.5 / cases.F_PAPER + 0.2 * (lay.incident_probe - max(lay.joints)) / CP
-    inc_peak = float(np.abs(v_inc[r.time < t_split]).max())
-    T = float(np.abs(v_tr).max()) / inc_peak
-    ys = sorted(lay.joints, reverse=True)
-    pos = np.array([L - y for y in ys])
-    ref = vws.transmitted_transient(
-        HalfSine(cases.F_PAPER),
-        r.time[1] - r.time[0],
-        kn,
-        pos,
-        PAPER_ROCK,
-        observe_offset=ys[-1] - lay.transmitted_probe,
-        t_end=r.time[-1] + 1e-12,
-    )
-    v_ref = np.interp(r.time - pos[0] / CP, ref.time, ref.transmitted, left=0.0, right=0.0)
+    T, _, ref, v_tr, v_ref = cases.jointed_transmission(r.time, r.probes, lay, kn, L)
     return JointedResult(T, ref.T, T / ref.T - 1.0, r.time, v_tr, v_ref, r.summary, lay, info["d"])
 
 

@@ -127,6 +127,39 @@ def jointed_scene(
     return scene, {"layout": lay, "d": d}
 
 
+def jointed_transmission(time: np.ndarray, probes: dict, lay: ColumnLayout, kn: float, length: float):
+    """|T| of a jointed column run against VWS (paper section 4).
+
+    ``probes`` has the "incident" and "transmitted" histories of a half-sine at F_PAPER from ymax =
+    ``length``; the incident peak is taken before the joints' reflection reaches the incident
+    probe (it arrives 2 gap / Cp after the incident pulse). Returns (T, incident peak, the VWS result,
+    the transmitted velocity, the VWS transmitted velocity on ``time``)."""
+    from dlsm_plugin.analytic import vws
+    from dlsm_plugin.sources.pulses import HalfSine
+
+    Cp = PAPER_ROCK.Cp
+    v_inc = -probes["incident"]["velocity"][:, 1]
+    v_tr = -probes["transmitted"]["velocity"][:, 1]
+    t_split = (length - lay.incident_probe) / Cp + 0.5 / F_PAPER + 0.2 * (lay.incident_probe - lay.joints[-1]) / Cp
+    inc_peak = float(np.abs(v_inc[time < t_split]).max())
+    T = float(np.abs(v_tr).max()) / inc_peak
+    # VWS along the propagation coordinate s = ymax - y (first joint at the top)
+    ys = sorted(lay.joints, reverse=True)
+    pos = np.array([length - y for y in ys])
+    ref = vws.transmitted_transient(
+        HalfSine(F_PAPER),
+        time[1] - time[0],
+        kn,
+        pos,
+        PAPER_ROCK,
+        observe_offset=ys[-1] - lay.transmitted_probe,
+        t_end=time[-1] + 1e-12,
+    )
+    t0 = pos[0] / Cp  # the incident pulse reaches the first joint
+    v_ref = np.interp(time - t0, ref.time, ref.transmitted, left=0.0, right=0.0)
+    return T, inc_peak, ref, v_tr, v_ref
+
+
 def stiffness_for_Kn(Kn: float, frequency: float = F_PAPER) -> float:
     """kn (Pa/m) for a normalised stiffness Kn = kn / (omega Z)."""
     return Kn * 2.0 * np.pi * frequency * PAPER_ROCK.Z
@@ -141,6 +174,7 @@ __all__ = [
     "intact_scene",
     "jointed_layout",
     "jointed_scene",
+    "jointed_transmission",
     "material_table",
     "snap",
     "stiffness_for_Kn",

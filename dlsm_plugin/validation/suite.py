@@ -108,28 +108,7 @@ def _jointed_run(kn, n_joints=1, spacing=0.0, lr=cases.LR_PAPER, rotation_deg=0.
     scene, info = cases.jointed_scene(kn, n_joints, spacing, lr, rotation_deg, tail_pulses)
     r = _run(scene)
     lay = info["layout"]
-    v_inc = -r.probes["incident"]["velocity"][:, 1]
-    v_tr = -r.probes["transmitted"]["velocity"][:, 1]
-    # the incident probe sees the incident pulse first; the reflection arrives 2 gap / Cp later
-    t_split = (
-        (lay.length - lay.incident_probe) / Cp + 0.5 / cases.F_PAPER + 0.2 * (lay.incident_probe - lay.joints[-1]) / Cp
-    )
-    inc_peak = float(np.abs(v_inc[r.time < t_split]).max())
-    T = float(np.abs(v_tr).max()) / inc_peak
-    # VWS along the propagation coordinate s = ymax - y (first joint at the top)
-    ys = sorted(lay.joints, reverse=True)
-    pos = np.array([lay.length - y for y in ys])
-    ref = vws.transmitted_transient(
-        HalfSine(cases.F_PAPER),
-        r.time[1] - r.time[0],
-        kn,
-        pos,
-        PAPER_ROCK,
-        observe_offset=ys[-1] - lay.transmitted_probe,
-        t_end=r.time[-1] + 1e-12,
-    )
-    t0 = pos[0] / Cp  # the incident pulse reaches the first joint
-    ref_on_grid = np.interp(r.time - t0, ref.time, ref.transmitted, left=0.0, right=0.0)
+    T, inc_peak, ref, v_tr, ref_on_grid = cases.jointed_transmission(r.time, r.probes, lay, kn, lay.length)
     return {
         "T_dlsm": T,
         "T_vws": ref.T,
