@@ -78,18 +78,29 @@ def face_layer(region: ParticleRegion, geometry, name: str, key: str | None = No
     raise TypeError(f"no face layer for a geometry of type {type(geometry).__name__}")
 
 
-def _box_face_layer(region: ParticleRegion, domain: Box, face: str, key: str) -> FaceLayer:
+def _box_face_layer(region: ParticleRegion, domain: Box, face: str, key: str) -> FaceLayer | None:
     d = region.lattice.diameter
     dist = domain.face_distance(face, region.X[: region.n_owned])
     # the particles whose cells (cubes of side d along the lattice axes) reach the face plane:
     # within d/2 for an aligned lattice, d/sqrt(2) at 45 deg
     half_extent = 0.5 * d * float(np.abs(region.lattice.rotation.T @ domain.face_normal(face)).sum())
     idx = np.flatnonzero(dist < half_extent * (1.0 - 1e-9))
-    if idx.size == 0:
+    total = _layer_volume(region, idx)
+    if total == 0.0:
         raise SceneError(key, face, "no particle lies on this face")
-    vol = region.lattice.volume[idx]
-    area = domain.face_area(face) * vol / vol.sum()
+    if idx.size == 0:  # an MPI rank away from the face
+        return None
+    area = domain.face_area(face) * region.lattice.volume[idx] / total
     return FaceLayer(idx, area, domain.face_normal(face), face)
+
+
+def _layer_volume(region: ParticleRegion, idx: np.ndarray) -> float:
+    """The tributary volume of a face layer's particles ``idx``: over every MPI rank (each particle
+    counted by the rank owning it, ``lattice.n_core``); the plain sum on one rank."""
+    vol = region.lattice.volume[idx]
+    if not region.ranks.distributed:
+        return float(vol.sum())
+    return float(region.ranks.sum(float(vol[idx < region.lattice.n_core].sum())))
 
 
 def _part_face_layer(region: ParticleRegion, box: Box, face: str) -> FaceLayer | None:
@@ -101,14 +112,16 @@ def _part_face_layer(region: ParticleRegion, box: Box, face: str) -> FaceLayer |
     return FaceLayer(idx, 2.0 * region.lattice.volume[idx] / d, box.face_normal(face), face)
 
 
-def _surface_layer(region: ParticleRegion, domain: GmshDomain, name: str, key: str) -> FaceLayer:
+def _surface_layer(region: ParticleRegion, domain: GmshDomain, name: str, key: str) -> FaceLayer | None:
     d = region.lattice.diameter
     dist, nrm = domain.surface_distance(name, region.X, radius=0.5 * d)
     idx = np.flatnonzero(dist < 0.5 * d * (1.0 - 1e-9))
-    if idx.size == 0:
+    total = _layer_volume(region, idx)
+    if total == 0.0:
         raise SceneError(key, name, f"no particle lies within d/2 = {0.5 * d:g} m of this surface")
-    vol = region.lattice.volume[idx]
-    area = domain.surface_area(name) * vol / vol.sum()
+    if idx.size == 0:  # an MPI rank away from the surface
+        return None
+    area = domain.surface_area(name) * region.lattice.volume[idx] / total
     return FaceLayer(idx, area, nrm[idx], name)
 
 

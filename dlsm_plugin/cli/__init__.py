@@ -14,6 +14,7 @@ import os
 import sys
 
 from dlsm_plugin import __version__
+from dlsm_plugin.ranks import launched_size
 from dlsm_plugin.errors import RunFailed, SceneError
 
 COMMANDS = ("run", "vws", "validate", "bench", "plot")
@@ -48,11 +49,37 @@ def main(argv: list[str] | None = None) -> int:
         mod = importlib.import_module(f"dlsm_plugin.cli.{args.command}")
         return int(mod.run(args) or 0)
     except SceneError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return _fail(f"error: {exc}", 2)
     except RunFailed as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 3
+        return _fail(f"error: {exc}", 3)
+    except BaseException:
+        if launched_size() > 1:  # under mpiexec: a rank that stops alone would strand the others
+            import traceback
+
+            traceback.print_exc()
+            _abort(1)
+        raise
+
+
+def _fail(message: str, code: int) -> int:
+    """Print an error; under mpiexec stop every rank with ``code`` (a rank that stops alone would
+    strand the others in their next exchange)."""
+    if launched_size() <= 1:
+        print(message, file=sys.stderr)
+        return code
+    from mpi4py import MPI
+
+    print(f"rank {MPI.COMM_WORLD.rank}: {message}", file=sys.stderr)
+    sys.stderr.flush()
+    _abort(code)
+    return code
+
+
+def _abort(code: int) -> None:
+    """MPI_Abort: every rank of the run stops (what mpiexec then returns)."""
+    from mpi4py import MPI
+
+    MPI.COMM_WORLD.Abort(code)
 
 
 __all__ = ["COMMANDS", "build_parser", "main"]

@@ -44,6 +44,7 @@ def _run(args) -> int:
 
     from dlsm_plugin.solver.checkpoint import CHECKPOINT_NAME, read_checkpoint
     from dlsm_plugin.io.fields import write_joints_mesh
+    from dlsm_plugin.ranks import world
 
     out = Path(args.out)
     resume = getattr(args, "resume", False)
@@ -58,13 +59,20 @@ def _run(args) -> int:
             "exists and is not empty; pass --force to overwrite (or --resume to continue an interrupted run)",
         )
     scene = load_scene(args.scene)
+    ranks = world()  # mpiexec -n N: every rank runs its part; rank 0 writes the files
+    if resume and ranks.distributed:
+        raise SceneError("--resume", True, "an MPI run writes no checkpoint yet; run it again")
     sim = Simulation(scene)
     if resume:
         sim.restore(out / CHECKPOINT_NAME)
-    out.mkdir(parents=True, exist_ok=True)
-    if scene.joints:
+    if ranks.root:
+        out.mkdir(parents=True, exist_ok=True)
+    ranks.barrier()
+    if scene.joints and ranks.root:
         write_joints_mesh(out / "joints.vtu", scene, sim.region)
     result = sim.run(progress=None if not args.quiet else False, out=out, handle_signals=True)
+    if not ranks.root:
+        return 0 if result.failure is None else 3
     write_run(result, out, scene)
     if result.failure is not None:
         _report_failure(result, out / CHECKPOINT_NAME)

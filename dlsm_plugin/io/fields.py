@@ -48,6 +48,8 @@ from pathlib import Path
 
 import numpy as np
 
+from dlsm_plugin.ranks import SERIAL
+
 from dlsm_plugin.io.files import atomic_path
 
 log = logging.getLogger(__name__)
@@ -249,27 +251,33 @@ class ParticleFieldWriter:
         self.fields = tuple(fields)
         self.every = int(every)
         self.n = n = int(getattr(region, "n_owned", region.n_particles))
-        self.series = SeriesWriter(
-            out,
-            name,
-            region.X[:n],
-            np.arange(n, dtype=np.int64).reshape(-1, 1),
-            "Polyvertex",
-            {f: PARTICLE_FIELDS[f] for f in self.fields},
-            static={
-                "material": np.asarray(region.material_of[:n], np.int32),
-                "volume": np.asarray(region.lattice.volume[:n], float),
-            },
-            attrs={"diameter": region.lattice.diameter},
-            title="particles",
-            state=state,
+        # under MPI the root rank writes every rank's owned particles (gathered, in rank order)
+        self.ranks = ranks = getattr(region, "ranks", SERIAL)
+        X, mat, vol = (
+            _gathered(ranks, a[:n])
+            for a in (region.X, np.asarray(region.material_of, np.int32), np.asarray(region.lattice.volume, float))
         )
+        self.series = None
+        if ranks.root:
+            assert X is not None and mat is not None and vol is not None  # gathered on the root
+            self.series = SeriesWriter(
+                out,
+                name,
+                X,
+                np.arange(X.shape[0], dtype=np.int64).reshape(-1, 1),
+                "Polyvertex",
+                {f: PARTICLE_FIELDS[f] for f in self.fields},
+                static={"material": mat, "volume": vol},
+                attrs={"diameter": region.lattice.diameter},
+                title="particles",
+                state=state,
+            )
 
     def due(self, step: int) -> bool:
         return step % self.every == 0
 
     def state(self) -> dict:
-        return self.series.state()
+        return self.ranks.bcast(self.series.state() if self.series is not None else None)
 
     def arrays(self, u2: np.ndarray, v2: np.ndarray) -> dict:
         """The snapshot arrays from u[n], v[n] ((n, 3) or flat) and the region's strain at u[n]."""
@@ -284,13 +292,26 @@ class ParticleFieldWriter:
             out["stress"] = self.region.stress(np.arange(n))[:, _TENSOR6]
         return out
 
-    def write(self, step: int, t: float, u2: np.ndarray, v2: np.ndarray) -> Path:
-        """The snapshot of step ``step`` at time t from u[n], v[n] (atomic; see the module docstring)."""
-        return self.series.write(step, t, self.arrays(u2, v2))
+    def write(self, step: int, t: float, u2: np.ndarray, v2: np.ndarray) -> Path | None:
+        """The snapshot of step ``step`` at time t from u[n], v[n] (atomic; see the module docstring).
+        Under MPI a collective call; the root rank writes (and returns the path)."""
+        arrays = self.arrays(u2, v2)
+        if self.ranks.distributed:
+            arrays = {k: _gathered(self.ranks, a) for k, a in arrays.items()}
+        return None if self.series is None else self.series.write(step, t, arrays)
 
     def close(self) -> dict[str, str]:
         """Complete the index; ``{"particles": "<name>.xdmf"}`` (relative to ``out``)."""
-        return {"particles": self.series.close().name}
+        names = {"particles": self.series.close().name} if self.series is not None else None
+        return self.ranks.bcast(names)
+
+
+def _gathered(ranks, a: np.ndarray) -> np.ndarray | None:
+    """``a`` of every rank stacked on the root rank (rank order; ``a`` itself on one rank), None elsewhere."""
+    if not ranks.distributed:
+        return np.asarray(a)
+    parts = ranks.gather(np.ascontiguousarray(a))
+    return None if parts is None else np.concatenate(parts)
 
 
 def joint_surfaces(scene, region=None) -> list[tuple[str, np.ndarray, float, float]]:

@@ -26,6 +26,7 @@ import numpy as np
 
 from dlsm_plugin.errors import SceneError
 from dlsm_plugin.joints.pairs import PairBonds
+from dlsm_plugin.ranks import SERIAL, Ranks
 
 #: A particle within ON_PLANE d of a joint's plane is on it (see :func:`cut_bonds`).
 ON_PLANE = 1e-9
@@ -97,7 +98,7 @@ def _in_polygon(points: np.ndarray, poly: np.ndarray, normal: np.ndarray) -> np.
 
 
 def cut_bonds(
-    lattice, joints, material, domain, material_of=None, materials=None
+    lattice, joints, material, domain, material_of=None, materials=None, ranks: Ranks = SERIAL
 ) -> tuple[np.ndarray | None, PairBonds]:
     """Find the bonds the joints cut; return the rock-bond mask (CSR entries) and joint pair bonds.
 
@@ -115,6 +116,9 @@ def cut_bonds(
     surface joint keeps them on the + side of its normal (``GmshDomain.surface_plane`` points it
     along +x, +y or +z, its largest component), so the bonds from them to the - side are cut,
     whatever the round-off of the mesh.
+
+    ``ranks``: under MPI a joint's area is shared over the cut bonds of every rank (each counted
+    in the rows of the particles the rank owns, ``lattice.n_core``).
     """
     if not joints:
         return None, PairBonds.empty()
@@ -146,7 +150,8 @@ def cut_bonds(
             idx = idx[_in_polygon(xs, np.array(jt.polygon, float), n)]
         if idx.size and surface:
             idx = idx[domain.segments_cross(surface, X[rows[idx]], X[cols[idx]], p0, n, tol=tol)]
-        if idx.size == 0:
+
+        if (ranks.sum(int(idx.size)) if ranks.distributed else idx.size) == 0:
             if surface:
                 raise SceneError(
                     f"joints[{k}].surface",
@@ -165,8 +170,13 @@ def cut_bonds(
             A = polygon_area(joint_polygon_in_box(jt, domain)) if hasattr(domain, "size") else 0.0
         if A <= 0:
             # bulk density of cut bonds per area on this lattice: sum over bond families |dx.n| / d^3
-            A = 0.5 * float(np.sum(w[idx])) * lattice.diameter**3 / _crossings_per_cell(lattice, n)
-        share = A * w[idx] / (0.5 * np.sum(w[idx]))
+            A = (
+                0.5
+                * _entry_total(w, idx, rows, lattice.n_core, ranks)
+                * lattice.diameter**3
+                / _crossings_per_cell(lattice, n)
+            )
+        share = A * w[idx] / (0.5 * _entry_total(w, idx, rows, lattice.n_core, ranks))
         first = ~cut_any[idx]
         normal[idx[first]] = n
         area[idx[first]] = share[first]
@@ -190,6 +200,13 @@ def cut_bonds(
         i=rows[c].astype(np.int64), j=cols[c].astype(np.int64), normal=np.ascontiguousarray(normal[c]), kn=kn_b, ks=ks_b
     )
     return ~cut_any, pairs
+
+
+def _entry_total(w: np.ndarray, idx: np.ndarray, rows: np.ndarray, n_core: int, ranks: Ranks) -> float:
+    """sum(w[idx]) over the whole model: under MPI the entries of the rows each rank owns, over ranks."""
+    if not ranks.distributed:
+        return float(np.sum(w[idx]))
+    return float(ranks.sum(float(np.sum(w[idx][rows[idx] < n_core]))))
 
 
 def _refuse_on_plane(k: int, jt, X: np.ndarray, on: np.ndarray, d: float) -> None:

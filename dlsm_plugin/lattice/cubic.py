@@ -47,6 +47,9 @@ class Lattice:
         n_owned: particles [0, n_owned) are owned; the rest are ghosts (periodic images now, halo
             particles of other ranks under MPI later) with empty CSR rows and zero volume.
         ghost_master: (n - n_owned,) owned particle each ghost copies its state from.
+        n_core: under MPI, the particles [0, n_core) this rank owns; [n_core, n_owned) are its
+            margin, built like owned ones (so their constants are the whole model's) and then
+            filled from the ranks that own them (:mod:`dlsm_plugin.parallel`). n_owned on one rank.
     """
 
     positions: np.ndarray
@@ -60,10 +63,13 @@ class Lattice:
     global_id: np.ndarray
     n_owned: int = -1
     ghost_master: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    n_core: int = -1
 
     def __post_init__(self):
         if self.n_owned < 0:
             self.n_owned = self.positions.shape[0]
+        if self.n_core < 0:
+            self.n_core = self.n_owned
         if self.ghost_master is None:
             self.ghost_master = np.zeros(0, dtype=np.int64)
 
@@ -128,12 +134,17 @@ def rotation_z(deg: float) -> np.ndarray:
 
 def morton_order(ijk: np.ndarray) -> np.ndarray:
     """Permutation sorting integer coordinates along a Z-order curve (21 bits per axis)."""
+    return np.argsort(morton_keys(ijk, ijk.min(axis=0)), kind="stable")
+
+
+def morton_keys(ijk: np.ndarray, base: np.ndarray) -> np.ndarray:
+    """(n,) uint64 Z-order keys of integer coordinates ``ijk`` counted from ``base`` (21 bits per axis)."""
     key = np.zeros(ijk.shape[0], dtype=np.uint64)
-    shifted = (ijk - ijk.min(axis=0)).astype(np.uint64)
+    shifted = (np.asarray(ijk) - base).astype(np.uint64)
     for bit in range(21):
         for axis in range(3):
             key |= ((shifted[:, axis] >> np.uint64(bit)) & np.uint64(1)) << np.uint64(3 * bit + axis)
-    return np.argsort(key, kind="stable")
+    return key
 
 
 def cell_fraction(domain, centres: np.ndarray, d: float, rotation: np.ndarray) -> np.ndarray:
@@ -244,6 +255,7 @@ def cubic_lattice(
     periodic=(False, False, False),
     jitter: float = 0.0,
     seed: int = 0,
+    window: tuple[int, int, int, int, int] | None = None,
 ) -> Lattice:
     """Fill ``domain`` with a simple cubic 6+12 lattice of spacing ``diameter``.
 
@@ -258,6 +270,11 @@ def cubic_lattice(
             (uniform, seeded by ``seed``), keeping the 6+12 topology; particles whose cells are
             cut by the boundary move only along it, so faces stay flat. Eqs 1-3 then hold only on
             average (alpha from the real bond lengths); tests measure the E and nu error.
+        window: (axis, lo, hi, core_lo, core_hi): only the nodes with lo <= index[axis] < hi (lattice
+            index along lattice axis ``axis``), those with core_lo <= index[axis] < core_hi first
+            (``n_core`` of them): one MPI rank's part of the lattice and its margin
+            (:mod:`dlsm_plugin.parallel.partition`). Everything else (weights, volumes, periodic
+            images) is that of the whole domain's lattice.
     """
     from dlsm_plugin.lattice.kernels import neighbour_table, partial_entries
 
@@ -271,10 +288,12 @@ def cubic_lattice(
         for a in range(3)
         if periodic[a]
     ]
-    corners = np.array(list(itertools.product(*zip(lo, hi))))
-    local = (corners - origin) @ rot  # corners in lattice coordinates
-    imin = np.floor(local.min(axis=0) / d - 1e-9).astype(np.int64)
-    imax = np.ceil(local.max(axis=0) / d + 1e-9).astype(np.int64)
+    imin, imax = index_range(domain, d, rot, origin)
+    if window is not None:
+        if jitter:
+            raise SceneError("lattice.jitter", jitter, "an irregular packing runs on one MPI rank only; allowed: 0")
+        wa, wlo, whi = window[:3]  # candidates only in the window's planes
+        imin[wa], imax[wa] = max(imin[wa], wlo), min(imax[wa], whi - 1)
     shape = imax - imin + 1
     n_grid = int(np.prod(shape))
     if n_grid > 400_000_000:
@@ -289,11 +308,18 @@ def cubic_lattice(
         keep = domain.contains(x, tol=tol) if _accepts_tol(domain) else domain.contains(x)
         for a in np.flatnonzero(periodic):  # half-open [lo, hi) along periodic axes
             keep &= x[:, a] < hi[a] - tol
+        if window is not None:
+            keep &= (ijk[:, window[0]] >= window[1]) & (ijk[:, window[0]] < window[2])
         ijk_all.append(ijk[keep])
     ijk = np.concatenate(ijk_all)
     if ijk.shape[0] == 0:
         raise SceneError("lattice.diameter", diameter, "no lattice node falls inside the domain; use a smaller d")
     ijk = ijk[morton_order(ijk)]
+    n_core = -1
+    if window is not None:  # the rank's own nodes first (each part in Morton order)
+        core = (ijk[:, window[0]] >= window[3]) & (ijk[:, window[0]] < window[4])
+        ijk = np.concatenate([ijk[core], ijk[~core]])
+        n_core = int(np.count_nonzero(core))
     positions = origin + (ijk * d) @ rot.T
     n = ijk.shape[0]
 
@@ -377,7 +403,18 @@ def cubic_lattice(
         global_id=gid,
         n_owned=n,
         ghost_master=ghost_master,
+        n_core=n_core,
     )
+
+
+def index_range(domain, d: float, rot: np.ndarray, origin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(imin, imax): the lattice indices (along the lattice axes) of the nodes that can fall in ``domain``."""
+    lo, hi = domain.bounds
+    corners = np.array(list(itertools.product(*zip(lo, hi))))
+    local = (corners - origin) @ rot  # corners in lattice coordinates
+    imin = np.floor(local.min(axis=0) / d - 1e-9).astype(np.int64)
+    imax = np.ceil(local.max(axis=0) / d + 1e-9).astype(np.int64)
+    return imin, imax
 
 
 def _accepts_tol(domain) -> bool:
@@ -405,10 +442,11 @@ class CubicLattice:
         periodic=(False, False, False),
         jitter: float = 0.0,
         seed: int = 0,
+        window: tuple[int, int, int, int, int] | None = None,
     ) -> Lattice:
         """The lattice filling ``geometry`` (``bounds``, ``contains``); arguments as :func:`cubic_lattice`."""
         return cubic_lattice(
-            geometry, diameter, rotation_deg, origin=origin, periodic=periodic, jitter=jitter, seed=seed
+            geometry, diameter, rotation_deg, origin=origin, periodic=periodic, jitter=jitter, seed=seed, window=window
         )
 
 
@@ -421,7 +459,9 @@ __all__ = [
     "CUBIC",
     "cubic_lattice",
     "fit_matrices",
+    "index_range",
     "rotation_z",
+    "morton_keys",
     "morton_order",
     "cell_fraction",
     "lattice_period",

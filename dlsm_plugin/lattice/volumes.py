@@ -78,6 +78,7 @@ def prune_lattice(lattice: Lattice) -> Lattice:
             diameter=lat.diameter,
             rotation=lat.rotation,
             global_id=lat.global_id[keep],
+            n_core=int(np.count_nonzero(keep < lat.n_core)),  # an MPI rank's own particles stay first
         )
     return lat
 

@@ -20,6 +20,7 @@ from dlsm_plugin.bonds.law import BondLaw, BondPlan
 from dlsm_plugin.joints.pairs import PairBonds
 from dlsm_plugin.lattice.cubic import Lattice, fit_matrices
 from dlsm_plugin.material import Material
+from dlsm_plugin.ranks import SERIAL, Ranks
 
 log = logging.getLogger(__name__)
 
@@ -62,7 +63,12 @@ class ParticleRegion:
         n = lattice.n_particles
         self.n_particles = n
         self.n_owned = lattice.n_owned
+        # particles with bonds of their own: [0, n_local) (n_owned until an MPI rank's margin is
+        # attached, attach_halo); [n_local, n) are periodic images, copying ghost_master's state
+        self.n_local = lattice.n_owned
         self.ghost_master = lattice.ghost_master
+        self.ranks = SERIAL  # where the model lives (its sums run over every rank)
+        self.halo = None  # MPI: fills the margin's displacements from the ranks owning them
         self.n_dof = 3 * n
         self.X = np.ascontiguousarray(lattice.positions)
         rho = np.array([m.rho for m in materials])[self.material_of]
@@ -124,9 +130,10 @@ class ParticleRegion:
         return True
 
     def _check_fits(self) -> None:
-        """Every owned particle's rock bonds span 3D (its least-squares strain fit exists)."""
+        """Every owned particle's rock bonds span 3D (its least-squares strain fit exists); an MPI
+        rank checks its own particles (its margin's are its neighbours' own)."""
         rows = np.repeat(np.arange(self.n_particles), np.diff(self.indptr))
-        det = np.linalg.det(fit_matrices(self.X, rows, self.nbr, self.n_particles)[: self.n_owned])
+        det = np.linalg.det(fit_matrices(self.X, rows, self.nbr, self.n_particles)[: self.lattice.n_core])
         scale = self.lattice.diameter**6
         bad = np.flatnonzero(~(np.abs(det) > 1e-9 * scale))
         if bad.size:
@@ -153,10 +160,20 @@ class ParticleRegion:
         """(n, 6) strain (xx,yy,zz,yz,xz,xy) of the last force evaluation (local fit, caller order)."""
         return self.plan.strain()
 
+    def attach_halo(self, halo, ranks: Ranks) -> None:
+        """Make this region one MPI rank's part (:func:`dlsm_plugin.parallel.halo.distribute`): it owns
+        [0, lattice.n_core); its margin [n_core, n_local) is held, filled by ``halo`` every step."""
+        self.n_owned = int(self.lattice.n_core)
+        self.fixed[3 * self.n_owned : 3 * self.n_local] = True
+        self.halo, self.ranks = halo, ranks
+        self._plan = None
+
     def _halo(self, a: np.ndarray) -> None:
-        """Ghost rows take their master's values (periodic images now; the MPI halo exchange later)."""
+        """Ghost rows: the MPI margin from its owners (``halo``), then periodic images from their masters."""
+        if self.halo is not None:
+            self.halo.fill(a)
         if self.ghost_master.size:
-            np.take(a, self.ghost_master, axis=0, out=a[self.n_owned :])
+            np.take(a, self.ghost_master, axis=0, out=a[self.n_local :])
 
     # Region interface ---------------------------------------------------------------------
     def internal_force(self, u: np.ndarray, f: np.ndarray) -> None:
@@ -165,6 +182,8 @@ class ParticleRegion:
         self._halo(u2)  # ghost images (read by joint pair bonds and outputs)
         self.plan.force(u2, f2)
         self.pairs.add_forces(u2, f2)
+        if self.halo is not None:  # an MPI rank's margin: held, and its own forces unused (not even a NaN
+            f2[self.n_owned :] = 0.0  # of an edge row without a strain fit may reach v = 0 * f)
 
     def external_force(self, t: float, f: np.ndarray) -> None:
         f2 = f.reshape(-1, 3)
@@ -196,10 +215,12 @@ class ParticleRegion:
     def potential_energy(self, u: np.ndarray) -> float:
         f = np.empty_like(u)
         self.internal_force(u, f)
-        return -0.5 * float(np.dot(u, f))
+        m = u.size if self.halo is None else 3 * self.n_owned  # the owned dofs (the margin's forces are not used)
+        return -0.5 * float(self.ranks.sum(float(np.dot(u[:m], f[:m]))))
 
     def kinetic_energy(self, v: np.ndarray) -> float:
-        return 0.5 * float(np.dot(self.mass * v, v))
+        m = v.size if self.halo is None else 3 * self.n_owned
+        return 0.5 * float(self.ranks.sum(float(np.dot(self.mass[:m] * v[:m], v[:m]))))
 
 
 def max_eigenvalue(region, iterations: int = 200, rtol: float = 1e-4, seed: int = 0) -> float:
@@ -213,12 +234,23 @@ def max_eigenvalue(region, iterations: int = 200, rtol: float = 1e-4, seed: int 
     free = ~region.fixed & (region.mass > 0)
     s = np.zeros(region.n_dof)
     s[free] = 1.0 / np.sqrt(region.mass[free])
-    x = rng.standard_normal(region.n_dof)
+    ranks = getattr(region, "ranks", SERIAL)
+    if ranks.distributed:  # a start vector and sums that do not depend on how the model is spread
+        x = _hashed_normal(region.lattice.grid_index, seed)
+
+        def dot(a, b):
+            return float(ranks.sum(float(np.dot(a, b))))  # the held margin is zero in both
+
+        def norm(a):
+            return float(np.sqrt(dot(a, a)))
+    else:
+        x = rng.standard_normal(region.n_dof)
+        dot, norm = np.dot, np.linalg.norm
     if hasattr(region, "X"):
         parity = np.sign(np.cos(np.pi * np.round(region.X / region.lattice.diameter).sum(axis=1)))
         x += 2.0 * np.repeat(parity, 3)
     x[~free] = 0.0
-    x /= np.linalg.norm(x)
+    x /= norm(x)
     f = np.zeros(region.n_dof)
     lam_old = 0.0
     lam = 0.0
@@ -226,8 +258,8 @@ def max_eigenvalue(region, iterations: int = 200, rtol: float = 1e-4, seed: int 
         region.internal_force(s * x, f)
         y = -s * f  # B x
         y[~free] = 0.0
-        lam = float(np.dot(x, y))
-        ny = np.linalg.norm(y)
+        lam = float(dot(x, y))
+        ny = norm(y)
         if ny == 0.0:
             break
         x = y / ny
@@ -235,6 +267,22 @@ def max_eigenvalue(region, iterations: int = 200, rtol: float = 1e-4, seed: int 
             break
         lam_old = lam
     return 1.02 * lam
+
+
+def _hashed_normal(grid_index: np.ndarray, seed: int) -> np.ndarray:
+    """(3n,) standard-normal-like numbers that depend only on each particle's lattice index (and
+    ``seed``), so every MPI rank draws the same value for a particle (Box-Muller on two hashes)."""
+    from dlsm_plugin.bonds.dlsm.hashing import hash_words
+
+    g = np.ascontiguousarray(grid_index, np.int64).view(np.uint64).reshape(-1, 3)
+    out = np.empty((g.shape[0], 3))
+    for c in range(3):
+        h1 = hash_words(g, np.uint64(2 * c + 1 + 7919 * seed))
+        h2 = hash_words(g, np.uint64(2 * c + 2 + 7919 * seed))
+        a = (h1 >> np.uint64(11)).astype(np.float64) * 2.0**-53 + 2.0**-54
+        b = (h2 >> np.uint64(11)).astype(np.float64) * 2.0**-53
+        out[:, c] = np.sqrt(-2.0 * np.log(a)) * np.cos(2.0 * np.pi * b)
+    return out.ravel()
 
 
 __all__ = ["DEFAULT_BOND_LAW", "ParticleRegion", "SourceTerm", "max_eigenvalue"]

@@ -27,7 +27,8 @@ from dlsm_plugin.errors import SceneError
 from dlsm_plugin.geometry.gmsh import GmshDomain
 from dlsm_plugin.joints.cut import cut_bonds
 from dlsm_plugin.lattice.volumes import cell_density, prune_lattice
-from dlsm_plugin.regions.particles import ParticleRegion
+from dlsm_plugin.ranks import SERIAL, Ranks
+from dlsm_plugin.regions.particles import ParticleRegion, SourceTerm
 from dlsm_plugin.scene.parse import Scene
 
 
@@ -36,14 +37,14 @@ def scene_geometry(scene: Scene):
     return scene.geometry if getattr(scene, "geometry", None) is not None else scene.domain
 
 
-def build_region(scene: Scene) -> ParticleRegion:
+def build_region(scene: Scene, ranks: Ranks = SERIAL) -> ParticleRegion:
     """Lattice, joints, material, boundaries and source of a box or gmsh scene (no time stepping).
 
     A ``[lattice] shear = "paper"`` model with nu > 0.25 is refused if its K is indefinite
-    (:func:`dlsm_plugin.regions.stability.check_definite`)."""
+    (:func:`dlsm_plugin.regions.stability.check_definite`). ``ranks``: this MPI rank's part only."""
     from dlsm_plugin.regions.stability import check_scene_region
 
-    return check_scene_region(scene, build_particles(scene, scene_geometry(scene)))
+    return check_scene_region(scene, build_particles(scene, scene_geometry(scene), ranks=ranks))
 
 
 class _Stages:
@@ -59,12 +60,16 @@ class _Stages:
             self.t0 = t
 
 
-def build_particles(scene: Scene, geometry, timings: dict | None = None) -> ParticleRegion:
+def build_particles(scene: Scene, geometry, timings: dict | None = None, ranks: Ranks = SERIAL) -> ParticleRegion:
     """The particle region of ``scene`` filling ``geometry``, without the definiteness check (the
     coupled builder checks the whole coupled region). ``timings``: a dict that receives the
-    seconds of each stage (lattice, joints, region, boundaries, formulation, source)."""
+    seconds of each stage (lattice, joints, region, boundaries, formulation, source).
+
+    ``ranks``: under MPI, this rank's part: its slab of lattice planes and their margin
+    (:mod:`dlsm_plugin.parallel`), built as one rank builds the whole, then made the rank's part."""
     clock = _Stages(timings)
-    lattice = build_lattice(scene, geometry)
+    partition = lattice_partition(scene, geometry, ranks) if ranks.distributed else None
+    lattice = build_lattice(scene, geometry, None if partition is None else partition.window(ranks.rank))
     material_of, materials, rho_of_volume = _materials(scene, geometry, lattice)
     clock.mark("lattice")
     rock_mask, pairs = cut_bonds(
@@ -74,6 +79,7 @@ def build_particles(scene: Scene, geometry, timings: dict | None = None) -> Part
         getattr(geometry, "box", geometry),
         material_of=material_of,
         materials=materials,
+        ranks=ranks,
     )
     clock.mark("joints")
     try:
@@ -91,6 +97,7 @@ def build_particles(scene: Scene, geometry, timings: dict | None = None) -> Part
         if isinstance(exc, SceneError):
             raise
         raise _fill_error(scene, geometry, exc) from None
+    region.ranks = ranks  # face layers share their area over the ranks
     if len(materials) > 1:  # cells across two volumes: their mean density
         rho = cell_density(
             geometry,
@@ -110,27 +117,60 @@ def build_particles(scene: Scene, geometry, timings: dict | None = None) -> Part
     if scene.source is not None:
         add_source(region, geometry, scene.source)
     clock.mark("source")
+    if partition is not None:
+        from dlsm_plugin.parallel.halo import distribute
+
+        distribute(region, partition, ranks)
+        clock.mark("halo")
     return region
 
 
-def build_lattice(scene: Scene, geometry):
-    """The ``[lattice] kind`` filling ``geometry``; periodic along the axes whose min face is a
-    periodic kind; in gmsh volumes, nodes without a 3D bond star (sharp corners) are dropped."""
-    kind: Any = registry.get(registry.LATTICES, scene.lattice_kind, "lattice.kind")
-    periodic = tuple(
+def _periodic_axes(scene: Scene) -> tuple[bool, bool, bool]:
+    """Per global axis: is its min face a periodic kind."""
+    return tuple(  # type: ignore[return-value]
         boundary_kind(scene.boundaries.get(f"{a}min", "free"), f"boundaries.{a}min").periodic for a in "xyz"
     )
+
+
+def _lattice_origin(scene: Scene, geometry):
     origin = getattr(geometry, "lattice_origin", None)  # fixed by the geometry (a coupled scene's FE grid)
-    if origin is None:
-        origin = getattr(scene, "lattice_origin", None)
+    return getattr(scene, "lattice_origin", None) if origin is None else origin
+
+
+def lattice_partition(scene: Scene, geometry, ranks: Ranks):
+    """The slabs of lattice planes the ranks own (:func:`dlsm_plugin.parallel.partition.slab_partition`)."""
+    from dlsm_plugin.lattice.cubic import index_range, lattice_period, rotation_z
+    from dlsm_plugin.parallel.partition import slab_partition
+
+    if scene.lattice_kind != "cubic":
+        raise SceneError("lattice.kind", scene.lattice_kind, "runs on one MPI rank only (allowed under MPI: cubic)")
+    d, rot = scene.diameter, rotation_z(scene.rotation_deg)
+    lo, hi = (np.asarray(b, float) for b in geometry.bounds)
+    origin = lo if _lattice_origin(scene, geometry) is None else np.asarray(_lattice_origin(scene, geometry), float)
+    periods = [
+        lattice_period(hi[a] - lo[a], a, d, rot, f"domain.box ({'xyz'[a]} side, periodic)")
+        for a, p in enumerate(_periodic_axes(scene))
+        if p
+    ]
+    imin, imax = index_range(geometry, d, rot, origin)
+    return slab_partition(imin, imax, periods, ranks.size)
+
+
+def build_lattice(scene: Scene, geometry, window=None):
+    """The ``[lattice] kind`` filling ``geometry``; periodic along the axes whose min face is a
+    periodic kind; in gmsh volumes, nodes without a 3D bond star (sharp corners) are dropped.
+    ``window``: one MPI rank's planes (``lattice.cubic.cubic_lattice``)."""
+    kind: Any = registry.get(registry.LATTICES, scene.lattice_kind, "lattice.kind")
+    extra = {} if window is None else {"window": window}
     lattice = kind.build(
         geometry,
         scene.diameter,
         scene.rotation_deg,
-        origin=origin,
-        periodic=periodic,
+        origin=_lattice_origin(scene, geometry),
+        periodic=_periodic_axes(scene),
         jitter=scene.jitter,
         seed=scene.jitter_seed,
+        **extra,
     )
     if isinstance(geometry, GmshDomain) and lattice.ghost_master.size == 0:
         lattice = prune_lattice(lattice)
@@ -143,6 +183,8 @@ def add_source(region: ParticleRegion, geometry, source) -> None:
     name = source.surface or source.face
     layer = face_layer(region, geometry, name, "source.surface" if source.surface else None)
     if layer is None:
+        if region.ranks.distributed:  # a rank away from the face: the same sources on every rank
+            region.sources.append(SourceTerm(np.zeros(0, np.int64), np.zeros(0), np.zeros(3), source.pulse))
         return
     if source.normal is not None:
         layer = replace(layer, normal=np.asarray(source.normal, float))

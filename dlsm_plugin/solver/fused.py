@@ -210,6 +210,8 @@ class FusedStepper:
         region, integ = sim.region, sim.integrator
         if not isinstance(region, ParticleRegion) or not isinstance(sim.probes, ParticleProbes) or integ.terms:
             return None
+        if region.halo is not None:  # an MPI rank's part: its step exchanges the halo (Python)
+            return None
         if not (
             _as_built(region, ParticleRegion, "internal_force", "external_force")
             and _as_built(integ, CentralDifference, "compute_force", "advance")

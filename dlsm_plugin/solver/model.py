@@ -81,19 +81,23 @@ class ParticleModel:
     name = "particles"
     what = "this model"
 
-    def __init__(self, scene, region=None):
+    def __init__(self, scene, region=None, ranks=None):
         import time
 
+        from dlsm_plugin.ranks import world
         from dlsm_plugin.solver.build import build_region
 
         self.scene = scene
         t0 = time.perf_counter()
-        self.region = build_region(scene) if region is None else region
+        # under ``mpiexec -n N`` every rank builds and advances its slab (dlsm_plugin.parallel)
+        self.ranks = (world() if region is None else region.ranks) if ranks is None else ranks
+        self.region = build_region(scene, self.ranks) if region is None else region
         self.build_time = time.perf_counter() - t0
 
     @property
     def n_particles(self) -> int:
-        return int(self.region.n_owned)
+        """Owned particles, over every rank."""
+        return int(self.ranks.sum(int(self.region.n_owned)))
 
     def probes(self, probes, axis: int):
         from dlsm_plugin.solver.probes import ParticleProbes, build_probes
@@ -106,16 +110,35 @@ class ParticleModel:
         return ParticleFieldWriter(out, self.region, fields, every, state=state)
 
     def summary(self, wall: float, steps_run: int, fields: dict) -> dict:
-        r = self.region
+        r, ranks = self.region, self.ranks
+        if not ranks.distributed:
+            return {
+                "n_particles": r.n_owned,
+                "n_ghosts": r.n_particles - r.n_owned,
+                "n_bonds": int(r.nbr.shape[0] // 2 + r.pairs.n_bonds),
+                "n_joint_bonds": int(r.pairs.n_bonds),
+                "alpha": r.alpha,
+                "shear": r.shear,  # the lattice formulation; its paper particles:
+                "paper_particles": int(np.count_nonzero(r.paper_particle[: r.n_owned])),
+                "kn": float(np.max(r.kn)) if r.kn.size else 0.0,
+                "ranks": 1,
+            }
+        own = r.n_owned
+        rock_entries = int(r.indptr[own])  # rows of the owned particles: each bond in two of them
+        joint = int(np.count_nonzero(r.pairs.i < own))  # entries of owned rows: each bond in two
+        per_rank = ranks.gather(int(own))
         return {
-            "n_particles": r.n_owned,
-            "n_ghosts": r.n_particles - r.n_owned,
-            "n_bonds": int(r.nbr.shape[0] // 2 + r.pairs.n_bonds),
-            "n_joint_bonds": int(r.pairs.n_bonds),
+            "n_particles": int(ranks.sum(own)),
+            "n_ghosts": int(ranks.sum(int(r.n_particles - own))),  # margins and periodic images
+            "n_bonds": (int(ranks.sum(rock_entries)) + int(ranks.sum(joint))) // 2,
+            "n_joint_bonds": int(ranks.sum(joint)) // 2,
             "alpha": r.alpha,
-            "shear": r.shear,  # the lattice formulation; its paper particles:
-            "paper_particles": int(np.count_nonzero(r.paper_particle[: r.n_owned])),
-            "kn": float(np.max(r.kn)) if r.kn.size else 0.0,
+            "shear": r.shear,
+            "paper_particles": int(ranks.sum(int(np.count_nonzero(r.paper_particle[:own])))),
+            "kn": float(ranks.max(float(np.max(r.kn)) if r.kn.size else 0.0)),
+            "ranks": ranks.size,
+            "particles_per_rank": ranks.bcast(per_rank),
+            "partition": {"axis": "ijk"[r.halo.axis], "halo_planes": r.halo.depth, "margin_planes": r.halo.margin},
         }
 
 
@@ -139,6 +162,13 @@ def build_model(scene, region=None) -> Model:
 
     ``region``: a ParticleRegion built already (particle scenes only)."""
     name = model_name(scene)
+    if name != "particles":
+        from dlsm_plugin.ranks import launched_size
+
+        if launched_size() > 1:
+            raise SceneError(
+                "mpiexec -n", launched_size(), f"the {name!r} model runs on one MPI rank for now; allowed: 1"
+            )
     if region is not None:
         if name != "particles":
             raise SceneError("region", type(region).__name__, f"a scene for the {name!r} model builds its own region")

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dlsm_plugin.errors import SceneError
+from dlsm_plugin.ranks import SERIAL
 
 
 @dataclass
@@ -29,27 +30,57 @@ class ProbeSet:
 
 
 def build_probes(region, probes, axis: int = 1) -> ProbeSet:
-    """Resolve scene probes to particle sets; ``axis`` is the plane normal for plane averages."""
+    """Resolve scene probes to particle sets; ``axis`` is the plane normal for plane averages.
+
+    Under MPI (``region.ranks``) each rank keeps the probed particles it owns: a plane's weights
+    are normalised over all ranks, a nearest particle is the one-rank choice (ties: the first in
+    the one-rank Morton order) and lies on one rank; the probe values are then sums over ranks."""
     X = region.X[: region.n_owned]
     d = region.lattice.diameter
+    ranks = getattr(region, "ranks", SERIAL)
     names, parts, weights = [], [], []
     for k, p in enumerate(probes):
         point = np.asarray(p.point, float)
         if p.average == "plane":
             idx = np.flatnonzero(np.abs(X[:, axis] - point[axis]) < 0.5 * d * (1 - 1e-9))
-            if idx.size == 0:  # plane between lattice planes: take the nearest one
-                y = X[np.argmin(np.abs(X[:, axis] - point[axis])), axis]
+            if ranks.sum(idx.size) == 0:  # plane between lattice planes: take the nearest one
+                gap = np.abs(X[:, axis] - point[axis])
+                j = int(np.argmin(gap)) if gap.size else -1
+                near = (float(gap[j]), float(X[j, axis])) if j >= 0 else (np.inf, np.inf)
+                y = min(ranks.gather(near) or [near]) if ranks.distributed else near
+                y = ranks.bcast(y)[1]
                 idx = np.flatnonzero(np.abs(X[:, axis] - y) < 1e-9 * d)
             w = region.lattice.volume[idx]
+            total = float(ranks.sum(float(w.sum()))) if ranks.distributed else w.sum()
         else:
-            idx = np.array([int(np.argmin(np.einsum("ij,ij->i", X - point, X - point)))])
-            w = np.ones(1)
-        if idx.size == 0:
+            idx = _nearest(region, X, point, ranks)
+            w, total = np.ones(idx.size), 1.0
+        if ranks.sum(idx.size) == 0:
             raise SceneError(f"probes[{k}].point", list(point), "no particle near this point")
         names.append(p.name)
         parts.append(idx)
-        weights.append(w / w.sum())
+        weights.append(w / total)
     return ProbeSet(names, parts, weights)
+
+
+def _nearest(region, X: np.ndarray, point: np.ndarray, ranks) -> np.ndarray:
+    """The index of the owned particle nearest ``point`` (one-rank ``argmin``), or none on the
+    ranks that do not own it."""
+    d2 = np.einsum("ij,ij->i", X - point, X - point)
+    if not ranks.distributed:
+        return np.array([int(np.argmin(d2))])
+    from dlsm_plugin.lattice.cubic import morton_keys
+
+    gi = np.asarray(region.lattice.grid_index[: region.n_owned], np.int64)
+    base = ranks.min(gi.min(axis=0) if gi.size else np.full(3, 2**40, np.int64))
+    best = (np.inf, 0, ranks.rank, -1)
+    if d2.size:
+        tie = np.flatnonzero(d2 == d2.min())
+        keys = morton_keys(gi[tie], base)
+        j = int(tie[np.argmin(keys)])
+        best = (float(d2[j]), int(keys.min()), ranks.rank, j)
+    winner = ranks.bcast(min(ranks.gather(best) or [best]))
+    return np.array([winner[3]]) if winner[2] == ranks.rank else np.zeros(0, np.int64)
 
 
 class ParticleProbes:
@@ -68,11 +99,20 @@ class ParticleProbes:
         # each probe's particles are one segment of idx: its weights, and where each segment starts
         self._w = np.concatenate(probe_set.weights) if probe_set.weights else np.zeros(0)
         sizes = [w.size for w in probe_set.weights]
+        self._sizes = np.array(sizes, np.int64)
         self._starts = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64) if sizes else np.zeros(0, np.int64)
 
     def _sums(self, x: np.ndarray) -> np.ndarray:
         """(..., p, c): each probe's weighted sum over its rows of x (..., m, c), summed in row order
-        (a segmented sum: the cost is that of the probed rows, whatever the number of probes)."""
+        (a segmented sum: the cost is that of the probed rows, whatever the number of probes);
+        under MPI the ranks' partial sums added (every rank gets them)."""
+        ranks = getattr(self.region, "ranks", SERIAL)
+        if ranks.distributed:
+            out = np.zeros((*x.shape[:-2], self._starts.size, x.shape[-1]))
+            filled = self._sizes > 0
+            if filled.any():
+                out[..., filled, :] = np.add.reduceat(x * self._w[:, None], self._starts[filled], axis=-2)
+            return ranks.sum(out)
         if self._starts.size == 0:
             return np.zeros((*x.shape[:-2], 0, x.shape[-1]))
         return np.add.reduceat(x * self._w[:, None], self._starts, axis=-2)

@@ -49,6 +49,7 @@ import numpy as np
 from numba import njit
 
 from dlsm_plugin.errors import RunFailed  # noqa: F401  (raised by the validation suite with a RunFailure)
+from dlsm_plugin.ranks import SERIAL
 
 #: steps between two checks (one reduction over the velocities each)
 CHECK_EVERY = 16
@@ -190,12 +191,13 @@ class RunGuard:
         self.integ = integrator
         region = integrator.region
         self.region = region
+        self.ranks = ranks = getattr(region, "ranks", SERIAL)  # MPI: every sum and decision over all ranks
         self.mass = np.ascontiguousarray(region.mass, dtype=float)
         dt = integrator.dt
         free = ~np.asarray(region.fixed, bool)
         c = np.asarray(region.damping, float)
         parts = [getattr(region, "particles", None), region] if hasattr(region, "n_p3") else [region]
-        forced = any(getattr(p, "force_terms", None) for p in parts if p is not None)
+        forced = bool(ranks.max(int(any(getattr(p, "force_terms", None) for p in parts if p is not None))))
         sources = _sources(region)
         if sources is not None:  # held dofs do not move
             sources = [(pulse, d[free[d]], v[free[d]]) for pulse, d, v in sources]
@@ -206,11 +208,15 @@ class RunGuard:
         self.kind = "finite"
         if sources is None:
             return
-        if not forced and r2 < 1.0 and not np.any(c[free] < 0.0) and all(np.all(c[d] > 0.0) for _, d, _ in sources):
+        bounded = not np.any(c[free] < 0.0) and all(np.all(c[d] > 0.0) for _, d, _ in sources)
+        if not forced and r2 < 1.0 and ranks.min(int(bounded)):
             power = np.zeros(t.size)  # S sum_s C_s p_s(t_n)^2 [W]
             for pulse, d, v in sources:
-                if d.size:
-                    power += len(sources) * float(np.sum(v * v / (4.0 * c[d]))) * _pulse_series(pulse, t) ** 2
+                C = float(np.sum(v * v / (4.0 * c[d]))) if d.size else 0.0
+                if ranks.distributed:
+                    C = float(ranks.sum(C))
+                if C:
+                    power += len(sources) * C * _pulse_series(pulse, t) ** 2
             self.limit[0] = 0.0
             self.limit[1:] = np.cumsum(dt * power)
             self.limit = MARGIN * self.limit / (1.0 - r2) + TINY
@@ -222,10 +228,11 @@ class RunGuard:
             if d.size:
                 scale = float(np.max(np.abs(v) / (2.0 * c_eff[d])))
                 v_in = max(v_in, scale * float(np.max(np.abs(_pulse_series(pulse, t)), initial=0.0)))
+        v_in = float(ranks.max(v_in))
         if forced and v_in == 0.0:  # force terms, no amplitude to scale them by
             return
         self.v_limit = VELOCITY_FACTOR * v_in
-        self.limit[:] = 0.5 * float(np.sum(self.mass[free])) * self.v_limit**2 + TINY
+        self.limit[:] = 0.5 * float(ranks.sum(float(np.sum(self.mass[free])))) * self.v_limit**2 + TINY
         self.kind = "velocity"
 
     def check(self, steps_done: int, thorough: bool = False) -> RunFailure | None:
@@ -235,8 +242,14 @@ class RunGuard:
         """
         integ = self.integ
         ke = _weighted_square_sum(self.mass, integ.v) * 0.5
+        if self.ranks.distributed:
+            ke = float(self.ranks.sum(ke))
         limit = self.limit[min(steps_done, self.limit.size - 1)]
-        if ke <= limit and math.isfinite(ke) and (not thorough or math.isfinite(float(np.dot(integ.u, integ.u)))):
+        if (
+            ke <= limit
+            and math.isfinite(ke)
+            and (not thorough or math.isfinite(float(self.ranks.sum(np.dot(integ.u, integ.u)))))
+        ):
             return None
         return self._failure(steps_done, ke, limit)
 

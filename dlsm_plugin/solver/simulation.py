@@ -23,6 +23,7 @@ import numpy as np
 
 from dlsm_plugin import __version__
 from dlsm_plugin.errors import SceneError
+from dlsm_plugin.ranks import SERIAL
 from dlsm_plugin.regions.base import Region
 from dlsm_plugin.scene.parse import Scene
 from dlsm_plugin.solver.integrator import CentralDifference
@@ -182,6 +183,13 @@ class Simulation:
             check_fits(estimate_run_memory(scene))  # before building: refuse what cannot fit
         self.model = build_model(scene, region)
         self.region = self.model.region
+        self.ranks = getattr(self.model, "ranks", SERIAL)
+        if self.ranks.distributed and scene.output.checkpoint_every:
+            raise SceneError(
+                "output.checkpoint_every",
+                scene.output.checkpoint_every,
+                "checkpoints of an MPI run are not written yet; allowed under mpiexec: 0 (none)",
+            )
         self.build_time = self.model.build_time
         t0 = _time.perf_counter()
         self.dt_critical = self.region.stable_dt()
@@ -238,6 +246,9 @@ class Simulation:
         integ, rec, probes = self.integrator, self.recorder, self.probes
         every = self.scene.time.record_every
         out = None if out is None else Path(out)
+        if self.ranks.distributed:  # every rank takes every step (a signal on one rank would strand the others)
+            handle_signals = False
+            progress = progress if self.ranks.root else False
         begin = getattr(self.model, "begin", None)
         if begin is not None:
             begin()
@@ -310,7 +321,7 @@ class Simulation:
         steps_run = integ.step_index - first
         if loop.show and wall > 2.0:
             _progress(integ.step_index, self.n_steps, wall, end=True, done=steps_run)
-        if loop.interrupted and out is not None:
+        if loop.interrupted and out is not None and not self.ranks.distributed:
             from dlsm_plugin.solver.checkpoint import CHECKPOINT_NAME, write_checkpoint
 
             write_checkpoint(out / CHECKPOINT_NAME, self, None if fields is None else fields.state())

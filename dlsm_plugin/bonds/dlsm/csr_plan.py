@@ -577,7 +577,7 @@ def plan_region(region, order: str | np.ndarray | None = "lattice", **kw) -> CSR
     if isinstance(order, str):
         if order != "lattice":
             raise ValueError(f"order must be 'lattice', None or a permutation, not {order!r}")
-        order = lattice_order(region.lattice.grid_index, getattr(region, "n_owned", None))
+        order = lattice_order(region.lattice.grid_index, getattr(region, "n_local", getattr(region, "n_owned", None)))
     return plan_csr(
         region.X,
         region.indptr,
@@ -588,7 +588,7 @@ def plan_region(region, order: str | np.ndarray | None = "lattice", **kw) -> CSR
         vol=getattr(region, "vol_stiffness", None),
         one_sided=getattr(region, "one_sided", None),
         ghost_master=getattr(region, "ghost_master", None),
-        n_owned=getattr(region, "n_owned", None),
+        n_owned=getattr(region, "n_local", getattr(region, "n_owned", None)),
         **kw,
     )
 

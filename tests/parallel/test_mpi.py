@@ -1,0 +1,120 @@
+"""The particle model on 2 and 3 MPI ranks (``mpiexec`` from the venv, the MPICH wheel) against one rank.
+
+The ranks' probes must equal the one-rank run's to 1e-12 relative: every owned particle's force is
+the one-rank force (its halo is three planes deep, parallel.partition), so what may differ is the
+order of a few sums over ranks (a face's area, a plane probe's average: round-off, 1e-16 each,
+grown by the steps to ~1e-14). Where no such sum is split the histories are bitwise equal.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dlsm_plugin.scene.parse import load_scene
+from dlsm_plugin.solver.simulation import Simulation
+from tests.support import ROOT
+
+HERE = Path(__file__).resolve().parent
+MPIEXEC = Path(sys.executable).parent / "mpiexec"
+pytestmark = pytest.mark.skipif(not MPIEXEC.exists(), reason=f"no mpiexec beside {sys.executable} (the mpich wheel)")
+#: relative agreement of the ranks' probes with one rank (module docstring)
+RTOL = 1e-12
+
+
+def _mpi(n: int, *args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    cmd = [str(MPIEXEC), "-n", str(n), sys.executable, *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+
+
+def _one_rank(scene_path: Path, dt: float | None = None):
+    scene = load_scene(scene_path)
+    if dt is not None:
+        scene = replace(scene, time=replace(scene.time, dt=dt))
+    return Simulation(scene).run(progress=False)
+
+
+def _compare(serial, npz: Path) -> float:
+    got = np.load(npz)
+    assert np.array_equal(got["t"], serial.time)
+    worst = 0.0
+    for name, quantities in serial.probes.items():
+        for q, ref in quantities.items():
+            x = got[f"{name}/{q}"]
+            assert x.shape == ref.shape
+            worst = max(worst, float(np.abs(x - ref).max() / (np.abs(ref).max() or 1.0)))
+    return worst
+
+
+@pytest.mark.parametrize("n", [2, 3])
+def test_jointed_block_on_ranks_equals_one_rank(n, tmp_path):
+    """Mixed faces (viscous, roller, fixed, free), a source face on one rank only, an inclined
+    persistent joint across the cut planes and a finite joint; probes by particle and by plane."""
+    scene = HERE / "jointed_block.toml"
+    out = tmp_path / "probes.npz"
+    proc = _mpi(n, str(HERE / "mpi_check.py"), str(scene), str(out))
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    got = np.load(out)
+    assert int(got["mismatched"]) == 0  # the halo's constants are the one-rank ones
+    summary = json.loads(str(got["summary"]))
+    serial = _one_rank(scene)
+    assert summary["ranks"] == n and len(summary["particles_per_rank"]) == n
+    assert sum(summary["particles_per_rank"]) == summary["n_particles"] == serial.summary["n_particles"]
+    assert summary["n_bonds"] == serial.summary["n_bonds"]
+    assert _compare(serial, out) <= RTOL
+
+
+def test_gmsh_cylinder_on_two_ranks_equals_one_rank(tmp_path):
+    """The gmsh example: a cylinder with two inclined surface joints, cut across its axis."""
+    pytest.importorskip("gmsh")
+    scene = ROOT / "examples" / "cylinder_two_joints.toml"
+    serial = _one_rank(scene)
+    out = tmp_path / "probes.npz"
+    proc = _mpi(2, str(HERE / "mpi_check.py"), str(scene), str(out), repr(float(serial.summary["dt"])))
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert int(np.load(out)["mismatched"]) == 0
+    assert _compare(serial, out) <= RTOL
+
+
+def test_dlsm_run_under_mpiexec_writes_once(tmp_path):
+    """``mpiexec -n 2 dlsm run``: one probes.h5 and summary.json (ranks, particles_per_rank), the
+    particle fields of both ranks in one series, equal to the one-rank run's fields."""
+    import h5py
+
+    scene = tmp_path / "block.toml"
+    text = (HERE / "jointed_block.toml").read_text()
+    scene.write_text(text + '\n[output]\nfields_every = 100\nfields = ["displacement", "velocity"]\n')
+    dlsm = str(Path(sys.executable).parent / "dlsm")
+    one, two = tmp_path / "one", tmp_path / "two"
+    assert subprocess.run([dlsm, "run", str(scene), "--out", str(one), "--quiet"], cwd=ROOT).returncode == 0
+    proc = subprocess.run(
+        [str(MPIEXEC), "-n", "2", dlsm, "run", str(scene), "--out", str(two), "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    s1, s2 = (json.loads((p / "summary.json").read_text()) for p in (one, two))
+    assert s2["ranks"] == 2 and sum(s2["particles_per_rank"]) == s2["n_particles"] == s1["n_particles"]
+    with h5py.File(one / "probes.h5") as a, h5py.File(two / "probes.h5") as b:
+        assert list(a["probes"]) == list(b["probes"])
+        for name in a["probes"]:
+            ref = a["probes"][name]["velocity"][()]
+            assert np.abs(b["probes"][name]["velocity"][()] - ref).max() <= RTOL * np.abs(ref).max()
+    snaps1 = sorted((one / "fields").glob("step_*.h5"))
+    snaps2 = sorted((two / "fields").glob("step_*.h5"))
+    assert [p.name for p in snaps1] == [p.name for p in snaps2] and snaps1
+    with h5py.File(one / "fields" / "mesh.h5") as a, h5py.File(two / "fields" / "mesh.h5") as b:
+        pa, pb = a["geometry"][()], b["geometry"][()]
+    ia, ib = np.lexsort(pa.T), np.lexsort(pb.T)  # rank 0's particles, then rank 1's: match by position
+    assert np.array_equal(pa[ia], pb[ib])
+    with h5py.File(snaps1[-1]) as a, h5py.File(snaps2[-1]) as b:
+        for field in ("displacement", "velocity"):
+            fa, fb = a[field][()][ia], b[field][()][ib]
+            assert np.abs(fa - fb).max() <= RTOL * np.abs(fa).max()
