@@ -104,6 +104,10 @@ def distribute(region, partition: SlabPartition, ranks: Ranks) -> None:
     h = Halo(ranks, export, halo, ghost_global, owner)
     h.axis = axis
     region.attach_halo(h, ranks)
+    # rows whose strain an owned force reads: the slab and HALO_LAYERS - 1 planes beyond it
+    idle = np.zeros(region.n_particles, bool)
+    idle[:n_local] = (plane < lo - (HALO_LAYERS - 1)) | (plane >= hi + (HALO_LAYERS - 1))
+    region.drop_rows(idle)
     # global ids: the own particles numbered rank by rank (what outputs are ordered by)
     first = comm.exscan(n_core) or 0
     lat.global_id[:n_core] = first + np.arange(n_core)

@@ -10,8 +10,9 @@ Two depths, in lattice planes (one bond reaches one plane along a lattice axis):
   shear stresses Q_j of its neighbours j (Eq 4's multi-body spring through the strain), Q_j the
   bond-mean strains (eps_j + eps_k) / 2 of j's bonds, eps_k the displacements of k's neighbours.
   Those three planes on each side of a slab are exchanged every step, so the force on every owned
-  particle is the one-rank force; the margin particles' own forces are computed but never used
-  (their dofs are held; their u comes from the owners).
+  particle is the one-rank force. The margin's dofs are held (their u comes from the owners) and
+  their forces unused; only the first HALO_LAYERS - 1 planes keep their bond rows (their strain is
+  read), the rest of the margin is dropped from the force computation after the build.
 * :data:`BUILD_MARGIN` = 7: the planes each rank builds beyond its slab. A particle's constants
   depend on the lattice around it: the hybrid formulation's paper flag on the particles two bonds
   deep and the star of its neighbours (two more planes), a bond's constants on both ends' flags (one

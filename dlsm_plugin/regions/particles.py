@@ -168,6 +168,16 @@ class ParticleRegion:
         self.halo, self.ranks = halo, ranks
         self._plan = None
 
+    def drop_rows(self, idle: np.ndarray) -> None:
+        """Empty the rock-bond rows of the particles where ``idle`` (n,) is true: an MPI rank's far
+        margin, whose strains and forces no owned particle reads (``parallel.partition``)."""
+        counts = np.diff(self.indptr)
+        keep = np.repeat(~idle, counts)
+        self.nbr, self.kn, self.ks = self.nbr[keep], self.kn[keep], self.ks[keep]
+        self.indptr = np.zeros_like(self.indptr)
+        np.cumsum(np.where(idle, 0, counts), out=self.indptr[1:])
+        self._plan = None
+
     def _halo(self, a: np.ndarray) -> None:
         """Ghost rows: the MPI margin from its owners (``halo``), then periodic images from their masters."""
         if self.halo is not None:
