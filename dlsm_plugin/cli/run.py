@@ -42,7 +42,7 @@ def _run(args) -> int:
     from dlsm_plugin.scene.parse import load_scene
     from dlsm_plugin.solver.simulation import Simulation, write_run
 
-    from dlsm_plugin.solver.checkpoint import CHECKPOINT_NAME, read_checkpoint
+    from dlsm_plugin.solver.checkpoint import CHECKPOINT_NAME, rank_path, read_checkpoint
     from dlsm_plugin.io.fields import write_joints_mesh
     from dlsm_plugin.ranks import world
 
@@ -50,8 +50,9 @@ def _run(args) -> int:
     resume = getattr(args, "resume", False)
     if out.exists() and not out.is_dir():
         raise SceneError("--out", str(out), "is a file; give a folder")
+    ranks = world()  # mpiexec -n N: every rank runs its part; rank 0 writes the files
     if resume:
-        read_checkpoint(out / CHECKPOINT_NAME)  # a clear error before any work if there is none
+        read_checkpoint(out / CHECKPOINT_NAME, ranks)  # a clear error before any work if there is none
     elif out.exists() and any(out.iterdir()) and not args.force:
         raise SceneError(
             "--out",
@@ -59,9 +60,6 @@ def _run(args) -> int:
             "exists and is not empty; pass --force to overwrite (or --resume to continue an interrupted run)",
         )
     scene = load_scene(args.scene)
-    ranks = world()  # mpiexec -n N: every rank runs its part; rank 0 writes the files
-    if resume and ranks.distributed:
-        raise SceneError("--resume", True, "an MPI run writes no checkpoint yet; run it again")
     sim = Simulation(scene)
     if resume:
         sim.restore(out / CHECKPOINT_NAME)
@@ -72,10 +70,12 @@ def _run(args) -> int:
         write_joints_mesh(out / "joints.vtu", scene, sim.region)
     result = sim.run(progress=None if not args.quiet else False, out=out, handle_signals=True)
     if not ranks.root:
+        if result.failure is None and not result.interrupted:
+            rank_path(out / CHECKPOINT_NAME, ranks).unlink(missing_ok=True)
         return 0 if result.failure is None else 3
     write_run(result, out, scene)
     if result.failure is not None:
-        _report_failure(result, out / CHECKPOINT_NAME)
+        _report_failure(result, rank_path(out / CHECKPOINT_NAME, ranks))
         return 3
     if result.interrupted:
         import sys
@@ -86,7 +86,7 @@ def _run(args) -> int:
             file=sys.stderr,
         )
         return 128 + result.signum if result.signum else 1
-    (out / CHECKPOINT_NAME).unlink(missing_ok=True)
+    rank_path(out / CHECKPOINT_NAME, ranks).unlink(missing_ok=True)
     s = result.summary
     if not args.quiet:
         print(

@@ -11,6 +11,9 @@ Contents (all numpy arrays; ``np.load`` reads them):
     field_steps, field_times   field snapshots already written (the model's field writer ``state()``)
     fingerprint      hash of the scene (its TOML table and the gmsh mesh); resume refuses another scene
     version          dlsm_plugin version that wrote it
+    ranks            MPI ranks of the run: under ``mpiexec -n N`` every rank writes its own part to
+                     ``checkpoint.rank<r>.npz`` (:func:`rank_path`; probes are on every rank) and
+                     resumes from it on N ranks
 
 A checkpoint is written atomically (temporary file + rename, :func:`dlsm_plugin.io.files.atomic_path`), on
 SIGINT / SIGTERM (:class:`StopRequest`), by ``stop_after_steps`` and every ``[output]
@@ -64,9 +67,19 @@ def _recorder_arrays(rec) -> dict:
     return {k: getattr(rec, k) for k in names}
 
 
+def rank_path(path: str | Path, ranks=None) -> Path:
+    """The checkpoint file of this rank: ``path`` itself on one rank, ``checkpoint.rank<r>.npz`` beside it
+    under MPI."""
+    path = Path(path)
+    if ranks is None or not ranks.distributed:
+        return path
+    return path.with_name(f"{path.stem}.rank{ranks.rank}{path.suffix}")
+
+
 def write_checkpoint(path: str | Path, sim, field_state: dict | None = None) -> Path:
-    """Write ``sim``'s state to ``path`` atomically; returns the path."""
+    """Write ``sim``'s state to ``path`` (this rank's :func:`rank_path`) atomically; returns the path."""
     integ, rec = sim.integrator, sim.recorder
+    ranks = getattr(sim, "ranks", None)
     arrays = {
         "u": integ.u,
         "v": integ.v,
@@ -78,6 +91,7 @@ def write_checkpoint(path: str | Path, sim, field_state: dict | None = None) -> 
         "rec_count": np.int64(rec.count),
         "fingerprint": np.str_(scene_fingerprint(sim.scene)),
         "version": np.str_(__version__),
+        "ranks": np.int64(1 if ranks is None else ranks.size),
     }
     for k, a in _recorder_arrays(rec).items():
         arrays[f"rec_{k}"] = a[: rec.count]
@@ -88,7 +102,7 @@ def write_checkpoint(path: str | Path, sim, field_state: dict | None = None) -> 
     fs = field_state or {}
     arrays["field_steps"] = np.asarray(fs.get("steps", []), np.int64)
     arrays["field_times"] = np.asarray(fs.get("times", []), float)
-    path = Path(path)
+    path = rank_path(path, ranks)
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as fh:
             np.savez(fh, **arrays)
@@ -96,8 +110,9 @@ def write_checkpoint(path: str | Path, sim, field_state: dict | None = None) -> 
     return path
 
 
-def read_checkpoint(path: str | Path) -> dict:
-    path = Path(path)
+def read_checkpoint(path: str | Path, ranks=None) -> dict:
+    """The arrays of this rank's checkpoint file (:func:`rank_path`); a SceneError if there is none."""
+    path = rank_path(path, ranks)
     if not path.is_file():
         raise SceneError(
             "--resume",
@@ -118,7 +133,17 @@ def restore(sim, path: str | Path) -> dict:
     """
     from dlsm_plugin.solver.integrator import CentralDifference
 
-    ck = read_checkpoint(path)
+    ranks = getattr(sim, "ranks", None)
+    ck = read_checkpoint(path, ranks)
+    size = 1 if ranks is None else ranks.size
+    if int(ck.get("ranks", 1)) != size:
+        raise SceneError(
+            "--resume", str(path), f"was written by {int(ck.get('ranks', 1))} MPI ranks; resume on as many, not {size}"
+        )
+    if ranks is not None and ranks.distributed and ranks.min(int(ck["step_index"])) != ranks.max(int(ck["step_index"])):
+        raise SceneError(
+            "--resume", str(path), "the ranks' checkpoints are of different steps (a run stopped while writing them)"
+        )
     if str(ck["fingerprint"]) != scene_fingerprint(sim.scene):
         raise SceneError(
             "--resume",
@@ -198,4 +223,12 @@ class StopRequest:
         return 128 + int(self.signum) if self.signum is not None else 0
 
 
-__all__ = ["CHECKPOINT_NAME", "StopRequest", "read_checkpoint", "restore", "scene_fingerprint", "write_checkpoint"]
+__all__ = [
+    "CHECKPOINT_NAME",
+    "StopRequest",
+    "rank_path",
+    "read_checkpoint",
+    "restore",
+    "scene_fingerprint",
+    "write_checkpoint",
+]

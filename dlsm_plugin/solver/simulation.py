@@ -183,13 +183,7 @@ class Simulation:
             check_fits(estimate_run_memory(scene))  # before building: refuse what cannot fit
         self.model = build_model(scene, region)
         self.region = self.model.region
-        self.ranks = getattr(self.model, "ranks", SERIAL)
-        if self.ranks.distributed and scene.output.checkpoint_every:
-            raise SceneError(
-                "output.checkpoint_every",
-                scene.output.checkpoint_every,
-                "checkpoints of an MPI run are not written yet; allowed under mpiexec: 0 (none)",
-            )
+        self.ranks = getattr(self.model, "ranks", SERIAL)  # MPI: each rank checkpoints its own part
         self.build_time = self.model.build_time
         t0 = _time.perf_counter()
         self.dt_critical = self.region.stable_dt()
@@ -218,7 +212,9 @@ class Simulation:
 
         out = Path(out)
         path = write_checkpoint(out / CHECKPOINT_NAME, self, None if fields is None else fields.state())
-        write_run(self._result(float("nan"), interrupted=True, steps_run=0), out, self.scene)
+        result = self._result(float("nan"), interrupted=True, steps_run=0)  # (a collective call under MPI)
+        if self.ranks.root:
+            write_run(result, out, self.scene)
         return path
 
     def run(
@@ -321,7 +317,7 @@ class Simulation:
         steps_run = integ.step_index - first
         if loop.show and wall > 2.0:
             _progress(integ.step_index, self.n_steps, wall, end=True, done=steps_run)
-        if loop.interrupted and out is not None and not self.ranks.distributed:
+        if loop.interrupted and out is not None:
             from dlsm_plugin.solver.checkpoint import CHECKPOINT_NAME, write_checkpoint
 
             write_checkpoint(out / CHECKPOINT_NAME, self, None if fields is None else fields.state())

@@ -82,6 +82,16 @@ def test_gmsh_cylinder_on_two_ranks_equals_one_rank(tmp_path):
     assert _compare(serial, out) <= RTOL
 
 
+def test_checkpoint_and_resume_on_two_ranks(tmp_path):
+    """Each rank writes its own checkpoint (checkpoint.rank<r>.npz) when the run stops; a fresh
+    2-rank run resumes from them: the probes equal the uninterrupted one-rank run's."""
+    scene = HERE / "jointed_block.toml"
+    proc = _mpi(2, str(HERE / "mpi_resume.py"), str(scene), str(tmp_path), "137")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert sorted(p.name for p in tmp_path.glob("checkpoint*.npz")) == ["checkpoint.rank0.npz", "checkpoint.rank1.npz"]
+    assert _compare(_one_rank(scene), tmp_path / "resumed.npz") <= RTOL
+
+
 def test_dlsm_run_under_mpiexec_writes_once(tmp_path):
     """``mpiexec -n 2 dlsm run``: one probes.h5 and summary.json (ranks, particles_per_rank), the
     particle fields of both ranks in one series, equal to the one-rank run's fields."""
