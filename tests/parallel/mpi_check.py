@@ -5,8 +5,8 @@ a one-rank build of the same scene (made on every rank: the test scenes are smal
 
 Writes OUT.npz on rank 0: the probe histories (``<probe>/<quantity>``), ``t``, the summary as JSON
 (``summary``) and ``mismatched``, the number of own and halo particles (over all ranks) whose
-formulation choice, volumetric stiffness, held dofs, mass, dashpots or bond constants differ from
-the one-rank build's.
+formulation choice, volumetric stiffness, held dofs, mass, dashpots or bond constants (of the rows a
+rank keeps: its slab and HALO_LAYERS - 1 planes) differ from the one-rank build's.
 """
 
 from __future__ import annotations
@@ -42,7 +42,10 @@ def mismatched(region, scene) -> int:
     bad |= is_own & np.any(region.fixed.reshape(-1, 3)[near] != ref.fixed.reshape(-1, 3)[serial], axis=1)
     damp = np.abs(region.damping.reshape(-1, 3)[near] - ref.damping.reshape(-1, 3)[serial])
     bad |= is_own & np.any(damp > 1e-12 * np.abs(ref.damping).max(), axis=1)  # face area: a sum over ranks
+    rows = (plane[near] >= lo - (HALO_LAYERS - 1)) & (plane[near] < hi + (HALO_LAYERS - 1))  # rows kept
     for m, (a, b) in enumerate(zip(near, serial)):
+        if not rows[m]:
+            continue
         ra, rb = slice(region.indptr[a], region.indptr[a + 1]), slice(ref.indptr[b], ref.indptr[b + 1])
         same = np.array_equal(gi[region.nbr[ra]], gr[ref.nbr[rb]])
         same = same and np.array_equal(region.kn[ra], ref.kn[rb]) and np.array_equal(region.ks[ra], ref.ks[rb])

@@ -70,6 +70,22 @@ def test_jointed_block_on_ranks_equals_one_rank(n, tmp_path):
     assert _compare(serial, out) <= RTOL
 
 
+@pytest.mark.parametrize(
+    ("scene", "what"),
+    [
+        (HERE / "rotated_block.toml", "a lattice rotated 30 deg: slabs of lattice planes oblique to the faces"),
+        (ROOT / "examples" / "joint_set.toml", "periodic sides (x, z) beside the cut axis, eight joints"),
+    ],
+)
+def test_more_models_on_two_ranks_equal_one_rank(scene, what, tmp_path):
+    serial = _one_rank(scene)
+    out = tmp_path / "probes.npz"
+    proc = _mpi(2, str(HERE / "mpi_check.py"), str(scene), str(out), repr(float(serial.summary["dt"])))
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert int(np.load(out)["mismatched"]) == 0, what
+    assert _compare(serial, out) <= RTOL, what
+
+
 def test_gmsh_cylinder_on_two_ranks_equals_one_rank(tmp_path):
     """The gmsh example: a cylinder with two inclined surface joints, cut across its axis."""
     pytest.importorskip("gmsh")
