@@ -1,6 +1,7 @@
 """Small models: the fused path (many steps per compiled call) against the per-step loop (docs/performance.md).
 
     .venv/bin/python benchmarks/small_models.py [--repeats 5] [--sizes 1000 10000] [--compile]
+        [--profile] [--runs 5] [--baseline PATH]
 
 Models: examples/joint_set.toml (1090 particles, periodic sides, 8 joints) and intact columns of
 about N particles (3 x 3 or 5 x 5 in cross-section, roller sides, viscous base, a half-sine source,
@@ -9,6 +10,12 @@ two plane probes). One Simulation per model runs ``stop_after_steps`` spans alte
 the median over the repeats of one span's wall time per step, run() overhead included.
 ``--compile`` also times the first run of each path in a fresh process with an empty Numba cache
 (compiling everything) and with the cache filled. The machine's load average is printed before and after.
+
+``--profile`` splits a fused step of examples/joint_set.toml into its parts (the plan's gather and
+passes A, B, C, the fallback rows, joint pairs, the update; each kernel timed alone on the model's
+arrays, medians; the rest of a step by difference). ``--runs N`` runs ``dlsm run examples/joint_set.toml`` N times in
+fresh processes and prints summary.json's ``particle_steps_per_s`` (median); with ``--baseline PATH``
+(another checkout, e.g. ``git worktree add /tmp/base main``) the two alternate, run by run.
 """
 
 from __future__ import annotations
@@ -113,15 +120,96 @@ def first_runs() -> list[dict]:
     return rows
 
 
+def profile(repeats: int = 7) -> dict:
+    """us per step of each part of a fused step of examples/joint_set.toml (module docstring)."""
+    from dlsm_plugin.bonds.dlsm import csr_plan as CP
+    from dlsm_plugin.bonds.dlsm import kernels as K
+    from dlsm_plugin.joints.kernels import pair_forces
+    from dlsm_plugin.scene.parse import parse_scene
+    from dlsm_plugin.solver.fused import FusedStepper
+    from dlsm_plugin.solver.kernels import _central_difference_update
+    from dlsm_plugin.solver.simulation import Simulation
+
+    sim = Simulation(parse_scene(joint_set()))
+    sim.run(progress=False, stop_after_steps=64)
+    stepper = FusedStepper.of(sim)
+    assert stepper is not None
+    p, integ = sim.region.plan, sim.integrator
+    u2, f2 = integ.u.reshape(-1, 3), np.zeros_like(integ.u).reshape(-1, 3)
+    u, v = integ.u.copy(), integ.v.copy()
+    z = np.int64(0)
+    nr, ns = p.n_runs, p.n_fallback
+    pj = stepper.pairs
+
+    parts = {
+        "force (the plan's serial call)": lambda: CP.internal_force_serial(u2, f2, CP.serial_force_args(p), False),
+        "  gather u": lambda: K._gather_soa(u2, p.perm, p.U, z, p.n_live),
+        "  pass A (runs)": lambda: K._runs_strain(p.U, p.run_start, p.run_stop, p.xp, p.xm, p.xt, p.nx, p.T, p.ra, p.E, p.F, z, nr),
+        "  pass B (runs)": lambda: K._runs_shear(p.E, p.run_start, p.run_stop, p.sp, p.mb, p.sb, p.T, p.ra, p.CV, p.Q, z, nr),
+        "  pass C (runs)": lambda: K._runs_force(p.Q, p.F, p.run_start, p.run_stop, p.xp, p.xm, p.xt, p.nx, p.T, p.rz, p.perm, f2, z, nr),
+        "  fallback rows A+B+C": lambda: (
+            K._rows_strain(p.U, p.slow_rows, p.slow_ip, p.slow_nb, p.slow_et, p.T, p.slow_ra, p.E, p.F, z, ns),
+            K._rows_shear(p.E, p.slow_rows, p.slow_ip, p.slow_nb, p.slow_et, p.T, p.slow_ra, p.CV, p.Q, z, ns),
+            K._rows_force(p.Q, p.F, p.slow_rows, p.slow_ip, p.slow_nb, p.slow_et, p.T, p.perm, f2, z, ns),
+        ),
+        "joint pairs": lambda: pair_forces(u2, *pj, f2),
+        "update (owned dofs)": lambda: _central_difference_update(u, v, integ.f, integ._a, integ._b, integ.dt, z, stepper.n_update),
+        "whole fused step": lambda: stepper.advance(integ.step_index, integ.step_index + 16),
+    }  # fmt: skip
+    out = {"plan": p.describe()}
+    for name, fn in parts.items():
+        reps = 1 if name == "whole fused step" else 200
+        ts = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            for _ in range(reps):
+                fn()
+            ts.append((time.perf_counter() - t0) / reps)
+        us = 1e6 * float(np.median(ts))
+        out[name] = us / 16 if name == "whole fused step" else us
+    done = sum(out[k] for k in ("force (the plan's serial call)", "joint pairs", "update (owned dofs)"))
+    out["rest: sources, halo, records, Python"] = out["whole fused step"] - done
+    return out
+
+
+def dlsm_runs(n: int, baseline: str | None) -> dict:
+    """``dlsm run examples/joint_set.toml`` n times per checkout (alternating): summary.json's rates."""
+    trees = {"this": str(ROOT)} | ({"baseline": baseline} if baseline else {})
+    rates: dict[str, list[float]] = {k: [] for k in trees}
+    scene = str(ROOT / "examples" / "joint_set.toml")
+    with tempfile.TemporaryDirectory() as tmp:
+        for k in range(n + 1):  # the first round fills each checkout's Numba cache
+            for name, tree in trees.items():
+                out = Path(tmp) / name
+                env = dict(os.environ, PYTHONPATH=tree)
+                cmd = [sys.executable, "-m", "dlsm_plugin", "run", scene, "--out", str(out), "--force"]
+                subprocess.run(cmd, env=env, cwd=tree, capture_output=True, check=True)
+                summary = json.loads((out / "summary.json").read_text())
+                if k:
+                    rates[name].append(summary["particle_steps_per_s"])
+    return {name: {"median": float(np.median(r)), "all": r} for name, r in rates.items()}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--sizes", type=int, nargs="*", default=[1000, 10000])
     ap.add_argument("--compile", action="store_true", help="also time first runs with an empty Numba cache")
+    ap.add_argument("--profile", action="store_true", help="the parts of a fused step of joint_set.toml")
+    ap.add_argument("--runs", type=int, default=0, help="dlsm run joint_set.toml this many times (summary.json)")
+    ap.add_argument("--baseline", default=None, help="another checkout to alternate the dlsm runs with")
     args = ap.parse_args(argv)
     import numba
 
     print(f"cores {os.cpu_count()}, numba threads {numba.get_num_threads()}, load {os.getloadavg()}")
+    if args.runs:
+        for name, r in dlsm_runs(args.runs, args.baseline).items():
+            rates = ", ".join(f"{x / 1e6:.2f}" for x in r["all"])
+            print(f"dlsm run joint_set.toml ({name}): median {r['median'] / 1e6:.2f} M particle-steps/s ({rates})")
+        print(f"load {os.getloadavg()}", flush=True)
+    if args.profile:
+        for name, us in profile().items():
+            print(f"{name:>34}: {us}" if name == "plan" else f"{name:>34}: {us:8.2f} us", flush=True)
     models = [("joint_set.toml", joint_set())] + [(f"column {n}", column(n)) for n in args.sizes]
     for name, scene in models:
         r = measure(name, scene, args.repeats)

@@ -30,6 +30,19 @@ class PairBonds:
         """Physical joint bonds (each has one entry in each owner's row)."""
         return self.i.shape[0] // 2
 
+    def partners(self, ghost_master: np.ndarray, n_owned: int) -> np.ndarray:
+        """(m,) int64 partner of every entry with a periodic image [n_owned, n) replaced by its
+        master (``ghost_master``, -1: none, kept): the same du where the halo copies u, without
+        reading the images."""
+        j = np.asarray(self.j, np.int64)
+        gm = np.asarray(ghost_master, np.int64)
+        g = j - int(n_owned)
+        image = g >= 0
+        m = gm[g[image]] if gm.size else np.zeros(0, np.int64)
+        out = j.copy()
+        out[np.flatnonzero(image)[m >= 0]] = m[m >= 0]
+        return out
+
     def add_forces(self, u2: np.ndarray, f2: np.ndarray) -> None:
         """f2 (n, 3) += the pair-bond forces of the displacement u2 (n, 3) (nothing without bonds)."""
         if self.i.size:

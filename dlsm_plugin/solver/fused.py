@@ -47,6 +47,7 @@ from dlsm_plugin.solver import kernels as _step_kernels
 from dlsm_plugin.solver.integrator import CentralDifference
 from dlsm_plugin.solver.kernels import _central_difference_update
 from dlsm_plugin.solver.probes import ParticleProbes
+from dlsm_plugin.sources.pulses import HalfSine, SineCycles
 
 #: above this many owned particles (and with more than one thread) the threaded per-step path is
 #: faster than one thread running the whole span (benchmarks/small_models.py)
@@ -67,6 +68,8 @@ def _advance(
     dt,
     n_owned,
     ghost_master,
+    halo_every_step,
+    n_update,
     plan_args,
     pairs,
     src_idx,
@@ -87,6 +90,9 @@ def _advance(
     """Steps j = 0..len(values)-1 of a span (module docstring); returns the records kept.
 
     ``values`` (k, S): p_s(t_n) of every step and source; ``record`` (k,): whether a step records.
+    The ghost halo runs on every step only with ``halo_every_step`` (something in the span reads
+    the images), else on the last step (what the per-step loop leaves in u); the update covers
+    the dofs [0, n_update) (the rest are held: v = 0, u unchanged).
     """
     n = u.shape[0] // 3
     u2 = u.reshape((n, 3))
@@ -94,15 +100,16 @@ def _advance(
     f2 = f.reshape((n, 3))
     pair_i, pair_j, pair_n, pair_kn, pair_ks = pairs
     zero = np.int64(0)
-    ndof = u.shape[0]
+    last = values.shape[0] - 1
     r = 0
-    for j in range(values.shape[0]):
-        for g in range(ghost_master.shape[0]):
-            m = ghost_master[g]
-            u2[n_owned + g, 0] = u2[m, 0]
-            u2[n_owned + g, 1] = u2[m, 1]
-            u2[n_owned + g, 2] = u2[m, 2]
-        internal_force_serial(u2, f2, plan_args)
+    for j in range(last + 1):
+        if halo_every_step or j == last:
+            for g in range(ghost_master.shape[0]):
+                m = ghost_master[g]
+                u2[n_owned + g, 0] = u2[m, 0]
+                u2[n_owned + g, 1] = u2[m, 1]
+                u2[n_owned + g, 2] = u2[m, 2]
+        internal_force_serial(u2, f2, plan_args, j == 0)
         if pair_i.shape[0]:
             pair_forces(u2, pair_i, pair_j, pair_n, pair_kn, pair_ks, f2)
         for s in range(values.shape[1]):
@@ -125,7 +132,7 @@ def _advance(
                     vb_rec[r, q, c] = v2[p, c]
                 for c in range(6):
                     e_rec[r, q, c] = E[c, probe_col[q]]
-        _central_difference_update(u, v, f, a, b, dt, zero, ndof)
+        _central_difference_update(u, v, f, a, b, dt, zero, n_update)
         if record[j]:
             for q in range(probe_idx.shape[0]):
                 p = probe_idx[q]
@@ -183,9 +190,19 @@ class FusedStepper:
         self.E = plan.E
         self.ghost_master = np.ascontiguousarray(region.ghost_master, dtype=np.int64)
         pr = region.pairs
-        self.pairs = (pr.i, pr.j, pr.normal, pr.kn, pr.ks)
+        # bonds to periodic images read their masters (the same u: the halo copies it)
+        self.pairs = (pr.i, pr.partners(region.ghost_master, region.n_owned), pr.normal, pr.kn, pr.ks)
+        no = region.n_owned
+        # the images' u is read inside a span only where the plan gathers them (not folded) or a probe holds one
+        self.halo_every_step = plan.n_live > no or bool(np.any(np.asarray(probes.particles) >= no))
+        held = not np.any(integ._a[3 * no :]) and not np.any(integ._b[3 * no :])
+        self.n_update = np.int64(3 * no if held else integ.u.shape[0])
         srcs = region.sources
         self.pulses = [s.pulse for s in srcs]
+        # pulses whose call is exactly 0.0 outside [0, duration] (np.where): not called there
+        self.support = [
+            (0.0, float(p.duration)) if type(p) in (HalfSine, SineCycles) else (-np.inf, np.inf) for p in self.pulses
+        ]
         self.src_idx = np.concatenate([np.asarray(s.particles, np.int64) for s in srcs] or [np.zeros(0, np.int64)])
         self.src_ptr = np.zeros(len(srcs) + 1, np.int64)
         np.cumsum([np.asarray(s.particles).shape[0] for s in srcs], out=self.src_ptr[1:])
@@ -201,6 +218,7 @@ class FusedStepper:
         self.va_rec = np.zeros((MAX_SPAN, k, 3))
         self.e_rec = np.zeros((MAX_SPAN, k, 6))
         self.values = np.zeros((MAX_SPAN, len(srcs)))
+        self.advance(integ.step_index, integ.step_index)  # no step: loads the compiled kernel now
 
     @classmethod
     def of(cls, sim, stepping: str = "auto") -> FusedStepper | None:
@@ -247,7 +265,8 @@ class FusedStepper:
             if j:
                 t = (n0 + j) * dt
             for s, pulse in enumerate(self.pulses):
-                values[j, s] = float(pulse(t))
+                lo, hi = self.support[s]
+                values[j, s] = float(pulse(t)) if lo <= t <= hi else 0.0
         steps = np.arange(n0, n1)
         record = steps % self.every == 0
         r = _advance(
@@ -259,6 +278,8 @@ class FusedStepper:
             dt,
             self.region.n_owned,
             self.ghost_master,
+            self.halo_every_step,
+            self.n_update,
             self.plan_args,
             self.pairs,
             self.src_idx,
@@ -276,6 +297,8 @@ class FusedStepper:
             self.e_rec,
             self.tmp,
         )
+        if k == 0:
+            return
         integ.t = n1 * dt
         integ.step_index = n1
         if r:

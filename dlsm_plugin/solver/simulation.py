@@ -253,6 +253,10 @@ class Simulation:
             if elapsed > 2.0:
                 _progress(n_done, self.n_steps, elapsed, done=n_done - first)
 
+        from dlsm_plugin.solver.fused import MAX_SPAN, FusedStepper
+
+        fused = FusedStepper.of(self, self.stepping)  # before the clock starts: it loads its kernel
+        self._stepped = "python" if fused is None else "fused"
         paths: dict = {}
         loop = StepLoop(
             integ, self.n_steps, stop_after_steps, handle_signals, progress, report, dt_critical=self.dt_critical
@@ -285,10 +289,6 @@ class Simulation:
                 m += 1
             return m
 
-        from dlsm_plugin.solver.fused import MAX_SPAN, FusedStepper
-
-        fused = FusedStepper.of(self, self.stepping)
-        self._stepped = "python" if fused is None else "fused"
         try:
             with loop:
                 if fused is None:

@@ -132,3 +132,27 @@ def test_force_terms_large_models_and_requests_fall_back_to_the_per_step_loop(mo
     assert sim.run(progress=False, stop_after_steps=5).summary["stepping"] == "fused"
     with pytest.raises(SceneError, match="stepping"):
         Simulation(parse_scene(_joint_set()), stepping="threads")
+
+
+@pytest.mark.parametrize("fold", [True, False], ids=["folded", "copied"])
+def test_images_are_read_only_where_the_plan_needs_them(fold):
+    """With folded images the span neither fills the images' u (but on its last step, as the loop
+    leaves them) nor updates their held dofs; a plan that gathers them fills them every step."""
+    from dlsm_plugin.bonds.dlsm.csr_plan import plan_region
+
+    runs = []
+    for stepping in ("python", "auto"):
+        sim = Simulation(parse_scene(_joint_set()), stepping=stepping)
+        sim.region._plan = plan_region(sim.region, fold=fold)
+        if stepping == "auto":
+            st = fused.FusedStepper.of(sim)
+            assert st is not None and st.halo_every_step == (not fold)
+            assert st.n_update == 3 * sim.region.n_owned  # images are held dofs
+            assert np.all(st.pairs[1] < sim.region.n_owned)  # joint bonds to images read masters
+        runs.append((sim, sim.run(progress=False, stop_after_steps=37)))  # ends inside a span
+    (ref, a), (sim, b) = runs
+    assert b.summary["stepping"] == "fused"
+    _assert_same_run(a, b)
+    for x in ("u", "v", "f"):
+        assert np.array_equal(getattr(ref.integrator, x), getattr(sim.integrator, x)), x
+    assert np.array_equal(ref.region.eps, sim.region.eps)

@@ -49,9 +49,12 @@ def _entry_keys(X, nbr, kn, ks, rows, src, q):
 
 
 @njit(cache=True, nogil=True)
-def _entry_hashes(X, indptr, nbr, kn, ks, perm, pinv, ip, q, K):  # pragma: no cover - compiled
+def _entry_hashes(X, indptr, nbr, kn, ks, perm, pinv, alias, ip, q, K):  # pragma: no cover - compiled
     """(plan neighbour, hash, second hash) of every plan entry, plan order: the :func:`_entry_keys`
-    words (dx snapped to multiples of q, kn, ks; -0 as +0) through ``setup_kernels.hash_row``."""
+    words (dx snapped to multiples of q, kn, ks; -0 as +0) through ``setup_kernels.hash_row``.
+
+    The neighbour is ``pinv[alias[j]]``: a folded periodic image j reads its master alias[j], while
+    dx stays the image's X_j - X_i."""
     nnz = ip[ip.shape[0] - 1]
     nb = np.empty(nnz, np.int64)
     h = np.empty(nnz, np.uint64)
@@ -64,7 +67,7 @@ def _entry_hashes(X, indptr, nbr, kn, ks, perm, pinv, ip, q, K):  # pragma: no c
             src = indptr[i] + k
             j = nbr[src]
             e = ip[a] + k
-            nb[e] = pinv[j]
+            nb[e] = pinv[alias[j]]
             for c in range(3):
                 key[c] = X[j, c] - X[i, c]
                 if q > 0.0:
@@ -95,14 +98,14 @@ def _type_ids(uh, h, h2):  # pragma: no cover - compiled
     return et.astype(np.int64), first, agree
 
 
-def _bond_types(X, indptr, nbr, kn, ks, perm, pinv, ip, q):
+def _bond_types(X, indptr, nbr, kn, ks, perm, pinv, alias, ip, q):
     """(plan neighbour index, type id per entry (0-based), unique keys (nt, 5): dx, kn, ks).
 
     Entries are grouped by a 64-bit hash of their key; a second, independent 64-bit hash must
     agree within every group (a collision of both for two different keys: ~nt^2 2^-128).
     """
     nnz = int(ip[-1])
-    nb, h, h2 = _entry_hashes(X, indptr, nbr, kn, ks, perm, pinv, ip, q, WORD_MULTIPLIERS)
+    nb, h, h2 = _entry_hashes(X, indptr, nbr, kn, ks, perm, pinv, alias, ip, q, WORD_MULTIPLIERS)
     s = np.sort(h)
     uh = s[np.concatenate([[True], s[1:] != s[:-1]])] if nnz else s
     et, first, agree = _type_ids(uh, h, h2)  # first: one entry of each type
@@ -216,6 +219,67 @@ def _build_runs(ip, nb, et, opp, n, nslot):
     )
 
 
+def _merge_round_off(et, uniq, tol):
+    """Bond types whose bond vectors differ by at most ``tol`` per component (equal kn, ks) as one.
+
+    Snapping dx to multiples of q groups a direction into one type only while the round-off of
+    X_j - X_i stays below q/2; far from the origin (|X| ~ 1e3 d: the top of a long column) it does
+    not, and a bond and its opposite no longer pair (their rows fall back to the scalar kernels).
+    Such near-duplicates (and their negatives, so opposite bonds stay exact opposites) take the
+    bond vector of the lowest type of their group. A plan without near-duplicates is unchanged.
+    Returns (type per entry, unique keys).
+    """
+    nt = uniq.shape[0]
+    if nt < 2:
+        return et, uniq
+    dx = uniq[:, :3]
+    big = np.abs(dx) > tol
+    first = np.where(big.any(axis=1), np.argmax(big, axis=1), 0)
+    sgn = np.where(dx[np.arange(nt), first] < 0.0, -1.0, 1.0)
+    canon = dx * sgn[:, None]
+    consts = np.ascontiguousarray(uniq[:, 3:]).view(np.uint64).reshape(nt, -1)
+    groups = []
+    for shift in np.ndindex(2, 2, 2):  # pairs within tol share a cell of one of 8 staggered grids
+        cell = np.floor(canon / (4.0 * tol) + 0.5 * np.asarray(shift)).astype(np.int64)
+        _, group = np.unique(np.column_stack([cell.view(np.uint64), consts]), axis=0, return_inverse=True)
+        groups.append(group.reshape(-1))
+    label = np.arange(nt)
+    changed = True
+    while changed:  # every member of a cell takes the lowest label in it, until none changes
+        changed = False
+        for group in groups:
+            low = np.full(nt, nt, np.int64)
+            np.minimum.at(low, group, label)
+            new = np.minimum(label, low[group])
+            new = new[new]
+            if not np.array_equal(new, label):
+                label, changed = new, True
+    if np.all(label == np.arange(nt)):
+        return et, uniq
+    keys = uniq.copy()
+    keys[:, :3] = canon[label] * sgn[:, None]
+    keys[keys == 0.0] = 0.0
+    merged, inv = np.unique(keys, axis=0, return_inverse=True)
+    return inv.reshape(-1)[et].astype(np.int64), merged
+
+
+def _own_image_slots_out(s_p, s_m, s_t):
+    """The slots of passes A and C per run: those whose two partners are both the particle itself
+    (the bonds of a one-period column to its own images; empty slots) add exact zeros to the
+    strain, the normal and the shear forces, so they are left out, the others keeping their order
+    (the same sums); null slots (offset 0, type 0) fill each run's NSLOT.
+    Returns (sp, sm, st, slots that count per run)."""
+    nr = s_p.shape[0] // NSLOT
+    own = ((s_p == 0) & (s_m == 0)).reshape(nr, NSLOT)
+    order = np.argsort(own, axis=1, kind="stable")  # the others first, in their order
+    take = (order + NSLOT * np.arange(nr)[:, None]).reshape(-1)
+    keep = ~own.reshape(-1)[take]
+    xp = np.where(keep, s_p[take], 0).astype(np.uint64)
+    xm = np.where(keep, s_m[take], 0).astype(np.uint64)
+    xt = np.where(keep, s_t[take], 0).astype(np.int64)
+    return xp, xm, xt, (~own).sum(axis=1).astype(np.int64)
+
+
 def _row_fit(ip, et, T, rows):
     """A = sum dx dx (6) and s = sum dx (3) of each listed internal row."""
     k = rows.shape[0]
@@ -308,6 +372,16 @@ class CSRPlan:
     loc_idx: np.ndarray | None = None  # (k,) particles with one-sided shear shares (plan order; "rows": caller)
     loc_C: np.ndarray | None = None  # (k, 36) their S += C eps matrices
     loc_A: np.ndarray | None = None  # (k, 6) their A^-1
+    xp: np.ndarray | None = None  # (nr*NSLOT,) uint64: sp of passes A and C, slots to the particle itself left out
+    xm: np.ndarray | None = None  # (nr*NSLOT,) uint64: their sm
+    xt: np.ndarray | None = None  # (nr*NSLOT,) int64: their st (null slots, type 0, after the rest)
+    nx: np.ndarray | None = None  # (nr,) int64: slots of passes A and C that count per run
+    n_live: int = -1  # plan rows [0, n_live) are gathered and computed; the folded images follow (-1: n)
+    alias: np.ndarray | None = None  # (n,) caller index whose strain each particle shows (folded images: master)
+
+    def __post_init__(self):
+        if self.n_live < 0:
+            self.n_live = self.n
 
     @property
     def n_runs(self) -> int:
@@ -322,6 +396,8 @@ class CSRPlan:
         idx = np.arange(self.n) if particles is None else np.asarray(particles)
         if self.mode == "rows":
             return self.E[idx]
+        if self.alias is not None:  # a folded periodic image shows its master's strain
+            idx = self.alias[idx]
         return np.ascontiguousarray(self.E[:, self.pinv[idx]].T)
 
     def force(self, u: np.ndarray, f: np.ndarray) -> None:
@@ -337,6 +413,7 @@ class CSRPlan:
             "runs": int(lens.size),
             "mean_run": float(lens.mean()) if lens.size else 0.0,
             "fallback_rows": int(self.n_fallback),
+            "folded_images": int(self.n - self.n_live),
         }
 
 
@@ -419,6 +496,7 @@ def plan_csr(
     max_types: int | None = None,
     vol=None,
     one_sided=None,
+    fold: bool = True,
 ) -> CSRPlan:
     """Compile a CSR bond list into run-kernel arrays.
 
@@ -428,8 +506,13 @@ def plan_csr(
         vol: (n,) volumetric stiffness c_i = lambda_v V_i of each particle [N m] (None: zeros).
         one_sided: (particle (k,), kappa (k,), dx (k, 3)) one-sided shear shares (hybrid formulation).
         order: optional permutation (plan index -> caller index), e.g. :func:`lattice_order`.
-        ghost_master, n_owned: periodic ghost images [n_owned, n) copy their master's strain
-            and Q between the passes (their rows must be empty).
+        ghost_master, n_owned: ghosts [n_owned, n) (their rows must be empty) and the owned
+            particle each one images (-1: none here, e.g. a halo particle of another rank).
+        fold: a bond to a ghost with a master becomes a bond to the master with the image's bond
+            vector (the types keep X_ghost - X_i), so images take no part in the passes and the
+            rows of a periodic column form long runs: the same floats as copying U, E and Q to
+            the images (``fold=False``, the path ghosts without a master use: their U is
+            gathered from u, their E and Q are left to whoever fills the ghosts).
         snap: bond vectors are rounded to multiples of ``snap`` x (a power of 2 >= the largest
             |dx| component) before they are grouped into types, so the round-off of rotated or
             offset lattices does not split one direction into many types (0: exact grouping).
@@ -446,13 +529,22 @@ def plan_csr(
     ks = np.ascontiguousarray(ks)
     cv = np.zeros(n) if vol is None else np.asarray(vol, np.float64)
     nnz = int(indptr[-1])
+    ghost_c = np.zeros(0, np.int64)
+    master_c = np.zeros(0, np.int64)
     if ghost_master is not None and len(ghost_master):
-        ghost_c = np.arange(int(n_owned), n, dtype=np.int64)
-        master_c = np.asarray(ghost_master, np.int64)
-    else:
-        ghost_c = np.zeros(0, np.int64)
-        master_c = np.zeros(0, np.int64)
+        gm = np.asarray(ghost_master, np.int64)
+        ghost_c = np.arange(int(n_owned), n, dtype=np.int64)[gm >= 0]  # images of local particles
+        master_c = gm[gm >= 0]
+    folds = fold & (np.diff(indptr)[ghost_c] == 0) if ghost_c.size else np.zeros(0, bool)
+    alias = np.arange(n, dtype=np.int64)
+    alias[ghost_c[folds]] = master_c[folds]
     perm = np.arange(n, dtype=np.int64) if order is None else np.asarray(order, np.int64)
+    if folds.any():  # the folded images last (stable): the passes read the rows before them only
+        folded = np.zeros(n, bool)
+        folded[ghost_c[folds]] = True
+        perm = np.concatenate([perm[~folded[perm]], perm[folded[perm]]])
+    n_live = n - int(folds.sum())
+    ghost_c, master_c = ghost_c[~folds], master_c[~folds]  # copied between the passes
     pinv = np.empty(n, np.int64)
     pinv[perm] = np.arange(n)
     cnt = np.diff(indptr)[perm]
@@ -465,9 +557,15 @@ def plan_csr(
         lmax = float(np.abs(X[nbr[:k]] - X[rows]).max())
         if lmax > 0:
             q = float(2.0 ** np.ceil(np.log2(lmax)) * snap)
-    nb, et, uniq = _bond_types(X, indptr, nbr, kn, ks, perm, pinv, ip, q)
+    nb, et, uniq = _bond_types(X, indptr, nbr, kn, ks, perm, pinv, alias, ip, q)
     limit = max(4096, nnz // 16) if max_types is None else int(max_types)
-    if uniq.shape[0] > limit:
+    if q > 0.0 and uniq.shape[0] <= limit:  # types split by the positions' round-off: one type
+        et, uniq = _merge_round_off(et, uniq, q + 8.0 * np.finfo(float).eps * float(np.abs(X).max()))
+    if uniq.shape[0] > limit:  # the row kernels on the caller's arrays: images copied, not folded
+        if ghost_master is not None and len(ghost_master):
+            gm = np.asarray(ghost_master, np.int64)
+            ghost_c = np.arange(int(n_owned), n, dtype=np.int64)[gm >= 0]
+            master_c = gm[gm >= 0]
         return _with_local(_rows_plan(X, indptr, nbr_in, kn, ks, cv, ghost_c, master_c), one_sided)
     et += 1
     nt = uniq.shape[0] + 1
@@ -493,6 +591,7 @@ def plan_csr(
     starts, stops, s_p, s_m, s_t, s_1, slow = _build_runs(ip, nb, et, opp, n, NSLOT)
     sp = s_p.astype(np.uint64)  # two's complement offsets
     sm = s_m.astype(np.uint64)
+    xp, xm, xt, nx = _own_image_slots_out(s_p, s_m, s_t)
     sb = np.where(s_1, s_t + nt, s_t)
     mb = np.where(s_1, s_p, s_m).astype(np.uint64)
     A_run, S_run = _row_fit(ip, et, T, starts)
@@ -514,9 +613,10 @@ def plan_csr(
     Ainv[perm] = Ainv_plan
     if ghost_c.size:
         Ainv[ghost_c] = Ainv[master_c]
-    m = soa_stride(n)
+    Ainv = Ainv[alias]  # folded images: their master's
+    m = soa_stride(n_live)
     CV = np.zeros(m)
-    CV[:n] = cv[perm]
+    CV[:n_live] = cv[perm[:n_live]]
     return _with_local(
         CSRPlan(
             mode="runs",
@@ -550,6 +650,12 @@ def plan_csr(
             idle=np.sort(perm[np.diff(ip) == 0]).astype(np.int64),
             CV=CV,
             has_shear=bool(np.any(ks != 0)),
+            xp=xp,
+            xm=xm,
+            xt=xt,
+            nx=nx,
+            n_live=n_live,
+            alias=alias if n_live < n else None,
         ),
         one_sided,
     )
@@ -562,6 +668,11 @@ def _with_local(plan: CSRPlan, one_sided) -> CSRPlan:
     if one_sided is None or len(one_sided[0]) == 0:
         return plan
     parts, C = one_sided_matrices(*one_sided)
+    if plan.alias is not None:  # a folded image's Q is its master's: its own share is never read
+        live = plan.alias[parts] == parts
+        parts, C = parts[live], C[live]
+        if parts.size == 0:
+            return plan
     plan.loc_A = np.ascontiguousarray(plan.Ainv[parts])
     plan.loc_idx = parts if plan.mode == "rows" else plan.pinv[parts].astype(np.int64)
     plan.loc_C = np.ascontiguousarray(C)
@@ -596,7 +707,8 @@ def plan_region(region, order: str | np.ndarray | None = "lattice", **kw) -> CSR
 def internal_force_csr(u: np.ndarray, f: np.ndarray, plan: CSRPlan) -> None:
     """f = -K u of the rock bonds (flat (3n,) or (n, 3) arrays, caller order), one call.
 
-    Ghost images get their master's displacement, strain and Q inside; f of ghosts is zero.
+    Ghost images get their master's displacement, strain and Q (folded: read in its place);
+    f of ghosts is zero.
     The strain of this evaluation stays in the plan (see :meth:`CSRPlan.strain`).
     """
     u2 = u.reshape(-1, 3)
@@ -617,7 +729,7 @@ def internal_force_csr(u: np.ndarray, f: np.ndarray, plan: CSRPlan) -> None:
             p.Q[p.ghost] = p.Q[p.master]
         add_shear_forces(p.Q, X, indptr, nbr, f2)
         return
-    gather_soa(u2, p.perm, p.U)
+    gather_soa(u2, p.perm[: p.n_live], p.U)
     if p.ghost.size:
         _copy_columns(p.U, p.ghost, p.master, 0, p.ghost.shape[0])
     strain_pass(p)
@@ -650,27 +762,29 @@ def serial_force_args(p: CSRPlan) -> tuple | None:
         loc = (p.loc_idx, p.loc_C, p.loc_A)
     idle = z if p.idle is None else p.idle
     return (
-        *(p.perm, p.U, p.ghost, p.master, p.run_start, p.run_stop, p.sp, p.sm, p.st, p.T, p.ra, p.E, p.F),
+        *(p.perm, p.U, p.ghost, p.master, p.run_start, p.run_stop, p.xp, p.xm, p.xt, p.T, p.ra, p.E, p.F),
         *(p.slow_rows, p.slow_ip, p.slow_nb, p.slow_et, p.slow_ra, p.has_shear, p.mb, p.sb, p.CV, p.Q),
         *loc,
-        *(p.rz, idle),
+        *(p.rz, idle, np.int64(p.n_live), p.sp, p.nx),
     )
 
 
 @njit(cache=True, nogil=True)
-def internal_force_serial(u2, f2, a):
+def internal_force_serial(u2, f2, a, zero_idle):
     """:func:`internal_force_csr` of a "runs" plan on the calling thread, callable from compiled code
     (``a``: :func:`serial_force_args`): the same kernels in the same order, so the same floats
-    (every kernel writes its own items only, so threads never change a result)."""
-    perm, U, ghost, master, r0, r1, sp, sm, st, T, ra, E, F = a[:13]
-    rows, ip, nb, et, sra, has_shear, mb, sb, CV, Q, lidx, lC, lA, rz, idle = a[13:]
+    (every kernel writes its own items only, so threads never change a result). ``zero_idle``:
+    set f = 0 on the rows without bonds (ghosts); no kernel writes there, so a caller that did
+    once may skip it."""
+    perm, U, ghost, master, r0, r1, xp, xm, xt, T, ra, E, F = a[:13]
+    rows, ip, nb, et, sra, has_shear, mb, sb, CV, Q, lidx, lC, lA, rz, idle, n_live, sp, nx = a[13:]
     zero = np.int64(0)
     ng, nr, ns = ghost.shape[0], r0.shape[0], rows.shape[0]
-    _gather_soa(u2, perm, U, zero, perm.shape[0])
+    _gather_soa(u2, perm, U, zero, n_live)
     if ng:
         _copy_columns(U, ghost, master, zero, ng)
     if nr:
-        _runs_strain(U, r0, r1, sp, sm, st, T, ra, E, F, zero, nr)
+        _runs_strain(U, r0, r1, xp, xm, xt, nx, T, ra, E, F, zero, nr)
     if ns:
         _rows_strain(U, rows, ip, nb, et, T, sra, E, F, zero, ns)
     if ng:
@@ -687,19 +801,20 @@ def internal_force_serial(u2, f2, a):
     if ng:
         _copy_columns(Q, ghost, master, zero, ng)
     if nr:
-        _runs_force(Q, F, r0, r1, sp, sm, st, T, rz, perm, f2, zero, nr)
+        _runs_force(Q, F, r0, r1, xp, xm, xt, nx, T, rz, perm, f2, zero, nr)
     if ns:
         _rows_force(Q, F, rows, ip, nb, et, T, perm, f2, zero, ns)
-    for k in idle:
-        f2[k, 0] = 0.0
-        f2[k, 1] = 0.0
-        f2[k, 2] = 0.0
+    if zero_idle:
+        for k in idle:
+            f2[k, 0] = 0.0
+            f2[k, 1] = 0.0
+            f2[k, 2] = 0.0
 
 
 def strain_pass(p: CSRPlan) -> None:
     """Pass A of a "runs" plan: strain E and normal forces F from U (threads: :mod:`workers`)."""
     assert p.run_chunks is not None and p.slow_chunks is not None  # set for a "runs" plan
-    workers.run(_runs_strain, p.run_chunks, p.U, p.run_start, p.run_stop, p.sp, p.sm, p.st, p.T, p.ra, p.E, p.F)
+    workers.run(_runs_strain, p.run_chunks, p.U, p.run_start, p.run_stop, p.xp, p.xm, p.xt, p.nx, p.T, p.ra, p.E, p.F)
     if p.slow_rows.size:
         workers.run(
             _rows_strain, p.slow_chunks, p.U, p.slow_rows, p.slow_ip, p.slow_nb, p.slow_et, p.T, p.slow_ra, p.E, p.F
@@ -722,7 +837,9 @@ def shear_pass(p: CSRPlan) -> None:
 def force_pass(p: CSRPlan, f2: np.ndarray) -> None:
     """Pass C of a "runs" plan: f (n, 3), caller order, from F and Q."""
     assert p.run_chunks is not None and p.slow_chunks is not None  # set for a "runs" plan
-    workers.run(_runs_force, p.run_chunks, p.Q, p.F, p.run_start, p.run_stop, p.sp, p.sm, p.st, p.T, p.rz, p.perm, f2)
+    workers.run(
+        _runs_force, p.run_chunks, p.Q, p.F, p.run_start, p.run_stop, p.xp, p.xm, p.xt, p.nx, p.T, p.rz, p.perm, f2
+    )
     if p.slow_rows.size:
         workers.run(_rows_force, p.slow_chunks, p.Q, p.F, p.slow_rows, p.slow_ip, p.slow_nb, p.slow_et, p.T, p.perm, f2)
 

@@ -376,9 +376,37 @@ _Z6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 _Z12 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
+@njit(**_PT)
+def _strain_store(E, F, i, g, a):
+    """E[:, i] = sym(g A^-1) (a: A^-1 as xx,yy,zz,yz,xz,xy), F[:, i] = the normal force sum g[9:12]."""
+    a00, a11, a22, a12, a02, a01 = a
+    h00 = g[0] * a00 + g[1] * a01 + g[2] * a02
+    h01 = g[0] * a01 + g[1] * a11 + g[2] * a12
+    h02 = g[0] * a02 + g[1] * a12 + g[2] * a22
+    h10 = g[3] * a00 + g[4] * a01 + g[5] * a02
+    h11 = g[3] * a01 + g[4] * a11 + g[5] * a12
+    h12 = g[3] * a02 + g[4] * a12 + g[5] * a22
+    h20 = g[6] * a00 + g[7] * a01 + g[8] * a02
+    h21 = g[6] * a01 + g[7] * a11 + g[8] * a12
+    h22 = g[6] * a02 + g[7] * a12 + g[8] * a22
+    E[0, i] = h00
+    E[1, i] = h11
+    E[2, i] = h22
+    E[3, i] = 0.5 * (h12 + h21)
+    E[4, i] = 0.5 * (h02 + h20)
+    E[5, i] = 0.5 * (h01 + h10)
+    F[0, i] = g[9]
+    F[1, i] = g[10]
+    F[2, i] = g[11]
+
+
 @njit(**_CHUNK)
-def _runs_strain(U, r0, r1, sp, sm, st, T, ra, E, F, lo, hi):
-    """Pass A over runs: strain E (6, n) and normal forces F (3, n) from U (3, n)."""
+def _runs_strain(U, r0, r1, sp, sm, st, ns, T, ra, E, F, lo, hi):
+    """Pass A over runs: strain E (6, n) and normal forces F (3, n) from U (3, n).
+
+    ``ns`` (nr,): slots of each run that count; a run with at most 5 (a one-period column,
+    whose bonds to its own images add exact zeros and are left out by the plan) takes a
+    5-slot loop, the others all :data:`NSLOT`."""
     U0 = U[0]
     U1 = U[1]
     U2 = U[2]
@@ -395,42 +423,31 @@ def _runs_strain(U, r0, r1, sp, sm, st, T, ra, E, F, lo, hi):
         c6 = _slot_x(sp, sm, st, T, s + 6)
         c7 = _slot_x(sp, sm, st, T, s + 7)
         c8 = _slot_x(sp, sm, st, T, s + 8)
-        a00 = ra[r, 0]
-        a11 = ra[r, 1]
-        a22 = ra[r, 2]
-        a12 = ra[r, 3]
-        a02 = ra[r, 4]
-        a01 = ra[r, 5]
-        for q in range(m):
-            i = i0 + np.uint64(q)
-            u = (2.0 * U0[i], 2.0 * U1[i], 2.0 * U2[i])
-            g = _strain_slot(U0, U1, U2, i, u, c0, _Z12)
-            g = _strain_slot(U0, U1, U2, i, u, c1, g)
-            g = _strain_slot(U0, U1, U2, i, u, c2, g)
-            g = _strain_slot(U0, U1, U2, i, u, c3, g)
-            g = _strain_slot(U0, U1, U2, i, u, c4, g)
-            g = _strain_slot(U0, U1, U2, i, u, c5, g)
-            g = _strain_slot(U0, U1, U2, i, u, c6, g)
-            g = _strain_slot(U0, U1, U2, i, u, c7, g)
-            g = _strain_slot(U0, U1, U2, i, u, c8, g)
-            h00 = g[0] * a00 + g[1] * a01 + g[2] * a02
-            h01 = g[0] * a01 + g[1] * a11 + g[2] * a12
-            h02 = g[0] * a02 + g[1] * a12 + g[2] * a22
-            h10 = g[3] * a00 + g[4] * a01 + g[5] * a02
-            h11 = g[3] * a01 + g[4] * a11 + g[5] * a12
-            h12 = g[3] * a02 + g[4] * a12 + g[5] * a22
-            h20 = g[6] * a00 + g[7] * a01 + g[8] * a02
-            h21 = g[6] * a01 + g[7] * a11 + g[8] * a12
-            h22 = g[6] * a02 + g[7] * a12 + g[8] * a22
-            E[0, i] = h00
-            E[1, i] = h11
-            E[2, i] = h22
-            E[3, i] = 0.5 * (h12 + h21)
-            E[4, i] = 0.5 * (h02 + h20)
-            E[5, i] = 0.5 * (h01 + h10)
-            F[0, i] = g[9]
-            F[1, i] = g[10]
-            F[2, i] = g[11]
+        a = (ra[r, 0], ra[r, 1], ra[r, 2], ra[r, 3], ra[r, 4], ra[r, 5])
+        if ns[r] <= 5:
+            for q in range(m):
+                i = i0 + np.uint64(q)
+                u = (2.0 * U0[i], 2.0 * U1[i], 2.0 * U2[i])
+                g = _strain_slot(U0, U1, U2, i, u, c0, _Z12)
+                g = _strain_slot(U0, U1, U2, i, u, c1, g)
+                g = _strain_slot(U0, U1, U2, i, u, c2, g)
+                g = _strain_slot(U0, U1, U2, i, u, c3, g)
+                g = _strain_slot(U0, U1, U2, i, u, c4, g)
+                _strain_store(E, F, i, g, a)
+        else:
+            for q in range(m):
+                i = i0 + np.uint64(q)
+                u = (2.0 * U0[i], 2.0 * U1[i], 2.0 * U2[i])
+                g = _strain_slot(U0, U1, U2, i, u, c0, _Z12)
+                g = _strain_slot(U0, U1, U2, i, u, c1, g)
+                g = _strain_slot(U0, U1, U2, i, u, c2, g)
+                g = _strain_slot(U0, U1, U2, i, u, c3, g)
+                g = _strain_slot(U0, U1, U2, i, u, c4, g)
+                g = _strain_slot(U0, U1, U2, i, u, c5, g)
+                g = _strain_slot(U0, U1, U2, i, u, c6, g)
+                g = _strain_slot(U0, U1, U2, i, u, c7, g)
+                g = _strain_slot(U0, U1, U2, i, u, c8, g)
+                _strain_store(E, F, i, g, a)
 
 
 @njit(**_CHUNK)
@@ -553,11 +570,21 @@ def _local_stiffness(E, idx, C, Ai, Q, lo, hi):
         Q[8, i] += s02 * a02 + s12 * a12 + s22 * a22
 
 
+@njit(**_PT)
+def _force_start(Q, F, i, z0, z1, z2):
+    return (
+        F[0, i] + Q[0, i] * z0 + Q[1, i] * z1 + Q[2, i] * z2,
+        F[1, i] + Q[3, i] * z0 + Q[4, i] * z1 + Q[5, i] * z2,
+        F[2, i] + Q[6, i] * z0 + Q[7, i] * z1 + Q[8, i] * z2,
+    )
+
+
 @njit(**_CHUNK)
-def _runs_force(Q, F, r0, r1, sp, sm, st, T, rz, perm, f, lo, hi):
+def _runs_force(Q, F, r0, r1, sp, sm, st, ns, T, rz, perm, f, lo, hi):
     """Pass C over runs: f[perm[i]] = F_i + sum_slots (Q_+ - Q_-) dx + 2 Q_i sum_j dx (f (n, 3)).
 
-    The total goes to F first (a unit-stride SIMD loop), then to f in the caller's order.
+    The total goes to F first (a unit-stride SIMD loop), then to f in the caller's order;
+    ``ns`` as in :func:`_runs_strain` (the slots to its own images add exact zeros here too).
     """
     for r in range(lo, hi):
         i0 = np.uint64(r0[r])
@@ -575,25 +602,34 @@ def _runs_force(Q, F, r0, r1, sp, sm, st, T, rz, perm, f, lo, hi):
         z0 = rz[r, 0]
         z1 = rz[r, 1]
         z2 = rz[r, 2]
-        for q in range(m):
-            i = i0 + np.uint64(q)
-            a = (
-                F[0, i] + Q[0, i] * z0 + Q[1, i] * z1 + Q[2, i] * z2,
-                F[1, i] + Q[3, i] * z0 + Q[4, i] * z1 + Q[5, i] * z2,
-                F[2, i] + Q[6, i] * z0 + Q[7, i] * z1 + Q[8, i] * z2,
-            )
-            a = _force_slot(Q, i, c0, a)
-            a = _force_slot(Q, i, c1, a)
-            a = _force_slot(Q, i, c2, a)
-            a = _force_slot(Q, i, c3, a)
-            a = _force_slot(Q, i, c4, a)
-            a = _force_slot(Q, i, c5, a)
-            a = _force_slot(Q, i, c6, a)
-            a = _force_slot(Q, i, c7, a)
-            a = _force_slot(Q, i, c8, a)
-            F[0, i] = a[0]
-            F[1, i] = a[1]
-            F[2, i] = a[2]
+        if ns[r] <= 5:
+            for q in range(m):
+                i = i0 + np.uint64(q)
+                a = _force_start(Q, F, i, z0, z1, z2)
+                a = _force_slot(Q, i, c0, a)
+                a = _force_slot(Q, i, c1, a)
+                a = _force_slot(Q, i, c2, a)
+                a = _force_slot(Q, i, c3, a)
+                a = _force_slot(Q, i, c4, a)
+                F[0, i] = a[0]
+                F[1, i] = a[1]
+                F[2, i] = a[2]
+        else:
+            for q in range(m):
+                i = i0 + np.uint64(q)
+                a = _force_start(Q, F, i, z0, z1, z2)
+                a = _force_slot(Q, i, c0, a)
+                a = _force_slot(Q, i, c1, a)
+                a = _force_slot(Q, i, c2, a)
+                a = _force_slot(Q, i, c3, a)
+                a = _force_slot(Q, i, c4, a)
+                a = _force_slot(Q, i, c5, a)
+                a = _force_slot(Q, i, c6, a)
+                a = _force_slot(Q, i, c7, a)
+                a = _force_slot(Q, i, c8, a)
+                F[0, i] = a[0]
+                F[1, i] = a[1]
+                F[2, i] = a[2]
         for q in range(m):
             i = i0 + np.uint64(q)
             p = perm[i]
