@@ -57,7 +57,7 @@ def test_folded_images_give_the_copied_floats(shape, shear):
     assert copied.n_live == R.n_particles and copied.ghost.size == R.n_particles - R.n_owned
     assert folded.n_runs <= copied.n_runs
     if shape[0] == 1:  # bonds to masters: the rows of a one-period column repeat
-        assert folded.n_runs < copied.n_runs / 4
+        assert folded.describe()["mean_run"] > 4
     u = _halo(R, np.random.default_rng(3).standard_normal(R.n_dof) * 1e-6)
     f_fold, f_copy = _force(folded, u), _force(copied, u)
     assert np.array_equal(f_fold, f_copy)  # the same operations on the same values
@@ -151,3 +151,5 @@ def test_column_far_from_the_origin_has_no_fallback_rows():
     # the merged bond vectors moved by the positions' round-off, ~1e-16 m of d = 5e-4 m (2e-13)
     assert np.abs(f - f_exact).max() < 1e-11 * np.abs(f_exact).max()
     assert np.array_equal(f, _force(CP.plan_region(R, fold=False), u))  # merging is not folding's doing
+    unmerged = CP.plan_region(R, merge=False)  # the types as snapped: half the rows fall back
+    assert unmerged.n_fallback > 10 and np.abs(_force(unmerged, u) - f_exact).max() < 1e-11 * np.abs(f_exact).max()

@@ -125,7 +125,7 @@ def test_plan_structure(dlsm_box, dlsm_plan):
         assert info["fallback_rows"] > 0 and np.all(mixed[plan.perm[plan.slow_rows].astype(np.int64)])
     else:
         assert info["fallback_rows"] == 0
-        assert info["runs"] == 3 * 8 * 9  # each x-row: 2 ends + 1 interior run
+        assert info["runs"] == 3 * 7 * 8  # each row along z (the longest axis): 2 ends + 1 interior run
     # A^-1 of the plan (refitted from bond types) against the row kernels' fit of the raw CSR;
     # bond vectors are snapped at 2^-42 (the plan has exact zeros where the region has round-off)
     fit = np.zeros((box.n_particles, 6))

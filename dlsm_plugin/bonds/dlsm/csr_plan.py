@@ -427,16 +427,22 @@ def soa_stride(n: int) -> int:
 
 
 def lattice_order(grid_index: np.ndarray, n_owned: int | None = None) -> np.ndarray:
-    """Permutation (plan index -> particle) putting a lattice in x-fastest order, ghosts last.
+    """Permutation (plan index -> particle) putting a lattice in row order along its longest
+    axis (x on ties; then z slowest), ghosts last.
 
-    With it each x-row of a box is one run of the fast kernels (Morton order gives runs of
-    one particle: correct, about 4x slower).
+    With it each lattice row of a box is one run of the fast kernels (Morton order gives runs
+    of one particle: correct, about 4x slower); a column's rows run along it (a 3 x 3 column
+    along y: 9 runs of its length instead of runs of one particle across it). The order changes
+    no float: a row's sums run in its own slot order.
     """
     gi = np.asarray(grid_index)
     n = gi.shape[0]
     no = n if n_owned is None else int(n_owned)
-    own = np.lexsort((gi[:no, 0], gi[:no, 1], gi[:no, 2]))
-    gh = no + np.lexsort((gi[no:, 0], gi[no:, 1], gi[no:, 2]))
+    ext = np.ptp(gi[:no], axis=0) if no else np.zeros(3, np.int64)
+    fast = int(np.argmax(ext))
+    slow, mid = (a for a in (2, 1, 0) if a != fast)
+    own = np.lexsort((gi[:no, fast], gi[:no, mid], gi[:no, slow]))
+    gh = no + np.lexsort((gi[no:, fast], gi[no:, mid], gi[no:, slow]))
     return np.concatenate([own, gh]).astype(np.int64)
 
 
@@ -497,6 +503,7 @@ def plan_csr(
     vol=None,
     one_sided=None,
     fold: bool = True,
+    merge: bool = True,
 ) -> CSRPlan:
     """Compile a CSR bond list into run-kernel arrays.
 
@@ -513,6 +520,9 @@ def plan_csr(
             rows of a periodic column form long runs: the same floats as copying U, E and Q to
             the images (``fold=False``, the path ghosts without a master use: their U is
             gathered from u, their E and Q are left to whoever fills the ghosts).
+        merge: bond types whose snapped bond vectors still differ by the positions' round-off
+            are one type (:func:`_merge_round_off`; False: the types as snapped, the floats of
+            plans before the merge).
         snap: bond vectors are rounded to multiples of ``snap`` x (a power of 2 >= the largest
             |dx| component) before they are grouped into types, so the round-off of rotated or
             offset lattices does not split one direction into many types (0: exact grouping).
@@ -559,7 +569,7 @@ def plan_csr(
             q = float(2.0 ** np.ceil(np.log2(lmax)) * snap)
     nb, et, uniq = _bond_types(X, indptr, nbr, kn, ks, perm, pinv, alias, ip, q)
     limit = max(4096, nnz // 16) if max_types is None else int(max_types)
-    if q > 0.0 and uniq.shape[0] <= limit:  # types split by the positions' round-off: one type
+    if merge and q > 0.0 and uniq.shape[0] <= limit:  # types split by the positions' round-off: one type
         et, uniq = _merge_round_off(et, uniq, q + 8.0 * np.finfo(float).eps * float(np.abs(X).max()))
     if uniq.shape[0] > limit:  # the row kernels on the caller's arrays: images copied, not folded
         if ghost_master is not None and len(ghost_master):

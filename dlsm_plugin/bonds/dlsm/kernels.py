@@ -376,37 +376,14 @@ _Z6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 _Z12 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
-@njit(**_PT)
-def _strain_store(E, F, i, g, a):
-    """E[:, i] = sym(g A^-1) (a: A^-1 as xx,yy,zz,yz,xz,xy), F[:, i] = the normal force sum g[9:12]."""
-    a00, a11, a22, a12, a02, a01 = a
-    h00 = g[0] * a00 + g[1] * a01 + g[2] * a02
-    h01 = g[0] * a01 + g[1] * a11 + g[2] * a12
-    h02 = g[0] * a02 + g[1] * a12 + g[2] * a22
-    h10 = g[3] * a00 + g[4] * a01 + g[5] * a02
-    h11 = g[3] * a01 + g[4] * a11 + g[5] * a12
-    h12 = g[3] * a02 + g[4] * a12 + g[5] * a22
-    h20 = g[6] * a00 + g[7] * a01 + g[8] * a02
-    h21 = g[6] * a01 + g[7] * a11 + g[8] * a12
-    h22 = g[6] * a02 + g[7] * a12 + g[8] * a22
-    E[0, i] = h00
-    E[1, i] = h11
-    E[2, i] = h22
-    E[3, i] = 0.5 * (h12 + h21)
-    E[4, i] = 0.5 * (h02 + h20)
-    E[5, i] = 0.5 * (h01 + h10)
-    F[0, i] = g[9]
-    F[1, i] = g[10]
-    F[2, i] = g[11]
-
-
 @njit(**_CHUNK)
 def _runs_strain(U, r0, r1, sp, sm, st, ns, T, ra, E, F, lo, hi):
     """Pass A over runs: strain E (6, n) and normal forces F (3, n) from U (3, n).
 
     ``ns`` (nr,): slots of each run that count; a run with at most 5 (a one-period column,
     whose bonds to its own images add exact zeros and are left out by the plan) takes a
-    5-slot loop, the others all :data:`NSLOT`."""
+    5-slot loop, the others all :data:`NSLOT` (the loop bodies are written out in full: through
+    a shared helper LLVM contracts them differently, and the floats would change)."""
     U0 = U[0]
     U1 = U[1]
     U2 = U[2]
@@ -423,7 +400,12 @@ def _runs_strain(U, r0, r1, sp, sm, st, ns, T, ra, E, F, lo, hi):
         c6 = _slot_x(sp, sm, st, T, s + 6)
         c7 = _slot_x(sp, sm, st, T, s + 7)
         c8 = _slot_x(sp, sm, st, T, s + 8)
-        a = (ra[r, 0], ra[r, 1], ra[r, 2], ra[r, 3], ra[r, 4], ra[r, 5])
+        a00 = ra[r, 0]
+        a11 = ra[r, 1]
+        a22 = ra[r, 2]
+        a12 = ra[r, 3]
+        a02 = ra[r, 4]
+        a01 = ra[r, 5]
         if ns[r] <= 5:
             for q in range(m):
                 i = i0 + np.uint64(q)
@@ -433,7 +415,24 @@ def _runs_strain(U, r0, r1, sp, sm, st, ns, T, ra, E, F, lo, hi):
                 g = _strain_slot(U0, U1, U2, i, u, c2, g)
                 g = _strain_slot(U0, U1, U2, i, u, c3, g)
                 g = _strain_slot(U0, U1, U2, i, u, c4, g)
-                _strain_store(E, F, i, g, a)
+                h00 = g[0] * a00 + g[1] * a01 + g[2] * a02
+                h01 = g[0] * a01 + g[1] * a11 + g[2] * a12
+                h02 = g[0] * a02 + g[1] * a12 + g[2] * a22
+                h10 = g[3] * a00 + g[4] * a01 + g[5] * a02
+                h11 = g[3] * a01 + g[4] * a11 + g[5] * a12
+                h12 = g[3] * a02 + g[4] * a12 + g[5] * a22
+                h20 = g[6] * a00 + g[7] * a01 + g[8] * a02
+                h21 = g[6] * a01 + g[7] * a11 + g[8] * a12
+                h22 = g[6] * a02 + g[7] * a12 + g[8] * a22
+                E[0, i] = h00
+                E[1, i] = h11
+                E[2, i] = h22
+                E[3, i] = 0.5 * (h12 + h21)
+                E[4, i] = 0.5 * (h02 + h20)
+                E[5, i] = 0.5 * (h01 + h10)
+                F[0, i] = g[9]
+                F[1, i] = g[10]
+                F[2, i] = g[11]
         else:
             for q in range(m):
                 i = i0 + np.uint64(q)
@@ -447,7 +446,24 @@ def _runs_strain(U, r0, r1, sp, sm, st, ns, T, ra, E, F, lo, hi):
                 g = _strain_slot(U0, U1, U2, i, u, c6, g)
                 g = _strain_slot(U0, U1, U2, i, u, c7, g)
                 g = _strain_slot(U0, U1, U2, i, u, c8, g)
-                _strain_store(E, F, i, g, a)
+                h00 = g[0] * a00 + g[1] * a01 + g[2] * a02
+                h01 = g[0] * a01 + g[1] * a11 + g[2] * a12
+                h02 = g[0] * a02 + g[1] * a12 + g[2] * a22
+                h10 = g[3] * a00 + g[4] * a01 + g[5] * a02
+                h11 = g[3] * a01 + g[4] * a11 + g[5] * a12
+                h12 = g[3] * a02 + g[4] * a12 + g[5] * a22
+                h20 = g[6] * a00 + g[7] * a01 + g[8] * a02
+                h21 = g[6] * a01 + g[7] * a11 + g[8] * a12
+                h22 = g[6] * a02 + g[7] * a12 + g[8] * a22
+                E[0, i] = h00
+                E[1, i] = h11
+                E[2, i] = h22
+                E[3, i] = 0.5 * (h12 + h21)
+                E[4, i] = 0.5 * (h02 + h20)
+                E[5, i] = 0.5 * (h01 + h10)
+                F[0, i] = g[9]
+                F[1, i] = g[10]
+                F[2, i] = g[11]
 
 
 @njit(**_CHUNK)
