@@ -13,9 +13,10 @@ the median over the repeats of one span's wall time per step, run() overhead inc
 
 ``--profile`` splits a fused step of examples/joint_set.toml into its parts (the plan's gather and
 passes A, B, C, the fallback rows, joint pairs, the update; each kernel timed alone on the model's
-arrays, medians; the rest of a step by difference). ``--runs N`` runs ``dlsm run examples/joint_set.toml`` N times in
-fresh processes and prints summary.json's ``particle_steps_per_s`` (median); with ``--baseline PATH``
-(another checkout, e.g. ``git worktree add /tmp/base main``) the two alternate, run by run.
+arrays: the minimum and the median of many calls; the rest of a step by difference of the minima).
+``--runs N`` runs ``dlsm run examples/joint_set.toml`` N times in fresh processes and prints
+summary.json's ``particle_steps_per_s`` (median); with ``--baseline PATH`` (another checkout, e.g.
+``git archive main | tar -x -C /tmp/base``) the two alternate, run by run.
 """
 
 from __future__ import annotations
@@ -142,7 +143,7 @@ def profile(repeats: int = 7) -> dict:
     pj = stepper.pairs
 
     parts = {
-        "force (the plan's serial call)": lambda: CP.internal_force_serial(u2, f2, CP.serial_force_args(p), False),
+        "force (one call, with its dispatch)": lambda: CP.internal_force_serial(u2, f2, CP.serial_force_args(p), False),
         "  gather u": lambda: K._gather_soa(u2, p.perm, p.U, z, p.n_live),
         "  pass A (runs)": lambda: K._runs_strain(p.U, p.run_start, p.run_stop, p.xp, p.xm, p.xt, p.nx, p.T, p.ra, p.E, p.F, z, nr),
         "  pass B (runs)": lambda: K._runs_shear(p.E, p.run_start, p.run_stop, p.sp, p.mb, p.sb, p.T, p.ra, p.CV, p.Q, z, nr),
@@ -156,19 +157,17 @@ def profile(repeats: int = 7) -> dict:
         "update (owned dofs)": lambda: _central_difference_update(u, v, integ.f, integ._a, integ._b, integ.dt, z, stepper.n_update),
         "whole fused step": lambda: stepper.advance(integ.step_index, integ.step_index + 16),
     }  # fmt: skip
-    out = {"plan": p.describe()}
+    out: dict = {"plan": p.describe()}
     for name, fn in parts.items():
-        reps = 1 if name == "whole fused step" else 200
         ts = []
-        for _ in range(repeats):
+        for _ in range(repeats * 20):  # short samples: the minimum is the kernel, the median the machine
             t0 = time.perf_counter()
-            for _ in range(reps):
-                fn()
-            ts.append((time.perf_counter() - t0) / reps)
-        us = 1e6 * float(np.median(ts))
-        out[name] = us / 16 if name == "whole fused step" else us
-    done = sum(out[k] for k in ("force (the plan's serial call)", "joint pairs", "update (owned dofs)"))
-    out["rest: sources, halo, records, Python"] = out["whole fused step"] - done
+            fn()
+            ts.append(time.perf_counter() - t0)
+        per = 16 if name == "whole fused step" else 1
+        out[name] = (1e6 * min(ts) / per, 1e6 * float(np.median(ts)) / per)
+    done = sum(v[0] for k, v in out.items() if k.startswith("  ") or k in ("joint pairs", "update (owned dofs)"))
+    out["rest: sources, halo, records, span"] = (out["whole fused step"][0] - done, float("nan"))
     return out
 
 
@@ -209,7 +208,10 @@ def main(argv=None) -> int:
         print(f"load {os.getloadavg()}", flush=True)
     if args.profile:
         for name, us in profile().items():
-            print(f"{name:>34}: {us}" if name == "plan" else f"{name:>34}: {us:8.2f} us", flush=True)
+            if name == "plan":
+                print(f"{name:>36}: {us}")
+            else:
+                print(f"{name:>36}: {us[0]:8.2f} us (min), {us[1]:8.2f} us (median)", flush=True)
     models = [("joint_set.toml", joint_set())] + [(f"column {n}", column(n)) for n in args.sizes]
     for name, scene in models:
         r = measure(name, scene, args.repeats)

@@ -31,8 +31,10 @@ Two implementations of the same force live here:
     2 eps_i + eps_+ + eps_- (half the flops); a lone bond is a slot whose partner is the
     particle itself. A row of the 6+12 lattice is 9 slots (interior and boundary alike);
   - **runs**: consecutive particles whose rows are the same list of (index offset, type)
-    slots. In lattice order (x fastest, ``csr_plan.lattice_order``) a box's x-row is one run, so the
-    loop over a run's particles is SIMD along x with unit-stride loads, 9 slots unrolled;
+    slots. In lattice order (rows along the longest axis, ``csr_plan.lattice_order``) a box's
+    lattice row is one run, so the loop over a run's particles is SIMD along it with unit-stride
+    loads, 9 slots unrolled (5 in passes A and C where the others reach the particle's own
+    periodic images: a one-period column, whose images the plan folds into their masters);
   - rows that do not fit (more than 9 slots) go to per-row scalar kernels; an irregular packing
     (a type per entry) falls back to the row kernels altogether (``plan.mode == "rows"``).
 
@@ -275,6 +277,8 @@ def inverse_fit_matrices(X, indptr, nbr, Ainv):
 # i.e. the partner is the particle itself), st (type for strain and force), and for the shear
 # pass mb (sm, or sp for a lone bond, which then counts twice with halved constants, type sb). T (nt, 6): dx0 dx1 dx2, kn/l^2, ks/2, ks/(2 l^2);
 # row 0 is the null bond. ra (nr, 6) A^-1 of the run's rows, rz (nr, 3) 2 sum_j dx_ij.
+# Passes A and C read the plan's xp/xm/xt instead of sp/sm/st: the same slots less those whose
+# two partners are the particle itself (exact zeros there), null slots after; ns = how many count.
 
 
 @njit(**_PT)
