@@ -17,7 +17,15 @@ the strain at u[n]; :meth:`ParticleProbes.sample_rows` turns them into records a
 per-step loop's NumPy products. Every float is the one the per-step loop gives (tests/solver/
 test_fused.py compares both bit for bit). The pulse values p(t_n) come from the pulse's scalar
 call, as in the per-step loop: a vectorised call is not always the same (the Ricker wavelet's
-array ``exp`` differs in the last bit at some times).
+array ``exp`` differs in the last bit at some times); a half-sine or sine pulse is not called
+outside [0, duration], where it is exactly 0.
+
+What nothing in a span reads is not done in every step: where the plan folds the periodic
+images into their masters (:func:`dlsm_plugin.bonds.dlsm.csr_plan.plan_csr`) and the joint pair
+bonds read the masters too (:meth:`PairBonds.partners`), the halo fills the images' u on the
+span's last step only (what the per-step loop leaves there), the update skips their held dofs
+(v stays 0, u unchanged) and their f, zero, is set once a span. The kernel is loaded when the
+stepper is made, before the run's clock starts (as the per-step kernels are by the dt estimate).
 
 Spans end where the run loop must act: at every run-guard check (every 16 steps), a checkpoint,
 a field snapshot (that step runs on the per-step path), the stop step and a signal. The fused path

@@ -380,14 +380,54 @@ _Z6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 _Z12 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
+# Pieces shared by the 5- and 9-slot loops, inlined in Numba's IR (inline="always"): compiled
+# apart and inlined by LLVM (as the slot pieces are) they were contracted differently, which
+# changed the floats of rows with null slots.
+_INLINE = dict(inline="always", fastmath=True, cache=True)
+
+
+@njit(**_INLINE)
+def _strain_first5(U0, U1, U2, i, c0, c1, c2, c3, c4):
+    """(2 u_i, the strain and normal-force sums g over the first 5 slots)."""
+    u = (2.0 * U0[i], 2.0 * U1[i], 2.0 * U2[i])
+    g = _strain_slot(U0, U1, U2, i, u, c0, _Z12)
+    g = _strain_slot(U0, U1, U2, i, u, c1, g)
+    g = _strain_slot(U0, U1, U2, i, u, c2, g)
+    g = _strain_slot(U0, U1, U2, i, u, c3, g)
+    g = _strain_slot(U0, U1, U2, i, u, c4, g)
+    return u, g
+
+
+@njit(**_INLINE)
+def _strain_store(E, F, i, g, a00, a11, a22, a12, a02, a01):
+    """E[:, i] = sym(g A^-1) (A^-1 as xx,yy,zz,yz,xz,xy), F[:, i] = the normal force sum g[9:12]."""
+    h00 = g[0] * a00 + g[1] * a01 + g[2] * a02
+    h01 = g[0] * a01 + g[1] * a11 + g[2] * a12
+    h02 = g[0] * a02 + g[1] * a12 + g[2] * a22
+    h10 = g[3] * a00 + g[4] * a01 + g[5] * a02
+    h11 = g[3] * a01 + g[4] * a11 + g[5] * a12
+    h12 = g[3] * a02 + g[4] * a12 + g[5] * a22
+    h20 = g[6] * a00 + g[7] * a01 + g[8] * a02
+    h21 = g[6] * a01 + g[7] * a11 + g[8] * a12
+    h22 = g[6] * a02 + g[7] * a12 + g[8] * a22
+    E[0, i] = h00
+    E[1, i] = h11
+    E[2, i] = h22
+    E[3, i] = 0.5 * (h12 + h21)
+    E[4, i] = 0.5 * (h02 + h20)
+    E[5, i] = 0.5 * (h01 + h10)
+    F[0, i] = g[9]
+    F[1, i] = g[10]
+    F[2, i] = g[11]
+
+
 @njit(**_CHUNK)
 def _runs_strain(U, r0, r1, sp, sm, st, ns, T, ra, E, F, lo, hi):
     """Pass A over runs: strain E (6, n) and normal forces F (3, n) from U (3, n).
 
     ``ns`` (nr,): slots of each run that count; a run with at most 5 (a one-period column,
     whose bonds to its own images add exact zeros and are left out by the plan) takes a
-    5-slot loop, the others all :data:`NSLOT` (the loop bodies are written out in full: through
-    a shared helper LLVM contracts them differently, and the floats would change)."""
+    5-slot loop, the others all :data:`NSLOT`."""
     U0 = U[0]
     U1 = U[1]
     U2 = U[2]
@@ -413,61 +453,17 @@ def _runs_strain(U, r0, r1, sp, sm, st, ns, T, ra, E, F, lo, hi):
         if ns[r] <= 5:
             for q in range(m):
                 i = i0 + np.uint64(q)
-                u = (2.0 * U0[i], 2.0 * U1[i], 2.0 * U2[i])
-                g = _strain_slot(U0, U1, U2, i, u, c0, _Z12)
-                g = _strain_slot(U0, U1, U2, i, u, c1, g)
-                g = _strain_slot(U0, U1, U2, i, u, c2, g)
-                g = _strain_slot(U0, U1, U2, i, u, c3, g)
-                g = _strain_slot(U0, U1, U2, i, u, c4, g)
-                h00 = g[0] * a00 + g[1] * a01 + g[2] * a02
-                h01 = g[0] * a01 + g[1] * a11 + g[2] * a12
-                h02 = g[0] * a02 + g[1] * a12 + g[2] * a22
-                h10 = g[3] * a00 + g[4] * a01 + g[5] * a02
-                h11 = g[3] * a01 + g[4] * a11 + g[5] * a12
-                h12 = g[3] * a02 + g[4] * a12 + g[5] * a22
-                h20 = g[6] * a00 + g[7] * a01 + g[8] * a02
-                h21 = g[6] * a01 + g[7] * a11 + g[8] * a12
-                h22 = g[6] * a02 + g[7] * a12 + g[8] * a22
-                E[0, i] = h00
-                E[1, i] = h11
-                E[2, i] = h22
-                E[3, i] = 0.5 * (h12 + h21)
-                E[4, i] = 0.5 * (h02 + h20)
-                E[5, i] = 0.5 * (h01 + h10)
-                F[0, i] = g[9]
-                F[1, i] = g[10]
-                F[2, i] = g[11]
+                u, g = _strain_first5(U0, U1, U2, i, c0, c1, c2, c3, c4)
+                _strain_store(E, F, i, g, a00, a11, a22, a12, a02, a01)
         else:
             for q in range(m):
                 i = i0 + np.uint64(q)
-                u = (2.0 * U0[i], 2.0 * U1[i], 2.0 * U2[i])
-                g = _strain_slot(U0, U1, U2, i, u, c0, _Z12)
-                g = _strain_slot(U0, U1, U2, i, u, c1, g)
-                g = _strain_slot(U0, U1, U2, i, u, c2, g)
-                g = _strain_slot(U0, U1, U2, i, u, c3, g)
-                g = _strain_slot(U0, U1, U2, i, u, c4, g)
+                u, g = _strain_first5(U0, U1, U2, i, c0, c1, c2, c3, c4)
                 g = _strain_slot(U0, U1, U2, i, u, c5, g)
                 g = _strain_slot(U0, U1, U2, i, u, c6, g)
                 g = _strain_slot(U0, U1, U2, i, u, c7, g)
                 g = _strain_slot(U0, U1, U2, i, u, c8, g)
-                h00 = g[0] * a00 + g[1] * a01 + g[2] * a02
-                h01 = g[0] * a01 + g[1] * a11 + g[2] * a12
-                h02 = g[0] * a02 + g[1] * a12 + g[2] * a22
-                h10 = g[3] * a00 + g[4] * a01 + g[5] * a02
-                h11 = g[3] * a01 + g[4] * a11 + g[5] * a12
-                h12 = g[3] * a02 + g[4] * a12 + g[5] * a22
-                h20 = g[6] * a00 + g[7] * a01 + g[8] * a02
-                h21 = g[6] * a01 + g[7] * a11 + g[8] * a12
-                h22 = g[6] * a02 + g[7] * a12 + g[8] * a22
-                E[0, i] = h00
-                E[1, i] = h11
-                E[2, i] = h22
-                E[3, i] = 0.5 * (h12 + h21)
-                E[4, i] = 0.5 * (h02 + h20)
-                E[5, i] = 0.5 * (h01 + h10)
-                F[0, i] = g[9]
-                F[1, i] = g[10]
-                F[2, i] = g[11]
+                _strain_store(E, F, i, g, a00, a11, a22, a12, a02, a01)
 
 
 @njit(**_CHUNK)
@@ -590,13 +586,26 @@ def _local_stiffness(E, idx, C, Ai, Q, lo, hi):
         Q[8, i] += s02 * a02 + s12 * a12 + s22 * a22
 
 
-@njit(**_PT)
-def _force_start(Q, F, i, z0, z1, z2):
-    return (
+@njit(**_INLINE)
+def _force_first5(Q, F, i, z0, z1, z2, c0, c1, c2, c3, c4):
+    """F_i + 2 Q_i sum_j dx + the first 5 slots' (Q_+ - Q_-) dx."""
+    a = (
         F[0, i] + Q[0, i] * z0 + Q[1, i] * z1 + Q[2, i] * z2,
         F[1, i] + Q[3, i] * z0 + Q[4, i] * z1 + Q[5, i] * z2,
         F[2, i] + Q[6, i] * z0 + Q[7, i] * z1 + Q[8, i] * z2,
     )
+    a = _force_slot(Q, i, c0, a)
+    a = _force_slot(Q, i, c1, a)
+    a = _force_slot(Q, i, c2, a)
+    a = _force_slot(Q, i, c3, a)
+    return _force_slot(Q, i, c4, a)
+
+
+@njit(**_INLINE)
+def _force_store(F, i, a):
+    F[0, i] = a[0]
+    F[1, i] = a[1]
+    F[2, i] = a[2]
 
 
 @njit(**_CHUNK)
@@ -625,31 +634,17 @@ def _runs_force(Q, F, r0, r1, sp, sm, st, ns, T, rz, perm, f, lo, hi):
         if ns[r] <= 5:
             for q in range(m):
                 i = i0 + np.uint64(q)
-                a = _force_start(Q, F, i, z0, z1, z2)
-                a = _force_slot(Q, i, c0, a)
-                a = _force_slot(Q, i, c1, a)
-                a = _force_slot(Q, i, c2, a)
-                a = _force_slot(Q, i, c3, a)
-                a = _force_slot(Q, i, c4, a)
-                F[0, i] = a[0]
-                F[1, i] = a[1]
-                F[2, i] = a[2]
+                a = _force_first5(Q, F, i, z0, z1, z2, c0, c1, c2, c3, c4)
+                _force_store(F, i, a)
         else:
             for q in range(m):
                 i = i0 + np.uint64(q)
-                a = _force_start(Q, F, i, z0, z1, z2)
-                a = _force_slot(Q, i, c0, a)
-                a = _force_slot(Q, i, c1, a)
-                a = _force_slot(Q, i, c2, a)
-                a = _force_slot(Q, i, c3, a)
-                a = _force_slot(Q, i, c4, a)
+                a = _force_first5(Q, F, i, z0, z1, z2, c0, c1, c2, c3, c4)
                 a = _force_slot(Q, i, c5, a)
                 a = _force_slot(Q, i, c6, a)
                 a = _force_slot(Q, i, c7, a)
                 a = _force_slot(Q, i, c8, a)
-                F[0, i] = a[0]
-                F[1, i] = a[1]
-                F[2, i] = a[2]
+                _force_store(F, i, a)
         for q in range(m):
             i = i0 + np.uint64(q)
             p = perm[i]
