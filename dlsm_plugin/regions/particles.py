@@ -94,6 +94,7 @@ class ParticleRegion:
         self.pairs = PairBonds.empty() if pairs is None else pairs
         self._check_fits()
         self._plan: BondPlan | None = None  # built on first use (self.plan)
+        self.critical_step = None  # how the last stable_dt() found the step (regions.critical_step)
 
     def _constants(self, fixed: np.ndarray | None = None):
         return self.law.constants(
@@ -173,10 +174,19 @@ class ParticleRegion:
             if value != 0.0:
                 f2[s.particles] += (s.weights * value)[:, None] * s.direction[None, :]
 
-    def stable_dt(self, iterations: int = 200, rtol: float = 1e-4, seed: int = 0) -> float:
-        """2/omega_max from power iteration on M^-1/2 K M^-1/2 (includes joint bonds)."""
-        lam = max_eigenvalue(self, iterations=iterations, rtol=rtol, seed=seed)
-        return 2.0 / np.sqrt(lam)
+    def stable_dt(
+        self, iterations: int = 200, rtol: float = 1e-4, seed: int = 0, slack_limit: float | None = None
+    ) -> float:
+        """2/omega_max [s] (includes joint bonds): from the rigorous bound where it is within
+        ``slack_limit`` (default :data:`~dlsm_plugin.regions.critical_step.SLACK_LIMIT`) of the
+        alternating modes' Rayleigh quotient, else power iteration (``iterations``, ``rtol``), never
+        above the bound. How it was found: ``self.critical_step``
+        (:class:`~dlsm_plugin.regions.critical_step.CriticalStep`)."""
+        from dlsm_plugin.regions import critical_step as cs
+
+        limit = cs.SLACK_LIMIT if slack_limit is None else slack_limit
+        self.critical_step = cs.critical_step(self, limit, iterations=iterations, rtol=rtol, seed=seed)
+        return self.critical_step.dt
 
     # Convenience ----------------------------------------------------------------------------
     def stress(self, particles: np.ndarray | None = None) -> np.ndarray:
@@ -203,38 +213,17 @@ class ParticleRegion:
 
 
 def max_eigenvalue(region, iterations: int = 200, rtol: float = 1e-4, seed: int = 0) -> float:
-    """Largest eigenvalue of M^-1 K on the free dofs by power iteration (Rayleigh quotient).
+    """Largest eigenvalue of M^-1 K on the free dofs by power iteration (Rayleigh quotient), raised
+    by 2 % to cover the power method's approach from below; any Region (the coupled one too).
 
-    Works on the symmetric form B = M^-1/2 K M^-1/2; the start vector mixes a random field with
-    the lattice's alternating (+,-) mode, which the top of the spectrum is made of. The result is
-    raised by 2 % to cover the power method's approach from below.
+    Starts from the lattice's best alternating mode where the region has a lattice, plus a
+    deterministic hash of each particle's global id (or of the dof index):
+    :func:`dlsm_plugin.regions.critical_step.power_iteration`.
     """
-    rng = np.random.default_rng(seed)
-    free = ~region.fixed & (region.mass > 0)
-    s = np.zeros(region.n_dof)
-    s[free] = 1.0 / np.sqrt(region.mass[free])
-    x = rng.standard_normal(region.n_dof)
-    if hasattr(region, "X"):
-        parity = np.sign(np.cos(np.pi * np.round(region.X / region.lattice.diameter).sum(axis=1)))
-        x += 2.0 * np.repeat(parity, 3)
-    x[~free] = 0.0
-    x /= np.linalg.norm(x)
-    f = np.zeros(region.n_dof)
-    lam_old = 0.0
-    lam = 0.0
-    for k in range(iterations):
-        region.internal_force(s * x, f)
-        y = -s * f  # B x
-        y[~free] = 0.0
-        lam = float(np.dot(x, y))
-        ny = np.linalg.norm(y)
-        if ny == 0.0:
-            break
-        x = y / ny
-        if k > 10 and abs(lam - lam_old) < rtol * lam:
-            break
-        lam_old = lam
-    return 1.02 * lam
+    from dlsm_plugin.regions import critical_step as cs
+
+    lam, _ = cs.power_iteration(region, iterations=iterations, rtol=rtol, seed=seed)
+    return cs.POWER_MARGIN * lam
 
 
 __all__ = ["DEFAULT_BOND_LAW", "ParticleRegion", "SourceTerm", "max_eigenvalue"]

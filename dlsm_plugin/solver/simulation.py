@@ -24,6 +24,7 @@ import numpy as np
 from dlsm_plugin import __version__
 from dlsm_plugin.errors import SceneError
 from dlsm_plugin.regions.base import Region
+from dlsm_plugin.regions.critical_step import summary_of as critical_step_summary
 from dlsm_plugin.scene.parse import Scene
 from dlsm_plugin.solver.integrator import CentralDifference
 from dlsm_plugin.solver.memory import check_fits, estimate_run_memory
@@ -341,6 +342,7 @@ class Simulation:
                 "wall_time_s": wall,
                 "build_time_s": self.build_time,
                 "dt_estimate_time_s": self.dt_time,
+                "critical_step": critical_step_summary(self.region),
                 "particle_steps_per_s": self.model.n_particles * steps_run / wall if wall > 0 else float("nan"),
                 "reduction": self.reduction,
                 "diameter": self.scene.diameter,

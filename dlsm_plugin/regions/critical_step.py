@@ -1,0 +1,356 @@
+"""The critical central-difference step of a particle region, dt_crit = 2 / sqrt(lambda_max(M^-1 K)),
+from a cheap, safe upper bound on lambda_max, checked against a cheap lower bound; power iteration
+only where the bound is loose (docs/theory.md, "A cheap, safe bound on the critical step").
+
+* :func:`lambda_bound`: a rigorous upper bound, the largest of per-particle values that each use
+  the particle's own rows and its bond neighbours' data (masses, fit matrices, strain-energy
+  Hessians) in two compiled passes (:mod:`dlsm_plugin.regions.kernels`), then a max over the
+  owned particles: under MPI each rank takes its own max after a halo exchange of the pass-1 data,
+  bitwise the serial values.
+* :func:`lower_bound`: the largest Rayleigh quotient of the lattice's alternating modes
+  (-1)^(g_a) e_a along its three axes (three force evaluations): lambda_lower <= lambda_max.
+* :func:`critical_step`: slack = lambda_bound / lambda_lower - 1; the bound's step where
+  slack <= :data:`SLACK_LIMIT`, else power iteration from the best mode, never above the bound.
+
+Every dot product and norm of the lower bound and the power iteration goes through :func:`dot`
+(a sum over the owned dofs and :func:`global_sum`), the max of the bound through
+:func:`global_max`: on one rank the identity, under MPI an allreduce. Ghost dofs are held.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+#: the bound's step is used when lambda_bound / lambda_lower - 1 is at most this: the step is then
+#: at most 1 - 1/sqrt(1.1) = 4.7 % below the critical one (power iteration's own 2 % margin on
+#: lambda costs 1 %), and a model of 2e6 particles saves the ~200 force evaluations of power iteration
+SLACK_LIMIT = 0.10
+#: power iteration approaches lambda_max from below; its estimate is raised by this factor
+POWER_MARGIN = 1.02
+#: at most this many reweighting sweeps of the bound (each one pass over the particles)
+MAX_SWEEPS = 16
+#: relative margin on the bound for the rounding of its closed-form 3 x 3 eigenvalues
+ROUNDING_MARGIN = 1e-12
+
+
+@dataclass
+class CriticalStep:
+    """How a region's critical step was found (``summary.json`` ``critical_step``)."""
+
+    dt: float  # 2 / sqrt(lambda) [s]
+    method: str  # "bound" | "power"
+    lambda_bound: float  # rigorous upper bound on lambda_max(M^-1 K) [1/s^2] (inf: not available)
+    lambda_lower: float  # Rayleigh quotient of the best alternating mode [1/s^2] (<= lambda_max)
+    lambda_power: float | None  # power iteration's estimate (before its margin), if it ran [1/s^2]
+    slack: float  # lambda_bound / lambda_lower - 1
+    seconds: float  # wall time of the estimate [s]
+    iterations: int = 0  # power iterations run
+    sweeps: int = 0  # reweighting sweeps of the bound
+
+    def summary(self) -> dict:
+        """The ``critical_step`` object of summary.json (JSON-safe floats)."""
+
+        def num(x):
+            return None if x is None or not math.isfinite(x) else float(x)
+
+        return {
+            "method": self.method,
+            "lambda_bound": num(self.lambda_bound),
+            "lambda_lower": num(self.lambda_lower),
+            "lambda_power": num(self.lambda_power),
+            "slack": num(self.slack),
+            "iterations": int(self.iterations),
+            "sweeps": int(self.sweeps),
+            "seconds": float(self.seconds),
+        }
+
+
+# ------------------------------------------------------------------ reductions (MPI: allreduce)
+def global_sum(x: float) -> float:
+    """Sum of ``x`` over the ranks (one rank: ``x``)."""
+    return x
+
+
+def global_max(x: float) -> float:
+    """Max of ``x`` over the ranks (one rank: ``x``)."""
+    return x
+
+
+def owned_dofs(region) -> int:
+    """Dofs [0, k) this rank owns (a particle region: 3 n_owned; other regions: all)."""
+    return 3 * int(region.n_owned) if hasattr(region, "n_owned") else int(region.n_dof)
+
+
+def dot(region, a: np.ndarray, b: np.ndarray) -> float:
+    """a . b over the owned dofs, summed over the ranks (the one reduction of this module)."""
+    k = owned_dofs(region)
+    return global_sum(float(np.dot(a[:k], b[:k])))
+
+
+# ------------------------------------------------------------------ the upper bound
+def supports_bound(region) -> bool:
+    """Whether the bound applies: a particle region whose bond law has the DLSM's energy form
+    (normal springs, shear on the fitted strains, volumetric and one-sided terms: the built-in
+    ``dlsm`` and ``central`` laws). Other laws get power iteration."""
+    from dlsm_plugin.bonds.central import CentralLaw
+    from dlsm_plugin.bonds.dlsm import DLSMLaw
+
+    return hasattr(region, "lattice") and isinstance(getattr(region, "law", None), (DLSMLaw, CentralLaw))
+
+
+def _grouped(owner: np.ndarray, n: int, *arrays):
+    """(ptr (n+1,), arrays sorted by owner): a short list as CSR rows per particle."""
+    owner = np.asarray(owner, np.int64)
+    order = np.argsort(owner, kind="stable")
+    ptr = np.zeros(n + 1, np.int64)
+    np.cumsum(np.bincount(owner, minlength=n), out=ptr[1:])
+    return (ptr,) + tuple(np.ascontiguousarray(np.asarray(a, np.float64)[order]) for a in arrays)
+
+
+def initial_weights(region, inv_m: np.ndarray) -> np.ndarray:
+    """(n,) the first weights w_q of the Cauchy-Schwarz splits: the particle's spring stiffness
+    sum_j kn_j over its mass (0 where every dof is held). Equal across the faces, edges and bulk
+    of a box with the boundary weights, so its bound there is the bulk's 12 kn / m."""
+    from dlsm_plugin.lattice.kernels import row_sums
+
+    rho = row_sums(np.asarray(region.indptr, np.int64), np.asarray(region.kn, np.float64))
+    if region.pairs.i.size:
+        np.add.at(rho, region.pairs.i, np.asarray(region.pairs.kn) + 2.0 * np.asarray(region.pairs.ks))
+    w = np.where(inv_m > 0, np.maximum(rho, 1e-300) * inv_m, 0.0)
+    region._halo(w)
+    return w
+
+
+def particle_bounds(region, sweeps: int = 0, target: float = 0.0) -> tuple[np.ndarray, int]:
+    """((n_owned,) per-particle bounds lambda_max(D_p) / m_p [1/s^2], sweeps run): the max of
+    the array bounds lambda_max(M^-1 K) on the free dofs from above (docs/theory.md).
+
+    Any positive weights give a valid bound; up to ``sweeps`` times the weights are multiplied by
+    each particle's bound (a Collatz-Wielandt step: weight moves to where the bound is high) and
+    the bound recomputed, keeping the lowest max; it stops once the max is at most ``target`` or
+    falls by less than 0.2 % in a sweep. Each sweep needs the neighbours' new weights (one halo).
+    """
+    from dlsm_plugin.regions import kernels
+
+    n, no = region.n_particles, region.n_owned
+    free3 = np.ascontiguousarray(~np.asarray(region.fixed, bool).reshape(-1, 3))
+    m = np.asarray(region.mass3, np.float64)
+    inv_m = np.zeros(n)
+    live = free3[:no].any(axis=1) & (m[:no] > 0.0)
+    inv_m[:no][live] = 1.0 / m[:no][live]
+    region._halo(inv_m)  # a ghost is its master (another rank's particle under MPI)
+    X = np.ascontiguousarray(region.X, np.float64)
+    indptr = np.asarray(region.indptr, np.int64)
+    nbr = np.asarray(region.nbr)
+    one_i, one_kappa, one_dx = region.one_sided
+    op, okappa, odx = _grouped(one_i, n, one_kappa, one_dx)
+    cv = np.ascontiguousarray(np.asarray(region.vol_stiffness, np.float64))
+    pr = region.pairs
+    pp, pj, pn, pkn, pks = _grouped(pr.i, n, pr.j, pr.normal, pr.kn, pr.ks)
+    pj = pj.astype(np.int64)
+    pn = pn.reshape(-1, 3)
+    Ainv = np.empty((n, 6))
+    C = np.empty((n, 36))
+    has = np.empty(n)
+    kernels.star_terms(X, indptr, nbr, region.ks, cv, op, okappa, odx.reshape(-1, 3), Ainv, C, has, no)
+    for a in (Ainv, C, has):  # pass-1 data of the ghosts: their masters' (the halo exchange)
+        region._halo(a)
+    w = initial_weights(region, inv_m)
+    S = np.empty(n)
+    best, best_max, done = np.zeros(no), math.inf, 0
+    for k in range(sweeps + 1):
+        done = k
+        kernels.piece_sums(X, indptr, nbr, Ainv, w, has, S, no)
+        region._halo(S)
+        out = np.empty(no)
+        kernels.particle_bounds(X, indptr, nbr, region.kn, pp, pj, pn, pkn, pks, inv_m, w, free3, Ainv, C, S, out, no)
+        top = global_max(float(out.max()) if no else 0.0)
+        improved = top < best_max * (1.0 - 2e-3)
+        if top < best_max:
+            best, best_max = out, top
+        if top <= target or not improved:
+            break
+        # (scaled: the bound does not depend on the weights' scale; a free particle keeps w > 0)
+        w[:no] *= np.where(inv_m[:no] > 0, np.maximum(out / top, 1e-12), 0.0)
+        region._halo(w)
+    return best, done
+
+
+def lambda_bound(region, sweeps: int = 0, target: float = 0.0) -> float:
+    """A rigorous upper bound on lambda_max(M^-1 K) [1/s^2] (the max of :func:`particle_bounds`)."""
+    b, _ = particle_bounds(region, sweeps, target)
+    return global_max(float(b.max()) if b.size else 0.0) * (1.0 + ROUNDING_MARGIN)
+
+
+# ------------------------------------------------------------------ lower bound and power iteration
+def free_mask(region) -> np.ndarray:
+    """(n_dof,) dofs that move: not held and with mass."""
+    return ~np.asarray(region.fixed, bool) & (np.asarray(region.mass) > 0)
+
+
+def rayleigh(region, u: np.ndarray) -> float:
+    """u.K u / u.M u over the free dofs [1/s^2] (a lower bound on lambda_max for any u != 0)."""
+    x = np.where(free_mask(region), u, 0.0)
+    f = np.zeros(region.n_dof)
+    region.internal_force(x.copy(), f)
+    den = dot(region, x, region.mass * x)
+    return -dot(region, x, f) / den if den > 0 else 0.0
+
+
+def alternating_modes(region) -> list[np.ndarray]:
+    """The lattice's alternating modes u_p = (-1)^(g_a) r_a (g the grid index, r_a the lattice axis
+    a in global axes), a = 0, 1, 2: the top of the regular lattice's spectrum (12 kn / m for the
+    paper's springs). Deterministic per particle."""
+    lat = region.lattice
+    g = np.asarray(lat.grid_index, np.int64)
+    rot = np.asarray(lat.rotation, np.float64)
+    modes = []
+    for a in range(3):
+        s = 1.0 - 2.0 * (g[:, a] & 1)
+        modes.append((s[:, None] * rot[:, a][None, :]).ravel())
+    return modes
+
+
+def lower_bound(region) -> tuple[float, np.ndarray | None]:
+    """(the largest Rayleigh quotient of :func:`alternating_modes`, that mode); (0, None) for a
+    region without a lattice."""
+    if not hasattr(region, "lattice"):
+        return 0.0, None
+    best, mode = 0.0, None
+    for u in alternating_modes(region):
+        r = rayleigh(region, u)
+        if mode is None or r > best:
+            best, mode = r, u
+    return best, mode
+
+
+def hashed_noise(region, seed: int = 0) -> np.ndarray:
+    """(n_dof,) deterministic values in [-1, 1) per dof: a hash of the particle's global id (a
+    lattice region) or of the dof index, so every rank makes the same start vector."""
+    from dlsm_plugin.bonds.dlsm.hashing import mix64
+
+    if hasattr(region, "lattice"):
+        gid = np.asarray(region.lattice.global_id, np.int64)
+        key = (np.repeat(gid, 3) * 3 + np.tile(np.arange(3), gid.size)).astype(np.uint64)
+    else:
+        key = np.arange(region.n_dof, dtype=np.uint64)
+    with np.errstate(over="ignore"):
+        h = mix64(key, np.uint64(0x5EED0000 + int(seed)))
+    return (h >> np.uint64(11)).astype(np.float64) * (2.0 / 2.0**53) - 1.0
+
+
+def power_iteration(
+    region,
+    start: np.ndarray | None = None,
+    iterations: int = 200,
+    rtol: float = 1e-4,
+    seed: int = 0,
+    stop_at: float = math.inf,
+) -> tuple[float, int]:
+    """(lambda, iterations run): the Rayleigh quotient of power iteration on B = M^-1/2 K M^-1/2
+    on the free dofs, from the displacement ``start`` (default: the best alternating mode) plus a
+    quarter of :func:`hashed_noise` (so every eigenvector is in the start). No margin added.
+
+    Stops when the quotient changes by less than ``rtol`` (after 10 iterations) or reaches
+    ``stop_at``. Each quotient is a lower bound on lambda_max; for a positive semi-definite K they
+    do not decrease.
+    """
+    free = free_mask(region)
+    s = np.zeros(region.n_dof)
+    s[free] = 1.0 / np.sqrt(region.mass[free])
+    if start is None and hasattr(region, "lattice"):
+        start = lower_bound(region)[1]
+    noise = 0.25 * hashed_noise(region, seed)
+    x = noise if start is None else start + noise
+    x = np.where(free, x / np.where(free, s, 1.0), 0.0)  # displacement -> B's coordinates (M^1/2 u)
+    x /= math.sqrt(dot(region, x, x))
+    f = np.zeros(region.n_dof)
+    lam_old = lam = 0.0
+    k = 0
+    for k in range(1, iterations + 1):
+        region.internal_force(s * x, f)
+        y = np.where(free, -s * f, 0.0)  # B x
+        lam = dot(region, x, y)
+        ny = math.sqrt(dot(region, y, y))
+        if ny == 0.0 or lam >= stop_at:
+            break
+        x = y / ny
+        if k > 10 and abs(lam - lam_old) < rtol * lam:
+            break
+        lam_old = lam
+    return lam, k
+
+
+def critical_step(
+    region, slack_limit: float = SLACK_LIMIT, iterations: int = 200, rtol: float = 1e-4, seed: int = 0
+) -> CriticalStep:
+    """The region's critical step and how it was found (module docstring): the bound where it is
+    within ``slack_limit`` of the alternating modes' Rayleigh quotient (the bound reweighted up to
+    :data:`MAX_SWEEPS` times until it is); else power iteration from the best mode, which stops
+    as soon as its quotient certifies the bound (method "bound") or at convergence (method
+    "power": ``POWER_MARGIN`` x its estimate, never above the bound)."""
+    t0 = time.perf_counter()
+    lam_l, mode = lower_bound(region)
+    sweeps = 0
+    lam_b = math.inf
+    if supports_bound(region):
+        b, sweeps = particle_bounds(region, MAX_SWEEPS, (1.0 + slack_limit) * lam_l)
+        lam_b = global_max(float(b.max()) if b.size else 0.0) * (1.0 + ROUNDING_MARGIN)
+    if lam_l > lam_b:
+        log.warning("critical step: Rayleigh quotient %.6g above the bound %.6g; using power iteration", lam_l, lam_b)
+        lam_b = math.inf
+    lam_p, its = None, 0
+    method, lam = "bound", lam_b
+    if not lam_b <= (1.0 + slack_limit) * lam_l:
+        lam_p, its = power_iteration(region, mode, iterations, rtol, seed, stop_at=lam_b / (1.0 + slack_limit))
+        lam_l = max(lam_l, lam_p)
+        if not lam_b <= (1.0 + slack_limit) * lam_l:
+            method, lam = "power", min(lam_b, POWER_MARGIN * lam_l)
+    slack = lam_b / lam_l - 1.0 if lam_l > 0 else math.inf
+    dt = 2.0 / math.sqrt(lam) if lam > 0 else math.inf
+    return CriticalStep(dt, method, lam_b, lam_l, lam_p, slack, time.perf_counter() - t0, its, sweeps)
+
+
+def summary_of(region) -> dict | None:
+    """The ``critical_step`` object of a region's last stable_dt() (a coupled region: that of its
+    particle part, marked ``"of": "particles"``), or None."""
+    cs = getattr(region, "critical_step", None)
+    if isinstance(cs, CriticalStep):
+        return cs.summary()
+    part = getattr(region, "particles", None)
+    cs = getattr(part, "critical_step", None)
+    if isinstance(cs, CriticalStep):
+        return {**cs.summary(), "of": "particles"}
+    return None
+
+
+__all__ = [
+    "MAX_SWEEPS",
+    "POWER_MARGIN",
+    "ROUNDING_MARGIN",
+    "SLACK_LIMIT",
+    "CriticalStep",
+    "alternating_modes",
+    "critical_step",
+    "dot",
+    "free_mask",
+    "global_max",
+    "global_sum",
+    "hashed_noise",
+    "initial_weights",
+    "lambda_bound",
+    "lower_bound",
+    "owned_dofs",
+    "particle_bounds",
+    "power_iteration",
+    "rayleigh",
+    "summary_of",
+    "supports_bound",
+]

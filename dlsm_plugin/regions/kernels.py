@@ -1,0 +1,320 @@
+"""Numba kernels of the critical-step bound (:mod:`dlsm_plugin.regions.critical_step`). Plain arrays
+in, no defaults, no checks.
+
+The bound (docs/theory.md, "A cheap, safe bound on the critical step"): the stiffness K is bounded
+above, in the order of quadratic forms, by a block-diagonal D (one 3 x 3 block per particle), so
+lambda_max(M^-1 K) <= max_p lambda_max(D_p) / m_p. Every positive term of the energy is a square
+c (sum_q g_q . u_q)^2 over a few particles q; Cauchy-Schwarz with weights s_q > 0,
+
+    (sum_q a_q)^2 <= (sum_q s_q) (sum_q a_q^2 / s_q),
+
+splits it into one piece per particle. With s_q = |g_q| / m_q the mass cancels:
+R_p = D_p / m_p = sum over the terms t at p of (sum_q |g_q| / m_q) (c_t / |g_p|) g_p g_p^T.
+
+Two passes, each a serial loop over particles [lo, hi):
+
+* ``_star_terms``: per particle i from its own row: A_i^-1 (Voigt xx,yy,zz,yz,xz,xy), the Hessian
+  C_i (6 x 6, in the strain's independent components) of its strain energy Phi_i(eps_i) (its shares
+  (ks l^2 / 4) |P eps_i n|^2 of the bonds with ks > 0, its one-sided shares with kappa > 0, and
+  1/2 cv_i (tr eps_i)^2), and the weight sum S_i of Phi_i's pieces (its neighbours and itself);
+* ``_particle_bounds``: per particle p from its own row and its neighbours' pass-1 data: R_p from
+  its normal springs, the pieces at p of its neighbours' Phi_j and of its own, and its joint pair
+  bonds, restricted to its free dofs; out[p] = lambda_max(R_p).
+
+Terms with a negative coefficient (the paper's ks < 0) are left out: they lower K.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from dlsm_plugin import workers
+
+# plain IEEE arithmetic (no fastmath reassociation): the bound must not depend on the compiler's
+# choices; the kernels release the GIL and run over chunks on workers' threads
+_OPTS = dict(cache=True, nogil=True)
+_INLINE = dict(cache=True, inline="always")
+
+#: Voigt pairs (p, q) of the strain components xx, yy, zz, yz, xz, xy
+_VP = np.array([0, 1, 2, 1, 0, 0], np.int64)
+_VQ = np.array([0, 1, 2, 2, 2, 1], np.int64)
+
+
+@njit(**_INLINE)
+def _lmax3(a00, a11, a22, a12, a02, a01):  # pragma: no cover - compiled
+    """Largest eigenvalue of a symmetric 3 x 3 matrix (closed form), never below its largest
+    diagonal entry."""
+    dmax = max(a00, a11, a22)
+    p1 = a01 * a01 + a02 * a02 + a12 * a12
+    if p1 == 0.0:
+        return dmax
+    q = (a00 + a11 + a22) / 3.0
+    b00 = a00 - q
+    b11 = a11 - q
+    b22 = a22 - q
+    p = math.sqrt((b00 * b00 + b11 * b11 + b22 * b22 + 2.0 * p1) / 6.0)
+    if p == 0.0:
+        return dmax
+    det = b00 * (b11 * b22 - a12 * a12) - a01 * (a01 * b22 - a12 * a02) + a02 * (a01 * a12 - b11 * a02)
+    r = det / (2.0 * p * p * p)
+    r = min(1.0, max(-1.0, r))
+    lam = q + 2.0 * p * math.cos(math.acos(r) / 3.0)
+    return max(lam, dmax)
+
+
+@njit(**_OPTS)
+def _star_terms(X, indptr, nbr, ks, cv, op, okappa, odx, Ainv, C, S, lo, hi):  # pragma: no cover
+    """Pass 1 (see the module docstring). Ainv (n, 6), C (n, 36), S (n,) overwritten for [lo, hi):
+    S_i = 1 where Phi_i has a positive term, else 0 (its pieces are then skipped)."""
+    L = np.zeros((3, 6))
+    for i in range(lo, hi):
+        for k in range(36):
+            C[i, k] = 0.0
+        for k in range(6):
+            Ainv[i, k] = 0.0
+        S[i] = 0.0
+        e0 = indptr[i]
+        e1 = indptr[i + 1]
+        if e1 == e0:
+            continue
+        xi0 = X[i, 0]
+        xi1 = X[i, 1]
+        xi2 = X[i, 2]
+        a00 = a11 = a22 = a12 = a02 = a01 = 0.0
+        for e in range(e0, e1):
+            j = nbr[e]
+            x0 = X[j, 0] - xi0
+            x1 = X[j, 1] - xi1
+            x2 = X[j, 2] - xi2
+            a00 += x0 * x0
+            a11 += x1 * x1
+            a22 += x2 * x2
+            a12 += x1 * x2
+            a02 += x0 * x2
+            a01 += x0 * x1
+        c00 = a11 * a22 - a12 * a12
+        c01 = a02 * a12 - a01 * a22
+        c02 = a01 * a12 - a02 * a11
+        det = a00 * c00 + a01 * c01 + a02 * c02
+        if not det > 0.0:
+            continue  # no strain fit (refused for owned particles when the region is built)
+        Ainv[i, 0] = c00 / det
+        Ainv[i, 1] = (a00 * a22 - a02 * a02) / det
+        Ainv[i, 2] = (a00 * a11 - a01 * a01) / det
+        Ainv[i, 3] = (a01 * a02 - a00 * a12) / det
+        Ainv[i, 4] = c02 / det
+        Ainv[i, 5] = c01 / det
+        # Hessian of Phi_i in the independent strain components e (eps_pq = eps_qp = e_k)
+        anyterm = cv[i] > 0.0
+        nt = e1 - e0 + op[i + 1] - op[i]
+        for t in range(nt):
+            if t < e1 - e0:
+                e = e0 + t
+                coef = float(ks[e])
+                j = nbr[e]
+                d0 = X[j, 0] - xi0
+                d1 = X[j, 1] - xi1
+                d2 = X[j, 2] - xi2
+            else:
+                o = op[i] + t - (e1 - e0)
+                coef = okappa[o]
+                d0 = odx[o, 0]
+                d1 = odx[o, 1]
+                d2 = odx[o, 2]
+            if not coef > 0.0:
+                continue
+            anyterm = True
+            # (coef l^2 / 4) |P eps n|^2 = (coef / 4) |P eps dx|^2: Hessian (coef / 2) L^T L with
+            # L e = P eps dx (P = I - n n)
+            l2 = d0 * d0 + d1 * d1 + d2 * d2
+            dd = (d0, d1, d2)
+            for a in range(3):
+                for k in range(6):
+                    p = _VP[k]
+                    q = _VQ[k]
+                    Pap = (1.0 if a == p else 0.0) - dd[a] * dd[p] / l2
+                    if p == q:
+                        L[a, k] = Pap * dd[p]
+                    else:
+                        Paq = (1.0 if a == q else 0.0) - dd[a] * dd[q] / l2
+                        L[a, k] = Pap * dd[q] + Paq * dd[p]
+            h = 0.5 * coef
+            for k in range(6):
+                for m in range(k, 6):
+                    s = L[0, k] * L[0, m] + L[1, k] * L[1, m] + L[2, k] * L[2, m]
+                    C[i, 6 * k + m] += h * s
+        if not anyterm:
+            continue
+        for k in range(6):
+            for m in range(k + 1, 6):
+                C[i, 6 * m + k] = C[i, 6 * k + m]
+        c = cv[i]
+        if c > 0.0:
+            for k in range(3):
+                for m in range(3):
+                    C[i, 6 * k + m] += c
+        S[i] = 1.0  # Phi_i has a positive term: its weight sum comes from piece_sums
+
+
+def star_terms(X, indptr, nbr, ks, cv, op, okappa, odx, Ainv, C, S, n):
+    """Pass 1 over particles [0, n) (threads)."""
+    workers.run_items(_star_terms, n, X, indptr, nbr, ks, cv, op, okappa, odx, Ainv, C, S)
+
+
+@njit(**_OPTS)
+def _piece_sums(X, indptr, nbr, Ainv, w, has, S, lo, hi):  # pragma: no cover - compiled
+    """S_i = sum_j |b_ij| w_j + |beta_i| w_i (b_ij = A_i^-1 dx_ij, beta_i = -sum_j b_ij): the weight
+    sum of Phi_i's pieces, where ``has[i]`` (Phi_i has a positive term), else 0."""
+    for i in range(lo, hi):
+        S[i] = 0.0
+        if not has[i] > 0.0:
+            continue
+        xi0 = X[i, 0]
+        xi1 = X[i, 1]
+        xi2 = X[i, 2]
+        s = 0.0
+        g0 = g1 = g2 = 0.0
+        for e in range(indptr[i], indptr[i + 1]):
+            j = nbr[e]
+            x0 = X[j, 0] - xi0
+            x1 = X[j, 1] - xi1
+            x2 = X[j, 2] - xi2
+            b0 = Ainv[i, 0] * x0 + Ainv[i, 5] * x1 + Ainv[i, 4] * x2
+            b1 = Ainv[i, 5] * x0 + Ainv[i, 1] * x1 + Ainv[i, 3] * x2
+            b2 = Ainv[i, 4] * x0 + Ainv[i, 3] * x1 + Ainv[i, 2] * x2
+            s += math.sqrt(b0 * b0 + b1 * b1 + b2 * b2) * w[j]
+            g0 += b0
+            g1 += b1
+            g2 += b2
+        S[i] = s + math.sqrt(g0 * g0 + g1 * g1 + g2 * g2) * w[i]
+
+
+def piece_sums(X, indptr, nbr, Ainv, w, has, S, n):
+    """:func:`_piece_sums` over particles [0, n) (threads)."""
+    workers.run_items(_piece_sums, n, X, indptr, nbr, Ainv, w, has, S)
+
+
+@njit(**_INLINE)
+def _add_piece(R, C, j, b0, b1, b2, w):  # pragma: no cover - compiled
+    """R (6: xx,yy,zz,yz,xz,xy) += w V(b)^T C_j V(b); V(b) u = sym(u (x) b) in the independent
+    strain components (V[:, 0] = (b0, 0, 0, 0, b2/2, b1/2), V[:, 1] = (0, b1, 0, b2/2, 0, b0/2),
+    V[:, 2] = (0, 0, b2, b1/2, b0/2, 0))."""
+    h0 = 0.5 * b0
+    h1 = 0.5 * b1
+    h2 = 0.5 * b2
+    r00 = r11 = r22 = r12 = r02 = r01 = 0.0
+    for k in range(6):
+        c0 = C[j, 6 * k] * b0 + C[j, 6 * k + 4] * h2 + C[j, 6 * k + 5] * h1  # (C V)[k, 0]
+        c1 = C[j, 6 * k + 1] * b1 + C[j, 6 * k + 3] * h2 + C[j, 6 * k + 5] * h0
+        c2 = C[j, 6 * k + 2] * b2 + C[j, 6 * k + 3] * h1 + C[j, 6 * k + 4] * h0
+        if k == 0:
+            v0, v1, v2 = b0, 0.0, 0.0
+        elif k == 1:
+            v0, v1, v2 = 0.0, b1, 0.0
+        elif k == 2:
+            v0, v1, v2 = 0.0, 0.0, b2
+        elif k == 3:
+            v0, v1, v2 = 0.0, h2, h1
+        elif k == 4:
+            v0, v1, v2 = h2, 0.0, h0
+        else:
+            v0, v1, v2 = h1, h0, 0.0
+        r00 += v0 * c0
+        r11 += v1 * c1
+        r22 += v2 * c2
+        r12 += v1 * c2
+        r02 += v0 * c2
+        r01 += v0 * c1
+    R[0] += w * r00
+    R[1] += w * r11
+    R[2] += w * r22
+    R[3] += w * r12
+    R[4] += w * r02
+    R[5] += w * r01
+
+
+@njit(**_OPTS)
+def _particle_bounds(
+    X, indptr, nbr, kn, pp, pj, pn, pkn, pks, inv_m, w, free3, Ainv, C, S, out, lo, hi
+):  # pragma: no cover - compiled
+    """Pass 2 (see the module docstring): out[p] = lambda_max of R_p on p's free dofs [1/s^2]."""
+    R = np.zeros(6)
+    for p in range(lo, hi):
+        ip = inv_m[p]
+        out[p] = 0.0
+        if ip == 0.0 or not w[p] > 0.0:
+            continue  # every dof held
+        wp = ip / w[p]  # a piece's factor 1 / (m_p w_p)
+        for k in range(6):
+            R[k] = 0.0
+        xp0 = X[p, 0]
+        xp1 = X[p, 1]
+        xp2 = X[p, 2]
+        g0 = g1 = g2 = 0.0
+        for e in range(indptr[p], indptr[p + 1]):
+            j = nbr[e]
+            x0 = X[j, 0] - xp0
+            x1 = X[j, 1] - xp1
+            x2 = X[j, 2] - xp2
+            k = float(kn[e])
+            if k > 0.0:  # 1/2 kn (du . n)^2: pieces n . u_p and n . u_j
+                c = k * (w[p] + w[j]) * wp / (x0 * x0 + x1 * x1 + x2 * x2)
+                R[0] += c * x0 * x0
+                R[1] += c * x1 * x1
+                R[2] += c * x2 * x2
+                R[3] += c * x1 * x2
+                R[4] += c * x0 * x2
+                R[5] += c * x0 * x1
+            if S[j] > 0.0:  # the piece at p of Phi_j: b = A_j^-1 (X_p - X_j)
+                b0 = -(Ainv[j, 0] * x0 + Ainv[j, 5] * x1 + Ainv[j, 4] * x2)
+                b1 = -(Ainv[j, 5] * x0 + Ainv[j, 1] * x1 + Ainv[j, 3] * x2)
+                b2 = -(Ainv[j, 4] * x0 + Ainv[j, 3] * x1 + Ainv[j, 2] * x2)
+                nb = math.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
+                if nb > 0.0:
+                    _add_piece(R, C, j, b0, b1, b2, S[j] * wp / nb)
+            if S[p] > 0.0:
+                g0 -= Ainv[p, 0] * x0 + Ainv[p, 5] * x1 + Ainv[p, 4] * x2
+                g1 -= Ainv[p, 5] * x0 + Ainv[p, 1] * x1 + Ainv[p, 3] * x2
+                g2 -= Ainv[p, 4] * x0 + Ainv[p, 3] * x1 + Ainv[p, 2] * x2
+        if S[p] > 0.0:  # Phi_p's own piece: beta_p = -sum_j b_pj
+            nb = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
+            if nb > 0.0:
+                _add_piece(R, C, p, g0, g1, g2, S[p] * wp / nb)
+        for t in range(pp[p], pp[p + 1]):  # joint pair bonds: du^T (kn n n + ks (I - n n)) du / 2
+            c = (w[p] + w[pj[t]]) * wp
+            a = max(pkn[t], 0.0) * c
+            s = max(pks[t], 0.0) * c
+            n0 = pn[t, 0]
+            n1 = pn[t, 1]
+            n2 = pn[t, 2]
+            R[0] += s + (a - s) * n0 * n0
+            R[1] += s + (a - s) * n1 * n1
+            R[2] += s + (a - s) * n2 * n2
+            R[3] += (a - s) * n1 * n2
+            R[4] += (a - s) * n0 * n2
+            R[5] += (a - s) * n0 * n1
+        # held dofs leave the block (u_p has no component there)
+        for a in range(3):
+            if not free3[p, a]:
+                R[a] = 0.0
+                if a == 0:
+                    R[4] = 0.0
+                    R[5] = 0.0
+                elif a == 1:
+                    R[3] = 0.0
+                    R[5] = 0.0
+                else:
+                    R[3] = 0.0
+                    R[4] = 0.0
+        out[p] = _lmax3(R[0], R[1], R[2], R[3], R[4], R[5])
+
+
+def particle_bounds(X, indptr, nbr, kn, pp, pj, pn, pkn, pks, inv_m, w, free3, Ainv, C, S, out, n):
+    """Pass 2 over particles [0, n) (threads)."""
+    workers.run_items(_particle_bounds, n, X, indptr, nbr, kn, pp, pj, pn, pkn, pks, inv_m, w, free3, Ainv, C, S, out)
+
+
+__all__ = ["particle_bounds", "piece_sums", "star_terms"]
