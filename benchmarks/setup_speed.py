@@ -6,7 +6,11 @@ The box of the issue (0.1 x 0.2 x 0.1 m, the paper's rock, a 100 kHz half-sine f
 five faces viscous; d = 1 mm gives 2.05e6 particles, d = 2 mm 2.6e5), built by
 :func:`dlsm_plugin.solver.build.build_particles` with its stage timings (lattice, joints, region,
 boundaries, formulation, source), then the CSR plan; each stage's median over ``--repeat`` builds,
-in us per owned particle. The time-step estimate is not timed here.
+in us per owned particle. Then the critical time step (regions/critical_step.py) two ways, side by
+side on the built region: ``dt (bound)``, what ``stable_dt()`` does (the alternating modes'
+Rayleigh quotients, the bound with its sweeps, power iteration only if the slack is over 10 %),
+and ``dt (power)``, power iteration alone (200 iterations at most, rtol 1e-4: the former
+estimate); neither is in the total.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ from dlsm_plugin.scene.parse import parse_scene
 from dlsm_plugin.solver.build import build_particles, scene_geometry
 
 STAGES = ("lattice", "joints", "region", "boundaries", "formulation", "source", "plan")
+DT_STAGES = ("dt (bound)", "dt (power)")
 
 
 def box_scene(d: float, shear: str = "hybrid") -> dict:
@@ -38,12 +43,23 @@ def box_scene(d: float, shear: str = "hybrid") -> dict:
 
 
 def timed_build(scene) -> tuple[dict, ParticleRegion]:
-    """(seconds per stage, region): :func:`build_particles` with its stage timings, then the plan."""
+    """(seconds per stage, region): :func:`build_particles` with its stage timings, then the plan,
+    then the two critical-step estimates (``t["step"]``: the CriticalStep of ``stable_dt()``)."""
+    from dlsm_plugin.regions import critical_step as cs
+
     t: dict = {}
     region = build_particles(scene, scene_geometry(scene), timings=t)
     t0 = time.perf_counter()
     region.rebuild_plan()
     t["plan"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    region.stable_dt()
+    t["dt (bound)"] = time.perf_counter() - t0
+    t["step"] = region.critical_step
+    t0 = time.perf_counter()
+    lam, its = cs.power_iteration(region)
+    t["dt (power)"] = time.perf_counter() - t0
+    t["power"] = (lam, its)
     return t, region
 
 
@@ -69,6 +85,15 @@ def main(argv=None) -> int:
         total += med
         print(f"  {s:12s} {1e6 * med / n:7.2f} us/particle  ({med:.2f} s)")
     print(f"  {'total':12s} {1e6 * total / n:7.2f} us/particle  ({total:.2f} s)")
+    for s in DT_STAGES:
+        med = float(np.median([r[s] for r in runs]))
+        print(f"  {s:12s} {1e6 * med / n:7.2f} us/particle  ({med:.2f} s)")
+    step, (lam, its) = runs[-1]["step"], runs[-1]["power"]
+    print(
+        f"  stable_dt: method {step.method}, slack {step.slack:.4f}, sweeps {step.sweeps}, "
+        f"lambda_bound {step.lambda_bound:.6g}, lambda_lower {step.lambda_lower:.6g}; "
+        f"power iteration alone: {its} iterations, 1.02 lambda {1.02 * lam:.6g}"
+    )
     return 0
 
 
