@@ -34,6 +34,8 @@ log = logging.getLogger(__name__)
 SLACK_LIMIT = 0.10
 #: power iteration approaches lambda_max from below; its estimate is raised by this factor
 POWER_MARGIN = 1.02
+#: power iteration's convergence test looks back this many iterations
+WINDOW = 10
 #: at most this many reweighting sweeps of the bound (each one pass over the particles)
 MAX_SWEEPS = 16
 #: relative margin on the bound for the rounding of its closed-form 3 x 3 eigenvalues
@@ -255,10 +257,11 @@ def power_iteration(
     stop_at: float = math.inf,
 ) -> tuple[float, int]:
     """(lambda, iterations run): the Rayleigh quotient of power iteration on B = M^-1/2 K M^-1/2
-    on the free dofs, from the displacement ``start`` (default: the best alternating mode) plus a
-    quarter of :func:`hashed_noise` (so every eigenvector is in the start). No margin added.
+    on the free dofs, from the displacement ``start`` (default: the best alternating mode) plus
+    :func:`hashed_noise` (so every eigenvector, localized ones too, is in the start). No margin added.
 
-    Stops when the quotient changes by less than ``rtol`` (after 10 iterations) or reaches
+    Stops when the quotient changes by less than ``rtol`` per iteration over the last
+    :data:`WINDOW` iterations (after 2 WINDOW) or reaches
     ``stop_at``. Each quotient is a lower bound on lambda_max; for a positive semi-definite K they
     do not decrease.
     """
@@ -267,24 +270,27 @@ def power_iteration(
     s[free] = 1.0 / np.sqrt(region.mass[free])
     if start is None and hasattr(region, "lattice"):
         start = lower_bound(region)[1]
-    noise = 0.25 * hashed_noise(region, seed)
+    noise = hashed_noise(region, seed)
     x = noise if start is None else start + noise
     x = np.where(free, x / np.where(free, s, 1.0), 0.0)  # displacement -> B's coordinates (M^1/2 u)
     x /= math.sqrt(dot(region, x, x))
     f = np.zeros(region.n_dof)
-    lam_old = lam = 0.0
+    history: list[float] = []
+    lam = 0.0
     k = 0
     for k in range(1, iterations + 1):
         region.internal_force(s * x, f)
         y = np.where(free, -s * f, 0.0)  # B x
         lam = dot(region, x, y)
+        history.append(lam)
         ny = math.sqrt(dot(region, y, y))
         if ny == 0.0 or lam >= stop_at:
             break
         x = y / ny
-        if k > 10 and abs(lam - lam_old) < rtol * lam:
+        # converged: the mean change over the last WINDOW iterations below rtol (a start close to
+        # the bulk's top rises slowly towards a localized higher mode: one step says too little)
+        if k >= 2 * WINDOW and abs(lam - history[-1 - WINDOW]) < WINDOW * rtol * lam:
             break
-        lam_old = lam
     return lam, k
 
 
@@ -334,6 +340,7 @@ def summary_of(region) -> dict | None:
 __all__ = [
     "MAX_SWEEPS",
     "POWER_MARGIN",
+    "WINDOW",
     "ROUNDING_MARGIN",
     "SLACK_LIMIT",
     "CriticalStep",

@@ -1,5 +1,8 @@
 """The Fourier symbol of the complete 6+12 DLSM lattice: its dispersion and the critical step of
-the bulk (the law's stable-step estimate; the region's own step comes from power iteration)."""
+the bulk (the law's stable-step estimate). A finite model's edges and corners can ring above the
+bulk, so this is not an upper bound on its lambda_max; the region's own step comes from the
+rigorous bound of :mod:`dlsm_plugin.regions.critical_step`, which equals the bulk value for the
+paper's springs on complete stars (docs/theory.md)."""
 
 from __future__ import annotations
 
