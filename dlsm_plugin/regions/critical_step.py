@@ -34,6 +34,8 @@ log = logging.getLogger(__name__)
 SLACK_LIMIT = 0.10
 #: power iteration approaches lambda_max from below; its estimate is raised by this factor
 POWER_MARGIN = 1.02
+#: exponent of the bound's per-particle values in power iteration's start (:func:`power_start`)
+START_POWER = 8
 #: power iteration's convergence test looks back this many iterations
 WINDOW = 10
 #: at most this many reweighting sweeps of the bound (each one pass over the particles)
@@ -161,6 +163,9 @@ def particle_bounds(region, sweeps: int = 0, target: float = 0.0) -> tuple[np.nd
     Ainv = np.empty((n, 6))
     C = np.empty((n, 36))
     has = np.empty(n)
+    from dlsm_plugin.bonds.dlsm.kernels import inverse_fit_matrices
+
+    inverse_fit_matrices(X, indptr, nbr, Ainv)  # the force's fits (ghost rows: nan, then the halo)
     kernels.star_terms(X, indptr, nbr, region.ks, cv, op, okappa, odx.reshape(-1, 3), Ainv, C, has, no)
     for a in (Ainv, C, has):  # pass-1 data of the ghosts: their masters' (the halo exchange)
         region._halo(a)
@@ -256,42 +261,64 @@ def power_iteration(
     seed: int = 0,
     stop_at: float = math.inf,
 ) -> tuple[float, int]:
-    """(lambda, iterations run): the Rayleigh quotient of power iteration on B = M^-1/2 K M^-1/2
-    on the free dofs, from the displacement ``start`` (default: the best alternating mode) plus
-    :func:`hashed_noise` (so every eigenvector, localized ones too, is in the start). No margin added.
+    """(lambda, iterations run): the largest Ritz value of the Lanczos recursion (power iteration's
+    Krylov form: the same one force evaluation per iteration, three vectors, no
+    reorthogonalization) on B = M^-1/2 K M^-1/2 on the free dofs, from the displacement ``start``
+    (default: :func:`power_start`). No margin added; every Ritz value is a lower bound on lambda_max.
 
-    Stops when the quotient changes by less than ``rtol`` per iteration over the last
-    :data:`WINDOW` iterations (after 2 WINDOW) or reaches
-    ``stop_at``. Each quotient is a lower bound on lambda_max; for a positive semi-definite K they
-    do not decrease.
+    Plain power iteration needs ~1/gap iterations where Lanczos needs ~1/sqrt(gap): a finite
+    model's top mode is often localized a few per cent above a dense bulk band, where power
+    iteration's quotient rises too slowly for any stopping test (a 2.6e5-particle box stopped 5 %
+    low). Stops when the Ritz residual beta_k |s_k| is below ``rtol`` x the Ritz value, or the
+    Ritz value reaches ``stop_at``.
     """
+    from scipy.linalg import eigh_tridiagonal
+
     free = free_mask(region)
     s = np.zeros(region.n_dof)
     s[free] = 1.0 / np.sqrt(region.mass[free])
-    if start is None and hasattr(region, "lattice"):
-        start = lower_bound(region)[1]
-    noise = hashed_noise(region, seed)
-    x = noise if start is None else start + noise
-    x = np.where(free, x / np.where(free, s, 1.0), 0.0)  # displacement -> B's coordinates (M^1/2 u)
-    x /= math.sqrt(dot(region, x, x))
+    if start is None:
+        bounds = particle_bounds(region)[0] if supports_bound(region) else None
+        start = power_start(region, lower_bound(region)[1], bounds, seed)
+    q = np.where(free, start / np.where(free, s, 1.0), 0.0)  # displacement -> B's coordinates (M^1/2 u)
+    q /= math.sqrt(dot(region, q, q))
+    q_old = np.zeros(region.n_dof)
     f = np.zeros(region.n_dof)
-    history: list[float] = []
-    lam = 0.0
-    k = 0
+    alpha: list[float] = []
+    beta: list[float] = []
+    lam, k, b = 0.0, 0, 0.0
     for k in range(1, iterations + 1):
-        region.internal_force(s * x, f)
-        y = np.where(free, -s * f, 0.0)  # B x
-        lam = dot(region, x, y)
-        history.append(lam)
-        ny = math.sqrt(dot(region, y, y))
-        if ny == 0.0 or lam >= stop_at:
+        region.internal_force(s * q, f)
+        w = np.where(free, -s * f, 0.0)  # B q
+        a = dot(region, q, w)
+        w -= a * q + b * q_old
+        b = math.sqrt(max(dot(region, w, w), 0.0))
+        alpha.append(a)
+        if k == 1:
+            lam, tail = a, 1.0
+        else:
+            ev, vec = eigh_tridiagonal(np.array(alpha), np.array(beta), select="i", select_range=(k - 1, k - 1))
+            lam, tail = float(ev[0]), float(vec[-1, 0])
+        if b == 0.0 or lam >= stop_at or (k > 2 and b * abs(tail) < rtol * abs(lam)):
             break
-        x = y / ny
-        # converged: the mean change over the last WINDOW iterations below rtol (a start close to
-        # the bulk's top rises slowly towards a localized higher mode: one step says too little)
-        if k >= 2 * WINDOW and abs(lam - history[-1 - WINDOW]) < WINDOW * rtol * lam:
-            break
+        beta.append(b)
+        q_old, q = q, w / b
     return lam, k
+
+
+def power_start(region, mode: np.ndarray | None, bounds: np.ndarray | None, seed: int = 0) -> np.ndarray:
+    """The start of power iteration: (the best alternating mode + :func:`hashed_noise`) times
+    (R_p / max R)^:data:`START_POWER` per particle, R_p the bound's per-particle values. The top
+    mode of a finite model is often localized (edges, corners, a face layer) a few per cent above
+    the bulk band; from the bulk mode alone its quotient rises too slowly to be seen (a 2.6e5
+    particle box stopped 5 % low); weighted, it starts where the bound says the high frequencies
+    are. Deterministic per particle."""
+    x = hashed_noise(region, seed) + (0.0 if mode is None else mode)
+    if bounds is not None and bounds.size and bounds.max() > 0:
+        r = np.zeros(region.n_dof // 3)
+        r[: bounds.size] = (bounds / bounds.max()) ** START_POWER
+        x *= np.repeat(r, 3)
+    return x
 
 
 def critical_step(
@@ -306,6 +333,7 @@ def critical_step(
     lam_l, mode = lower_bound(region)
     sweeps = 0
     lam_b = math.inf
+    b = None
     if supports_bound(region):
         b, sweeps = particle_bounds(region, MAX_SWEEPS, (1.0 + slack_limit) * lam_l)
         lam_b = global_max(float(b.max()) if b.size else 0.0) * (1.0 + ROUNDING_MARGIN)
@@ -315,7 +343,9 @@ def critical_step(
     lam_p, its = None, 0
     method, lam = "bound", lam_b
     if not lam_b <= (1.0 + slack_limit) * lam_l:
-        lam_p, its = power_iteration(region, mode, iterations, rtol, seed, stop_at=lam_b / (1.0 + slack_limit))
+        lam_p, its = power_iteration(
+            region, power_start(region, mode, b, seed), iterations, rtol, seed, stop_at=lam_b / (1.0 + slack_limit)
+        )
         lam_l = max(lam_l, lam_p)
         if not lam_b <= (1.0 + slack_limit) * lam_l:
             method, lam = "power", min(lam_b, POWER_MARGIN * lam_l)
@@ -343,6 +373,7 @@ __all__ = [
     "WINDOW",
     "ROUNDING_MARGIN",
     "SLACK_LIMIT",
+    "START_POWER",
     "CriticalStep",
     "alternating_modes",
     "critical_step",
@@ -357,6 +388,7 @@ __all__ = [
     "owned_dofs",
     "particle_bounds",
     "power_iteration",
+    "power_start",
     "rayleigh",
     "summary_of",
     "supports_bound",

@@ -13,7 +13,7 @@ R_p = D_p / m_p = sum over the terms t at p of (sum_q |g_q| / m_q) (c_t / |g_p|)
 
 Two passes, each a serial loop over particles [lo, hi):
 
-* ``_star_terms``: per particle i from its own row: A_i^-1 (Voigt xx,yy,zz,yz,xz,xy), the Hessian
+* ``_star_terms``: per particle i from its own row (and A_i^-1, Voigt xx,yy,zz,yz,xz,xy): the Hessian
   C_i (6 x 6, in the strain's independent components) of its strain energy Phi_i(eps_i) (its shares
   (ks l^2 / 4) |P eps_i n|^2 of the bonds with ks > 0, its one-sided shares with kappa > 0, and
   1/2 cv_i (tr eps_i)^2), and the weight sum S_i of Phi_i's pieces (its neighbours and itself);
@@ -65,48 +65,33 @@ def _lmax3(a00, a11, a22, a12, a02, a01):  # pragma: no cover - compiled
     return max(lam, dmax)
 
 
+@njit(**_INLINE)
+def _fit_vector(Ainv, i, x0, x1, x2):  # pragma: no cover - compiled
+    """A_i^-1 x (A_i^-1 stored as xx, yy, zz, yz, xz, xy)."""
+    return (
+        Ainv[i, 0] * x0 + Ainv[i, 5] * x1 + Ainv[i, 4] * x2,
+        Ainv[i, 5] * x0 + Ainv[i, 1] * x1 + Ainv[i, 3] * x2,
+        Ainv[i, 4] * x0 + Ainv[i, 3] * x1 + Ainv[i, 2] * x2,
+    )
+
+
 @njit(**_OPTS)
 def _star_terms(X, indptr, nbr, ks, cv, op, okappa, odx, Ainv, C, S, lo, hi):  # pragma: no cover
-    """Pass 1 (see the module docstring). Ainv (n, 6), C (n, 36), S (n,) overwritten for [lo, hi):
-    S_i = 1 where Phi_i has a positive term, else 0 (its pieces are then skipped)."""
+    """Pass 1 (see the module docstring; A_i^-1 given, the force kernels' ``inverse_fit_matrices``).
+    C (n, 36), S (n,) overwritten for [lo, hi): S_i = 1 where Phi_i has a positive term, else 0
+    (its pieces are then skipped)."""
     L = np.zeros((3, 6))
     for i in range(lo, hi):
         for k in range(36):
             C[i, k] = 0.0
-        for k in range(6):
-            Ainv[i, k] = 0.0
         S[i] = 0.0
         e0 = indptr[i]
         e1 = indptr[i + 1]
-        if e1 == e0:
-            continue
+        if e1 == e0 or not Ainv[i, 0] > 0.0:
+            continue  # no strain fit (refused for owned particles when the region is built)
         xi0 = X[i, 0]
         xi1 = X[i, 1]
         xi2 = X[i, 2]
-        a00 = a11 = a22 = a12 = a02 = a01 = 0.0
-        for e in range(e0, e1):
-            j = nbr[e]
-            x0 = X[j, 0] - xi0
-            x1 = X[j, 1] - xi1
-            x2 = X[j, 2] - xi2
-            a00 += x0 * x0
-            a11 += x1 * x1
-            a22 += x2 * x2
-            a12 += x1 * x2
-            a02 += x0 * x2
-            a01 += x0 * x1
-        c00 = a11 * a22 - a12 * a12
-        c01 = a02 * a12 - a01 * a22
-        c02 = a01 * a12 - a02 * a11
-        det = a00 * c00 + a01 * c01 + a02 * c02
-        if not det > 0.0:
-            continue  # no strain fit (refused for owned particles when the region is built)
-        Ainv[i, 0] = c00 / det
-        Ainv[i, 1] = (a00 * a22 - a02 * a02) / det
-        Ainv[i, 2] = (a00 * a11 - a01 * a01) / det
-        Ainv[i, 3] = (a01 * a02 - a00 * a12) / det
-        Ainv[i, 4] = c02 / det
-        Ainv[i, 5] = c01 / det
         # Hessian of Phi_i in the independent strain components e (eps_pq = eps_qp = e_k)
         anyterm = cv[i] > 0.0
         nt = e1 - e0 + op[i + 1] - op[i]
@@ -182,9 +167,7 @@ def _piece_sums(X, indptr, nbr, Ainv, w, has, S, lo, hi):  # pragma: no cover - 
             x0 = X[j, 0] - xi0
             x1 = X[j, 1] - xi1
             x2 = X[j, 2] - xi2
-            b0 = Ainv[i, 0] * x0 + Ainv[i, 5] * x1 + Ainv[i, 4] * x2
-            b1 = Ainv[i, 5] * x0 + Ainv[i, 1] * x1 + Ainv[i, 3] * x2
-            b2 = Ainv[i, 4] * x0 + Ainv[i, 3] * x1 + Ainv[i, 2] * x2
+            b0, b1, b2 = _fit_vector(Ainv, i, x0, x1, x2)
             s += math.sqrt(b0 * b0 + b1 * b1 + b2 * b2) * w[j]
             g0 += b0
             g1 += b1
@@ -269,16 +252,15 @@ def _particle_bounds(
                 R[4] += c * x0 * x2
                 R[5] += c * x0 * x1
             if S[j] > 0.0:  # the piece at p of Phi_j: b = A_j^-1 (X_p - X_j)
-                b0 = -(Ainv[j, 0] * x0 + Ainv[j, 5] * x1 + Ainv[j, 4] * x2)
-                b1 = -(Ainv[j, 5] * x0 + Ainv[j, 1] * x1 + Ainv[j, 3] * x2)
-                b2 = -(Ainv[j, 4] * x0 + Ainv[j, 3] * x1 + Ainv[j, 2] * x2)
+                b0, b1, b2 = _fit_vector(Ainv, j, -x0, -x1, -x2)
                 nb = math.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
                 if nb > 0.0:
                     _add_piece(R, C, j, b0, b1, b2, S[j] * wp / nb)
             if S[p] > 0.0:
-                g0 -= Ainv[p, 0] * x0 + Ainv[p, 5] * x1 + Ainv[p, 4] * x2
-                g1 -= Ainv[p, 5] * x0 + Ainv[p, 1] * x1 + Ainv[p, 3] * x2
-                g2 -= Ainv[p, 4] * x0 + Ainv[p, 3] * x1 + Ainv[p, 2] * x2
+                c0, c1, c2 = _fit_vector(Ainv, p, x0, x1, x2)
+                g0 -= c0
+                g1 -= c1
+                g2 -= c2
         if S[p] > 0.0:  # Phi_p's own piece: beta_p = -sum_j b_pj
             nb = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
             if nb > 0.0:

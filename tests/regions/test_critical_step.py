@@ -160,8 +160,8 @@ def test_bound_above_power_iteration_periodic_column():
     lat = cubic_lattice(Box((0, 0, 0), (w, 40 * D, D)), D, rotation_deg=angle, periodic=(True, False, True))
     assert lat.ghost_master.size
     region = ParticleRegion(lat, np.zeros(lat.n_particles, int), [PAPER_ROCK])
-    lam, its = cs.power_iteration(region, iterations=5000, rtol=1e-12)
-    assert its < 5000
+    lam, its = cs.power_iteration(region, iterations=2000, rtol=1e-10)
+    assert its < 2000  # converged: Ritz residual below 1e-10 of the Ritz value
     check("periodic 30 deg column (power, converged)", region, exact=lam)
 
 
@@ -223,7 +223,8 @@ def test_policy_uses_power_iteration_where_the_bound_is_loose():
     step = cs.critical_step(region)
     assert step.slack > cs.SLACK_LIMIT and step.method == "power" and step.lambda_power is not None
     lam = exact_lambda(region)
-    assert step.lambda_power <= lam * (1 + RTOL) and step.dt == pytest.approx(2 / math.sqrt(1.02 * lam), rel=1e-3)
+    # Lanczos from the bound-weighted start converges to lambda_max (not a lower eigenvalue)
+    assert step.lambda_power <= lam * (1 + RTOL) and step.dt == pytest.approx(2 / math.sqrt(1.02 * lam), rel=1e-4)
     # forced to the bound (no limit): the bound's step
     tight = cs.critical_step(region, slack_limit=math.inf)
     assert tight.method == "bound" and tight.dt == pytest.approx(2 / math.sqrt(tight.lambda_bound), rel=1e-14)
@@ -252,10 +253,20 @@ def test_start_vector_is_a_hash_of_the_global_id():
     assert np.array_equal(c, a.reshape(-1, 3)[perm])
 
 
+def test_power_iteration_finds_a_localized_top_mode():
+    # a free cube's top mode sits at its corners, above the bulk band that the alternating mode
+    # starts in: from the bound-weighted start the Ritz value reaches it
+    region = cube(n=6, nu=0.25, shear="paper")
+    lam = exact_lambda(region)
+    est, its = cs.power_iteration(region, rtol=1e-8, iterations=500)
+    assert est == pytest.approx(lam, rel=1e-6) and its < 500
+    assert cs.lower_bound(region)[0] < 0.95 * lam
+
+
 def test_max_eigenvalue_keeps_its_contract():
     region = cube(n=4)
     lam = exact_lambda(region)
-    est = max_eigenvalue(region, iterations=2000, rtol=1e-10)
+    est = max_eigenvalue(region, iterations=1000, rtol=1e-10)
     assert lam <= est <= 1.02 * lam * (1 + 1e-9)
 
 
