@@ -1,20 +1,23 @@
 """The critical central-difference step of a particle region, dt_crit = 2 / sqrt(lambda_max(M^-1 K)),
-from a cheap, safe upper bound on lambda_max, checked against a cheap lower bound; power iteration
-only where the bound is loose (docs/theory.md, "A cheap, safe bound on the critical step").
+from a cheap, safe upper bound on lambda_max, checked against a cheap lower bound; an iterative
+estimate only where the bound is loose (docs/theory.md, "A cheap, safe bound on the critical step").
 
-* :func:`lambda_bound`: a rigorous upper bound, the largest of per-particle values that each use
-  the particle's own rows and its bond neighbours' data (masses, fit matrices, strain-energy
-  Hessians) in two compiled passes (:mod:`dlsm_plugin.regions.kernels`), then a max over the
-  owned particles: under MPI each rank takes its own max after a halo exchange of the pass-1 data,
-  bitwise the serial values.
+* :func:`lambda_bound` / :func:`particle_bounds`: a rigorous upper bound, the largest of
+  per-particle values that each use the particle's own rows and its bond neighbours' data
+  (masses, weights, fit matrices, strain-energy Hessians) in compiled passes
+  (:mod:`dlsm_plugin.regions.kernels`), reweighted in up to :data:`MAX_SWEEPS` sweeps, then a max
+  over the owned particles: under MPI each rank takes its own max after halo exchanges of the
+  per-particle data, bitwise the serial values.
 * :func:`lower_bound`: the largest Rayleigh quotient of the lattice's alternating modes
   (-1)^(g_a) e_a along its three axes (three force evaluations): lambda_lower <= lambda_max.
 * :func:`critical_step`: slack = lambda_bound / lambda_lower - 1; the bound's step where
-  slack <= :data:`SLACK_LIMIT`, else power iteration from the best mode, never above the bound.
+  slack <= :data:`SLACK_LIMIT`, else :func:`power_iteration` (Lanczos, power iteration's Krylov
+  form) from :func:`power_start`, which may certify the bound, else its estimate x 1.02, never
+  above the bound.
 
-Every dot product and norm of the lower bound and the power iteration goes through :func:`dot`
-(a sum over the owned dofs and :func:`global_sum`), the max of the bound through
-:func:`global_max`: on one rank the identity, under MPI an allreduce. Ghost dofs are held.
+Every dot product and norm of the lower bound and the iteration goes through :func:`dot` (a sum
+over the owned dofs and :func:`global_sum`), the max of the bound through :func:`global_max`: on
+one rank the identity, under MPI an allreduce. Ghost dofs are held.
 """
 
 from __future__ import annotations
@@ -170,23 +173,31 @@ def particle_bounds(region, sweeps: int = 0, target: float = 0.0) -> tuple[np.nd
     for a in (Ainv, C, has):  # pass-1 data of the ghosts: their masters' (the halo exchange)
         region._halo(a)
     w = initial_weights(region, inv_m)
-    S = np.empty(n)
-    best, best_max, done = np.zeros(no), math.inf, 0
-    for k in range(sweeps + 1):
-        done = k
-        kernels.piece_sums(X, indptr, nbr, Ainv, w, has, S, no)
-        region._halo(S)
-        out = np.empty(no)
-        kernels.particle_bounds(X, indptr, nbr, region.kn, pp, pj, pn, pkn, pks, inv_m, w, free3, Ainv, C, S, out, no)
-        top = global_max(float(out.max()) if no else 0.0)
-        improved = top < best_max * (1.0 - 2e-3)
-        if top < best_max:
-            best, best_max = out, top
-        if top <= target or not improved:
+    S = np.zeros(n)
+    args = (X, indptr, nbr, region.kn, pp, pj, pn, pkn, pks, inv_m, w, free3, Ainv, C, S)
+    every = np.arange(no, dtype=np.int64)
+    kernels.piece_sums(X, indptr, nbr, Ainv, w, has, every, S)
+    region._halo(S)
+    out = np.zeros(no)
+    kernels.particle_bounds(*args, every, out)
+    top = global_max(float(out.max()) if no else 0.0)
+    best, best_max, done = out.copy(), top, 0
+    for k in range(1, sweeps + 1):
+        if top <= target:
             break
         # (scaled: the bound does not depend on the weights' scale; a free particle keeps w > 0)
         w[:no] *= np.where(inv_m[:no] > 0, np.maximum(out / top, 1e-12), 0.0)
         region._halo(w)
+        kernels.piece_sums(X, indptr, nbr, Ainv, w, has, every, S)
+        region._halo(S)
+        kernels.particle_bounds(*args, every, out)
+        top = global_max(float(out.max()) if no else 0.0)
+        done = k
+        improved = top < best_max * (1.0 - 2e-3)
+        if top < best_max:
+            best[:], best_max = out, top
+        if not improved:
+            break
     return best, done
 
 

@@ -150,10 +150,12 @@ def star_terms(X, indptr, nbr, ks, cv, op, okappa, odx, Ainv, C, S, n):
 
 
 @njit(**_OPTS)
-def _piece_sums(X, indptr, nbr, Ainv, w, has, S, lo, hi):  # pragma: no cover - compiled
+def _piece_sums(X, indptr, nbr, Ainv, w, has, idx, S, lo, hi):  # pragma: no cover - compiled
     """S_i = sum_j |b_ij| w_j + |beta_i| w_i (b_ij = A_i^-1 dx_ij, beta_i = -sum_j b_ij): the weight
-    sum of Phi_i's pieces, where ``has[i]`` (Phi_i has a positive term), else 0."""
-    for i in range(lo, hi):
+    sum of Phi_i's pieces, where ``has[i]`` (Phi_i has a positive term), else 0; for the
+    particles i = idx[lo:hi]."""
+    for t in range(lo, hi):
+        i = idx[t]
         S[i] = 0.0
         if not has[i] > 0.0:
             continue
@@ -175,15 +177,15 @@ def _piece_sums(X, indptr, nbr, Ainv, w, has, S, lo, hi):  # pragma: no cover - 
         S[i] = s + math.sqrt(g0 * g0 + g1 * g1 + g2 * g2) * w[i]
 
 
-def piece_sums(X, indptr, nbr, Ainv, w, has, S, n):
-    """:func:`_piece_sums` over particles [0, n) (threads)."""
-    workers.run_items(_piece_sums, n, X, indptr, nbr, Ainv, w, has, S)
+def piece_sums(X, indptr, nbr, Ainv, w, has, idx, S):
+    """:func:`_piece_sums` over the particles ``idx`` (threads)."""
+    workers.run_items(_piece_sums, idx.shape[0], X, indptr, nbr, Ainv, w, has, idx, S)
 
 
 @njit(**_INLINE)
-def _add_piece(R, C, j, b0, b1, b2, w):  # pragma: no cover - compiled
-    """R (6: xx,yy,zz,yz,xz,xy) += w V(b)^T C_j V(b); V(b) u = sym(u (x) b) in the independent
-    strain components (V[:, 0] = (b0, 0, 0, 0, b2/2, b1/2), V[:, 1] = (0, b1, 0, b2/2, 0, b0/2),
+def _piece(C, j, b0, b1, b2):  # pragma: no cover - compiled
+    """V(b)^T C_j V(b) as (xx, yy, zz, yz, xz, xy); V(b) u = sym(u (x) b) in the independent strain
+    components (V[:, 0] = (b0, 0, 0, 0, b2/2, b1/2), V[:, 1] = (0, b1, 0, b2/2, 0, b0/2),
     V[:, 2] = (0, 0, b2, b1/2, b0/2, 0))."""
     h0 = 0.5 * b0
     h1 = 0.5 * b1
@@ -211,32 +213,30 @@ def _add_piece(R, C, j, b0, b1, b2, w):  # pragma: no cover - compiled
         r12 += v1 * c2
         r02 += v0 * c2
         r01 += v0 * c1
-    R[0] += w * r00
-    R[1] += w * r11
-    R[2] += w * r22
-    R[3] += w * r12
-    R[4] += w * r02
-    R[5] += w * r01
+    return r00, r11, r22, r12, r02, r01
 
 
 @njit(**_OPTS)
 def _particle_bounds(
-    X, indptr, nbr, kn, pp, pj, pn, pkn, pks, inv_m, w, free3, Ainv, C, S, out, lo, hi
+    X, indptr, nbr, kn, pp, pj, pn, pkn, pks, inv_m, w, free3, Ainv, C, S, idx, out, lo, hi
 ):  # pragma: no cover - compiled
-    """Pass 2 (see the module docstring): out[p] = lambda_max of R_p on p's free dofs [1/s^2]."""
-    R = np.zeros(6)
-    for p in range(lo, hi):
+    """Pass 2 (see the module docstring): out[p] = lambda_max of R_p on p's free dofs [1/s^2], for
+    the particles p = idx[lo:hi]."""
+    for t in range(lo, hi):
+        p = idx[t]
         ip = inv_m[p]
+        wp = w[p]
         out[p] = 0.0
-        if ip == 0.0 or not w[p] > 0.0:
+        if ip == 0.0 or not wp > 0.0:
             continue  # every dof held
-        wp = ip / w[p]  # a piece's factor 1 / (m_p w_p)
-        for k in range(6):
-            R[k] = 0.0
+        f = ip / wp  # a piece's factor 1 / (m_p w_p)
         xp0 = X[p, 0]
         xp1 = X[p, 1]
         xp2 = X[p, 2]
+        # R_p m_p w_p, accumulated in (xx, yy, zz, yz, xz, xy)
+        r0 = r1 = r2 = r3 = r4 = r5 = 0.0
         g0 = g1 = g2 = 0.0
+        own = S[p] > 0.0
         for e in range(indptr[p], indptr[p + 1]):
             j = nbr[e]
             x0 = X[j, 0] - xp0
@@ -244,59 +244,69 @@ def _particle_bounds(
             x2 = X[j, 2] - xp2
             k = float(kn[e])
             if k > 0.0:  # 1/2 kn (du . n)^2: pieces n . u_p and n . u_j
-                c = k * (w[p] + w[j]) * wp / (x0 * x0 + x1 * x1 + x2 * x2)
-                R[0] += c * x0 * x0
-                R[1] += c * x1 * x1
-                R[2] += c * x2 * x2
-                R[3] += c * x1 * x2
-                R[4] += c * x0 * x2
-                R[5] += c * x0 * x1
+                c = k * (wp + w[j]) / (x0 * x0 + x1 * x1 + x2 * x2)
+                r0 += c * x0 * x0
+                r1 += c * x1 * x1
+                r2 += c * x2 * x2
+                r3 += c * x1 * x2
+                r4 += c * x0 * x2
+                r5 += c * x0 * x1
             if S[j] > 0.0:  # the piece at p of Phi_j: b = A_j^-1 (X_p - X_j)
                 b0, b1, b2 = _fit_vector(Ainv, j, -x0, -x1, -x2)
                 nb = math.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
                 if nb > 0.0:
-                    _add_piece(R, C, j, b0, b1, b2, S[j] * wp / nb)
-            if S[p] > 0.0:
+                    q = S[j] / nb
+                    t0, t1, t2, t3, t4, t5 = _piece(C, j, b0, b1, b2)
+                    r0 += q * t0
+                    r1 += q * t1
+                    r2 += q * t2
+                    r3 += q * t3
+                    r4 += q * t4
+                    r5 += q * t5
+            if own:
                 c0, c1, c2 = _fit_vector(Ainv, p, x0, x1, x2)
                 g0 -= c0
                 g1 -= c1
                 g2 -= c2
-        if S[p] > 0.0:  # Phi_p's own piece: beta_p = -sum_j b_pj
+        if own:  # Phi_p's own piece: beta_p = -sum_j b_pj
             nb = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
             if nb > 0.0:
-                _add_piece(R, C, p, g0, g1, g2, S[p] * wp / nb)
-        for t in range(pp[p], pp[p + 1]):  # joint pair bonds: du^T (kn n n + ks (I - n n)) du / 2
-            c = (w[p] + w[pj[t]]) * wp
-            a = max(pkn[t], 0.0) * c
-            s = max(pks[t], 0.0) * c
-            n0 = pn[t, 0]
-            n1 = pn[t, 1]
-            n2 = pn[t, 2]
-            R[0] += s + (a - s) * n0 * n0
-            R[1] += s + (a - s) * n1 * n1
-            R[2] += s + (a - s) * n2 * n2
-            R[3] += (a - s) * n1 * n2
-            R[4] += (a - s) * n0 * n2
-            R[5] += (a - s) * n0 * n1
+                q = S[p] / nb
+                t0, t1, t2, t3, t4, t5 = _piece(C, p, g0, g1, g2)
+                r0 += q * t0
+                r1 += q * t1
+                r2 += q * t2
+                r3 += q * t3
+                r4 += q * t4
+                r5 += q * t5
+        for m in range(pp[p], pp[p + 1]):  # joint pair bonds: du^T (kn n n + ks (I - n n)) du / 2
+            c = wp + w[pj[m]]
+            a = max(pkn[m], 0.0) * c
+            sh = max(pks[m], 0.0) * c
+            n0 = pn[m, 0]
+            n1 = pn[m, 1]
+            n2 = pn[m, 2]
+            r0 += sh + (a - sh) * n0 * n0
+            r1 += sh + (a - sh) * n1 * n1
+            r2 += sh + (a - sh) * n2 * n2
+            r3 += (a - sh) * n1 * n2
+            r4 += (a - sh) * n0 * n2
+            r5 += (a - sh) * n0 * n1
         # held dofs leave the block (u_p has no component there)
-        for a in range(3):
-            if not free3[p, a]:
-                R[a] = 0.0
-                if a == 0:
-                    R[4] = 0.0
-                    R[5] = 0.0
-                elif a == 1:
-                    R[3] = 0.0
-                    R[5] = 0.0
-                else:
-                    R[3] = 0.0
-                    R[4] = 0.0
-        out[p] = _lmax3(R[0], R[1], R[2], R[3], R[4], R[5])
+        if not free3[p, 0]:
+            r0 = r4 = r5 = 0.0
+        if not free3[p, 1]:
+            r1 = r3 = r5 = 0.0
+        if not free3[p, 2]:
+            r2 = r3 = r4 = 0.0
+        out[p] = f * _lmax3(r0, r1, r2, r3, r4, r5)
 
 
-def particle_bounds(X, indptr, nbr, kn, pp, pj, pn, pkn, pks, inv_m, w, free3, Ainv, C, S, out, n):
-    """Pass 2 over particles [0, n) (threads)."""
-    workers.run_items(_particle_bounds, n, X, indptr, nbr, kn, pp, pj, pn, pkn, pks, inv_m, w, free3, Ainv, C, S, out)
+def particle_bounds(X, indptr, nbr, kn, pp, pj, pn, pkn, pks, inv_m, w, free3, Ainv, C, S, idx, out):
+    """Pass 2 over the particles ``idx`` (threads)."""
+    workers.run_items(
+        _particle_bounds, idx.shape[0], X, indptr, nbr, kn, pp, pj, pn, pkn, pks, inv_m, w, free3, Ainv, C, S, idx, out
+    )
 
 
 __all__ = ["particle_bounds", "piece_sums", "star_terms"]

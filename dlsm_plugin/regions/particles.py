@@ -20,6 +20,7 @@ from dlsm_plugin.bonds.law import BondLaw, BondPlan
 from dlsm_plugin.joints.pairs import PairBonds
 from dlsm_plugin.lattice.cubic import Lattice, fit_matrices
 from dlsm_plugin.material import Material
+from dlsm_plugin.regions.critical_step import CriticalStep
 
 log = logging.getLogger(__name__)
 
@@ -94,7 +95,8 @@ class ParticleRegion:
         self.pairs = PairBonds.empty() if pairs is None else pairs
         self._check_fits()
         self._plan: BondPlan | None = None  # built on first use (self.plan)
-        self.critical_step = None  # how the last stable_dt() found the step (regions.critical_step)
+        # how the last stable_dt() found the step (regions.critical_step.CriticalStep)
+        self.critical_step: CriticalStep | None = None
 
     def _constants(self, fixed: np.ndarray | None = None):
         return self.law.constants(
@@ -179,14 +181,15 @@ class ParticleRegion:
     ) -> float:
         """2/omega_max [s] (includes joint bonds): from the rigorous bound where it is within
         ``slack_limit`` (default :data:`~dlsm_plugin.regions.critical_step.SLACK_LIMIT`) of the
-        alternating modes' Rayleigh quotient, else power iteration (``iterations``, ``rtol``), never
-        above the bound. How it was found: ``self.critical_step``
+        alternating modes' Rayleigh quotient, else Lanczos, power iteration's Krylov form
+        (``iterations``, ``rtol``), x 1.02, never above the bound. How it was found: ``self.critical_step``
         (:class:`~dlsm_plugin.regions.critical_step.CriticalStep`)."""
         from dlsm_plugin.regions import critical_step as cs
 
         limit = cs.SLACK_LIMIT if slack_limit is None else slack_limit
-        self.critical_step = cs.critical_step(self, limit, iterations=iterations, rtol=rtol, seed=seed)
-        return self.critical_step.dt
+        step = cs.critical_step(self, limit, iterations=iterations, rtol=rtol, seed=seed)
+        self.critical_step = step
+        return step.dt
 
     # Convenience ----------------------------------------------------------------------------
     def stress(self, particles: np.ndarray | None = None) -> np.ndarray:
@@ -213,13 +216,11 @@ class ParticleRegion:
 
 
 def max_eigenvalue(region, iterations: int = 200, rtol: float = 1e-4, seed: int = 0) -> float:
-    """Largest eigenvalue of M^-1 K on the free dofs by power iteration (Rayleigh quotient), raised
-    by 2 % to cover the power method's approach from below; any Region (the coupled one too).
-
-    Starts from the lattice's best alternating mode where the region has a lattice, plus a
-    deterministic hash of each particle's global id (or of the dof index):
-    :func:`dlsm_plugin.regions.critical_step.power_iteration`.
-    """
+    """Largest eigenvalue of M^-1 K on the free dofs by Lanczos (power iteration's Krylov form,
+    :func:`dlsm_plugin.regions.critical_step.power_iteration`), raised by 2 % to cover its
+    approach from below; any Region (the coupled one too). Deterministic start: the lattice's
+    best alternating mode weighted by the bound where the region has them, plus a hash of each
+    particle's global id (or of the dof index)."""
     from dlsm_plugin.regions import critical_step as cs
 
     lam, _ = cs.power_iteration(region, iterations=iterations, rtol=rtol, seed=seed)
