@@ -164,17 +164,25 @@ def particle_bounds(region, sweeps: int = 0, target: float = 0.0) -> tuple[np.nd
     pj = pj.astype(np.int64)
     pn = pn.reshape(-1, 3)
     Ainv = np.empty((n, 6))
-    C = np.empty((n, 36))
-    has = np.empty(n)
     from dlsm_plugin.bonds.dlsm.kernels import inverse_fit_matrices
+    from dlsm_plugin.lattice.kernels import row_sums
 
     inverse_fit_matrices(X, indptr, nbr, Ainv)  # the force's fits (ghost rows: nan, then the halo)
-    kernels.star_terms(X, indptr, nbr, region.ks, cv, op, okappa, odx.reshape(-1, 3), Ainv, C, has, no)
-    for a in (Ainv, C, has):  # pass-1 data of the ghosts: their masters' (the halo exchange)
-        region._halo(a)
+    region._halo(Ainv)
+    # a row of C (36 floats) only for the owned particles with a positive strain term (the
+    # hybrid's paper bulk at nu > 0.25 has none); a ghost reads its master's row
+    pos = (cv[:no] > 0) | (row_sums(indptr, (np.asarray(region.ks) > 0).astype(np.float64))[:no] > 0)
+    pos |= np.diff(_grouped(np.asarray(one_i)[np.asarray(one_kappa) > 0], n)[0])[:no] > 0
+    crow = np.full(n, -1, np.int64)
+    crow[:no][pos] = np.arange(int(pos.sum()))
+    region._halo(crow)
+    C = np.empty((int(pos.sum()), 36))
+    has = np.empty(n)
+    kernels.star_terms(X, indptr, nbr, region.ks, cv, op, okappa, odx.reshape(-1, 3), Ainv, crow, C, has, no)
+    region._halo(has)  # pass-1 flags of the ghosts: their masters' (the halo exchange)
     w = initial_weights(region, inv_m)
     S = np.zeros(n)
-    args = (X, indptr, nbr, region.kn, pp, pj, pn, pkn, pks, inv_m, w, free3, Ainv, C, S)
+    args = (X, indptr, nbr, region.kn, pp, pj, pn, pkn, pks, inv_m, w, free3, Ainv, crow, C, S)
     every = np.arange(no, dtype=np.int64)
     kernels.piece_sums(X, indptr, nbr, Ainv, w, has, every, S)
     region._halo(S)

@@ -14,7 +14,8 @@ R_p = D_p / m_p = sum over the terms t at p of (sum_q |g_q| / m_q) (c_t / |g_p|)
 Two passes, each a serial loop over particles [lo, hi):
 
 * ``_star_terms``: per particle i from its own row (and A_i^-1, Voigt xx,yy,zz,yz,xz,xy): the Hessian
-  C_i (6 x 6, in the strain's independent components) of its strain energy Phi_i(eps_i) (its shares
+  C_i (6 x 6, in the strain's independent components; a row of C only for the particles that
+  have a positive strain term, ``crow``) of its strain energy Phi_i(eps_i) (its shares
   (ks l^2 / 4) |P eps_i n|^2 of the bonds with ks > 0, its one-sided shares with kappa > 0, and
   1/2 cv_i (tr eps_i)^2), and the weight sum S_i of Phi_i's pieces (its neighbours and itself);
 * ``_particle_bounds``: per particle p from its own row and its neighbours' pass-1 data: R_p from
@@ -76,15 +77,19 @@ def _fit_vector(Ainv, i, x0, x1, x2):  # pragma: no cover - compiled
 
 
 @njit(**_OPTS)
-def _star_terms(X, indptr, nbr, ks, cv, op, okappa, odx, Ainv, C, S, lo, hi):  # pragma: no cover
+def _star_terms(X, indptr, nbr, ks, cv, op, okappa, odx, Ainv, crow, C, S, lo, hi):  # pragma: no cover
     """Pass 1 (see the module docstring; A_i^-1 given, the force kernels' ``inverse_fit_matrices``).
-    C (n, 36), S (n,) overwritten for [lo, hi): S_i = 1 where Phi_i has a positive term, else 0
-    (its pieces are then skipped)."""
+    For [lo, hi): C[crow[i]] (36) the Hessian of Phi_i where crow[i] >= 0 (a particle with a
+    positive term has a row), S_i = 1 where Phi_i has a positive term, else 0 (its pieces are
+    then skipped)."""
     L = np.zeros((3, 6))
     for i in range(lo, hi):
-        for k in range(36):
-            C[i, k] = 0.0
         S[i] = 0.0
+        r = crow[i]
+        if r < 0:
+            continue
+        for k in range(36):
+            C[r, k] = 0.0
         e0 = indptr[i]
         e1 = indptr[i + 1]
         if e1 == e0 or not Ainv[i, 0] > 0.0:
@@ -130,23 +135,23 @@ def _star_terms(X, indptr, nbr, ks, cv, op, okappa, odx, Ainv, C, S, lo, hi):  #
             for k in range(6):
                 for m in range(k, 6):
                     s = L[0, k] * L[0, m] + L[1, k] * L[1, m] + L[2, k] * L[2, m]
-                    C[i, 6 * k + m] += h * s
+                    C[r, 6 * k + m] += h * s
         if not anyterm:
             continue
         for k in range(6):
             for m in range(k + 1, 6):
-                C[i, 6 * m + k] = C[i, 6 * k + m]
+                C[r, 6 * m + k] = C[r, 6 * k + m]
         c = cv[i]
         if c > 0.0:
             for k in range(3):
                 for m in range(3):
-                    C[i, 6 * k + m] += c
+                    C[r, 6 * k + m] += c
         S[i] = 1.0  # Phi_i has a positive term: its weight sum comes from piece_sums
 
 
-def star_terms(X, indptr, nbr, ks, cv, op, okappa, odx, Ainv, C, S, n):
+def star_terms(X, indptr, nbr, ks, cv, op, okappa, odx, Ainv, crow, C, S, n):
     """Pass 1 over particles [0, n) (threads)."""
-    workers.run_items(_star_terms, n, X, indptr, nbr, ks, cv, op, okappa, odx, Ainv, C, S)
+    workers.run_items(_star_terms, n, X, indptr, nbr, ks, cv, op, okappa, odx, Ainv, crow, C, S)
 
 
 @njit(**_OPTS)
@@ -216,9 +221,21 @@ def _piece(C, j, b0, b1, b2):  # pragma: no cover - compiled
     return r00, r11, r22, r12, r02, r01
 
 
+@njit(**_INLINE)
+def _add_piece(r0, r1, r2, r3, r4, r5, C, row, b0, b1, b2, s):  # pragma: no cover - compiled
+    """r + (s / |b|) V(b)^T C_row V(b): a piece with weight |b| w of a strain term whose weight
+    sum is s (nothing for b = 0)."""
+    nb = math.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
+    if not nb > 0.0:
+        return r0, r1, r2, r3, r4, r5
+    q = s / nb
+    t0, t1, t2, t3, t4, t5 = _piece(C, row, b0, b1, b2)
+    return r0 + q * t0, r1 + q * t1, r2 + q * t2, r3 + q * t3, r4 + q * t4, r5 + q * t5
+
+
 @njit(**_OPTS)
 def _particle_bounds(
-    X, indptr, nbr, kn, pp, pj, pn, pkn, pks, inv_m, w, free3, Ainv, C, S, idx, out, lo, hi
+    X, indptr, nbr, kn, pp, pj, pn, pkn, pks, inv_m, w, free3, Ainv, crow, C, S, idx, out, lo, hi
 ):  # pragma: no cover - compiled
     """Pass 2 (see the module docstring): out[p] = lambda_max of R_p on p's free dofs [1/s^2], for
     the particles p = idx[lo:hi]."""
@@ -253,32 +270,14 @@ def _particle_bounds(
                 r5 += c * x0 * x1
             if S[j] > 0.0:  # the piece at p of Phi_j: b = A_j^-1 (X_p - X_j)
                 b0, b1, b2 = _fit_vector(Ainv, j, -x0, -x1, -x2)
-                nb = math.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
-                if nb > 0.0:
-                    q = S[j] / nb
-                    t0, t1, t2, t3, t4, t5 = _piece(C, j, b0, b1, b2)
-                    r0 += q * t0
-                    r1 += q * t1
-                    r2 += q * t2
-                    r3 += q * t3
-                    r4 += q * t4
-                    r5 += q * t5
+                r0, r1, r2, r3, r4, r5 = _add_piece(r0, r1, r2, r3, r4, r5, C, crow[j], b0, b1, b2, S[j])
             if own:
                 c0, c1, c2 = _fit_vector(Ainv, p, x0, x1, x2)
                 g0 -= c0
                 g1 -= c1
                 g2 -= c2
         if own:  # Phi_p's own piece: beta_p = -sum_j b_pj
-            nb = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
-            if nb > 0.0:
-                q = S[p] / nb
-                t0, t1, t2, t3, t4, t5 = _piece(C, p, g0, g1, g2)
-                r0 += q * t0
-                r1 += q * t1
-                r2 += q * t2
-                r3 += q * t3
-                r4 += q * t4
-                r5 += q * t5
+            r0, r1, r2, r3, r4, r5 = _add_piece(r0, r1, r2, r3, r4, r5, C, crow[p], g0, g1, g2, S[p])
         for m in range(pp[p], pp[p + 1]):  # joint pair bonds: du^T (kn n n + ks (I - n n)) du / 2
             c = wp + w[pj[m]]
             a = max(pkn[m], 0.0) * c
@@ -302,10 +301,29 @@ def _particle_bounds(
         out[p] = f * _lmax3(r0, r1, r2, r3, r4, r5)
 
 
-def particle_bounds(X, indptr, nbr, kn, pp, pj, pn, pkn, pks, inv_m, w, free3, Ainv, C, S, idx, out):
+def particle_bounds(X, indptr, nbr, kn, pp, pj, pn, pkn, pks, inv_m, w, free3, Ainv, crow, C, S, idx, out):
     """Pass 2 over the particles ``idx`` (threads)."""
     workers.run_items(
-        _particle_bounds, idx.shape[0], X, indptr, nbr, kn, pp, pj, pn, pkn, pks, inv_m, w, free3, Ainv, C, S, idx, out
+        _particle_bounds,
+        idx.shape[0],
+        X,
+        indptr,
+        nbr,
+        kn,
+        pp,
+        pj,
+        pn,
+        pkn,
+        pks,
+        inv_m,
+        w,
+        free3,
+        Ainv,
+        crow,
+        C,
+        S,
+        idx,
+        out,
     )
 
 
