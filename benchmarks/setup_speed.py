@@ -8,9 +8,10 @@ five faces viscous; d = 1 mm gives 2.05e6 particles, d = 2 mm 2.6e5), built by
 boundaries, formulation, source), then the CSR plan; each stage's median over ``--repeat`` builds,
 in us per owned particle. Then the critical time step (regions/critical_step.py) two ways, side by
 side on the built region: ``dt (bound)``, what ``stable_dt()`` does (the alternating modes'
-Rayleigh quotients, the bound with its sweeps, power iteration only if the slack is over 10 %),
-and ``dt (power)``, power iteration alone (200 iterations at most, rtol 1e-4: the former
-estimate); neither is in the total.
+Rayleigh quotients, the bound with its sweeps, the iterative estimate only if the slack is over
+10 %), and ``dt (power)``, the iterative estimate alone (Lanczos, power iteration's Krylov form,
+from the bound-weighted start, to a Ritz residual of 1e-4; the former ``stable_dt()`` ran plain
+power iteration, up to 200 iterations); neither is in the total.
 """
 
 from __future__ import annotations
@@ -92,7 +93,7 @@ def main(argv=None) -> int:
     print(
         f"  stable_dt: method {step.method}, slack {step.slack:.4f}, sweeps {step.sweeps}, "
         f"lambda_bound {step.lambda_bound:.6g}, lambda_lower {step.lambda_lower:.6g}; "
-        f"power iteration alone: {its} iterations, 1.02 lambda {1.02 * lam:.6g}"
+        f"Lanczos alone: {its} iterations, 1.02 lambda {1.02 * lam:.6g}"
     )
     return 0
 

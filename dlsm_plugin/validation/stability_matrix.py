@@ -184,7 +184,7 @@ def cell(scene_dict: dict, shear: str = "hybrid", steps: int = 10_000) -> dict:
 
 
 #: the largest KE / H[1/2] of a stable mode at 0.8 dt_crit: 1 / (1 - (omega dt / 2)^2) with
-#: omega dt / 2 <= 0.8 (dt_crit is 2 / omega_max lowered by the 1 % of its power-iteration margin)
+#: omega dt / 2 <= 0.8 (dt_crit is at most 2 / omega_max: the bound's, or Lanczos' lowered by its 1 % margin)
 KE_BOUND = 1.0 / (1.0 - 0.8**2)
 
 
