@@ -101,6 +101,13 @@ def distribute(region, partition: SlabPartition, ranks: Ranks) -> None:
     ghost_global = np.zeros(halo.size, np.int64)
     for q in range(ranks.size):
         ghost_global[owner == q] = replies[q]
+    # the critical step's per-particle bounds, made while the window is still whole (its margin
+    # free, its rows complete): initial weights only (no sweeps), each computed from the particle's
+    # own rows, so every rank splits a term shared with another rank's particle the same way and
+    # the max over the ranks is a rigorous bound (regions.critical_step)
+    from dlsm_plugin.regions.critical_step import particle_bounds
+
+    region.window_bounds = particle_bounds(region, 0)[0][:n_core].copy()
     h = Halo(ranks, export, halo, ghost_global, owner)
     h.axis = axis
     region.attach_halo(h, ranks)

@@ -21,6 +21,7 @@ from dlsm_plugin.joints.pairs import PairBonds
 from dlsm_plugin.lattice.cubic import Lattice, fit_matrices
 from dlsm_plugin.material import Material
 from dlsm_plugin.ranks import SERIAL, Ranks
+from dlsm_plugin.regions.critical_step import CriticalStep
 
 log = logging.getLogger(__name__)
 
@@ -69,6 +70,7 @@ class ParticleRegion:
         self.ghost_master = lattice.ghost_master
         self.ranks = SERIAL  # where the model lives (its sums run over every rank)
         self.halo = None  # MPI: fills the margin's displacements from the ranks owning them
+        self.window_bounds: np.ndarray | None = None  # MPI: the critical step's bounds of the own particles
         self.n_dof = 3 * n
         self.X = np.ascontiguousarray(lattice.positions)
         rho = np.array([m.rho for m in materials])[self.material_of]
@@ -100,6 +102,8 @@ class ParticleRegion:
         self.pairs = PairBonds.empty() if pairs is None else pairs
         self._check_fits()
         self._plan: BondPlan | None = None  # built on first use (self.plan)
+        # how the last stable_dt() found the step (regions.critical_step.CriticalStep)
+        self.critical_step: CriticalStep | None = None
 
     def _constants(self, fixed: np.ndarray | None = None):
         return self.law.constants(
@@ -202,10 +206,20 @@ class ParticleRegion:
             if value != 0.0:
                 f2[s.particles] += (s.weights * value)[:, None] * s.direction[None, :]
 
-    def stable_dt(self, iterations: int = 200, rtol: float = 1e-4, seed: int = 0) -> float:
-        """2/omega_max from power iteration on M^-1/2 K M^-1/2 (includes joint bonds)."""
-        lam = max_eigenvalue(self, iterations=iterations, rtol=rtol, seed=seed)
-        return 2.0 / np.sqrt(lam)
+    def stable_dt(
+        self, iterations: int = 200, rtol: float = 1e-4, seed: int = 0, slack_limit: float | None = None
+    ) -> float:
+        """2/omega_max [s] (includes joint bonds): from the rigorous bound where it is within
+        ``slack_limit`` (default :data:`~dlsm_plugin.regions.critical_step.SLACK_LIMIT`) of the
+        alternating modes' Rayleigh quotient, else Lanczos, power iteration's Krylov form
+        (``iterations``, ``rtol``), x 1.02, never above the bound. How it was found: ``self.critical_step``
+        (:class:`~dlsm_plugin.regions.critical_step.CriticalStep`)."""
+        from dlsm_plugin.regions import critical_step as cs
+
+        limit = cs.SLACK_LIMIT if slack_limit is None else slack_limit
+        step = cs.critical_step(self, limit, iterations=iterations, rtol=rtol, seed=seed)
+        self.critical_step = step
+        return step.dt
 
     # Convenience ----------------------------------------------------------------------------
     def stress(self, particles: np.ndarray | None = None) -> np.ndarray:
@@ -234,65 +248,15 @@ class ParticleRegion:
 
 
 def max_eigenvalue(region, iterations: int = 200, rtol: float = 1e-4, seed: int = 0) -> float:
-    """Largest eigenvalue of M^-1 K on the free dofs by power iteration (Rayleigh quotient).
+    """Largest eigenvalue of M^-1 K on the free dofs by Lanczos (power iteration's Krylov form,
+    :func:`dlsm_plugin.regions.critical_step.power_iteration`), raised by 2 % to cover its
+    approach from below; any Region (the coupled one too). Deterministic start: the lattice's
+    best alternating mode weighted by the bound where the region has them, plus a hash of each
+    particle's global id (or of the dof index)."""
+    from dlsm_plugin.regions import critical_step as cs
 
-    Works on the symmetric form B = M^-1/2 K M^-1/2; the start vector mixes a random field with
-    the lattice's alternating (+,-) mode, which the top of the spectrum is made of. The result is
-    raised by 2 % to cover the power method's approach from below.
-    """
-    rng = np.random.default_rng(seed)
-    free = ~region.fixed & (region.mass > 0)
-    s = np.zeros(region.n_dof)
-    s[free] = 1.0 / np.sqrt(region.mass[free])
-    ranks = getattr(region, "ranks", SERIAL)
-    if ranks.distributed:  # a start vector and sums that do not depend on how the model is spread
-        x = _hashed_normal(region.lattice.grid_index, seed)
-
-        def dot(a, b):
-            return float(ranks.sum(float(np.dot(a, b))))  # the held margin is zero in both
-
-        def norm(a):
-            return float(np.sqrt(dot(a, a)))
-    else:
-        x = rng.standard_normal(region.n_dof)
-        dot, norm = np.dot, np.linalg.norm
-    if hasattr(region, "X"):
-        parity = np.sign(np.cos(np.pi * np.round(region.X / region.lattice.diameter).sum(axis=1)))
-        x += 2.0 * np.repeat(parity, 3)
-    x[~free] = 0.0
-    x /= norm(x)
-    f = np.zeros(region.n_dof)
-    lam_old = 0.0
-    lam = 0.0
-    for k in range(iterations):
-        region.internal_force(s * x, f)
-        y = -s * f  # B x
-        y[~free] = 0.0
-        lam = float(dot(x, y))
-        ny = norm(y)
-        if ny == 0.0:
-            break
-        x = y / ny
-        if k > 10 and abs(lam - lam_old) < rtol * lam:
-            break
-        lam_old = lam
-    return 1.02 * lam
-
-
-def _hashed_normal(grid_index: np.ndarray, seed: int) -> np.ndarray:
-    """(3n,) standard-normal-like numbers that depend only on each particle's lattice index (and
-    ``seed``), so every MPI rank draws the same value for a particle (Box-Muller on two hashes)."""
-    from dlsm_plugin.bonds.dlsm.hashing import hash_words
-
-    g = np.ascontiguousarray(grid_index, np.int64).view(np.uint64).reshape(-1, 3)
-    out = np.empty((g.shape[0], 3))
-    for c in range(3):
-        h1 = hash_words(g, np.uint64(2 * c + 1 + 7919 * seed))
-        h2 = hash_words(g, np.uint64(2 * c + 2 + 7919 * seed))
-        a = (h1 >> np.uint64(11)).astype(np.float64) * 2.0**-53 + 2.0**-54
-        b = (h2 >> np.uint64(11)).astype(np.float64) * 2.0**-53
-        out[:, c] = np.sqrt(-2.0 * np.log(a)) * np.cos(2.0 * np.pi * b)
-    return out.ravel()
+    lam, _ = cs.power_iteration(region, iterations=iterations, rtol=rtol, seed=seed)
+    return cs.POWER_MARGIN * lam
 
 
 __all__ = ["DEFAULT_BOND_LAW", "ParticleRegion", "SourceTerm", "max_eigenvalue"]
