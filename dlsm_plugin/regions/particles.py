@@ -94,6 +94,7 @@ class ParticleRegion:
         self.pairs = PairBonds.empty() if pairs is None else pairs
         self._check_fits()
         self._plan: BondPlan | None = None  # built on first use (self.plan)
+        self.force_path = "auto"  # [solver] path: the bond law's force path ("auto", "csr", "stencil")
 
     def _constants(self, fixed: np.ndarray | None = None):
         return self.law.constants(
@@ -147,6 +148,12 @@ class ParticleRegion:
         """Compile the rock bonds into the bond law's kernels now (call again after changing
         ``kn``, ``ks``, ``vol_stiffness``, ``one_sided``, ``nbr`` or ``indptr``)."""
         self._plan = self.law.plan(self)
+
+    def use_path(self, path: str) -> None:
+        """Run the rock bonds on force path ``path`` (``[solver] path``); drops a plan of another."""
+        if path != self.force_path:
+            self.force_path = path
+            self._plan = None
 
     @property
     def eps(self) -> np.ndarray:

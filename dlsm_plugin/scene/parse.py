@@ -47,6 +47,7 @@ SECTIONS = {
     "time": {"duration", "safety", "dt", "record_every"},
     "joints": {"point", "normal", "kn", "ks", "polygon", "name", "surface"},
     "output": {"fields_every", "fields", "checkpoint_every"},
+    "solver": {"path"},  # the force path (bonds.dlsm.paths)
     # gmsh geometry (see dlsm_plugin.geometry.gmsh): physical volumes / surfaces by name
     "geometry": {"gmsh", "builder", "mesh_size", "parameters"},
     "materials": set(),  # [materials.<physical volume>]: keys as [material]
@@ -145,6 +146,7 @@ class Scene:
     jitter: float = 0.0  # [lattice] jitter: irregular packing, particles moved by up to jitter d
     jitter_seed: int = 0  # [lattice] seed of the jitter
     bond_law: str = "dlsm"  # [lattice] bond_law: the rock bonds' law (registry.BOND_LAWS)
+    solver_path: str = "auto"  # [solver] path: the force path (auto, csr, stencil; bonds.dlsm.paths)
 
     def with_(self, **changes) -> "Scene":
         return replace(self, **changes)
@@ -228,7 +230,11 @@ def parse_scene(data: dict, base_dir: Path | None = None, path: str | None = Non
 
     if gmsh_scene:
         return _with_sections(
-            replace(_parse_gmsh_scene(data, base_dir, path, material, d, rot, kind, origin), **lattice_opts),
+            replace(
+                _parse_gmsh_scene(data, base_dir, path, material, d, rot, kind, origin),
+                **lattice_opts,
+                solver_path=_parse_solver(data, "the geometry is a gmsh model, not a box"),
+            ),
             data,
             extra,
         )
@@ -311,10 +317,41 @@ def parse_scene(data: dict, base_dir: Path | None = None, path: str | None = Non
             raw=data,
             reduce=reduce,
             **lattice_opts,
+            solver_path=_parse_solver(data, _stencil_refusal(rot, lattice_opts, boundaries, joints)),
         ),
         data,
         extra,
     )
+
+
+def _stencil_refusal(rot: float, lattice_opts: dict, boundaries: dict, joints) -> str | None:
+    """What of a box scene rules out the stencil force path (None: nothing seen yet)."""
+    if rot % 90.0 != 0.0:
+        return f"lattice.rotation_deg = {rot:g}: the lattice is not axis-aligned"
+    if lattice_opts.get("jitter", 0.0) > 0.0:
+        return "lattice.jitter > 0: the packing is irregular"
+    if joints:
+        return "the model has joints (joint-cut bonds run on the csr path)"
+    periodic = [f for f, k in boundaries.items() if boundary_kind(k, f"boundaries.{f}").periodic]
+    if periodic:
+        return f"periodic faces ({', '.join(periodic)}) have ghost particles"
+    return None
+
+
+def _parse_solver(data: dict, refusal: str | None) -> str:
+    """``[solver] path`` ("auto", "csr", "stencil"); "stencil" refused where ``refusal`` says why."""
+    from dlsm_plugin.bonds.dlsm.paths import PATHS
+
+    sol = data.get("solver", {})
+    _check_keys("solver", sol, SECTIONS["solver"])
+    value = sol.get("path", "auto")
+    if not isinstance(value, str) or value not in PATHS:
+        raise SceneError("solver.path", value, f"allowed: {', '.join(PATHS)}")
+    if value == "stencil" and refusal is not None:
+        raise SceneError(
+            "solver.path", value, f"the stencil path cannot run this model: {refusal} (use 'auto' or 'csr')"
+        )
+    return value
 
 
 def _with_sections(scene: Scene, data: dict, names) -> Scene:

@@ -161,8 +161,10 @@ class Simulation:
     advances, ``probes`` the probe operator, ``recorder`` the probe histories.
 
     ``stepping``: "auto" (or "fused") runs a small particle model many steps per compiled call
-    where that applies (:mod:`dlsm_plugin.solver.fused`, the same floats), "python" step by step;
-    ``summary["stepping"]`` says which ran.
+    where that applies (:mod:`dlsm_plugin.solver.fused`, the same floats), a stencil-path model in
+    spans with its state on the grid (:mod:`dlsm_plugin.solver.grid_stepping`), "python" step by
+    step; ``summary["stepping"]`` says which ran ("fused", "grid", "python"), ``summary["path"]``
+    the force path (``[solver] path``: "stencil" or "csr").
     """
 
     def __init__(self, scene: Scene, region: Region | None = None, stepping: str = "auto"):
@@ -182,6 +184,8 @@ class Simulation:
             check_fits(estimate_run_memory(scene))  # before building: refuse what cannot fit
         self.model = build_model(scene, region)
         self.region = self.model.region
+        for r in _particle_regions(self.model):  # [solver] path, before the plan is built
+            r.use_path(scene.solver_path)
         self.build_time = self.model.build_time
         t0 = _time.perf_counter()
         self.dt_critical = self.region.stable_dt()
@@ -287,8 +291,10 @@ class Simulation:
 
         from dlsm_plugin.solver.fused import MAX_SPAN, FusedStepper
 
-        fused = FusedStepper.of(self, self.stepping)
-        self._stepped = "python" if fused is None else "fused"
+        from dlsm_plugin.solver.grid_stepping import GridStepper
+
+        fused = FusedStepper.of(self, self.stepping) or GridStepper.of(self, self.stepping)
+        self._stepped = "python" if fused is None else getattr(fused, "stepping", "fused")
         try:
             with loop:
                 if fused is None:
@@ -347,6 +353,7 @@ class Simulation:
                 "completed": not interrupted and failure is None and self.integrator.step_index >= steps,
                 "steps_done": self.integrator.step_index,
                 "stepping": self._stepped,
+                "path": _force_path(self.model),
             }
         )
         if self._first_step:
@@ -356,6 +363,20 @@ class Simulation:
         return RunResult(
             rec.time[: rec.count].copy(), rec.as_dict(), summary, self.region, interrupted, signum, failure, self.model
         )
+
+
+def _particle_regions(model) -> list:
+    """The model's particle regions that take a force path (the region, or a coupled model's particles)."""
+    found = [r for r in (model.region, getattr(model.region, "particles", None)) if hasattr(r, "use_path")]
+    return list({id(r): r for r in found}.values())
+
+
+def _force_path(model) -> str:
+    """summary.json ``path``: the force path of the model's particle bonds ("stencil", "csr"; "none")."""
+    from dlsm_plugin.bonds.dlsm.paths import plan_path
+
+    paths = {plan_path(r.plan) for r in _particle_regions(model) if r.n_particles}
+    return "+".join(sorted(paths)) or "none"
 
 
 def _progress(n, total, elapsed, end=False, done=None):

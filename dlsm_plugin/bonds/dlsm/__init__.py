@@ -4,7 +4,8 @@ Its pieces, one module each: the bond constants of a material (Eqs 1-3, :mod:`.s
 lattice formulations that choose them per particle (``[lattice] shear``: hybrid, volumetric,
 paper; :mod:`.formulation`), the star certificates of the hybrid (:mod:`.certificates`), the
 bulk lattice's Fourier symbol (:mod:`.fourier`), the NumPy reference (:mod:`.reference`), the
-kernels and their plan (:mod:`.kernels`, :mod:`.csr_plan`; the box stencil :mod:`.kernels_stencil`).
+kernels and their plan (:mod:`.kernels`, :mod:`.csr_plan`; the box stencil :mod:`.kernels_stencil`; which of
+the two a region runs: :mod:`.paths`).
 Importing this package loads no kernels: :meth:`DLSMLaw.plan` does.
 """
 
@@ -40,7 +41,14 @@ class DLSMLaw:
         return formulation_name == "hybrid"
 
     def plan(self, region):
-        """The CSR run-kernel plan of the region's rock bonds (NumPy, ~5 s per 1e6 particles)."""
+        """The region's rock bonds compiled for its force path (``region.force_path``, ``[solver]
+        path``: :func:`.paths.choose_plan`): the box stencil or the CSR run-kernel plan (NumPy,
+        ~5 s per 1e6 particles)."""
+        from dlsm_plugin.bonds.dlsm.paths import choose_plan
+
+        return choose_plan(region, getattr(region, "force_path", "auto"), lambda: self._csr_plan(region))
+
+    def _csr_plan(self, region):
         from dlsm_plugin.bonds.dlsm.csr_plan import plan_region
 
         plan = plan_region(region)

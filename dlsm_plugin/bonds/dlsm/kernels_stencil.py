@@ -29,7 +29,7 @@ values bit for bit) and checked to be a pure function of the class.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numba
 import numpy as np
@@ -328,39 +328,94 @@ def _cst(C, k):
 
 
 @njit(**_INL)
-def _plane_strain(U0, U1, U2, k, ny, nx, nxp, pl, C, rcls, xcls, d, ER, FR, t, slot):
+def _next_scalar(i, lo, hi):
+    """The next column after i that a row runs in scalar form: those outside its vectorized
+    span [lo, hi] of one class (lo > hi: none)."""
+    i += 1
+    if i >= lo and i <= hi:
+        return hi + 1
+    return i
+
+
+@njit(**_INL)
+def _plane_strain(U0, U1, U2, k, ny, nx, nxp, pl, C, rcls, rspan, pcls, d, ER, FR, t, slot):
     bk = np.uint64(k) * pl
     wb = np.uint64(slot) * pl
     for j in range(1, ny + 1):
         R = _rows9(bk - pl, bk, bk + pl, j, nxp)
         wr = wb + np.uint64(j) * nxp
-        cst = _cst(C, rcls[k, j])
-        for i in range(2, nx):
+        lo = rspan[k, j, 0]
+        hi = rspan[k, j, 1]
+        if lo <= hi:
+            cst = _cst(C, rcls[k, j])
+            for i in range(lo, hi + 1):
+                ii = np.uint64(i)
+                _a_point(U0, U1, U2, R, ii, cst, d, ER, FR, t, wr + ii)
+        i = _next_scalar(0, lo, hi)
+        while i <= nx:
             ii = np.uint64(i)
-            _a_point(U0, U1, U2, R, ii, cst, d, ER, FR, t, wr + ii)
-        for side in range(2 if nx > 1 else 1):
-            ii = np.uint64(1 if side == 0 else nx)
-            _a_point(U0, U1, U2, R, ii, _cst(C, xcls[k, j, side]), d, ER, FR, t, wr + ii)
+            _a_point(U0, U1, U2, R, ii, _cst(C, pcls[k, j, i]), d, ER, FR, t, wr + ii)
+            i = _next_scalar(i, lo, hi)
 
 
 @njit(**_INL)
-def _plane_shear(ER, t, k, ny, nx, nxp, pl, C, rcls, xcls, sm, s0, sp, QR):
+def _plane_shear(ER, t, k, ny, nx, nxp, pl, C, rcls, rspan, pcls, sm, s0, sp, QR, lptr, lcell, lC, lA):
     bm = np.uint64(sm) * pl
     b0 = np.uint64(s0) * pl
     bp = np.uint64(sp) * pl
     for j in range(1, ny + 1):
         R = _rows9(bm, b0, bp, j, nxp)
-        cst = _cst(C, rcls[k, j])
-        for i in range(2, nx):
+        lo = rspan[k, j, 0]
+        hi = rspan[k, j, 1]
+        if lo <= hi:
+            cst = _cst(C, rcls[k, j])
+            for i in range(lo, hi + 1):
+                ii = np.uint64(i)
+                _b_point(ER, t, R, ii, cst, QR, R[4] + ii)
+        i = _next_scalar(0, lo, hi)
+        while i <= nx:
             ii = np.uint64(i)
-            _b_point(ER, t, R, ii, cst, QR, R[4] + ii)
-        for side in range(2 if nx > 1 else 1):
-            ii = np.uint64(1 if side == 0 else nx)
-            _b_point(ER, t, R, ii, _cst(C, xcls[k, j, side]), QR, R[4] + ii)
+            _b_point(ER, t, R, ii, _cst(C, pcls[k, j, i]), QR, R[4] + ii)
+            i = _next_scalar(i, lo, hi)
+    # one-sided shear shares of this plane's particles: Q_i += (C_i eps_i) A_i^-1 (hybrid)
+    for q in range(lptr[k], lptr[k + 1]):
+        _one_sided(ER, QR, t, b0 + lcell[q], lC, lA, q)
+
+
+@njit(**_PT)
+def _one_sided(ER, QR, t, w, lC, lA, q):
+    """Q_i += (C_q eps_i) A_i^-1 at ring entry w (C_q: Voigt 6x6 row-major, as kernels._local_stiffness)."""
+    e0 = ER[t, 0, w]
+    e1 = ER[t, 1, w]
+    e2 = ER[t, 2, w]
+    e3 = ER[t, 3, w]
+    e4 = ER[t, 4, w]
+    e5 = ER[t, 5, w]
+    s00 = lC[q, 0] * e0 + lC[q, 1] * e1 + lC[q, 2] * e2 + lC[q, 3] * e3 + lC[q, 4] * e4 + lC[q, 5] * e5
+    s11 = lC[q, 6] * e0 + lC[q, 7] * e1 + lC[q, 8] * e2 + lC[q, 9] * e3 + lC[q, 10] * e4 + lC[q, 11] * e5
+    s22 = lC[q, 12] * e0 + lC[q, 13] * e1 + lC[q, 14] * e2 + lC[q, 15] * e3 + lC[q, 16] * e4 + lC[q, 17] * e5
+    s12 = lC[q, 18] * e0 + lC[q, 19] * e1 + lC[q, 20] * e2 + lC[q, 21] * e3 + lC[q, 22] * e4 + lC[q, 23] * e5
+    s02 = lC[q, 24] * e0 + lC[q, 25] * e1 + lC[q, 26] * e2 + lC[q, 27] * e3 + lC[q, 28] * e4 + lC[q, 29] * e5
+    s01 = lC[q, 30] * e0 + lC[q, 31] * e1 + lC[q, 32] * e2 + lC[q, 33] * e3 + lC[q, 34] * e4 + lC[q, 35] * e5
+    a00 = lA[q, 0]
+    a11 = lA[q, 1]
+    a22 = lA[q, 2]
+    a12 = lA[q, 3]
+    a02 = lA[q, 4]
+    a01 = lA[q, 5]
+    QR[t, 0, w] += s00 * a00 + s01 * a01 + s02 * a02
+    QR[t, 1, w] += s00 * a01 + s01 * a11 + s02 * a12
+    QR[t, 2, w] += s00 * a02 + s01 * a12 + s02 * a22
+    QR[t, 3, w] += s01 * a00 + s11 * a01 + s12 * a02
+    QR[t, 4, w] += s01 * a01 + s11 * a11 + s12 * a12
+    QR[t, 5, w] += s01 * a02 + s11 * a12 + s12 * a22
+    QR[t, 6, w] += s02 * a00 + s12 * a01 + s22 * a02
+    QR[t, 7, w] += s02 * a01 + s12 * a11 + s22 * a12
+    QR[t, 8, w] += s02 * a02 + s12 * a12 + s22 * a22
 
 
 @njit(**_INL)
-def _plane_force(QR, FR, t, k, ny, nx, nxp, pl, C, rcls, xcls, d, sm, s0, sp, F):
+def _plane_force(QR, FR, t, k, ny, nx, nxp, pl, C, rcls, rspan, pcls, d, sm, s0, sp, F):
     bm = np.uint64(sm) * pl
     b0 = np.uint64(s0) * pl
     bp = np.uint64(sp) * pl
@@ -368,13 +423,18 @@ def _plane_force(QR, FR, t, k, ny, nx, nxp, pl, C, rcls, xcls, d, sm, s0, sp, F)
     for j in range(1, ny + 1):
         R = _rows9(bm, b0, bp, j, nxp)
         wr = bk + np.uint64(j) * nxp
-        cst = _cst(C, rcls[k, j])
-        for i in range(2, nx):
+        lo = rspan[k, j, 0]
+        hi = rspan[k, j, 1]
+        if lo <= hi:
+            cst = _cst(C, rcls[k, j])
+            for i in range(lo, hi + 1):
+                ii = np.uint64(i)
+                _c_point(QR, FR, t, R, ii, cst, d, R[4] + ii, F, wr + ii)
+        i = _next_scalar(0, lo, hi)
+        while i <= nx:
             ii = np.uint64(i)
-            _c_point(QR, FR, t, R, ii, cst, d, R[4] + ii, F, wr + ii)
-        for side in range(2 if nx > 1 else 1):
-            ii = np.uint64(1 if side == 0 else nx)
-            _c_point(QR, FR, t, R, ii, _cst(C, xcls[k, j, side]), d, R[4] + ii, F, wr + ii)
+            _c_point(QR, FR, t, R, ii, _cst(C, pcls[k, j, i]), d, R[4] + ii, F, wr + ii)
+            i = _next_scalar(i, lo, hi)
 
 
 @njit(**_INL)
@@ -386,7 +446,7 @@ def _zero_slot(A, t, slot, pl):
 
 
 @njit(**_CHUNK)
-def _stencil_force(U, F, nx, ny, nz, nxp, d, C, rcls, xcls, slabs, ER, FR, QR, lo, hi):
+def _stencil_force(U, F, nx, ny, nz, nxp, d, C, rcls, rspan, pcls, slabs, ER, FR, QR, lptr, lcell, lC, lA, lo, hi):
     """F = -K U on the padded grid (U, F: (3, >= (nz+2)(ny+2)nxp)).
 
     A loop over z-slabs [lo, hi) (one chunk per thread); in its slab [k0, k1) a thread runs a wavefront over
@@ -411,22 +471,88 @@ def _stencil_force(U, F, nx, ny, nz, nxp, d, C, rcls, xcls, slabs, ER, FR, QR, l
                     _zero_slot(ER, t, ka % 3, pl_i)
                     _zero_slot(FR, t, ka % 3, pl_i)
                 else:
-                    _plane_strain(U0, U1, U2, ka, ny, nx, nxp_u, pl, C, rcls, xcls, d, ER, FR, t, ka % 3)
+                    _plane_strain(U0, U1, U2, ka, ny, nx, nxp_u, pl, C, rcls, rspan, pcls, d, ER, FR, t, ka % 3)
             kb = s
             if kb >= k0 - 1:
                 if kb < 1 or kb > nz:
                     _zero_slot(QR, t, kb % 3, pl_i)
                 else:
-                    _plane_shear(ER, t, kb, ny, nx, nxp_u, pl, C, rcls, xcls, (kb - 1) % 3, kb % 3, (kb + 1) % 3, QR)
+                    _plane_shear(
+                        ER,
+                        t,
+                        kb,
+                        ny,
+                        nx,
+                        nxp_u,
+                        pl,
+                        C,
+                        rcls,
+                        rspan,
+                        pcls,
+                        (kb - 1) % 3,
+                        kb % 3,
+                        (kb + 1) % 3,
+                        QR,
+                        lptr,
+                        lcell,
+                        lC,
+                        lA,
+                    )
             kc = s - 1
             if kc >= k0 and kc < k1:
-                _plane_force(QR, FR, t, kc, ny, nx, nxp_u, pl, C, rcls, xcls, d, (kc - 1) % 3, kc % 3, (kc + 1) % 3, F)
+                _plane_force(
+                    QR, FR, t, kc, ny, nx, nxp_u, pl, C, rcls, rspan, pcls, d, (kc - 1) % 3, kc % 3, (kc + 1) % 3, F
+                )
 
 
-def stencil_force(U, F, nx, ny, nz, nxp, d, C, rcls, xcls, slabs, ER, FR, QR):
+def stencil_force(U, F, nx, ny, nz, nxp, d, C, rcls, rspan, pcls, slabs, ER, FR, QR, lptr, lcell, lC, lA):
     """F = -K U on the padded grid: one z-slab per thread (:mod:`workers`)."""
     cost = np.diff(slabs) * (ny * nx)
-    workers.run(_stencil_force, workers.Chunks(cost), U, F, nx, ny, nz, nxp, d, C, rcls, xcls, slabs, ER, FR, QR)
+    workers.run(
+        _stencil_force,
+        workers.Chunks(cost),
+        U,
+        F,
+        nx,
+        ny,
+        nz,
+        nxp,
+        d,
+        C,
+        rcls,
+        rspan,
+        pcls,
+        slabs,
+        ER,
+        FR,
+        QR,
+        lptr,
+        lcell,
+        lC,
+        lA,
+    )
+
+
+@njit(**_CHUNK)
+def _strain_points(U, cells, ny, nxp, d, C, pcls, E, FN, lo, hi):
+    """Pass A at the listed grid cells: strain into E[0, :, q], normal force into FN[0, :, q]."""
+    U0 = U[0]
+    U1 = U[1]
+    U2 = U[2]
+    nxp_u = np.uint64(nxp)
+    pl = np.uint64((ny + 2) * nxp)
+    for q in range(lo, hi):
+        c = cells[q]
+        k = c // pl
+        j = (c - k * pl) // nxp_u
+        i = c - k * pl - j * nxp_u
+        R = _rows9((k - _U1) * pl, k * pl, (k + _U1) * pl, j, nxp_u)
+        _a_point(U0, U1, U2, R, i, _cst(C, pcls[k, j, i]), d, E, FN, 0, np.uint64(q))
+
+
+def strain_points(U, cells, ny, nxp, d, C, pcls, E, FN):
+    """:func:`_strain_points` over threads."""
+    workers.run_items(_strain_points, cells.shape[0], U, cells, ny, nxp, d, C, pcls, E, FN)
 
 
 @njit(**_CHUNK)
@@ -594,12 +720,19 @@ class StencilPlan:
     d: float
     idx: np.ndarray  # (n,) int64 flat grid cell of every particle (caller order)
     C: np.ndarray  # (ncls, NCONST) class constants
-    rcls: np.ndarray  # (nz+2, ny+2) class of the x-interior of each grid row
-    xcls: np.ndarray  # (nz+2, ny+2, 2) classes of the two x-end particles
+    rcls: np.ndarray  # (nz+2, ny+2) class of the vectorized span of each grid row
+    rspan: np.ndarray  # (nz+2, ny+2, 2) that span [lo, hi] of columns (lo > hi: none); the rest runs scalar
+    pcls: np.ndarray  # (nz+2, ny+2, nxp) int32 class of every grid cell (x-ends, mixed rows)
     slabs: np.ndarray  # (t+1,) z-plane ranges of the per-thread wavefronts
     ER: np.ndarray  # (t, 6, 3 pl) strain rings (3 planes)
     FR: np.ndarray  # (t, 3, 3 pl) normal-force rings
     QR: np.ndarray  # (t, 9, 3 pl) Q rings
+    # one-sided shear shares (hybrid formulation), sorted by z-plane: particles lptr[k]:lptr[k+1]
+    # are in plane k, at cell lcell (within the plane), S_i += lC eps_i, A_i^-1 = lA
+    lptr: np.ndarray = field(default_factory=lambda: np.zeros(1, np.int64))
+    lcell: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint64))
+    lC: np.ndarray = field(default_factory=lambda: np.zeros((0, 36)))
+    lA: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
 
     @property
     def n(self) -> int:
@@ -639,12 +772,27 @@ class StencilPlan:
             self.d,
             self.C,
             self.rcls,
-            self.xcls,
+            self.rspan,
+            self.pcls,
             self.slabs,
             self.ER,
             self.FR,
             self.QR,
+            self.lptr,
+            self.lcell,
+            self.lC,
+            self.lA,
         )
+
+    def strain_at(self, U: np.ndarray, cells: np.ndarray) -> np.ndarray:
+        """(k, 6) strain (xx, yy, zz, yz, xz, xy) of the grid field U at the grid cells ``cells``
+        (pass A of the stencil at those points only)."""
+        cells = np.ascontiguousarray(cells, np.uint64)
+        k = cells.shape[0]
+        E = np.zeros((1, 6, k))
+        FN = np.zeros((1, 3, k))
+        strain_points(U, cells, self.ny, self.nxp, self.d, self.C, self.pcls, E, FN)
+        return E[0].T.copy()
 
     def internal_force(self, u: np.ndarray, f: np.ndarray) -> None:
         """Region-style call: flat u (caller order) -> flat f (converts both ways; for tests)."""
@@ -654,12 +802,16 @@ class StencilPlan:
         f.reshape(self.n, 3)[:] = self.from_grid(F)
 
 
-def stencil_plan(X, grid_index, indptr, nbr, kn, ks, diameter, n_threads: int | None = None, vol=None) -> StencilPlan:
+def stencil_plan(
+    X, grid_index, indptr, nbr, kn, ks, diameter, n_threads: int | None = None, vol=None, one_sided=None
+) -> StencilPlan:
     """Build the stencil plan of a box-aligned 6+12 lattice from its CSR arrays.
 
     ``kn``/``ks`` are the per-entry stiffnesses of the CSR path (e.g. ParticleRegion.kn/ks) and
-    ``vol`` the per-particle volumetric stiffness (ParticleRegion.vol_stiffness; None: zeros);
-    they are taken over as they are. Raises ValueError if the particles do not fill a box of
+    ``vol`` the per-particle volumetric stiffness (ParticleRegion.vol_stiffness; None: zeros),
+    ``one_sided`` the hybrid's one-sided shear shares (ParticleRegion.one_sided: particle, kappa,
+    dx); they are taken over as they are. Rows whose x-interior mixes bond classes (the hybrid's
+    volumetric particles beside box edges) run scalar, each particle with its own class. Raises ValueError if the particles do not fill a box of
     the grid, the lattice is rotated, or the bonds are not the complete 6+12 set of the box.
     """
     X = np.asarray(X, np.float64)
@@ -711,17 +863,9 @@ def stencil_plan(X, grid_index, indptr, nbr, kn, ks, diameter, n_threads: int | 
     pos = gi - lo + 1  # padded coordinates
     idx = (pos[:, 2] * ny2 + pos[:, 1]) * nxp + pos[:, 0]
     m = soa_stride(nz2 * ny2 * nxp)
-    grid_cls = np.full((nz2, ny2, nxp), -1, np.int64)
+    grid_cls = np.zeros((nz2, ny2, nxp), np.int32)
     grid_cls[pos[:, 2], pos[:, 1], pos[:, 0]] = cls
-    rcls = np.zeros((nz2, ny2), np.int64)
-    xcls = np.zeros((nz2, ny2, 2), np.int64)
-    if nx >= 3:
-        seg = grid_cls[:, :, 2:nx]
-        rcls[1:-1, 1:-1] = seg[1:-1, 1:-1, 0]
-        if np.any(seg[1:-1, 1:-1] != seg[1:-1, 1:-1, :1]):
-            raise ValueError("stencil path: the x-interior of a grid row mixes bond classes")
-    xcls[1:-1, 1:-1, 0] = grid_cls[1:-1, 1:-1, 1]
-    xcls[1:-1, 1:-1, 1] = grid_cls[1:-1, 1:-1, nx]
+    rcls, rspan = _row_spans(grid_cls, nx)
     pl = ny2 * nxp
     t = numba.config.NUMBA_NUM_THREADS if n_threads is None else int(n_threads)
     t = max(1, min(t, nz))
@@ -737,26 +881,63 @@ def stencil_plan(X, grid_index, indptr, nbr, kn, ks, diameter, n_threads: int | 
         idx=idx.astype(np.int64),
         C=C,
         rcls=rcls,
-        xcls=xcls,
+        rspan=rspan,
+        pcls=grid_cls,
         slabs=slabs,
         ER=np.zeros((t, 6, r)),
         FR=np.zeros((t, 3, r)),
         QR=np.zeros((t, 9, r)),
+        **_one_sided_lists(one_sided, pos, nz2, nxp * ny2, ny2, nxp, C[cls]),
     )
 
 
+def _row_spans(grid_cls: np.ndarray, nx: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per grid row: the class of its middle particle and the widest span [lo, hi] of columns
+    around it with that class, excluding the two x-ends (the hybrid's volumetric particles beside
+    box edges give rows whose ends differ over a few particles; those run scalar)."""
+    nz2, ny2 = grid_cls.shape[:2]
+    rcls = np.zeros((nz2, ny2), np.int64)
+    rspan = np.zeros((nz2, ny2, 2), np.int64)
+    rspan[:, :, 0] = 1
+    if nx < 3:
+        return rcls, rspan
+    seg = grid_cls[1:-1, 1:-1, 2:nx]  # columns 2..nx-1
+    mid = (nx - 2) // 2
+    c = seg[:, :, mid]
+    eq = seg == c[:, :, None]
+    left = np.cumprod(eq[:, :, mid::-1], axis=2).sum(axis=2)  # equal columns from mid leftwards
+    right = np.cumprod(eq[:, :, mid:], axis=2).sum(axis=2)
+    rcls[1:-1, 1:-1] = c
+    rspan[1:-1, 1:-1, 0] = 2 + mid - left + 1
+    rspan[1:-1, 1:-1, 1] = 2 + mid + right - 1
+    return rcls, rspan
+
+
+def _one_sided_lists(one_sided, pos, nz2, pl, ny2, nxp, Cp) -> dict:
+    """The plan's one-sided arrays (lptr, lcell, lC, lA) from (particle, kappa, dx), sorted by plane."""
+    if one_sided is None or len(one_sided[0]) == 0:
+        return {}
+    from dlsm_plugin.bonds.dlsm.formulation import one_sided_matrices
+
+    parts, Cm = one_sided_matrices(*one_sided)
+    p = pos[parts]
+    order = np.argsort(p[:, 2], kind="stable")
+    parts, Cm, p = parts[order], Cm[order], p[order]
+    return {
+        "lptr": np.searchsorted(p[:, 2], np.arange(nz2 + 1)).astype(np.int64),
+        "lcell": (p[:, 1] * nxp + p[:, 0]).astype(np.uint64),
+        "lC": np.ascontiguousarray(Cm),
+        "lA": np.ascontiguousarray(Cp[parts][:, C_AI : C_AI + 6]),
+    }
+
+
 def stencil_plan_from_region(region, n_threads: int | None = None) -> StencilPlan:
-    """Stencil plan of a :class:`~dlsm_plugin.regions.particles.ParticleRegion` (box, no joints/ghosts)."""
+    """Stencil plan of a :class:`~dlsm_plugin.regions.particles.ParticleRegion` (box, no joints/ghosts;
+    the hybrid's one-sided shear shares included)."""
     if getattr(region, "pairs", None) is not None and region.pairs.i.size:
         raise ValueError("stencil path: the region has joint bonds; use the CSR path")
     if getattr(region, "n_owned", region.n_particles) != region.n_particles:
         raise ValueError("stencil path: the region has periodic ghosts; use the CSR path")
-    one = getattr(region, "one_sided", None)
-    if one is not None and len(one[0]):
-        raise ValueError(
-            "stencil path: the region has one-sided shear shares (hybrid formulation with "
-            "paper and volumetric particles); use the CSR path or [lattice] shear = 'paper'"
-        )
     lat = region.lattice
     return stencil_plan(
         region.X,
@@ -768,6 +949,7 @@ def stencil_plan_from_region(region, n_threads: int | None = None) -> StencilPla
         lat.diameter,
         n_threads=n_threads,
         vol=getattr(region, "vol_stiffness", None),
+        one_sided=getattr(region, "one_sided", None),
     )
 
 
