@@ -5,11 +5,12 @@
 The large-models box (benchmarks/setup_speed.py ``box_scene``: 0.1 x 0.2 x 0.1 m, the paper's
 rock, 100 kHz half-sine from ymax, the other five faces viscous, hybrid formulation, 2e-5 s) is
 built once; then ``Simulation(scene, region).run()`` alternately with ``[solver] path = "csr"``
-and ``"stencil"`` (``--repeat`` runs each, one step ``dt`` for all: the csr run's, times 0.999),
-each run's ``particle_steps_per_s`` from its summary (the whole run loop: forces, sources,
-dashpots, update, probes, run guard); then ``dlsm bench``'s csr figure
-(:func:`dlsm_plugin.validation.bench.run_bench`, a box of the same particle count) in the same
-process. Prints medians, the ratios and the largest relative probe difference between the paths.
+and ``"stencil"`` in ``--repeat`` rounds (one step ``dt`` for all: the csr run's times 0.999; the
+critical step estimated once), each run's ``particle_steps_per_s`` from its summary (the whole
+run loop: forces, sources, dashpots, update, probes, run guard), and in each round ``dlsm
+bench``'s csr figure (:func:`dlsm_plugin.validation.bench.measure_path` on the bench's box of the
+same particle count, at the run's thread count). Prints medians, the ratios (of the medians, and
+the median of each round's ratio) and the largest relative probe difference between the paths.
 """
 
 from __future__ import annotations
@@ -62,6 +63,7 @@ def run_once(region, d: float, path: str, dt: float | None, stepping: str = "aut
         "wall_s": s["wall_time_s"],
         "n_steps": s["n_steps"],
         "dt": sim.dt,
+        "dt_critical": sim.dt_critical,
         "setup_s": setup,
         "probes": res.probes,
     }
@@ -99,35 +101,48 @@ def main(argv=None) -> int:
     print(f"{n} particles, d = {args.d:g} m, {numba.get_num_threads()} threads, build {build:.1f} s, load {load0:.2f}")
     first = run_once(region, args.d, "csr", None)  # also compiles; fixes dt for every run
     dt = 0.999 * first["dt"]
+    dt_critical = first["dt_critical"]
+    region.stable_dt = lambda *a, **k: dt_critical  # estimated once (power iteration, ~200 forces)
+    from dlsm_plugin.validation.bench import box_arrays, box_shape, measure_path
+
+    t = numba.get_num_threads()
+    box = box_arrays(box_shape(n), d=1e-3)  # dlsm bench's box of about n particles
     variants = [("csr", "csr", "auto"), ("stencil", "stencil", "auto")]
     if args.per_step:
         variants.append(("stencil per-step", "stencil", "python"))
     runs: dict[str, list] = {name: [] for name, _, _ in variants}
+    bench: list[float] = []
     probes: dict = {}
-    for _ in range(args.repeat):
+    for k in range(args.repeat):
         for name, path, stepping in variants:
             r = run_once(region, args.d, path, dt, stepping)
             assert r["path"] == path, r["path"]
-            runs[name].append(r)
+            runs[name].append(r["particle_steps_per_s"])
             probes.setdefault(name, r["probes"])
             print(
                 f"  {name:16s} {r['particle_steps_per_s'] / 1e6:7.2f} M particle-steps/s ({r['stepping']} stepping) "
-                f"({r['n_steps']} steps, {r['wall_s']:.2f} s; plan + dt estimate {r['setup_s']:.1f} s)",
+                f"({r['n_steps']} steps, {r['wall_s']:.2f} s; plan {r['setup_s']:.1f} s)",
                 flush=True,
             )
-    del region
-    gc.collect()
-    from dlsm_plugin.validation.bench import run_bench
-
-    t = numba.get_num_threads()
-    bench = run_bench(n, paths=("csr",), threads=(t,), repeats=args.bench_repeats, compile_check=False)
-    b = bench["particle_steps_per_s"]
-    med = {p: float(np.median([r["particle_steps_per_s"] for r in rs])) for p, rs in runs.items()}
+        b = measure_path("csr", box, threads=(t,), repeats=args.bench_repeats)["threads"][str(t)]
+        bench.append(b["particle_steps_per_s"])
+        gc.collect()
+        print(
+            f"  csr bench        {bench[-1] / 1e6:7.2f} M particle-steps/s ({box.n} particles, {t} threads); "
+            f"round {k + 1}: stencil run / csr bench {runs['stencil'][-1] / bench[-1]:.2f}, load {os.getloadavg()[0]:.2f}",
+            flush=True,
+        )
+    bmed = float(np.median(bench))
+    med = {p: float(np.median(v)) for p, v in runs.items()}
+    per_round = {p: float(np.median(np.array(v) / np.array(bench))) for p, v in runs.items()}
     diff = probe_difference(probes["csr"], probes["stencil"])
     load1 = os.getloadavg()[0]
-    print(f"csr bench ({bench['n_particles']} particles, {t} threads): {b / 1e6:.2f} M particle-steps/s")
+    print(f"csr bench median {bmed / 1e6:.2f} M particle-steps/s")
     for name in runs:
-        print(f"run {name:16s} median {med[name] / 1e6:.2f} M/s  = {med[name] / b:.2f} x the csr bench")
+        print(
+            f"run {name:16s} median {med[name] / 1e6:.2f} M/s = {med[name] / bmed:.2f} x the csr bench "
+            f"(median of the rounds' ratios {per_round[name]:.2f})"
+        )
     print(f"stencil / csr run: {med['stencil'] / med['csr']:.2f}x; probes differ by {diff:.2e} (relative)")
     print(f"load {load0:.2f} -> {load1:.2f}")
     if args.json:
@@ -135,10 +150,12 @@ def main(argv=None) -> int:
             "n_particles": n,
             "d": args.d,
             "threads": t,
-            "runs": {p: [r["particle_steps_per_s"] for r in rs] for p, rs in runs.items()},
+            "runs": runs,
+            "csr_bench": bench,
             "median": med,
-            "csr_bench": b,
-            "ratio_to_bench": {p: v / b for p, v in med.items()},
+            "csr_bench_median": bmed,
+            "ratio_to_bench": {p: v / bmed for p, v in med.items()},
+            "median_round_ratio_to_bench": per_round,
             "probe_difference": diff,
             "load": [load0, load1],
         }

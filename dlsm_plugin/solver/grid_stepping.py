@@ -50,8 +50,8 @@ class GridStepper:
         self.plan = plan
         st = plan.st
         self.st = st
-        self.U, self.F = plan.U, plan.F  # the force's own grid fields (strain() reads U)
-        self.V = st.field()
+        self.U, self.V = st.field(), st.field()  # the state u, v on the grid
+        self.F = plan.F
         self.A = st.to_grid(integ._a)
         self.B = st.to_grid(integ._b)
         self.src = [(st.idx[np.asarray(s.particles)], s) for s in region.sources]
@@ -103,6 +103,8 @@ class GridStepper:
                 u_rec[q] = U[:, cells].T
                 vb_rec[q] = V[:, cells].T
                 e_rec[q] = st.strain_at(U, cells)
+            if j == n1 - n0 - 1:  # the plan's strain() is that of the last force evaluation
+                np.copyto(self.plan.U, U)
             central_difference_update(u_flat, v_flat, f_flat, a_flat, b_flat, dt)
             if record[j]:
                 va_rec[q] = V[:, cells].T

@@ -288,17 +288,23 @@ def test_plan_matches_row_kernels(kind, shear):
 
 def test_stencil_equals_csr(dlsm_box, dlsm_plan):
     box, plan = dlsm_box, dlsm_plan
-    if box.shear == "hybrid":
-        with pytest.raises(ValueError, match="one-sided"):
-            S.stencil_plan_from_region(box)
-        return
     st = S.stencil_plan_from_region(box, n_threads=2)
+    if box.shear == "hybrid":
+        # the volumetric particles beside the edges give rows of mixed classes (scalar outside a
+        # uniform span) and one-sided shear shares, both in the stencil now
+        assert st.lcell.size == np.unique(box.one_sided[0]).size > 0
+        assert np.any(st.rspan[1:-1, 1:-1, 0] > 2)
     rng = np.random.default_rng(5)
     u = rng.standard_normal(box.n_dof) * 1e-6
     f_csr = _force(plan, u)
     f_st = np.zeros_like(u)
     st.internal_force(u, f_st)
     assert _rel(f_st, f_csr) < 1e-12
+    assert _rel(f_st, _ref_force(box, u)) < 1e-12
+    # the strain at any particles: pass A at those points, as the csr plan's of the same u
+    pick = np.array([0, 5, box.n_particles // 2, box.n_particles - 1])
+    eps = st.strain_at(st.to_grid(u), st.idx[pick])
+    np.testing.assert_allclose(eps, plan.strain(pick), rtol=0, atol=1e-12 * np.abs(plan.strain()).max())
     # grid round trip and the grid update: ghosts stay zero
     U = st.to_grid(u)
     np.testing.assert_array_equal(st.from_grid(U).reshape(-1), u)

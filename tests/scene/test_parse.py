@@ -168,3 +168,33 @@ def test_probe_outside_by_round_off_is_on_the_face():
     data["probes"][0]["point"][1] = 0.01 + 1e-6 * d  # beyond round-off: outside
     with pytest.raises(SceneError, match=r"probes\[0\]\.point = .*must lie inside domain\.box"):
         parse_scene(data)
+
+
+def test_solver_path_defaults_to_auto_and_is_checked():
+    plain = {k: v for k, v in copy.deepcopy(VALID).items() if k != "joints"}
+    assert parse_scene(plain).solver_path == "auto"
+    for value in ("csr", "stencil", "auto"):
+        assert parse_scene({**plain, "solver": {"path": value}}).solver_path == value
+    with pytest.raises(SceneError, match=r"solver\.path.*allowed: auto, csr, stencil"):
+        parse_scene({**copy.deepcopy(VALID), "solver": {"path": "fast"}})
+    with pytest.raises(SceneError, match=r"solver\.paht.*did you mean 'path'"):
+        parse_scene({**copy.deepcopy(VALID), "solver": {"paht": "csr"}})
+
+
+@pytest.mark.parametrize(
+    "change, why",
+    [
+        ({"joints": [{"point": [0, 0.005, 0], "normal": [0, 1, 0], "kn": 1e12, "ks": 1e12}]}, "joints"),
+        ({"lattice": {"diameter": 1e-3, "rotation_deg": 30.0}}, "not axis-aligned"),
+        ({"lattice": {"diameter": 1e-3, "jitter": 0.1}}, "irregular"),
+        ({"boundaries": {f"x{e}": "periodic" for e in ("min", "max")}}, "periodic faces"),
+    ],
+    ids=["joints", "rotated", "jitter", "periodic"],
+)
+def test_stencil_path_is_refused_with_the_reason(change, why):
+    plain = {k: v for k, v in copy.deepcopy(VALID).items() if k != "joints"}
+    scene = {**plain, **change, "solver": {"path": "stencil"}}
+    with pytest.raises(SceneError, match=rf"solver\.path.*stencil path cannot run this model.*{why}"):
+        parse_scene(scene)
+    scene["solver"]["path"] = "auto"  # auto takes the csr path there
+    assert parse_scene(scene).solver_path == "auto"

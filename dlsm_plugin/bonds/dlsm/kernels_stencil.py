@@ -29,7 +29,7 @@ values bit for bit) and checked to be a pure function of the class.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numba
 import numpy as np
@@ -727,12 +727,12 @@ class StencilPlan:
     ER: np.ndarray  # (t, 6, 3 pl) strain rings (3 planes)
     FR: np.ndarray  # (t, 3, 3 pl) normal-force rings
     QR: np.ndarray  # (t, 9, 3 pl) Q rings
-    # one-sided shear shares (hybrid formulation), sorted by z-plane: particles lptr[k]:lptr[k+1]
-    # are in plane k, at cell lcell (within the plane), S_i += lC eps_i, A_i^-1 = lA
-    lptr: np.ndarray = field(default_factory=lambda: np.zeros(1, np.int64))
-    lcell: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint64))
-    lC: np.ndarray = field(default_factory=lambda: np.zeros((0, 36)))
-    lA: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
+    # one-sided shear shares (hybrid formulation), sorted by z-plane: entries lptr[k]:lptr[k+1]
+    # ((nz+3,)) are in plane k, at cell lcell (within the plane), S_i += lC eps_i, A_i^-1 = lA
+    lptr: np.ndarray
+    lcell: np.ndarray
+    lC: np.ndarray
+    lA: np.ndarray
 
     @property
     def n(self) -> int:
@@ -887,7 +887,7 @@ def stencil_plan(
         ER=np.zeros((t, 6, r)),
         FR=np.zeros((t, 3, r)),
         QR=np.zeros((t, 9, r)),
-        **_one_sided_lists(one_sided, pos, nz2, nxp * ny2, ny2, nxp, C[cls]),
+        **_one_sided_lists(one_sided, pos, nz2, nxp, C[cls]),
     )
 
 
@@ -913,10 +913,16 @@ def _row_spans(grid_cls: np.ndarray, nx: int) -> tuple[np.ndarray, np.ndarray]:
     return rcls, rspan
 
 
-def _one_sided_lists(one_sided, pos, nz2, pl, ny2, nxp, Cp) -> dict:
+def _one_sided_lists(one_sided, pos, nz2, nxp, Cp) -> dict:
     """The plan's one-sided arrays (lptr, lcell, lC, lA) from (particle, kappa, dx), sorted by plane."""
     if one_sided is None or len(one_sided[0]) == 0:
-        return {}
+        z = np.zeros(0, np.int64)
+        return {
+            "lptr": np.zeros(nz2 + 1, np.int64),
+            "lcell": z.astype(np.uint64),
+            "lC": np.zeros((0, 36)),
+            "lA": np.zeros((0, 6)),
+        }
     from dlsm_plugin.bonds.dlsm.formulation import one_sided_matrices
 
     parts, Cm = one_sided_matrices(*one_sided)
