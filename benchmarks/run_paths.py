@@ -40,8 +40,10 @@ PROBES = [
 ]
 
 
-def scene_for(d: float, path: str, dt: float | None = None):
+def scene_for(d: float, path: str, dt: float | None = None, duration: float | None = None):
     raw = box_scene(d)
+    if duration is not None:
+        raw["time"]["duration"] = duration
     raw["solver"] = {"path": path}
     raw["probes"] = PROBES
     if dt is not None:
@@ -49,10 +51,11 @@ def scene_for(d: float, path: str, dt: float | None = None):
     return parse_scene(raw)
 
 
-def run_once(region, d: float, path: str, dt: float | None, stepping: str = "auto") -> dict:
+def run_once(region, d: float, path: str, dt: float | None, stepping: str = "auto", duration=None) -> dict:
     """One run of the scene on ``path`` (the region reused); its summary and probes."""
     t0 = time.perf_counter()
-    sim = Simulation(scene_for(d, path, dt), region=region, stepping=stepping)
+    sim = Simulation(scene_for(d, path, dt, duration), region=region, stepping=stepping)
+    region.plan  # noqa: B018  (built here, not inside the timed run)
     setup = time.perf_counter() - t0
     res = sim.run(progress=False)
     s = res.summary
@@ -87,6 +90,7 @@ def main(argv=None) -> int:
     ap.add_argument("--d", type=float, default=1e-3, help="particle spacing [m] (1e-3: 2.05e6 particles)")
     ap.add_argument("--repeat", type=int, default=3, help="runs per path (alternating)")
     ap.add_argument("--bench-repeats", type=int, default=11)
+    ap.add_argument("--duration", type=float, default=None, help="simulated time [s] (default the scene's 2e-5 s)")
     ap.add_argument("--json", type=str, default="", help="also write the figures to this file")
     ap.add_argument(
         "--per-step", action="store_true", help="also run the stencil step by step (converting u and f every step)"
@@ -115,7 +119,7 @@ def main(argv=None) -> int:
     probes: dict = {}
     for k in range(args.repeat):
         for name, path, stepping in variants:
-            r = run_once(region, args.d, path, dt, stepping)
+            r = run_once(region, args.d, path, dt, stepping, args.duration)
             assert r["path"] == path, r["path"]
             runs[name].append(r["particle_steps_per_s"])
             probes.setdefault(name, r["probes"])

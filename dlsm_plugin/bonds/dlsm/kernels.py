@@ -518,39 +518,44 @@ def _runs_volumetric(E, r0, r1, ra, CV, Q, lo, hi):
             Q[8, i] = c * a22
 
 
+@njit(**_PT)
+def one_sided_q(e0, e1, e2, e3, e4, e5, C, k, Ai):
+    """The 9 components of (C_k eps) A_k^-1 (a one-sided shear share's Q; C (k, 36) Voigt 6x6
+    row-major, Ai (k, 6) A^-1 as xx, yy, zz, yz, xz, xy)."""
+    s00 = C[k, 0] * e0 + C[k, 1] * e1 + C[k, 2] * e2 + C[k, 3] * e3 + C[k, 4] * e4 + C[k, 5] * e5
+    s11 = C[k, 6] * e0 + C[k, 7] * e1 + C[k, 8] * e2 + C[k, 9] * e3 + C[k, 10] * e4 + C[k, 11] * e5
+    s22 = C[k, 12] * e0 + C[k, 13] * e1 + C[k, 14] * e2 + C[k, 15] * e3 + C[k, 16] * e4 + C[k, 17] * e5
+    s12 = C[k, 18] * e0 + C[k, 19] * e1 + C[k, 20] * e2 + C[k, 21] * e3 + C[k, 22] * e4 + C[k, 23] * e5
+    s02 = C[k, 24] * e0 + C[k, 25] * e1 + C[k, 26] * e2 + C[k, 27] * e3 + C[k, 28] * e4 + C[k, 29] * e5
+    s01 = C[k, 30] * e0 + C[k, 31] * e1 + C[k, 32] * e2 + C[k, 33] * e3 + C[k, 34] * e4 + C[k, 35] * e5
+    a00 = Ai[k, 0]
+    a11 = Ai[k, 1]
+    a22 = Ai[k, 2]
+    a12 = Ai[k, 3]
+    a02 = Ai[k, 4]
+    a01 = Ai[k, 5]
+    return (
+        s00 * a00 + s01 * a01 + s02 * a02,
+        s00 * a01 + s01 * a11 + s02 * a12,
+        s00 * a02 + s01 * a12 + s02 * a22,
+        s01 * a00 + s11 * a01 + s12 * a02,
+        s01 * a01 + s11 * a11 + s12 * a12,
+        s01 * a02 + s11 * a12 + s12 * a22,
+        s02 * a00 + s12 * a01 + s22 * a02,
+        s02 * a01 + s12 * a11 + s22 * a12,
+        s02 * a02 + s12 * a12 + s22 * a22,
+    )
+
+
 @njit(**_CHUNK)
 def _local_stiffness(E, idx, C, Ai, Q, lo, hi):
     """Q_i += (C_k eps_i) A_i^-1 for listed particles i = idx[k] (one-sided shear shares of the
     hybrid formulation; C (k, 36) Voigt 6x6 row-major, Ai (k, 6) A^-1; E (6, n), Q (9, n))."""
     for k in range(lo, hi):
         i = idx[k]
-        e0 = E[0, i]
-        e1 = E[1, i]
-        e2 = E[2, i]
-        e3 = E[3, i]
-        e4 = E[4, i]
-        e5 = E[5, i]
-        s00 = C[k, 0] * e0 + C[k, 1] * e1 + C[k, 2] * e2 + C[k, 3] * e3 + C[k, 4] * e4 + C[k, 5] * e5
-        s11 = C[k, 6] * e0 + C[k, 7] * e1 + C[k, 8] * e2 + C[k, 9] * e3 + C[k, 10] * e4 + C[k, 11] * e5
-        s22 = C[k, 12] * e0 + C[k, 13] * e1 + C[k, 14] * e2 + C[k, 15] * e3 + C[k, 16] * e4 + C[k, 17] * e5
-        s12 = C[k, 18] * e0 + C[k, 19] * e1 + C[k, 20] * e2 + C[k, 21] * e3 + C[k, 22] * e4 + C[k, 23] * e5
-        s02 = C[k, 24] * e0 + C[k, 25] * e1 + C[k, 26] * e2 + C[k, 27] * e3 + C[k, 28] * e4 + C[k, 29] * e5
-        s01 = C[k, 30] * e0 + C[k, 31] * e1 + C[k, 32] * e2 + C[k, 33] * e3 + C[k, 34] * e4 + C[k, 35] * e5
-        a00 = Ai[k, 0]
-        a11 = Ai[k, 1]
-        a22 = Ai[k, 2]
-        a12 = Ai[k, 3]
-        a02 = Ai[k, 4]
-        a01 = Ai[k, 5]
-        Q[0, i] += s00 * a00 + s01 * a01 + s02 * a02
-        Q[1, i] += s00 * a01 + s01 * a11 + s02 * a12
-        Q[2, i] += s00 * a02 + s01 * a12 + s02 * a22
-        Q[3, i] += s01 * a00 + s11 * a01 + s12 * a02
-        Q[4, i] += s01 * a01 + s11 * a11 + s12 * a12
-        Q[5, i] += s01 * a02 + s11 * a12 + s12 * a22
-        Q[6, i] += s02 * a00 + s12 * a01 + s22 * a02
-        Q[7, i] += s02 * a01 + s12 * a11 + s22 * a12
-        Q[8, i] += s02 * a02 + s12 * a12 + s22 * a22
+        dq = one_sided_q(E[0, i], E[1, i], E[2, i], E[3, i], E[4, i], E[5, i], C, k, Ai)
+        for c in range(9):
+            Q[c, i] += dq[c]
 
 
 @njit(**_CHUNK)
@@ -785,6 +790,7 @@ __all__ = [
     "add_shear_forces",
     "gather_soa",
     "inverse_fit_matrices",
+    "one_sided_q",
     "shear_stress_pass",
     "strain_and_normal_forces",
 ]

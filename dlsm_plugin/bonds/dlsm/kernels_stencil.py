@@ -37,6 +37,7 @@ from numba import njit
 
 from dlsm_plugin import workers
 from dlsm_plugin.bonds.dlsm.csr_plan import soa_stride
+from dlsm_plugin.bonds.dlsm.kernels import one_sided_q
 from dlsm_plugin.bonds.dlsm.hashing import hash_words
 from dlsm_plugin.bonds.jit import CHUNK as _CHUNK
 from dlsm_plugin.bonds.jit import PIECE as _PT
@@ -384,34 +385,10 @@ def _plane_shear(ER, t, k, ny, nx, nxp, pl, C, rcls, rspan, pcls, sm, s0, sp, QR
 
 @njit(**_PT)
 def _one_sided(ER, QR, t, w, lC, lA, q):
-    """Q_i += (C_q eps_i) A_i^-1 at ring entry w (C_q: Voigt 6x6 row-major, as kernels._local_stiffness)."""
-    e0 = ER[t, 0, w]
-    e1 = ER[t, 1, w]
-    e2 = ER[t, 2, w]
-    e3 = ER[t, 3, w]
-    e4 = ER[t, 4, w]
-    e5 = ER[t, 5, w]
-    s00 = lC[q, 0] * e0 + lC[q, 1] * e1 + lC[q, 2] * e2 + lC[q, 3] * e3 + lC[q, 4] * e4 + lC[q, 5] * e5
-    s11 = lC[q, 6] * e0 + lC[q, 7] * e1 + lC[q, 8] * e2 + lC[q, 9] * e3 + lC[q, 10] * e4 + lC[q, 11] * e5
-    s22 = lC[q, 12] * e0 + lC[q, 13] * e1 + lC[q, 14] * e2 + lC[q, 15] * e3 + lC[q, 16] * e4 + lC[q, 17] * e5
-    s12 = lC[q, 18] * e0 + lC[q, 19] * e1 + lC[q, 20] * e2 + lC[q, 21] * e3 + lC[q, 22] * e4 + lC[q, 23] * e5
-    s02 = lC[q, 24] * e0 + lC[q, 25] * e1 + lC[q, 26] * e2 + lC[q, 27] * e3 + lC[q, 28] * e4 + lC[q, 29] * e5
-    s01 = lC[q, 30] * e0 + lC[q, 31] * e1 + lC[q, 32] * e2 + lC[q, 33] * e3 + lC[q, 34] * e4 + lC[q, 35] * e5
-    a00 = lA[q, 0]
-    a11 = lA[q, 1]
-    a22 = lA[q, 2]
-    a12 = lA[q, 3]
-    a02 = lA[q, 4]
-    a01 = lA[q, 5]
-    QR[t, 0, w] += s00 * a00 + s01 * a01 + s02 * a02
-    QR[t, 1, w] += s00 * a01 + s01 * a11 + s02 * a12
-    QR[t, 2, w] += s00 * a02 + s01 * a12 + s02 * a22
-    QR[t, 3, w] += s01 * a00 + s11 * a01 + s12 * a02
-    QR[t, 4, w] += s01 * a01 + s11 * a11 + s12 * a12
-    QR[t, 5, w] += s01 * a02 + s11 * a12 + s12 * a22
-    QR[t, 6, w] += s02 * a00 + s12 * a01 + s22 * a02
-    QR[t, 7, w] += s02 * a01 + s12 * a11 + s22 * a12
-    QR[t, 8, w] += s02 * a02 + s12 * a12 + s22 * a22
+    """Q_i += (C_q eps_i) A_i^-1 at ring entry w (as the csr plan's ``kernels._local_stiffness``)."""
+    dq = one_sided_q(ER[t, 0, w], ER[t, 1, w], ER[t, 2, w], ER[t, 3, w], ER[t, 4, w], ER[t, 5, w], lC, q, lA)
+    for c in range(9):
+        QR[t, c, w] += dq[c]
 
 
 @njit(**_INL)
