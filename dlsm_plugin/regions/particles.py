@@ -104,6 +104,7 @@ class ParticleRegion:
         self._plan: BondPlan | None = None  # built on first use (self.plan)
         # how the last stable_dt() found the step (regions.critical_step.CriticalStep)
         self.critical_step: CriticalStep | None = None
+        self.force_path = "auto"  # [solver] path: the bond law's force path ("auto", "csr", "stencil")
 
     def _constants(self, fixed: np.ndarray | None = None):
         return self.law.constants(
@@ -158,6 +159,12 @@ class ParticleRegion:
         """Compile the rock bonds into the bond law's kernels now (call again after changing
         ``kn``, ``ks``, ``vol_stiffness``, ``one_sided``, ``nbr`` or ``indptr``)."""
         self._plan = self.law.plan(self)
+
+    def use_path(self, path: str) -> None:
+        """Run the rock bonds on force path ``path`` (``[solver] path``); drops a plan of another."""
+        if path != self.force_path:
+            self.force_path = path
+            self._plan = None
 
     @property
     def eps(self) -> np.ndarray:

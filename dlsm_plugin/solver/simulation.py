@@ -163,8 +163,10 @@ class Simulation:
     advances, ``probes`` the probe operator, ``recorder`` the probe histories.
 
     ``stepping``: "auto" (or "fused") runs a small particle model many steps per compiled call
-    where that applies (:mod:`dlsm_plugin.solver.fused`, the same floats), "python" step by step;
-    ``summary["stepping"]`` says which ran.
+    where that applies (:mod:`dlsm_plugin.solver.fused`, the same floats), a stencil-path model in
+    spans with its state on the grid (:mod:`dlsm_plugin.solver.grid_stepping`), "python" step by
+    step; ``summary["stepping"]`` says which ran ("fused", "grid", "python"), ``summary["path"]``
+    the force path (``[solver] path``: "stencil" or "csr").
     """
 
     def __init__(self, scene: Scene, region: Region | None = None, stepping: str = "auto"):
@@ -185,6 +187,8 @@ class Simulation:
         self.model = build_model(scene, region)
         self.region = self.model.region
         self.ranks = getattr(self.model, "ranks", SERIAL)  # MPI: each rank checkpoints its own part
+        for r in _particle_regions(self.model):  # [solver] path, before the plan is built
+            r.use_path(scene.solver_path)
         self.build_time = self.model.build_time
         t0 = _time.perf_counter()
         self.dt_critical = self.region.stable_dt()
@@ -262,9 +266,11 @@ class Simulation:
                 _progress(n_done, self.n_steps, elapsed, done=n_done - first)
 
         from dlsm_plugin.solver.fused import MAX_SPAN, FusedStepper
+        from dlsm_plugin.solver.grid_stepping import GridStepper
 
-        fused = FusedStepper.of(self, self.stepping)  # before the clock starts: it loads its kernel
-        self._stepped = "python" if fused is None else "fused"
+        # before the clock starts: it loads its kernel
+        fused = FusedStepper.of(self, self.stepping) or GridStepper.of(self, self.stepping)
+        self._stepped = "python" if fused is None else getattr(fused, "stepping", "fused")
         paths: dict = {}
         loop = StepLoop(
             integ, self.n_steps, stop_after_steps, handle_signals, progress, report, dt_critical=self.dt_critical
@@ -356,6 +362,7 @@ class Simulation:
                 "completed": not interrupted and failure is None and self.integrator.step_index >= steps,
                 "steps_done": self.integrator.step_index,
                 "stepping": self._stepped,
+                "path": _force_path(self.model),
             }
         )
         if self._first_step:
@@ -365,6 +372,20 @@ class Simulation:
         return RunResult(
             rec.time[: rec.count].copy(), rec.as_dict(), summary, self.region, interrupted, signum, failure, self.model
         )
+
+
+def _particle_regions(model) -> list:
+    """The model's particle regions that take a force path (the region, or a coupled model's particles)."""
+    found = [r for r in (model.region, getattr(model.region, "particles", None)) if hasattr(r, "use_path")]
+    return list({id(r): r for r in found}.values())
+
+
+def _force_path(model) -> str:
+    """summary.json ``path``: the force path of the model's particle bonds ("stencil", "csr"; "none")."""
+    from dlsm_plugin.bonds.dlsm.paths import plan_path
+
+    paths = {plan_path(r.plan) for r in _particle_regions(model) if r.n_particles}
+    return "+".join(sorted(paths)) or "none"
 
 
 def _progress(n, total, elapsed, end=False, done=None):
