@@ -68,12 +68,15 @@ def split(cost: np.ndarray | int, k: int) -> np.ndarray:
         n = int(cost)
         b = np.linspace(0, n, k + 1).round().astype(np.int64)
     else:
-        c = np.cumsum(np.asarray(cost, np.float64))
+        w = np.asarray(cost, np.float64)
+        c = np.cumsum(w)
         n = c.shape[0]
         if n == 0:
             return np.zeros(1, np.int64)
         targets = c[-1] * np.arange(1, k) / k
-        b = np.concatenate([[0], np.searchsorted(c, targets, side="right"), [n]]).astype(np.int64)
+        # cut before the first item whose middle lies past the target (an item goes to the chunk
+        # holding most of it: two items of cost 51 and 50 make two chunks, not one)
+        b = np.concatenate([[0], np.searchsorted(c - 0.5 * w, targets, side="right"), [n]]).astype(np.int64)
     return np.unique(b)
 
 

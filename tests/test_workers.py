@@ -29,3 +29,13 @@ def test_thread_pool_survives_fork(monkeypatch):
     assert _threaded_update(0) == 500.0  # the parent's pool now has threads
     with mp.get_context("fork").Pool(2) as pool:
         assert pool.map_async(_threaded_update, range(4)).get(timeout=60) == [500.0] * 4
+
+
+def test_two_unequal_items_make_two_chunks():
+    """Two z-slabs of 51 and 50 planes (the stencil of a box with 101 planes on 2 threads) are two
+    chunks: an item goes to the chunk holding most of it (one chunk ran the whole force on one thread)."""
+    from dlsm_plugin.workers import split
+
+    assert split(np.array([51.0, 50.0]), 2).tolist() == [0, 1, 2]
+    assert split(np.array([1.0, 1.0, 1.0, 100.0]), 2).tolist() == [0, 3, 4]
+    assert split(10, 3).tolist() == [0, 3, 7, 10]
