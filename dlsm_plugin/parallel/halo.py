@@ -53,7 +53,6 @@ class Halo:
         a = self.vector.array
         self._own = a[: 3 * self.export.size].reshape(-1, 3)
         self._ghost = a[3 * self.export.size :].reshape(-1, 3)
-        self.sources = np.unique(np.asarray(ghost_owner, np.int32))  # the ranks this one receives from
 
     def fill(self, u2: np.ndarray) -> None:
         """Rows ``ghosts`` of u2 (n, 3) from their owners (a collective call: every rank calls it)."""
