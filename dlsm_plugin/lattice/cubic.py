@@ -283,11 +283,7 @@ def cubic_lattice(
     periodic = np.asarray(periodic, bool)
     lo, hi = domain.bounds
     origin = lo if origin is None else np.asarray(origin, float)
-    periods = [
-        lattice_period(hi[a] - lo[a], a, d, rot, f"domain.box ({'xyz'[a]} side, periodic)")
-        for a in range(3)
-        if periodic[a]
-    ]
+    periods = lattice_periods(domain, d, rot, periodic)
     imin, imax = index_range(domain, d, rot, origin)
     if window is not None:
         if jitter:
@@ -407,6 +403,16 @@ def cubic_lattice(
     )
 
 
+def lattice_periods(domain, d: float, rot: np.ndarray, periodic) -> list[np.ndarray]:
+    """The integer lattice vectors of the domain's periodic sides (:func:`lattice_period` of each)."""
+    lo, hi = domain.bounds
+    return [
+        lattice_period(hi[a] - lo[a], a, d, rot, f"domain.box ({'xyz'[a]} side, periodic)")
+        for a in range(3)
+        if periodic[a]
+    ]
+
+
 def index_range(domain, d: float, rot: np.ndarray, origin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(imin, imax): the lattice indices (along the lattice axes) of the nodes that can fall in ``domain``."""
     lo, hi = domain.bounds
@@ -460,6 +466,7 @@ __all__ = [
     "cubic_lattice",
     "fit_matrices",
     "index_range",
+    "lattice_periods",
     "rotation_z",
     "morton_keys",
     "morton_order",

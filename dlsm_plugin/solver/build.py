@@ -139,19 +139,15 @@ def _lattice_origin(scene: Scene, geometry):
 
 def lattice_partition(scene: Scene, geometry, ranks: Ranks):
     """The slabs of lattice planes the ranks own (:func:`dlsm_plugin.parallel.partition.slab_partition`)."""
-    from dlsm_plugin.lattice.cubic import index_range, lattice_period, rotation_z
+    from dlsm_plugin.lattice.cubic import index_range, lattice_periods, rotation_z
     from dlsm_plugin.parallel.partition import slab_partition
 
     if scene.lattice_kind != "cubic":
         raise SceneError("lattice.kind", scene.lattice_kind, "runs on one MPI rank only (allowed under MPI: cubic)")
     d, rot = scene.diameter, rotation_z(scene.rotation_deg)
-    lo, hi = (np.asarray(b, float) for b in geometry.bounds)
-    origin = lo if _lattice_origin(scene, geometry) is None else np.asarray(_lattice_origin(scene, geometry), float)
-    periods = [
-        lattice_period(hi[a] - lo[a], a, d, rot, f"domain.box ({'xyz'[a]} side, periodic)")
-        for a, p in enumerate(_periodic_axes(scene))
-        if p
-    ]
+    origin = _lattice_origin(scene, geometry)
+    origin = np.asarray(geometry.bounds[0] if origin is None else origin, float)  # cubic_lattice's default
+    periods = lattice_periods(geometry, d, rot, _periodic_axes(scene))
     imin, imax = index_range(geometry, d, rot, origin)
     return slab_partition(imin, imax, periods, ranks.size)
 

@@ -110,36 +110,26 @@ class ParticleModel:
         return ParticleFieldWriter(out, self.region, fields, every, state=state)
 
     def summary(self, wall: float, steps_run: int, fields: dict) -> dict:
+        """Counts over every rank (a sum of each rank's own particles and of the bond entries in
+        their rows, each bond being in two rows; on one rank the region's own counts)."""
         r, ranks = self.region, self.ranks
-        if not ranks.distributed:
-            return {
-                "n_particles": r.n_owned,
-                "n_ghosts": r.n_particles - r.n_owned,
-                "n_bonds": int(r.nbr.shape[0] // 2 + r.pairs.n_bonds),
-                "n_joint_bonds": int(r.pairs.n_bonds),
-                "alpha": r.alpha,
-                "shear": r.shear,  # the lattice formulation; its paper particles:
-                "paper_particles": int(np.count_nonzero(r.paper_particle[: r.n_owned])),
-                "kn": float(np.max(r.kn)) if r.kn.size else 0.0,
-                "ranks": 1,
-            }
         own = r.n_owned
-        rock_entries = int(r.indptr[own])  # rows of the owned particles: each bond in two of them
-        joint = int(np.count_nonzero(r.pairs.i < own))  # entries of owned rows: each bond in two
-        per_rank = ranks.gather(int(own))
-        return {
-            "n_particles": int(ranks.sum(own)),
-            "n_ghosts": int(ranks.sum(int(r.n_particles - own))),  # margins and periodic images
-            "n_bonds": (int(ranks.sum(rock_entries)) + int(ranks.sum(joint))) // 2,
-            "n_joint_bonds": int(ranks.sum(joint)) // 2,
+        joint = int(ranks.sum(int(np.count_nonzero(r.pairs.i < own))))  # joint pair entries of owned rows
+        out = {
+            "n_particles": int(ranks.sum(int(own))),
+            "n_ghosts": int(ranks.sum(int(r.n_particles - own))),  # periodic images (and MPI margins)
+            "n_bonds": (int(ranks.sum(int(r.indptr[own]))) + joint) // 2,
+            "n_joint_bonds": joint // 2,
             "alpha": r.alpha,
-            "shear": r.shear,
+            "shear": r.shear,  # the lattice formulation; its paper particles:
             "paper_particles": int(ranks.sum(int(np.count_nonzero(r.paper_particle[:own])))),
             "kn": float(ranks.max(float(np.max(r.kn)) if r.kn.size else 0.0)),
             "ranks": ranks.size,
-            "particles_per_rank": ranks.bcast(per_rank),
-            "partition": {"axis": "ijk"[r.halo.axis], "halo_planes": r.halo.depth, "margin_planes": r.halo.margin},
         }
+        if ranks.distributed:
+            out["particles_per_rank"] = ranks.bcast(ranks.gather(int(own)))
+            out["partition"] = {"axis": "ijk"[r.halo.axis], "halo_planes": r.halo.depth, "margin_planes": r.halo.margin}
+        return out
 
 
 def build_particle_model(scene, region=None) -> ParticleModel:

@@ -212,9 +212,7 @@ class RunGuard:
         if not forced and r2 < 1.0 and ranks.min(int(bounded)):
             power = np.zeros(t.size)  # S sum_s C_s p_s(t_n)^2 [W]
             for pulse, d, v in sources:
-                C = float(np.sum(v * v / (4.0 * c[d]))) if d.size else 0.0
-                if ranks.distributed:
-                    C = float(ranks.sum(C))
+                C = float(ranks.sum(float(np.sum(v * v / (4.0 * c[d]))) if d.size else 0.0))
                 if C:
                     power += len(sources) * C * _pulse_series(pulse, t) ** 2
             self.limit[0] = 0.0
@@ -241,9 +239,7 @@ class RunGuard:
         ``thorough`` also checks the displacements (before a checkpoint and after the last step).
         """
         integ = self.integ
-        ke = _weighted_square_sum(self.mass, integ.v) * 0.5
-        if self.ranks.distributed:
-            ke = float(self.ranks.sum(ke))
+        ke = float(self.ranks.sum(_weighted_square_sum(self.mass, integ.v) * 0.5))
         limit = self.limit[min(steps_done, self.limit.size - 1)]
         if (
             ke <= limit
