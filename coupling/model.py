@@ -15,7 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from dlsm_plugin.boundaries.kinds import boundary_kind
+from dlsm_plugin.errors import SceneError
 from dlsm_plugin.geometry.box import Box, BoxPart, face_axis_side
+from dlsm_plugin.geometry.gmsh import GmshDomain
 from dlsm_plugin.regions.particles import ParticleRegion
 from dlsm_plugin.regions.stability import check_scene_region
 from dlsm_plugin.solver.build import build_particles
@@ -86,7 +88,7 @@ class CoupledModel:
     particles: ParticleRegion | None
     fem: "cf.FEMRegion"
     spec: FEMSpec
-    particle_domain: CellUnion | Box | None
+    particle_domain: CellUnion | Box | GmshDomain | None  # GmshDomain: a gmsh scene's particle volumes
     fem_mesh: "cf.FEMMesh"
     build_times: dict
 
@@ -151,10 +153,122 @@ class ScaledPulse:
 # --------------------------------------------------------------------------------------------
 # Scene -> model
 # --------------------------------------------------------------------------------------------
+def _fem_sources(scene, has_face) -> list:
+    """The scene's plane-wave source on the FE side, when its face or surface has FE facets."""
+    src = scene.source
+    if src is None or not has_face(src.surface or src.face):
+        return []
+    name = src.surface or src.face
+    shear = not (isinstance(src.polarization, str) and src.polarization == "p")
+    pulse = src.pulse
+    if src.quantity == "stress":
+        pulse = ScaledPulse(pulse, 1.0 / (scene.material.Zs if shear else scene.material.Z))
+    return [cf.PlaneWaveSource(name, pulse, "S" if shear else "P", tuple(src.polarization) if shear else None)]
+
+
+def _checked_interface(particles, fem_region, expected: np.ndarray, hint: str):
+    """The interface :func:`find_interface` finds, refused unless it is the ``expected`` particles."""
+    itf = find_interface(particles, fem_region)
+    if not np.array_equal(np.sort(expected), itf.particles):
+        raise SceneError(
+            "fem",
+            f"{itf.n_particles} interface particles found, {expected.size} expected",
+            f"the particles and the finite elements do not meet on the interface faces alone ({hint})",
+        )
+    return itf
+
+
+def build_gmsh_coupled(scene) -> CoupledModel:
+    """The coupled model of a gmsh scene with ``[fem] volumes`` (:mod:`coupling.gmsh_scene`).
+
+    The particle volumes (:func:`dlsm_plugin.geometry.gmsh.restrict`: their cells and the parts of
+    the physical surfaces beside them) are filled by the one particle builder; the FE volumes'
+    cells become a dolfinx mesh whose boundary facets carry the physical surfaces' names and
+    ``interface`` where they meet the particles."""
+    import time
+    from dataclasses import replace
+
+    from dlsm_plugin.geometry.gmsh import restrict
+
+    spec = scene.fem
+    geometry = scene.geometry
+    check_fits(estimate_run_memory(scene))
+    times = {}
+    t0 = time.perf_counter()
+    particles = pdomain = None
+    if spec.particle_volumes:
+        pdomain = restrict(geometry, list(spec.particle_volumes))
+        pscene = replace(
+            scene,
+            boundaries={k: v for k, v in scene.boundaries.items() if k in pdomain.surface_names},
+            source=scene.source if scene.source is None or scene.source.surface in pdomain.surface_names else None,
+        )
+        particles = build_particles(pscene, pdomain)
+    times["particles_s"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    cells = spec.cells
+    model = cells.model
+    faces = dict(model.quadrangles) if cells.kind == "hexahedron" else dict(model.surfaces)
+    faces["interface"] = spec.interface
+    fmesh = cf.mesh_from_cells(cells.nodes, cells.cells, cells.kind, cells.volume, cells.names, faces)
+    bnd = {
+        name: kind
+        for name, kind in scene.boundaries.items()
+        if boundary_kind(kind, f"boundaries.{name}").acts and name in fmesh.face_ids
+    }
+    materials = {v: scene.materials.get(v, scene.material) for v in cells.names}
+    fem_region = cf.FEMRegion(
+        fmesh,
+        materials,
+        degree=spec.degree,
+        boundaries=bnd,
+        sources=_fem_sources(scene, lambda name: name in fmesh.face_ids),
+        lumping=spec.lumping,
+    )
+    times["fem_s"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    if particles is not None and len(spec.interface):
+        d = scene.diameter
+        x = cells.nodes[spec.interface]  # the interface faces; their particles lie within 1e-6 d
+        tri = x if x.shape[1] == 3 else x[:, [[0, 1, 2], [0, 2, 3]]].reshape(-1, 3, 3)
+        near = _near_triangles(particles.X, tri, 1e-6 * d)
+        itf = _checked_interface(particles, fem_region, near, "fragment the volumes so they share their surfaces")
+        region = CoupledRegion(particles, fem_region, itf)
+    elif particles is not None:
+        raise SceneError("fem.volumes", list(spec.volumes), "do not touch the particle volumes (no shared surface)")
+    else:
+        region = CoupledRegion(None, fem_region)
+    check_scene_region(scene, region)
+    times["interface_s"] = time.perf_counter() - t0
+    log.info(
+        "coupled gmsh model: %d particles, %d FE nodes, %d interface particles",
+        region.n_particles,
+        region.n_nodes,
+        region.interface.n_particles,
+    )
+    return CoupledModel(region, particles, fem_region, spec, pdomain, fmesh, times)
+
+
+def _near_triangles(points: np.ndarray, tri: np.ndarray, tol: float) -> np.ndarray:
+    """Indices of the points within ``tol`` of any triangle of ``tri`` (k, 3, 3)."""
+    from dlsm_plugin.geometry.gmsh import GmshModel
+
+    nodes = tri.reshape(-1, 3)
+    conn = np.arange(nodes.shape[0]).reshape(-1, 3)
+    # a domain of the interface triangles alone answers the distance question
+    dom = GmshDomain(GmshModel(nodes=nodes, volumes={}, surfaces={"interface": conn}))
+    dist, _ = dom.surface_distance("interface", points, radius=tol)
+    return np.flatnonzero(dist <= tol)
+
+
 def build_coupled(scene) -> CoupledModel:
     """The coupled model of a scene with ``scene.fem`` (all-FEM when no particle cell is left)."""
     import time
 
+    if getattr(scene, "geometry", None) is not None:
+        return build_gmsh_coupled(scene)
     spec: FEMSpec = scene.fem
     domain = scene.domain
     check_fits(estimate_run_memory(scene))  # before building: refuse what cannot fit
@@ -177,16 +291,7 @@ def build_coupled(scene) -> CoupledModel:
         for face, kind in scene.boundaries.items()
         if boundary_kind(kind, f"boundaries.{face}").acts and fem_has_face(fmesh, face)
     }
-    sources = []
-    src = scene.source
-    if src is not None and fem_has_face(fmesh, src.face):
-        shear = not (isinstance(src.polarization, str) and src.polarization == "p")
-        pulse = src.pulse
-        if src.quantity == "stress":
-            pulse = ScaledPulse(pulse, 1.0 / (scene.material.Zs if shear else scene.material.Z))
-        sources.append(
-            cf.PlaneWaveSource(src.face, pulse, "S" if shear else "P", tuple(src.polarization) if shear else None)
-        )
+    sources = _fem_sources(scene, lambda face: fem_has_face(fmesh, face))
     fem_region = cf.FEMRegion(
         fmesh, scene.material, degree=spec.degree, boundaries=bnd, sources=sources, lumping=spec.lumping
     )
@@ -194,14 +299,10 @@ def build_coupled(scene) -> CoupledModel:
 
     t0 = time.perf_counter()
     if particles is not None:
-        itf = find_interface(particles, fem_region)
         expected = np.flatnonzero(
             CellUnion(tuple(domain.lo), tuple(spec.h), fem_cells).contains(particles.X, tol=1e-6 * scene.diameter)
         )
-        if not np.array_equal(np.sort(expected), itf.particles):
-            raise RuntimeError(
-                f"interface detection found {itf.n_particles} particles on the FE mesh, the grid says {expected.size}"
-            )
+        itf = _checked_interface(particles, fem_region, expected, "the FE grid and the lattice disagree")
         region = CoupledRegion(particles, fem_region, itf)
     else:
         region = CoupledRegion(None, fem_region)

@@ -60,6 +60,15 @@ class FEMSpec:
     lumping: str = "auto"
     engine: str = "vtx"
 
+    def summary(self) -> dict:
+        """What summary.json reports of the FE part."""
+        return {
+            "fem_h": list(self.h),
+            "fem_cell": self.cell,
+            "fem_degree": self.degree,
+            "fem_regions": [[list(b.lo), list(b.hi)] for b in self.regions],
+        }
+
     def fem_cells(self, domain: Box) -> np.ndarray:
         """(nx, ny, nz) bool: grid cells that are finite elements."""
         lo = np.asarray(domain.lo, float)
@@ -72,7 +81,7 @@ class FEMSpec:
         return mask
 
 
-def _check_keys(key: str, table, allowed: set[str]) -> None:
+def check_keys(key: str, table, allowed: set[str]) -> None:
     if not isinstance(table, dict):
         raise SceneError(key, table, "must be a table")
     for k in table:
@@ -101,6 +110,20 @@ def _whole(x: float, tol: float = 1e-6) -> int | None:
     return int(n) if abs(x - n) <= tol * max(1.0, abs(x)) else None
 
 
+def parse_discretisation(table: dict, key: str = "fem") -> tuple[int, str, str]:
+    """(degree, lumping, engine) of a ``[fem]`` table, each checked against its allowed values."""
+    degree = table.get("degree", 1)
+    if isinstance(degree, bool) or degree not in (1, 2):
+        raise SceneError(f"{key}.degree", degree, "allowed: 1, 2")
+    lumping = table.get("lumping", "auto")
+    if lumping not in LUMPINGS:
+        raise SceneError(f"{key}.lumping", lumping, f"allowed: {', '.join(LUMPINGS)}")
+    engine = table.get("engine", "vtx")
+    if engine not in ENGINES:
+        raise SceneError(f"{key}.engine", engine, f"allowed: {', '.join(ENGINES)}")
+    return int(degree), lumping, engine
+
+
 def parse_fem(
     table: dict,
     *,
@@ -123,7 +146,7 @@ def parse_fem(
         boundaries: the scene's face kinds (``periodic`` is not available with FEM).
         lattice_origin: the scene's lattice origin (must be a lattice node of the domain's corner).
     """
-    _check_keys(key, table, FEM_KEYS)
+    check_keys(key, table, FEM_KEYS)
     if "h" not in table:
         raise SceneError(f"{key}.h", None, "is required: element size [m], a number or [hx, hy, hz]")
     hv = table["h"]
@@ -137,15 +160,7 @@ def parse_fem(
     cell = table.get("cell", "hexahedron")
     if cell not in CELLS:
         raise SceneError(f"{key}.cell", cell, f"allowed: {', '.join(CELLS)}")
-    degree = table.get("degree", 1)
-    if isinstance(degree, bool) or degree not in (1, 2):
-        raise SceneError(f"{key}.degree", degree, "allowed: 1, 2")
-    lumping = table.get("lumping", "auto")
-    if lumping not in LUMPINGS:
-        raise SceneError(f"{key}.lumping", lumping, f"allowed: {', '.join(LUMPINGS)}")
-    engine = table.get("engine", "vtx")
-    if engine not in ENGINES:
-        raise SceneError(f"{key}.engine", engine, f"allowed: {', '.join(ENGINES)}")
+    degree, lumping, engine = parse_discretisation(table, key)
 
     lo, size = np.asarray(domain.lo, float), domain.size
     shape = []
@@ -168,7 +183,7 @@ def parse_fem(
     boxes, names = [], []
     for k, r in enumerate(regs):
         rk = f"{key}.regions[{k}]"
-        _check_keys(rk, r, REGION_KEYS)
+        check_keys(rk, r, REGION_KEYS)
         if "box" not in r:
             raise SceneError(f"{rk}.box", None, "is required: [[xmin, ymin, zmin], [xmax, ymax, zmax]]")
         b = _box(f"{rk}.box", r["box"])
@@ -268,9 +283,11 @@ class FEMSection:
     model = "coupled"
     reducible = False
 
-    def parse(self, table, scene) -> FEMSpec:
-        if getattr(scene, "geometry", None) is not None:
-            raise SceneError("fem", "[...]", "finite-element volumes need a box [domain] (not [geometry])")
+    def parse(self, table, scene):
+        if getattr(scene, "geometry", None) is not None:  # a gmsh scene: fem.volumes by name
+            from .gmsh_scene import parse_gmsh_fem
+
+            return parse_gmsh_fem(table, scene)
         if scene.jitter:
             raise SceneError(
                 "lattice.jitter",
@@ -287,8 +304,21 @@ class FEMSection:
             lattice_origin=scene.lattice_origin,
         )
 
-    def memory(self, spec: FEMSpec, scene) -> dict:
+    def memory(self, spec, scene) -> dict:
         """The particle share of the domain and the FE part's bytes (FEM_NODE_BYTES per node)."""
+        if not isinstance(spec, FEMSpec):  # a gmsh scene's FE cells (coupling.gmsh_scene.GmshFEMSpec)
+            geo = scene.geometry
+            fem_volume = sum(geo.volume_of(v) for v in spec.volumes)
+            nodes = float(np.unique(spec.cells.cells).size) * (8.0 if spec.degree == 2 else 1.0)
+            return {
+                "particle_fraction": max(0.0, 1.0 - fem_volume / geo.volume),
+                "bytes": nodes * FEM_NODE_BYTES.get(spec.degree, 40e3),
+                "count": nodes,
+                "what": f"about {nodes:.3g} finite-element nodes",
+                "key": "fem.volumes",
+                "value": list(spec.volumes),
+                "hint": "mesh the finite-element volumes coarser",
+            }
         cells = spec.fem_cells(scene.domain)
         share = float(cells.mean()) if cells.size else 0.0
         nodes = float(np.prod(np.asarray(spec.shape) * spec.degree + 1.0)) * share
@@ -305,4 +335,4 @@ class FEMSection:
 
 FEM_SECTION = FEMSection()
 
-__all__ = ["FEMSpec", "FEMSection", "FEM_SECTION", "FEM_NODE_BYTES", "parse_fem"]
+__all__ = ["FEMSpec", "FEMSection", "FEM_SECTION", "FEM_NODE_BYTES", "parse_fem", "check_keys", "parse_discretisation"]

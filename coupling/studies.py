@@ -19,6 +19,7 @@ import functools
 import math
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -329,6 +330,121 @@ def jointed_run(kn: float, n_joints: int = 1, spacing: float = 0.0, lr: float = 
     _, r = _run(scene)
     T, _, ref, v_tr, v_ref = cases.jointed_transmission(r.time, r.probes, lay, kn, L)
     return JointedResult(T, ref.T, T / ref.T - 1.0, r.time, v_tr, v_ref, r.summary, lay, info["d"])
+
+
+def patch_test_residual(model, lo: float, hi: float) -> tuple[float, int]:
+    """(max |f| on interface dofs / max one-sided FE force, nodes checked) under a uniform strain.
+
+    The interface nodes checked are those with lo < x, z < hi (away from the free edges, where the
+    lattice itself leaves a residual); ``model``: a :class:`coupling.model.CoupledModel`.
+    """
+    R = model.region
+    E = np.array([[1.0, 0.3, -0.2], [0.1, -0.5, 0.4], [0.2, 0.0, 0.7]]) * 1e-4
+    u = np.concatenate([(model.particles.X @ E.T).ravel(), (model.fem.node_coordinates @ E.T).ravel()])
+    f = np.zeros(R.n_dof)
+    R.internal_force(u, f)
+    Xn = model.fem.node_coordinates[R.interface.nodes]
+    away = np.all((Xn[:, [0, 2]] > lo) & (Xn[:, [0, 2]] < hi), axis=1)
+    dofs = (R.n_p3 + 3 * R.interface.nodes[away][:, None] + np.arange(3)).ravel()
+    one_side = np.abs(model.fem.K @ u[R.n_p3 :]).max()
+    return float(np.abs(f[dofs]).max(initial=0.0) / one_side), int(away.sum())
+
+
+# --------------------------------------------------------------------------------------------
+# The same columns drawn in gmsh: graded tetrahedra from gmsh, particles in named volumes
+# --------------------------------------------------------------------------------------------
+GMSH_COLUMN_BUILDER = f"{Path(__file__).with_name('gmsh_columns.py')}:column"
+
+
+def gmsh_column(scene: dict, layers, fem_volumes, mesh_size: float, interface_h: float | None = None):
+    """``scene`` (a :func:`column` dict) drawn in gmsh: the column cut into the named ``layers``
+    ``[(name, y0, y1), ...]`` (:func:`coupling.gmsh_columns.column`), the ``fem_volumes`` meshed
+    by gmsh (tetrahedra of at most ``mesh_size``, the interface a grid of ``interface_h``), joint
+    planes as gmsh surfaces at the scene's joint y."""
+    (x0, y0, z0), (w, length, _) = scene.pop("domain")["box"]
+    joints = scene.pop("joints", [])
+    scene["geometry"] = {
+        "builder": GMSH_COLUMN_BUILDER,
+        "parameters": {
+            "length": length,
+            "width": w,
+            "layers": [list(x) for x in layers],
+            "joints": [j["point"][1] for j in joints],
+            "mesh_size": mesh_size,
+            "grid": interface_h if interface_h is not None else scene["lattice"]["diameter"],
+        },
+    }
+    scene["lattice"]["origin"] = [0.0, 0.0, 0.0]
+    scene["source"] = {k: v for k, v in scene["source"].items() if k != "face"} | {"surface": "ymax"}
+    scene["fem"] = {"volumes": list(fem_volumes)}
+    if interface_h is not None:
+        scene["fem"]["interface_h"] = interface_h
+    if joints:
+        scene["joints"] = [{"surface": f"joint{k}", "kn": j["kn"], "ks": j["ks"]} for k, j in enumerate(joints)]
+    return scene
+
+
+def gmsh_sandwich_column(
+    pulse_d: float = 20.0, mesh_over_d: float = 1.0, interface_h_over_d: int = 1, d: float = 1e-3, all_fem: bool = False
+) -> tuple[dict, dict]:
+    """:func:`sandwich_column` (h = d) drawn in gmsh: FEM volumes ``fem_low``, ``fem_high`` of gmsh
+    tetrahedra (at most ``mesh_over_d`` d) around the particle volume ``rock``, the interfaces grids
+    of ``interface_h_over_d`` d; ``all_fem``: the reference, all three volumes the same gmsh mesh."""
+    scene, times = sandwich_column(1, pulse_d, d=d, cell="tetrahedron")
+    del scene["fem"]
+    L = times["length"]
+    layers = [("fem_low", 0.0, 40 * d), ("rock", 40 * d, L - 40 * d), ("fem_high", L - 40 * d, L)]
+    scene["domain"]["box"][1][0] = scene["domain"]["box"][1][2] = 4 * d  # 4 d wide: a 4 x 4 interface grid
+    for p in scene["probes"]:
+        p["point"][0] = p["point"][2] = 2 * d
+    vols = [n for n, _, _ in layers] if all_fem else ["fem_low", "fem_high"]
+    return gmsh_column(scene, layers, vols, mesh_over_d * d, interface_h_over_d * d), times
+
+
+def gmsh_interface_reflection(
+    pulse_d: float = 20.0, mesh_over_d: float = 1.0, interface_h_over_d: int = 1
+) -> Reflection:
+    """Spurious reflection of the gmsh sandwich column (:func:`gmsh_sandwich_column`): the same
+    measure as :func:`interface_reflection`, against the all-FEM gmsh column at one step (the
+    smaller of the two critical steps)."""
+    column = functools.partial(
+        gmsh_sandwich_column, pulse_d, mesh_over_d=mesh_over_d, interface_h_over_d=interface_h_over_d
+    )
+    ref, times = column(all_fem=True)
+    sim0, r0 = _run(ref)
+    scene, _ = column()
+    scene["time"]["dt"] = sim0.dt  # the all-FEM gmsh mesh of "rock" may need the smaller step
+    sim, r = _run(scene)
+    d = scene["lattice"]["diameter"]
+    R1, R2 = reflection_ratios(r.time, r.probes["top"]["velocity"][:, 1], r0.probes["top"]["velocity"][:, 1], times, d)
+    return Reflection(interface_h_over_d, pulse_d, R1, R2, sim.dt, r.summary["wall_time_s"])
+
+
+def gmsh_jointed_run(
+    kn: float,
+    n_joints: int = 1,
+    spacing: float = 0.0,
+    lr: float = cases.LR_PAPER,
+    margin_d: int = 10,
+    mesh_over_d: float = 1.0,
+) -> JointedResult:
+    """The paper's jointed column (:func:`jointed_scene`, all particles) drawn in gmsh with FEM
+    volumes of gmsh tetrahedra (at most ``mesh_over_d`` d) outside a particle core from
+    ``margin_d`` below the lowest to ``margin_d`` above the highest joint; |T| against VWS."""
+    scene, info = jointed_scene(kn, n_joints, spacing, lr, coupling=None)
+    lay, L, d = info["layout"], info["length"], info["d"]
+    js = sorted(lay.joints)
+    a = math.floor((js[0] - margin_d * d) / d + 1e-9) * d
+    b = math.ceil((js[-1] + margin_d * d) / d - 1e-9) * d
+    w = 2 * d
+    scene["domain"]["box"][1][0] = scene["domain"]["box"][1][2] = w
+    for p in scene["probes"]:
+        p["point"][0] = p["point"][2] = w / 2
+    layers = [("fem_low", 0.0, a), ("rock", a, b), ("fem_high", b, L)]
+    scene = gmsh_column(scene, layers, ["fem_low", "fem_high"], mesh_over_d * d, d)
+    _, r = _run(scene)
+    T, _, ref, v_tr, v_ref = cases.jointed_transmission(r.time, r.probes, lay, kn, L)
+    return JointedResult(T, ref.T, T / ref.T - 1.0, r.time, v_tr, v_ref, r.summary, lay, d)
 
 
 # --------------------------------------------------------------------------------------------

@@ -53,7 +53,7 @@ def column_scene(
 
 
 def write_toml(path, data: dict) -> None:
-    """A scene dict (tables, arrays of tables, numbers, strings, lists) as a TOML file, checked by re-reading."""
+    """A scene dict (tables, arrays of tables, inline tables, numbers, strings, lists) as a TOML file, checked by re-reading."""
     import tomllib
     from pathlib import Path
 
@@ -64,6 +64,8 @@ def write_toml(path, data: dict) -> None:
             return "true" if v else "false"
         if isinstance(v, (list, tuple)):
             return "[" + ", ".join(val(x) for x in v) + "]"
+        if isinstance(v, dict):  # an inline table
+            return "{ " + ", ".join(f"{k} = {val(x)}" for k, x in v.items()) + " }"
         return repr(float(v)) if isinstance(v, float) else str(v)
 
     lines = []

@@ -16,7 +16,7 @@ import dolfinx_solver  # noqa: F401  (must be imported before dolfinx / petsc4py
 
 from .boundaries import PlaneWaveSource
 from .column import ColumnResult, run_fem_column
-from .mesh import BOX_FACES, FEMMesh, box_mesh, mesh_from_gmsh
+from .mesh import BOX_FACES, FEMMesh, box_mesh, mesh_from_cells, mesh_from_gmsh
 from .output import FEMFieldWriter
 from .region import FEMRegion
 
@@ -28,6 +28,7 @@ __all__ = [
     "FEMFieldWriter",
     "PlaneWaveSource",
     "box_mesh",
+    "mesh_from_cells",
     "mesh_from_gmsh",
     "run_fem_column",
 ]

@@ -19,7 +19,7 @@ from dlsm_plugin.errors import SceneError
 
 log = logging.getLogger(__name__)
 
-__all__ = ["AXES", "BOX_FACES", "FEMMesh", "box_mesh", "mesh_from_gmsh"]
+__all__ = ["AXES", "BOX_FACES", "FEMMesh", "box_mesh", "mesh_from_cells", "mesh_from_gmsh"]
 
 #: Names of the six faces of a box mesh and their facet tag values.
 BOX_FACES = {"xmin": 1, "xmax": 2, "ymin": 3, "ymax": 4, "zmin": 5, "zmax": 6}
@@ -122,3 +122,75 @@ def mesh_from_gmsh(model_or_path, comm: MPI.Comm | None = None, rank: int = 0, g
     vols = {n: int(g.tag) for n, g in data.physical_groups.items() if g.dim == tdim}
     data.mesh.topology.create_connectivity(tdim - 1, tdim)
     return FEMMesh(mesh=data.mesh, facet_tags=data.facet_tags, cell_tags=data.cell_tags, face_ids=faces, cell_ids=vols)
+
+
+def _row_keys(rows: np.ndarray) -> np.ndarray:
+    """One sortable key per row of node indices (order-free: the rows are sorted first)."""
+    r = np.ascontiguousarray(np.sort(np.asarray(rows, np.int64), axis=1))
+    return r.view(np.dtype((np.void, r.dtype.itemsize * r.shape[1]))).ravel()
+
+
+def mesh_from_cells(
+    nodes: np.ndarray,
+    cells: np.ndarray,
+    kind: str,
+    cell_volume: np.ndarray,
+    volume_names,
+    faces: dict,
+    comm: MPI.Comm | None = None,
+) -> FEMMesh:
+    """A dolfinx mesh from plain gmsh arrays, its cells tagged by volume and its faces by name.
+
+    Args:
+        nodes: (N, 3) coordinates [m]; cells: (k, 4) tetrahedra or (k, 8) hexahedra in gmsh corner
+            order, indexing ``nodes``; kind: ``"tetrahedron"`` or ``"hexahedron"``.
+        cell_volume: (k,) index into ``volume_names`` per cell (cell tag = index + 1).
+        faces: face name -> (m, 3 or 4) node indices; the mesh's boundary facets with these
+            corners get the name's tag (1, 2, ... in order; a facet named twice keeps the first).
+    """
+    import basix.ufl
+    import ufl
+    from dolfinx.io.gmsh import cell_perm_array
+
+    comm = MPI.COMM_WORLD if comm is None else comm
+    used, local = np.unique(cells, return_inverse=True)
+    local = local.reshape(cells.shape)
+    ctype = {"tetrahedron": dmesh.CellType.tetrahedron, "hexahedron": dmesh.CellType.hexahedron}[kind]
+    perm = np.asarray(cell_perm_array(ctype, cells.shape[1]))
+    element = ufl.Mesh(basix.ufl.element("Lagrange", kind, 1, shape=(3,)))
+    msh = dmesh.create_mesh(comm, local[:, perm].astype(np.int64), element, nodes[used])
+    tdim = msh.topology.dim
+    fdim = tdim - 1
+    msh.topology.create_connectivity(fdim, tdim)
+    n_cells = msh.topology.index_map(tdim).size_local
+    original = np.asarray(msh.topology.original_cell_index)[:n_cells]
+    ct = dmesh.meshtags(
+        msh, tdim, np.arange(n_cells, dtype=np.int32), (np.asarray(cell_volume)[original] + 1).astype(np.int32)
+    )
+    boundary = dmesh.exterior_facet_indices(msh.topology).astype(np.int32)
+    geo = dmesh.entities_to_geometry(msh, fdim, boundary)
+    inp = np.asarray(msh.geometry.input_global_indices, np.int64)
+    keys = _row_keys(used[inp[geo]])  # the boundary facets as sorted model node indices
+    order = np.argsort(keys)
+    value = np.zeros(boundary.size, np.int32)
+    face_ids = {}
+    for tag, (name, rows) in enumerate(faces.items(), start=1):
+        if not len(rows):
+            continue
+        want = _row_keys(rows)
+        pos = np.searchsorted(keys[order], want)
+        pos = np.minimum(pos, order.size - 1)
+        hit = order[pos[keys[order][pos] == want]]
+        hit = hit[value[hit] == 0]
+        value[hit] = tag
+        if hit.size:
+            face_ids[name] = tag
+    mine = value > 0
+    ft = dmesh.meshtags(msh, fdim, boundary[mine], value[mine])
+    return FEMMesh(
+        mesh=msh,
+        facet_tags=ft,
+        cell_tags=ct,
+        face_ids=face_ids,
+        cell_ids={name: k + 1 for k, name in enumerate(volume_names)},
+    )

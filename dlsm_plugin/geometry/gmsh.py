@@ -192,6 +192,8 @@ class GmshModel:
     surfaces: dict[str, np.ndarray]  # name -> (k, 3) node indices
     source: str = ""  # what it was read from
     surface_blocks: dict = field(default_factory=dict)  # name -> [(k_i, 3), ...] per geometric entity
+    hexahedra: dict = field(default_factory=dict)  # name -> (k, 8) corners (gmsh order), also split in volumes
+    quadrangles: dict = field(default_factory=dict)  # name -> (k, 4) corners, also split in surfaces
 
 
 class _Grid:
@@ -445,4 +447,46 @@ def check_name(domain: GmshDomain, key: str, name, kind: str, value=None, as_key
     return name
 
 
-__all__ = ["GmshModel", "GmshDomain", "check_name"]
+def triangle_sides(domain: GmshDomain, tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(plus, minus): the volume index (-1: none) on either side of each triangle ``tri`` (k, 3, 3),
+    located a twentieth of the triangle's size off its centroid along its normal."""
+    t = np.asarray(tri, float)
+    nrm = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+    area2 = np.linalg.norm(nrm, axis=1)
+    nrm = nrm / np.maximum(area2, 1e-300)[:, None]
+    delta = (0.05 * np.sqrt(np.maximum(area2, 1e-300)))[:, None]
+    cen = t.mean(axis=1)
+    return domain.locate(cen + delta * nrm), domain.locate(cen - delta * nrm)
+
+
+def restrict(domain: GmshDomain, volumes: list[str]) -> GmshDomain:
+    """The part of ``domain`` in the physical ``volumes``: their tetrahedra (and hexahedra), and the
+    triangles of every physical surface that have one of them on a side (surfaces with none left
+    are dropped). The particle part of a coupled scene (``[fem] volumes``)."""
+    model = domain.model
+    keep = np.array([domain.volume_names.index(v) for v in volumes], np.int64)
+    surfaces: dict[str, np.ndarray] = {}
+    blocks: dict[str, list] = {}
+    for name in domain.surface_names:
+        parts = model.surface_blocks.get(name) or [model.surfaces[name]]
+        kept = []
+        for b in parts:
+            plus, minus = triangle_sides(domain, domain.nodes[b])
+            mask = np.isin(plus, keep) | np.isin(minus, keep)
+            if mask.any():
+                kept.append(b[mask])
+        if kept:
+            surfaces[name] = np.concatenate(kept)
+            blocks[name] = kept
+    sub = GmshModel(
+        nodes=model.nodes,
+        volumes={v: model.volumes[v] for v in volumes},
+        surfaces=surfaces,
+        source=model.source,
+        surface_blocks=blocks,
+        hexahedra={v: h for v, h in model.hexahedra.items() if v in volumes},
+    )
+    return GmshDomain(sub)
+
+
+__all__ = ["GmshModel", "GmshDomain", "check_name", "restrict", "triangle_sides"]

@@ -607,7 +607,7 @@ def _parse_gmsh_scene(data: dict, base_dir: Path, path, material, d, rot, kind, 
             {k: geo[k] for k in ("gmsh", "builder") if k in geo},
             "give exactly one of gmsh = 'model.geo' (or .msh) and builder = 'file.py:function'",
         )
-    dom = load_domain(geo, base_dir)
+    dom = load_domain(geo, base_dir, _structured_interface(data, d, rot, origin))
     lo, hi = dom.bounds
     if np.any(hi - lo < d * (1 - 1e-9)):
         raise SceneError(
@@ -698,6 +698,27 @@ def _parse_gmsh_scene(data: dict, base_dir: Path, path, material, d, rot, kind, 
         lattice_origin=origin,
         path=path,
         raw=data,
+    )
+
+
+def _structured_interface(data: dict, d: float, rot: float, origin):
+    """What the finite-element volumes of a coupled gmsh scene (``[fem] volumes``, meshed here, not
+    ``[fem] mesh``) ask of the mesher: their surfaces with the particle volumes as lattice-aligned
+    grids of ``fem.interface_h`` (default d). The [fem] section validates its keys afterwards."""
+    from dlsm_plugin.geometry.gmsh_file import StructuredInterface
+
+    fem = data.get("fem")
+    if not isinstance(fem, dict) or not isinstance(fem.get("volumes"), list) or "mesh" in fem:
+        return None
+    h = fem.get("interface_h", d)
+    if isinstance(h, bool) or not isinstance(h, (int, float)) or not h > 0:
+        return None  # refused by the section with its key
+    return StructuredInterface(
+        tuple(str(v) for v in fem["volumes"]),
+        float(h),
+        d,
+        None if origin is None else (float(origin[0]), float(origin[1]), float(origin[2])),
+        float(rot),
     )
 
 

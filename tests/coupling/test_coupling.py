@@ -23,7 +23,7 @@ import pytest
 pytest.importorskip("dolfinx_solver")
 
 from tests.support import ROOT, column_scene  # noqa: E402
-from coupling.studies import energy_history, free_block  # noqa: E402
+from coupling.studies import energy_history, free_block, patch_test_residual  # noqa: E402
 from dlsm_plugin.errors import SceneError  # noqa: E402
 from dlsm_plugin.solver.integrator import CentralDifference  # noqa: E402
 from dlsm_plugin.material import PAPER_ROCK  # noqa: E402
@@ -33,17 +33,6 @@ from dlsm_plugin.solver.simulation import Simulation  # noqa: E402
 pytestmark = pytest.mark.fem
 CP = PAPER_ROCK.Cp
 D = 1e-3
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_numba_thread():
-    # small models: the prange launch costs more than the work on a shared 2-core machine
-    import numba
-
-    n = numba.get_num_threads()
-    numba.set_num_threads(1)
-    yield
-    numba.set_num_threads(n)
 
 
 def _model(scene_dict):
@@ -141,18 +130,9 @@ def test_uniform_strain_leaves_no_interface_force(cell, h):
     # particle side, consistent nodal forces on the FE side, N^T moving the in-between particles'
     # forces): the interface nodes are in equilibrium. (Near the outer edges the lattice itself
     # leaves a small residual, so look at the interface away from them.)
-    m = _model(free_block(width=16, h=h, cell=cell))
-    R = m.region
-    E = np.array([[1.0, 0.3, -0.2], [0.1, -0.5, 0.4], [0.2, 0.0, 0.7]]) * 1e-4
-    u = np.concatenate([(m.particles.X @ E.T).ravel(), (m.fem.node_coordinates @ E.T).ravel()])
-    f = np.zeros(R.n_dof)
-    R.internal_force(u, f)
-    Xn = m.fem.node_coordinates[R.interface.nodes]
-    away = np.all((Xn[:, [0, 2]] > 4.5 * D) & (Xn[:, [0, 2]] < 11.5 * D), axis=1)
-    dofs = (R.n_p3 + 3 * R.interface.nodes[away][:, None] + np.arange(3)).ravel()
-    one_side = np.abs(m.fem.K @ u[R.n_p3 :]).max()
-    assert away.any()
-    assert np.abs(f[dofs]).max() < 1e-7 * one_side
+    residual, checked = patch_test_residual(_model(free_block(width=16, h=h, cell=cell)), 4.5 * D, 11.5 * D)
+    assert checked > 0
+    assert residual < 1e-7
 
 
 def test_closed_coupled_system_conserves_energy():
