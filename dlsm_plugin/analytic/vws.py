@@ -31,18 +31,19 @@ This module is the analytic reference only; it does not touch the particle solve
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
 from dlsm_plugin.errors import SceneError, require_range
+from dlsm_plugin.analytic.spectral import filtered_transients, incident_samples
 from dlsm_plugin.material import PAPER_ROCK, Material
 
 __all__ = [
     "VWSResult",
     "joint_set_positions",
     "normalized_stiffness",
+    "shear_transient",
     "spacing_from_xi",
     "t1_complex",
     "t1_harmonic",
@@ -312,14 +313,6 @@ class VWSResult:
         return float(self.time[1] - self.time[0]) if self.time.size > 1 else 0.0
 
 
-#: Weight e^{-sigma P} of the first wrap-around image in the exponentially windowed FFT.
-_WRAP_DAMP = 1e-10
-
-
-def _next_pow2(n: int) -> int:
-    return 1 << max(int(n) - 1, 1).bit_length()
-
-
 def transmitted_transient(
     pulse_or_samples,
     dt: float,
@@ -361,126 +354,89 @@ def transmitted_transient(
         A :class:`VWSResult`.
     """
     mat = PAPER_ROCK if material is None else material
-    Cp, Z = float(mat.Cp), float(mat.Z)
+    return _transient(
+        pulse_or_samples, dt, kn, positions, float(mat.Z), float(mat.Cp), observe_offset, t_end, wrap_tol, max_fft
+    )
+
+
+def shear_transient(
+    pulse_or_samples,
+    dt: float,
+    ks,
+    positions,
+    material: Material | None = None,
+    *,
+    incidence_deg: float = 0.0,
+    observe_offset: float = 0.0,
+    t_end: float | None = None,
+    wrap_tol: float = 1e-8,
+    max_fft: int = 1 << 23,
+) -> VWSResult:
+    """The S-wave form of :func:`transmitted_transient`: an S wave polarised along the joints
+    (normal incidence, or SH at ``incidence_deg`` from the normal) across N linear joints of
+    shear stiffness ks (Pa/m).
+
+    The shear traction tau = -sigma_xz (-sigma_xy) and the jump w = u(x-) - u(x+) play the parts
+    of the normal stress and the closure: tau = ks w, and a right-going wave of particle velocity
+    v carries tau = Zs cos(theta) v (Zs = rho Cs). So (VWS-1, VWS-3) hold with
+
+        Z -> Zs cos(theta),   Cp -> Cs / cos(theta)   (the apparent speed along the normal),
+
+    T1 = 2 ks / (2 ks + i omega Zs cos(theta)). SH does not convert at a joint between equal rocks
+    (it is the only wave polarised along z), so this is exact at every angle below 90 deg. The
+    velocities are along the polarisation (+y at normal incidence, +z for SH); ``observe_offset``
+    is measured along the joint normal.
+    """
+    mat = PAPER_ROCK if material is None else material
+    theta = require_range("vws.incidence_deg", incidence_deg, 0.0, 90.0, lo_open=False)
+    c = math.cos(math.radians(theta))
+    return _transient(
+        pulse_or_samples,
+        dt,
+        ks,
+        positions,
+        float(mat.Zs) * c,
+        float(mat.Cs) / c,
+        observe_offset,
+        t_end,
+        wrap_tol,
+        max_fft,
+        key_k="vws.ks",
+    )
+
+
+def _transient(
+    pulse_or_samples, dt, kn, positions, Z, Cp, observe_offset, t_end, wrap_tol, max_fft, key_k="vws.kn"
+) -> VWSResult:
+    """(VWS-4) for a wave of impedance Z and speed Cp along the normal (both modes)."""
     dt = require_range("vws.dt", dt, 0.0, None)
     x = _positions(positions)
-    k = _kn_per_joint(kn, x.size)
+    k = _kn_per_joint(kn, x.size, key_k)
     offset = require_range("vws.observe_offset", observe_offset, 0.0, None, lo_open=False)
     wrap_tol = require_range("vws.wrap_tol", wrap_tol, 0.0, None)
     spacings = np.diff(x)
-
-    callable_pulse = callable(pulse_or_samples)
-    if callable_pulse:
-        dur = require_range("vws.pulse.duration", getattr(pulse_or_samples, "duration", None), 0.0, None)
-        n_in = int(math.ceil(dur / dt)) + 2
-        incident_full = np.asarray(pulse_or_samples(np.arange(n_in) * dt), dtype=float)
-    else:
-        try:
-            incident_full = np.asarray(pulse_or_samples, dtype=float).reshape(-1)
-        except (TypeError, ValueError):
-            raise SceneError(
-                "vws.pulse",
-                type(pulse_or_samples).__name__,
-                "must be a pulse (callable) or an array of velocity samples",
-            ) from None
-        if incident_full.size < 2 or not np.all(np.isfinite(incident_full)):
-            raise SceneError("vws.pulse", f"{incident_full.size} samples", "needs at least 2 finite velocity samples")
-        n_in = incident_full.size
-        dur = (n_in - 1) * dt
-    peak_in = float(np.max(np.abs(incident_full)))
-    if peak_in == 0.0:
-        raise SceneError("vws.pulse", "all zero", "the incident pulse must not vanish")
-
+    _, dur, _ = incident_samples(pulse_or_samples, dt)
     delay_t = (float(x[-1] - x[0]) + offset) / Cp
     delay_r = offset / Cp
     if t_end is None:
         relax = float(np.sum(Z / (2.0 * k)))
         t_end = delay_t + 2.0 * dur + min(10.0 * relax, 100.0 * dur)
-    t_end = require_range("vws.t_end", t_end, 0.0, None)
-    n_out = int(math.floor(t_end / dt + 1e-9)) + 1
-    if n_out > max_fft:
-        raise SceneError("vws.t_end", t_end, f"gives {n_out} samples: allowed at most {max_fft} (raise dt)")
-    time = np.arange(n_out) * dt
 
-    def shifted_input(delay):
-        """(samples, whole-sample shift m, residual fractional delay for an array input)."""
-        m = int(math.floor(delay / dt + 1e-12))
-        frac = delay - m * dt
-        if frac < 1e-12 * dt:
-            frac = 0.0
-        if callable_pulse and frac > 0.0:
-            n = n_in + 1
-            return np.asarray(pulse_or_samples(np.arange(n) * dt - frac), dtype=float), m, 0.0
-        return incident_full, m, frac
+    def transfer(w):
+        return _stack(w, k, spacings, Z, Cp, include_delay=False)
 
-    xt, mt, ft = shifted_input(delay_t)
-    xr, mr, fr = shifted_input(delay_r)
-    need_t, need_r = max(n_out - mt, 0), max(n_out - mr, 0)
-
-    def solve(n_fft):
-        # Exponential window (complex frequency omega - i sigma): y(t) e^{-sigma t} is the inverse
-        # FFT of FFT(x e^{-sigma t}) T(omega - i sigma), exactly, and the wrap-around terms
-        # y(t + m P) are weighted by e^{-sigma m P} = WRAP_DAMP^m. Undoing the window amplifies
-        # round-off by at most e^{sigma P / 2} = WRAP_DAMP^{-1/2} because n_out <= n_fft / 2.
-        sigma = math.log(1.0 / _WRAP_DAMP) / (n_fft * dt)
-        w = 2.0 * np.pi * np.fft.rfftfreq(n_fft, dt) - 1j * sigma
-        T, R = _stack(w, k, spacings, Z, Cp, include_delay=False)
-        if ft:
-            T = T * np.exp(-1j * w * ft)
-        if fr:
-            R = R * np.exp(-1j * w * fr)
-        win_t = np.exp(-sigma * dt * np.arange(xt.size))
-        Xt = np.fft.rfft(xt * win_t, n_fft)
-        Xr = Xt if xr is xt else np.fft.rfft(xr * np.exp(-sigma * dt * np.arange(xr.size)), n_fft)
-        yt = np.fft.irfft(Xt * T, n_fft)[:need_t] * np.exp(sigma * dt * np.arange(need_t))
-        yr = np.fft.irfft(Xr * R, n_fft)[:need_r] * np.exp(sigma * dt * np.arange(need_r))
-        return yt, yr
-
-    n_fft = _next_pow2(2 * (max(xt.size, xr.size) + max(need_t, need_r)))
-    if 2 * n_fft > max_fft:
-        raise SceneError(
-            "vws.t_end",
-            t_end,
-            f"needs an FFT of {2 * n_fft} points: allowed at most {max_fft} (raise dt or shorten t_end)",
-        )
-    prev = solve(n_fft)
-    while True:
-        n_fft *= 2
-        cur = solve(n_fft)
-        err = (
-            max(
-                float(np.max(np.abs(cur[0] - prev[0]), initial=0.0)),
-                float(np.max(np.abs(cur[1] - prev[1]), initial=0.0)),
-            )
-            / peak_in
-        )
-        prev = cur
-        if err <= wrap_tol:
-            break
-        if 2 * n_fft > max_fft:
-            warnings.warn(
-                f"VWS wrap-around error {err:.2e} above wrap_tol {wrap_tol:.1e} at the FFT "
-                f"length limit {n_fft}; raise dt or max_fft",
-                RuntimeWarning,
-                stacklevel=2,
-            )
-            break
-
-    transmitted = np.zeros(n_out)
-    reflected = np.zeros(n_out)
-    transmitted[mt : mt + need_t] = prev[0]
-    reflected[mr : mr + need_r] = prev[1]
-    incident = np.zeros(n_out)
-    m_inc = min(n_in, n_out)
-    incident[:m_inc] = incident_full[:m_inc]
+    res = filtered_transients(
+        pulse_or_samples, dt, transfer, (delay_t, delay_r), t_end, wrap_tol=wrap_tol, max_fft=max_fft
+    )
+    transmitted, reflected = res.outputs
     return VWSResult(
-        time=time,
-        incident=incident,
+        time=res.time,
+        incident=res.incident,
         transmitted=transmitted,
         reflected=reflected,
-        T=float(np.max(np.abs(transmitted))) / peak_in,
-        R=float(np.max(np.abs(reflected))) / peak_in,
+        T=float(np.max(np.abs(transmitted))) / res.peak_in,
+        R=float(np.max(np.abs(reflected))) / res.peak_in,
         delay=delay_t,
         observe_offset=offset,
-        wrap_error=err,
+        wrap_error=res.wrap_error,
     )
