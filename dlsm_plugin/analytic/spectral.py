@@ -122,7 +122,7 @@ def filtered_transients(
     need = [max(n_out - m, 0) for _, m, _ in shifted]
     longest = max(x.size for x, _, _ in shifted)
 
-    def solve(n_fft):
+    def solve(n_fft: int) -> list[np.ndarray]:
         # Exponential window (complex frequency omega - i sigma): y(t) e^{-sigma t} is the inverse
         # FFT of FFT(x e^{-sigma t}) H(omega - i sigma), exactly, and the wrap-around terms
         # y(t + m P) are weighted by e^{-sigma m P} = WRAP_DAMP^m. Undoing the window amplifies
