@@ -45,7 +45,7 @@ from dlsm_plugin.analytic.joint_step import Quadratic, quadratic, relax, shift
 from dlsm_plugin.analytic.vws import _positions
 from dlsm_plugin.errors import SceneError, require_range
 
-__all__ = ["JointStepper", "JointTransient", "LinearSpring", "propagate"]
+__all__ = ["JointStepper", "JointTransient", "LinearSpring", "propagate", "pulse_duration"]
 
 #: Most internal steps times joints one solve may take (the solver is a Python loop).
 MAX_WORK = 4_000_000
@@ -178,6 +178,14 @@ def _grid(dt: float, delays: np.ndarray) -> tuple[int, np.ndarray | None, float]
     return k, None, dt / k
 
 
+def pulse_duration(pulse, key: str) -> float:
+    """The duration (s) of a pulse; SceneError unless it is a callable v(t) with ``duration`` > 0
+    (the time-domain references sample it at the half steps, so samples are not enough)."""
+    if not callable(pulse):
+        raise SceneError(f"{key}.pulse", type(pulse).__name__, "must be a pulse: a callable v(t) with a duration")
+    return require_range(f"{key}.pulse.duration", getattr(pulse, "duration", None), 0.0, None)
+
+
 def propagate(
     pulse, dt: float, laws, positions, impedance: float, speed: float, t_end: float, key: str
 ) -> JointTransient:
@@ -194,9 +202,7 @@ def propagate(
         t_end: end of the output window (s), > 0.
         key: prefix of the keys named in errors.
     """
-    if not callable(pulse):
-        raise SceneError(f"{key}.pulse", type(pulse).__name__, "must be a pulse: a callable v(t) with a duration")
-    dur = require_range(f"{key}.pulse.duration", getattr(pulse, "duration", None), 0.0, None)
+    dur = pulse_duration(pulse, key)
     dt = require_range(f"{key}.dt", dt, 0.0, None)
     t_end = require_range(f"{key}.t_end", t_end, 0.0, None)
     x = _positions(positions, f"{key}.positions")

@@ -38,7 +38,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from dlsm_plugin.analytic.characteristics import JointTransient, LinearSpring, propagate
+from dlsm_plugin.analytic.characteristics import JointTransient, LinearSpring, propagate, pulse_duration
 from dlsm_plugin.analytic.joint_step import ahead, first_root, relax, shift
 from dlsm_plugin.analytic.vws import _positions
 from dlsm_plugin.errors import SceneError, require_range
@@ -255,7 +255,7 @@ def s_transient(
     x = _positions(positions, "vws.positions")
     laws = list(law) if isinstance(law, (list, tuple)) else [law] * x.size
     if t_end is None:
-        dur = require_range("vws.pulse.duration", getattr(pulse, "duration", None), 0.0, None)
+        dur = pulse_duration(pulse, "vws")
         relax_t = sum(Zs / (2.0 * float(getattr(lw, "ks", getattr(lw, "k", math.nan)))) for lw in laws)
         t_end = float(x[-1] - x[0]) / C + 2.0 * dur + min(10.0 * relax_t, 100.0 * dur)
     return propagate(pulse, dt, laws, x, Zs, C, t_end, "vws")

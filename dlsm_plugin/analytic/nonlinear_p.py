@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dlsm_plugin.analytic.characteristics import JointTransient, LinearSpring, propagate
+from dlsm_plugin.analytic.characteristics import JointTransient, LinearSpring, propagate, pulse_duration
 from dlsm_plugin.analytic.joint_step import ahead, first_root, lobatto_step, relax, shift, value
 from dlsm_plugin.analytic.vws import _positions
 from dlsm_plugin.errors import SceneError, require_range
@@ -257,7 +257,7 @@ def p_transient(
     x = _positions(positions, "vws.positions")
     laws = list(law) if isinstance(law, (list, tuple)) else [law] * x.size
     if t_end is None:
-        dur = require_range("vws.pulse.duration", getattr(pulse, "duration", None), 0.0, None)
+        dur = pulse_duration(pulse, "vws")
         relax_t = sum(mat.Z / (2.0 * _initial_k(lw)) for lw in laws)
         t_end = float(x[-1] - x[0]) / mat.Cp + 2.0 * dur + min(10.0 * relax_t, 100.0 * dur)
     return propagate(pulse, dt, laws, x, mat.Z, mat.Cp, t_end, "vws")
