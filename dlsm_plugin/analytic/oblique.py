@@ -144,6 +144,11 @@ def _solve(omega, kn: float, ks: float, material: Material, wave: str, incidence
         M[:, 2 + i, 2] = d["tP"][i] - iwc * t["tP"][i]
         M[:, 2 + i, 3] = d["tS"][i] - iwc * t["tS"][i]
         rhs[:, 2 + i] = d[inc][i]
+    # equilibrate the jump rows (entries ~ 1 + |omega| Z / k): LU keeps its digits for stiffness
+    # contrasts kn / ks of 1e5 and more
+    scale = 1.0 + np.abs(w)[:, None] * np.array(comp)[None, :]
+    M[:, 2:, :] /= scale[:, :, None]
+    rhs[:, 2:] /= scale
     x = np.linalg.solve(M, rhs[..., None])[..., 0]
     shape = np.shape(omega)
     return tuple(x[:, k].reshape(shape) for k in range(4)), (p, qP, qS, Cp, Cs)
