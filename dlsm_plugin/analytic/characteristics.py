@@ -42,10 +42,11 @@ from typing import Protocol
 import numpy as np
 
 from dlsm_plugin.analytic.joint_step import Quadratic, quadratic, relax, shift
+from dlsm_plugin.analytic.spectral import default_t_end
 from dlsm_plugin.analytic.vws import _positions
 from dlsm_plugin.errors import SceneError, require_range
 
-__all__ = ["JointStepper", "JointTransient", "LinearSpring", "propagate", "pulse_duration"]
+__all__ = ["JointStepper", "JointTransient", "LinearSpring", "propagate", "pulse_duration", "transient"]
 
 #: Most internal steps times joints one solve may take (the solver is a Python loop).
 MAX_WORK = 4_000_000
@@ -73,6 +74,7 @@ class JointLaw(Protocol):
     error tests of implicit steps)."""
 
     name: str
+    initial_stiffness: float  # Pa/m: sets the default window (relaxation time Z / (2 k))
 
     def stepper(self, impedance: float, peak: float, duration: float) -> JointStepper: ...
 
@@ -87,6 +89,10 @@ class LinearSpring:
 
     def __post_init__(self):
         object.__setattr__(self, "k", require_range("joint.k", self.k, 0.0, None))
+
+    @property
+    def initial_stiffness(self) -> float:
+        return self.k
 
     def stepper(self, impedance: float, peak: float, duration: float) -> _LinearStepper:
         return _LinearStepper(self.k, impedance)
@@ -184,6 +190,21 @@ def pulse_duration(pulse, key: str) -> float:
     if not callable(pulse):
         raise SceneError(f"{key}.pulse", type(pulse).__name__, "must be a pulse: a callable v(t) with a duration")
     return require_range(f"{key}.pulse.duration", getattr(pulse, "duration", None), 0.0, None)
+
+
+def transient(
+    pulse, dt: float, law, positions, impedance: float, speed: float, t_end: float | None, key: str = "vws"
+) -> JointTransient:
+    """:func:`propagate` with one law for every joint or a list of them, and the default window
+    of :func:`dlsm_plugin.analytic.spectral.default_t_end` (relaxation times from the laws'
+    initial stiffnesses) when ``t_end`` is None."""
+    x = _positions(positions, f"{key}.positions")
+    laws = list(law) if isinstance(law, (list, tuple)) else [law] * x.size
+    if t_end is None:
+        dur = pulse_duration(pulse, key)
+        relax = sum(impedance / (2.0 * float(lw.initial_stiffness)) for lw in laws)
+        t_end = default_t_end(float(x[-1] - x[0]) / speed, dur, relax)
+    return propagate(pulse, dt, laws, x, impedance, speed, t_end, key)
 
 
 def propagate(

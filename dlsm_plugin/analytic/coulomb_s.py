@@ -38,9 +38,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from dlsm_plugin.analytic.characteristics import JointTransient, LinearSpring, propagate, pulse_duration
+from dlsm_plugin.analytic.characteristics import JointTransient, LinearSpring, transient
 from dlsm_plugin.analytic.joint_step import ahead, first_root, relax, shift
-from dlsm_plugin.analytic.vws import _positions
 from dlsm_plugin.errors import SceneError, require_range
 from dlsm_plugin.material import PAPER_ROCK, Material
 
@@ -85,6 +84,10 @@ class Coulomb:
                 "only 0: a dilating joint under a normally incident S wave radiates a P wave "
                 "and changes its own normal stress (a coupled problem this reference excludes)",
             )
+
+    @property
+    def initial_stiffness(self) -> float:
+        return self.ks
 
     @property
     def strength(self) -> float:
@@ -251,11 +254,4 @@ def s_transient(
     mat = PAPER_ROCK if material is None else material
     theta = require_range("vws.incidence_deg", incidence_deg, 0.0, 90.0, lo_open=False)
     cos = math.cos(math.radians(theta))
-    Zs, C = mat.Zs * cos, mat.Cs / cos
-    x = _positions(positions, "vws.positions")
-    laws = list(law) if isinstance(law, (list, tuple)) else [law] * x.size
-    if t_end is None:
-        dur = pulse_duration(pulse, "vws")
-        relax_t = sum(Zs / (2.0 * float(getattr(lw, "ks", getattr(lw, "k", math.nan)))) for lw in laws)
-        t_end = float(x[-1] - x[0]) / C + 2.0 * dur + min(10.0 * relax_t, 100.0 * dur)
-    return propagate(pulse, dt, laws, x, Zs, C, t_end, "vws")
+    return transient(pulse, dt, law, positions, mat.Zs * cos, mat.Cs / cos, t_end)

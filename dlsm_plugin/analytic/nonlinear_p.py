@@ -31,9 +31,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dlsm_plugin.analytic.characteristics import JointTransient, LinearSpring, propagate, pulse_duration
+from dlsm_plugin.analytic.characteristics import JointTransient, LinearSpring, transient
 from dlsm_plugin.analytic.joint_step import ahead, first_root, lobatto_step, relax, shift, value
-from dlsm_plugin.analytic.vws import _positions
 from dlsm_plugin.errors import SceneError, require_range
 from dlsm_plugin.material import PAPER_ROCK, Material
 
@@ -69,6 +68,10 @@ class BartonBandis:
         if self.tensile_strength is not None:
             ts = require_range("joint.tensile_strength", self.tensile_strength, 0.0, None, lo_open=False)
             object.__setattr__(self, "tensile_strength", ts)
+
+    @property
+    def initial_stiffness(self) -> float:
+        return self.kn
 
     def stress(self, closure):
         """sigma(delta) of the unbroken joint (NP-1), for an array of closures (m)."""
@@ -254,14 +257,4 @@ def p_transient(
         the last joint, reflected before the first, closure (``jump``) and stress of every joint.
     """
     mat = PAPER_ROCK if material is None else material
-    x = _positions(positions, "vws.positions")
-    laws = list(law) if isinstance(law, (list, tuple)) else [law] * x.size
-    if t_end is None:
-        dur = pulse_duration(pulse, "vws")
-        relax_t = sum(mat.Z / (2.0 * _initial_k(lw)) for lw in laws)
-        t_end = float(x[-1] - x[0]) / mat.Cp + 2.0 * dur + min(10.0 * relax_t, 100.0 * dur)
-    return propagate(pulse, dt, laws, x, mat.Z, mat.Cp, t_end, "vws")
-
-
-def _initial_k(law) -> float:
-    return float(getattr(law, "kn", getattr(law, "k", math.nan)))
+    return transient(pulse, dt, law, positions, mat.Z, mat.Cp, t_end)

@@ -49,7 +49,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dlsm_plugin.analytic.spectral import filtered_transients, incident_samples
+from dlsm_plugin.analytic.spectral import default_t_end, filtered_transients, incident_samples
 from dlsm_plugin.errors import SceneError, require_range
 from dlsm_plugin.material import PAPER_ROCK, Material
 
@@ -246,7 +246,7 @@ def oblique_transient(
     _, dur, _ = incident_samples(pulse_or_samples, dt)
     if t_end is None:
         relax = (0.0 if math.isinf(kn) else mat.Z / (2.0 * kn)) + (0.0 if math.isinf(ks) else mat.Zs / (2.0 * ks))
-        t_end = 2.0 * dur + min(10.0 * relax, 100.0 * dur)
+        t_end = default_t_end(0.0, dur, relax)
 
     def transfer(w):
         return _solve(w, kn, ks, mat, wave, incidence_deg)[0]

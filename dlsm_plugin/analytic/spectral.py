@@ -25,7 +25,7 @@ import numpy as np
 
 from dlsm_plugin.errors import SceneError, require_range
 
-__all__ = ["Spectral", "filtered_transients", "incident_samples"]
+__all__ = ["Spectral", "default_t_end", "filtered_transients", "incident_samples"]
 
 #: Weight e^{-sigma P} of the first wrap-around image in the exponentially windowed FFT.
 _WRAP_DAMP = 1e-10
@@ -33,6 +33,13 @@ _WRAP_DAMP = 1e-10
 
 def _next_pow2(n: int) -> int:
     return 1 << max(int(n) - 1, 1).bit_length()
+
+
+def default_t_end(delay: float, duration: float, relax: float) -> float:
+    """The default output window of the references (s): the travel delay, twice the pulse and
+    ten relaxation times ``relax`` (sum of Z / (2 k) over the joints), those capped at 100 pulse
+    durations."""
+    return delay + 2.0 * duration + min(10.0 * relax, 100.0 * duration)
 
 
 @dataclass(frozen=True)

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dlsm_plugin.errors import SceneError, require_range
-from dlsm_plugin.analytic.spectral import filtered_transients, incident_samples
+from dlsm_plugin.analytic.spectral import default_t_end, filtered_transients, incident_samples
 from dlsm_plugin.material import PAPER_ROCK, Material
 
 __all__ = [
@@ -419,8 +419,7 @@ def _transient(
     delay_t = (float(x[-1] - x[0]) + offset) / Cp
     delay_r = offset / Cp
     if t_end is None:
-        relax = float(np.sum(Z / (2.0 * k)))
-        t_end = delay_t + 2.0 * dur + min(10.0 * relax, 100.0 * dur)
+        t_end = default_t_end(delay_t, dur, float(np.sum(Z / (2.0 * k))))
 
     def transfer(w):
         return _stack(w, k, spacings, Z, Cp, include_delay=False)
