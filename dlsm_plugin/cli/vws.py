@@ -243,17 +243,23 @@ def _solve_vws(args):
     if kn is None:
         raise SceneError("--kn", None, "needed for --wave p: allowed 0 < value (Pa/m)")
     st = setup(args, material.Cp)
-    f = st.frequency
     res = vws.transmitted_transient(
         st.pulse, st.dt, kn, st.positions, material, observe_offset=args.observe_offset, t_end=args.t_end
     )
-    Kn = vws.normalized_stiffness(kn, f, material.Z) if f else None
+    return linear_result(args, st, res, material, "kn", kn, material.Z)
+
+
+def linear_result(args, st: Setup, res: vws.VWSResult, material: Material, name: str, k: float, Z: float):
+    """(columns, summary) of a linear VWS result: P (``name`` "kn", Z = rho Cp) or S ("ks", the
+    S impedance along the normal); the normalised stiffness k / (omega Z) is ``Kn`` or ``Ks``."""
+    f = st.frequency
+    K = vws.normalized_stiffness(k, f, Z) if f else None
     summary = {
         "T": res.T,
         "R": res.R,
-        "Kn": Kn,
-        "T1_harmonic": vws.t1_harmonic(Kn) if Kn is not None else None,
-        "kn": kn,
+        name.capitalize(): K,
+        "T1_harmonic": vws.t1_harmonic(K) if K is not None else None,
+        name: k,
         **common_summary(args, st),
         "observe_offset": res.observe_offset,
         "delay": res.delay,

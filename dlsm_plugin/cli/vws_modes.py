@@ -20,7 +20,7 @@ from dlsm_plugin.analytic import oblique, vws
 from dlsm_plugin.analytic.characteristics import JointTransient
 from dlsm_plugin.analytic.coulomb_s import Coulomb, s_transient
 from dlsm_plugin.analytic.nonlinear_p import BartonBandis, p_transient
-from dlsm_plugin.cli.vws import Setup, _material, common_summary, material_summary, setup
+from dlsm_plugin.cli.vws import Setup, _material, common_summary, linear_result, material_summary, setup
 from dlsm_plugin.errors import SceneError, require_range
 
 __all__ = ["SOLVERS", "print_summary"]
@@ -107,22 +107,7 @@ def solve_linear_s(args):
         observe_offset=args.observe_offset,
         t_end=args.t_end,
     )
-    Ks = vws.normalized_stiffness(ks, st.frequency, Zs) if st.frequency else None
-    summary = {
-        "T": res.T,
-        "R": res.R,
-        "Ks": Ks,
-        "T1_harmonic": vws.t1_harmonic(Ks) if Ks is not None else None,
-        "ks": ks,
-        **common_summary(args, st),
-        "observe_offset": res.observe_offset,
-        "delay": res.delay,
-        "wrap_error": res.wrap_error,
-        "material": material_summary(material),
-        "out": None,
-    }
-    columns = {"time": res.time, "incident": res.incident, "transmitted": res.transmitted, "reflected": res.reflected}
-    return columns, summary
+    return linear_result(args, st, res, material, "ks", ks, Zs)
 
 
 def solve_coulomb_s(args):
