@@ -91,6 +91,23 @@ def test_reduces_to_linear_vws_when_max_closure_is_infinite(n):
         assert np.min(opened.jump) < 0.0 and np.max(np.abs(opened.transmitted - t_ref)) > 0.05
 
 
+def test_linear_joint_is_the_closed_form_response():
+    """One linear joint and a half-sine: (Z/2kn) v_t' + v_t = sin(omega t) has the closed form
+    below (and free decay after the pulse). The exact stepper (JS-2) with the pulse's kinks on
+    the grid matches it to round-off (measured 9e-13 of the peak at 500 samples per half-sine;
+    VWS's FFT is 3e-6 off at this sampling, a stiffness off by 1 % is 3e-3 off)."""
+    kn = 400e9
+    tau, w, t_half = Z / (2 * kn), 2 * np.pi * F, 0.5 / F
+    res = p_transient(HalfSine(F), DT, LinearSpring(kn), [0.0], t_end=3.0 / F)
+    t = res.time
+
+    def during(tt):
+        return (np.sin(w * tt) - w * tau * np.cos(w * tt) + w * tau * np.exp(-tt / tau)) / (1 + (w * tau) ** 2)
+
+    exact = np.where(t <= t_half, during(t), during(t_half) * np.exp(-(t - t_half) / tau))
+    assert np.max(np.abs(res.transmitted - exact)) < 1e-11
+
+
 def test_linear_spring_and_off_grid_delays_match_vws():
     """The exact linear stepper (JS-2) with spacings that are no whole number of steps (the
     histories are interpolated, cubic Lagrange): VWS to 1e-6 of the peak (measured 1.2e-8 and

@@ -55,7 +55,7 @@ def test_normal_incidence_is_vws():
 @pytest.mark.parametrize("theta", [5.0, 20.0, 31.0, 33.0, 45.0, 60.0, 80.0, 89.9])
 def test_energy_flux_is_conserved(wave, theta):
     """Lossless joint: the outgoing fluxes rho c^2 Re(q) |C|^2 sum to the incident one at every
-    frequency, to 1e-12 (measured 2e-15), for stiffness pairs up to a contrast kn / ks of 1e7
+    frequency, to 1e-12 (measured 9e-15), for stiffness pairs up to a contrast kn / ks of 1e7
     (the jump rows are equilibrated: without that the last pairs lose digits to 1e-11); for SV
     beyond the critical angle (33 deg and up) the evanescent P carries none (its weight is 0).
     Conversions are not negligible (|C| up to ~0.3), so a wrong sign in one row breaks this by
