@@ -10,7 +10,7 @@ S wave; an oblique P wave on one joint)::
 
 With the defaults (``--wave p --law linear --incidence-deg 0``) it is the linear VWS solution
 (frequency domain, :mod:`dlsm_plugin.analytic.vws`); the other references are in
-:mod:`dlsm_plugin.cli.vws_modes`. Register with :func:`add_parser` on an argparse subparsers
+:mod:`dlsm_plugin.cli.vws_modes` (the shared set-up in :mod:`dlsm_plugin.cli.vws_setup`). Register with :func:`add_parser` on an argparse subparsers
 object; :func:`run` returns the exit code (0 success, 2 for a bad value, reported as
 ``error: <option> = <value>: <what is allowed>`` on stderr).
 """
@@ -20,20 +20,16 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from dlsm_plugin.analytic import vws
+from dlsm_plugin.cli.vws_setup import SAMPLES_PER_PERIOD
 from dlsm_plugin.errors import SceneError, require_range
 from dlsm_plugin.io.files import atomic_path
-from dlsm_plugin.material import PAPER_ROCK, Material
-from dlsm_plugin.sources.pulses import Pulse, make_pulse, pulse_names
-
-#: Default samples per period 1/f of the pulse frequency (1000 per half-sine): the peak ratio of
-#: the paper's Table 1 case changes by < 1e-6 between 2000 and 8000 samples per period.
-SAMPLES_PER_PERIOD = 2000
+from dlsm_plugin.material import PAPER_ROCK
+from dlsm_plugin.sources.pulses import pulse_names
 
 #: Incident waves and joint laws of ``--wave`` and ``--law``.
 WAVES = ("p", "sv", "sh")
@@ -95,10 +91,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
-def _material(args) -> Material:
-    return Material(density=args.density, youngs_modulus=args.youngs_modulus, poisson_ratio=args.poisson_ratio)
-
-
 def mode_of(args) -> str:
     """The reference ``args`` ask for: "vws" (linear P, frequency domain), "nonlinear-p",
     "linear-s", "coulomb-s" or "oblique"; SceneError naming the option for a wave or law that
@@ -157,130 +149,13 @@ def refuse_unused(args, mode: str) -> None:
             )
 
 
-@dataclass(frozen=True)
-class Setup:
-    """What every reference shares: the rock, the pulse, the joint set and the sampling."""
-
-    material: Material
-    pulse: Pulse
-    frequency: float | None
-    joints: int
-    spacing: float | None
-    xi: float | None
-    wavelength: float | None
-    dt: float
-    positions: np.ndarray
-
-
-def setup(args, speed: float) -> Setup:
-    """Pulse, joint positions and step from ``args``; ``xi`` is spacing / wavelength with the
-    wavelength speed / f of the incident wave (Cp for P, Cs for S)."""
-    material = _material(args)
-    n = vws._check_int("--joints", args.joints, 1)
-    pulse = make_pulse(
-        args.pulse,
-        frequency=args.frequency,
-        amplitude=args.amplitude,
-        cycles=args.cycles,
-        file=args.pulse_file,
-        key="vws",
-    )
-    f = getattr(pulse, "frequency", 0.0) or None
-    if args.xi is not None and args.spacing is not None:
-        raise SceneError("--xi/--spacing", f"{args.xi}/{args.spacing}", "give one of them, not both")
-    lam = vws.wavelength(f, speed) if f else None
-    if args.xi is not None:
-        if f is None:
-            raise SceneError("--frequency", None, "--xi needs a pulse frequency > 0 (Hz)")
-        spacing = vws.spacing_from_xi(args.xi, f, speed)
-    elif args.spacing is not None:
-        spacing = require_range("--spacing", args.spacing, 0.0, None)
-    elif n > 1:
-        raise SceneError("--xi/--spacing", None, f"{n} joints need --xi > 0 or --spacing > 0 (m)")
-    else:
-        spacing = None
-    xi = spacing / lam if (spacing is not None and lam) else None
-    if args.dt is not None:
-        dt = require_range("--dt", args.dt, 0.0, None)
-    else:
-        dt = 1.0 / (SAMPLES_PER_PERIOD * f) if f else pulse.duration / (SAMPLES_PER_PERIOD / 2)
-    return Setup(material, pulse, f, n, spacing, xi, lam, dt, vws.joint_set_positions(n, spacing))
-
-
-def material_summary(material: Material) -> dict:
-    return {
-        "density": material.density,
-        "youngs_modulus": material.youngs_modulus,
-        "poisson_ratio": material.poisson_ratio,
-        "Cp": material.Cp,
-        "Z": material.Z,
-        "Cs": material.Cs,
-        "Zs": material.Zs,
-    }
-
-
-def common_summary(args, st: Setup) -> dict:
-    """The keys every reference's JSON has."""
-    return {
-        "wave": args.wave,
-        "law": args.law,
-        "incidence_deg": float(args.incidence_deg),
-        "joints": st.joints,
-        "spacing": st.spacing,
-        "xi": st.xi,
-        "wavelength": st.wavelength,
-        "frequency": st.frequency,
-        "pulse": args.pulse,
-        "amplitude": args.amplitude,
-        "dt": st.dt,
-    }
-
-
-def _solve_vws(args):
-    """The linear P reference (VWS, frequency domain): the command's original form."""
-    material = _material(args)
-    kn = require_range("--kn", args.kn, 0.0, None) if args.kn is not None else None
-    if kn is None:
-        raise SceneError("--kn", None, "needed for --wave p: allowed 0 < value (Pa/m)")
-    st = setup(args, material.Cp)
-    res = vws.transmitted_transient(
-        st.pulse, st.dt, kn, st.positions, material, observe_offset=args.observe_offset, t_end=args.t_end
-    )
-    return linear_result(args, st, res, material, "kn", kn, material.Z)
-
-
-def linear_result(args, st: Setup, res: vws.VWSResult, material: Material, name: str, k: float, Z: float):
-    """(columns, summary) of a linear VWS result: P (``name`` "kn", Z = rho Cp) or S ("ks", the
-    S impedance along the normal); the normalised stiffness k / (omega Z) is ``Kn`` or ``Ks``."""
-    f = st.frequency
-    K = vws.normalized_stiffness(k, f, Z) if f else None
-    summary = {
-        "T": res.T,
-        "R": res.R,
-        name.capitalize(): K,
-        "T1_harmonic": vws.t1_harmonic(K) if K is not None else None,
-        name: k,
-        **common_summary(args, st),
-        "observe_offset": res.observe_offset,
-        "delay": res.delay,
-        "wrap_error": res.wrap_error,
-        "material": material_summary(material),
-        "out": None,
-    }
-    columns = {"time": res.time, "incident": res.incident, "transmitted": res.transmitted, "reflected": res.reflected}
-    return columns, summary
-
-
 def _solve(args):
     """(columns for --out, the JSON summary) of the reference ``args`` ask for."""
     mode = mode_of(args)
     refuse_unused(args, mode)
-    if mode == "vws":
-        columns, summary = _solve_vws(args)
-    else:
-        from dlsm_plugin.cli import vws_modes
+    from dlsm_plugin.cli import vws_modes  # the references load their modules (SciPy) on use
 
-        columns, summary = vws_modes.SOLVERS[mode](args)
+    columns, summary = vws_modes.SOLVERS[mode](args)
     summary["mode"] = mode
     return columns, summary
 

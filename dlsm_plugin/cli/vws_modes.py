@@ -1,6 +1,8 @@
-"""The references of ``dlsm vws`` beyond the linear P joint: each takes the parsed arguments and
-returns (columns for ``--out``, the JSON summary).
+"""The references of ``dlsm vws``: each takes the parsed arguments and returns (columns for
+``--out``, the JSON summary).
 
+* ``vws``: P wave across N linear joints (:func:`dlsm_plugin.analytic.vws.transmitted_transient`),
+  the command's original form;
 * ``nonlinear-p``: P wave across N Barton-Bandis joints (:mod:`dlsm_plugin.analytic.nonlinear_p`);
 * ``linear-s``: S (or SH at an angle) across N linear joints (:func:`dlsm_plugin.analytic.vws.shear_transient`);
 * ``coulomb-s``: S (SH) across N Coulomb joints (:mod:`dlsm_plugin.analytic.coulomb_s`);
@@ -20,7 +22,7 @@ from dlsm_plugin.analytic import oblique, vws
 from dlsm_plugin.analytic.characteristics import JointTransient
 from dlsm_plugin.analytic.coulomb_s import Coulomb, s_transient
 from dlsm_plugin.analytic.nonlinear_p import BartonBandis, p_transient
-from dlsm_plugin.cli.vws import Setup, _material, common_summary, linear_result, material_summary, setup
+from dlsm_plugin.cli.vws_setup import Setup, common_summary, linear_result, material_of, material_summary, setup
 from dlsm_plugin.errors import SceneError, require_range
 
 __all__ = ["SOLVERS", "print_summary"]
@@ -64,9 +66,22 @@ def _joint_columns(res: JointTransient, names: tuple[str, ...]) -> dict:
     return cols
 
 
+def solve_vws(args):
+    """The linear P reference (VWS, frequency domain): the command's original form."""
+    material = material_of(args)
+    kn = require_range("--kn", args.kn, 0.0, None) if args.kn is not None else None
+    if kn is None:
+        raise SceneError("--kn", None, "needed for --wave p: allowed 0 < value (Pa/m)")
+    st = setup(args, material.Cp)
+    res = vws.transmitted_transient(
+        st.pulse, st.dt, kn, st.positions, material, observe_offset=args.observe_offset, t_end=args.t_end
+    )
+    return linear_result(args, st, res, material, "kn", kn, material.Z)
+
+
 def solve_nonlinear_p(args):
     """P wave across N Barton-Bandis joints (time domain)."""
-    material = _material(args)
+    material = material_of(args)
     kn = _need(args, "kn", "Pa/m, the initial stiffness")
     dm = _need(args, "max_closure", "m")
     ts = None if args.tensile_strength is None else _need(args, "tensile_strength", "Pa", lo_open=False)
@@ -93,7 +108,7 @@ def _shear_geometry(args, material):
 
 def solve_linear_s(args):
     """S (SH at an angle) across N linear joints: the S form of VWS (frequency domain)."""
-    material = _material(args)
+    material = material_of(args)
     ks = _need(args, "ks", "Pa/m")
     theta, Zs = _shear_geometry(args, material)
     st = setup(args, material.Cs)
@@ -112,7 +127,7 @@ def solve_linear_s(args):
 
 def solve_coulomb_s(args):
     """S (SH at an angle) across N Coulomb joints (time domain)."""
-    material = _material(args)
+    material = material_of(args)
     ks = _need(args, "ks", "Pa/m")
     sn = _need(args, "normal_stress", "Pa, compressive", lo_open=False)
     phi = _need(args, "friction_angle_deg", "deg", lo_open=False)
@@ -148,7 +163,7 @@ def solve_coulomb_s(args):
 
 def solve_oblique(args):
     """P or SV at an angle on one linear joint (frequency domain, mode conversion)."""
-    material = _material(args)
+    material = material_of(args)
     kn = _need(args, "kn", "Pa/m")
     ks = _need(args, "ks", "Pa/m")
     if args.joints != 1:
@@ -193,6 +208,7 @@ def solve_oblique(args):
 
 
 SOLVERS = {
+    "vws": solve_vws,
     "nonlinear-p": solve_nonlinear_p,
     "linear-s": solve_linear_s,
     "coulomb-s": solve_coulomb_s,
