@@ -28,6 +28,8 @@ import numpy as np
 from dlsm_plugin.errors import SceneError, require_range
 from dlsm_plugin.geometry.gmsh import GmshDomain, GmshModel, check_name
 
+from .scene_keys import check_keys, parse_discretisation
+
 GMSH_FEM_KEYS = {"volumes", "degree", "lumping", "interface_h", "mesh", "engine"}
 BOX_ONLY_KEYS = {"h", "cell", "regions"}
 
@@ -256,8 +258,6 @@ def check_joints(scene, geometry: GmshDomain, cells: FEMCells) -> None:
 def parse_gmsh_fem(table: dict, scene, key: str = "fem") -> GmshFEMSpec:
     """Validate the ``[fem]`` table of a gmsh scene (see the module docstring)."""
     from dlsm_plugin.geometry.gmsh_file import load_gmsh_model, resolve_path
-
-    from .scene_fem import check_keys, parse_discretisation
 
     geometry: GmshDomain = scene.geometry
     for k in BOX_ONLY_KEYS & set(table):

@@ -19,7 +19,6 @@ must lie in the particle region.
 
 from __future__ import annotations
 
-import difflib
 import math
 from dataclasses import dataclass
 
@@ -28,11 +27,11 @@ import numpy as np
 from dlsm_plugin.errors import SceneError, require_range
 from dlsm_plugin.geometry.box import Box
 
+from .scene_keys import ENGINES, LUMPINGS, check_keys, parse_discretisation
+
 FEM_KEYS = {"regions", "h", "cell", "degree", "lumping", "engine"}
 REGION_KEYS = {"box", "name"}
 CELLS = ("hexahedron", "tetrahedron")
-LUMPINGS = ("auto", "rowsum", "hrz")
-ENGINES = ("vtx", "xdmf")
 #: Largest FEM grid accepted from a scene (cells).
 MAX_CELLS = 20_000_000
 
@@ -81,16 +80,6 @@ class FEMSpec:
         return mask
 
 
-def check_keys(key: str, table, allowed: set[str]) -> None:
-    if not isinstance(table, dict):
-        raise SceneError(key, table, "must be a table")
-    for k in table:
-        if k not in allowed:
-            near = difflib.get_close_matches(k, sorted(allowed), n=1)
-            hint = f"; did you mean '{near[0]}'?" if near else ""
-            raise SceneError(f"{key}.{k}", table[k], f"unknown key{hint} (known: {', '.join(sorted(allowed))})")
-
-
 def _box(key: str, value) -> Box:
     if not (isinstance(value, list) and len(value) == 2):
         raise SceneError(key, value, "must be [[xmin, ymin, zmin], [xmax, ymax, zmax]]")
@@ -108,20 +97,6 @@ def _box(key: str, value) -> Box:
 def _whole(x: float, tol: float = 1e-6) -> int | None:
     n = round(x)
     return int(n) if abs(x - n) <= tol * max(1.0, abs(x)) else None
-
-
-def parse_discretisation(table: dict, key: str = "fem") -> tuple[int, str, str]:
-    """(degree, lumping, engine) of a ``[fem]`` table, each checked against its allowed values."""
-    degree = table.get("degree", 1)
-    if isinstance(degree, bool) or degree not in (1, 2):
-        raise SceneError(f"{key}.degree", degree, "allowed: 1, 2")
-    lumping = table.get("lumping", "auto")
-    if lumping not in LUMPINGS:
-        raise SceneError(f"{key}.lumping", lumping, f"allowed: {', '.join(LUMPINGS)}")
-    engine = table.get("engine", "vtx")
-    if engine not in ENGINES:
-        raise SceneError(f"{key}.engine", engine, f"allowed: {', '.join(ENGINES)}")
-    return int(degree), lumping, engine
 
 
 def parse_fem(
@@ -335,4 +310,4 @@ class FEMSection:
 
 FEM_SECTION = FEMSection()
 
-__all__ = ["FEMSpec", "FEMSection", "FEM_SECTION", "FEM_NODE_BYTES", "parse_fem", "check_keys", "parse_discretisation"]
+__all__ = ["FEMSpec", "FEMSection", "FEM_SECTION", "FEM_NODE_BYTES", "parse_fem", "ENGINES", "LUMPINGS"]

@@ -54,4 +54,18 @@ def require_range(
     return v
 
 
-__all__ = ["RunFailed", "SceneError", "require_range"]
+def check_keys(section: str, table, allowed: set[str]) -> None:
+    """Refuse a ``section`` that is not a table, or holds a key outside ``allowed`` (the nearest
+    known key suggested)."""
+    import difflib
+
+    if not isinstance(table, dict):
+        raise SceneError(section, table, "must be a table")
+    for key in table:
+        if key not in allowed:
+            near = difflib.get_close_matches(key, sorted(allowed), n=1)
+            hint = f"; did you mean '{near[0]}'?" if near else ""
+            raise SceneError(f"{section}.{key}", table[key], f"unknown key{hint} (known: {', '.join(sorted(allowed))})")
+
+
+__all__ = ["RunFailed", "SceneError", "check_keys", "require_range"]

@@ -27,7 +27,7 @@ from dolfinx import fem
 from dlsm_plugin.errors import SceneError
 from dlsm_plugin.io.fields import SeriesWriter
 
-from ..scene_fem import ENGINES
+from ..scene_keys import ENGINES
 
 __all__ = ["FEMFieldWriter", "HEX_TO_VTK"]
 

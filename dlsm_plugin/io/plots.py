@@ -88,7 +88,10 @@ def render_snapshot(
     pv.OFF_SCREEN = True
     cloud = pv.PolyData(np.asarray(points, float))
     cloud[f"{field} {component}"] = values
+    fem = _fem_snapshot(xdmf.parent / "fem_fields.xdmf", t, field, component)  # a coupled run's FE mesh
     lo, hi = points.min(axis=0), points.max(axis=0)
+    if fem is not None:
+        lo, hi = np.minimum(lo, fem.points.min(axis=0)), np.maximum(hi, fem.points.max(axis=0))
     c = 0.5 * (lo + hi)
     if clip == "octant" and np.all(hi - lo > 0):
         keep = ~((points[:, 0] > c[0]) & (points[:, 1] > c[1]) & (points[:, 2] > c[2]))
@@ -105,6 +108,8 @@ def render_snapshot(
     plotter = pv.Plotter(off_screen=True, window_size=list(window_size))
     plotter.set_background("white")
     vmax = float(np.abs(values).max()) if values.size else 1.0
+    if fem is not None:
+        vmax = max(vmax, float(np.abs(fem[f"{field} {component}"]).max(initial=0.0)))
     if clim is None:
         clim = (-vmax, vmax) if component not in ("magnitude", "mises") and values.min() < 0 else (0.0, vmax or 1.0)
     plotter.add_mesh(
@@ -123,6 +128,21 @@ def render_snapshot(
             "height": 0.6,
         },
     )
+    if fem is not None:
+        if clip in ("x", "y", "z"):
+            fem = fem.clip(normal="xyz"[("xyz".index(clip))], origin=c, invert=True)
+        elif clip == "octant":
+            fem = fem.clip_box([c[0], hi[0], c[1], hi[1], c[2], hi[2]], invert=True)
+        plotter.add_mesh(
+            fem,
+            scalars=f"{field} {component}",
+            cmap="coolwarm" if clim[0] < 0 else "viridis",
+            clim=clim,
+            show_edges=True,
+            edge_color="gray",
+            line_width=0.3,
+            show_scalar_bar=False,
+        )
     jpath = xdmf.parent / "joints.vtu" if joints == "auto" else (Path(joints) if joints else None)
     if jpath is not None and jpath.is_file():
         jmesh = pv.read(str(jpath))
@@ -153,6 +173,27 @@ def render_snapshot(
     plotter.screenshot(str(png))
     plotter.close()
     return png
+
+
+def _fem_snapshot(xdmf: Path, t: float, field: str, component: str):
+    """The FE mesh of a coupled run (``fem_fields.xdmf``) at the snapshot nearest ``t``, its
+    ``field`` as the scalar "<field> <component>" (a pyvista grid), or None without such a series."""
+    if not xdmf.is_file():
+        return None
+    import meshio
+    import pyvista as pv
+
+    with meshio.xdmf.TimeSeriesReader(str(xdmf)) as reader:
+        points, cells = reader.read_points_cells()
+        times = [reader.read_data(k)[0] for k in range(reader.num_steps)]
+        if not times:
+            return None
+        _, pdata, _ = reader.read_data(int(np.argmin([abs(x - t) for x in times])))
+    if field not in pdata:
+        return None
+    grid = pv.from_meshio(meshio.Mesh(points, cells))
+    grid[f"{field} {component}"] = _scalar(np.asarray(pdata[field]), component, _T6_XDMF)
+    return grid
 
 
 def plot_probes(

@@ -17,7 +17,7 @@ import numpy as np
 
 from dlsm_plugin import registry
 from dlsm_plugin.boundaries.kinds import boundary_kind, kind_names
-from dlsm_plugin.errors import SceneError, require_range
+from dlsm_plugin.errors import SceneError, check_keys, require_range
 from dlsm_plugin.geometry.box import FACES, Box
 from dlsm_plugin.material import Material
 from dlsm_plugin.sources.pulses import make_pulse
@@ -157,16 +157,6 @@ class Scene:
         return self.sections.get("fem")
 
 
-def _check_keys(section: str, table: dict, allowed: set[str]) -> None:
-    if not isinstance(table, dict):
-        raise SceneError(section, table, "must be a table")
-    for key in table:
-        if key not in allowed:
-            near = difflib.get_close_matches(key, sorted(allowed), n=1)
-            hint = f"; did you mean '{near[0]}'?" if near else ""
-            raise SceneError(f"{section}.{key}", table[key], f"unknown key{hint} (known: {', '.join(sorted(allowed))})")
-
-
 def _vec3(key: str, value) -> tuple[float, float, float]:
     try:
         arr = np.asarray(value, dtype=float)
@@ -219,7 +209,7 @@ def parse_scene(data: dict, base_dir: Path | None = None, path: str | None = Non
     material = _material("material", data["material"]) if "material" in data else None
 
     lat = data["lattice"]
-    _check_keys("lattice", lat, SECTIONS["lattice"])
+    check_keys("lattice", lat, SECTIONS["lattice"])
     kind = lat.get("kind", "cubic")
     if not isinstance(kind, str) or kind not in registry.names(registry.LATTICES):
         raise SceneError("lattice.kind", kind, f"allowed: {', '.join(registry.names(registry.LATTICES))}")
@@ -241,7 +231,7 @@ def parse_scene(data: dict, base_dir: Path | None = None, path: str | None = Non
     assert material is not None  # [material] is required without [geometry]
 
     dom = data["domain"]
-    _check_keys("domain", dom, SECTIONS["domain"])
+    check_keys("domain", dom, SECTIONS["domain"])
     box_v = _require("domain", dom, "box")
     if not (isinstance(box_v, list) and len(box_v) == 2):
         raise SceneError("domain.box", box_v, "must be [[xmin, ymin, zmin], [xmax, ymax, zmax]]")
@@ -253,7 +243,7 @@ def parse_scene(data: dict, base_dir: Path | None = None, path: str | None = Non
         raise SceneError("lattice.diameter", d, f"must not exceed the smallest box side {box.size.min():g} m")
 
     bnd = data.get("boundaries", {})
-    _check_keys("boundaries", bnd, set(FACES))
+    check_keys("boundaries", bnd, set(FACES))
     boundaries = {}
     for face in FACES:
         kindb = bnd.get(face, "free")
@@ -343,7 +333,7 @@ def _parse_solver(data: dict, refusal: str | None) -> str:
     from dlsm_plugin.bonds.dlsm.paths import PATHS
 
     sol = data.get("solver", {})
-    _check_keys("solver", sol, SECTIONS["solver"])
+    check_keys("solver", sol, SECTIONS["solver"])
     value = sol.get("path", "auto")
     if not isinstance(value, str) or value not in PATHS:
         raise SceneError("solver.path", value, f"allowed: {', '.join(PATHS)}")
@@ -397,7 +387,7 @@ def _lattice_options(lat: dict) -> dict:
 
 def _material(key: str, table) -> Material:
     """A [material] / [materials.<volume>] table -> Material, errors naming ``key``."""
-    _check_keys(key, table, SECTIONS["material"])
+    check_keys(key, table, SECTIONS["material"])
     vals = {
         k: require_range(f"{key}.{k}", _require(key, table, k), *lim)
         for k, lim in (("density", (0.0, None)), ("youngs_modulus", (0.0, None)), ("poisson_ratio", (-1.0, 0.5)))
@@ -422,7 +412,7 @@ def _parse_probes(data: dict, domain, inside, outside_msg: str) -> tuple:
     names = set()
     for k, p in enumerate(plist):
         key = f"probes[{k}]"
-        _check_keys(key, p, SECTIONS["probes"])
+        check_keys(key, p, SECTIONS["probes"])
         name = p.get("name", f"probe{k}")
         if not isinstance(name, str) or not name or "/" in name:
             raise SceneError(f"{key}.name", name, "must be a non-empty string without '/'")
@@ -441,7 +431,7 @@ def _parse_probes(data: dict, domain, inside, outside_msg: str) -> tuple:
 
 def _parse_time(data: dict) -> TimeControl:
     t = data["time"]
-    _check_keys("time", t, SECTIONS["time"])
+    check_keys("time", t, SECTIONS["time"])
     duration = require_range("time.duration", _require("time", t, "duration"), 0.0, None)
     safety = require_range("time.safety", t.get("safety", 0.8), 0.0, 1.0, hi_open=False)
     dt = t.get("dt")
@@ -460,7 +450,7 @@ def _parse_source(data: dict, base_dir: Path, boundaries: dict, where: str, loca
     if "source" not in data:
         return None
     s = data["source"]
-    _check_keys("source", s, SECTIONS["source"])
+    check_keys("source", s, SECTIONS["source"])
     bname, inward, place = locate(s)
     pulse, quantity = _parse_pulse(s, base_dir)
     pol = _polarization(s.get("polarization", "p"), inward)
@@ -513,7 +503,7 @@ def _joint_tables(data: dict):
         if not isinstance(j, dict):
             raise SceneError(key, j, "must be a table")
         place = SECTIONS["joints"] - {"kn", "ks"}
-        _check_keys(key, j, place | {"law"} | set(_joint_law(key, j).keys))
+        check_keys(key, j, place | {"law"} | set(_joint_law(key, j).keys))
         yield k, key, j
 
 
@@ -541,7 +531,7 @@ def _unit(v: np.ndarray) -> np.ndarray:
 
 def _parse_output(data: dict) -> Output:
     out = data.get("output", {})
-    _check_keys("output", out, SECTIONS["output"])
+    check_keys("output", out, SECTIONS["output"])
     every = _int_at_least("output.fields_every", out.get("fields_every", 0), 0, " (0: no field output)")
     fields = out.get("fields", ["displacement", "velocity"])
     if isinstance(fields, str):
@@ -600,7 +590,7 @@ def _parse_gmsh_scene(data: dict, base_dir: Path, path, material, d, rot, kind, 
     from dlsm_plugin.geometry.gmsh_file import load_domain
 
     geo = data["geometry"]
-    _check_keys("geometry", geo, SECTIONS["geometry"])
+    check_keys("geometry", geo, SECTIONS["geometry"])
     if ("gmsh" in geo) == ("builder" in geo):
         raise SceneError(
             "geometry",
