@@ -111,7 +111,45 @@ def plot_all(results: dict, out: Path) -> list[str]:
             ax.grid(alpha=0.3)
             _save(fig, out / f"{key}_waveform.png")
             files.append(f"{key}_waveform.png")
+    if "oblique" in st:
+        files += _plot_oblique(plt, st["oblique"], out)
     return files
+
+
+def _plot_oblique(plt, ob: dict, out: Path) -> list[str]:
+    """T against the angle of incidence (Schoenberg's curve, DLSM points) and the waveforms."""
+    c = ob["curve"]
+    rows = [r for r in ob["rows"] if r["lr"] == ob["lr"]]
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    ax.plot(c["theta_deg"], c["T_P"], "k-", lw=1, label="transmitted P (Schoenberg)")
+    ax.plot(c["theta_deg"], c["T_S"], "k--", lw=1, label="transmitted SV (Schoenberg)")
+    for key, mk, lab in (("P_ratio", "o", "DLSM P"), ("S_ratio", "s", "DLSM SV")):
+        ax.plot([r["theta_deg"] for r in rows], [r[key] for r in rows], mk, mfc="none", label=lab)
+    ax.set_xlabel("angle of incidence (deg)")
+    ax.set_ylabel("peak ratio (signed)")
+    kn, ks = ob["kn_Pa_per_m"] / 1e9, ob["ks_Pa_per_m"] / 1e9
+    ax.set_title(f"Oblique P on one joint, kn = {kn:g}, ks = {ks:g} GPa/m, lr = 1/{round(1 / ob['lr'])}")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    _save(fig, out / "oblique_T_vs_angle.png")
+    series = ob.get("series", {})
+    if not series:
+        return ["oblique_T_vs_angle.png"]
+    fig, axs = plt.subplots(len(series), 2, figsize=(10, 2.6 * len(series)), squeeze=False)
+    for (theta, s), (axp, axs_) in zip(series.items(), axs):
+        for ax, tau, a, ref, wave in ((axp, "tau_P", "a_P", "ref_P", "P"), (axs_, "tau_S", "a_S", "ref_S", "SV")):
+            ax.plot(1e6 * np.asarray(s[tau]), s[ref], "k-", lw=1.5, label="Schoenberg")
+            ax.plot(1e6 * np.asarray(s[tau]), s[a], "r--", lw=1.2, label="DLSM")
+            ax.set_title(f"{theta} deg: transmitted {wave}", fontsize=9)
+            ax.grid(alpha=0.3)
+            if not np.any(s[ref]):  # no converted SV at normal incidence: show it on the P scale
+                ax.set_ylim(-0.1, 0.1)
+        axp.set_ylabel("velocity (m/s)")
+        axp.legend(fontsize=7)
+    for ax in axs[-1]:
+        ax.set_xlabel("time after the wave's arrival, tau (us)")
+    _save(fig, out / "oblique_waveforms.png")
+    return ["oblique_T_vs_angle.png", "oblique_waveforms.png"]
 
 
 def _pct(x) -> str:
@@ -164,6 +202,22 @@ def criteria(results: dict) -> list[tuple[str, bool, str]]:
             out.append(
                 (f"{key} waveform relative L2 under 3 %", w["waveform_l2"] < 3e-2, f"{100 * w['waveform_l2']:.3f} %")
             )
+    if "oblique" in st:
+        ob = st["oblique"]
+        rows = [r for r in ob["rows"] if r["lr"] == ob["lr"]]
+        angles = "/".join(f"{a:g}" for a in sorted({r["theta_deg"] for r in rows}))
+        runs = {r["theta_deg"]: r["total_wall_s"] for r in rows}  # one run per angle, its lines share it
+        wall = sum(runs.values()) / len(runs)
+        for wave, what in (("P", "transmitted P"), ("S", "converted SV")):
+            worst = max(rows, key=lambda r: abs(r[f"{wave}_error"]))
+            out.append(
+                (
+                    f"Oblique P, {what} peak within 1 % of Schoenberg at {angles} deg, lr = 1/{round(1 / ob['lr'])}",
+                    abs(worst[f"{wave}_error"]) < 1e-2,
+                    f"worst {_pct(worst[f'{wave}_error'])} ({worst['theta_deg']:g} deg, {worst['line_d']} d behind); "
+                    f"{wall:.1f} s per angle",
+                )
+            )
     return out
 
 
@@ -180,6 +234,11 @@ def write_report(results: dict, out: Path) -> Path:
             for k, v in study.items():
                 for kk, arr in v["series"].items():
                     series[f"{k}_{kk}"] = np.asarray(arr)
+        elif name == "oblique":
+            slim["studies"][name] = {k: v for k, v in study.items() if k != "series"}
+            for theta, ser in study.get("series", {}).items():
+                for kk, arr in ser.items():
+                    series[f"oblique_{theta}_{kk}"] = np.asarray(arr)
         else:
             slim["studies"][name] = study
     crit = criteria(results)
@@ -280,10 +339,48 @@ def write_report(results: dict, out: Path) -> Path:
                 f"waveform relative L2 {100 * w['waveform_l2']:.3f} %.",
                 "",
             ]
+    if "oblique" in st:
+        lines += _oblique_section(st["oblique"], results["wall_s"].get("oblique"))
     lines += ["Files: " + ", ".join(files + ["results.json"]), ""]
     with atomic_path(out / "report.md") as tmp:
         tmp.write_text("\n".join(lines))
     return out / "report.md"
+
+
+def _oblique_section(ob: dict, wall) -> list[str]:
+    kn, ks = ob["kn_Pa_per_m"] / 1e9, ob["ks_Pa_per_m"] / 1e9
+    lines = [
+        f"## Oblique incidence: a P wave on one joint (kn = {kn:g}, ks = {ks:g} GPa/m)",
+        "",
+        "![](oblique_T_vs_angle.png)",
+        "",
+        "![](oblique_waveforms.png)",
+        "",
+        "A slab one lattice plane thick along the joint's strike (periodic), roller sides, the joint "
+        "tilted by the angle of incidence (the lattice aligned with the box); each line is 41 probes "
+        "parallel to the joint at the given distance behind it, their waveforms averaged on the "
+        "delay-aligned time. Error: the line's peak against Schoenberg's driven by the lattice's own "
+        "incident pulse (criterion); ratio error: peak over the incident peak against the exact "
+        "pulse's peak ratio (as the column studies count). At 0 deg the S column is the S peak over "
+        "the incident's.",
+        "",
+        "| angle | lr | line | P DLSM | P ref | P error | P ratio error | S DLSM | S ref | S error | "
+        "S ratio error | S single spread | L2 P / S | S lag (us) | box (m) | particles | steps | wall (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in ob["rows"]:
+        lag = "" if r["theta_deg"] == 0 else f"{1e6 * r['S_lag_s']:.2f}"
+        l2s = "" if r["theta_deg"] == 0 else f" / {100 * r['S_l2']:.2f} %"
+        lines.append(
+            f"| {r['theta_deg']:g} deg | 1/{round(1 / r['lr'])} | {r['line_d']} d | {r['P_dlsm']:.5f} | "
+            f"{r['P_ref']:.5f} | {_pct(r['P_error'])} | {_pct(r['P_ratio_error'])} | {r['S_dlsm']:.5f} | "
+            f"{r['S_ref']:.5f} | {_pct(r['S_error'])} | {_pct(r['S_ratio_error'])} | "
+            f"{100 * r['S_single_spread']:.2f} % | {100 * r['P_l2']:.2f} %{l2s} | {lag} | "
+            f"{r['width_m']:.3f} x {r['height_m']:.3f} | {r['n_particles']} | {r['n_steps']} | {r['total_wall_s']:.1f} |"
+        )
+    if wall is not None:
+        lines += ["", f"Section wall time {wall:.0f} s (every run, the references and the curve)."]
+    return lines + [""]
 
 
 __all__ = ["criteria", "plot_all", "write_report"]

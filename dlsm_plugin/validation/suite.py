@@ -6,6 +6,8 @@ Studies (each returns rows of numbers; the report puts DLSM, the reference and t
     rotation       Table 1: |T1| at kn = 400 GPa/m for lattice rotations 0/15/30/45 deg
     joint_set      Fig 9: |TN| vs xi for N = 1, 2, 4, 8 at kn = 1000 GPa/m
     waveforms      Figs 8 and 10: transmitted waveforms at kn = 2000 GPa/m, 1 joint and 8 joints (xi = 0.2)
+    oblique        beyond the paper: a P wave at 0/30/60 deg on one joint (kn = ks = 400 GPa/m), the
+                   transmitted P and converted SV against Schoenberg's reference (oblique_cases.py)
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from dlsm_plugin.material import PAPER_ROCK
 from dlsm_plugin.sources.pulses import HalfSine
 from dlsm_plugin.scene.parse import parse_scene
 from dlsm_plugin.solver.simulation import Simulation
-from dlsm_plugin.validation import cases
+from dlsm_plugin.validation import cases, oblique_cases
 
 log = logging.getLogger(__name__)
 Cp = PAPER_ROCK.Cp
@@ -40,6 +42,11 @@ class SuiteConfig:
     joint_counts: tuple = (1, 2, 4, 8)
     xis: tuple = (0.05, 0.1, 0.2, 0.3, 0.5, 1.0)
     joint_set_lr: float = cases.LR_PAPER
+    oblique_angles: tuple = (0.0, 30.0, 60.0)
+    oblique_lr: float = 1 / 100
+    oblique_fine: tuple = ((30.0, 1 / 200),)  # (angle, lr): the convergence check beside the bar
+    oblique_kn: float = 400e9
+    oblique_ks: float = 400e9
 
     @classmethod
     def quick_config(cls) -> "SuiteConfig":
@@ -54,6 +61,8 @@ class SuiteConfig:
             joint_counts=(2, 4),
             xis=(0.1, 0.5),
             joint_set_lr=1 / 100,
+            oblique_angles=(0.0, 30.0),
+            oblique_fine=(),
         )
 
 
@@ -191,12 +200,79 @@ def study_waveforms(cfg: SuiteConfig) -> dict:
     return out
 
 
+# --------------------------------------------------------------------------- oblique incidence
+def _oblique_run(theta: float, lr: float, kn: float, ks: float) -> tuple[list[dict], dict]:
+    """One slab run at ``theta`` (deg) and lr: the rows of its probe lines and its waveforms."""
+    d = lr * Cp / cases.F_PAPER
+    slab = oblique_cases.oblique_slab(theta, d)
+    r = _run(oblique_cases.oblique_scene(slab, kn, ks))
+    res = oblique_cases.oblique_transmission(r.time, r.probes, slab, kn, ks)
+    model = {
+        "theta_deg": theta,
+        "lr": lr,
+        "d": d,
+        "width_m": slab.width,
+        "height_m": slab.height,
+        "n_particles": r.summary["n_particles"],
+        "n_steps": r.summary["n_steps"],
+        "wall_s": r.summary["wall_time_s"],
+        "total_wall_s": r.summary["total_wall_s"],
+        "incident_peak": res["incident_peak"],
+        "side_slack_s": float(np.min(oblique_cases.side_slack(slab))),
+    }
+    rows = [{**model, **{k: v for k, v in line.items() if k != "series"}} for line in res["lines"]]
+    return rows, res["lines"][-1]["series"]
+
+
+def study_oblique(cfg: SuiteConfig) -> dict:
+    rows, series = [], {}
+    for theta, lr in [(a, cfg.oblique_lr) for a in cfg.oblique_angles] + list(cfg.oblique_fine):
+        got, s = _oblique_run(theta, lr, cfg.oblique_kn, cfg.oblique_ks)
+        rows += got
+        if lr == cfg.oblique_lr:
+            series[f"{theta:g}"] = s
+        for r in got:
+            log.info(
+                "oblique %g deg lr=1/%d line %d d: P %+.3f%% S %+.3f%%",
+                theta,
+                round(1 / lr),
+                r["line_d"],
+                100 * r["P_error"],
+                100 * r["S_error"],
+            )
+    return {
+        "rows": rows,
+        "kn_Pa_per_m": cfg.oblique_kn,
+        "ks_Pa_per_m": cfg.oblique_ks,
+        "lr": cfg.oblique_lr,
+        "curve": oblique_curve(cfg.oblique_kn, cfg.oblique_ks),
+        "series": series,
+    }
+
+
+def oblique_curve(kn: float, ks: float, angles=tuple(range(0, 90, 5))) -> dict:
+    """Schoenberg's peak ratios of the 20 kHz half-sine against the angle of incidence (signed
+    transmitted P and SV; reflected P and SV), for the report's plot."""
+    from dlsm_plugin.analytic.oblique import oblique_transient
+
+    out: dict = {"theta_deg": list(map(float, angles)), "T_P": [], "T_S": [], "R_P": [], "R_S": []}
+    for a in angles:
+        ref = oblique_transient(HalfSine(cases.F_PAPER), 1e-7, kn, ks, wave="p", incidence_deg=a)
+        peak_in = float(np.abs(ref.incident).max())
+        for key, wave in (("T_P", ref.transmitted_p), ("T_S", ref.transmitted_s)):
+            out[key].append(float(wave[np.argmax(np.abs(wave))]) / peak_in)
+        out["R_P"].append(ref.peaks["reflected_p"])
+        out["R_S"].append(ref.peaks["reflected_s"])
+    return out
+
+
 STUDIES = {
     "intact_lr": study_intact_lr,
     "single_joint": study_single_joint,
     "rotation": study_rotation,
     "joint_set": study_joint_set,
     "waveforms": study_waveforms,
+    "oblique": study_oblique,
 }
 
 
@@ -218,9 +294,11 @@ def run_suite(cfg: SuiteConfig, only: tuple[str, ...] | None = None, progress=No
 __all__ = [
     "STUDIES",
     "SuiteConfig",
+    "oblique_curve",
     "run_suite",
     "study_intact_lr",
     "study_joint_set",
+    "study_oblique",
     "study_rotation",
     "study_single_joint",
     "study_waveforms",

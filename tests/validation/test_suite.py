@@ -59,3 +59,27 @@ def test_validate_cli_writes_report(tmp_path):
     assert data["criteria"] and all(c["passed"] for c in data["criteria"])
     assert (out / "report.md").read_text().count("|") > 20
     assert (out / "fig7_T1_vs_Kn.png").stat().st_size > 10_000
+
+
+@pytest.mark.slow
+def test_oblique_incidence_meets_the_bar(quick_results, tmp_path):
+    # lr = 1/100, kn = ks = 400 GPa/m, 0 and 30 deg (60 deg, a 5.7e5-particle slab, only in the full
+    # suite). The bar, 1 % on the transmitted P and the converted SV peaks: P is within
+    # 0.04 %; the SV at 30 deg is 0.89-0.97 % low, the lattice's joint letting through a little
+    # less shear (its cut-bond layer is slightly too compliant in shear; the error falls as
+    # lr^1.5-1.8: 4.8 % at 1/40, 0.3 % at 1/200), so this bar is close. At 0 deg nothing converts.
+    ob = quick_results["studies"]["oblique"]
+    assert {r["theta_deg"] for r in ob["rows"]} == {0.0, 30.0}
+    for r in ob["rows"]:
+        assert abs(r["P_error"]) < 1e-2 and abs(r["S_error"]) < 1e-2, r
+        if r["theta_deg"] == 0.0:
+            assert abs(r["S_dlsm"]) < 1e-12
+        else:  # the converted SV with the reference's sign (polarisation (-p, q_S) Cs, analytic.oblique)
+            assert r["S_ref"] > 0.1 and r["S_dlsm"] > 0.0
+        assert r["side_slack_s"] > 0.0  # every window read before a side effect could arrive
+    from dlsm_plugin.validation.report import write_report
+
+    report = write_report({**quick_results, "studies": {"oblique": ob}}, tmp_path).read_text()
+    assert "## Oblique incidence" in report and report.count("| 30 deg |") == 2
+    for png in ("oblique_T_vs_angle.png", "oblique_waveforms.png"):
+        assert (tmp_path / png).stat().st_size > 10_000
