@@ -7,7 +7,7 @@ the lattice planes. The slab is one lattice period thick along the joint's strik
 joint plane is invariant along z) and wide across (x, y), the joint trace crossing it from the xmin
 side (its upper end, where the incident wave meets it first) down to the xmax side or the bottom.
 
-Sides (docs/validation.md, "Oblique incidence"): xmin and xmax are rollers. They are exact for
+Sides (docs/validation.md, "Oblique incidence on one joint"): xmin and xmax are rollers. They are exact for
 the incident and the transmitted P (plane waves along y with u_x = 0 and sigma_xy = 0 on x = const),
 so only the converted waves (reflected P and SV, transmitted SV) and the joint's ends disturb the
 infinite-joint solution there. ymin is viscous; ymax is the source (absorbing too).
@@ -36,6 +36,11 @@ joint at a point j when the incident reaches it, t_j = (ymax - y_j)/Cp, and trav
 (mirrored in it) cannot arrive before min_j t_j + |j - r'|/Cp; a joint end lies on a face, so this
 bound includes its diffraction. The layout is sized so that the bound comes after the end of each
 probe's read window (the wave's arrival plus ``window``), and :func:`edge_arrival` gives it.
+
+Reference (OBV-3): Schoenberg's waves for the incident pulse the lattice really brings to the
+joint, recorded at a probe just before it (:func:`oblique_transmission`), so that the lattice's
+dispersion over the path from the source (up to 870 d at 60 deg) is not counted as the joint's
+error; the peak-ratio form of the column studies is reported beside it.
 """
 
 from __future__ import annotations
@@ -135,7 +140,7 @@ def side_slack(slab: ObliqueSlab, material: Material = PAPER_ROCK) -> np.ndarray
     return np.min(edge_arrival(slab, pts, material) - ends[:, None], axis=0)
 
 
-def _read_end(theta_deg: float, side: str, X: float, window: float, material: Material) -> float:
+def read_end(theta_deg: float, side: str, X: float, window: float, material: Material) -> float:
     """The end of a probe's read window after the incident reaches its foot (s): an incident probe
     reads until the reflected P arrives (q_P X later), a transmitted one until its last wave (SV,
     q_S X; P at normal incidence) has arrived and ``window`` passed."""
@@ -174,7 +179,7 @@ def _place(theta_deg, d, sizes, targets, window, material) -> ObliqueSlab:
         s = float((p - joint) @ n)  # > 0 before the joint
         t_O = (height - (p - s * n)[1]) / material.Cp
         name = "incident" if side == "incident" else f"t{line}_{round(Y / d):+d}"
-        end = t_O + _read_end(theta_deg, side, abs(s), window, material)
+        end = t_O + read_end(theta_deg, side, abs(s), window, material)
         probes.append(ObliqueProbe(name, side, line, (float(p[0]), float(p[1]), 0.0), abs(s), t_O, end))
     duration = max(pr.read_end for pr in probes) + 2.0 * d / material.Cp
     jp = (float(joint[0]), float(joint[1]), float(joint[2]))
@@ -410,6 +415,7 @@ __all__ = [
     "oblique_scene",
     "oblique_slab",
     "oblique_transmission",
+    "read_end",
     "side_slack",
     "slownesses",
     "split_velocity",

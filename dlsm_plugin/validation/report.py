@@ -148,6 +148,7 @@ def _plot_oblique(plt, ob: dict, out: Path) -> list[str]:
         axp.legend(fontsize=7)
     for ax in axs[-1]:
         ax.set_xlabel("time after the wave's arrival, tau (us)")
+    fig.tight_layout()
     _save(fig, out / "oblique_waveforms.png")
     return ["oblique_T_vs_angle.png", "oblique_waveforms.png"]
 
