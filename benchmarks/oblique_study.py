@@ -32,6 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
+from dlsm_plugin.errors import SceneError  # noqa: E402
 from dlsm_plugin.lattice.cubic import rotation_z  # noqa: E402
 from dlsm_plugin.material import PAPER_ROCK  # noqa: E402
 from dlsm_plugin.scene.parse import parse_scene  # noqa: E402
@@ -112,7 +113,11 @@ def main() -> None:
     for theta in args.angles:
         for inv in args.lr:
             for rotated in (False, True) if args.rotated else (False,):
-                slab, r, wall = run(theta, 1.0 / inv, rotated)
+                try:
+                    slab, r, wall = run(theta, 1.0 / inv, rotated)
+                except SceneError as exc:  # e.g. a rotated lattice leaving a corner particle unfit
+                    print(f"{theta:4g} deg lr=1/{inv:g} {'rotated' if rotated else 'aligned'}: refused: {exc}")
+                    continue
                 res = oc.oblique_transmission(r.time, r.probes, slab, KN, KS)
                 extra = fit(r, slab) if args.fit else {}
                 for line in res["lines"]:

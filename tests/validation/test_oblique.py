@@ -94,8 +94,9 @@ def test_rollers_keep_the_plane_wave():
         assert np.max(-v[:, 1]) == pytest.approx(1.0, abs=1e-2)  # the pulse, within Fig 5's peak error at lr = 1/40
 
 
+@pytest.mark.slow
 def test_coarse_run_against_schoenberg():
-    # lr = 1/40, 30 deg, kn = ks = 400 GPa/m, 32k particles, ~2 s. The transmitted P is within
+    # lr = 1/40, 0 and 30 deg, kn = ks = 400 GPa/m, 10k and 32k particles, 4-8 s. The transmitted P is within
     # 0.5 % (measured -0.1 %); the converted SV has the reference's sign and, at this coarse lattice,
     # a peak 4.7-4.9 % low (-0.9 % at lr = 1/100, -0.3 % at 1/200: the suite): bound 2-8 %. At
     # normal incidence nothing converts: the lattice is symmetric about the wave's plane, so v_x
