@@ -251,3 +251,22 @@ def test_dlsm_run_of_a_gmsh_coupled_scene_writes_both_regions(tmp_path):
     assert summary["n_interface_particles"] == 50
     for f in ("fields.xdmf", "fem_fields.xdmf", "probes.h5"):
         assert (tmp_path / "out" / f).is_file(), f
+
+
+def test_each_volume_keeps_its_material_on_both_sides():
+    # [materials.<volume>] on a finite-element volume and on the particle volume: the lumped masses
+    # add up to sum rho_v V_v exactly (row-sum lumping and the lattice's tributary volumes)
+    s = block()
+    s["materials"] = {
+        "fem_low": {"density": 2000.0, "youngs_modulus": 30e9, "poisson_ratio": 0.25},
+        "rock": {"density": 2400.0, "youngs_modulus": 40e9, "poisson_ratio": 0.25},
+    }
+    m = _model(s)
+    V = 8 * 8 * 8 * D**3  # each layer
+    fem_mass = m.fem.mass.sum() / 3
+    particle_mass = m.particles.mass.sum() / 3
+    # the interface particles carry half cells: the particles' own mass is the rock's, the FE's
+    # its two layers' (the coupled region adds them on the interface nodes)
+    assert particle_mass == pytest.approx(2400.0 * V, rel=1e-12)
+    assert fem_mass == pytest.approx((2000.0 + 2650.0) * V, rel=1e-12)
+    assert set(m.fem.materials) == {"fem_low", "fem_high"}
