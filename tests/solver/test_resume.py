@@ -85,15 +85,44 @@ def _coupled():
     return s
 
 
+def _gmsh_coupled():
+    # the same drawn in gmsh: gmsh tetrahedra above and below a jointed particle layer
+    pytest.importorskip("dolfinx_solver")
+    from coupling.studies import GMSH_COLUMN_BUILDER
+
+    d, L = 1e-3, 0.024
+    layers = [["fem_low", 0.0, 0.008], ["rock", 0.008, 0.016], ["fem_high", 0.016, L]]
+    return {
+        "geometry": {
+            "builder": GMSH_COLUMN_BUILDER,
+            "parameters": {"length": L, "width": 2 * d, "layers": layers, "joints": [0.0125], "mesh_size": d},
+        },
+        "material": {"density": 2120.0, "youngs_modulus": 27.878e9, "poisson_ratio": 0.2987},
+        "lattice": {"diameter": d, "origin": [0.0, 0.0, 0.0]},
+        "fem": {"volumes": ["fem_low", "fem_high"]},
+        "joints": [{"surface": "joint0", "kn": 5e12, "ks": 2e12}],
+        "source": {"surface": "ymax", "pulse": "half-sine", "frequency": 1e5},
+        "boundaries": {"ymin": "viscous", "xmin": "roller", "xmax": "roller", "zmin": "roller", "zmax": "roller"},
+        "probes": [{"name": "fem", "point": [d, 0.02, d]}, {"name": "dlsm", "point": [d, 0.01, d]}],
+        "time": {"duration": 1e-5},
+        "output": {"fields_every": 20, "fields": ["velocity", "stress"]},
+    }
+
+
 @pytest.mark.parametrize(
-    "make", [_column, _rotated, _coupled], ids=["box-column-with-joint", "gmsh-inclined-dashpots", "coupled-fem"]
+    "make",
+    [_column, _rotated, _coupled, _gmsh_coupled],
+    ids=["box-column-with-joint", "gmsh-inclined-dashpots", "coupled-fem", "coupled-gmsh"],
 )
 def test_resumed_run_is_bit_identical(make, tmp_path):
     ref_dir, cut_dir = tmp_path / "ref", tmp_path / "cut"
     sim_ref, ref = _run_through(make(), ref_dir)
     n = sim_ref.n_steps
     assert ref.summary["completed"] and not ref.interrupted
-    assert ref.summary["model"] == ("coupled" if make is _coupled else "particles") and ref.model is sim_ref.model
+    assert (
+        ref.summary["model"] == ("coupled" if make in (_coupled, _gmsh_coupled) else "particles")
+        and ref.model is sim_ref.model
+    )
 
     # stop a third of the way (not on a field or record step boundary on purpose)
     stop = n // 3 + 1
