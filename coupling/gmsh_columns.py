@@ -8,10 +8,13 @@ Physical surfaces: ``ymin``, ``ymax`` (the ends) and ``xmin``, ``xmax``, ``zmin`
 sides, over every layer). ``mesh_size`` is the largest element [m] (Mesh.MeshSizeMax). ``grid``
 > 0: the surfaces between layers are lattice grids of that spacing (lattice nodes at 0, spacing
 ``grid``), as a coupled scene makes its interfaces: so an all-FEM reference has the same mesh. ``hexahedra``: every volume a structured grid of
-hexahedra of about ``mesh_size`` (transfinite, recombined).
+hexahedra of about ``mesh_size`` (transfinite, recombined). ``rotation_deg``: the whole column turned
+about the z axis through the origin (a lattice rotated the same way keeps its faces on lattice planes).
 """
 
 from __future__ import annotations
+
+import math
 
 import gmsh
 
@@ -24,6 +27,7 @@ def column(
     mesh_size: float = 0.0,
     grid: float = 0.0,
     hexahedra: bool = False,
+    rotation_deg: float = 0.0,
 ):
     occ = gmsh.model.occ
     boxes = [occ.addBox(0.0, y0, 0.0, width, y1 - y0, width) for _, y0, y1 in layers]
@@ -59,6 +63,11 @@ def column(
         gmsh.model.addPhysicalGroup(2, surfs, name=name)
     for j, tag in enumerate(joint_tags):
         gmsh.model.addPhysicalGroup(2, [tag], name=f"joint{j}")
+    if rotation_deg:
+        occ.rotate(
+            gmsh.model.getEntities(3) + [(2, t) for t in joint_tags], 0, 0, 0, 0, 0, 1, math.radians(rotation_deg)
+        )
+        occ.synchronize()
     if mesh_size > 0:
         gmsh.option.setNumber("Mesh.MeshSizeMax", mesh_size)
     if hexahedra:
@@ -75,13 +84,18 @@ def column(
         from dlsm_plugin.geometry.gmsh_file import StructuredInterface, structure_surfaces
 
         cuts = {y for _, y0, y1 in layers for y in (y0, y1)} - {0.0, length}
+        sn, cs = math.sin(math.radians(rotation_deg)), math.cos(math.radians(rotation_deg))
+
+        def along(s: int) -> float:  # y of a surface's centre in the column's own frame
+            x, y, _ = occ.getCenterOfMass(2, s)
+            return -sn * x + cs * y
+
         inner = [
             int(s)
             for _, s in gmsh.model.getEntities(2)
-            if any(abs(occ.getCenterOfMass(2, s)[1] - y) < tol for y in cuts)
-            and len(gmsh.model.getAdjacencies(2, s)[0]) == 2
+            if any(abs(along(s) - y) < tol for y in cuts) and len(gmsh.model.getAdjacencies(2, s)[0]) == 2
         ]
-        structure_surfaces(inner, StructuredInterface(("",), grid, grid, (0.0, 0.0, 0.0)))
+        structure_surfaces(inner, StructuredInterface(("",), grid, grid, (0.0, 0.0, 0.0), rotation_deg))
 
 
 __all__ = ["column"]

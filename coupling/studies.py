@@ -335,15 +335,16 @@ def jointed_run(kn: float, n_joints: int = 1, spacing: float = 0.0, lr: float = 
 def patch_test_residual(model, lo: float, hi: float) -> tuple[float, int]:
     """(max |f| on interface dofs / max one-sided FE force, nodes checked) under a uniform strain.
 
-    The interface nodes checked are those with lo < x, z < hi (away from the free edges, where the
-    lattice itself leaves a residual); ``model``: a :class:`coupling.model.CoupledModel`.
+    The interface nodes checked are those with lo < x, z < hi in the lattice's axes (away from the
+    free edges, where the lattice itself leaves a residual); ``model``: a
+    :class:`coupling.model.CoupledModel`.
     """
     R = model.region
     E = np.array([[1.0, 0.3, -0.2], [0.1, -0.5, 0.4], [0.2, 0.0, 0.7]]) * 1e-4
     u = np.concatenate([(model.particles.X @ E.T).ravel(), (model.fem.node_coordinates @ E.T).ravel()])
     f = np.zeros(R.n_dof)
     R.internal_force(u, f)
-    Xn = model.fem.node_coordinates[R.interface.nodes]
+    Xn = model.fem.node_coordinates[R.interface.nodes] @ model.particles.lattice.rotation  # lattice axes
     away = np.all((Xn[:, [0, 2]] > lo) & (Xn[:, [0, 2]] < hi), axis=1)
     dofs = (R.n_p3 + 3 * R.interface.nodes[away][:, None] + np.arange(3)).ravel()
     one_side = np.abs(model.fem.K @ u[R.n_p3 :]).max()

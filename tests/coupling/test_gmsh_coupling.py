@@ -73,14 +73,17 @@ def test_interface_is_a_lattice_grid_and_its_particles_are_tied():
     assert total == pytest.approx(2650.0 * 8 * 24 * 8 * D**3, rel=1e-12)
 
 
-@pytest.mark.parametrize("params, h", [({}, 1), ({"hexahedra": True}, 1), ({"mesh_size": 2 * D}, 2)])
+@pytest.mark.parametrize(
+    "params, h", [({}, 1), ({"hexahedra": True}, 1), ({"mesh_size": 2 * D}, 2), ({"rotation_deg": 30.0}, 1)]
+)
 def test_uniform_strain_leaves_no_interface_force(params, h):
     # The patch test of docs/theory-coupling.md through gmsh's own mesh: on a uniform lattice grid
     # of side h the lattice points carry exactly the consistent nodal forces of a uniform stress,
     # so interface nodes away from the free edges (where the lattice itself leaves a residual)
-    # are in equilibrium to the float32 bond stiffnesses (~1e-8).
+    # are in equilibrium to the float32 bond stiffnesses (~1e-8), on a rotated lattice too.
     sc = block(**params)
     sc["fem"]["interface_h"] = h * D
+    sc["lattice"]["rotation_deg"] = params.get("rotation_deg", 0.0)  # the column and its lattice turned alike
     residual, checked = patch_test_residual(_model(sc), 2.5 * D, 5.5 * D)
     assert checked > 0
     assert residual < 1e-7
