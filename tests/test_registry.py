@@ -116,7 +116,7 @@ def test_joint_laws_by_name_and_their_keys():
     s["joints"][0].update(law="linear", ks=0.0)
     assert parse_scene(s).joints[0].ks == 0.0
     s["joints"][0]["law"] = "lineer"
-    with pytest.raises(SceneError, match=r"joints\[0\]\.law = 'lineer': allowed: linear"):
+    with pytest.raises(SceneError, match=r"joints\[0\]\.law = 'lineer': allowed: barton-bandis, coulomb, linear"):
         parse_scene(s)
     s["joints"][0].update(law="linear", thickness=1e-3)  # another law's key
     with pytest.raises(SceneError, match=r"joints\[0\]\.thickness = 0\.001: unknown key .*known: .*kn, ks, law"):

@@ -25,6 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from dlsm_plugin.errors import SceneError
+from dlsm_plugin.joints.laws import has_state
 from dlsm_plugin.joints.pairs import PairBonds
 from dlsm_plugin.ranks import SERIAL, Ranks
 
@@ -132,6 +133,8 @@ def cut_bonds(
     normal = np.zeros((ne, 3))
     area = np.zeros(ne)
     cut_any = np.zeros(ne, dtype=bool)
+    joint_of = np.full(ne, -1, np.int64)  # the joint of a cut entry (a state law's bonds have one)
+    keeps = [_keeps_state(jt) for jt in joints]
     tol = ON_PLANE * lattice.diameter
     for k, jt in enumerate(joints):
         n = np.asarray(jt.normal, float)
@@ -178,6 +181,8 @@ def cut_bonds(
             )
         share = A * w[idx] / (0.5 * _entry_total(w, idx, rows, lattice.n_core, ranks))
         first = ~cut_any[idx]
+        _refuse_shared(k, jt, keeps, joint_of[idx[~first]])
+        joint_of[idx[first]] = k
         normal[idx[first]] = n
         area[idx[first]] = share[first]
         comp_n[idx] += 1.0 / jt.kn
@@ -196,10 +201,74 @@ def cut_bonds(
         rock_n, rock_s = lstar / m0.p_modulus, lstar / m0.G
     kn_b = area[c] / (comp_n[c] + rock_n)
     ks_b = area[c] / (comp_s[c] + rock_s)
-    pairs = PairBonds(
-        i=rows[c].astype(np.int64), j=cols[c].astype(np.int64), normal=np.ascontiguousarray(normal[c]), kn=kn_b, ks=ks_b
-    )
-    return ~cut_any, pairs
+    i, j, nrm = rows[c].astype(np.int64), cols[c].astype(np.int64), np.ascontiguousarray(normal[c])
+    if not any(keeps):
+        return ~cut_any, PairBonds(i=i, j=j, normal=nrm, kn=kn_b, ks=ks_b)
+    side = np.sign(np.einsum("ij,ij->i", X[j] - X[i], nrm))
+    groups = state_groups(joints, keeps, joint_of[c], i, j, nrm, side, area[c], rock_n, rock_s, kn_b, ks_b)
+    return ~cut_any, PairBonds(i=i, j=j, normal=nrm, kn=kn_b, ks=ks_b, groups=groups)
+
+
+def _keeps_state(jt) -> bool:
+    """Whether a joint's bonds run on its law's state kernel: a law with state, or one whose state
+    is asked for (``Joint.tracked``: a joint probe or field) and that has a kernel."""
+    law = getattr(jt, "law", None)
+    return has_state(law) or (bool(getattr(jt, "tracked", False)) and getattr(law, "kernel", None) is not None)
+
+
+def _refuse_shared(k: int, jt, keeps: list[bool], others: np.ndarray) -> None:
+    """A bond cut by two joints adds their compliances in series, which a state law cannot share."""
+    others = np.unique(others[others >= 0])
+    if others.size and (keeps[k] or any(keeps[int(o)] for o in others)):
+        o = int(others[0])
+        raise SceneError(
+            f"joints[{k}]",
+            {"point": list(jt.point), "normal": list(jt.normal)},
+            f"cuts bonds that joints[{o}] cuts too (joints closer than the particle spacing); a joint law "
+            "with state needs its own cut bonds: move the joints apart (at least d) or use a smaller d",
+        )
+
+
+def state_groups(joints, keeps, joint, i, j, normal, side, area, rock_n, rock_s, kn_b, ks_b) -> tuple:
+    """The :class:`StatefulBonds` of the joints that keep state (one group per kernel), their
+    state set up from each joint's ``preload`` (sigma_n, tau of ``[initial_stress]``) and settled;
+    ``kn_b``, ``ks_b`` of their entries become the stiffest the law reaches (in place)."""
+    from dlsm_plugin.joints.pairs import StatefulBonds
+
+    kernels: list = []
+    for k, jt in enumerate(joints):
+        if keeps[k] and not any(jt.law.kernel is q for q in kernels):
+            kernels.append(jt.law.kernel)
+    groups = []
+    for kernel in kernels:
+        on = [k for k, jt in enumerate(joints) if keeps[k] and jt.law.kernel is kernel]
+        rows = np.flatnonzero(np.isin(joint, on))
+        jk = joint[rows]
+        params = np.array([joints[k].law.parameters() for k in on], float)[np.searchsorted(on, jk)]
+        pre = np.array([getattr(joints[k], "preload", None) or (0.0, 0.0, 0.0, 0.0) for k in on], float)
+        pre = pre[np.searchsorted(on, jk)]
+        stiff = np.array([joints[k].law.stiffest() for k in on], float)[np.searchsorted(on, jk)]
+        with np.errstate(divide="ignore"):
+            kn_b[rows] = area[rows] / (1.0 / stiff[:, 0] + rock_n[rows])
+            ks_b[rows] = area[rows] / (1.0 / stiff[:, 1] + rock_s[rows])
+        c = np.ascontiguousarray
+        g = StatefulBonds(
+            kernel=kernel,
+            entries=rows,
+            joint=jk,
+            i=c(i[rows]),
+            j=c(j[rows]),
+            normal=c(normal[rows]),
+            side=c(side[rows]),
+            area=c(area[rows]),
+            rock_n=c(rock_n[rows]),
+            rock_s=c(rock_s[rows]),
+            params=c(params),
+            state=c(kernel.initial_state(params, pre[:, 0], pre[:, 1:], rock_n[rows], rock_s[rows])),
+        )
+        g.settle()
+        groups.append(g)
+    return tuple(groups)
 
 
 def _entry_total(w: np.ndarray, idx: np.ndarray, rows: np.ndarray, n_core: int, ranks: Ranks) -> float:
@@ -232,4 +301,4 @@ def _crossings_per_cell(lattice, n: np.ndarray) -> float:
     return 0.5 * float(np.sum(np.abs(dx @ n)))
 
 
-__all__ = ["ON_PLANE", "cut_bonds", "joint_polygon_in_box", "polygon_area"]
+__all__ = ["ON_PLANE", "cut_bonds", "joint_polygon_in_box", "polygon_area", "state_groups"]

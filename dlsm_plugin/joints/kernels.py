@@ -1,13 +1,30 @@
-"""Numba kernel of the joint pair bonds (virtual joint plane, paper Eqs 5-6).
+"""Numba kernels of the joint pair bonds (virtual joint plane, paper Eqs 5-6).
 
-Numba options from :mod:`dlsm_plugin.bonds.jit`; imported only when a region with joints steps.
+:func:`pair_forces` is the linear law's; :func:`joint_plane_forces` that of the built-in laws with
+state (Barton-Bandis closure, Coulomb slip, docs/theory.md "Joint laws with state"). Numba options
+from :mod:`dlsm_plugin.bonds.jit` for the linear kernel; the stateful one is compiled without
+fast-math (its parameters use inf for "no limit", which fast-math may assume away). Imported only
+when a region with joints steps.
 """
 
 from __future__ import annotations
 
+import math
+
 from numba import njit
 
 from dlsm_plugin.bonds.jit import CHUNK as _CHUNK
+
+#: state columns of :func:`joint_plane_forces` (docs/theory.md); the first nine are the ones every
+#: joint kernel keeps (:data:`dlsm_plugin.joints.stateful.STATE_COLUMNS`)
+CLOSURE, SLIP, NORMAL, SHEAR, DISSIPATED, BROKEN, PATH, CLOSURE0, SHEAR0 = 0, 1, 4, 5, 8, 9, 10, 11, 12
+N_COLUMNS = 15
+#: parameter columns of :func:`joint_plane_forces`: kn, max_closure, tensile_strength, ks,
+#: tan(friction angle), cohesion, tan(dilation angle) (inf: no limit)
+KN, MAX_CLOSURE, TENSILE, KS, TAN_PHI, COHESION, TAN_PSI = 0, 1, 2, 3, 4, 5, 6
+N_PARAMS = 7
+
+_STATEFUL = dict(cache=True, nogil=True, error_model="numpy")
 
 
 @njit(**_CHUNK)
@@ -36,4 +53,106 @@ def pair_forces(u, pair_i, pair_j, normal, kn, ks, f):
         f[i, 2] += a * n2 + b * (d2 - dn * n2)
 
 
-__all__ = ["pair_forces"]
+@njit(**_STATEFUL)
+def series_stress(c, kn, dm, r):
+    """Compressive stress (Pa) of a joint (Barton-Bandis, kn, max_closure dm; dm = inf: linear) in
+    series with a rock layer of compliance r (m/Pa) at the bond closure c >= 0 (m) (JP-2): the root
+    of c = sigma dm / (kn dm + sigma) + sigma r, in the form without cancellation."""
+    if math.isinf(dm):
+        return c / (1.0 / kn + r)
+    b = dm * (1.0 + r * kn) - c
+    q = 4.0 * r * c * kn * dm
+    root = math.sqrt(b * b + q)
+    if b >= 0.0:
+        return 2.0 * c * kn * dm / (b + root)
+    return (root - b) / (2.0 * r)
+
+
+@njit(**_STATEFUL)
+def joint_plane_forces(u, pair_i, pair_j, normal, side, area, rock_n, rock_s, params, state, fref, f):
+    """The built-in joint laws with state on their cut bonds (docs/theory.md, JP-1 ... JP-4).
+
+    Per entry e (owner i, partner j, side = sign((x_j - x_i).n): the joint frame's + side):
+    bond closure c = c0 - side du.n and shear w = w0 + side (du - (du.n) n) (c0, w0: the static
+    bond displacements of the initial stress); normal stress sigma of the joint in series with
+    the rock layer at c + tan(psi) s (s: the slip path, dilation), no tension past the tensile
+    strength (then broken for good, T^2/(2 kn) dissipated); shear tau = k (w - slip) with
+    k = 1/(1/ks + rock_s), returned to |tau| <= cohesion + sigma tan(phi) (the slip takes the
+    excess). Adds f_i += area (-side (sigma n) + side tau) - fref_e (fref: the force at u = 0, so
+    the initial state is at rest) and keeps closure, slip, sigma, tau and the dissipation in
+    ``state``. A second call at the same u changes nothing but round-off (with dilation, the
+    normal stress of a call takes the slip path of the calls before it).
+    """
+    m = pair_i.shape[0]
+    for e in range(m):
+        i = pair_i[e]
+        j = pair_j[e]
+        d0 = u[j, 0] - u[i, 0]
+        d1 = u[j, 1] - u[i, 1]
+        d2 = u[j, 2] - u[i, 2]
+        n0 = normal[e, 0]
+        n1 = normal[e, 1]
+        n2 = normal[e, 2]
+        dn = d0 * n0 + d1 * n1 + d2 * n2
+        s = side[e]
+        st = state[e]
+        p = params[e]
+        kn = p[KN]
+        rn = rock_n[e]
+        # normal (JP-2): the law's closure is the bond's minus the rock layer's, plus the dilation
+        dm = p[MAX_CLOSURE]
+        dilation = p[TAN_PSI] * st[PATH]  # of the slip so far (explicit)
+        ce = st[CLOSURE0] - s * dn + dilation
+        if ce >= 0.0:
+            sigma = series_stress(ce, kn, dm, rn)
+            delta = sigma / kn if math.isinf(dm) else sigma * dm / (kn * dm + sigma)
+        elif st[BROKEN] != 0.0:
+            sigma = 0.0
+            delta = ce
+        else:
+            sigma = ce / (1.0 / kn + rn)
+            delta = sigma / kn
+            if -sigma > p[TENSILE]:  # breaks: its stored tension is lost
+                st[BROKEN] = 1.0
+                st[DISSIPATED] += 0.5 * p[TENSILE] * p[TENSILE] / kn
+                sigma = 0.0
+                delta = ce
+        # shear (JP-3): elastic trial, returned to the strength
+        k = 1.0 / (1.0 / p[KS] + rock_s[e])
+        w0 = st[SHEAR0] + s * (d0 - dn * n0)
+        w1 = st[SHEAR0 + 1] + s * (d1 - dn * n1)
+        w2 = st[SHEAR0 + 2] + s * (d2 - dn * n2)
+        t0 = k * (w0 - st[SLIP])
+        t1 = k * (w1 - st[SLIP + 1])
+        t2 = k * (w2 - st[SLIP + 2])
+        strength = p[COHESION] + sigma * p[TAN_PHI]
+        if strength < 0.0:
+            strength = 0.0
+        tm = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+        if tm > strength:
+            ds = (tm - strength) / k  # the slip increment, along tau
+            scale = strength / tm
+            st[SLIP] += ds * t0 / tm
+            st[SLIP + 1] += ds * t1 / tm
+            st[SLIP + 2] += ds * t2 / tm
+            if sigma > 0.0:  # dilation only under compression (JP-4)
+                st[PATH] += ds
+                st[DISSIPATED] += (strength - sigma * p[TAN_PSI]) * ds
+            else:
+                st[DISSIPATED] += strength * ds
+            t0 *= scale
+            t1 *= scale
+            t2 *= scale
+        st[CLOSURE] = delta - dilation
+        st[NORMAL] = sigma
+        st[SHEAR] = t0
+        st[SHEAR + 1] = t1
+        st[SHEAR + 2] = t2
+        a = area[e] * s
+        fn = -a * sigma
+        f[i, 0] += (fn * n0 + a * t0) - fref[e, 0]
+        f[i, 1] += (fn * n1 + a * t1) - fref[e, 1]
+        f[i, 2] += (fn * n2 + a * t2) - fref[e, 2]
+
+
+__all__ = ["N_COLUMNS", "N_PARAMS", "joint_plane_forces", "pair_forces", "series_stress"]

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dlsm_plugin.joints.pairs import linear_joints
 from dlsm_plugin.ranks import SERIAL, Ranks
 
 log = logging.getLogger(__name__)
@@ -229,7 +230,8 @@ def rayleigh(region, u: np.ndarray) -> float:
     """u.K u / u.M u over the free dofs [1/s^2] (a lower bound on lambda_max for any u != 0)."""
     x = np.where(free_mask(region), u, 0.0)
     f = np.zeros(region.n_dof)
-    region.internal_force(x.copy(), f)
+    with linear_joints(region):
+        region.internal_force(x.copy(), f)
     den = dot(region, x, region.mass * x)
     return -dot(region, x, f) / den if den > 0 else 0.0
 
@@ -311,7 +313,8 @@ def power_iteration(
     beta: list[float] = []
     lam, k, b = 0.0, 0, 0.0
     for k in range(1, iterations + 1):
-        region.internal_force(s * q, f)
+        with linear_joints(region):
+            region.internal_force(s * q, f)
         w = np.where(free, -s * f, 0.0)  # B q
         a = dot(region, q, w)
         w -= a * q + b * q_old
@@ -351,7 +354,13 @@ def critical_step(
     within ``slack_limit`` of the alternating modes' Rayleigh quotient (the bound reweighted up to
     :data:`MAX_SWEEPS` times until it is); else power iteration from the best mode, which stops
     as soon as its quotient certifies the bound (method "bound") or at convergence (method
-    "power": ``POWER_MARGIN`` x its estimate, never above the bound)."""
+    "power": ``POWER_MARGIN`` x its estimate, never above the bound). Joints with state count at
+    their stiffest tangents (:func:`dlsm_plugin.joints.pairs.linear_joints`)."""
+    with linear_joints(region):
+        return _critical_step(region, slack_limit, iterations, rtol, seed)
+
+
+def _critical_step(region, slack_limit: float, iterations: int, rtol: float, seed: int) -> CriticalStep:
     t0 = time.perf_counter()
     lam_l, mode = lower_bound(region)
     sweeps = 0

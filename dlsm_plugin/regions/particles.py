@@ -105,6 +105,8 @@ class ParticleRegion:
         # how the last stable_dt() found the step (regions.critical_step.CriticalStep)
         self.critical_step: CriticalStep | None = None
         self.force_path = "auto"  # [solver] path: the bond law's force path ("auto", "csr", "stencil")
+        # [initial_stress] (6,) Pa: added to the stress outputs (the run steps the motion from it)
+        self.initial_stress: np.ndarray | None = None
 
     def _constants(self, fixed: np.ndarray | None = None):
         return self.law.constants(
@@ -235,12 +237,15 @@ class ParticleRegion:
         return self.strain_stress(self.plan.strain(idx), idx)
 
     def strain_stress(self, eps: np.ndarray, particles: np.ndarray) -> np.ndarray:
-        """Cauchy stress (..., k, 6) = lambda tr(eps) I + 2 mu eps of strains (..., k, 6) of ``particles``."""
+        """Cauchy stress (..., k, 6) = lambda tr(eps) I + 2 mu eps of strains (..., k, 6) of ``particles``
+        (plus ``initial_stress``, where the scene has one)."""
         lam = np.array([m.lame_lambda for m in self.materials])[self.material_of[particles]]
         mu = np.array([m.G for m in self.materials])[self.material_of[particles]]
         tr = eps[..., 0] + eps[..., 1] + eps[..., 2]
         s = 2.0 * mu[:, None] * eps
         s[..., :3] += (lam * tr)[..., None]
+        if self.initial_stress is not None:
+            s += self.initial_stress
         return s
 
     def potential_energy(self, u: np.ndarray) -> float:

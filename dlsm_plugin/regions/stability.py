@@ -18,6 +18,7 @@ import numpy as np
 
 from dlsm_plugin import registry
 from dlsm_plugin.errors import SceneError
+from dlsm_plugin.joints.pairs import linear_joints
 
 #: eigenvalue ratio below which a model counts as indefinite (round-off of K u is ~1e-15 of the
 #: largest eigenvalue; an unstable mode with ratio -1e-8 grows by e in ~1e4 steps at 0.8 dt_crit)
@@ -35,7 +36,8 @@ def mass_scaled_operator(region):
 
     def matvec(x):
         u[free] = s * np.ravel(x)
-        region.internal_force(u, f)
+        with linear_joints(region):  # joints with state: their stiffest tangents, no state change
+            region.internal_force(u, f)
         return -s * f[free]
 
     k = int(free.sum())

@@ -17,6 +17,8 @@ import numpy as np
 
 from dlsm_plugin import registry
 from dlsm_plugin.boundaries.kinds import boundary_kind, kind_names
+from dlsm_plugin.scene.initial_stress import KEYS as INITIAL_STRESS_KEYS
+from dlsm_plugin.scene.initial_stress import check_faces, parse_initial_stress, plane_stress
 from dlsm_plugin.errors import SceneError, require_range
 from dlsm_plugin.geometry.box import FACES, Box
 from dlsm_plugin.material import Material
@@ -43,9 +45,10 @@ SECTIONS = {
         "polarization",
     },
     "boundaries": set(FACES),
-    "probes": {"name", "point", "average"},
+    "probes": {"name", "point", "average", "joint"},
     "time": {"duration", "safety", "dt", "record_every"},
     "joints": {"point", "normal", "kn", "ks", "polygon", "name", "surface"},
+    "initial_stress": INITIAL_STRESS_KEYS,  # scene.initial_stress
     "output": {"fields_every", "fields", "checkpoint_every"},
     "solver": {"path"},  # the force path (bonds.dlsm.paths)
     # gmsh geometry (see dlsm_plugin.geometry.gmsh): physical volumes / surfaces by name
@@ -57,7 +60,9 @@ SECTIONS = {
 # ``parse(table, scene) -> value`` (scene: the rest of the scene, parsed), and optionally ``model``
 # (the dlsm_plugin.regions builder it selects), ``memory(value, scene)`` (solver.memory) and
 # ``reducible`` (scene.reduction). Their values are Scene.sections[name].
-FIELD_NAMES = ("displacement", "velocity", "strain", "stress")
+FIELD_NAMES = ("displacement", "velocity", "strain", "stress", "joint_closure", "joint_slip")
+#: fields that ask for the joints' state (their joints keep it: Joint.tracked)
+JOINT_FIELDS = ("joint_closure", "joint_slip")
 PROBE_AVERAGES = ("particle", "plane")
 
 
@@ -91,6 +96,7 @@ class Probe:
     name: str
     point: tuple[float, float, float]
     average: str = "particle"  # nearest particle, or the lattice plane across the column
+    joint: str = ""  # a joint probe: the joint's name (its mean state; point is the joint's point)
 
 
 @dataclass(frozen=True)
@@ -105,6 +111,8 @@ class Joint:
     name: str = ""
     surface: str = ""  # a planar gmsh physical surface (finite: cuts only bonds through it)
     law: object = None  # its joint law (registry.JOINT_LAWS); kn, ks are the law's stiffnesses
+    tracked: bool = False  # its state is asked for (a joint probe or field): it keeps state
+    preload: tuple | None = None  # (sigma_n, tau_x, tau_y, tau_z) Pa of [initial_stress] on its plane
 
 
 @dataclass(frozen=True)
@@ -147,6 +155,7 @@ class Scene:
     jitter_seed: int = 0  # [lattice] seed of the jitter
     bond_law: str = "dlsm"  # [lattice] bond_law: the rock bonds' law (registry.BOND_LAWS)
     solver_path: str = "auto"  # [solver] path: the force path (auto, csr, stencil; bonds.dlsm.paths)
+    initial_stress: tuple | None = None  # [initial_stress] sigma (xx, yy, zz, yz, xz, xy) Pa, tension positive
 
     def with_(self, **changes) -> "Scene":
         return replace(self, **changes)
@@ -298,6 +307,10 @@ def parse_scene(data: dict, base_dir: Path | None = None, path: str | None = Non
                 raise SceneError(f"{key}.polygon", poly, "must list at least 3 vertices [[x,y,z], ...]")
             poly = tuple(_vec3(f"{key}.polygon[{i}]", v) for i, v in enumerate(poly))
         joints.append(Joint(point, normal, kn, ks, poly, str(j.get("name", f"joint{k}")), law=law))
+    output = _parse_output(data)
+    sigma = parse_initial_stress(data, _check_keys)
+    check_faces(sigma, boundaries, boundary_kind)
+    joints, probes = _joint_states(joints, probes, output, sigma)
 
     return _with_sections(
         Scene(
@@ -311,11 +324,12 @@ def parse_scene(data: dict, base_dir: Path | None = None, path: str | None = Non
             rotation_deg=rot,
             lattice_kind=kind,
             joints=tuple(joints),
-            output=_parse_output(data),
+            output=output,
             lattice_origin=origin,
             path=path,
             raw=data,
             reduce=reduce,
+            initial_stress=None if sigma is None else _voigt(sigma),
             **lattice_opts,
             solver_path=_parse_solver(data, _stencil_refusal(rot, lattice_opts, boundaries, joints)),
         ),
@@ -359,7 +373,52 @@ def _with_sections(scene: Scene, data: dict, names) -> Scene:
     if not names:
         return scene
     sections = {name: _section(name).parse(data[name], scene) for name in names}
+    for name in sections:
+        if getattr(_section(name), "model", None) and (scene.initial_stress is not None or _joint_probes(scene)):
+            what = "initial_stress" if scene.initial_stress is not None else "probes"
+            raise SceneError(what, "[...]", f"runs with the particle model only (not with [{name}] for now)")
     return replace(scene, sections=sections)
+
+
+def _voigt(sigma: np.ndarray) -> tuple:
+    """(xx, yy, zz, yz, xz, xy) of a symmetric 3 x 3 tensor."""
+    return tuple(float(sigma[a, b]) for a, b in ((0, 0), (1, 1), (2, 2), (1, 2), (0, 2), (0, 1)))
+
+
+def _joint_probes(scene: Scene) -> list:
+    return [p for p in scene.probes if p.joint]
+
+
+def _joint_states(joints: list, probes, output: Output, sigma) -> tuple[list, tuple]:
+    """(joints, probes): the joints with what their state needs (a joint probe's joint, by name,
+    and with a joint field every joint are ``tracked``; ``preload`` is the initial stress on each
+    plane, checked against its law's ``check_preload``) and the probes (a joint probe at its
+    joint's point)."""
+    names = [jt.name for jt in joints]
+    fields = any(f in JOINT_FIELDS for f in output.fields) and output.fields_every > 0
+    tracked = set(range(len(joints))) if fields else set()
+    for k, p in enumerate(probes):
+        if not p.joint:
+            continue
+        if names.count(p.joint) != 1:
+            known = ", ".join(dict.fromkeys(names)) or "none"
+            why = "names two joints (give them unique names)" if names.count(p.joint) else f"known joints: {known}"
+            raise SceneError(f"probes[{k}].joint", p.joint, why)
+        tracked.add(names.index(p.joint))
+    probes = tuple(replace(p, point=joints[names.index(p.joint)].point) if p.joint else p for p in probes)
+    out = []
+    for k, jt in enumerate(joints):
+        if k in tracked and getattr(jt.law, "kernel", None) is None:
+            raise SceneError(
+                f"joints[{k}].law",
+                getattr(jt.law, "name", type(jt.law).__name__),
+                "keeps no state for a joint probe or field (its law has no kernel)",
+            )
+        pre = plane_stress(sigma, jt.normal) if sigma is not None else None
+        if pre is not None and hasattr(jt.law, "check_preload"):
+            jt.law.check_preload(pre[0], float(np.linalg.norm(pre[1:])), f"joints[{k}]")
+        out.append(replace(jt, tracked=k in tracked, preload=pre))
+    return out, probes
 
 
 def _section(name: str) -> SceneSection:
@@ -429,6 +488,15 @@ def _parse_probes(data: dict, domain, inside, outside_msg: str) -> tuple:
         if name in names:
             raise SceneError(f"{key}.name", name, "probe names must be unique")
         names.add(name)
+        if "joint" in p:
+            joint = p["joint"]
+            if not isinstance(joint, str) or not joint:
+                raise SceneError(f"{key}.joint", joint, "must be a joint's name")
+            for other in ("point", "average"):
+                if other in p:
+                    raise SceneError(f"{key}.{other}", p[other], "a joint probe records its joint: leave it out")
+            probes.append(Probe(name, (0.0, 0.0, 0.0), "particle", joint))
+            continue
         point = _vec3(f"{key}.point", _require(key, p, "point"))
         if not inside(np.asarray(point)):
             raise SceneError(f"{key}.point", list(point), outside_msg)
@@ -680,6 +748,12 @@ def _parse_gmsh_scene(data: dict, base_dir: Path, path, material, d, rot, kind, 
         if "polygon" in j:
             raise SceneError(f"{key}.polygon", j["polygon"], "with [geometry] give a finite joint as a gmsh surface")
         joints.append(Joint(point, tuple(normal), kn, ks, None, name, law=law))
+    if "initial_stress" in data:
+        raise SceneError(
+            "initial_stress", "[...]", "is for box scenes for now (a gmsh model's free outer faces are not checked)"
+        )
+    output = _parse_output(data)
+    joints, probes = _joint_states(joints, probes, output, None)
 
     return Scene(
         material=material,
@@ -692,7 +766,7 @@ def _parse_gmsh_scene(data: dict, base_dir: Path, path, material, d, rot, kind, 
         rotation_deg=rot,
         lattice_kind=kind,
         joints=tuple(joints),
-        output=_parse_output(data),
+        output=output,
         geometry=dom,
         materials=materials,
         lattice_origin=origin,

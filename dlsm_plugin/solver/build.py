@@ -98,6 +98,8 @@ def build_particles(scene: Scene, geometry, timings: dict | None = None, ranks: 
             raise
         raise _fill_error(scene, geometry, exc) from None
     region.ranks = ranks  # face layers share their area over the ranks
+    if getattr(scene, "initial_stress", None) is not None:
+        region.initial_stress = np.asarray(scene.initial_stress, float)
     if len(materials) > 1:  # cells across two volumes: their mean density
         rho = cell_density(
             geometry,

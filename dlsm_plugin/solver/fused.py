@@ -8,13 +8,15 @@ of steps n0..n1-1 in one call instead, doing what the loop does, in its order, w
 compiled kernels:
 
     ghost halo u[n_owned:] = u[ghost_master];  f = f_int(u[n])  (the DLSM plan's passes,
-    :func:`dlsm_plugin.bonds.dlsm.csr_plan.internal_force_serial`);  f += joint pair bonds;
+    :func:`dlsm_plugin.bonds.dlsm.csr_plan.internal_force_serial`);  f += joint pair bonds
+    (the linear ones, then those of the built-in joint laws with state, their state updated);
     f[particles] += (weights p(t_n)) direction per source (skipped where p(t_n) = 0);
     v = a v + b f,  u += dt v  (:func:`dlsm_plugin.solver.kernels._central_difference_update`)
 
 and, at the record steps inside the span, keeps the probed rows of u[n], v[n-1/2], v[n+1/2] and
-the strain at u[n]; :meth:`ParticleProbes.sample_rows` turns them into records afterwards with the
-per-step loop's NumPy products. Every float is the one the per-step loop gives (tests/solver/
+the strain at u[n] (and the joint probes' state means, summed as
+:meth:`ParticleProbes.joint_values` sums them); :meth:`ParticleProbes.sample_rows` turns them into
+records afterwards with the per-step loop's NumPy products. Every float is the one the per-step loop gives (tests/solver/
 test_fused.py compares both bit for bit). The pulse values p(t_n) come from the pulse's scalar
 call, as in the per-step loop: a vectorised call is not always the same (the Ricker wavelet's
 array ``exp`` differs in the last bit at some times); a half-sine or sine pulse is not called
@@ -30,6 +32,7 @@ stepper is made, before the run's clock starts (as the per-step kernels are by t
 Spans end where the run loop must act: at every run-guard check (every 16 steps), a checkpoint,
 a field snapshot (that step runs on the per-step path), the stop step and a signal. The fused path
 applies to a particle model without force terms (e.g. the off-diagonal dashpots of inclined faces)
+and without joint laws with state other than the built-in ones (a plugin's kernel steps per step)
 whose bond plan offers a serial compiled force (the DLSM "runs" plan), when it runs on one thread
 or has at most :data:`FUSED_MAX_PARTICLES` particles (above, the threaded per-step kernels can be faster).
 """
@@ -48,8 +51,9 @@ from dlsm_plugin.bonds.dlsm import csr_plan as _csr_plan
 from dlsm_plugin.bonds.dlsm import kernels as _dlsm_kernels
 from dlsm_plugin.bonds.dlsm.csr_plan import CSRPlan, internal_force_serial, serial_force_args
 from dlsm_plugin.joints import kernels as _joint_kernels
-from dlsm_plugin.joints.kernels import pair_forces
+from dlsm_plugin.joints.kernels import joint_plane_forces, pair_forces
 from dlsm_plugin.joints.pairs import PairBonds
+from dlsm_plugin.joints.stateful import JOINT_PLANE
 from dlsm_plugin.regions.particles import ParticleRegion
 from dlsm_plugin.solver import kernels as _step_kernels
 from dlsm_plugin.solver.integrator import CentralDifference
@@ -80,6 +84,7 @@ def _advance(
     n_update,
     plan_args,
     pairs,
+    plane,
     src_idx,
     src_ptr,
     src_w,
@@ -94,6 +99,8 @@ def _advance(
     va_rec,
     e_rec,
     tmp,
+    jprobe,
+    j_rec,
 ):
     """Steps j = 0..len(values)-1 of a span (module docstring); returns the records kept.
 
@@ -107,6 +114,8 @@ def _advance(
     v2 = v.reshape((n, 3))
     f2 = f.reshape((n, 3))
     pair_i, pair_j, pair_n, pair_kn, pair_ks = pairs
+    g_i, g_j, g_n, g_side, g_area, g_rn, g_rs, g_par, g_state, g_fref = plane
+    jp_ptr, jp_rows, jp_w = jprobe
     zero = np.int64(0)
     last = values.shape[0] - 1
     r = 0
@@ -120,6 +129,8 @@ def _advance(
         internal_force_serial(u2, f2, plan_args, j == 0)
         if pair_i.shape[0]:
             pair_forces(u2, pair_i, pair_j, pair_n, pair_kn, pair_ks, f2)
+        if g_i.shape[0]:
+            joint_plane_forces(u2, g_i, g_j, g_n, g_side, g_area, g_rn, g_rs, g_par, g_state, g_fref, f2)
         for s in range(values.shape[1]):
             value = values[j, s]
             if value != 0.0:  # f[idx] += x: every row from the old f, the last of a repeated index wins
@@ -140,6 +151,13 @@ def _advance(
                     vb_rec[r, q, c] = v2[p, c]
                 for c in range(6):
                     e_rec[r, q, c] = E[c, probe_col[q]]
+            for q in range(jp_ptr.shape[0] - 1):  # joint probes: as ParticleProbes.joint_values
+                for c in range(j_rec.shape[2]):
+                    j_rec[r, q, c] = 0.0
+                for t in range(jp_ptr[q], jp_ptr[q + 1]):
+                    w = jp_w[t]
+                    for c in range(j_rec.shape[2]):
+                        j_rec[r, q, c] += w * g_state[jp_rows[t], c]
         _central_difference_update(u, v, f, a, b, dt, zero, n_update)
         if record[j]:
             for q in range(probe_idx.shape[0]):
@@ -199,7 +217,19 @@ class FusedStepper:
         self.ghost_master = np.ascontiguousarray(region.ghost_master, dtype=np.int64)
         pr = region.pairs
         # bonds to periodic images read their masters (the same u: the halo copies it)
-        self.pairs = (pr.i, pr.partners(region.ghost_master, region.n_owned), pr.normal, pr.kn, pr.ks)
+        li, lj, ln, lkn, lks = pr.linear_part()
+        self.pairs = (li, pr.partners(region.ghost_master, region.n_owned, lj), ln, lkn, lks)
+        if pr.groups:  # the one built-in state group (FusedStepper.of)
+            g = pr.groups[0]
+            self.plane = g.arrays(pr.partners(region.ghost_master, region.n_owned, g.j))
+        else:
+            z, zi = np.zeros(0), np.zeros(0, np.int64)
+            self.plane = (zi, zi, np.zeros((0, 3)), z, z, z, z, np.zeros((0, 7)), np.zeros((0, 15)), np.zeros((0, 3)))
+        js = probes.joints
+        self.jprobe = (
+            (np.zeros(1, np.int64), np.zeros(0, np.int64), np.zeros(0)) if js is None else (js.ptr, js.rows, js.weights)
+        )
+        self.j_rec = np.zeros((MAX_SPAN, 0 if js is None else len(js.names), 9))
         no = region.n_owned
         # the images' u is read inside a span only where the plan gathers them (not folded) or a probe holds one
         self.halo_every_step = plan.n_live > no or bool(np.any(np.asarray(probes.particles) >= no))
@@ -247,6 +277,9 @@ class FusedStepper:
             _as_built(region.pairs, PairBonds, "add_forces") and _as_built(sim.probes, ParticleProbes, "take", "sample")
         ):
             return None
+        groups = region.pairs.groups
+        if len(groups) > 1 or any(g.kernel is not JOINT_PLANE for g in groups):
+            return None  # a plugin's joint kernel: per step
         if getattr(sim.model, "begin", None) is not None:
             return None
         if stepping == "auto" and workers.n_threads() > 1 and region.n_owned > FUSED_MAX_PARTICLES:
@@ -292,6 +325,7 @@ class FusedStepper:
             self.n_update,
             self.plan_args,
             self.pairs,
+            self.plane,
             self.src_idx,
             self.src_ptr,
             self.src_w,
@@ -306,6 +340,8 @@ class FusedStepper:
             self.va_rec,
             self.e_rec,
             self.tmp,
+            self.jprobe,
+            self.j_rec,
         )
         if k == 0:
             return
@@ -315,7 +351,8 @@ class FusedStepper:
             disp, vel, stress = self.probes.sample_rows(
                 self.u_rec[:r], self.vb_rec[:r], self.va_rec[:r], self.e_rec[:r]
             )
-            self.rec.record_many(steps[record] * self.sim.dt, disp, vel, stress)  # the loop's record times
+            joint = self.j_rec[:r] if self.probes.joints is not None else None
+            self.rec.record_many(steps[record] * self.sim.dt, disp, vel, stress, joint)  # the loop's record times
 
 
 __all__ = ["FUSED_MAX_PARTICLES", "MAX_SPAN", "STEPPING", "FusedStepper"]

@@ -100,9 +100,13 @@ class ParticleModel:
         return int(self.ranks.sum(int(self.region.n_owned)))
 
     def probes(self, probes, axis: int):
-        from dlsm_plugin.solver.probes import ParticleProbes, build_probes
+        from dlsm_plugin.solver.probes import ParticleProbes, build_joint_probes, build_probes
 
-        return ParticleProbes(self.region, build_probes(self.region, probes, axis=axis))
+        points = [p for p in probes if not getattr(p, "joint", "")]
+        joints = [p for p in probes if getattr(p, "joint", "")]
+        names = [jt.name for jt in self.scene.joints]
+        js = build_joint_probes(self.region, joints, names) if joints else None
+        return ParticleProbes(self.region, build_probes(self.region, points, axis=axis), js)
 
     def field_writer(self, out: Path, fields, every: int, state: dict | None = None) -> FieldOutput:
         from dlsm_plugin.io.fields import ParticleFieldWriter

@@ -6,6 +6,10 @@ that plane), which removes lattice-scale noise across a column.
 
 Velocities are recorded at whole steps, v[n] = (v[n-1/2] + v[n+1/2]) / 2, beside u[n] and the
 stress from the strain at u[n], so all three share the time t[n] = n dt.
+
+A joint probe (``[[probes]] joint = "<name>"``) records its joint's state at u[n] instead: the
+mean over its cut bonds, weighted by their shares of the joint area, of the closure, slip,
+normal stress, shear traction and dissipated energy (:data:`JOINT_QUANTITIES`).
 """
 
 from __future__ import annotations
@@ -17,6 +21,15 @@ import numpy as np
 from dlsm_plugin.errors import SceneError
 from dlsm_plugin.ranks import SERIAL
 
+#: what a joint probe records: name -> columns of the joint state (joints.stateful.STATE_COLUMNS)
+JOINT_QUANTITIES = {
+    "closure": slice(0, 1),
+    "slip": slice(1, 4),
+    "normal_stress": slice(4, 5),
+    "shear_stress": slice(5, 8),
+    "dissipated": slice(8, 9),
+}
+
 
 @dataclass
 class ProbeSet:
@@ -27,6 +40,44 @@ class ProbeSet:
     @property
     def all_particles(self) -> np.ndarray:
         return np.concatenate(self.particles) if self.particles else np.zeros(0, np.int64)
+
+
+@dataclass
+class JointProbeSet:
+    """Joint probes: per probe the rows of its joint's state-group entries (owned rows) and their
+    area weights (normalised over the ranks), flat: probe q has entries ptr[q]:ptr[q+1]."""
+
+    names: list[str]
+    ptr: np.ndarray  # (k + 1,) int64
+    group: np.ndarray  # (e,) int64 state group of each entry
+    rows: np.ndarray  # (e,) int64 row in the group
+    weights: np.ndarray  # (e,) float64
+
+    @property
+    def probe_of(self) -> np.ndarray:
+        return np.repeat(np.arange(len(self.names), dtype=np.int64), np.diff(self.ptr))
+
+
+def build_joint_probes(region, probes, joint_names) -> JointProbeSet:
+    """Resolve joint probes (``probe.joint``: a name in ``joint_names``, the scene's joints in
+    order) to their joints' state entries in ``region.pairs``."""
+    ranks = getattr(region, "ranks", SERIAL)
+    names, ptr, group, rows, weights = [], [0], [], [], []
+    for p in probes:
+        parts = region.pairs.probe_rows(list(joint_names).index(p.joint), region.n_owned)
+        w = np.concatenate([a for _, _, a in parts]) if parts else np.zeros(0)
+        total = float(ranks.sum(float(w.sum())))
+        if total <= 0.0:
+            raise SceneError("probes.joint", p.joint, "the joint cuts no bond with state in this model")
+        names.append(p.name)
+        group += [np.full(r.size, k, np.int64) for k, r, _ in parts]
+        rows += [r for _, r, _ in parts]
+        weights.append(w / total)
+        ptr.append(ptr[-1] + w.size)
+    cat = lambda xs, dt: np.concatenate(xs).astype(dt) if xs else np.zeros(0, dt)  # noqa: E731
+    return JointProbeSet(
+        names, np.array(ptr, np.int64), cat(group, np.int64), cat(rows, np.int64), cat(weights, np.float64)
+    )
 
 
 def build_probes(region, probes, axis: int = 1) -> ProbeSet:
@@ -91,9 +142,11 @@ class ParticleProbes:
     velocity v[n] = (v[n-1/2] + v[n+1/2]) / 2 and stress.
     """
 
-    def __init__(self, region, probe_set: ProbeSet):
+    def __init__(self, region, probe_set: ProbeSet, joints: JointProbeSet | None = None):
         self.region, self.set = region, probe_set
         self.names = list(probe_set.names)
+        self.joints = joints if joints is not None and joints.names else None
+        self.joint_names = [] if self.joints is None else list(self.joints.names)
         idx = probe_set.all_particles
         self._idx = idx
         # each probe's particles are one segment of idx: its weights, and where each segment starts
@@ -119,11 +172,27 @@ class ParticleProbes:
 
     def take(self, u: np.ndarray, v: np.ndarray):
         idx = self._idx
-        return (self._sums(u.reshape(-1, 3)[idx]), v.reshape(-1, 3)[idx].copy(), self._sums(self.region.stress(idx)))
+        taken = (self._sums(u.reshape(-1, 3)[idx]), v.reshape(-1, 3)[idx].copy(), self._sums(self.region.stress(idx)))
+        return taken if self.joints is None else (*taken, self.joint_values())
 
     def sample(self, taken, v_after: np.ndarray):
-        disp, v_before, stress = taken
-        return disp, self._sums(0.5 * (v_before + v_after.reshape(-1, 3)[self._idx])), stress
+        disp, v_before, stress = taken[:3]
+        return (disp, self._sums(0.5 * (v_before + v_after.reshape(-1, 3)[self._idx])), stress, *taken[3:])
+
+    def joint_values(self) -> np.ndarray:
+        """(k, 9) the joint probes' area-weighted means of the shared joint state (module docstring),
+        summed entry by entry in order (the fused path's sums), over the ranks under MPI."""
+        js = self.joints
+        assert js is not None
+        out = np.zeros((len(js.names), 9))
+        groups = self.region.pairs.groups
+        q = js.probe_of
+        for k, g in enumerate(groups):
+            on = np.flatnonzero(js.group == k)
+            if on.size:
+                np.add.at(out, q[on], js.weights[on, None] * g.state[js.rows[on], :9])
+        ranks = getattr(self.region, "ranks", SERIAL)
+        return ranks.sum(out) if ranks.distributed else out
 
     @property
     def particles(self) -> np.ndarray:
@@ -142,18 +211,22 @@ class ParticleProbes:
 
 
 class ProbeRecorder:
-    """Probe histories every ``every`` steps in preallocated arrays (t, displacement, velocity, stress)."""
+    """Probe histories every ``every`` steps in preallocated arrays (t, displacement, velocity, stress;
+    ``joint``: the joint probes' state, (records, joint probes, 9), only with ``joint_names``)."""
 
-    def __init__(self, names, n_records: int):
+    def __init__(self, names, n_records: int, joint_names=()):
         self.names = list(names)
+        self.joint_names = list(joint_names)
         k = len(self.names)
         self.time = np.zeros(n_records)
         self.velocity = np.zeros((n_records, k, 3))
         self.displacement = np.zeros((n_records, k, 3))
         self.stress = np.zeros((n_records, k, 6))
+        if self.joint_names:
+            self.joint = np.zeros((n_records, len(self.joint_names), 9))
         self.count = 0
 
-    def record(self, t, displacement, velocity, stress):
+    def record(self, t, displacement, velocity, stress, joint=None):
         c = self.count
         if c >= self.time.shape[0]:
             return
@@ -161,9 +234,11 @@ class ProbeRecorder:
         self.displacement[c] = displacement
         self.velocity[c] = velocity
         self.stress[c] = stress
+        if joint is not None:
+            self.joint[c] = joint
         self.count += 1
 
-    def record_many(self, t, displacement, velocity, stress):
+    def record_many(self, t, displacement, velocity, stress, joint=None):
         """:meth:`record` of R records at once (arrays with R rows)."""
         c = self.count
         r = max(0, min(len(t), self.time.shape[0] - c))
@@ -171,11 +246,13 @@ class ProbeRecorder:
         self.displacement[c : c + r] = displacement[:r]
         self.velocity[c : c + r] = velocity[:r]
         self.stress[c : c + r] = stress[:r]
+        if joint is not None:
+            self.joint[c : c + r] = joint[:r]
         self.count += r
 
     def as_dict(self) -> dict:
         n = self.count
-        return {
+        out = {
             name: {
                 "velocity": self.velocity[:n, k],
                 "displacement": self.displacement[:n, k],
@@ -183,6 +260,20 @@ class ProbeRecorder:
             }
             for k, name in enumerate(self.names)
         }
+        for k, name in enumerate(self.joint_names):
+            out[name] = {
+                q: self.joint[:n, k, cols][:, 0] if cols.stop - cols.start == 1 else self.joint[:n, k, cols]
+                for q, cols in JOINT_QUANTITIES.items()
+            }
+        return out
 
 
-__all__ = ["ParticleProbes", "ProbeRecorder", "ProbeSet", "build_probes"]
+__all__ = [
+    "JOINT_QUANTITIES",
+    "JointProbeSet",
+    "ParticleProbes",
+    "ProbeRecorder",
+    "ProbeSet",
+    "build_joint_probes",
+    "build_probes",
+]

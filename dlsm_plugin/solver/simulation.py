@@ -198,7 +198,9 @@ class Simulation:
         self.probes = self.model.probes(scene.probes, axis)
         every = scene.time.record_every
         check_fits(estimate_run_memory(scene, self.n_steps, self.model.n_particles, built=True))  # exact step count
-        self.recorder = ProbeRecorder(self.probes.names, self.n_steps // every + 1)
+        self.recorder = ProbeRecorder(
+            self.probes.names, self.n_steps // every + 1, getattr(self.probes, "joint_names", ())
+        )
         self.integrator = CentralDifference(self.region, self.dt)
         self._field_state: dict | None = None  # field snapshots already on disk (set by restore)
         self._first_step = 0
