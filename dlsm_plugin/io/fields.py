@@ -6,7 +6,8 @@ One writer, :class:`SeriesWriter`, writes every series. A series named ``NAME`` 
     NAME/mesh.h5                points (geometry), cells (topology) and the static point data
     NAME/step_0000100.h5        one file per snapshot: its point data, e.g. displacement,
                                 velocity (n, 3), strain, stress (n, 6, XDMF Tensor6 order xx, xy,
-                                xz, yy, yz, zz)
+                                xz, yy, yz, zz), joint_closure (n,), joint_slip (n, 3) (the mean
+                                state of a particle's joint bonds, 0 elsewhere)
 
 Series of a run (``[output] fields_every``):
 
@@ -73,7 +74,7 @@ INDEX_GROWTH = 0.1
 #: XDMF topology types and their nodes per cell (cells in VTK / XDMF node order)
 CELL_TYPES = {"Polyvertex": 1, "Tetrahedron": 4, "Hexahedron": 8}
 #: particle fields and their components per point
-PARTICLE_FIELDS = {"displacement": 3, "velocity": 3, "strain": 6, "stress": 6}
+PARTICLE_FIELDS = {"displacement": 3, "velocity": 3, "strain": 6, "stress": 6, "joint_closure": 1, "joint_slip": 3}
 _ATTRIBUTE = {1: "Scalar", 3: "Vector", 6: "Tensor6", 9: "Tensor"}
 # ours (xx, yy, zz, yz, xz, xy) -> XDMF Tensor6 (xx, xy, xz, yy, yz, zz)
 _TENSOR6 = [0, 5, 4, 1, 3, 2]
@@ -239,7 +240,7 @@ class ParticleFieldWriter:
     Args:
         out: output folder.
         region: the ParticleRegion (owned particles are written).
-        fields: names among displacement, velocity, strain, stress.
+        fields: names among displacement, velocity, strain, stress, joint_closure, joint_slip.
         every: steps between snapshots (> 0).
         state: ``{"steps": [...], "times": [...]}`` of snapshots already on disk (resume); None
             starts a new series and clears old snapshot files.
@@ -290,7 +291,12 @@ class ParticleFieldWriter:
             out["strain"] = self.region.eps[:n][:, _TENSOR6]
         if "stress" in self.fields:
             out["stress"] = self.region.stress(np.arange(n))[:, _TENSOR6]
-        return out
+        if "joint_closure" in self.fields or "joint_slip" in self.fields:
+            # the mean state of each particle's joint bonds (0 away from the joints)
+            means = self.region.pairs.particle_means(n)
+            out["joint_closure"] = means[:, 0]
+            out["joint_slip"] = means[:, 1:4]
+        return {k: out[k] for k in self.fields}
 
     def write(self, step: int, t: float, u2: np.ndarray, v2: np.ndarray) -> Path | None:
         """The snapshot of step ``step`` at time t from u[n], v[n] (atomic; see the module docstring).

@@ -56,6 +56,8 @@ def write_probes_h5(path: str | Path, time: np.ndarray, probes: dict, attrs: dic
     import h5py
 
     units = {"velocity": "m/s", "displacement": "m", "stress": "Pa"}
+    # a joint probe's quantities (solver.probes.JOINT_QUANTITIES)
+    units.update({"closure": "m", "slip": "m", "normal_stress": "Pa", "shear_stress": "Pa", "dissipated": "J/m^2"})
     with atomic_path(path) as tmp:
         with h5py.File(tmp, "w") as h5:
             ds = h5.create_dataset("time", data=np.asarray(time, float))

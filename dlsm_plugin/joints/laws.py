@@ -37,7 +37,7 @@ from typing import ClassVar, Protocol, runtime_checkable
 from dlsm_plugin.errors import SceneError, require_range
 from dlsm_plugin.joints.stateful import JOINT_PLANE
 
-#: the ``normal`` behaviours of a Coulomb joint
+#: the ``normal_law`` behaviours of a Coulomb joint
 NORMAL_LAWS = ("linear", "barton-bandis")
 
 
@@ -161,7 +161,7 @@ class Coulomb:
     Keys: ``kn``, ``ks`` (Pa/m, ks default kn), ``friction_angle_deg`` (required), ``cohesion``
     (Pa, default 0), ``dilation_angle_deg`` (default 0, at most the friction angle: a joint that
     dilates more than its friction angle would give back more work than friction takes),
-    ``normal`` ("linear", default: kn in tension and compression; "barton-bandis": with
+    ``normal_law`` ("linear", default: kn in tension and compression; "barton-bandis": with
     ``max_closure`` and optional ``tensile_strength``, as :class:`BartonBandis`).
     """
 
@@ -170,7 +170,7 @@ class Coulomb:
     friction_angle_deg: float
     cohesion: float = 0.0
     dilation_angle_deg: float = 0.0
-    normal: str = "linear"
+    normal_law: str = "linear"
     max_closure: float | None = None
     tensile_strength: float | None = None
 
@@ -180,7 +180,7 @@ class Coulomb:
         "friction_angle_deg",
         "cohesion",
         "dilation_angle_deg",
-        "normal",
+        "normal_law",
         "max_closure",
         "tensile_strength",
     )
@@ -194,20 +194,20 @@ class Coulomb:
         )
         c = require_range(f"{key}.cohesion", table.get("cohesion", 0.0), 0.0, None, lo_open=False)
         psi = require_range(f"{key}.dilation_angle_deg", table.get("dilation_angle_deg", 0.0), 0.0, phi, False, False)
-        normal = table.get("normal", "linear")
+        normal = table.get("normal_law", "linear")
         if normal not in NORMAL_LAWS:
-            raise SceneError(f"{key}.normal", normal, f"allowed: {', '.join(NORMAL_LAWS)}")
+            raise SceneError(f"{key}.normal_law", normal, f"allowed: {', '.join(NORMAL_LAWS)}")
         dm = None
         if normal == "barton-bandis":
             dm = require_range(f"{key}.max_closure", require_key(key, table, "max_closure"), 0.0, None)
         else:
             for k in ("max_closure", "tensile_strength"):
                 if k in table:
-                    raise SceneError(f"{key}.{k}", table[k], 'only with normal = "barton-bandis"')
+                    raise SceneError(f"{key}.{k}", table[k], 'only with normal_law = "barton-bandis"')
         return cls(kn, ks, phi, c, psi, normal, dm, _tension(table, key))
 
     def parameters(self) -> tuple[float, ...]:
-        if self.normal == "barton-bandis":
+        if self.normal_law == "barton-bandis":
             dm = self.max_closure if self.max_closure is not None else math.inf
             ts = 0.0 if self.tensile_strength is None else self.tensile_strength
         else:
@@ -223,15 +223,15 @@ class Coulomb:
         )
 
     def stiffest(self) -> tuple[float, float]:
-        return (math.inf if self.normal == "barton-bandis" else self.kn), self.ks
+        return (math.inf if self.normal_law == "barton-bandis" else self.kn), self.ks
 
     def strength(self, sigma_n: float) -> float:
         """cohesion + sigma_n tan(phi) (Pa), at least 0."""
         return max(0.0, self.cohesion + sigma_n * math.tan(math.radians(self.friction_angle_deg)))
 
     def check_preload(self, sigma_n: float, tau: float, key: str) -> None:
-        if self.normal == "barton-bandis":
-            _refuse_tension(key, sigma_n, self.tensile_strength, "coulomb, normal barton-bandis")
+        if self.normal_law == "barton-bandis":
+            _refuse_tension(key, sigma_n, self.tensile_strength, "coulomb, normal_law barton-bandis")
         S = self.strength(sigma_n)
         if tau > S:
             raise SceneError(

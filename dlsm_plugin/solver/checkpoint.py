@@ -8,6 +8,7 @@ Contents (all numpy arrays; ``np.load`` reads them):
     dt, n_steps      the step used (resume reuses it instead of re-estimating)
     rec_*            probe recorder arrays up to ``rec_count`` (time, velocity, displacement, stress, ...)
     term<k>_*        state of the region's force terms (the inclined dashpots' previous velocities)
+    joint_state<k>   state of the joint bonds with a stateful law (closure, slip, ...: joints.pairs)
     field_steps, field_times   field snapshots already written (the model's field writer ``state()``)
     fingerprint      hash of the scene (its TOML table and the gmsh mesh); resume refuses another scene
     version          dlsm_plugin version that wrote it
@@ -99,6 +100,9 @@ def write_checkpoint(path: str | Path, sim, field_state: dict | None = None) -> 
         if hasattr(term, "state"):
             for key, val in term.state().items():
                 arrays[f"term{k}_{key}"] = val
+    pairs = _joint_bonds(sim.region)
+    if pairs is not None:
+        arrays.update(pairs.state())
     fs = field_state or {}
     arrays["field_steps"] = np.asarray(fs.get("steps", []), np.int64)
     arrays["field_times"] = np.asarray(fs.get("times", []), float)
@@ -176,8 +180,23 @@ def restore(sim, path: str | Path) -> dict:
         if hasattr(term, "load_state"):
             prefix = f"term{k}_"
             term.load_state({key[len(prefix) :]: val for key, val in ck.items() if key.startswith(prefix)})
+    pairs = _joint_bonds(sim.region)
+    if pairs is not None and pairs.groups:
+        try:
+            pairs.load_state(ck)
+        except ValueError as exc:
+            raise SceneError("--resume", str(path), f"does not hold this model's joint state ({exc})") from None
     log.info("resumed at step %d of %d (t = %g s)", integ.step_index, sim.n_steps, integ.t)
     return ck
+
+
+def _joint_bonds(region):
+    """The joint pair bonds of a particle region (or of a coupled region's particle part), or None."""
+    for r in (region, getattr(region, "particles", None)):
+        pairs = getattr(r, "pairs", None)
+        if pairs is not None and hasattr(pairs, "state"):
+            return pairs
+    return None
 
 
 class StopRequest:

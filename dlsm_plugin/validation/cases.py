@@ -1,6 +1,8 @@
-"""Scene builders for the seed paper's validation cases (Zhu et al. 2011, section 4).
+"""Scene builders for the seed paper's validation cases (Zhu et al. 2011, section 4), and the
+joint laws with state beyond it (Barton-Bandis P joints, Coulomb S joints).
 
-All cases are plane P waves along -y in the paper's rock, entering through an absorbing ymax face.
+All cases are plane waves along -y in the paper's rock, entering through an absorbing ymax face
+(P waves; the Coulomb cases: S waves polarised along x).
 "Model only what a scene needs": a normally incident plane wave is uniform across the column, so
 the column is periodic in x and z and one lattice period wide: one particle per lattice plane for
 an aligned lattice, and the smallest exact period d sqrt(a^2 + b^2) (tan theta = b/a) for a lattice
@@ -127,6 +129,21 @@ def jointed_scene(
     return scene, {"layout": lay, "d": d}
 
 
+def _peak_ratio(time, v_inc, v_tr, lay: ColumnLayout, length: float, speed: float) -> tuple[float, float]:
+    """(T, incident peak): the incident peak is taken before the joints' reflection reaches the
+    incident probe (it arrives 2 gap / C after the incident pulse)."""
+    gap = lay.incident_probe - lay.joints[-1]
+    t_split = (length - lay.incident_probe) / speed + 0.5 / F_PAPER + 0.2 * gap / speed
+    inc_peak = float(np.abs(v_inc[time < t_split]).max())
+    return float(np.abs(v_tr).max()) / inc_peak, inc_peak
+
+
+def _joint_positions(lay: ColumnLayout, length: float) -> tuple[list, np.ndarray]:
+    """(the joints' y from the top, their positions along the propagation s = ymax - y)."""
+    ys = sorted(lay.joints, reverse=True)
+    return ys, np.array([length - y for y in ys])
+
+
 def jointed_transmission(time: np.ndarray, probes: dict, lay: ColumnLayout, kn: float, length: float):
     """|T| of a jointed column run against VWS (paper section 4).
 
@@ -140,12 +157,9 @@ def jointed_transmission(time: np.ndarray, probes: dict, lay: ColumnLayout, kn: 
     Cp = PAPER_ROCK.Cp
     v_inc = -probes["incident"]["velocity"][:, 1]
     v_tr = -probes["transmitted"]["velocity"][:, 1]
-    t_split = (length - lay.incident_probe) / Cp + 0.5 / F_PAPER + 0.2 * (lay.incident_probe - lay.joints[-1]) / Cp
-    inc_peak = float(np.abs(v_inc[time < t_split]).max())
-    T = float(np.abs(v_tr).max()) / inc_peak
+    T, inc_peak = _peak_ratio(time, v_inc, v_tr, lay, length, Cp)
     # VWS along the propagation coordinate s = ymax - y (first joint at the top)
-    ys = sorted(lay.joints, reverse=True)
-    pos = np.array([length - y for y in ys])
+    ys, pos = _joint_positions(lay, length)
     ref = vws.transmitted_transient(
         HalfSine(F_PAPER),
         time[1] - time[0],
@@ -165,8 +179,99 @@ def stiffness_for_Kn(Kn: float, frequency: float = F_PAPER) -> float:
     return Kn * 2.0 * np.pi * frequency * PAPER_ROCK.Z
 
 
+# --------------------------------------------------------------------------- joint laws with state
+def barton_bandis_scene(
+    kn: float, max_closure: float, amplitude: float, n_joints: int = 1, spacing: float = 0.0, lr: float = 1 / 100
+):
+    """The paper's jointed column with Barton-Bandis joints (initial stiffness ``kn``) and a
+    half-sine of ``amplitude`` m/s (the response depends on it); the joint probe "joint1" records
+    the first joint the wave reaches."""
+    scene, info = jointed_scene(kn, n_joints, spacing, lr)
+    for k, j in enumerate(scene["joints"]):  # top (first reached) first
+        j.update(law="barton-bandis", max_closure=max_closure, name=f"joint{k + 1}")
+    scene["source"]["amplitude"] = amplitude
+    scene["probes"].append({"name": "joint1", "joint": "joint1"})
+    return scene, info
+
+
+def barton_bandis_transmission(time, probes, lay: ColumnLayout, law, amplitude: float, length: float):
+    """(T, incident peak, the reference :func:`~dlsm_plugin.analytic.nonlinear_p.p_transient`, the
+    transmitted velocity, the reference's on ``time``) of a Barton-Bandis column run."""
+    from dlsm_plugin.analytic.nonlinear_p import p_transient
+    from dlsm_plugin.sources.pulses import HalfSine
+
+    Cp = PAPER_ROCK.Cp
+    v_inc = -probes["incident"]["velocity"][:, 1]
+    v_tr = -probes["transmitted"]["velocity"][:, 1]
+    T, inc_peak = _peak_ratio(time, v_inc, v_tr, lay, length, Cp)
+    ys, pos = _joint_positions(lay, length)
+    ref = p_transient(HalfSine(F_PAPER, amplitude), 1.0 / (1000 * F_PAPER), law, pos, PAPER_ROCK)
+    t0 = pos[0] / Cp + (ys[-1] - lay.transmitted_probe) / Cp
+    v_ref = np.interp(time - t0, ref.time, ref.transmitted, left=0.0, right=0.0)
+    return T, inc_peak, ref, v_tr, v_ref
+
+
+def coulomb_scene(
+    ks: float,
+    normal_stress: float,
+    friction_angle_deg: float,
+    amplitude: float = 1.0,
+    lr: float = 1 / 100,
+    tail_pulses: float = 2.0,
+):
+    """A normally incident S wave (half-sine at F_PAPER of ``amplitude`` m/s, polarised along x)
+    across one Coulomb joint (normal y) under the initial normal stress ``normal_stress`` (Pa,
+    compression: ``[initial_stress] sigma_yy = -normal_stress``); ``lr`` = d / the S wavelength.
+    Probes: "incident", "transmitted" and the joint probe "joint"."""
+    Cs = PAPER_ROCK.Cs
+    d = lr * Cs / F_PAPER
+    lay = jointed_layout(1, 0.0, d)
+    dur = (lay.length - lay.transmitted_probe) / Cs + (1.0 + tail_pulses) * 0.5 / F_PAPER
+    probes = {"incident": lay.incident_probe, "transmitted": lay.transmitted_probe}
+    scene = column_scene(lay.length, d, {"pulse": "half-sine", "frequency": F_PAPER}, dur, probes)
+    scene["source"].update(amplitude=amplitude, polarization=[1.0, 0.0, 0.0])
+    scene["joints"] = [
+        {
+            "point": [0.0, lay.joints[0], 0.0],
+            "normal": [0.0, 1.0, 0.0],
+            "name": "joint",
+            "law": "coulomb",
+            "kn": ks,  # (a normally incident S wave does not load the joint normally)
+            "ks": ks,
+            "friction_angle_deg": friction_angle_deg,
+        }
+    ]
+    scene["probes"].append({"name": "joint", "joint": "joint"})
+    scene["initial_stress"] = {"sigma": [0.0, -normal_stress, 0.0, 0.0, 0.0, 0.0]}
+    return scene, {"layout": lay, "d": d}
+
+
+def coulomb_transmission(time, probes, lay: ColumnLayout, law, amplitude: float, length: float):
+    """(T, incident peak, final slip, the reference :func:`~dlsm_plugin.analytic.coulomb_s.s_transient`,
+    the transmitted velocity, the reference's on ``time``, the model's slip history) of a
+    Coulomb column run. The slip is that of the joint's + side (the incident one) against its
+    - side along x, the reference's w_s."""
+    from dlsm_plugin.analytic.coulomb_s import s_transient
+    from dlsm_plugin.sources.pulses import HalfSine
+
+    Cs = PAPER_ROCK.Cs
+    v_inc = probes["incident"]["velocity"][:, 0]
+    v_tr = probes["transmitted"]["velocity"][:, 0]
+    T, inc_peak = _peak_ratio(time, v_inc, v_tr, lay, length, Cs)
+    slip = probes["joint"]["slip"][:, 0]
+    ys, pos = _joint_positions(lay, length)
+    ref = s_transient(HalfSine(F_PAPER, amplitude), 1.0 / (1000 * F_PAPER), law, pos, PAPER_ROCK)
+    t0 = pos[0] / Cs + (ys[-1] - lay.transmitted_probe) / Cs
+    v_ref = np.interp(time - t0, ref.time, ref.transmitted, left=0.0, right=0.0)
+    return T, inc_peak, float(slip[-1]), ref, v_tr, v_ref, slip
+
+
 __all__ = [
     "D_PAPER",
+    "barton_bandis_scene",
+    "barton_bandis_transmission",
+    "coulomb_scene",
+    "coulomb_transmission",
     "F_PAPER",
     "LR_PAPER",
     "ColumnLayout",

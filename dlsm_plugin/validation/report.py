@@ -111,7 +111,69 @@ def plot_all(results: dict, out: Path) -> list[str]:
             ax.grid(alpha=0.3)
             _save(fig, out / f"{key}_waveform.png")
             files.append(f"{key}_waveform.png")
+    if "barton_bandis" in st:
+        files += _plot_barton_bandis(plt, st["barton_bandis"], out)
+    if "coulomb" in st:
+        files += _plot_coulomb(plt, st["coulomb"], out)
     return files
+
+
+def _plot_barton_bandis(plt, bb: dict, out: Path) -> list[str]:
+    """|T1| against the amplitude (reference curve, model dots, the linear joint), and the waveforms."""
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    c = bb["curve"]
+    ax.semilogx(c["amplitude"], c["T_ref"], "k-", lw=1, label="reference (nonlinear_p)")
+    rows = bb["rows"]
+    ax.semilogx([r["amplitude"] for r in rows], [r["T_dlsm"] for r in rows], "o", label="DLSM, 1 joint")
+    s = bb["joint_set"]
+    ax.semilogx([s["amplitude"]], [s["T_ref"]], "ks", mfc="none", label=f"reference, {s['N']} joints")
+    ax.semilogx([s["amplitude"]], [s["T_dlsm"]], "x", ms=8, label=f"DLSM, {s['N']} joints (xi = {s['xi']:g})")
+    ax.axhline(bb["T_linear"], color="grey", ls=":", label="linear joint of kn (VWS)")
+    ax.set_xlabel("incident particle velocity (m/s)")
+    ax.set_ylabel("|T| (peak ratio)")
+    ax.set_title(
+        f"Barton-Bandis joint, kn = {rows[0]['kn_Pa_per_m'] / 1e9:.0f} GPa/m, Vm = {rows[0]['max_closure']:g} m"
+    )
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    _save(fig, out / "barton_bandis_T_vs_amplitude.png")
+    fig, ax = plt.subplots(figsize=(6, 3.4))
+    for key, ser in bb["series"].items():
+        amp = float(key[1:]) if key.startswith("a") else s["amplitude"]
+        label = f"{key[1:]} m/s" if key.startswith("a") else f"{s['N']} joints, {amp:g} m/s"
+        (line,) = ax.plot(1e6 * np.asarray(ser["time"]), np.asarray(ser["ref"]) / amp, "-", lw=1.4, label=label)
+        ax.plot(1e6 * np.asarray(ser["time"]), np.asarray(ser["dlsm"]) / amp, "--", color="k", lw=0.8)
+    ax.set_xlabel("time (us)")
+    ax.set_ylabel("transmitted / incident amplitude")
+    ax.set_title("Barton-Bandis: transmitted pulses (lines reference, dashed DLSM)")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    _save(fig, out / "barton_bandis_waveforms.png")
+    return ["barton_bandis_T_vs_amplitude.png", "barton_bandis_waveforms.png"]
+
+
+def _plot_coulomb(plt, cs: dict, out: Path) -> list[str]:
+    """Slip histories and transmitted S pulses, model against the reference."""
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.6))
+    for r in cs["rows"]:
+        ser = cs["series"][f"sn{r['normal_stress']:g}"]
+        t = 1e6 * np.asarray(ser["time"])
+        tag = f"sigma_n = {r['normal_stress'] / 1e6:g} MPa"
+        (line,) = a1.plot(t, 1e6 * np.asarray(ser["slip_ref"]), "-", lw=1.4, label=f"reference, {tag}")
+        a1.plot(t, 1e6 * np.asarray(ser["slip"]), "--", color="k", lw=0.9)
+        a2.plot(t, ser["ref"], "-", color=line.get_color(), lw=1.4, label=tag)
+        a2.plot(t, ser["dlsm"], "--", color="k", lw=0.9)
+    a1.set_xlabel("time (us)")
+    a1.set_ylabel("slip (um)")
+    a1.set_title("Coulomb joint: slip (dashed DLSM)")
+    a2.set_xlabel("time (us)")
+    a2.set_ylabel("transmitted velocity (m/s)")
+    a2.set_title("transmitted S pulse (dashed DLSM)")
+    for a in (a1, a2):
+        a.legend(fontsize=7)
+        a.grid(alpha=0.3)
+    _save(fig, out / "coulomb_slip.png")
+    return ["coulomb_slip.png"]
 
 
 def _pct(x) -> str:
@@ -164,6 +226,38 @@ def criteria(results: dict) -> list[tuple[str, bool, str]]:
             out.append(
                 (f"{key} waveform relative L2 under 3 %", w["waveform_l2"] < 3e-2, f"{100 * w['waveform_l2']:.3f} %")
             )
+    if "barton_bandis" in st:
+        bb = st["barton_bandis"]
+        rows = bb["rows"]
+        worst = max(abs(r["T_error"]) for r in rows)
+        out.append(
+            (
+                f"Barton-Bandis: |T1| within 0.5 % of the reference at {len(rows)} amplitudes, "
+                "|T1| changing by >= 20 % over them",
+                worst < 5e-3 and bb["T_change"] >= 0.2 and len(rows) >= 3,
+                f"worst {100 * worst:.3f} %, |T1| changes by {100 * bb['T_change']:.1f} %",
+            )
+        )
+        s = bb["joint_set"]
+        out.append(
+            (
+                f"Barton-Bandis: N = {s['N']} joints within 1 % of the reference",
+                abs(s["T_error"]) < 1e-2,
+                f"{100 * s['T_error']:+.3f} %",
+            )
+        )
+    if "coulomb" in st:
+        rows = st["coulomb"]["rows"]
+        worst_t = max(abs(r["T_error"]) for r in rows)
+        worst_s = max(abs(r["slip_error"]) for r in rows)
+        kinds = sorted({"slips" if r["slips"] else "sticks" for r in rows})
+        out.append(
+            (
+                f"Coulomb S: transmitted peak and slip within 1 % of the reference ({', '.join(kinds)})",
+                worst_t < 1e-2 and worst_s < 1e-2 and len(kinds) == 2,
+                f"peak worst {100 * worst_t:.3f} %, slip worst {100 * worst_s:.3f} %",
+            )
+        )
     return out
 
 
@@ -180,6 +274,11 @@ def write_report(results: dict, out: Path) -> Path:
             for k, v in study.items():
                 for kk, arr in v["series"].items():
                     series[f"{k}_{kk}"] = np.asarray(arr)
+        elif "series" in study:  # the joint laws with state: their histories go to waveforms.npz too
+            slim["studies"][name] = {k: v for k, v in study.items() if k != "series"}
+            for k, v in study["series"].items():
+                for kk, arr in v.items():
+                    series[f"{name}_{k}_{kk}"] = np.asarray(arr)
         else:
             slim["studies"][name] = study
     crit = criteria(results)
@@ -280,10 +379,66 @@ def write_report(results: dict, out: Path) -> Path:
                 f"waveform relative L2 {100 * w['waveform_l2']:.3f} %.",
                 "",
             ]
+    lines += _joint_law_sections(st, results["wall_s"])
     lines += ["Files: " + ", ".join(files + ["results.json"]), ""]
     with atomic_path(out / "report.md") as tmp:
         tmp.write_text("\n".join(lines))
     return out / "report.md"
+
+
+def _joint_law_sections(st: dict, wall: dict) -> list[str]:
+    """The report's sections of the joint laws with state (each case: model, reference, error, runtime)."""
+    lines: list[str] = []
+    if "barton_bandis" in st:
+        bb = st["barton_bandis"]
+        r0 = bb["rows"][0]
+        lines += [
+            "",
+            "## Barton-Bandis joints: |T| against the incident amplitude",
+            "",
+            f"Initial stiffness kn = {r0['kn_Pa_per_m'] / 1e9:.1f} GPa/m (Kn = kn/(omega Z) of the linear "
+            f"joint: |T1| = {bb['T_linear']:.5f}), max_closure = {r0['max_closure']:g} m, lr = d / wavelength "
+            f"= 1/{round(1 / r0['lr'])}; reference: analytic.nonlinear_p "
+            f"(the method of characteristics). Study wall time {wall.get('barton_bandis', 0.0):.1f} s.",
+            "",
+            "![](barton_bandis_T_vs_amplitude.png)",
+            "",
+            "![](barton_bandis_waveforms.png)",
+            "",
+            "| N | amplitude (m/s) | DLSM | reference | error | max closure / Vm (DLSM, ref) | waveform L2 | particles | run (s) | reference (s) |",
+            "|---|---|---|---|---|---|---|---|---|---|",
+        ]
+        for r in bb["rows"] + [bb["joint_set"]]:
+            lines.append(
+                f"| {r['N']} | {r['amplitude']:g} | {r['T_dlsm']:.5f} | {r['T_ref']:.5f} | {_pct(r['T_error'])} | "
+                f"{r['closure_max_dlsm'] / r['max_closure']:.4f}, {r['closure_max_ref'] / r['max_closure']:.4f} | "
+                f"{100 * r['waveform_l2']:.3f} % | {r['n_particles']} | {r['total_wall_s']:.2f} | {r['reference_s']:.2f} |"
+            )
+        lines += ["", f"|T1| changes by {100 * bb['T_change']:.1f} % over the amplitudes.", ""]
+    if "coulomb" in st:
+        rows = st["coulomb"]["rows"]
+        r0 = rows[0]
+        lines += [
+            "## Coulomb joint: normally incident S wave under an initial normal stress",
+            "",
+            f"ks = {r0['ks_Pa_per_m'] / 1e9:.1f} GPa/m, incident {r0['amplitude']:g} m/s "
+            f"(shear stress {r0['amplitude'] * PAPER_ROCK.Zs / 1e6:.2f} MPa), lr = d / S wavelength = "
+            f"1/{round(1 / r0['lr'])}, the normal stress from [initial_stress]; reference: analytic.coulomb_s. "
+            f"Study wall time {wall.get('coulomb', 0.0):.1f} s.",
+            "",
+            "![](coulomb_slip.png)",
+            "",
+            "| sigma_n (MPa) | strength (MPa) | DLSM |T| | reference | error | slip DLSM (um) | reference (um) | error | sigma_n drift | run (s) |",
+            "|---|---|---|---|---|---|---|---|---|---|",
+        ]
+        for r in rows:
+            lines.append(
+                f"| {r['normal_stress'] / 1e6:g} | {r['strength'] / 1e6:.3f} | {r['T_dlsm']:.5f} | {r['T_ref']:.5f} | "
+                f"{_pct(r['T_error'])} | {1e6 * r['slip_dlsm']:.4f} | {1e6 * r['slip_ref']:.4f} | "
+                f"{_pct(r['slip_error'])} | {r['normal_stress_drift']:.1e} | {r['total_wall_s']:.2f} |"
+            )
+        lines.append("")
+    return lines
 
 
 __all__ = ["criteria", "plot_all", "write_report"]

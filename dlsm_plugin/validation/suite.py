@@ -6,6 +6,14 @@ Studies (each returns rows of numbers; the report puts DLSM, the reference and t
     rotation       Table 1: |T1| at kn = 400 GPa/m for lattice rotations 0/15/30/45 deg
     joint_set      Fig 9: |TN| vs xi for N = 1, 2, 4, 8 at kn = 1000 GPa/m
     waveforms      Figs 8 and 10: transmitted waveforms at kn = 2000 GPa/m, 1 joint and 8 joints (xi = 0.2)
+
+and the joint laws with state beyond the seed (docs/validation.md), against the exact time-domain
+references of :mod:`dlsm_plugin.analytic`:
+    barton_bandis  |T1| of a Barton-Bandis joint against the incident amplitude, and 4 joints
+                   (:mod:`~dlsm_plugin.analytic.nonlinear_p`)
+    coulomb        a normally incident S wave on a Coulomb joint under an initial normal stress:
+                   transmitted peak and slip, a joint that slips and one that does not
+                   (:mod:`~dlsm_plugin.analytic.coulomb_s`)
 """
 
 from __future__ import annotations
@@ -40,6 +48,17 @@ class SuiteConfig:
     joint_counts: tuple = (1, 2, 4, 8)
     xis: tuple = (0.05, 0.1, 0.2, 0.3, 0.5, 1.0)
     joint_set_lr: float = cases.LR_PAPER
+    # joint laws with state (lr = d / wavelength of the wave: P for Barton-Bandis, S for Coulomb)
+    bb_Kn: float = 0.2  # initial stiffness kn / (omega Z)
+    bb_max_closure: float = 1e-5  # m
+    bb_amplitudes: tuple = (0.01, 0.1, 0.3)  # m/s: |T1| 0.495 ... 0.715
+    bb_set: tuple = (4, 0.1, 0.3)  # N joints, xi, amplitude
+    bb_lr: float = 1 / 100
+    coulomb_Ks: float = 0.5  # ks / (omega Zs)
+    coulomb_friction_deg: float = 30.0
+    coulomb_normal_stress: tuple = (3e6, 10e6)  # Pa: slips (S = 1.73 MPa), sticks (S = 5.77 MPa)
+    coulomb_amplitude: float = 1.0  # m/s: incident shear stress Zs v = 4.77 MPa
+    coulomb_lr: float = 1 / 100
 
     @classmethod
     def quick_config(cls) -> "SuiteConfig":
@@ -54,7 +73,7 @@ class SuiteConfig:
             joint_counts=(2, 4),
             xis=(0.1, 0.5),
             joint_set_lr=1 / 100,
-        )
+        )  # the joint laws with state run as in the full suite (lr = 1/100 already, < 1 s a run)
 
 
 def _run(scene_dict: dict):
@@ -191,12 +210,134 @@ def study_waveforms(cfg: SuiteConfig) -> dict:
     return out
 
 
+# --------------------------------------------------------------------------- joint laws with state
+def _bb_run(cfg: SuiteConfig, amplitude: float, n_joints: int = 1, xi: float = 0.0) -> dict:
+    from dlsm_plugin.analytic.nonlinear_p import BartonBandis
+
+    kn = cases.stiffness_for_Kn(cfg.bb_Kn)
+    spacing = xi * Cp / cases.F_PAPER
+    scene, info = cases.barton_bandis_scene(kn, cfg.bb_max_closure, amplitude, n_joints, spacing, cfg.bb_lr)
+    r = _run(scene)
+    lay = info["layout"]
+    law = BartonBandis(kn, cfg.bb_max_closure)
+    t0 = time.perf_counter()
+    T, inc, ref, v_tr, v_ref = cases.barton_bandis_transmission(r.time, r.probes, lay, law, amplitude, lay.length)
+    ref_s = time.perf_counter() - t0
+    closure = r.probes["joint1"]["closure"]
+    return {
+        "N": n_joints,
+        "xi": xi if n_joints > 1 else None,
+        "amplitude": amplitude,
+        "lr": cfg.bb_lr,
+        "kn_Pa_per_m": kn,
+        "max_closure": cfg.bb_max_closure,
+        "T_dlsm": T,
+        "T_ref": ref.T,
+        "T_error": T / ref.T - 1.0,
+        "T_linear": vws.transmitted_transient(HalfSine(cases.F_PAPER), ref.dt, kn, np.arange(n_joints) * spacing).T,
+        "incident_peak": inc,
+        "closure_max_dlsm": float(closure.max()),
+        "closure_max_ref": float(ref.jump[0].max()),
+        "closure_max_error": float(closure.max() / ref.jump[0].max() - 1.0),
+        "waveform_l2": _rel_l2(v_tr, v_ref),
+        "n_particles": r.summary["n_particles"],
+        "n_steps": r.summary["n_steps"],
+        "wall_s": r.summary["wall_time_s"],
+        "total_wall_s": r.summary["total_wall_s"],
+        "reference_s": ref_s,
+        "series": {"time": r.time, "dlsm": v_tr, "ref": v_ref},
+    }
+
+
+def study_barton_bandis(cfg: SuiteConfig) -> dict:
+    from dlsm_plugin.analytic.nonlinear_p import BartonBandis, p_transient
+
+    rows = [_bb_run(cfg, a) for a in cfg.bb_amplitudes]
+    for r in rows:
+        log.info("barton-bandis a=%g: T %.5f vs %.5f", r["amplitude"], r["T_dlsm"], r["T_ref"])
+    n, xi, a = cfg.bb_set
+    joint_set = _bb_run(cfg, a, int(n), xi)
+    log.info("barton-bandis N=%d: T %.5f vs %.5f", n, joint_set["T_dlsm"], joint_set["T_ref"])
+    # the reference's curve T(amplitude) for the plot
+    kn = cases.stiffness_for_Kn(cfg.bb_Kn)
+    amps = np.geomspace(min(cfg.bb_amplitudes) / 3, 3 * max(cfg.bb_amplitudes), 13)
+    law = BartonBandis(kn, cfg.bb_max_closure)
+    curve = [p_transient(HalfSine(cases.F_PAPER, float(x)), 1 / (1000 * cases.F_PAPER), law, [0.0]).T for x in amps]
+    Ts = [r["T_dlsm"] for r in rows]
+    return {
+        "rows": [_strip(r) for r in rows],
+        "joint_set": _strip(joint_set),
+        "T_change": float(max(Ts) / min(Ts) - 1.0),
+        "T_linear": rows[0]["T_linear"],
+        "curve": {"amplitude": amps.tolist(), "T_ref": [float(t) for t in curve]},
+        "series": {f"a{r['amplitude']:g}": r["series"] for r in rows} | {"set": joint_set["series"]},
+    }
+
+
+def study_coulomb(cfg: SuiteConfig) -> dict:
+    from dlsm_plugin.analytic.coulomb_s import Coulomb
+
+    ks = cfg.coulomb_Ks * 2 * np.pi * cases.F_PAPER * PAPER_ROCK.Zs
+    rows, series = [], {}
+    for sn in cfg.coulomb_normal_stress:
+        scene, info = cases.coulomb_scene(ks, sn, cfg.coulomb_friction_deg, cfg.coulomb_amplitude, cfg.coulomb_lr)
+        r = _run(scene)
+        lay = info["layout"]
+        law = Coulomb(ks, sn, cfg.coulomb_friction_deg)
+        t0 = time.perf_counter()
+        T, inc, slip, ref, v_tr, v_ref, hist = cases.coulomb_transmission(
+            r.time, r.probes, lay, law, cfg.coulomb_amplitude, lay.length
+        )
+        ref_s = time.perf_counter() - t0
+        slip_ref = float(ref.slip[0][-1])
+        rows.append(
+            {
+                "normal_stress": sn,
+                "strength": law.strength,
+                "ks_Pa_per_m": ks,
+                "amplitude": cfg.coulomb_amplitude,
+                "lr": cfg.coulomb_lr,
+                "slips": slip_ref > 0.0,
+                "T_dlsm": T,
+                "T_ref": ref.T,
+                "T_error": T / ref.T - 1.0,
+                "slip_dlsm": slip,
+                "slip_ref": slip_ref,
+                # the S wave leaves the joint's normal stress at its initial value (to round-off)
+                "normal_stress_drift": float(np.abs(r.probes["joint"]["normal_stress"] / sn - 1.0).max()),
+                "dissipated_fraction_ref": ref.energy["dissipated"] / ref.energy["incident"],
+                "waveform_l2": _rel_l2(v_tr, v_ref),
+                "incident_peak": inc,
+                "n_particles": r.summary["n_particles"],
+                "n_steps": r.summary["n_steps"],
+                "wall_s": r.summary["wall_time_s"],
+                "total_wall_s": r.summary["total_wall_s"],
+                "reference_s": ref_s,
+            }
+        )
+        t_ref = ref.time + (lay.length - lay.joints[0]) / PAPER_ROCK.Cs  # the joint's time on the model's clock
+        series[f"sn{sn:g}"] = {
+            "time": r.time,
+            "dlsm": v_tr,
+            "ref": v_ref,
+            "slip": hist,
+            "slip_ref": np.interp(r.time, t_ref, ref.slip[0], left=0.0),
+        }
+        log.info("coulomb sigma_n=%g: T %.5f vs %.5f, slip %.4g vs %.4g", sn, T, ref.T, slip, slip_ref)
+    scale = max(abs(r["slip_ref"]) for r in rows) or 1.0
+    for r in rows:  # relative to the slipping case's slip where the reference does not slip
+        r["slip_error"] = (r["slip_dlsm"] - r["slip_ref"]) / (abs(r["slip_ref"]) if r["slip_ref"] else scale)
+    return {"rows": rows, "series": series}
+
+
 STUDIES = {
     "intact_lr": study_intact_lr,
     "single_joint": study_single_joint,
     "rotation": study_rotation,
     "joint_set": study_joint_set,
     "waveforms": study_waveforms,
+    "barton_bandis": study_barton_bandis,
+    "coulomb": study_coulomb,
 }
 
 
@@ -219,6 +360,8 @@ __all__ = [
     "STUDIES",
     "SuiteConfig",
     "run_suite",
+    "study_barton_bandis",
+    "study_coulomb",
     "study_intact_lr",
     "study_joint_set",
     "study_rotation",
