@@ -11,7 +11,16 @@ import numpy as np
 from dlsm_plugin.cli import main
 from dlsm_plugin.material import PAPER_ROCK
 
-__all__ = ["ROOT", "TESTS", "VALID_SCENE", "column_scene", "run_refused", "stiffness_matrix", "write_toml"]
+__all__ = [
+    "ROOT",
+    "TESTS",
+    "VALID_SCENE",
+    "column_scene",
+    "run_refused",
+    "stateful_joint_column",
+    "stiffness_matrix",
+    "write_toml",
+]
 
 #: tests/ (bad_scenes/, gmsh_models.py) and the repository root above it (examples/).
 TESTS = Path(__file__).resolve().parent
@@ -50,6 +59,44 @@ def column_scene(
     for k, v in extra.items():
         scene[k] = v
     return scene
+
+
+def stateful_joint_column() -> dict:
+    """A small periodic column under an initial stress with joints of every built-in law with
+    state: an inclined Coulomb joint on a Barton-Bandis normal law with a tensile strength and a
+    Barton-Bandis joint, joint probes on both; a -1 m/s P pulse (tension, 8.9 MPa against the
+    2 MPa preload: the inclined joint unloads, slips under its initial shear and breaks; the
+    other sees the compression behind it)."""
+    s = column_scene(length=0.04, width_cells=2, d=1e-3, probes=[("in", 0.035), ("out", 0.005)])
+    s["boundaries"].update({f"{a}{e}": "periodic" for a in "xz" for e in ("min", "max")})
+    s["initial_stress"] = {"sigma": [-1e6, -2e6, -1e6, 0.0, 0.0, 0.0]}
+    s["joints"] = [
+        {
+            "point": [0.0, 0.0255, 0.0],
+            "normal": [0.3, 1.0, 0.0],
+            "name": "slip",
+            "law": "coulomb",
+            "kn": 4e11,
+            "ks": 2e11,
+            "friction_angle_deg": 25.0,
+            "dilation_angle_deg": 5.0,
+            "normal_law": "barton-bandis",
+            "max_closure": 2e-6,
+            "tensile_strength": 1e6,
+        },
+        {
+            "point": [0.0, 0.0125, 0.0],
+            "normal": [0.0, 1.0, 0.0],
+            "name": "bb",
+            "law": "barton-bandis",
+            "kn": 3e11,
+            "max_closure": 3e-6,
+            "tensile_strength": 5e5,
+        },
+    ]
+    s["probes"] += [{"name": "state_slip", "joint": "slip"}, {"name": "state_bb", "joint": "bb"}]
+    s["source"]["amplitude"] = -1.0
+    return s
 
 
 def write_toml(path, data: dict) -> None:

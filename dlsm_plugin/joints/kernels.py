@@ -69,6 +69,38 @@ def series_stress(c, kn, dm, r):
 
 
 @njit(**_STATEFUL)
+def series_tangent(sigma, kn, dm, r):
+    """d sigma / d c of :func:`series_stress` at the stress sigma >= 0: 1 / (d delta/d sigma + r)."""
+    if math.isinf(dm):
+        return 1.0 / (1.0 / kn + r)
+    q = kn * dm + sigma
+    return 1.0 / (dm * dm * kn / (q * q) + r)
+
+
+@njit(**_STATEFUL)
+def dilating_slip(tm, k, cohesion, tan_phi, tan_psi, ce, kn, dm, r, sigma):
+    """(slip increment ds > 0, sigma after it) of a slipping joint that dilates (JP-4): the root of
+    tm - k ds = cohesion + tan(phi) sigma(ce + tan(psi) ds), sigma(c) the series law (decreasing
+    in ds, one root between 0 and (tm - cohesion - tan(phi) sigma) / k); Newton, kept in the
+    bracket by bisection."""
+    lo, hi = 0.0, (tm - cohesion - tan_phi * sigma) / k
+    ds = hi
+    for _ in range(60):
+        sg = series_stress(ce + tan_psi * ds, kn, dm, r)
+        g = tm - k * ds - cohesion - tan_phi * sg
+        if g > 0.0:
+            lo = ds
+        else:
+            hi = ds
+        if abs(g) <= 1e-15 * tm or hi - lo <= 1e-16 * hi:
+            return ds, sg
+        step = g / (k + tan_phi * tan_psi * series_tangent(sg, kn, dm, r))
+        nxt = ds + step
+        ds = nxt if lo < nxt < hi else 0.5 * (lo + hi)
+    return ds, series_stress(ce + tan_psi * ds, kn, dm, r)
+
+
+@njit(**_STATEFUL)
 def joint_plane_forces(u, pair_i, pair_j, normal, side, area, rock_n, rock_s, params, state, fref, f):
     """The built-in joint laws with state on their cut bonds (docs/theory.md, JP-1 ... JP-4).
 
@@ -78,10 +110,10 @@ def joint_plane_forces(u, pair_i, pair_j, normal, side, area, rock_n, rock_s, pa
     the rock layer at c + tan(psi) s (s: the slip path, dilation), no tension past the tensile
     strength (then broken for good, T^2/(2 kn) dissipated); shear tau = k (w - slip) with
     k = 1/(1/ks + rock_s), returned to |tau| <= cohesion + sigma tan(phi) (the slip takes the
-    excess). Adds f_i += area (-side (sigma n) + side tau) - fref_e (fref: the force at u = 0, so
-    the initial state is at rest) and keeps closure, slip, sigma, tau and the dissipation in
-    ``state``. A second call at the same u changes nothing but round-off (with dilation, the
-    normal stress of a call takes the slip path of the calls before it).
+    excess; with dilation sigma and the slip increment are solved together, implicitly).
+    Adds f_i += area (-side (sigma n) + side tau) - fref_e (fref: the force at u = 0, so the
+    initial state is at rest) and keeps closure, slip, sigma, tau and the dissipation in
+    ``state``; a second call at the same u changes nothing but round-off.
     """
     m = pair_i.shape[0]
     for e in range(m):
@@ -98,25 +130,21 @@ def joint_plane_forces(u, pair_i, pair_j, normal, side, area, rock_n, rock_s, pa
         st = state[e]
         p = params[e]
         kn = p[KN]
+        dm = p[MAX_CLOSURE]
+        tpsi = p[TAN_PSI]
         rn = rock_n[e]
         # normal (JP-2): the law's closure is the bond's minus the rock layer's, plus the dilation
-        dm = p[MAX_CLOSURE]
-        dilation = p[TAN_PSI] * st[PATH]  # of the slip so far (explicit)
-        ce = st[CLOSURE0] - s * dn + dilation
+        ce = st[CLOSURE0] - s * dn + tpsi * st[PATH]
         if ce >= 0.0:
             sigma = series_stress(ce, kn, dm, rn)
-            delta = sigma / kn if math.isinf(dm) else sigma * dm / (kn * dm + sigma)
         elif st[BROKEN] != 0.0:
             sigma = 0.0
-            delta = ce
         else:
             sigma = ce / (1.0 / kn + rn)
-            delta = sigma / kn
             if -sigma > p[TENSILE]:  # breaks: its stored tension is lost
                 st[BROKEN] = 1.0
                 st[DISSIPATED] += 0.5 * p[TENSILE] * p[TENSILE] / kn
                 sigma = 0.0
-                delta = ce
         # shear (JP-3): elastic trial, returned to the strength
         k = 1.0 / (1.0 / p[KS] + rock_s[e])
         w0 = st[SHEAR0] + s * (d0 - dn * n0)
@@ -130,20 +158,27 @@ def joint_plane_forces(u, pair_i, pair_j, normal, side, area, rock_n, rock_s, pa
             strength = 0.0
         tm = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
         if tm > strength:
-            ds = (tm - strength) / k  # the slip increment, along tau
-            scale = strength / tm
+            if tpsi > 0.0 and sigma > 0.0:  # dilation, under compression only (JP-4)
+                ds, sigma = dilating_slip(tm, k, p[COHESION], p[TAN_PHI], tpsi, ce, kn, dm, rn, sigma)
+                ce += tpsi * ds
+                strength = p[COHESION] + sigma * p[TAN_PHI]
+                st[PATH] += ds
+                st[DISSIPATED] += (strength - sigma * tpsi) * ds
+            else:
+                ds = (tm - strength) / k  # the slip increment, along tau
+                st[DISSIPATED] += strength * ds
+            scale = (tm - k * ds) / tm
             st[SLIP] += ds * t0 / tm
             st[SLIP + 1] += ds * t1 / tm
             st[SLIP + 2] += ds * t2 / tm
-            if sigma > 0.0:  # dilation only under compression (JP-4)
-                st[PATH] += ds
-                st[DISSIPATED] += (strength - sigma * p[TAN_PSI]) * ds
-            else:
-                st[DISSIPATED] += strength * ds
             t0 *= scale
             t1 *= scale
             t2 *= scale
-        st[CLOSURE] = delta - dilation
+        if ce >= 0.0:
+            delta = sigma / kn if math.isinf(dm) else sigma * dm / (kn * dm + sigma)
+        else:
+            delta = ce if sigma == 0.0 else sigma / kn  # open (or broken), or in tension
+        st[CLOSURE] = delta - tpsi * st[PATH]
         st[NORMAL] = sigma
         st[SHEAR] = t0
         st[SHEAR + 1] = t1
@@ -155,4 +190,4 @@ def joint_plane_forces(u, pair_i, pair_j, normal, side, area, rock_n, rock_s, pa
         f[i, 2] += (fn * n2 + a * t2) - fref[e, 2]
 
 
-__all__ = ["N_COLUMNS", "N_PARAMS", "joint_plane_forces", "pair_forces", "series_stress"]
+__all__ = ["N_COLUMNS", "N_PARAMS", "dilating_slip", "joint_plane_forces", "pair_forces", "series_stress"]

@@ -80,8 +80,8 @@ def _tension(table: dict, key: str) -> float | None:
 
 
 def _refuse_tension(key: str, sigma_n: float, strength: float | None, law: str) -> None:
-    """A joint cannot start in a tension it cannot carry."""
-    limit = math.inf if strength is None else strength
+    """A Barton-Bandis joint cannot start in a tension it cannot carry (none without a strength)."""
+    limit = 0.0 if strength is None else strength
     if sigma_n < 0.0 and -sigma_n >= limit:
         raise SceneError(
             "initial_stress.sigma",

@@ -103,36 +103,42 @@ def test_both_entries_of_a_bond_keep_one_state(law):
     assert g.state[:, 1:4].any() or g.state[:, 9].any()  # it slipped (or broke) on the way
 
 
-def test_coulomb_return_mapping():
+@pytest.mark.parametrize("psi", [0.0, 15.0])
+def test_coulomb_return_mapping(psi):
     # shear the upper half back and forth: |tau| never exceeds c + sigma_n tan(phi), every slip
     # increment has the sign of tau (friction takes work, never gives it), the dissipation is
-    # S |slip increment| and grows monotonically, and a second call at the same u changes nothing
-    c, phi = 2e5, 35.0
+    # (S - sigma_n tan(psi)) |slip increment| >= 0 and grows, and a second call at the same u
+    # changes nothing. Dilating (walls held): sigma_n rises by tan(psi) per unit slip path, the
+    # series stiffness of joint and rock layer times it
+    c, phi, kn = 2e5, 35.0, 5e11
     sigma0 = 1e6
     R = _region(
-        {"law": "coulomb", "kn": 5e11, "ks": 2e11, "friction_angle_deg": phi, "cohesion": c},
+        {"law": "coulomb", "kn": kn, "ks": 2e11, "friction_angle_deg": phi, "cohesion": c, "dilation_angle_deg": psi},
         sigma=[0.0, -sigma0, 0.0, 0.0, 0.0, 0.0],
     )
     g = R.pairs.groups[0]
-    S = c + sigma0 * math.tan(math.radians(phi))
+    tphi, tpsi = math.tan(math.radians(phi)), math.tan(math.radians(psi))
     path = np.concatenate([np.linspace(0, 4e-5, 40), np.linspace(4e-5, -3e-5, 70), np.linspace(-3e-5, 1e-5, 40)])
     slip_old, diss_old = g.state[:, 1].copy(), g.state[:, 8].copy()
     slipped = False
     for x in path:
         u = _shift(R, np.array([x, 0.0, 0.0]))
         _forces(R, u)
-        tau, slip = g.state[:, 5], g.state[:, 1]
-        assert np.all(np.abs(g.state[:, 4] - sigma0) <= 1e-9 * sigma0)  # no dilation: sigma_n stays
+        tau, slip, sigma = g.state[:, 5], g.state[:, 1], g.state[:, 4]
+        k_n = 1.0 / (1.0 / kn + g.rock_n)
+        assert np.allclose(sigma, sigma0 + k_n * tpsi * g.state[:, 10], rtol=1e-12)
+        S = c + sigma * tphi
         assert np.all(np.abs(tau) <= S * (1 + 1e-12))
         ds = slip - slip_old
         assert np.all(ds * tau >= 0.0)
-        assert np.allclose(g.state[:, 8] - diss_old, S * np.abs(ds), rtol=1e-9, atol=1e-18)
+        gain = g.state[:, 8] - diss_old
+        assert np.allclose(gain, (S - sigma * tpsi) * np.abs(ds), rtol=1e-9, atol=1e-18) and np.all(gain >= 0)
         slipped |= bool(np.any(ds != 0))
         before = g.state.copy()
         _forces(R, u)
         assert np.allclose(g.state, before, rtol=1e-12, atol=1e-20)
         slip_old, diss_old = slip.copy(), g.state[:, 8].copy()
-    assert slipped
+    assert slipped and (psi == 0.0) == (g.state[:, 4].max() <= sigma0 * (1 + 1e-12))
 
 
 def test_barton_bandis_closure_tension_and_breaking():

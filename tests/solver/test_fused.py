@@ -11,7 +11,7 @@ from dlsm_plugin.scene.parse import parse_scene
 from dlsm_plugin.solver import fused
 from dlsm_plugin.solver.integrator import CentralDifference
 from dlsm_plugin.solver.simulation import Simulation, write_run
-from tests.support import TESTS, column_scene
+from tests.support import TESTS, column_scene, stateful_joint_column
 
 ROCK = {"density": 2120.0, "youngs_modulus": 27.878e9, "poisson_ratio": 0.2987}
 
@@ -58,7 +58,11 @@ def _assert_same_run(a, b):
             assert np.array_equal(arr, b.probes[name][q]), (name, q)  # bit-identical
 
 
-@pytest.mark.parametrize("make", [_joint_set, _ricker_column, _gmsh_box], ids=["joint-set", "ricker-every-3", "gmsh"])
+@pytest.mark.parametrize(
+    "make",
+    [_joint_set, _ricker_column, _gmsh_box, stateful_joint_column],
+    ids=["joint-set", "ricker-every-3", "gmsh", "joint-laws-with-state"],
+)
 def test_fused_run_is_bit_identical(make):
     ref = Simulation(parse_scene(make()), stepping="python")
     a = ref.run(progress=False)
@@ -71,6 +75,8 @@ def test_fused_run_is_bit_identical(make):
         assert np.array_equal(getattr(ref.integrator, x), getattr(sim.integrator, x)), x
     assert ref.integrator.t == sim.integrator.t and ref.integrator.step_index == sim.integrator.step_index
     assert np.array_equal(ref.region.eps, sim.region.eps)
+    for ga, gb in zip(ref.region.pairs.groups, sim.region.pairs.groups, strict=True):
+        assert np.array_equal(ga.state, gb.state)  # the joints' state too
 
 
 def _h5_arrays(path):

@@ -19,7 +19,7 @@ from dlsm_plugin.io.files import read_probes_h5
 from dlsm_plugin.scene.parse import parse_scene
 from dlsm_plugin.solver.simulation import Simulation, write_run
 
-from tests.support import column_scene, TESTS, write_toml
+from tests.support import column_scene, stateful_joint_column, TESTS, write_toml
 
 HERE = TESTS
 
@@ -54,6 +54,13 @@ def _rotated():
     }
 
 
+def _stateful():
+    # joints with state (closure, slip, a tensile break): their state crosses the checkpoint
+    s = stateful_joint_column()
+    s["output"] = {"fields_every": 25, "fields": ["velocity", "joint_closure", "joint_slip"]}
+    return s
+
+
 def _run_through(scene_dict, out: Path, stop_after=None):
     scene = parse_scene(scene_dict)
     sim = Simulation(scene)
@@ -86,7 +93,9 @@ def _coupled():
 
 
 @pytest.mark.parametrize(
-    "make", [_column, _rotated, _coupled], ids=["box-column-with-joint", "gmsh-inclined-dashpots", "coupled-fem"]
+    "make",
+    [_column, _rotated, _coupled, _stateful],
+    ids=["box-column-with-joint", "gmsh-inclined-dashpots", "coupled-fem", "joint-laws-with-state"],
 )
 def test_resumed_run_is_bit_identical(make, tmp_path):
     ref_dir, cut_dir = tmp_path / "ref", tmp_path / "cut"
