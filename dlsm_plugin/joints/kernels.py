@@ -133,6 +133,7 @@ def joint_plane_forces(u, pair_i, pair_j, normal, side, area, rock_n, rock_s, pa
         dm = p[MAX_CLOSURE]
         tpsi = p[TAN_PSI]
         rn = rock_n[e]
+        sigma_old = st[NORMAL]
         # normal (JP-2): the law's closure is the bond's minus the rock layer's, plus the dilation
         ce = st[CLOSURE0] - s * dn + tpsi * st[PATH]
         if ce >= 0.0:
@@ -141,9 +142,10 @@ def joint_plane_forces(u, pair_i, pair_j, normal, side, area, rock_n, rock_s, pa
             sigma = 0.0
         else:
             sigma = ce / (1.0 / kn + rn)
-            if -sigma > p[TENSILE]:  # breaks: its stored tension is lost
+            if -sigma > p[TENSILE]:  # breaks: the bond's stored tension is lost (JP-6)
                 st[BROKEN] = 1.0
-                st[DISSIPATED] += 0.5 * p[TENSILE] * p[TENSILE] / kn
+                if sigma_old < 0.0:
+                    st[DISSIPATED] += 0.5 * sigma_old * ce
                 sigma = 0.0
         # shear (JP-3): elastic trial, returned to the strength
         k = 1.0 / (1.0 / p[KS] + rock_s[e])
@@ -159,21 +161,26 @@ def joint_plane_forces(u, pair_i, pair_j, normal, side, area, rock_n, rock_s, pa
         tm = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
         if tm > strength:
             if tpsi > 0.0 and sigma > 0.0:  # dilation, under compression only (JP-4)
+                sigma_slip = sigma
                 ds, sigma = dilating_slip(tm, k, p[COHESION], p[TAN_PHI], tpsi, ce, kn, dm, rn, sigma)
                 ce += tpsi * ds
-                strength = p[COHESION] + sigma * p[TAN_PHI]
                 st[PATH] += ds
-                st[DISSIPATED] += (strength - sigma * tpsi) * ds
+                # the work of lifting the normal stress over the dilation, stored (JP-6)
+                st[DISSIPATED] -= 0.5 * (sigma_slip + sigma) * tpsi * ds
             else:
                 ds = (tm - strength) / k  # the slip increment, along tau
-                st[DISSIPATED] += strength * ds
-            scale = (tm - k * ds) / tm
-            st[SLIP] += ds * t0 / tm
-            st[SLIP + 1] += ds * t1 / tm
-            st[SLIP + 2] += ds * t2 / tm
-            t0 *= scale
-            t1 *= scale
-            t2 *= scale
+            e0 = t0 / tm
+            e1 = t1 / tm
+            e2 = t2 / tm
+            st[SLIP] += ds * e0
+            st[SLIP + 1] += ds * e1
+            st[SLIP + 2] += ds * e2
+            tn = tm - k * ds  # = the strength
+            # friction's work over the slip increment, tau at its two ends (JP-6)
+            st[DISSIPATED] += 0.5 * ds * (st[SHEAR] * e0 + st[SHEAR + 1] * e1 + st[SHEAR + 2] * e2 + tn)
+            t0 = tn * e0
+            t1 = tn * e1
+            t2 = tn * e2
         if ce >= 0.0:
             delta = sigma / kn if math.isinf(dm) else sigma * dm / (kn * dm + sigma)
         else:

@@ -71,7 +71,14 @@ PROBE_RECORD_BYTES = 96  # per probe and record: u, v (3 each) and stress (6), f
 FIELD_BASE_BYTES = 60  # per particle: u, v copies of a snapshot step, the mesh arrays
 FIELD_BYTES = {"displacement": 24, "velocity": 24, "strain": 48, "stress": 48, "joint_closure": 8, "joint_slip": 24}
 # the joint fields: the (n, 9) means of the joint state, their weights and quotient
-FIELD_WORK_BYTES = {"displacement": 6, "velocity": 0, "strain": 72, "stress": 112, "joint_closure": 160, "joint_slip": 160}
+FIELD_WORK_BYTES = {
+    "displacement": 6,
+    "velocity": 0,
+    "strain": 72,
+    "stress": 112,
+    "joint_closure": 160,
+    "joint_slip": 160,
+}
 XDMF_BYTES = 2370  # per snapshot, plus XDMF_FIELD_BYTES per field (the rewritten index)
 XDMF_FIELD_BYTES = 640
 DT_CRITICAL_MAX = 1.4  # the largest measured critical step of the lattice, in d / Cp

@@ -106,10 +106,11 @@ def test_both_entries_of_a_bond_keep_one_state(law):
 @pytest.mark.parametrize("psi", [0.0, 15.0])
 def test_coulomb_return_mapping(psi):
     # shear the upper half back and forth: |tau| never exceeds c + sigma_n tan(phi), every slip
-    # increment has the sign of tau (friction takes work, never gives it), the dissipation is
-    # (S - sigma_n tan(psi)) |slip increment| >= 0 and grows, and a second call at the same u
-    # changes nothing. Dilating (walls held): sigma_n rises by tan(psi) per unit slip path, the
-    # series stiffness of joint and rock layer times it
+    # increment has the sign of tau, the dissipation never decreases, and a second call at the
+    # same u changes nothing. Dilating (walls held): sigma_n rises by tan(psi) per unit slip path
+    # times the series stiffness of joint and rock layer. Energy: the work done on the joint
+    # (trapezoidal in the imposed displacement, exact for these piecewise linear laws) is what it
+    # stores plus what it dissipated, to round-off: slip creates no energy
     c, phi, kn = 2e5, 35.0, 5e11
     sigma0 = 1e6
     R = _region(
@@ -117,28 +118,32 @@ def test_coulomb_return_mapping(psi):
         sigma=[0.0, -sigma0, 0.0, 0.0, 0.0, 0.0],
     )
     g = R.pairs.groups[0]
+    no = R.n_owned
     tphi, tpsi = math.tan(math.radians(phi)), math.tan(math.radians(psi))
     path = np.concatenate([np.linspace(0, 4e-5, 40), np.linspace(4e-5, -3e-5, 70), np.linspace(-3e-5, 1e-5, 40)])
+    stored0 = R.pairs.energy(no)[0]
+    u_old, f_old = _shift(R, np.zeros(3)), _forces(R, _shift(R, np.zeros(3)))
     slip_old, diss_old = g.state[:, 1].copy(), g.state[:, 8].copy()
-    slipped = False
-    for x in path:
+    work, slipped = 0.0, False
+    for x in path[1:]:
         u = _shift(R, np.array([x, 0.0, 0.0]))
-        _forces(R, u)
+        f = _forces(R, u)
+        work -= 0.5 * float(np.sum((f_old + f)[:no] * (u - u_old)[:no]))
         tau, slip, sigma = g.state[:, 5], g.state[:, 1], g.state[:, 4]
         k_n = 1.0 / (1.0 / kn + g.rock_n)
         assert np.allclose(sigma, sigma0 + k_n * tpsi * g.state[:, 10], rtol=1e-12)
-        S = c + sigma * tphi
-        assert np.all(np.abs(tau) <= S * (1 + 1e-12))
+        assert np.all(np.abs(tau) <= (c + sigma * tphi) * (1 + 1e-12))
         ds = slip - slip_old
-        assert np.all(ds * tau >= 0.0)
-        gain = g.state[:, 8] - diss_old
-        assert np.allclose(gain, (S - sigma * tpsi) * np.abs(ds), rtol=1e-9, atol=1e-18) and np.all(gain >= 0)
+        assert np.all(ds * tau >= 0.0) and np.all(g.state[:, 8] >= diss_old)
         slipped |= bool(np.any(ds != 0))
         before = g.state.copy()
         _forces(R, u)
         assert np.allclose(g.state, before, rtol=1e-12, atol=1e-20)
-        slip_old, diss_old = slip.copy(), g.state[:, 8].copy()
-    assert slipped and (psi == 0.0) == (g.state[:, 4].max() <= sigma0 * (1 + 1e-12))
+        u_old, f_old, slip_old, diss_old = u, f, slip.copy(), g.state[:, 8].copy()
+    stored, dissipated = R.pairs.energy(no)
+    assert slipped and dissipated > 0.3 * work
+    assert work == pytest.approx(stored - stored0 + dissipated, rel=1e-9)
+    assert (psi == 0.0) == (g.state[:, 4].max() <= sigma0 * (1 + 1e-12))
 
 
 def test_barton_bandis_closure_tension_and_breaking():
@@ -154,9 +159,13 @@ def test_barton_bandis_closure_tension_and_breaking():
     _forces(R, _shift(R, np.array([0.0, 0.5 * T / kn, 0.0])))
     sigma = g.state[:, 4]
     assert np.all(sigma < 0) and np.all(sigma > -T) and not g.state[:, 9].any()
+    s_old = sigma.copy()
     _forces(R, _shift(R, np.array([0.0, 2.0 * T / kn, 0.0])))
     assert np.all(g.state[:, 4] == 0.0) and np.all(g.state[:, 9] == 1.0)
-    assert g.state[:, 8] == pytest.approx(0.5 * T**2 / kn, rel=1e-12)
+    # the bond's stored tension is lost, as the trapezoid over the break step counts it: sigma_old c / 2
+    # (c the bond closure after it), more than the joint's own sigma_old^2 / (2 kn)
+    assert g.state[:, 8] == pytest.approx(0.5 * s_old * (-2.0 * T / kn), rel=1e-12)
+    assert np.all(g.state[:, 8] > 0.5 * (T / 2) ** 2 / kn)
     _forces(R, _shift(R, np.array([0.0, 0.5 * T / kn, 0.0])))  # broken: no tension from then on
     assert np.all(g.state[:, 4] == 0.0)
     _forces(R, _shift(R, np.array([0.0, -1e-7, 0.0])))  # it still closes

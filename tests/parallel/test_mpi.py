@@ -86,6 +86,28 @@ def test_more_models_on_two_ranks_equal_one_rank(scene, what, tmp_path):
     assert _compare(serial, out) <= RTOL, what
 
 
+@pytest.mark.parametrize("n", [2, 3])
+def test_joint_laws_with_state_on_ranks_equal_one_rank(n, tmp_path):
+    """Joint state lives with the bond entries of the rank that holds them (a bond's entries on
+    two ranks keep the same state); joint probes sum over the ranks: a preloaded inclined Coulomb
+    joint that slips and opens across the cut planes, and a finite Barton-Bandis joint."""
+    scene = HERE / "jointed_block_state.toml"
+    serial = _one_rank(scene)
+    assert serial.probes["inclined_state"]["slip"].any()  # it slips
+    out = tmp_path / "probes.npz"
+    proc = _mpi(n, str(HERE / "mpi_check.py"), str(scene), str(out))
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert int(np.load(out)["mismatched"]) == 0
+    assert _compare(serial, out) <= RTOL
+
+
+def test_joint_state_checkpoint_and_resume_on_two_ranks(tmp_path):
+    scene = HERE / "jointed_block_state.toml"
+    proc = _mpi(2, str(HERE / "mpi_resume.py"), str(scene), str(tmp_path), "137")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert _compare(_one_rank(scene), tmp_path / "resumed.npz") <= RTOL
+
+
 def test_gmsh_cylinder_on_two_ranks_equals_one_rank(tmp_path):
     """The gmsh example: a cylinder with two inclined surface joints, cut across its axis."""
     pytest.importorskip("gmsh")

@@ -20,10 +20,18 @@ def test_stability_matrix_cell(case, nu):
     # the default formulation: K positive semi-definite (round-off 1e-15 of the top eigenvalue) and
     # 1e4 undamped steps at 0.8 dt_crit from a random displacement keep KE <= 2.78 H (a stable
     # mode's bound) with H conserved to round-off; an indefinite K grows without bound instead
+    # Joints with state (K at their stiffest tangents, the step from it): H with the joints' work
+    # conserved to round-off; the mechanical energy left at most the start's up to the scheme's
+    # error on their nonlinear bonds (measured <= 3 % from this random start: 5 %), their work
+    # within 10 % of E0 of what they store and dissipate (measured <= 6 %), no closure reaching
+    # max_closure
     r = SM.cell(SM.CASES[case](nu))
     print(f"{case}, nu = {nu}: {r}")
     assert r["min_ratio"] > -1e-12
     assert r["ke_over_H"] <= SM.KE_BOUND and r["H_drift"] < 1e-9
+    if "energy_end" in r:
+        assert r["energy_end"] <= 1.05 and r["joint_balance"] < 0.1 and r["dissipated"] >= 0.0
+        assert r["closure_ratio"] < 1.0
 
 
 @pytest.mark.parametrize(
