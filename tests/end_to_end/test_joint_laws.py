@@ -174,3 +174,33 @@ def test_a_plugin_law_with_its_own_kernel(no_tension):
     # the P pulse (compression first) closes the joint, its tail reflections open it
     closure = a.probes["state_j"]["closure"]
     assert closure.max() > 0 and np.all(a.probes["state_j"]["normal_stress"] >= 0)
+
+
+def test_linear_joints_superpose_the_initial_stress(tmp_path):
+    # linear rock and a linear joint: the motion does not depend on the initial stress (to
+    # round-off: the tracked joint runs on the state kernel), the stress outputs are the initial
+    # stress plus the motion's (1e-6 of it: the strains' round-off); a joint field and probe
+    # make the linear joint keep state, whose closure is the probe's on every particle beside it
+    # (equal bond areas in this aligned column)
+    joints = [_joint("lin", 0.0205, kn=5e11, ks=2e11)]
+    a = Simulation(parse_scene(_column([dict(j) for j in joints]))).run(progress=False)
+    s = _column([dict(j) for j in joints], SIGMA)
+    s["output"] = {"fields_every": 40, "fields": ["velocity", "joint_closure", "joint_slip"]}
+    sim = Simulation(parse_scene(s))
+    b = sim.run(progress=False, out=tmp_path)
+    assert sim.region.pairs.groups  # tracked: on the state kernel
+    for name in ("top", "bottom"):
+        assert (
+            np.abs(a.probes[name]["velocity"] - b.probes[name]["velocity"]).max()
+            <= 1e-12 * np.abs(a.probes[name]["velocity"]).max()
+        )
+        assert np.allclose(b.probes[name]["stress"] - SIGMA, a.probes[name]["stress"], rtol=0, atol=1e-6 * 3e6)
+    import h5py
+
+    last = sorted((tmp_path / "fields").glob("step_*.h5"))[-1]
+    step = int(last.stem.split("_")[1])
+    with h5py.File(last) as h5:
+        closure = h5["joint_closure"][()][:, 0]
+    k = int(np.flatnonzero(np.isclose(b.time, step * sim.dt, rtol=0, atol=1e-3 * sim.dt))[0])
+    beside = closure != 0.0
+    assert beside.sum() == 2 and np.allclose(closure[beside], b.probes["state_lin"]["closure"][k], rtol=1e-12)

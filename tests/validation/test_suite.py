@@ -10,6 +10,7 @@ import json
 import pytest
 
 from dlsm_plugin.cli import main
+from dlsm_plugin.material import PAPER_ROCK
 from dlsm_plugin.validation.report import criteria
 from dlsm_plugin.validation.suite import SuiteConfig, run_suite
 
@@ -59,3 +60,42 @@ def test_validate_cli_writes_report(tmp_path):
     assert data["criteria"] and all(c["passed"] for c in data["criteria"])
     assert (out / "report.md").read_text().count("|") > 20
     assert (out / "fig7_T1_vs_Kn.png").stat().st_size > 10_000
+
+
+@pytest.fixture(scope="module")
+def joint_law_results():
+    return run_suite(SuiteConfig.quick_config(), only=("barton_bandis", "coulomb"))
+
+
+@pytest.mark.slow
+def test_joint_laws_with_state_meet_their_figures(joint_law_results):
+    # lr = 1/100 (the issue's): Barton-Bandis |T1| within 0.5 % at three amplitudes over which it
+    # changes by >= 20 %, 4 joints within 1 %; Coulomb: the S peak and the slip within 1 %, one
+    # case slipping and one sticking (criteria in validation/report.py)
+    crit = criteria(joint_law_results)
+    assert len(crit) == 3 and all(ok for _, ok, _ in crit), crit
+    bb = joint_law_results["studies"]["barton_bandis"]
+    # the physics apart from the reference: |T1| grows with the amplitude from the linear joint's
+    # (the joint stiffens as it closes), and the closure stays below max_closure
+    Ts = [r["T_dlsm"] for r in bb["rows"]]
+    assert bb["T_linear"] < Ts[0] < Ts[1] < Ts[2] < 1.0
+    assert all(r["closure_max_dlsm"] < r["max_closure"] for r in bb["rows"])
+    for r in bb["rows"]:  # the first joint's closure history against the reference's (peak)
+        assert abs(r["closure_max_error"]) < 5e-3, r
+    cs = joint_law_results["studies"]["coulomb"]["rows"]
+    slips, sticks = (next(r for r in cs if r["slips"] == flag) for flag in (True, False))
+    assert sticks["slip_dlsm"] == 0.0  # below its strength it never slips
+    # the slipping joint caps the transmitted shear stress at its strength: T Zs v = S (to 1 %)
+    assert slips["T_dlsm"] * PAPER_ROCK.Zs * slips["amplitude"] == pytest.approx(slips["strength"], rel=1e-2)
+    assert all(r["normal_stress_drift"] < 1e-9 for r in cs)  # the S wave leaves sigma_n alone
+
+
+def test_validate_cli_coulomb_section(tmp_path):
+    # the Coulomb study through dlsm validate: its criterion, its table with runtimes, its plot
+    out = tmp_path / "val"
+    assert main(["validate", "--quick", "--only", "coulomb", "--out", str(out), "--strict"]) == 0
+    data = json.loads((out / "results.json").read_text())
+    assert [c["passed"] for c in data["criteria"]] == [True] and "Coulomb" in data["criteria"][0]["criterion"]
+    report = (out / "report.md").read_text()
+    assert "## Coulomb joint" in report and "run (s)" in report
+    assert (out / "coulomb_slip.png").stat().st_size > 10_000
