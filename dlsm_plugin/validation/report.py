@@ -428,7 +428,7 @@ def _joint_law_sections(st: dict, wall: dict) -> list[str]:
             "",
             "![](coulomb_slip.png)",
             "",
-            "| sigma_n (MPa) | strength (MPa) | DLSM |T| | reference | error | slip DLSM (um) | reference (um) | error | sigma_n drift | run (s) |",
+            "| sigma_n (MPa) | strength (MPa) | DLSM T | reference T | error | slip DLSM (um) | reference (um) | error | sigma_n drift | run (s) |",
             "|---|---|---|---|---|---|---|---|---|---|",
         ]
         for r in rows:

@@ -53,3 +53,21 @@ def test_jointed_examples_match_vws(name, tol, tmp_path):
     T_dlsm = _peak_ratio(t, probes, (ymax - 0.5 * (ys[0] + scene.probes[0].point[1])) / PAPER_ROCK.Cp + 25e-6)
     T_vws = vws.transmitted_transient(HalfSine(20e3), 1e-8, scene.joints[0].kn, [ymax - y for y in ys]).T
     assert T_dlsm == pytest.approx(T_vws, rel=tol)
+
+
+def test_slipping_joint_example(tmp_path):
+    # a Coulomb joint under [initial_stress]: the transmitted S peak is capped at the strength and
+    # the slip is the reference's (analytic.coulomb_s), both within the 1 % at lr = 1/100
+    from dlsm_plugin.analytic.coulomb_s import Coulomb, s_transient
+
+    (t, probes), summary = run_example("slipping_joint", tmp_path)
+    scene = load_scene(EXAMPLES / "slipping_joint.toml")
+    y_joint = scene.joints[0].point[1]
+    ref = s_transient(HalfSine(20e3), 5e-8, Coulomb(300e9, 3e6, 30.0), [0.0])
+    vi, vt = probes["incident"]["velocity"][:, 0], probes["transmitted"]["velocity"][:, 0]
+    t_split = (scene.domain.hi[1] - 0.5 * (y_joint + scene.probes[0].point[1])) / PAPER_ROCK.Cs + 25e-6
+    assert vt.max() / vi[t < t_split].max() == pytest.approx(ref.T, rel=1e-2)
+    state = probes["fault_state"]
+    assert state["slip"][-1, 0] == pytest.approx(ref.slip[0][-1], rel=1e-2)
+    assert state["normal_stress"] == pytest.approx(3e6, rel=1e-9)
+    assert summary["completed"]
