@@ -24,7 +24,11 @@ def add_parser(sub):
     )
     p.add_argument("--index", type=int, default=-1, help="snapshot number (negative from the end)")
     p.add_argument("--time", type=float, default=None, help="the snapshot nearest to this time [s]")
-    p.add_argument("--quantity", default="velocity", help="probe quantity: velocity, displacement, stress")
+    p.add_argument(
+        "--quantity",
+        default="velocity",
+        help="probe quantity: velocity, displacement, stress (joint probes: closure, slip, normal_stress, ...)",
+    )
     p.add_argument("--out", default=None, help="folder for the PNGs (default RUN_DIR/plots)")
     p.add_argument("--camera", default="iso", choices=("iso", "x", "y", "z"), help="view direction of the snapshot")
     p.add_argument(

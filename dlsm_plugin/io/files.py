@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["atomic_path", "read_probes_h5", "write_json", "write_probes_h5"]
+__all__ = ["PROBE_UNITS", "atomic_path", "read_probes_h5", "write_json", "write_probes_h5"]
 
 
 @contextlib.contextmanager
@@ -46,6 +46,19 @@ def _jsonable(obj):
     return obj
 
 
+#: probe quantities and their units (a joint probe's: solver.probes.JOINT_QUANTITIES)
+PROBE_UNITS = {
+    "velocity": "m/s",
+    "displacement": "m",
+    "stress": "Pa",
+    "closure": "m",
+    "slip": "m",
+    "normal_stress": "Pa",
+    "shear_stress": "Pa",
+    "dissipated": "J/m^2",
+}
+
+
 def write_json(path: str | Path, data: dict) -> None:
     with atomic_path(path) as tmp:
         tmp.write_text(json.dumps(_jsonable(data), indent=2, sort_keys=False) + "\n")
@@ -55,9 +68,7 @@ def write_probes_h5(path: str | Path, time: np.ndarray, probes: dict, attrs: dic
     """``time`` (nt,) and ``probes/<name>/{velocity,displacement,stress}`` with units attributes."""
     import h5py
 
-    units = {"velocity": "m/s", "displacement": "m", "stress": "Pa"}
-    # a joint probe's quantities (solver.probes.JOINT_QUANTITIES)
-    units.update({"closure": "m", "slip": "m", "normal_stress": "Pa", "shear_stress": "Pa", "dissipated": "J/m^2"})
+    units = PROBE_UNITS
     with atomic_path(path) as tmp:
         with h5py.File(tmp, "w") as h5:
             ds = h5.create_dataset("time", data=np.asarray(time, float))

@@ -166,29 +166,36 @@ def plot_probes(
     """Probe histories from ``probes.h5`` (one line per probe) to PNG.
 
     Args:
-        quantity: velocity, displacement or stress.
+        quantity: velocity, displacement or stress; for joint probes closure, slip, normal_stress,
+            shear_stress or dissipated.
         component: x, y, z (vectors) or xx, yy, zz, yz, xz, xy (stress); default: the component
             with the largest peak over all probes.
-        probes: names to plot (default all).
+        probes: names to plot (default all that record ``quantity``).
     """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from dlsm_plugin.io.files import PROBE_UNITS as UNITS
     from dlsm_plugin.io.files import read_probes_h5
 
     h5 = Path(h5)
     if not h5.is_file():
         raise SceneError("probes", str(h5), "no such file")
     time, data = read_probes_h5(h5)
-    names = list(data) if probes is None else list(probes)
+    if quantity not in UNITS:
+        raise SceneError("--quantity", quantity, f"allowed: {', '.join(UNITS)}")
+    names = [n for n in data if quantity in data[n]] if probes is None else list(probes)
     for n in names:
         if n not in data:
             raise SceneError("--probes", n, f"known probes: {', '.join(data)}")
-    if quantity not in ("velocity", "displacement", "stress"):
-        raise SceneError("--quantity", quantity, "allowed: velocity, displacement, stress")
+        if quantity not in data[n]:
+            raise SceneError("--probes", n, f"records no {quantity} (it records {', '.join(data[n])})")
+    data = {n: {quantity: np.asarray(data[n][quantity]).reshape(time.size, -1)} for n in names}
     labels = ("xx", "yy", "zz", "yz", "xz", "xy") if quantity == "stress" else ("x", "y", "z")
+    if names and data[names[0]][quantity].shape[1] == 1:
+        labels = ("",)  # a scalar (a joint's closure, normal stress, dissipation)
     if component is None:
         peaks = np.max([np.abs(data[n][quantity]).max(axis=0) for n in names], axis=0) if names else np.zeros(3)
         c = int(np.argmax(peaks))
@@ -196,12 +203,12 @@ def plot_probes(
         if component not in labels:
             raise SceneError("--component", component, f"allowed for {quantity}: {', '.join(labels)}")
         c = labels.index(component)
-    units = {"velocity": "m/s", "displacement": "m", "stress": "Pa"}[quantity]
+    units = UNITS[quantity]
     fig, ax = plt.subplots(figsize=(8, 4.5), dpi=120)
     for n in names:
         ax.plot(time / time_unit, data[n][quantity][:, c], label=n)
     ax.set_xlabel("time (us)" if time_unit == 1e-6 else f"time (x {time_unit:g} s)")
-    ax.set_ylabel(f"{quantity} {labels[c]} ({units})")
+    ax.set_ylabel(f"{quantity} {labels[c]} ({units})".replace("  ", " "))
     ax.grid(alpha=0.3)
     if names:
         ax.legend()

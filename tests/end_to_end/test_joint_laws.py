@@ -62,13 +62,28 @@ def test_initial_stress_starts_at_rest():
     assert r.probes["state_bb"]["closure"] == pytest.approx(3e6 * 5e-6 / (2e11 * 5e-6 + 3e6), rel=1e-12)
 
 
-def test_a_pulse_on_preloaded_joints_slips_and_closes():
+def test_a_pulse_on_preloaded_joints_slips_and_closes(tmp_path):
     # the same model with a 2 m/s S pulse (shear stress 9.5 MPa against a strength of
     # 0.1 + 3 tan 30 = 1.83 MPa): the Coulomb joint slips along the polarisation and dissipates,
-    # never beyond its strength; the Barton-Bandis joint keeps its shear linear and its preload
+    # never beyond its strength; the Barton-Bandis joint keeps its shear linear and its preload.
+    # probes.h5 holds the joint probes' quantities with units; dlsm plot draws them
+    import h5py
+
+    from dlsm_plugin.io.plots import plot_probes
+    from dlsm_plugin.solver.simulation import write_run
+
     s = _column(JOINTS, SIGMA)
     s["source"].update(amplitude=2.0, polarization=[1.0, 0.0, 0.0])
-    r = Simulation(parse_scene(s)).run(progress=False)
+    scene = parse_scene(s)
+    r = Simulation(scene).run(progress=False)
+    write_run(r, tmp_path, scene)
+    with h5py.File(tmp_path / "probes.h5") as h5:
+        g = h5["probes/state_slip"]
+        assert g["slip"].shape == (len(r.time), 3) and g["slip"].attrs["units"] == "m"
+        assert g["dissipated"].attrs["units"] == "J/m^2" and "velocity" not in g
+    assert plot_probes(tmp_path / "probes.h5", tmp_path / "v.png").stat().st_size > 5_000  # point probes only
+    assert plot_probes(tmp_path / "probes.h5", tmp_path / "s.png", quantity="slip").stat().st_size > 5_000
+    assert plot_probes(tmp_path / "probes.h5", tmp_path / "c.png", quantity="closure").stat().st_size > 5_000
     st = r.probes["state_slip"]
     S = 1e5 + 3e6 * math.tan(math.radians(30.0))
     tau = np.linalg.norm(st["shear_stress"], axis=1)
