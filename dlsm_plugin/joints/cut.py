@@ -181,7 +181,7 @@ def cut_bonds(
             )
         share = A * w[idx] / (0.5 * _entry_total(w, idx, rows, lattice.n_core, ranks))
         first = ~cut_any[idx]
-        _refuse_shared(k, jt, keeps, joint_of[idx[~first]])
+        _refuse_shared(k, jt, keeps, joint_of[idx[~first]], ranks)
         joint_of[idx[first]] = k
         normal[idx[first]] = n
         area[idx[first]] = share[first]
@@ -216,11 +216,13 @@ def _keeps_state(jt) -> bool:
     return has_state(law) or (bool(getattr(jt, "tracked", False)) and getattr(law, "kernel", None) is not None)
 
 
-def _refuse_shared(k: int, jt, keeps: list[bool], others: np.ndarray) -> None:
-    """A bond cut by two joints adds their compliances in series, which a state law cannot share."""
+def _refuse_shared(k: int, jt, keeps: list[bool], others: np.ndarray, ranks: Ranks) -> None:
+    """A bond cut by two joints adds their compliances in series, which a state law cannot share
+    (decided over every rank: each refuses)."""
     others = np.unique(others[others >= 0])
-    if others.size and (keeps[k] or any(keeps[int(o)] for o in others)):
-        o = int(others[0])
+    bad = [int(o) for o in others if keeps[k] or keeps[int(o)]]
+    o = int(ranks.min(bad[0] if bad else len(keeps))) if ranks.distributed else (bad[0] if bad else len(keeps))
+    if o < len(keeps):
         raise SceneError(
             f"joints[{k}]",
             {"point": list(jt.point), "normal": list(jt.normal)},

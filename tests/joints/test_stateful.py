@@ -191,3 +191,16 @@ def test_state_groups_are_linear_at_their_stiffest_for_the_critical_step():
         f = _forces(R, u)
     assert np.all(g.state[:, 4] == 0.0)  # untouched
     assert np.abs(f).max() > 0  # the linear spring of the rock layer pulls back
+
+
+def test_a_law_with_state_needs_its_own_cut_bonds():
+    # two joints closer than d cut the same bonds: linear ones add their compliances in series,
+    # a law with state cannot share its bonds: refused naming the joint
+    from dlsm_plugin.errors import SceneError
+
+    s = _scene({"kn": 3e11})
+    s["joints"].append({"point": [0.0, Y_JOINT + 0.3 * D, 0.0], "normal": [0.0, 1.0, 0.0], "kn": 3e11})
+    build_region(parse_scene(s))  # linear: fine
+    s["joints"][1].update(law="barton-bandis", max_closure=1e-6)
+    with pytest.raises(SceneError, match=r"joints\[1\] = .*cuts bonds that joints\[0\] cuts too"):
+        build_region(parse_scene(s))
