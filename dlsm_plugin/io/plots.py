@@ -193,7 +193,7 @@ def plot_probes(
         if quantity not in data[n]:
             raise SceneError("--probes", n, f"records no {quantity} (it records {', '.join(data[n])})")
     data = {n: {quantity: np.asarray(data[n][quantity]).reshape(time.size, -1)} for n in names}
-    labels = ("xx", "yy", "zz", "yz", "xz", "xy") if quantity == "stress" else ("x", "y", "z")
+    labels: tuple[str, ...] = ("xx", "yy", "zz", "yz", "xz", "xy") if quantity == "stress" else ("x", "y", "z")
     if names and data[names[0]][quantity].shape[1] == 1:
         labels = ("",)  # a scalar (a joint's closure, normal stress, dissipation)
     if component is None:
