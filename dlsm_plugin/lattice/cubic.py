@@ -105,15 +105,19 @@ class Lattice:
         bulk springs; for a box-aligned lattice it equals the global weighted value 15/d.
         """
         n = self.n_owned
-        bv = self.bond_vectors()
-        l2 = np.einsum("ij,ij->i", bv, bv)
         count = np.diff(self.indptr)[:n]
         full = (count == count.max()) & (self.volume[:n] >= self.diameter**3 * (1 - 1e-12))
         if not full.any():
+            bv = self.bond_vectors()
+            l2 = np.einsum("ij,ij->i", bv, bv)
             return float(0.5 * np.sum(self.bond_weight * l2) / np.sum(self.volume[:n]))
-        from dlsm_plugin.lattice.kernels import row_sums
+        from dlsm_plugin.lattice.kernels import half_square_row_sums
 
-        per_particle = row_sums(np.asarray(self.indptr, np.int64), 0.5 * l2)[:n]
+        per_particle = half_square_row_sums(
+            np.ascontiguousarray(self.positions, np.float64),
+            np.asarray(self.indptr, np.int64),
+            np.asarray(self.neighbours, np.int64),
+        )[:n]
         return float(per_particle[full].sum() / (full.sum() * self.diameter**3))
 
 

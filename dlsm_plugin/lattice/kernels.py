@@ -12,6 +12,7 @@ import numpy as np
 from numba import njit
 
 _OPT = dict(cache=True, nogil=True)
+_INLINE = dict(cache=True, inline="always")
 
 
 @njit(**_OPT)
@@ -35,21 +36,74 @@ def fit_sums(positions, rows, neighbours, n):  # pragma: no cover - compiled
     """(n, 3, 3) A_i = sum_j dx_ij (x) dx_ij over the listed entries, in entry order."""
     A = np.zeros((n, 3, 3))
     for e in range(rows.shape[0]):
-        i, j = rows[e], neighbours[e]
-        d0 = positions[j, 0] - positions[i, 0]
-        d1 = positions[j, 1] - positions[i, 1]
-        d2 = positions[j, 2] - positions[i, 2]
-        A[i, 0, 0] += d0 * d0
-        A[i, 0, 1] += d0 * d1
-        A[i, 0, 2] += d0 * d2
-        A[i, 1, 1] += d1 * d1
-        A[i, 1, 2] += d1 * d2
-        A[i, 2, 2] += d2 * d2
-    for i in range(n):
+        _add_dyad(A, rows[e], positions, rows[e], neighbours[e])
+    _symmetrize(A)
+    return A
+
+
+@njit(**_OPT)
+def csr_fit_sums(positions, indptr, neighbours, lo, hi):  # pragma: no cover - compiled
+    """(hi - lo, 3, 3) A_i of the CSR rows lo <= i < hi, as :func:`fit_sums` adds them (entry
+    order), without a row index per entry."""
+    A = np.zeros((hi - lo, 3, 3))
+    for i in range(lo, hi):
+        for e in range(indptr[i], indptr[i + 1]):
+            _add_dyad(A, i - lo, positions, i, neighbours[e])
+    _symmetrize(A)
+    return A
+
+
+@njit(**_INLINE)
+def _add_dyad(A, r, positions, i, j):  # pragma: no cover - compiled
+    """A[r] += dx (x) dx (upper triangle), dx = x_j - x_i."""
+    d0 = positions[j, 0] - positions[i, 0]
+    d1 = positions[j, 1] - positions[i, 1]
+    d2 = positions[j, 2] - positions[i, 2]
+    A[r, 0, 0] += d0 * d0
+    A[r, 0, 1] += d0 * d1
+    A[r, 0, 2] += d0 * d2
+    A[r, 1, 1] += d1 * d1
+    A[r, 1, 2] += d1 * d2
+    A[r, 2, 2] += d2 * d2
+
+
+@njit(**_INLINE)
+def _symmetrize(A):  # pragma: no cover - compiled
+    for i in range(A.shape[0]):
         A[i, 1, 0] = A[i, 0, 1]
         A[i, 2, 0] = A[i, 0, 2]
         A[i, 2, 1] = A[i, 1, 2]
-    return A
+
+
+@njit(**_OPT)
+def half_square_row_sums(positions, indptr, neighbours):  # pragma: no cover - compiled
+    """(n,) sum over each CSR row of l^2 / 2, l = |x_j - x_i|, added in entry order from 0: the
+    floats of ``row_sums(indptr, 0.5 * np.einsum("ij,ij->i", bv, bv))`` (einsum adds the three
+    squares of a row as (x^2 + z^2) + y^2), without the (nnz, 3) bond vectors."""
+    out = np.zeros(indptr.shape[0] - 1)
+    for i in range(out.shape[0]):
+        for e in range(indptr[i], indptr[i + 1]):
+            j = neighbours[e]
+            d0 = positions[j, 0] - positions[i, 0]
+            d1 = positions[j, 1] - positions[i, 1]
+            d2 = positions[j, 2] - positions[i, 2]
+            out[i] += 0.5 * ((d0 * d0 + d2 * d2) + d1 * d1)
+    return out
+
+
+@njit(**_OPT)
+def masked_int32(values, mask):  # pragma: no cover - compiled
+    """values[mask] as int32 (the caller checks that the values fit)."""
+    k = 0
+    for e in range(mask.shape[0]):
+        k += mask[e]
+    out = np.empty(k, np.int32)
+    k = 0
+    for e in range(mask.shape[0]):
+        if mask[e]:
+            out[k] = values[e]
+            k += 1
+    return out
 
 
 @njit(**_OPT)
@@ -103,31 +157,47 @@ def csr_bond_vectors(positions, indptr, neighbours):  # pragma: no cover - compi
     return out
 
 
+@njit(**_INLINE)
+def _deviation(positions, grid_index, rotation, d, i, j):  # pragma: no cover - compiled
+    """max over components of |(x_j - x_i) - (g_j - g_i) d R^T|: how far the bond i-j is from
+    its exact lattice vector."""
+    o0 = (grid_index[j, 0] - grid_index[i, 0]) * d
+    o1 = (grid_index[j, 1] - grid_index[i, 1]) * d
+    o2 = (grid_index[j, 2] - grid_index[i, 2]) * d
+    m = 0.0
+    for a in range(3):
+        x = o0 * rotation[a, 0] + o1 * rotation[a, 1] + o2 * rotation[a, 2]
+        v = abs((positions[j, a] - positions[i, a]) - x)
+        if v > m:
+            m = v
+    return m
+
+
 @njit(**_OPT)
-def lattice_deviation(positions, grid_index, indptr, neighbours, rotation, d):  # pragma: no cover - compiled
-    """(nnz,) max over components of |(x_j - x_i) - (g_j - g_i) d R^T| per CSR entry: how far a
-    bond is from its exact lattice vector (0 up to round-off on a regular lattice)."""
-    out = np.zeros(neighbours.shape[0])
-    for i in range(indptr.shape[0] - 1):
+def exact_bond_counts(
+    positions, grid_index, indptr, neighbours, keep, weight, rotation, d, tol, rows
+):  # pragma: no cover
+    """(k, 2) per row ``rows[k]``: its entries with ``keep``, full ``weight`` (1) and a
+    :func:`_deviation` of at most ``tol``; and its entries with ``keep`` and a deviation above
+    ``tol`` (the comparisons of ``bond_deviations``, without its (nnz,) array)."""
+    out = np.zeros((rows.shape[0], 2), np.int64)
+    for r in range(rows.shape[0]):
+        i = rows[r]
         for e in range(indptr[i], indptr[i + 1]):
-            j = neighbours[e]
-            o0 = (grid_index[j, 0] - grid_index[i, 0]) * d
-            o1 = (grid_index[j, 1] - grid_index[i, 1]) * d
-            o2 = (grid_index[j, 2] - grid_index[i, 2]) * d
-            m = 0.0
-            for a in range(3):
-                x = o0 * rotation[a, 0] + o1 * rotation[a, 1] + o2 * rotation[a, 2]
-                v = abs((positions[j, a] - positions[i, a]) - x)
-                if v > m:
-                    m = v
-            out[e] = m
+            if keep[e]:
+                dev = _deviation(positions, grid_index, rotation, d, i, neighbours[e])
+                if dev <= tol:
+                    out[r, 0] += weight[e] == 1.0
+                elif dev > tol:
+                    out[r, 1] += 1
     return out
 
 
 @njit(**_OPT)
 def offset_codes(grid_index, indptr, neighbours):  # pragma: no cover - compiled
-    """(nnz,) lattice offset code sum_a (g_j - g_i + 1)_a 3^a of every CSR entry (0..26 for a 6+12 bond)."""
-    out = np.empty(neighbours.shape[0], np.int64)
+    """(nnz,) int8 lattice offset code sum_a (g_j - g_i + 1)_a 3^a of every CSR entry (0..26 for
+    a 6+12 bond; the caller's entries are lattice bonds, |g_j - g_i| <= 1 per axis)."""
+    out = np.empty(neighbours.shape[0], np.int8)
     for i in range(indptr.shape[0] - 1):
         for e in range(indptr[i], indptr[i + 1]):
             j = neighbours[e]
@@ -171,24 +241,36 @@ def box_cell_fraction(centres, lo, hi, fixed, value, corners, sub, tol):  # prag
     return out
 
 
-def bond_deviations(lattice) -> np.ndarray:
-    """(nnz,) :func:`lattice_deviation` of every CSR entry of a :class:`~dlsm_plugin.lattice.cubic.Lattice` [m]."""
-    return lattice_deviation(
+def bond_counts(lattice, keep, rows=None, tol: float | None = None) -> np.ndarray:
+    """(k, 2) :func:`exact_bond_counts` of the rows ``rows`` (default all) of a
+    :class:`~dlsm_plugin.lattice.cubic.Lattice`: per row its rock entries (``keep``) at full weight
+    on their exact lattice vectors, and its rock entries off them (by more than ``tol``, default
+    1e-9 d)."""
+    d = float(lattice.diameter)
+    n = lattice.indptr.shape[0] - 1
+    return exact_bond_counts(
         np.ascontiguousarray(lattice.positions, np.float64),
         np.ascontiguousarray(lattice.grid_index, np.int64),
         np.ascontiguousarray(lattice.indptr, np.int64),
         np.ascontiguousarray(lattice.neighbours, np.int64),
+        np.ascontiguousarray(keep, np.bool_),
+        np.ascontiguousarray(lattice.bond_weight, np.float64),
         np.ascontiguousarray(lattice.rotation, np.float64),
-        float(lattice.diameter),
+        d,
+        1e-9 * d if tol is None else float(tol),
+        np.arange(n, dtype=np.int64) if rows is None else np.ascontiguousarray(rows, np.int64),
     )
 
 
 __all__ = [
-    "bond_deviations",
+    "bond_counts",
     "box_cell_fraction",
     "csr_bond_vectors",
+    "csr_fit_sums",
+    "exact_bond_counts",
     "fit_sums",
-    "lattice_deviation",
+    "half_square_row_sums",
+    "masked_int32",
     "neighbour_table",
     "offset_codes",
     "row_counts",

@@ -129,7 +129,7 @@ def initial_weights(region, inv_m: np.ndarray) -> np.ndarray:
     of a box with the boundary weights, so its bound there is the bulk's 12 kn / m."""
     from dlsm_plugin.lattice.kernels import row_sums
 
-    rho = row_sums(np.asarray(region.indptr, np.int64), np.asarray(region.kn, np.float64))
+    rho = row_sums(np.asarray(region.indptr, np.int64), np.asarray(region.kn))  # (float32 kn: exact in the f64 sum)
     if region.pairs.i.size:
         np.add.at(rho, region.pairs.i, np.asarray(region.pairs.kn) + 2.0 * np.asarray(region.pairs.ks))
     w = np.where(inv_m > 0, np.maximum(rho, 1e-300) * inv_m, 0.0)
@@ -169,13 +169,13 @@ def particle_bounds(region, sweeps: int = 0, target: float = 0.0) -> tuple[np.nd
     pn = pn.reshape(-1, 3)
     Ainv = np.empty((n, 6))
     from dlsm_plugin.bonds.dlsm.kernels import inverse_fit_matrices
-    from dlsm_plugin.lattice.kernels import row_sums
+    from dlsm_plugin.lattice.kernels import row_counts
 
     inverse_fit_matrices(X, indptr, nbr, Ainv)  # the force's fits (ghost rows: nan, then the halo)
     region._halo(Ainv)
     # a row of C (36 floats) only for the owned particles with a positive strain term (the
     # hybrid's paper bulk at nu > 0.25 has none); a ghost reads its master's row
-    pos = (cv[:no] > 0) | (row_sums(indptr, (np.asarray(region.ks) > 0).astype(np.float64))[:no] > 0)
+    pos = (cv[:no] > 0) | (row_counts(indptr, np.asarray(region.ks) > 0)[:no] > 0)
     pos |= np.diff(_grouped(np.asarray(one_i)[np.asarray(one_kappa) > 0], n)[0])[:no] > 0
     crow = np.full(n, -1, np.int64)
     crow[:no][pos] = np.arange(int(pos.sum()))

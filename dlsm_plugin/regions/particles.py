@@ -18,7 +18,7 @@ import numpy as np
 from dlsm_plugin import registry
 from dlsm_plugin.bonds.law import BondLaw, BondPlan
 from dlsm_plugin.joints.pairs import PairBonds
-from dlsm_plugin.lattice.cubic import Lattice, fit_matrices
+from dlsm_plugin.lattice.cubic import Lattice
 from dlsm_plugin.material import Material
 from dlsm_plugin.ranks import SERIAL, Ranks
 from dlsm_plugin.regions.critical_step import CriticalStep
@@ -84,13 +84,15 @@ class ParticleRegion:
         # the explicit off-diagonal dashpot of an inclined viscous surface (boundaries.dashpot)
         self.force_terms: list = []
         # rock bonds: all lattice bonds except those cut by joints (rock_mask False)
-        from dlsm_plugin.lattice.kernels import row_counts
+        from dlsm_plugin.lattice.kernels import masked_int32, row_counts
 
         keep = np.ones(lattice.neighbours.shape[0], bool) if rock_mask is None else rock_mask
         counts = row_counts(lattice.indptr, keep)
         self.indptr = np.zeros(n + 1, dtype=np.int64)
         np.cumsum(counts, out=self.indptr[1:])
-        self.nbr = lattice.neighbours[keep].astype(np.int32)
+        if n >= 2**31:
+            raise ValueError(f"{n} particles: at most 2**31 - 1 (bond neighbours are int32)")
+        self.nbr = masked_int32(np.asarray(lattice.neighbours, np.int64), np.asarray(keep, np.bool_))
         # alpha = sum(l^2)/V (Eq 3) of the intact lattice: joint-cut bonds still count.
         self.alpha = lattice.alpha()
         self._keep = keep
@@ -134,16 +136,20 @@ class ParticleRegion:
         self._plan = None
         return True
 
-    def _check_fits(self) -> None:
+    def _check_fits(self, chunk: int = 1 << 16) -> None:
         """Every owned particle's rock bonds span 3D (its least-squares strain fit exists); an MPI
-        rank checks its own particles (its margin's are its neighbours' own)."""
-        rows = np.repeat(np.arange(self.n_particles), np.diff(self.indptr))
-        det = np.linalg.det(fit_matrices(self.X, rows, self.nbr, self.n_particles)[: self.lattice.n_core])
+        rank checks its own particles (its margin's are its neighbours' own). In chunks of rows:
+        no per-entry row index, no fit matrix of every particle at once."""
+        from dlsm_plugin.lattice.kernels import csr_fit_sums
+
         scale = self.lattice.diameter**6
-        bad = np.flatnonzero(~(np.abs(det) > 1e-9 * scale))
-        if bad.size:
-            b = int(bad[0])
-            raise ValueError(f"particle {b} at {self.X[b]} has too few bonds for a strain fit")
+        for lo in range(0, int(self.lattice.n_core), chunk):
+            hi = min(int(self.lattice.n_core), lo + chunk)
+            det = np.linalg.det(csr_fit_sums(self.X, self.indptr, self.nbr, lo, hi))
+            bad = np.flatnonzero(~(np.abs(det) > 1e-9 * scale))
+            if bad.size:
+                b = lo + int(bad[0])
+                raise ValueError(f"particle {b} at {self.X[b]} has too few bonds for a strain fit")
 
     @property
     def plan(self):

@@ -100,29 +100,24 @@ def star_certified(lattice, keep, centres, kn_v, ks, held) -> np.ndarray:
     solved (:func:`_star_forms_certified`, which describes the form).
     """
     from dlsm_plugin.bonds.dlsm.setup_kernels import star_signatures
-    from dlsm_plugin.lattice.kernels import bond_deviations, offset_codes, row_counts
+    from dlsm_plugin.lattice.kernels import bond_counts
 
     centres = np.asarray(centres, np.int64)
-    n = lattice.n_particles
     keep = np.asarray(keep, bool)
-    d = lattice.diameter
     out = np.zeros(centres.size, bool)
     if not centres.size:
         return out
-    nb = lattice.neighbours[keep]
-    w = lattice.bond_weight[keep]
-    ip = np.zeros(n + 1, np.int64)
-    np.cumsum(row_counts(lattice.indptr, keep), out=ip[1:])
-    exact = row_counts(lattice.indptr, keep & (bond_deviations(lattice) > 1e-9 * d))[centres] == 0
+    rock = _rock_bonds(lattice, keep)
+    ip, nb, w, codes = rock
+    exact = bond_counts(lattice, keep, centres)[:, 1] == 0
     rng = np.random.default_rng(20261216)
     mult = rng.integers(1, 2**63, size=(2, 19 * 18 + 57 + 2), dtype=np.uint64) | np.uint64(1)
-    codes = offset_codes(np.ascontiguousarray(lattice.grid_index, np.int64), ip, np.ascontiguousarray(nb, np.int64))
     sig_h = star_signatures(
         centres,
         ip,
-        np.ascontiguousarray(nb, np.int64),
+        nb,
         codes,
-        np.ascontiguousarray(w, np.float64),
+        w,
         np.ascontiguousarray(held, np.bool_),
         np.ascontiguousarray(kn_v, np.float64),
         np.ascontiguousarray(ks, np.float64),
@@ -135,15 +130,34 @@ def star_certified(lattice, keep, centres, kn_v, ks, held) -> np.ndarray:
         inv = inv.reshape(-1)
         if not np.array_equal(sig_h[ex, 1], sig_h[ex[first], 1][inv]):  # pragma: no cover
             raise RuntimeError("star signature hash collision")
-        res = _star_forms_certified(lattice, keep, centres[ex[first]], kn_v, ks, held)
+        res = _star_forms_certified(lattice, rock, centres[ex[first]], kn_v, ks, held)
         out[ex] = res[inv]
     rest = np.flatnonzero(~exact)
     if rest.size:
-        out[rest] = _star_forms_certified(lattice, keep, centres[rest], kn_v, ks, held)
+        out[rest] = _star_forms_certified(lattice, rock, centres[rest], kn_v, ks, held)
     return out
 
 
-def _star_forms_certified(lattice, keep, centres, kn_v, ks, held, chunk: int = 1024) -> np.ndarray:
+def _rock_bonds(lattice, keep: np.ndarray):
+    """(ip, nb, w, codes): the rock bonds (``keep``) as a CSR of their own: row pointers, int64
+    neighbours, float64 weights, int8 lattice offset codes (``lattice.kernels.offset_codes``).
+    Where every bond is rock these are the lattice's own arrays (no copies)."""
+    from dlsm_plugin.lattice.kernels import offset_codes, row_counts
+
+    if keep.all():
+        ip = np.asarray(lattice.indptr, np.int64)
+        nb = np.ascontiguousarray(lattice.neighbours, np.int64)
+        w = np.ascontiguousarray(lattice.bond_weight, np.float64)
+    else:
+        nb = np.ascontiguousarray(lattice.neighbours[keep], np.int64)
+        w = np.ascontiguousarray(lattice.bond_weight[keep], np.float64)
+        ip = np.zeros(lattice.n_particles + 1, np.int64)
+        np.cumsum(row_counts(lattice.indptr, keep), out=ip[1:])
+    codes = offset_codes(np.ascontiguousarray(lattice.grid_index, np.int64), ip, nb)
+    return ip, nb, w, codes
+
+
+def _star_forms_certified(lattice, rock, centres, kn_v, ks, held, chunk: int = 1024) -> np.ndarray:
     """(k,) bool: is the star form Phi of each particle in ``centres`` positive semi-definite?
 
     Phi_s = sum_{rock bonds b among s and its rock neighbours} (1 / c_b) 1/2 kn_v w_b (du . n)^2
@@ -153,20 +167,16 @@ def _star_forms_certified(lattice, keep, centres, kn_v, ks, held, chunk: int = 1
     stars contain it here, so the shares sum to at most 1), ``kn_v`` (n,) the smallest spring the
     hybrid gives a bond (the volumetric kn) and ``ks`` (n,) the paper's ks of each particle's
     material. The lattice's real positions are used (rotations, jitter). Equal forms are solved
-    once (hash of the rounded form).
+    once (hash of the rounded form). ``rock``: :func:`_rock_bonds`.
     """
     import hashlib
 
     from dlsm_plugin.bonds.dlsm.setup_kernels import row_entries
-    from dlsm_plugin.lattice.kernels import offset_codes, row_counts
 
     n = lattice.n_particles
-    nb = lattice.neighbours[keep]
-    w = lattice.bond_weight[keep]
+    ip, nb, w, codes = rock
     X = lattice.positions
     gi = lattice.grid_index
-    ip = np.zeros(n + 1, np.int64)
-    np.cumsum(row_counts(lattice.indptr, np.asarray(keep, np.bool_)), out=ip[1:])
     # bonds are looked up by (owning row, lattice offset): a ghost image's bonds are its master's,
     # so a reduced periodic column certifies exactly like the full-width one
     master = np.arange(n, dtype=np.int64)
@@ -176,7 +186,6 @@ def _star_forms_certified(lattice, keep, centres, kn_v, ks, held, chunk: int = 1
     def code(off):
         return ((off + 1) * np.array([1, 3, 9])).sum(axis=-1)
 
-    codes = offset_codes(np.ascontiguousarray(gi, np.int64), ip, np.ascontiguousarray(nb, np.int64))
     _, _, counts = _bulk_star()
     c_face, c_edge = counts.max(), counts.min()  # 10 (|o| = 1), 8 (|o| = sqrt 2)
     la, lb = np.triu_indices(19, 1)

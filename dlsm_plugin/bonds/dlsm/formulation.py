@@ -45,11 +45,9 @@ def complete_neighbourhoods(lattice, keep: np.ndarray) -> np.ndarray:
     """(n,) bool: the particle has its 18 lattice bonds as rock bonds, at full weight, on exact
     lattice vectors (an irregular packing has none); ghosts take their master's value."""
     from dlsm_plugin.lattice.cubic import CUBIC_OFFSETS
-    from dlsm_plugin.lattice.kernels import bond_deviations, row_counts
+    from dlsm_plugin.lattice.kernels import bond_counts
 
-    d = lattice.diameter
-    good = keep & (lattice.bond_weight == 1.0) & (bond_deviations(lattice) <= 1e-9 * d)
-    ok = row_counts(lattice.indptr, good) == len(CUBIC_OFFSETS)
+    ok = bond_counts(lattice, keep)[:, 0] == len(CUBIC_OFFSETS)
     if lattice.ghost_master.size:
         ok[lattice.n_owned :] = ok[lattice.ghost_master]
     return ok
