@@ -143,12 +143,18 @@ def morton_order(ijk: np.ndarray) -> np.ndarray:
 
 def morton_keys(ijk: np.ndarray, base: np.ndarray) -> np.ndarray:
     """(n,) uint64 Z-order keys of integer coordinates ``ijk`` counted from ``base`` (21 bits per axis)."""
-    key = np.zeros(ijk.shape[0], dtype=np.uint64)
-    shifted = (np.asarray(ijk) - base).astype(np.uint64)
-    for bit in range(21):
-        for axis in range(3):
-            key |= ((shifted[:, axis] >> np.uint64(bit)) & np.uint64(1)) << np.uint64(3 * bit + axis)
-    return key
+    from dlsm_plugin.lattice.kernels import morton_key_loop
+
+    return morton_key_loop(np.ascontiguousarray(ijk, np.int64), np.ascontiguousarray(base, np.int64))
+
+
+def grid_positions(ijk: np.ndarray, d: float, rotation: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """(n, 3) origin + (ijk d) R^T [m]: the nodes of lattice indices ``ijk``. Unrotated (R = I
+    exactly) the product is skipped: x 1 + y 0 + z 0 is x to the bit, whatever the order."""
+    x = ijk * d
+    if not np.array_equal(rotation, np.eye(3)):
+        x = x @ rotation.T
+    return origin + x
 
 
 def cell_fraction(domain, centres: np.ndarray, d: float, rotation: np.ndarray) -> np.ndarray:
@@ -280,7 +286,7 @@ def cubic_lattice(
             (:mod:`dlsm_plugin.parallel.partition`). Everything else (weights, volumes, periodic
             images) is that of the whole domain's lattice.
     """
-    from dlsm_plugin.lattice.kernels import neighbour_table, partial_entries
+    from dlsm_plugin.lattice.kernels import csr_neighbours, neighbour_table, partial_entries
 
     d = require_range("lattice.diameter", diameter, 0.0, None)
     rot = rotation_z(require_range("lattice.rotation_deg", rotation_deg, -360.0, 360.0))
@@ -304,7 +310,7 @@ def cubic_lattice(
     gi, gj = np.meshgrid(np.arange(imin[0], imax[0] + 1), np.arange(imin[1], imax[1] + 1), indexing="ij")
     for k in range(imin[2], imax[2] + 1):
         ijk = np.stack([gi.ravel(), gj.ravel(), np.full(gi.size, k)], axis=1)
-        x = origin + (ijk * d) @ rot.T
+        x = grid_positions(ijk, d, rot, origin)
         keep = domain.contains(x, tol=tol) if _accepts_tol(domain) else domain.contains(x)
         for a in np.flatnonzero(periodic):  # half-open [lo, hi) along periodic axes
             keep &= x[:, a] < hi[a] - tol
@@ -320,7 +326,7 @@ def cubic_lattice(
         core = (ijk[:, window[0]] >= window[3]) & (ijk[:, window[0]] < window[4])
         ijk = np.concatenate([ijk[core], ijk[~core]])
         n_core = int(np.count_nonzero(core))
-    positions = origin + (ijk * d) @ rot.T
+    positions = grid_positions(ijk, d, rot, origin)
     n = ijk.shape[0]
 
     # Dense lookup grid from lattice index to particle index.
@@ -337,10 +343,12 @@ def cubic_lattice(
         out[ok] = lookup[cc[:, 0], cc[:, 1], cc[:, 2]]
         return out
 
-    nb = neighbour_table(lookup, rel, CUBIC_OFFSETS)
     ghost_master = np.zeros(0, dtype=np.int64)
     ghost_ijk = np.zeros((0, 3), dtype=np.int64)
-    if periods:
+    if not periods:  # the CSR rows straight from the grid (the (n, 18) table's entries >= 0)
+        indptr, neighbours = csr_neighbours(lookup, rel, CUBIC_OFFSETS)
+    else:
+        nb = neighbour_table(lookup, rel, CUBIC_OFFSETS)
         shifts = [np.zeros(3, np.int64)]
         for p in periods:
             shifts = [s + m * p for s in shifts for m in (-1, 0, 1)]
@@ -358,15 +366,17 @@ def cubic_lattice(
         ghost_ijk = keys + base
         ghost_master = master[first]
         nb[miss[:, 0], miss[:, 1]] = n + inverse.ravel()
-    has = nb >= 0
-    counts = has.sum(axis=1)
-    n_total = n + ghost_master.size
-    indptr = np.zeros(n_total + 1, dtype=np.int64)
-    np.cumsum(counts, out=indptr[1 : n + 1])
-    indptr[n + 1 :] = indptr[n]
-    neighbours = nb[has]
-    all_ijk = np.concatenate([ijk, ghost_ijk])
-    all_pos = origin + (all_ijk * d) @ rot.T
+        has = nb >= 0
+        counts = has.sum(axis=1)
+        indptr = np.zeros(n + ghost_master.size + 1, dtype=np.int64)
+        np.cumsum(counts, out=indptr[1 : n + 1])
+        indptr[n + 1 :] = indptr[n]
+        neighbours = nb[has]
+    if ghost_master.size:
+        all_ijk = np.concatenate([ijk, ghost_ijk])
+        all_pos = grid_positions(all_ijk, d, rot, origin)
+    else:  # the same product of the same rows
+        all_ijk, all_pos = ijk, positions
 
     frac_domain = _Periodic(domain, periodic) if periods else domain
     frac = cell_fraction(frac_domain, positions, d, rot)

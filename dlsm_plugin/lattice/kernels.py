@@ -32,6 +32,51 @@ def neighbour_table(lookup, rel, offsets):  # pragma: no cover - compiled
 
 
 @njit(**_OPT)
+def csr_neighbours(lookup, rel, offsets):  # pragma: no cover - compiled
+    """(indptr, neighbours) of the particles at ``rel + offsets[k]`` in the dense ``lookup`` grid,
+    each row in offset order: :func:`neighbour_table`'s entries >= 0 row by row, without the
+    (n, k) table."""
+    n, k = rel.shape[0], offsets.shape[0]
+    e0, e1, e2 = lookup.shape
+    indptr = np.zeros(n + 1, np.int64)
+    for i in range(n):
+        c = 0
+        for s in range(k):
+            a = rel[i, 0] + offsets[s, 0]
+            b = rel[i, 1] + offsets[s, 1]
+            q = rel[i, 2] + offsets[s, 2]
+            if 0 <= a < e0 and 0 <= b < e1 and 0 <= q < e2 and lookup[a, b, q] >= 0:
+                c += 1
+        indptr[i + 1] = indptr[i] + c
+    out = np.empty(indptr[n], np.int64)
+    for i in range(n):
+        e = indptr[i]
+        for s in range(k):
+            a = rel[i, 0] + offsets[s, 0]
+            b = rel[i, 1] + offsets[s, 1]
+            q = rel[i, 2] + offsets[s, 2]
+            if 0 <= a < e0 and 0 <= b < e1 and 0 <= q < e2 and lookup[a, b, q] >= 0:
+                out[e] = lookup[a, b, q]
+                e += 1
+    return indptr, out
+
+
+@njit(**_OPT)
+def morton_key_loop(ijk, base):  # pragma: no cover - compiled
+    """(n,) uint64 Z-order keys of ``ijk - base`` (21 bits per axis; bit b of axis a at 3 b + a)."""
+    out = np.zeros(ijk.shape[0], np.uint64)
+    one = np.uint64(1)
+    for i in range(ijk.shape[0]):
+        key = np.uint64(0)
+        for a in range(3):
+            v = np.uint64(ijk[i, a] - base[a])
+            for bit in range(21):
+                key |= ((v >> np.uint64(bit)) & one) << np.uint64(3 * bit + a)
+        out[i] = key
+    return out
+
+
+@njit(**_OPT)
 def fit_sums(positions, rows, neighbours, n):  # pragma: no cover - compiled
     """(n, 3, 3) A_i = sum_j dx_ij (x) dx_ij over the listed entries, in entry order."""
     A = np.zeros((n, 3, 3))
@@ -267,10 +312,12 @@ __all__ = [
     "box_cell_fraction",
     "csr_bond_vectors",
     "csr_fit_sums",
+    "csr_neighbours",
     "exact_bond_counts",
     "fit_sums",
     "half_square_row_sums",
     "masked_int32",
+    "morton_key_loop",
     "neighbour_table",
     "offset_codes",
     "row_counts",

@@ -38,7 +38,6 @@ from numba import njit
 from dlsm_plugin import workers
 from dlsm_plugin.bonds.dlsm.csr_plan import soa_stride
 from dlsm_plugin.bonds.dlsm.kernels import one_sided_q
-from dlsm_plugin.bonds.dlsm.hashing import hash_words
 from dlsm_plugin.bonds.jit import CHUNK as _CHUNK
 from dlsm_plugin.bonds.jit import PIECE as _PT
 
@@ -561,8 +560,8 @@ def gather_from_grid(G, idx, a):
 
 
 # ---------------------------------------------------------------------------------------------
-# Plan: CSR lattice -> padded grid, classes, rings (plain NumPy, so a cold start compiles only
-# the step kernels; per-entry work in chunks of _PLAN_ROWS particles)
+# Plan: CSR lattice -> padded grid, classes, rings (NumPy, and the class hashes' one pass over
+# the entries compiled with the set-up kernels: setup_kernels.stencil_class_keys)
 # ---------------------------------------------------------------------------------------------
 
 #: the 9 pair directions (+ side); bond 2k is +PAIRS[k], bond 2k+1 is -PAIRS[k]
@@ -596,10 +595,15 @@ def _dirs_of(diff: np.ndarray, sv: np.ndarray, order: np.ndarray) -> np.ndarray:
     return np.where(sv[j] == diff, order[j], -1)
 
 
-_PLAN_ROWS = 1 << 12  # particles per chunk of the per-entry arrays (L2-sized)
+_PLAN_ROWS = 1 << 16  # particles per chunk of the position check
 _SEED1 = np.uint64(0x243F6A8885A308D3)
 _SEED2 = np.uint64(0x13198A2E03707344)
 _NOT_LATTICE = "stencil path: a CSR entry is not a 6+12 lattice bond"
+
+
+def _chunks(n: int, size: int):
+    """(a, b) ranges of at most ``size`` covering [0, n)."""
+    return ((a, min(n, a + size)) for a in range(0, n, size))
 
 
 def _class_keys(gi0, ext, code, sv, order, indptr, nbr, kn, ks):
@@ -608,46 +612,33 @@ def _class_keys(gi0, ext, code, sv, order, indptr, nbr, kn, ks):
 
     The hash of a particle is the (wrapping) sum of the hashes of its entries' (direction, kn bits,
     ks bits): a direction occurs at most once per row, so two particles get the same sum when
-    they have the same 18 stiffness pairs and presences. Entries are processed in chunks of
-    _PLAN_ROWS rows. Raises ValueError if an entry is not a 6+12 bond or a row repeats one.
+    they have the same 18 stiffness pairs and presences (bonds to exactly the in-box neighbours:
+    present ones are in the box, so it is enough that the row has as many distinct bonds as
+    in-box directions). One compiled pass (``setup_kernels.stencil_class_keys``). Raises
+    ValueError if an entry is not a 6+12 bond or a row repeats one.
     """
+    from dlsm_plugin.bonds.dlsm.hashing import WORD_MULTIPLIERS
+    from dlsm_plugin.bonds.dlsm.setup_kernels import stencil_class_keys
+
     n = gi0.shape[0]
-    cnt_all = np.diff(indptr)
-    if n and int(cnt_all.max()) > 18:  # > 18 entries: one repeats or is no lattice bond
+    if n and int(np.diff(indptr).max()) > 18:  # > 18 entries: one repeats or is no lattice bond
         raise ValueError(_NOT_LATTICE)
-    h = np.zeros(n, np.uint64)
-    h2 = np.zeros(n, np.uint64)
-    bad = np.zeros(n, bool)
-    for p0 in range(0, n, _PLAN_ROWS):
-        p1 = min(n, p0 + _PLAN_ROWS)
-        e0, e1 = int(indptr[p0]), int(indptr[p1])
-        cnt = cnt_all[p0:p1]
-        # bonds to exactly the in-box neighbours: present ones are in the box (they are particles),
-        # so it is enough that the row has as many (distinct) bonds as in-box directions
-        s = [(g > 0).astype(np.int64) + (g < e - 1) for g, e in zip(gi0[p0:p1].T, ext)]
-        inside = s[0] + s[1] + s[2] + s[0] * s[1] + s[0] * s[2] + s[1] * s[2]
-        bad[p0:p1] = cnt != inside
-        if e1 == e0:
-            continue
-        k = _dirs_of(code[nbr[e0:e1]] - np.repeat(code[p0:p1], cnt), sv, order)
-        if np.any(k < 0):
-            raise ValueError(_NOT_LATTICE)
-        lr = np.repeat(np.arange(p1 - p0), cnt)
-        if np.bincount(lr * 18 + k, minlength=18 * (p1 - p0)).max() > 1:
-            raise ValueError(_NOT_LATTICE)
-        knf = np.asarray(kn[e0:e1], np.float64)
-        ksf = np.asarray(ks[e0:e1], np.float64)
-        w = np.empty((e1 - e0, 3), np.uint64)
-        w[:, 0] = k
-        w[:, 1] = knf.view(np.uint64)
-        w[:, 2] = ksf.view(np.uint64)
-        nan = np.isnan(knf) | np.isnan(ksf)  # NaN != its class row in an exact check
-        if nan.any():
-            bad[p0:p1] |= np.bincount(lr, weights=nan, minlength=p1 - p0) > 0
-        has = cnt > 0
-        off = (indptr[p0:p1] - e0)[has]
-        h[p0:p1][has] = np.add.reduceat(hash_words(w, _SEED1), off)
-        h2[p0:p1][has] = np.add.reduceat(hash_words(w[:, ::-1], _SEED2), off)
+    h, h2, bad, status = stencil_class_keys(
+        np.ascontiguousarray(gi0, np.int64),
+        np.asarray(ext, np.int64),
+        np.ascontiguousarray(code, np.int64),
+        np.ascontiguousarray(sv, np.int64),
+        np.ascontiguousarray(order, np.int64),
+        np.ascontiguousarray(indptr, np.int64),
+        np.ascontiguousarray(nbr),
+        np.ascontiguousarray(kn),
+        np.ascontiguousarray(ks),
+        WORD_MULTIPLIERS,
+        _SEED1,
+        _SEED2,
+    )
+    if status:
+        raise ValueError(_NOT_LATTICE)
     return h, h2, bad
 
 
@@ -800,15 +791,15 @@ def stencil_plan(
     nx, ny, nz = (int(v) for v in ext)
     if n != nx * ny * nz:
         raise ValueError(f"stencil path: {n} particles do not fill the {nx}x{ny}x{nz} grid box")
-    x0 = X[np.argmin(np.einsum("ij,j->i", gi - lo, np.array([1, 1 << 20, 1 << 40])))]
-    dev = np.abs(X - (x0 + (gi - lo) * d)).max()
+    gi0 = gi - lo
+    x0 = X[np.argmin(np.einsum("ij,j->i", gi0, np.array([1, 1 << 20, 1 << 40])))]
+    dev = max((float(np.abs(X[a:b] - (x0 + gi0[a:b] * d)).max()) for a, b in _chunks(n, _PLAN_ROWS)), default=0.0)
     if dev > 1e-9 * d * max(nx, ny, nz):
         raise ValueError(f"stencil path: positions are not an axis-aligned grid of spacing d (dev {dev:g})")
     indptr = np.asarray(indptr, np.int64)
     nbr = np.asarray(nbr)
     kn = np.asarray(kn)
     ks = np.asarray(ks)
-    gi0 = gi - lo
     code, sv, order = _dir_codes(gi0, ext)
     h, h2, bad_p = _class_keys(gi0, ext, code, sv, order, indptr, nbr, kn, ks)
     # classes: particles with equal hash; a second, independent hash must agree within each
@@ -837,7 +828,7 @@ def stencil_plan(
     nxp = nx + 2
     nxp += (-nxp) % 4
     ny2, nz2 = ny + 2, nz + 2
-    pos = gi - lo + 1  # padded coordinates
+    pos = gi0 + 1  # padded coordinates
     idx = (pos[:, 2] * ny2 + pos[:, 1]) * nxp + pos[:, 0]
     m = soa_stride(nz2 * ny2 * nxp)
     grid_cls = np.zeros((nz2, ny2, nxp), np.int32)
@@ -864,7 +855,7 @@ def stencil_plan(
         ER=np.zeros((t, 6, r)),
         FR=np.zeros((t, 3, r)),
         QR=np.zeros((t, 9, r)),
-        **_one_sided_lists(one_sided, pos, nz2, nxp, C[cls]),
+        **_one_sided_lists(one_sided, pos, nz2, nxp, C, cls),
     )
 
 
@@ -890,8 +881,9 @@ def _row_spans(grid_cls: np.ndarray, nx: int) -> tuple[np.ndarray, np.ndarray]:
     return rcls, rspan
 
 
-def _one_sided_lists(one_sided, pos, nz2, nxp, Cp) -> dict:
-    """The plan's one-sided arrays (lptr, lcell, lC, lA) from (particle, kappa, dx), sorted by plane."""
+def _one_sided_lists(one_sided, pos, nz2, nxp, C, cls) -> dict:
+    """The plan's one-sided arrays (lptr, lcell, lC, lA) from (particle, kappa, dx), sorted by plane
+    (A^-1 from the constants ``C`` of each particle's class ``cls``)."""
     if one_sided is None or len(one_sided[0]) == 0:
         z = np.zeros(0, np.int64)
         return {
@@ -910,7 +902,7 @@ def _one_sided_lists(one_sided, pos, nz2, nxp, Cp) -> dict:
         "lptr": np.searchsorted(p[:, 2], np.arange(nz2 + 1)).astype(np.int64),
         "lcell": (p[:, 1] * nxp + p[:, 0]).astype(np.uint64),
         "lC": np.ascontiguousarray(Cm),
-        "lA": np.ascontiguousarray(Cp[parts][:, C_AI : C_AI + 6]),
+        "lA": np.ascontiguousarray(C[cls[parts]][:, C_AI : C_AI + 6]),
     }
 
 

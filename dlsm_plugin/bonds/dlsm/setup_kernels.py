@@ -140,4 +140,64 @@ def entry_constants(indptr, neighbours, keep, w, material_of, kn_i, ks_i, paper)
     return kn, ks, one
 
 
-__all__ = ["entry_constants", "hash_row", "mix64_word", "row_entries", "star_depth", "star_signatures"]
+@njit(cache=True, nogil=True)
+def stencil_class_keys(gi0, ext, code, sv, order, indptr, nbr, kn, ks, K, seed1, seed2):  # pragma: no cover
+    """(h, h2, bad, status) of the stencil plan's classes (``kernels_stencil._class_keys``): per
+    row the wrapping sums of ``hash_row`` of its entries' words (direction, kn bits, ks bits as
+    float64; h2 the words reversed), and whether it does not bond to exactly its in-box grid
+    neighbours or has a NaN stiffness; status 1 if an entry is no 6+12 bond (its code difference
+    is none of ``sv``), 2 if a row repeats a direction, else 0."""
+    n = gi0.shape[0]
+    h = np.zeros(n, np.uint64)
+    h2 = np.zeros(n, np.uint64)
+    bad = np.zeros(n, np.bool_)
+    w = np.empty(3, np.uint64)
+    f = np.empty(2, np.float64)
+    fb = f.view(np.uint64)
+    seen = np.zeros(18, np.bool_)
+    for p in range(n):
+        inside = 0
+        s = np.empty(3, np.int64)
+        for a in range(3):
+            s[a] = (gi0[p, a] > 0) + (gi0[p, a] < ext[a] - 1)
+        inside = s[0] + s[1] + s[2] + s[0] * s[1] + s[0] * s[2] + s[1] * s[2]
+        cnt = indptr[p + 1] - indptr[p]
+        bad[p] = cnt != inside
+        seen[:] = False
+        acc = np.uint64(0)
+        acc2 = np.uint64(0)
+        for e in range(indptr[p], indptr[p + 1]):
+            diff = code[nbr[e]] - code[p]
+            k = -1
+            for t in range(sv.shape[0]):
+                if sv[t] == diff:
+                    k = order[t]
+                    break
+            if k < 0:
+                return h, h2, bad, 1
+            if seen[k]:
+                return h, h2, bad, 2
+            seen[k] = True
+            f[0] = np.float64(kn[e])
+            f[1] = np.float64(ks[e])
+            if np.isnan(f[0]) or np.isnan(f[1]):
+                bad[p] = True
+            w[0] = np.uint64(k)
+            w[1] = fb[0]
+            w[2] = fb[1]
+            acc += hash_row(w, seed1, K, False)
+            acc2 += hash_row(w, seed2, K, True)
+        h[p] = acc
+        h2[p] = acc2
+    return h, h2, bad, 0
+
+
+__all__ = [
+    "entry_constants",
+    "stencil_class_keys",
+    "hash_row",
+    "mix64_word",
+    "row_entries",
+    "star_depth",
+    "star_signatures",
+]
