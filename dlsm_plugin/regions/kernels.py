@@ -233,6 +233,64 @@ def _add_piece(r0, r1, r2, r3, r4, r5, C, row, b0, b1, b2, s):  # pragma: no cov
     return r0 + q * t0, r1 + q * t1, r2 + q * t2, r3 + q * t3, r4 + q * t4, r5 + q * t5
 
 
+@njit(**_INLINE)
+def _spring(r0, r1, r2, r3, r4, r5, k, wsum, x0, x1, x2):  # pragma: no cover - compiled
+    """r + the normal spring's block k (w_p + w_j) n n / |dx|^2 of a bond dx = X_j - X_p
+    (1/2 kn (du . n)^2: pieces n . u_p and n . u_j)."""
+    c = k * wsum / (x0 * x0 + x1 * x1 + x2 * x2)
+    return r0 + c * x0 * x0, r1 + c * x1 * x1, r2 + c * x2 * x2, r3 + c * x1 * x2, r4 + c * x0 * x2, r5 + c * x0 * x1
+
+
+@njit(**_INLINE)
+def _spring_block(X, indptr, nbr, kn, w, S, p, wp):  # pragma: no cover - compiled
+    """(p's normal springs' part of R_p m_p w_p (xx, yy, zz, yz, xz, xy), whether a neighbour's
+    strain term has a piece at p)."""
+    r0 = r1 = r2 = r3 = r4 = r5 = 0.0
+    pieces = False
+    xp0 = X[p, 0]
+    xp1 = X[p, 1]
+    xp2 = X[p, 2]
+    for e in range(indptr[p], indptr[p + 1]):
+        j = nbr[e]
+        k = float(kn[e])
+        pieces |= S[j] > 0.0
+        if k > 0.0:
+            r0, r1, r2, r3, r4, r5 = _spring(
+                r0, r1, r2, r3, r4, r5, k, wp + w[j], X[j, 0] - xp0, X[j, 1] - xp1, X[j, 2] - xp2
+            )
+    return r0, r1, r2, r3, r4, r5, pieces
+
+
+@njit(**_INLINE)
+def _full_block(X, indptr, nbr, kn, w, Ainv, crow, C, S, p, wp, own):  # pragma: no cover - compiled
+    """R_p m_p w_p of p's normal springs and the strain pieces at p: its neighbours' Phi_j (b =
+    A_j^-1 (X_p - X_j)) and, where ``own``, its own Phi_p's (beta_p = -sum_j b_pj)."""
+    xp0 = X[p, 0]
+    xp1 = X[p, 1]
+    xp2 = X[p, 2]
+    r0 = r1 = r2 = r3 = r4 = r5 = 0.0
+    g0 = g1 = g2 = 0.0
+    for e in range(indptr[p], indptr[p + 1]):
+        j = nbr[e]
+        x0 = X[j, 0] - xp0
+        x1 = X[j, 1] - xp1
+        x2 = X[j, 2] - xp2
+        k = float(kn[e])
+        if k > 0.0:
+            r0, r1, r2, r3, r4, r5 = _spring(r0, r1, r2, r3, r4, r5, k, wp + w[j], x0, x1, x2)
+        if S[j] > 0.0:
+            b0, b1, b2 = _fit_vector(Ainv, j, -x0, -x1, -x2)
+            r0, r1, r2, r3, r4, r5 = _add_piece(r0, r1, r2, r3, r4, r5, C, crow[j], b0, b1, b2, S[j])
+        if own:
+            c0, c1, c2 = _fit_vector(Ainv, p, x0, x1, x2)
+            g0 -= c0
+            g1 -= c1
+            g2 -= c2
+    if own:
+        r0, r1, r2, r3, r4, r5 = _add_piece(r0, r1, r2, r3, r4, r5, C, crow[p], g0, g1, g2, S[p])
+    return r0, r1, r2, r3, r4, r5
+
+
 @njit(**_OPTS)
 def _particle_bounds(
     X, indptr, nbr, kn, pp, pj, pn, pkn, pks, inv_m, w, free3, Ainv, crow, C, S, idx, out, lo, hi
@@ -247,37 +305,13 @@ def _particle_bounds(
         if ip == 0.0 or not wp > 0.0:
             continue  # every dof held
         f = ip / wp  # a piece's factor 1 / (m_p w_p)
-        xp0 = X[p, 0]
-        xp1 = X[p, 1]
-        xp2 = X[p, 2]
-        # R_p m_p w_p, accumulated in (xx, yy, zz, yz, xz, xy)
-        r0 = r1 = r2 = r3 = r4 = r5 = 0.0
-        g0 = g1 = g2 = 0.0
+        # R_p m_p w_p, accumulated in (xx, yy, zz, yz, xz, xy): the springs alone in a tight
+        # loop (the bulk); where a strain term has a piece at p, the whole sum again in the
+        # order of the entries (each neighbour's piece after its spring)
         own = S[p] > 0.0
-        for e in range(indptr[p], indptr[p + 1]):
-            j = nbr[e]
-            x0 = X[j, 0] - xp0
-            x1 = X[j, 1] - xp1
-            x2 = X[j, 2] - xp2
-            k = float(kn[e])
-            if k > 0.0:  # 1/2 kn (du . n)^2: pieces n . u_p and n . u_j
-                c = k * (wp + w[j]) / (x0 * x0 + x1 * x1 + x2 * x2)
-                r0 += c * x0 * x0
-                r1 += c * x1 * x1
-                r2 += c * x2 * x2
-                r3 += c * x1 * x2
-                r4 += c * x0 * x2
-                r5 += c * x0 * x1
-            if S[j] > 0.0:  # the piece at p of Phi_j: b = A_j^-1 (X_p - X_j)
-                b0, b1, b2 = _fit_vector(Ainv, j, -x0, -x1, -x2)
-                r0, r1, r2, r3, r4, r5 = _add_piece(r0, r1, r2, r3, r4, r5, C, crow[j], b0, b1, b2, S[j])
-            if own:
-                c0, c1, c2 = _fit_vector(Ainv, p, x0, x1, x2)
-                g0 -= c0
-                g1 -= c1
-                g2 -= c2
-        if own:  # Phi_p's own piece: beta_p = -sum_j b_pj
-            r0, r1, r2, r3, r4, r5 = _add_piece(r0, r1, r2, r3, r4, r5, C, crow[p], g0, g1, g2, S[p])
+        r0, r1, r2, r3, r4, r5, pieces = _spring_block(X, indptr, nbr, kn, w, S, p, wp)
+        if own or pieces:
+            r0, r1, r2, r3, r4, r5 = _full_block(X, indptr, nbr, kn, w, Ainv, crow, C, S, p, wp, own)
         for m in range(pp[p], pp[p + 1]):  # joint pair bonds: du^T (kn n n + ks (I - n n)) du / 2
             c = wp + w[pj[m]]
             a = max(pkn[m], 0.0) * c
