@@ -45,6 +45,9 @@ START_POWER = 8
 WINDOW = 10
 #: at most this many reweighting sweeps of the bound (each one pass over the particles)
 MAX_SWEEPS = 16
+#: a sweep multiplies each weight by (R_p / max R)^SWEEP_POWER: 2 is about two plain
+#: (Collatz-Wielandt) steps in one, 3 oscillates (docs/theory.md, "Weights")
+SWEEP_POWER = 2
 #: relative margin on the bound for the rounding of its closed-form 3 x 3 eigenvalues
 ROUNDING_MARGIN = 1e-12
 
@@ -142,9 +145,11 @@ def particle_bounds(region, sweeps: int = 0, target: float = 0.0) -> tuple[np.nd
     the array bounds lambda_max(M^-1 K) on the free dofs from above (docs/theory.md).
 
     Any positive weights give a valid bound; up to ``sweeps`` times the weights are multiplied by
-    each particle's bound (a Collatz-Wielandt step: weight moves to where the bound is high) and
-    the bound recomputed, keeping the lowest max; it stops once the max is at most ``target`` or
-    falls by less than 0.2 % in a sweep. Each sweep needs the neighbours' new weights (one halo).
+    (each particle's bound / the max)^:data:`SWEEP_POWER` (a Collatz-Wielandt step, squared: weight
+    moves to where the bound is high) and the bound recomputed, keeping the lowest max; once the
+    max falls by less than 0.2 % in a sweep the sweeps go on from the best weights with plain
+    steps (power 1), and stop when one of those falls by less than 0.2 %, or the max is at most
+    ``target``. Each sweep needs the neighbours' new weights (one halo).
     """
     from dlsm_plugin.regions import kernels
 
@@ -194,11 +199,14 @@ def particle_bounds(region, sweeps: int = 0, target: float = 0.0) -> tuple[np.nd
     kernels.particle_bounds(*args, every, out)
     top = global_max(float(out.max()) if no else 0.0)
     best, best_max, done = out.copy(), top, 0
+    best_w = w.copy() if sweeps else w
+    power = SWEEP_POWER
     for k in range(1, sweeps + 1):
         if top <= target:
             break
         # (scaled: the bound does not depend on the weights' scale; a free particle keeps w > 0)
-        w[:no] *= np.where(inv_m[:no] > 0, np.maximum(out / top, 1e-12), 0.0)
+        ratio = np.maximum(out / top, 1e-12) ** power
+        w[:no] *= np.where(inv_m[:no] > 0, ratio, 0.0)
         region._halo(w)
         kernels.piece_sums(X, indptr, nbr, Ainv, w, has, every, S)
         region._halo(S)
@@ -207,9 +215,13 @@ def particle_bounds(region, sweeps: int = 0, target: float = 0.0) -> tuple[np.nd
         done = k
         improved = top < best_max * (1.0 - 2e-3)
         if top < best_max:
-            best[:], best_max = out, top
+            best[:], best_max, best_w[:] = out, top, w
         if not improved:
-            break
+            if power == 1:
+                break
+            # the squared step overshot (or stalled): plain steps on from the best weights
+            power, top = 1, best_max
+            w[:], out[:] = best_w, best
     return best, done
 
 
@@ -399,6 +411,7 @@ __all__ = [
     "ROUNDING_MARGIN",
     "SLACK_LIMIT",
     "START_POWER",
+    "SWEEP_POWER",
     "CriticalStep",
     "alternating_modes",
     "critical_step",
