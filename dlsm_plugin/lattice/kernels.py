@@ -2,14 +2,18 @@
 
 Each loop does the floating-point operations of the NumPy expression it replaces, in the same
 order (sums over a particle's entries in CSR order, as ``np.bincount`` adds them), so the built
-arrays are bit-identical; it only avoids the (nnz, 3) temporaries and their page faults. Imported
-by the functions that use it (reading a scene loads no Numba).
+arrays are bit-identical; it only avoids the (nnz, 3) temporaries and their page faults. The
+loops over rows (particles) run over chunks on the kernel threads (:mod:`dlsm_plugin.workers`):
+a row's result never depends on the chunk. Imported by the functions that use it (reading a
+scene loads no Numba).
 """
 
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
+
+from dlsm_plugin import workers
 
 _OPT = dict(cache=True, nogil=True)
 _INLINE = dict(cache=True, inline="always")
@@ -31,48 +35,67 @@ def neighbour_table(lookup, rel, offsets):  # pragma: no cover - compiled
     return out
 
 
+@njit(**_INLINE)
+def _grid_neighbour(lookup, rel, offsets, i, s):  # pragma: no cover - compiled
+    """The particle at rel[i] + offsets[s] in the dense ``lookup`` grid (-1: none)."""
+    a = rel[i, 0] + offsets[s, 0]
+    b = rel[i, 1] + offsets[s, 1]
+    c = rel[i, 2] + offsets[s, 2]
+    if 0 <= a < lookup.shape[0] and 0 <= b < lookup.shape[1] and 0 <= c < lookup.shape[2]:
+        return lookup[a, b, c]
+    return -1
+
+
 @njit(**_OPT)
-def csr_neighbours(lookup, rel, offsets):  # pragma: no cover - compiled
+def _neighbour_counts(lookup, rel, offsets, counts, lo, hi):  # pragma: no cover - compiled
+    for i in range(lo, hi):
+        c = 0
+        for s in range(offsets.shape[0]):
+            c += _grid_neighbour(lookup, rel, offsets, i, s) >= 0
+        counts[i] = c
+
+
+@njit(**_OPT)
+def _neighbour_rows(lookup, rel, offsets, indptr, out, lo, hi):  # pragma: no cover - compiled
+    for i in range(lo, hi):
+        e = indptr[i]
+        for s in range(offsets.shape[0]):
+            j = _grid_neighbour(lookup, rel, offsets, i, s)
+            if j >= 0:
+                out[e] = j
+                e += 1
+
+
+def csr_neighbours(lookup, rel, offsets) -> tuple[np.ndarray, np.ndarray]:
     """(indptr, neighbours) of the particles at ``rel + offsets[k]`` in the dense ``lookup`` grid,
     each row in offset order: :func:`neighbour_table`'s entries >= 0 row by row, without the
-    (n, k) table."""
-    n, k = rel.shape[0], offsets.shape[0]
-    e0, e1, e2 = lookup.shape
+    (n, k) table (counts, then rows; threads)."""
+    n = rel.shape[0]
+    counts = np.zeros(n, np.int64)
+    workers.run_items(_neighbour_counts, n, lookup, rel, offsets, counts)
     indptr = np.zeros(n + 1, np.int64)
-    for i in range(n):
-        c = 0
-        for s in range(k):
-            a = rel[i, 0] + offsets[s, 0]
-            b = rel[i, 1] + offsets[s, 1]
-            q = rel[i, 2] + offsets[s, 2]
-            if 0 <= a < e0 and 0 <= b < e1 and 0 <= q < e2 and lookup[a, b, q] >= 0:
-                c += 1
-        indptr[i + 1] = indptr[i] + c
-    out = np.empty(indptr[n], np.int64)
-    for i in range(n):
-        e = indptr[i]
-        for s in range(k):
-            a = rel[i, 0] + offsets[s, 0]
-            b = rel[i, 1] + offsets[s, 1]
-            q = rel[i, 2] + offsets[s, 2]
-            if 0 <= a < e0 and 0 <= b < e1 and 0 <= q < e2 and lookup[a, b, q] >= 0:
-                out[e] = lookup[a, b, q]
-                e += 1
+    np.cumsum(counts, out=indptr[1:])
+    out = np.empty(int(indptr[n]), np.int64)
+    workers.run_items(_neighbour_rows, n, lookup, rel, offsets, indptr, out)
     return indptr, out
 
 
 @njit(**_OPT)
-def morton_key_loop(ijk, base):  # pragma: no cover - compiled
-    """(n,) uint64 Z-order keys of ``ijk - base`` (21 bits per axis; bit b of axis a at 3 b + a)."""
-    out = np.zeros(ijk.shape[0], np.uint64)
+def _morton_keys(ijk, base, out, lo, hi):  # pragma: no cover - compiled
     one = np.uint64(1)
-    for i in range(ijk.shape[0]):
+    for i in range(lo, hi):
         key = np.uint64(0)
         for a in range(3):
             v = np.uint64(ijk[i, a] - base[a])
             for bit in range(21):
                 key |= ((v >> np.uint64(bit)) & one) << np.uint64(3 * bit + a)
         out[i] = key
+
+
+def morton_key_loop(ijk, base) -> np.ndarray:
+    """(n,) uint64 Z-order keys of ``ijk - base`` (21 bits per axis; bit b of axis a at 3 b + a)."""
+    out = np.zeros(ijk.shape[0], np.uint64)
+    workers.run_items(_morton_keys, ijk.shape[0], ijk, base, out)
     return out
 
 
@@ -82,18 +105,6 @@ def fit_sums(positions, rows, neighbours, n):  # pragma: no cover - compiled
     A = np.zeros((n, 3, 3))
     for e in range(rows.shape[0]):
         _add_dyad(A, rows[e], positions, rows[e], neighbours[e])
-    _symmetrize(A)
-    return A
-
-
-@njit(**_OPT)
-def csr_fit_sums(positions, indptr, neighbours, lo, hi):  # pragma: no cover - compiled
-    """(hi - lo, 3, 3) A_i of the CSR rows lo <= i < hi, as :func:`fit_sums` adds them (entry
-    order), without a row index per entry."""
-    A = np.zeros((hi - lo, 3, 3))
-    for i in range(lo, hi):
-        for e in range(indptr[i], indptr[i + 1]):
-            _add_dyad(A, i - lo, positions, i, neighbours[e])
     _symmetrize(A)
     return A
 
@@ -121,18 +132,47 @@ def _symmetrize(A):  # pragma: no cover - compiled
 
 
 @njit(**_OPT)
-def half_square_row_sums(positions, indptr, neighbours):  # pragma: no cover - compiled
-    """(n,) sum over each CSR row of l^2 / 2, l = |x_j - x_i|, added in entry order from 0: the
-    floats of ``row_sums(indptr, 0.5 * np.einsum("ij,ij->i", bv, bv))`` (einsum adds the three
-    squares of a row as (x^2 + z^2) + y^2), without the (nnz, 3) bond vectors."""
-    out = np.zeros(indptr.shape[0] - 1)
-    for i in range(out.shape[0]):
+def _half_square_row_sums(positions, indptr, neighbours, out, lo, hi):  # pragma: no cover - compiled
+    for i in range(lo, hi):
+        s = 0.0
         for e in range(indptr[i], indptr[i + 1]):
             j = neighbours[e]
             d0 = positions[j, 0] - positions[i, 0]
             d1 = positions[j, 1] - positions[i, 1]
             d2 = positions[j, 2] - positions[i, 2]
-            out[i] += 0.5 * ((d0 * d0 + d2 * d2) + d1 * d1)
+            s += 0.5 * ((d0 * d0 + d2 * d2) + d1 * d1)
+        out[i] = s
+
+
+def half_square_row_sums(positions, indptr, neighbours) -> np.ndarray:
+    """(n,) sum over each CSR row of l^2 / 2, l = |x_j - x_i|, added in entry order from 0: the
+    floats of ``row_sums(indptr, 0.5 * np.einsum("ij,ij->i", bv, bv))`` (einsum adds the three
+    squares of a row as (x^2 + z^2) + y^2), without the (nnz, 3) bond vectors (threads)."""
+    out = np.zeros(indptr.shape[0] - 1)
+    workers.run_items(_half_square_row_sums, out.shape[0], positions, indptr, neighbours, out)
+    return out
+
+
+@njit(**_OPT)
+def _fit_determinants(positions, indptr, neighbours, out, lo, hi):  # pragma: no cover - compiled
+    A = np.zeros((1, 3, 3))
+    for i in range(lo, hi):
+        A[:] = 0.0
+        for e in range(indptr[i], indptr[i + 1]):
+            _add_dyad(A, 0, positions, i, neighbours[e])
+        a = A[0]
+        out[i] = (
+            a[0, 0] * (a[1, 1] * a[2, 2] - a[1, 2] * a[1, 2])
+            - a[0, 1] * (a[0, 1] * a[2, 2] - a[1, 2] * a[0, 2])
+            + a[0, 2] * (a[0, 1] * a[1, 2] - a[1, 1] * a[0, 2])
+        )
+
+
+def fit_determinants(positions, indptr, neighbours, n: int) -> np.ndarray:
+    """(n,) det A_i of the fit matrices of the CSR rows [0, n) (:func:`fit_sums`' sums, the
+    determinant by cofactors; threads)."""
+    out = np.zeros(n)
+    workers.run_items(_fit_determinants, n, positions, indptr, neighbours, out)
     return out
 
 
@@ -219,14 +259,10 @@ def _deviation(positions, grid_index, rotation, d, i, j):  # pragma: no cover - 
 
 
 @njit(**_OPT)
-def exact_bond_counts(
-    positions, grid_index, indptr, neighbours, keep, weight, rotation, d, tol, rows
-):  # pragma: no cover
-    """(k, 2) per row ``rows[k]``: its entries with ``keep``, full ``weight`` (1) and a
-    :func:`_deviation` of at most ``tol``; and its entries with ``keep`` and a deviation above
-    ``tol`` (the comparisons of ``bond_deviations``, without its (nnz,) array)."""
-    out = np.zeros((rows.shape[0], 2), np.int64)
-    for r in range(rows.shape[0]):
+def _exact_bond_counts(
+    positions, grid_index, indptr, neighbours, keep, weight, rotation, d, tol, rows, out, lo, hi
+):  # pragma: no cover - compiled
+    for r in range(lo, hi):
         i = rows[r]
         for e in range(indptr[i], indptr[i + 1]):
             if keep[e]:
@@ -235,6 +271,28 @@ def exact_bond_counts(
                     out[r, 0] += weight[e] == 1.0
                 elif dev > tol:
                     out[r, 1] += 1
+
+
+def exact_bond_counts(positions, grid_index, indptr, neighbours, keep, weight, rotation, d, tol, rows) -> np.ndarray:
+    """(k, 2) per row ``rows[k]``: its entries with ``keep``, full ``weight`` (1) and a
+    :func:`_deviation` of at most ``tol``; and its entries with ``keep`` and a deviation above
+    ``tol`` (without an (nnz,) array of deviations; threads)."""
+    out = np.zeros((rows.shape[0], 2), np.int64)
+    workers.run_items(
+        _exact_bond_counts,
+        rows.shape[0],
+        positions,
+        grid_index,
+        indptr,
+        neighbours,
+        keep,
+        weight,
+        rotation,
+        d,
+        tol,
+        rows,
+        out,
+    )
     return out
 
 
@@ -255,15 +313,9 @@ def offset_codes(grid_index, indptr, neighbours):  # pragma: no cover - compiled
 
 
 @njit(**_OPT)
-def box_cell_fraction(centres, lo, hi, fixed, value, corners, sub, tol):  # pragma: no cover - compiled
-    """(k,) fraction of each cell in the box [lo, hi] as ``cubic.cell_fraction`` computes it for
-    a :class:`~dlsm_plugin.geometry.box.Box`: 1 if its ``corners`` are all inside (no tolerance),
-    else the share of its ``sub`` points inside within ``tol``. Axes with ``fixed`` take ``value``
-    instead of the point's coordinate (the periodic axes of ``cubic._Periodic``)."""
-    k = centres.shape[0]
-    out = np.ones(k)
+def _box_cell_fraction(centres, lo, hi, fixed, value, corners, sub, tol, out, first, last):  # pragma: no cover
     p = np.empty(3)
-    for i in range(k):
+    for i in range(first, last):
         inside = True
         for c in range(corners.shape[0]):
             for a in range(3):
@@ -283,6 +335,15 @@ def box_cell_fraction(centres, lo, hi, fixed, value, corners, sub, tol):  # prag
             if ok:
                 hits += 1
         out[i] = hits / sub.shape[0]
+
+
+def box_cell_fraction(centres, lo, hi, fixed, value, corners, sub, tol) -> np.ndarray:
+    """(k,) fraction of each cell in the box [lo, hi] as ``cubic.cell_fraction`` computes it for
+    a :class:`~dlsm_plugin.geometry.box.Box`: 1 if its ``corners`` are all inside (no tolerance),
+    else the share of its ``sub`` points inside within ``tol``. Axes with ``fixed`` take ``value``
+    instead of the point's coordinate (the periodic axes of ``cubic._Periodic``; threads)."""
+    out = np.ones(centres.shape[0])
+    workers.run_items(_box_cell_fraction, centres.shape[0], centres, lo, hi, fixed, value, corners, sub, tol, out)
     return out
 
 
@@ -311,9 +372,9 @@ __all__ = [
     "bond_counts",
     "box_cell_fraction",
     "csr_bond_vectors",
-    "csr_fit_sums",
     "csr_neighbours",
     "exact_bond_counts",
+    "fit_determinants",
     "fit_sums",
     "half_square_row_sums",
     "masked_int32",

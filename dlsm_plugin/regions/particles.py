@@ -136,20 +136,17 @@ class ParticleRegion:
         self._plan = None
         return True
 
-    def _check_fits(self, chunk: int = 1 << 16) -> None:
-        """Every owned particle's rock bonds span 3D (its least-squares strain fit exists); an MPI
-        rank checks its own particles (its margin's are its neighbours' own). In chunks of rows:
-        no per-entry row index, no fit matrix of every particle at once."""
-        from dlsm_plugin.lattice.kernels import csr_fit_sums
+    def _check_fits(self) -> None:
+        """Every owned particle's rock bonds span 3D (its least-squares strain fit exists: |det A_i|
+        above 1e-9 d^6, a fit of the lattice's bonds has det ~ d^6); an MPI rank checks its own
+        particles (its margin's are its neighbours' own)."""
+        from dlsm_plugin.lattice.kernels import fit_determinants
 
-        scale = self.lattice.diameter**6
-        for lo in range(0, int(self.lattice.n_core), chunk):
-            hi = min(int(self.lattice.n_core), lo + chunk)
-            det = np.linalg.det(csr_fit_sums(self.X, self.indptr, self.nbr, lo, hi))
-            bad = np.flatnonzero(~(np.abs(det) > 1e-9 * scale))
-            if bad.size:
-                b = lo + int(bad[0])
-                raise ValueError(f"particle {b} at {self.X[b]} has too few bonds for a strain fit")
+        det = fit_determinants(self.X, self.indptr, self.nbr, int(self.lattice.n_core))
+        bad = np.flatnonzero(~(np.abs(det) > 1e-9 * self.lattice.diameter**6))
+        if bad.size:
+            b = int(bad[0])
+            raise ValueError(f"particle {b} at {self.X[b]} has too few bonds for a strain fit")
 
     @property
     def plan(self):

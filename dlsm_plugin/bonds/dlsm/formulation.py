@@ -118,8 +118,15 @@ def bond_constants(
     kn_i = np.where(paper, kn_p[material_of], kn_v[material_of])  # per particle
     ks_i = np.where(paper, ks_p[material_of], 0.0)
     w_all = np.ascontiguousarray(lattice.bond_weight, np.float64)
+    keep = np.asarray(keep, np.bool_)
+    ip = np.asarray(lattice.indptr, np.int64)
+    if not keep.all():  # the rock entries' row pointers
+        from dlsm_plugin.lattice.kernels import row_counts
+
+        ip = np.zeros_like(ip)
+        np.cumsum(row_counts(lattice.indptr, keep), out=ip[1:])
     kn, ks, one_flag = entry_constants(
-        lattice.indptr, lattice.neighbours, np.asarray(keep, np.bool_), w_all, material_of, kn_i, ks_i, paper
+        lattice.indptr, ip, lattice.neighbours, keep, w_all, material_of, kn_i, ks_i, paper
     )
     one = np.flatnonzero(one_flag)  # CSR entries (in order) with a one-sided share
     one_i = np.searchsorted(lattice.indptr, one, side="right") - 1

@@ -623,7 +623,7 @@ def _class_keys(gi0, ext, code, sv, order, indptr, nbr, kn, ks):
     n = gi0.shape[0]
     if n and int(np.diff(indptr).max()) > 18:  # > 18 entries: one repeats or is no lattice bond
         raise ValueError(_NOT_LATTICE)
-    h, h2, bad, status = stencil_class_keys(
+    h, h2, flag = stencil_class_keys(
         np.ascontiguousarray(gi0, np.int64),
         np.asarray(ext, np.int64),
         np.ascontiguousarray(code, np.int64),
@@ -637,9 +637,9 @@ def _class_keys(gi0, ext, code, sv, order, indptr, nbr, kn, ks):
         _SEED1,
         _SEED2,
     )
-    if status:
+    if np.any(flag == 2):
         raise ValueError(_NOT_LATTICE)
-    return h, h2, bad
+    return h, h2, flag == 1
 
 
 def _class_rows(reps, code, sv, order, indptr, nbr, kn, ks) -> np.ndarray:

@@ -4,14 +4,17 @@ hybrid's certificate (:mod:`~dlsm_plugin.bonds.dlsm.certificates`), the per-entr
 formulation (:mod:`~dlsm_plugin.bonds.dlsm.formulation`).
 
 Each loop does the floating-point operations of the NumPy code it replaced, in the same order, so
-constants and plans are bit-identical. Imported only when a region is built (reading a scene loads
-no Numba).
+constants and plans are bit-identical; the loops over particles run over chunks on the kernel
+threads (:mod:`dlsm_plugin.workers`: a particle's result never depends on the chunk). Imported
+only when a region is built (reading a scene loads no Numba).
 """
 
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
+
+from dlsm_plugin import workers
 
 
 @njit(cache=True, nogil=True)
@@ -37,17 +40,15 @@ def hash_row(w, seed, K, reverse):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
-def star_signatures(centres, ip, nb, codes, w, held, kn_v, ks, mult):  # pragma: no cover - compiled
-    """(k, 2) two 64-bit hashes of each star's signature: per node (centre, then its rock
+def _star_signatures(centres, ip, nb, codes, w, held, kn_v, ks, mult, out, lo, hi):  # pragma: no cover - compiled
+    """For stars [lo, hi): two 64-bit hashes of each star's signature: per node (centre, then its rock
     neighbours, -1 padding to 19) its rock row by slot (offset code + 27 w, -1 past its entries,
     -2 for a padding node), then the held flags of the 19 x 3 dofs, kn_v and ks of the centre;
     each word (float64 bits, -0 as +0) mixed with its multiplier, the words summed."""
-    k = centres.shape[0]
-    out = np.zeros((k, 2), np.uint64)
     nodes = np.empty(19, np.int64)
     sig = np.empty(mult.shape[1], np.float64)
     bits = sig.view(np.uint64)
-    for c in range(k):
+    for c in range(lo, hi):
         cs = centres[c]
         nodes[:] = -1
         nodes[0] = cs
@@ -74,6 +75,12 @@ def star_signatures(centres, ip, nb, codes, w, held, kn_v, ks, mult):  # pragma:
             for t in range(sig.shape[0]):
                 acc += mix64_word(bits[t], mult[r, t])
             out[c, r] = acc
+
+
+def star_signatures(centres, ip, nb, codes, w, held, kn_v, ks, mult) -> np.ndarray:
+    """(k, 2) :func:`_star_signatures` of the stars ``centres`` (threads)."""
+    out = np.zeros((centres.shape[0], 2), np.uint64)
+    workers.run_items(_star_signatures, centres.shape[0], centres, ip, nb, codes, w, held, kn_v, ks, mult, out)
     return out
 
 
@@ -93,13 +100,8 @@ def row_entries(rows, codes_wanted, ip, codes):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
-def star_depth(indptr, neighbours, keep, c1, material_of):  # pragma: no cover - compiled
-    """(deep, mixed) per row: complete (``c1``) with every rock neighbour complete and of its own
-    material; some rock neighbour of another material."""
-    n = indptr.shape[0] - 1
-    deep = np.zeros(n, np.bool_)
-    mixed = np.zeros(n, np.bool_)
-    for i in range(n):
+def _star_depth(indptr, neighbours, keep, c1, material_of, deep, mixed, lo, hi):  # pragma: no cover - compiled
+    for i in range(lo, hi):
         bad = False
         other = False
         for e in range(indptr[i], indptr[i + 1]):
@@ -110,22 +112,24 @@ def star_depth(indptr, neighbours, keep, c1, material_of):  # pragma: no cover -
                 bad = bad or o or not c1[j]
         deep[i] = c1[i] and not bad
         mixed[i] = other
+
+
+def star_depth(indptr, neighbours, keep, c1, material_of) -> tuple[np.ndarray, np.ndarray]:
+    """(deep, mixed) per row: complete (``c1``) with every rock neighbour complete and of its own
+    material; some rock neighbour of another material (threads)."""
+    n = indptr.shape[0] - 1
+    deep = np.zeros(n, np.bool_)
+    mixed = np.zeros(n, np.bool_)
+    workers.run_items(_star_depth, n, indptr, neighbours, keep, c1, material_of, deep, mixed)
     return deep, mixed
 
 
 @njit(cache=True, nogil=True)
-def entry_constants(indptr, neighbours, keep, w, material_of, kn_i, ks_i, paper):  # pragma: no cover - compiled
-    """(kn, ks) float32 per rock entry (CSR order) and the one-sided flag per lattice entry:
-    kn_b = w (kn_i + kn_j) / 2 (two materials: w 2 kn_i kn_j / (kn_i + kn_j)), ks_b = w (ks_i +
-    ks_j) / 2 between two paper particles, else 0; one-sided: i paper, j not, ks_i != 0."""
-    nk = 0
-    for e in range(keep.shape[0]):
-        nk += keep[e]
-    kn = np.empty(nk, np.float32)
-    ks = np.empty(nk, np.float32)
-    one = np.zeros(keep.shape[0], np.bool_)
-    k = 0
-    for i in range(indptr.shape[0] - 1):
+def _entry_constants(
+    indptr, ip, neighbours, keep, w, material_of, kn_i, ks_i, paper, kn, ks, one, lo, hi
+):  # pragma: no cover
+    for i in range(lo, hi):
+        k = ip[i]
         for e in range(indptr[i], indptr[i + 1]):
             if not keep[e]:
                 continue
@@ -137,32 +141,51 @@ def entry_constants(indptr, neighbours, keep, w, material_of, kn_i, ks_i, paper)
             ks[k] = np.float32(w[e] * ks_b)
             one[e] = paper[i] and not paper[j] and ks_i[i] != 0.0
             k += 1
+
+
+def entry_constants(indptr, ip, neighbours, keep, w, material_of, kn_i, ks_i, paper):
+    """(kn, ks) float32 per rock entry (CSR order; ``ip``: the rock entries' row pointers) and the
+    one-sided flag per lattice entry: kn_b = w (kn_i + kn_j) / 2 (two materials: w 2 kn_i kn_j /
+    (kn_i + kn_j)), ks_b = w (ks_i + ks_j) / 2 between two paper particles, else 0; one-sided: i
+    paper, j not, ks_i != 0 (threads)."""
+    nk = int(ip[-1])
+    kn = np.empty(nk, np.float32)
+    ks = np.empty(nk, np.float32)
+    one = np.zeros(keep.shape[0], np.bool_)
+    workers.run_items(
+        _entry_constants,
+        indptr.shape[0] - 1,
+        indptr,
+        ip,
+        neighbours,
+        keep,
+        w,
+        material_of,
+        kn_i,
+        ks_i,
+        paper,
+        kn,
+        ks,
+        one,
+    )
     return kn, ks, one
 
 
 @njit(cache=True, nogil=True)
-def stencil_class_keys(gi0, ext, code, sv, order, indptr, nbr, kn, ks, K, seed1, seed2):  # pragma: no cover
-    """(h, h2, bad, status) of the stencil plan's classes (``kernels_stencil._class_keys``): per
-    row the wrapping sums of ``hash_row`` of its entries' words (direction, kn bits, ks bits as
-    float64; h2 the words reversed), and whether it does not bond to exactly its in-box grid
-    neighbours or has a NaN stiffness; status 1 if an entry is no 6+12 bond (its code difference
-    is none of ``sv``), 2 if a row repeats a direction, else 0."""
-    n = gi0.shape[0]
-    h = np.zeros(n, np.uint64)
-    h2 = np.zeros(n, np.uint64)
-    bad = np.zeros(n, np.bool_)
+def _stencil_class_keys(
+    gi0, ext, code, sv, order, indptr, nbr, kn, ks, K, seed1, seed2, h, h2, flag, lo, hi
+):  # pragma: no cover
     w = np.empty(3, np.uint64)
     f = np.empty(2, np.float64)
     fb = f.view(np.uint64)
     seen = np.zeros(18, np.bool_)
-    for p in range(n):
-        inside = 0
-        s = np.empty(3, np.int64)
+    s = np.empty(3, np.int64)
+    for p in range(lo, hi):
         for a in range(3):
             s[a] = (gi0[p, a] > 0) + (gi0[p, a] < ext[a] - 1)
         inside = s[0] + s[1] + s[2] + s[0] * s[1] + s[0] * s[2] + s[1] * s[2]
         cnt = indptr[p + 1] - indptr[p]
-        bad[p] = cnt != inside
+        flag[p] = cnt != inside
         seen[:] = False
         acc = np.uint64(0)
         acc2 = np.uint64(0)
@@ -173,15 +196,14 @@ def stencil_class_keys(gi0, ext, code, sv, order, indptr, nbr, kn, ks, K, seed1,
                 if sv[t] == diff:
                     k = order[t]
                     break
-            if k < 0:
-                return h, h2, bad, 1
-            if seen[k]:
-                return h, h2, bad, 2
+            if k < 0 or seen[k]:
+                flag[p] = 2
+                break
             seen[k] = True
             f[0] = np.float64(kn[e])
             f[1] = np.float64(ks[e])
             if np.isnan(f[0]) or np.isnan(f[1]):
-                bad[p] = True
+                flag[p] = 1
             w[0] = np.uint64(k)
             w[1] = fb[0]
             w[2] = fb[1]
@@ -189,7 +211,22 @@ def stencil_class_keys(gi0, ext, code, sv, order, indptr, nbr, kn, ks, K, seed1,
             acc2 += hash_row(w, seed2, K, True)
         h[p] = acc
         h2[p] = acc2
-    return h, h2, bad, 0
+
+
+def stencil_class_keys(gi0, ext, code, sv, order, indptr, nbr, kn, ks, K, seed1, seed2):
+    """(h, h2, flag) of the stencil plan's classes (``kernels_stencil._class_keys``): per row the
+    wrapping sums of ``hash_row`` of its entries' words (direction, kn bits, ks bits as float64;
+    h2 the words reversed), and a flag: 1 where it does not bond to exactly its in-box grid
+    neighbours or has a NaN stiffness, 2 where an entry is no 6+12 bond (its code difference is
+    none of ``sv``) or repeats a direction, else 0 (threads)."""
+    n = gi0.shape[0]
+    h = np.zeros(n, np.uint64)
+    h2 = np.zeros(n, np.uint64)
+    flag = np.zeros(n, np.int8)
+    workers.run_items(
+        _stencil_class_keys, n, gi0, ext, code, sv, order, indptr, nbr, kn, ks, K, seed1, seed2, h, h2, flag
+    )
+    return h, h2, flag
 
 
 __all__ = [
