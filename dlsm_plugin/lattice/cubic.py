@@ -171,7 +171,10 @@ def cell_fraction(domain, centres: np.ndarray, d: float, rotation: np.ndarray) -
         s = (np.arange(_SUBSAMPLES) + 0.5) / _SUBSAMPLES - 0.5
         sub = np.array(list(itertools.product(s, s, s))) * d @ rotation.T
         c = np.ascontiguousarray(centres, np.float64)
-        return box_cell_fraction(c, *box, np.ascontiguousarray(corners), np.ascontiguousarray(sub), 1e-9 * d)
+        lo, hi, fixed, value = box
+        return box_cell_fraction(
+            c, lo, hi, fixed, value, np.ascontiguousarray(corners), np.ascontiguousarray(sub), 1e-9 * d
+        )
     frac = np.ones(len(centres))
     inside = np.ones(len(centres), dtype=bool)
     for c in corners:
