@@ -361,4 +361,17 @@ def particle_bounds(X, indptr, nbr, kn, pp, pj, pn, pkn, pks, inv_m, w, free3, A
     )
 
 
-__all__ = ["particle_bounds", "piece_sums", "star_terms"]
+@njit(**_OPTS)
+def spread(indptr, nbr, ghost_master, n_local, idx, out):  # pragma: no cover - compiled
+    """out[i] = True for the particles ``idx`` and every particle in their rows (a periodic image
+    as its master: bonds are symmetric, so these are the particles whose rows hold one of ``idx``
+    or one of its images)."""
+    for t in range(idx.shape[0]):
+        q = idx[t]
+        out[q] = True
+        for e in range(indptr[q], indptr[q + 1]):
+            j = nbr[e]
+            out[ghost_master[j - n_local] if j >= n_local else j] = True
+
+
+__all__ = ["particle_bounds", "piece_sums", "spread", "star_terms"]
