@@ -40,8 +40,18 @@ def unregister(group: str, name: str) -> None:
     _LOCAL.get(group, {}).pop(name, None)
 
 
+_FOUND: dict[tuple[str, tuple[str, ...]], dict] = {}
+
+
 def _entry_points(group: str) -> dict:
-    return {ep.name: ep for ep in entry_points(group=group)}
+    """The group's installed entry points by name, read once per group and ``sys.path`` (reading
+    the installed distributions' metadata takes ~10 ms; a scene and its build ask ~60 times)."""
+    import sys
+
+    key = (group, tuple(sys.path))
+    if key not in _FOUND:
+        _FOUND[key] = {ep.name: ep for ep in entry_points(group=group)}
+    return _FOUND[key]
 
 
 def names(group: str) -> list[str]:
