@@ -137,8 +137,12 @@ def rotation_z(deg: float) -> np.ndarray:
 
 
 def morton_order(ijk: np.ndarray) -> np.ndarray:
-    """Permutation sorting integer coordinates along a Z-order curve (21 bits per axis)."""
-    return np.argsort(morton_keys(ijk, ijk.min(axis=0)), kind="stable")
+    """Permutation sorting distinct integer coordinates along a Z-order curve (21 bits per axis).
+    Nodes less than 2^21 apart along every axis have distinct keys: then any sort gives the stable
+    sort's permutation (the faster one runs); else the stable one (equal keys in input order)."""
+    base = ijk.min(axis=0)
+    unique = ijk.shape[0] == 0 or bool(np.all(ijk.max(axis=0) - base < 2**21))
+    return np.argsort(morton_keys(ijk, base), kind=None if unique else "stable")
 
 
 def morton_keys(ijk: np.ndarray, base: np.ndarray) -> np.ndarray:
@@ -157,23 +161,29 @@ def grid_positions(ijk: np.ndarray, d: float, rotation: np.ndarray, origin: np.n
     return origin + x
 
 
+def _cell_samples(d: float, rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(corners (8, 3), sub-cell centres (4^3, 3)) of the cube of side d (lattice axes) around
+    the origin, in global axes."""
+    corners = np.array(list(itertools.product((-0.5, 0.5), repeat=3))) * d @ rotation.T
+    s = (np.arange(_SUBSAMPLES) + 0.5) / _SUBSAMPLES - 0.5
+    sub = np.array(list(itertools.product(s, s, s))) * d @ rotation.T
+    return np.ascontiguousarray(corners), np.ascontiguousarray(sub)
+
+
 def cell_fraction(domain, centres: np.ndarray, d: float, rotation: np.ndarray) -> np.ndarray:
     """Fraction of the cube (side d, lattice axes) around each centre that lies in ``domain``.
 
     Cells whose 8 corners are inside count as full (exact for convex domains); the others are
     sampled at 4^3 sub-cell centres, which is exact for faces on lattice planes.
     """
-    corners = np.array(list(itertools.product((-0.5, 0.5), repeat=3))) * d @ rotation.T
+    corners, sub = _cell_samples(d, rotation)
     box = _as_box(domain)
     if box is not None:  # the same tests, compiled
         from dlsm_plugin.lattice.kernels import box_cell_fraction
 
-        s = (np.arange(_SUBSAMPLES) + 0.5) / _SUBSAMPLES - 0.5
-        sub = np.array(list(itertools.product(s, s, s))) * d @ rotation.T
-        c = np.ascontiguousarray(centres, np.float64)
         lo, hi, fixed, value = box
         return box_cell_fraction(
-            c, lo, hi, fixed, value, np.ascontiguousarray(corners), np.ascontiguousarray(sub), 1e-9 * d
+            np.ascontiguousarray(centres, np.float64), lo, hi, fixed, value, corners, sub, 1e-9 * d
         )
     frac = np.ones(len(centres))
     inside = np.ones(len(centres), dtype=bool)
@@ -181,8 +191,6 @@ def cell_fraction(domain, centres: np.ndarray, d: float, rotation: np.ndarray) -
         inside &= domain.contains(centres + c)
     todo = np.flatnonzero(~inside)
     if todo.size:
-        s = (np.arange(_SUBSAMPLES) + 0.5) / _SUBSAMPLES - 0.5
-        sub = np.array(list(itertools.product(s, s, s))) * d @ rotation.T
         for start in range(0, todo.size, 65536):
             idx = todo[start : start + 65536]
             pts = (centres[idx, None, :] + sub[None, :, :]).reshape(-1, 3)
@@ -191,6 +199,25 @@ def cell_fraction(domain, centres: np.ndarray, d: float, rotation: np.ndarray) -
             hit = domain.contains(pts, tol=1e-9 * d) if _accepts_tol(domain) else domain.contains(pts)
             frac[idx] = hit.reshape(len(idx), -1).mean(axis=1)
     return frac
+
+
+def bond_weights(domain, indptr, neighbours, frac, positions, d: float, rotation: np.ndarray) -> np.ndarray:
+    """(nnz,) fraction of each bond's midpoint cell in ``domain``: 1 unless an end's cell is partial
+    (``frac`` < 1; a bond's midpoint cell lies in the hull of its end cells: exact for convex
+    domains). A box in one threaded pass (no list of the partial entries, no midpoints array)."""
+    from dlsm_plugin.lattice.kernels import box_bond_weights, partial_entries
+
+    box = _as_box(domain)
+    if box is not None:
+        corners, sub = _cell_samples(d, rotation)
+        pos = np.ascontiguousarray(positions, np.float64)
+        return box_bond_weights(indptr, neighbours, frac, pos, box, corners, sub, 1e-9 * d)
+    weight = np.ones(neighbours.shape[0])
+    edge, edge_row = partial_entries(indptr, neighbours, frac)
+    if edge.size:
+        mid = 0.5 * (positions[edge_row] + positions[neighbours[edge]])
+        weight[edge] = cell_fraction(domain, mid, d, rotation)
+    return weight
 
 
 def _as_box(domain):
@@ -289,7 +316,7 @@ def cubic_lattice(
             (:mod:`dlsm_plugin.parallel.partition`). Everything else (weights, volumes, periodic
             images) is that of the whole domain's lattice.
     """
-    from dlsm_plugin.lattice.kernels import csr_neighbours, neighbour_table, partial_entries
+    from dlsm_plugin.lattice.kernels import csr_neighbours, neighbour_table
 
     d = require_range("lattice.diameter", diameter, 0.0, None)
     rot = rotation_z(require_range("lattice.rotation_deg", rotation_deg, -360.0, 360.0))
@@ -384,14 +411,8 @@ def cubic_lattice(
     frac_domain = _Periodic(domain, periodic) if periods else domain
     frac = cell_fraction(frac_domain, positions, d, rot)
     volume = np.concatenate([d**3 * frac, np.zeros(ghost_master.size)])
-    # A bond's midpoint cell lies in the hull of its end cells: only bonds touching a partial
-    # cell can be partial (exact for convex domains).
     frac_all = np.concatenate([frac, frac[ghost_master]])
-    bond_weight = np.ones(neighbours.shape[0])
-    edge, edge_row = partial_entries(indptr, neighbours, frac_all)
-    if edge.size:
-        mid = 0.5 * (all_pos[edge_row] + all_pos[neighbours[edge]])
-        bond_weight[edge] = cell_fraction(frac_domain, mid, d, rot)
+    bond_weight = bond_weights(frac_domain, indptr, neighbours, frac_all, all_pos, d, rot)
     if jitter:
         jitter = require_range("lattice.jitter", jitter, 0.0, 0.3, lo_open=False, hi_open=False)
         rng = np.random.default_rng(seed)
@@ -487,6 +508,7 @@ __all__ = [
     "rotation_z",
     "morton_keys",
     "morton_order",
+    "bond_weights",
     "cell_fraction",
     "lattice_period",
     "periodic_width",

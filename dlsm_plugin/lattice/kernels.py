@@ -177,17 +177,20 @@ def fit_determinants(positions, indptr, neighbours, n: int) -> np.ndarray:
 
 
 @njit(**_OPT)
-def masked_int32(values, mask):  # pragma: no cover - compiled
-    """values[mask] as int32 (the caller checks that the values fit)."""
-    k = 0
-    for e in range(mask.shape[0]):
-        k += mask[e]
-    out = np.empty(k, np.int32)
-    k = 0
-    for e in range(mask.shape[0]):
-        if mask[e]:
-            out[k] = values[e]
-            k += 1
+def _kept_int32(indptr, kept_ptr, values, mask, out, lo, hi):  # pragma: no cover - compiled
+    for i in range(lo, hi):
+        k = kept_ptr[i]
+        for e in range(indptr[i], indptr[i + 1]):
+            if mask[e]:
+                out[k] = values[e]
+                k += 1
+
+
+def kept_int32(indptr, kept_ptr, values, mask) -> np.ndarray:
+    """values[mask] as int32, row by row of the CSR ``indptr`` (``kept_ptr``: the row pointers of
+    the kept entries; the caller checks that the values fit; threads)."""
+    out = np.empty(int(kept_ptr[-1]), np.int32)
+    workers.run_items(_kept_int32, indptr.shape[0] - 1, indptr, kept_ptr, values, mask, out)
     return out
 
 
@@ -297,11 +300,8 @@ def exact_bond_counts(positions, grid_index, indptr, neighbours, keep, weight, r
 
 
 @njit(**_OPT)
-def offset_codes(grid_index, indptr, neighbours):  # pragma: no cover - compiled
-    """(nnz,) int8 lattice offset code sum_a (g_j - g_i + 1)_a 3^a of every CSR entry (0..26 for
-    a 6+12 bond; the caller's entries are lattice bonds, |g_j - g_i| <= 1 per axis)."""
-    out = np.empty(neighbours.shape[0], np.int8)
-    for i in range(indptr.shape[0] - 1):
+def _offset_codes(grid_index, indptr, neighbours, out, lo, hi):  # pragma: no cover - compiled
+    for i in range(lo, hi):
         for e in range(indptr[i], indptr[i + 1]):
             j = neighbours[e]
             out[e] = (
@@ -309,32 +309,74 @@ def offset_codes(grid_index, indptr, neighbours):  # pragma: no cover - compiled
                 + 3 * (grid_index[j, 1] - grid_index[i, 1] + 1)
                 + 9 * (grid_index[j, 2] - grid_index[i, 2] + 1)
             )
+
+
+def offset_codes(grid_index, indptr, neighbours) -> np.ndarray:
+    """(nnz,) int8 lattice offset code sum_a (g_j - g_i + 1)_a 3^a of every CSR entry (0..26 for
+    a 6+12 bond; the caller's entries are lattice bonds, |g_j - g_i| <= 1 per axis; threads)."""
+    out = np.empty(neighbours.shape[0], np.int8)
+    workers.run_items(_offset_codes, indptr.shape[0] - 1, grid_index, indptr, neighbours, out)
     return out
+
+
+@njit(**_INLINE)
+def _box_fraction(c0, c1, c2, lo, hi, fixed, value, corners, sub, tol, p):  # pragma: no cover - compiled
+    """Fraction of the cell centred at (c0, c1, c2) in the box [lo, hi]: 1 if its ``corners`` are
+    all inside (no tolerance), else the share of its ``sub`` points inside within ``tol``; axes
+    with ``fixed`` take ``value`` (``p``: a (3,) work array)."""
+    inside = True
+    for c in range(corners.shape[0]):
+        p[0] = value[0] if fixed[0] else c0 + corners[c, 0]
+        p[1] = value[1] if fixed[1] else c1 + corners[c, 1]
+        p[2] = value[2] if fixed[2] else c2 + corners[c, 2]
+        for a in range(3):
+            if not (p[a] >= lo[a] - 0.0 and p[a] <= hi[a] + 0.0):
+                inside = False
+    if inside:
+        return 1.0
+    hits = 0
+    for c in range(sub.shape[0]):
+        ok = True
+        p[0] = value[0] if fixed[0] else c0 + sub[c, 0]
+        p[1] = value[1] if fixed[1] else c1 + sub[c, 1]
+        p[2] = value[2] if fixed[2] else c2 + sub[c, 2]
+        for a in range(3):
+            if not (p[a] >= lo[a] - tol and p[a] <= hi[a] + tol):
+                ok = False
+        if ok:
+            hits += 1
+    return hits / sub.shape[0]
 
 
 @njit(**_OPT)
 def _box_cell_fraction(centres, lo, hi, fixed, value, corners, sub, tol, out, first, last):  # pragma: no cover
     p = np.empty(3)
     for i in range(first, last):
-        inside = True
-        for c in range(corners.shape[0]):
-            for a in range(3):
-                p[a] = value[a] if fixed[a] else centres[i, a] + corners[c, a]
-            for a in range(3):
-                if not (p[a] >= lo[a] - 0.0 and p[a] <= hi[a] + 0.0):
-                    inside = False
-        if inside:
-            continue
-        hits = 0
-        for c in range(sub.shape[0]):
-            ok = True
-            for a in range(3):
-                p[a] = value[a] if fixed[a] else centres[i, a] + sub[c, a]
-                if not (p[a] >= lo[a] - tol and p[a] <= hi[a] + tol):
-                    ok = False
-            if ok:
-                hits += 1
-        out[i] = hits / sub.shape[0]
+        out[i] = _box_fraction(centres[i, 0], centres[i, 1], centres[i, 2], lo, hi, fixed, value, corners, sub, tol, p)
+
+
+@njit(**_OPT)
+def _box_bond_weights(
+    indptr, nb, frac, pos, lo, hi, fixed, value, corners, sub, tol, out, first, last
+):  # pragma: no cover
+    p = np.empty(3)
+    for i in range(first, last):
+        for e in range(indptr[i], indptr[i + 1]):
+            j = nb[e]
+            if frac[i] < 1.0 or frac[j] < 1.0:
+                c0, c1, c2 = 0.5 * (pos[i, 0] + pos[j, 0]), 0.5 * (pos[i, 1] + pos[j, 1]), 0.5 * (pos[i, 2] + pos[j, 2])
+                out[e] = _box_fraction(c0, c1, c2, lo, hi, fixed, value, corners, sub, tol, p)
+            else:
+                out[e] = 1.0
+
+
+def box_bond_weights(indptr, neighbours, frac, pos, box, corners, sub, tol) -> np.ndarray:
+    """(nnz,) :func:`_box_fraction` of each bond's midpoint cell where an end's cell is partial
+    (``frac`` < 1), else 1; ``box``: (lo, hi, fixed, value) (threads)."""
+    out = np.empty(neighbours.shape[0])
+    args = (indptr, neighbours, frac, pos, *box, corners, sub, tol, out)
+    workers.run_items(_box_bond_weights, indptr.shape[0] - 1, *args)
+    return out
 
 
 def box_cell_fraction(centres, lo, hi, fixed, value, corners, sub, tol) -> np.ndarray:
@@ -370,6 +412,7 @@ def bond_counts(lattice, keep, rows=None, tol: float | None = None) -> np.ndarra
 
 __all__ = [
     "bond_counts",
+    "box_bond_weights",
     "box_cell_fraction",
     "csr_bond_vectors",
     "csr_neighbours",
@@ -377,7 +420,7 @@ __all__ = [
     "fit_determinants",
     "fit_sums",
     "half_square_row_sums",
-    "masked_int32",
+    "kept_int32",
     "morton_key_loop",
     "neighbour_table",
     "offset_codes",

@@ -84,7 +84,7 @@ class ParticleRegion:
         # the explicit off-diagonal dashpot of an inclined viscous surface (boundaries.dashpot)
         self.force_terms: list = []
         # rock bonds: all lattice bonds except those cut by joints (rock_mask False)
-        from dlsm_plugin.lattice.kernels import masked_int32, row_counts
+        from dlsm_plugin.lattice.kernels import kept_int32, row_counts
 
         keep = np.ones(lattice.neighbours.shape[0], bool) if rock_mask is None else rock_mask
         counts = row_counts(lattice.indptr, keep)
@@ -92,7 +92,12 @@ class ParticleRegion:
         np.cumsum(counts, out=self.indptr[1:])
         if n >= 2**31:
             raise ValueError(f"{n} particles: at most 2**31 - 1 (bond neighbours are int32)")
-        self.nbr = masked_int32(np.asarray(lattice.neighbours, np.int64), np.asarray(keep, np.bool_))
+        self.nbr = kept_int32(
+            np.asarray(lattice.indptr, np.int64),
+            self.indptr,
+            np.asarray(lattice.neighbours, np.int64),
+            np.asarray(keep, np.bool_),
+        )
         # alpha = sum(l^2)/V (Eq 3) of the intact lattice: joint-cut bonds still count.
         self.alpha = lattice.alpha()
         self._keep = keep
