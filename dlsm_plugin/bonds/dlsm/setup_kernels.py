@@ -180,6 +180,9 @@ def _stencil_class_keys(
     fb = f.view(np.uint64)
     seen = np.zeros(18, np.bool_)
     s = np.empty(3, np.int64)
+    # the last words hashed per direction and their hashes (rows of one class repeat them)
+    memo = np.zeros((18, 4), np.uint64)
+    known = np.zeros(18, np.bool_)
     for p in range(lo, hi):
         for a in range(3):
             s[a] = (gi0[p, a] > 0) + (gi0[p, a] < ext[a] - 1)
@@ -204,11 +207,17 @@ def _stencil_class_keys(
             f[1] = np.float64(ks[e])
             if np.isnan(f[0]) or np.isnan(f[1]):
                 flag[p] = 1
-            w[0] = np.uint64(k)
-            w[1] = fb[0]
-            w[2] = fb[1]
-            acc += hash_row(w, seed1, K, False)
-            acc2 += hash_row(w, seed2, K, True)
+            if not (known[k] and memo[k, 0] == fb[0] and memo[k, 1] == fb[1]):
+                w[0] = np.uint64(k)
+                w[1] = fb[0]
+                w[2] = fb[1]
+                memo[k, 0] = fb[0]
+                memo[k, 1] = fb[1]
+                memo[k, 2] = hash_row(w, seed1, K, False)
+                memo[k, 3] = hash_row(w, seed2, K, True)
+                known[k] = True
+            acc += memo[k, 2]
+            acc2 += memo[k, 3]
         h[p] = acc
         h2[p] = acc2
 
