@@ -140,8 +140,12 @@ def morton_order(ijk: np.ndarray) -> np.ndarray:
     """Permutation sorting distinct integer coordinates along a Z-order curve (21 bits per axis).
     Nodes less than 2^21 apart along every axis have distinct keys: then any sort gives the stable
     sort's permutation (the faster one runs); else the stable one (equal keys in input order)."""
-    base = ijk.min(axis=0)
-    unique = ijk.shape[0] == 0 or bool(np.all(ijk.max(axis=0) - base < 2**21))
+    from dlsm_plugin.lattice.kernels import index_bounds
+
+    if ijk.shape[0] == 0:
+        return np.zeros(0, np.int64)
+    base, top = index_bounds(ijk)
+    unique = bool(np.all(top - base < 2**21))
     return np.argsort(morton_keys(ijk, base), kind=None if unique else "stable")
 
 
@@ -316,7 +320,7 @@ def cubic_lattice(
             (:mod:`dlsm_plugin.parallel.partition`). Everything else (weights, volumes, periodic
             images) is that of the whole domain's lattice.
     """
-    from dlsm_plugin.lattice.kernels import csr_neighbours, neighbour_table
+    from dlsm_plugin.lattice.kernels import csr_neighbours, index_bounds, neighbour_table
 
     d = require_range("lattice.diameter", diameter, 0.0, None)
     rot = rotation_z(require_range("lattice.rotation_deg", rotation_deg, -360.0, 360.0))
@@ -360,8 +364,8 @@ def cubic_lattice(
     n = ijk.shape[0]
 
     # Dense lookup grid from lattice index to particle index.
-    base = ijk.min(axis=0)
-    ext = ijk.max(axis=0) - base + 1
+    base, top = index_bounds(ijk)
+    ext = top - base + 1
     lookup = np.full(tuple(ext), -1, dtype=np.int64)
     rel = ijk - base
     lookup[rel[:, 0], rel[:, 1], rel[:, 2]] = np.arange(n)

@@ -81,6 +81,26 @@ def csr_neighbours(lookup, rel, offsets) -> tuple[np.ndarray, np.ndarray]:
 
 
 @njit(**_OPT)
+def _index_bounds(ijk):  # pragma: no cover - compiled
+    lo = ijk[0].copy()
+    hi = ijk[0].copy()
+    for i in range(1, ijk.shape[0]):
+        for a in range(ijk.shape[1]):
+            v = ijk[i, a]
+            if v < lo[a]:
+                lo[a] = v
+            elif v > hi[a]:
+                hi[a] = v
+    return lo, hi
+
+
+def index_bounds(ijk) -> tuple[np.ndarray, np.ndarray]:
+    """(min, max) over the rows of an (n, k) integer array, n > 0 (``ijk.min(axis=0)``,
+    ``ijk.max(axis=0)`` in one pass)."""
+    return _index_bounds(np.ascontiguousarray(ijk))
+
+
+@njit(**_OPT)
 def _morton_keys(ijk, base, out, lo, hi):  # pragma: no cover - compiled
     one = np.uint64(1)
     for i in range(lo, hi):
@@ -420,6 +440,7 @@ __all__ = [
     "fit_determinants",
     "fit_sums",
     "half_square_row_sums",
+    "index_bounds",
     "kept_int32",
     "morton_key_loop",
     "neighbour_table",

@@ -281,18 +281,16 @@ def rayleigh(region, u: np.ndarray) -> float:
     return -dot(region, x, f) / den if den > 0 else 0.0
 
 
-def alternating_modes(region) -> list[np.ndarray]:
+def alternating_modes(region):
     """The lattice's alternating modes u_p = (-1)^(g_a) r_a (g the grid index, r_a the lattice axis
-    a in global axes), a = 0, 1, 2: the top of the regular lattice's spectrum (12 kn / m for the
-    paper's springs). Deterministic per particle."""
+    a in global axes), a = 0, 1, 2, one at a time: the top of the regular lattice's spectrum
+    (12 kn / m for the paper's springs). Deterministic per particle."""
     lat = region.lattice
     g = np.asarray(lat.grid_index, np.int64)
     rot = np.asarray(lat.rotation, np.float64)
-    modes = []
     for a in range(3):
-        s = 1.0 - 2.0 * (g[:, a] & 1)
-        modes.append((s[:, None] * rot[:, a][None, :]).ravel())
-    return modes
+        odd = (g[:, a] & 1).astype(bool)[:, None]
+        yield np.where(odd, -rot[:, a][None, :], rot[:, a][None, :]).ravel()  # (+-1) r_a, exactly
 
 
 def lower_bound(region) -> tuple[float, np.ndarray | None]:

@@ -786,8 +786,10 @@ def stencil_plan(
     gi = np.ascontiguousarray(np.asarray(grid_index, np.int64))
     n = gi.shape[0]
     d = float(diameter)
-    lo = gi.min(axis=0)
-    ext = gi.max(axis=0) - lo + 1
+    from dlsm_plugin.lattice.kernels import index_bounds
+
+    lo, top = index_bounds(gi) if n else (np.zeros(3, np.int64), np.full(3, -1, np.int64))
+    ext = top - lo + 1
     nx, ny, nz = (int(v) for v in ext)
     if n != nx * ny * nz:
         raise ValueError(f"stencil path: {n} particles do not fill the {nx}x{ny}x{nz} grid box")
