@@ -1,39 +1,53 @@
-"""Set-up speed per stage of a large box model (issue 12, "Large models"), in us per particle.
+"""Set-up speed and peak memory per stage of a large box model (issue 12, "Large models").
 
     .venv/bin/python benchmarks/setup_speed.py [--d 2e-3] [--repeat 3] [--shear hybrid]
+    .venv/bin/python benchmarks/setup_speed.py --d 1e-3 --memory [--steps 20]
+    .venv/bin/python benchmarks/setup_speed.py --d 1e-3 --compare /path/to/other/checkout . [--memory]
 
 The box of the issue (0.1 x 0.2 x 0.1 m, the paper's rock, a 100 kHz half-sine from ymax, the other
-five faces viscous; d = 1 mm gives 2.05e6 particles, d = 2 mm 2.6e5), built by
-:func:`dlsm_plugin.solver.build.build_particles` with its stage timings (lattice, joints, region,
-boundaries, formulation, source), then the CSR plan; each stage's median over ``--repeat`` builds,
-in us per owned particle. Then the critical time step (regions/critical_step.py) two ways, side by
-side on the built region: ``dt (bound)``, what ``stable_dt()`` does (the alternating modes'
-Rayleigh quotients, the bound with its sweeps, the iterative estimate only if the slack is over
-10 %), and ``dt (power)``, the iterative estimate alone (Lanczos, power iteration's Krylov form,
-from the bound-weighted start, to a Ritz residual of 1e-4; the former ``stable_dt()`` ran plain
-power iteration, up to 200 iterations); neither is in the total.
+five faces viscous; d = 1 mm gives 2.05e6 particles, d = 2 mm 2.6e5).
+
+Speed (default): :func:`dlsm_plugin.solver.build.build_particles` with its stage timings (lattice,
+joints, region, boundaries, formulation, source), then the plan of the run's force path; each
+stage's median over ``--repeat`` builds, in us per owned particle. Then the critical time step
+(regions/critical_step.py) two ways on the built region: ``dt (bound)``, what ``stable_dt()`` does
+(the alternating modes' Rayleigh quotients, the bound with its sweeps, Lanczos only if the slack
+is over 10 %; in the total), and ``dt (power)``, Lanczos alone from the bound-weighted start to a
+Ritz residual of 1e-4 (not in the total).
+
+Memory (``--memory``): what ``dlsm run`` does, in this process after a small warm-up model:
+``Simulation(scene)`` (build, plan, critical step, probes, integrator) and ``--steps`` steps,
+with the resident set size (VmRSS) after each stage and its peak (VmHWM) during it: the peak is
+reset at every stage boundary (``/proc/self/clear_refs``), so each stage's figure is its own and
+the largest of them is the peak of the whole run, warm-up and import excluded only in so far as
+they are below it. Per particle in B and kB (1000 B).
+
+``--compare A B ...``: the same measurements (``--json``) in fresh subprocesses with
+``PYTHONPATH`` set to each checkout in turn, alternating A, B, A, B, ... for ``--repeat`` rounds (one
+build each), so a shared machine's load hits every tree alike; medians per tree.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
-
-from dlsm_plugin.regions.particles import ParticleRegion
-from dlsm_plugin.scene.parse import parse_scene
-from dlsm_plugin.solver.build import build_particles, scene_geometry
 
 STAGES = ("lattice", "joints", "region", "boundaries", "formulation", "source", "plan")
 DT_STAGES = ("dt (bound)", "dt (power)")
 
 
-def box_scene(d: float, shear: str = "hybrid") -> dict:
-    """The issue's box scene at spacing ``d``."""
+def box_scene(d: float, shear: str = "hybrid", path: str = "auto") -> dict:
+    """The issue's box scene at spacing ``d`` (``[solver] path``: the force path)."""
     faces = ("xmin", "xmax", "ymin", "zmin", "zmax")
     return {
+        "solver": {"path": path},
         "material": {"density": 2120.0, "youngs_modulus": 27.878e9, "poisson_ratio": 0.2987},
         "lattice": {"kind": "cubic", "diameter": d, "shear": shear},
         "domain": {"box": [[0, 0, 0], [0.1, 0.2, 0.1]], "reduce": False},
@@ -43,10 +57,11 @@ def box_scene(d: float, shear: str = "hybrid") -> dict:
     }
 
 
-def timed_build(scene) -> tuple[dict, ParticleRegion]:
+def timed_build(scene) -> tuple[dict, object]:
     """(seconds per stage, region): :func:`build_particles` with its stage timings, then the plan,
     then the two critical-step estimates (``t["step"]``: the CriticalStep of ``stable_dt()``)."""
     from dlsm_plugin.regions import critical_step as cs
+    from dlsm_plugin.solver.build import build_particles, scene_geometry
 
     t: dict = {}
     region = build_particles(scene, scene_geometry(scene), timings=t)
@@ -64,37 +79,185 @@ def timed_build(scene) -> tuple[dict, ParticleRegion]:
     return t, region
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--d", type=float, default=2e-3, help="particle spacing [m] (1e-3: 2.05e6 particles)")
-    ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--shear", default="hybrid")
-    args = ap.parse_args(argv)
-    scene = parse_scene(box_scene(args.d, args.shear))
-    timed_build(parse_scene(box_scene(0.01, args.shear)))  # compile / warm the caches
-    runs = []
-    n = 0
-    for _ in range(args.repeat):
+def speed(d: float, repeat: int, shear: str) -> dict:
+    """Median seconds per stage over ``repeat`` builds, the particle count and the critical step."""
+    from dlsm_plugin.scene.parse import parse_scene
+
+    scene = parse_scene(box_scene(d, shear))
+    timed_build(parse_scene(box_scene(0.01, shear)))  # compile / warm the caches
+    runs, n = [], 0
+    for _ in range(repeat):
         t, region = timed_build(scene)
         n = region.n_owned
         runs.append(t)
         del region
-    print(f"{n} particles, d = {args.d:g} m, shear = {args.shear}, load {os.getloadavg()[0]:.2f}")
-    total = 0.0
-    for s in STAGES:
-        med = float(np.median([r[s] for r in runs]))
-        total += med
-        print(f"  {s:12s} {1e6 * med / n:7.2f} us/particle  ({med:.2f} s)")
-    print(f"  {'total':12s} {1e6 * total / n:7.2f} us/particle  ({total:.2f} s)")
-    for s in DT_STAGES:
-        med = float(np.median([r[s] for r in runs]))
-        print(f"  {s:12s} {1e6 * med / n:7.2f} us/particle  ({med:.2f} s)")
     step, (lam, its) = runs[-1]["step"], runs[-1]["power"]
+    return {
+        "particles": n,
+        "seconds": {s: float(np.median([r[s] for r in runs])) for s in STAGES + DT_STAGES},
+        "critical_step": step.summary() | {"dt": step.dt},
+        "lanczos": {"iterations": its, "lambda": lam},
+    }
+
+
+class _Peaks:
+    """Per stage: resident set size at its end and its peak (VmHWM, reset at every mark)."""
+
+    def __init__(self):
+        self.rows: list[tuple[str, int, int, float]] = []
+        self.t0 = time.perf_counter()
+        self.reset = self._can_reset()
+
+    @staticmethod
+    def _status(key: str) -> int:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith(key):
+                    return int(line.split()[1]) * 1024
+        return 0
+
+    @staticmethod
+    def _can_reset() -> bool:
+        try:
+            with open("/proc/self/clear_refs", "w") as f:
+                f.write("5")
+            return True
+        except OSError:
+            return False
+
+    def mark(self, stage: str) -> None:
+        t = time.perf_counter()
+        self.rows.append((stage, self._status("VmRSS:"), self._status("VmHWM:"), t - self.t0))
+        if self.reset:
+            self._can_reset()
+        self.t0 = time.perf_counter()
+
+
+def memory(d: float, steps: int, shear: str, path: str = "auto") -> dict:
+    """Resident and peak memory per stage of ``Simulation(scene)`` and ``steps`` steps (``dlsm run``)."""
+    from dlsm_plugin.regions import critical_step as cs
+    from dlsm_plugin.regions.particles import ParticleRegion
+    from dlsm_plugin.scene.parse import parse_scene
+    from dlsm_plugin.solver import build
+    from dlsm_plugin.solver.simulation import Simulation
+
+    Simulation(parse_scene(box_scene(0.01, shear))).run(stop_after_steps=2)  # compile / warm
+    peaks = _Peaks()
+
+    class Stages(build._Stages):
+        def mark(self, stage):
+            super().mark(stage)
+            peaks.mark(stage)
+
+    stages, rebuild, critical = build._Stages, ParticleRegion.rebuild_plan, cs.critical_step
+
+    def rebuild_plan(region):
+        peaks.mark("dt: before the plan")
+        rebuild(region)
+        peaks.mark("plan")
+
+    def critical_step(*a, **k):
+        step = critical(*a, **k)
+        peaks.mark("dt: after the plan")
+        return step
+
+    build._Stages, ParticleRegion.rebuild_plan, cs.critical_step = Stages, rebuild_plan, critical_step  # type: ignore[method-assign]
+    try:
+        peaks.mark("start")
+        sim = Simulation(parse_scene(box_scene(d, shear, path)))
+        peaks.mark("probes, integrator")
+        result = sim.run(stop_after_steps=steps)
+        peaks.mark(f"{steps} steps")
+    finally:
+        build._Stages, ParticleRegion.rebuild_plan, cs.critical_step = stages, rebuild, critical  # type: ignore[method-assign]
+    n = sim.region.n_owned
+    stages = [{"stage": s, "rss": rss, "peak": hwm, "seconds": sec} for s, rss, hwm, sec in peaks.rows]
+    peak = max(r["peak"] for r in stages[1:])
+    return {
+        "particles": n,
+        "path": result.summary["path"],
+        "stages": stages,
+        "peak": peak,
+        "peak_per_particle": peak / n,
+        "peak_reset": peaks.reset,
+        "critical_step": result.summary["critical_step"],
+    }
+
+
+def print_speed(r: dict, label: str = "") -> None:
+    n, sec = r["particles"], r["seconds"]
+    total = sum(sec[s] for s in STAGES + ("dt (bound)",))
+    print(f"{label}{n} particles")
+    for s in STAGES + DT_STAGES:
+        print(f"  {s:12s} {1e6 * sec[s] / n:7.2f} us/particle  ({sec[s]:.2f} s)")
+    print(f"  {'total':12s} {1e6 * total / n:7.2f} us/particle  ({total:.2f} s; build, plan and dt (bound))")
+    c = r["critical_step"]
     print(
-        f"  stable_dt: method {step.method}, slack {step.slack:.4f}, sweeps {step.sweeps}, "
-        f"lambda_bound {step.lambda_bound:.6g}, lambda_lower {step.lambda_lower:.6g}; "
-        f"Lanczos alone: {its} iterations, 1.02 lambda {1.02 * lam:.6g}"
+        f"  stable_dt: method {c['method']}, slack {c['slack']:.4f}, sweeps {c['sweeps']}, "
+        f"iterations {c['iterations']}, lambda_bound {c['lambda_bound']:.6g}, dt {c['dt']:.6g} s; "
+        f"Lanczos alone: {r['lanczos']['iterations']} iterations"
     )
+
+
+def print_memory(r: dict, label: str = "") -> None:
+    n = r["particles"]
+    print(f"{label}{n} particles, path {r['path']} (peak {'per stage' if r['peak_reset'] else 'so far'})")
+    for s in r["stages"]:
+        print(
+            f"  {s['stage']:20s} resident {s['rss'] / 1e9:6.3f} GB  peak {s['peak'] / 1e9:6.3f} GB "
+            f"({s['peak'] / n:6.0f} B/particle)  {s['seconds']:6.2f} s"
+        )
+    print(f"  peak of the run {r['peak'] / 1e9:.3f} GB = {r['peak_per_particle'] / 1000:.3f} kB per particle")
+
+
+def compare(trees: list[str], argv: list[str], repeat: int, mem: bool) -> dict:
+    """This script's measurement (``--json``, one build) per tree in fresh processes, alternating."""
+    out: dict = {t: [] for t in trees}
+    script = str(Path(__file__).resolve())
+    for _ in range(repeat):
+        for t in trees:
+            env = dict(os.environ, PYTHONPATH=str(Path(t).resolve()))
+            cmd = [sys.executable, script, *argv, "--repeat", "1", "--json"] + (["--memory"] if mem else [])
+            p = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
+            out[t].append(json.loads(p.stdout.strip().splitlines()[-1]) | {"load": os.getloadavg()[0]})
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--d", type=float, default=2e-3, help="particle spacing [m] (1e-3: 2.05e6 particles)")
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--shear", default="hybrid")
+    ap.add_argument("--memory", action="store_true", help="peak memory per stage of the dlsm run path")
+    ap.add_argument("--steps", type=int, default=20, help="--memory: steps run after the build")
+    ap.add_argument("--path", default="auto", help="--memory: [solver] path of the run (auto, csr, stencil)")
+    ap.add_argument("--compare", nargs="+", metavar="TREE", help="checkouts to measure alternately")
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    args = ap.parse_args(argv)
+    if args.compare:
+        own = ["--d", str(args.d), "--shear", args.shear, "--steps", str(args.steps), "--path", args.path]
+        res = compare(args.compare, own, args.repeat, args.memory)
+        for t, runs in res.items():
+            print(f"{t} (loads {', '.join(f'{r["load"]:.1f}' for r in runs)}):")
+            if args.memory:
+                for r in runs:
+                    print_memory(r)
+            else:
+                n = runs[0]["particles"]
+                med = {s: float(np.median([r["seconds"][s] for r in runs])) for s in STAGES + DT_STAGES}
+                print_speed({**runs[-1], "seconds": med}, f"  medians of {len(runs)}: ")
+                total = [sum(r["seconds"][s] for s in STAGES + ("dt (bound)",)) for r in runs]
+                print(f"  totals: {', '.join(f'{1e6 * x / n:.2f}' for x in total)} us/particle")
+        if args.json:
+            print(json.dumps(res))
+        return 0
+    r = memory(args.d, args.steps, args.shear, args.path) if args.memory else speed(args.d, args.repeat, args.shear)
+    if args.json:
+        print(json.dumps(r))
+    elif args.memory:
+        print_memory(r, f"load {os.getloadavg()[0]:.2f}: ")
+    else:
+        print_speed(r, f"d = {args.d:g} m, shear = {args.shear}, load {os.getloadavg()[0]:.2f}: ")
     return 0
 
 

@@ -48,67 +48,89 @@ def _entry_keys(X, nbr, kn, ks, rows, src, q):
     return key.T
 
 
+@njit(cache=True, inline="always")
+def _entry_words(X, i, j, kn_e, ks_e, q, key):  # pragma: no cover - compiled
+    """key (5 float64) = the :func:`_entry_keys` words of the entry i -> j: dx snapped to
+    multiples of q, kn, ks; -0 as +0."""
+    for c in range(3):
+        key[c] = X[j, c] - X[i, c]
+        if q > 0.0:
+            key[c] = np.rint(key[c] / q) * q
+    key[3] = kn_e
+    key[4] = ks_e
+    for c in range(5):
+        if key[c] == 0.0:
+            key[c] = 0.0
+
+
 @njit(cache=True, nogil=True)
-def _entry_hashes(X, indptr, nbr, kn, ks, perm, pinv, alias, ip, q, K):  # pragma: no cover - compiled
-    """(plan neighbour, hash, second hash) of every plan entry, plan order: the :func:`_entry_keys`
-    words (dx snapped to multiples of q, kn, ks; -0 as +0) through ``setup_kernels.hash_row``.
+def _entry_hashes(X, indptr, nbr, kn, ks, perm, pinv, alias, ip, q, K, uh, nb, h, et):  # pragma: no cover - compiled
+    """Every plan entry (plan order) by its words' hash (``setup_kernels.hash_row``): with ``uh``
+    empty, its plan neighbour into ``nb`` and its hash into ``h``; else its type into ``et`` (the
+    hash's index in the sorted unique ``uh``), returning (the last entry of each type, whether a
+    second hash agrees within every type). Equal words repeat row after row (a row's k-th entry
+    of a lattice), so the last words and hashes of every entry slot are kept.
 
     The neighbour is ``pinv[alias[j]]``: a folded periodic image j reads its master alias[j], while
     dx stays the image's X_j - X_i."""
-    nnz = ip[ip.shape[0] - 1]
-    nb = np.empty(nnz, np.int64)
-    h = np.empty(nnz, np.uint64)
-    h2 = np.empty(nnz, np.uint64)
+    types = uh.shape[0] > 0
+    last = np.full(uh.shape[0], -1, np.int64)
+    h2_of = np.zeros(uh.shape[0], np.uint64)
+    agree = True
     key = np.empty(5)
     w = key.view(np.uint64)
+    memo = np.zeros((64, 7), np.uint64)
+    known = np.zeros(64, np.bool_)
     for a in range(perm.shape[0]):
         i = perm[a]
         for k in range(ip[a + 1] - ip[a]):
             src = indptr[i] + k
             j = nbr[src]
             e = ip[a] + k
-            nb[e] = pinv[alias[j]]
-            for c in range(3):
-                key[c] = X[j, c] - X[i, c]
-                if q > 0.0:
-                    key[c] = np.rint(key[c] / q) * q
-            key[3] = kn[src]
-            key[4] = ks[src]
+            _entry_words(X, i, j, kn[src], ks[src], q, key)
+            m = min(k, 63)
+            hit = known[m]
             for c in range(5):
-                if key[c] == 0.0:
-                    key[c] = 0.0
-            h[e] = hash_row(w, np.uint64(0x243F6A8885A308D3), K, False)
-            h2[e] = hash_row(w, np.uint64(0x13198A2E03707344), K, True)
-    return nb, h, h2
-
-
-@njit(cache=True, nogil=True)
-def _type_ids(uh, h, h2):  # pragma: no cover - compiled
-    """(type of each entry: its hash's index in the sorted unique ``uh``, the last entry of each
-    type, whether the second hashes ``h2`` agree within every type)."""
-    nnz = h.shape[0]
-    et = np.searchsorted(uh, h)
-    first = np.empty(uh.shape[0], np.int64)
-    for e in range(nnz):
-        first[et[e]] = e
-    agree = True
-    for e in range(nnz):
-        if h2[e] != h2[first[et[e]]]:
-            agree = False
-    return et.astype(np.int64), first, agree
+                hit = hit and memo[m, c] == w[c]
+            if not hit:
+                for c in range(5):
+                    memo[m, c] = w[c]
+                memo[m, 5] = hash_row(w, np.uint64(0x243F6A8885A308D3), K, False)
+                memo[m, 6] = hash_row(w, np.uint64(0x13198A2E03707344), K, True)
+                known[m] = True
+            if not types:
+                nb[e] = pinv[alias[j]]
+                h[e] = memo[m, 5]
+                continue
+            t = np.searchsorted(uh, memo[m, 5])
+            et[e] = t
+            if last[t] < 0:
+                h2_of[t] = memo[m, 6]
+            elif memo[m, 6] != h2_of[t]:
+                agree = False
+            last[t] = e
+    return last, agree
 
 
 def _bond_types(X, indptr, nbr, kn, ks, perm, pinv, alias, ip, q):
     """(plan neighbour index, type id per entry (0-based), unique keys (nt, 5): dx, kn, ks).
 
     Entries are grouped by a 64-bit hash of their key; a second, independent 64-bit hash must
-    agree within every group (a collision of both for two different keys: ~nt^2 2^-128).
+    agree within every group (a collision of both for two different keys: ~nt^2 2^-128). Two
+    passes (hashes, then types): one (nnz,) array of hashes at a time; neighbours and types are
+    int32 where the counts allow (the plan's arrays made of them are int64).
     """
-    nnz = int(ip[-1])
-    nb, h, h2 = _entry_hashes(X, indptr, nbr, kn, ks, perm, pinv, alias, ip, q, WORD_MULTIPLIERS)
-    s = np.sort(h)
-    uh = s[np.concatenate([[True], s[1:] != s[:-1]])] if nnz else s
-    et, first, agree = _type_ids(uh, h, h2)  # first: one entry of each type
+    nnz, n = int(ip[-1]), X.shape[0]
+    small = np.int32 if max(n, nnz) < 2**31 else np.int64
+    args = (X, indptr, nbr, kn, ks, perm, pinv, alias, ip, q, WORD_MULTIPLIERS)
+    nb, h, et = np.empty(nnz, small), np.empty(nnz, np.uint64), np.empty(nnz, small)
+    _entry_hashes(*args, np.zeros(0, np.uint64), nb, h, et)
+    h.sort()
+    uh = h[np.concatenate([[True], h[1:] != h[:-1]])] if nnz else h
+    del h
+    if not nnz:
+        return nb, et, np.zeros((0, 5))
+    first, agree = _entry_hashes(*args, uh, nb, np.zeros(0, np.uint64), et)  # first: one entry of each type
     if not agree:  # pragma: no cover
         raise RuntimeError("bond-type hash collision")
     a_of = np.searchsorted(ip, first, side="right") - 1
@@ -192,9 +214,12 @@ def _build_runs(ip, nb, et, opp, n, nslot):
     """
     cnt = np.diff(ip)
     slow = cnt > 64
-    P = np.zeros((n, nslot), np.int64)
-    M = np.zeros((n, nslot), np.int64)
-    Tt = np.zeros((n, nslot), np.int64)
+    # int32 while every row is compared with the next (offsets < n, types < nnz: checked); the
+    # runs' slots come out as int64
+    small = np.int32 if max(n, int(ip[-1])) < 2**31 else np.int64
+    P = np.zeros((n, nslot), small)
+    M = np.zeros((n, nslot), small)
+    Tt = np.zeros((n, nslot), small)
     L = np.zeros((n, nslot), bool)
     _row_slots(ip, nb, et, opp, slow, P, M, Tt, L)
     fast = ~slow & (cnt > 0)  # rows without bonds (ghost images) are in no run
@@ -211,9 +236,9 @@ def _build_runs(ip, nb, et, opp, n, nslot):
     return (
         starts,
         stops,
-        P[starts].reshape(-1),
-        M[starts].reshape(-1),
-        Tt[starts].reshape(-1),
+        P[starts].reshape(-1).astype(np.int64),
+        M[starts].reshape(-1).astype(np.int64),
+        Tt[starts].reshape(-1).astype(np.int64),
         L[starts].reshape(-1),
         np.flatnonzero(slow),
     )
@@ -227,7 +252,7 @@ def _merge_round_off(et, uniq, tol):
     not, and a bond and its opposite no longer pair (their rows fall back to the scalar kernels).
     Such near-duplicates (and their negatives, so opposite bonds stay exact opposites) take the
     bond vector of the lowest type of their group. A plan without near-duplicates is unchanged.
-    Returns (type per entry, unique keys).
+    Returns (type per entry: ``et`` itself, overwritten where types merge; unique keys).
     """
     nt = uniq.shape[0]
     if nt < 2:
@@ -260,7 +285,8 @@ def _merge_round_off(et, uniq, tol):
     keys[:, :3] = canon[label] * sgn[:, None]
     keys[keys == 0.0] = 0.0
     merged, inv = np.unique(keys, axis=0, return_inverse=True)
-    return inv.reshape(-1)[et].astype(np.int64), merged
+    np.take(inv.reshape(-1).astype(et.dtype), et, out=et)  # in place: no second (nnz,) array
+    return et, merged
 
 
 def _own_image_slots_out(s_p, s_m, s_t):
@@ -534,7 +560,7 @@ def plan_csr(
     n = X.shape[0]
     indptr = np.asarray(indptr, np.int64)
     nbr_in = nbr
-    nbr = np.asarray(nbr, np.int64)
+    nbr = np.ascontiguousarray(nbr)  # int32 or int64: read as it is (no (nnz,) int64 copy)
     kn = np.ascontiguousarray(kn)
     ks = np.ascontiguousarray(ks)
     cv = np.zeros(n) if vol is None else np.asarray(vol, np.float64)
@@ -623,7 +649,8 @@ def plan_csr(
     Ainv[perm] = Ainv_plan
     if ghost_c.size:
         Ainv[ghost_c] = Ainv[master_c]
-    Ainv = Ainv[alias]  # folded images: their master's
+    if n_live < n:
+        Ainv = Ainv[alias]  # folded images: their master's
     m = soa_stride(n_live)
     CV = np.zeros(m)
     CV[:n_live] = cv[perm[:n_live]]
@@ -645,8 +672,8 @@ def plan_csr(
             rz=rz,
             slow_rows=slow,
             slow_ip=sip,
-            slow_nb=nb[sidx].copy(),
-            slow_et=et[sidx].copy(),
+            slow_nb=nb[sidx].astype(np.int64),
+            slow_et=et[sidx].astype(np.int64),
             slow_ra=slow_ra,
             ghost=pinv[ghost_c],
             master=pinv[master_c],
