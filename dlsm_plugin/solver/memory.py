@@ -7,8 +7,9 @@
     bonds       CSR bond arrays: neighbour (int64 + int32 copy), boundary weight,
                 float32 kn, ks; 18 entries per particle (both ends of 6 + 12 bonds)  28 B per entry
     plans       the CSR run plan (csr_plan.CSRPlan: bond types, slots, fit matrices)  400 B per particle
-    build       the peak above the kept arrays while building (candidate neighbours,
-                cut-bond work, planning): freed before the time loop            1 880 B per particle
+    build       the peak above the kept arrays while building (planning, the critical step's
+                per-particle arrays): freed before the time loop                   120 B per particle;
+                with joints, their cut-bond work (joints.cut: per-entry arrays)   +750 B per particle
     probes      the probe records: (n_steps // record_every + 1) rows of t and u, v (3) and stress (6)
                 per probe, plus the copy of t in the result                    16 + 96 x probes B per row
     fields      [output] fields_every: one snapshot's arrays (60 B per particle + 24 per vector,
@@ -20,18 +21,20 @@
     total       particles + bonds + plans + max(build, probes + fields) + fem: the build's work
                 arrays are gone before the recorder and the field writer allocate
 
-Measured (float64 state, the 6 + 12 lattice, ``mode = "runs"`` plans): boxes of 2.05e5 (58^3,
-aligned and rotated 45 deg, with 0, 1 and 3 joints) and 5.3e5 and 1.03e6 particles (aligned), and a
-gmsh box of 2.05e5 and 1.03e6 particles, each built in a fresh process after a small warm-up build
+Measured (float64 state, the 6 + 12 lattice, ``mode = "runs"`` plans): boxes of 2.05e5 (59^3,
+aligned and rotated 45 deg, with 0, 1 and 3 joints; hybrid, paper and volumetric formulations),
+5.3e5 and 1.03e6 particles (aligned), each built in a fresh process after a small warm-up build
 (numba compiled), with :func:`dlsm_plugin.solver.build.build_region` followed by a
-:class:`~dlsm_plugin.solver.integrator.CentralDifference` and one force evaluation. Kept arrays (the sum of
-``nbytes`` of the lattice's, the ParticleRegion's, its ``_plan``'s and the integrator's arrays), with
-the paper's shear springs: 1 003-1 031 B per particle (lattice 352-355, region 279-283, plan 245-279,
-integrator 120), 17.5-17.7 CSR entries per particle; with the volumetric shear springs:
-1 078-1 159 B (region 289-292, plan 310-398). Peak: ``tracemalloc`` 2 397-2 472 B (paper) and
-2 922-2 962 B (volumetric), ``resource.getrusage(ru_maxrss)`` above the process before the build
-2 419-2 520 B and 2 932-3 032 B per particle, the same for gmsh and box scenes; the figures above
-give 3 056 B per particle at the peak. Field buffers: ``tracemalloc`` around one
+:class:`~dlsm_plugin.solver.integrator.CentralDifference` and one force evaluation on the csr path.
+Kept arrays (the sum of ``nbytes`` of the lattice's, the ParticleRegion's, its plan's and the
+integrator's arrays): 1 045-1 084 B per particle without joints, 1 240 with three; 17.3-17.7 CSR
+entries per particle. Peak (``VmHWM``, reset before the build, above the resident set before it):
+1 188-1 219 B per particle without joints (any formulation, aligned or rotated; 907 on the stencil
+path, which keeps no CSR plan), 1 326 with one joint, 1 942 with three on the rotated box (the cut
+bonds' per-entry arrays); the figures above give 1 296 B and, with joints, 2 046 B per particle.
+The 2.05e6-particle box of ``benchmarks/setup_speed.py --memory`` (``dlsm run``'s path: build,
+plan, critical step, 20 steps): 1 149 B per particle above the process before it on the csr
+path, 1 013 on the stencil path. Field buffers: ``tracemalloc`` around one
 :meth:`dlsm_plugin.io.fields.ParticleFieldWriter.write` (80-266 B per particle for one to four fields) and
 around ``write_xdmf`` of 10 000 snapshots (3 565 / 4 836 B per snapshot for two / four fields).
 
@@ -65,7 +68,8 @@ PARTICLE_BYTES = 272  # per particle: lattice, region and integrator per-particl
 ENTRY_BYTES = 28  # per CSR bond entry (lattice + region)
 ENTRIES_PER_PARTICLE = 18  # 6 + 12 bonds, both ends
 PLAN_BYTES = 400  # per particle: the CSR run plan
-BUILD_BYTES = 1880  # per particle: the build's peak above the kept arrays
+BUILD_BYTES = 120  # per particle: the build's peak above the kept arrays
+JOINT_BUILD_BYTES = 750  # per particle, with joints: their cut-bond work on top
 RECORD_BYTES = 16  # per probe record: t and its copy in the result
 PROBE_RECORD_BYTES = 96  # per probe and record: u, v (3 each) and stress (6), float64
 FIELD_BASE_BYTES = 60  # per particle: u, v copies of a snapshot step, the mesh arrays
@@ -142,7 +146,7 @@ def estimate_run_memory(scene, n_steps: int | None = None, n_particles: int | No
         "particles": model * n * PARTICLE_BYTES,
         "bonds": model * n * ENTRIES_PER_PARTICLE * ENTRY_BYTES,
         "plans": model * n * PLAN_BYTES,
-        "build": model * n * BUILD_BYTES,
+        "build": model * n * build_bytes(scene),
         "probes": records * (RECORD_BYTES + PROBE_RECORD_BYTES * k),
         "fields": arrays + index,
         "fem": model * sum(float(p.get("bytes", 0.0)) for p in parts),
@@ -163,6 +167,11 @@ def estimate_run_memory(scene, n_steps: int | None = None, n_particles: int | No
         "values": {"lattice.diameter": scene.diameter, "time.duration": scene.time.duration},
     }
     return est
+
+
+def build_bytes(scene) -> float:
+    """The build's peak above the kept arrays, per particle (with the scene's joints' cut-bond work)."""
+    return float(BUILD_BYTES + (JOINT_BUILD_BYTES if getattr(scene, "joints", ()) else 0))
 
 
 def available_memory() -> tuple[float | None, str]:
@@ -246,7 +255,7 @@ def check_fits(estimate: dict, available: float | None = None, where: str = "") 
     if part == "model":
         key, hint = "lattice.diameter", "use a larger lattice.diameter or a smaller domain"
         what = (
-            f"{c['particles']:.3g} particles at {_per_particle_peak()} B each while building"
+            f"{c['particles']:.3g} particles at {_per_particle_peak(estimate):,.0f} B each while building"
             if not c["built"]
             else f"field snapshots of {c['particles']:.3g} particles"
         )
@@ -271,8 +280,9 @@ def check_fits(estimate: dict, available: float | None = None, where: str = "") 
     raise SceneError(key, c["values"][key], f"{needs}, more than the {limit}; {hint}")
 
 
-def _per_particle_peak() -> str:
-    return f"{PARTICLE_BYTES + ENTRY_BYTES * ENTRIES_PER_PARTICLE + PLAN_BYTES + BUILD_BYTES:,}"
+def _per_particle_peak(estimate: dict) -> float:
+    n = estimate["counts"]["particles"]
+    return (estimate["particles"] + estimate["bonds"] + estimate["plans"] + estimate["build"]) / n if n else 0.0
 
 
-__all__ = ["available_memory", "check_fits", "estimate_run_memory", "format_bytes", "section_memory"]
+__all__ = ["available_memory", "build_bytes", "check_fits", "estimate_run_memory", "format_bytes", "section_memory"]

@@ -128,3 +128,53 @@ def test_memory_estimate_matches_a_built_model(side, rotation):
     assert est["counts"]["particles"] == pytest.approx(region.n_particles, rel=0.15)
     assert est["particles"] + est["bonds"] + est["plans"] == pytest.approx(kept, rel=0.2)
     assert est["total"] > kept and set(est) >= {"particles", "bonds", "plans", "probes", "fields", "fem", "total"}
+
+
+PEAK_SCRIPT = """
+import json, sys
+from dlsm_plugin.scene.parse import parse_scene
+from dlsm_plugin.solver.build import build_region
+from dlsm_plugin.solver.integrator import CentralDifference
+from dlsm_plugin.solver.memory import estimate_run_memory
+
+def status(key):
+    with open("/proc/self/status") as f:
+        return next(int(line.split()[1]) * 1024 for line in f if line.startswith(key))
+
+def scene(n):
+    box = [[0, 0, 0], [(n - 1) * 1e-3] * 3]
+    s = {"material": {"density": 2700.0, "youngs_modulus": 50e9, "poisson_ratio": 0.2987},
+         "lattice": {"diameter": 1e-3}, "domain": {"box": box, "reduce": False},
+         "solver": {"path": "csr"}, "time": {"duration": 1e-6}}
+    return parse_scene(s)
+
+CentralDifference(build_region(scene(8)), 1e-9).compute_force()  # compile, warm the allocator
+sc = scene(int(sys.argv[1]))
+before = status("VmRSS:")
+with open("/proc/self/clear_refs", "w") as f:
+    f.write("5")  # VmHWM from here
+region = build_region(sc)
+region.use_path(sc.solver_path)
+CentralDifference(region, 1e-9).compute_force()
+est = estimate_run_memory(sc)
+print(json.dumps({"peak": status("VmHWM:") - before, "estimate": est["total"], "n": region.n_owned}))
+"""
+
+
+def test_memory_estimate_is_just_above_the_measured_peak_of_a_build():
+    # a 59^3 box on the csr path (2.05e5 particles) in a fresh process: its peak resident set
+    # above the process before the build, against the estimate from the scene. The 2e5-1e6 boxes
+    # of the module docstring peak at 0.92-0.94 of it; the allocator's reuse of the warm-up's
+    # memory moves a 2e5 box's figure by a few MB (~2 %), hence the lower bound 0.85
+    import json
+    import os
+    import subprocess
+    import sys
+
+    if not os.access("/proc/self/clear_refs", os.W_OK):
+        pytest.skip("needs /proc/self/clear_refs to reset the peak resident set")
+    env = dict(os.environ, PYTHONPATH=str(TESTS.parent))
+    p = subprocess.run([sys.executable, "-c", PEAK_SCRIPT, "59"], env=env, capture_output=True, text=True, check=True)
+    r = json.loads(p.stdout.strip().splitlines()[-1])
+    assert r["n"] == 59**3
+    assert 0.85 * r["estimate"] <= r["peak"] <= r["estimate"], r
