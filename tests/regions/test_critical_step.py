@@ -296,3 +296,57 @@ def test_run_at_0p99_of_the_bounds_step_is_stable_and_above_the_exact_step_is_no
     # energy conservation bounds |u| by ~sqrt(lambda_max / lambda_min of the start's content)
     assert growth(0.99 * dt_bound, 4000) < 10.0
     assert growth(1.02 * 2 / math.sqrt(lam), 400) > 1e6
+
+
+# ------------------------------------------------------------------ the sweeps
+@pytest.mark.parametrize("periodic", [False, True])
+def test_sweeps_recompute_exactly_the_bounds_that_read_a_moved_weight(periodic, monkeypatch):
+    # a sweep recomputes S and the bound only where they read a moved weight (critical_step._reached);
+    # recomputing every particle instead gives the same floats: nothing else could have changed.
+    # Periodic: a ghost image's weight is its master's, so rows across the periodic sides count
+    if periodic:
+        w, angle = periodic_width(30.0, D)
+        lat = cubic_lattice(Box((0, 0, 0), (w, 12 * D, D)), D, rotation_deg=angle, periodic=(True, False, True))
+        region = ParticleRegion(lat, np.zeros(lat.n_particles, int), [PAPER_ROCK])
+        assert lat.ghost_master.size
+    else:
+        region = cube(n=7, nu=0.3)
+    b1, k1 = cs.particle_bounds(region, 6)
+    every = np.arange(region.n_owned, dtype=np.int64)
+    monkeypatch.setattr(cs, "_reached", lambda *a: (every, every))
+    b2, k2 = cs.particle_bounds(region, 6)
+    assert k1 == k2 >= 2 and np.array_equal(b1, b2)
+
+
+def test_sweeps_lower_the_bound_and_keep_the_best():
+    # squared steps (SWEEP_POWER), then plain ones from the best weights: the max never rises
+    # above that of fewer sweeps, and it ends within a few per cent of lambda_max (a free cube,
+    # whose corners ring above the bulk: the initial weights give 1.3x)
+    region = cube(n=6, nu=0.3)
+    tops = [cs.particle_bounds(region, k)[0].max() for k in range(0, 8)]
+    assert all(b <= a for a, b in zip(tops, tops[1:]))
+    lam = exact_lambda(region)
+    assert tops[0] > 1.2 * lam and tops[-1] < 1.06 * lam
+
+
+def test_reached_particles_are_those_whose_rows_read_a_moved_weight():
+    # the sets of _reached by their definition: p reads w_q if q is p or in p's row (an image as
+    # its master); a random scatter of moved particles on a periodic lattice, so that rows across
+    # the periodic sides decide
+    w, angle = periodic_width(30.0, D)
+    lat = cubic_lattice(Box((0, 0, 0), (w, 10 * D, 2 * D)), D, rotation_deg=angle, periodic=(True, False, True))
+    region = ParticleRegion(lat, np.zeros(lat.n_particles, int), [PAPER_ROCK])
+    no = region.n_owned
+    master = np.concatenate([np.arange(no), lat.ghost_master])
+    rows = np.repeat(np.arange(no), np.diff(region.indptr[: no + 1]))
+    moved = np.random.default_rng(3).random(no) < 0.01
+    reads_w, reads_s = cs._reached(region, region.indptr, region.nbr, moved)
+
+    def reads(flag):
+        out = flag.copy()
+        out[rows[flag[master[region.nbr]]]] = True
+        return out
+
+    once = reads(moved)
+    assert np.array_equal(reads_w, np.flatnonzero(once)) and np.array_equal(reads_s, np.flatnonzero(reads(once)))
+    assert moved.sum() < once.sum() < reads(once).sum() < no
