@@ -11,7 +11,16 @@ import numpy as np
 from dlsm_plugin.cli import main
 from dlsm_plugin.material import PAPER_ROCK
 
-__all__ = ["ROOT", "TESTS", "VALID_SCENE", "column_scene", "run_refused", "stiffness_matrix", "write_toml"]
+__all__ = [
+    "ROOT",
+    "TESTS",
+    "VALID_SCENE",
+    "column_scene",
+    "run_refused",
+    "stiffness_matrix",
+    "with_threads",
+    "write_toml",
+]
 
 #: tests/ (bad_scenes/, gmsh_models.py) and the repository root above it (examples/).
 TESTS = Path(__file__).resolve().parent
@@ -117,3 +126,15 @@ def run_refused(text: str, tmp_path, capsys) -> str:
     assert err.startswith("error: ") and err.count("\n") == 1 and "Traceback" not in err, err
     assert not (tmp_path / "out" / "probes.h5").exists()
     return err
+
+
+def with_threads(k: int, f, *args):
+    """f(*args) with k kernel threads (Numba's setting, which dlsm_plugin.workers follows)."""
+    import numba
+
+    old = numba.get_num_threads()
+    numba.set_num_threads(min(k, numba.config.NUMBA_NUM_THREADS))
+    try:
+        return f(*args)
+    finally:
+        numba.set_num_threads(old)

@@ -5,7 +5,6 @@ per-row kernels give the serial arrays."""
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 import pytest
 
@@ -15,6 +14,7 @@ from dlsm_plugin.bonds.dlsm.hashing import WORD_MULTIPLIERS, hash_words
 from dlsm_plugin.bonds.dlsm.setup_kernels import hash_row
 from dlsm_plugin.scene.parse import parse_scene
 from dlsm_plugin.solver.build import build_particles, scene_geometry
+from tests.support import with_threads
 
 D = 1e-3
 
@@ -32,15 +32,6 @@ def box():
     }
     scene = parse_scene(s)
     return build_particles(scene, scene_geometry(scene))
-
-
-def _threads(k, f, *args):
-    old = numba.get_num_threads()
-    numba.set_num_threads(min(k, numba.config.NUMBA_NUM_THREADS))
-    try:
-        return f(*args)
-    finally:
-        numba.set_num_threads(old)
 
 
 def test_hash_row_is_hash_words():
@@ -69,7 +60,7 @@ def test_stencil_class_hashes_are_the_entries_hash_sums(box):
     np.add.at(ref, rows, hash_words(w, KS._SEED1))
     np.add.at(ref2, rows, hash_words(w[:, ::-1], KS._SEED2))
     for t in (1, 2):
-        h, h2, bad = _threads(t, KS._class_keys, gi0, ext, code, sv, order, box.indptr, box.nbr, box.kn, box.ks)
+        h, h2, bad = with_threads(t, KS._class_keys, gi0, ext, code, sv, order, box.indptr, box.nbr, box.kn, box.ks)
         assert np.array_equal(h, ref) and np.array_equal(h2, ref2) and not bad.any()
     assert np.unique(ref).size > 10  # the faces, edges and their layers make many classes
 

@@ -4,7 +4,6 @@ the same result whatever the thread count (a row never depends on its chunk)."""
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 import pytest
 
@@ -23,6 +22,7 @@ from dlsm_plugin.lattice.cubic import (
     morton_order,
     periodic_width,
 )
+from tests.support import with_threads
 
 D = 1e-3
 
@@ -41,16 +41,6 @@ def lattices():
     }
 
 
-def _threads(k, f, *args):
-    """f(*args) with k kernel threads."""
-    old = numba.get_num_threads()
-    numba.set_num_threads(min(k, numba.config.NUMBA_NUM_THREADS))
-    try:
-        return f(*args)
-    finally:
-        numba.set_num_threads(old)
-
-
 def _same(a, b):
     return all(np.array_equal(x, y) and x.dtype == y.dtype for x, y in zip(np.atleast_1d(a), np.atleast_1d(b)))
 
@@ -61,7 +51,7 @@ def test_csr_rows_are_the_tables_entries():
     rel = np.argwhere(lookup >= 0)
     table = K.neighbour_table(lookup, rel, CUBIC_OFFSETS)
     for k in (1, 2):
-        indptr, nb = _threads(k, K.csr_neighbours, lookup, rel, CUBIC_OFFSETS)
+        indptr, nb = with_threads(k, K.csr_neighbours, lookup, rel, CUBIC_OFFSETS)
         assert np.array_equal(indptr[1:] - indptr[:-1], (table >= 0).sum(axis=1))
         assert np.array_equal(nb, table[table >= 0])
 
@@ -72,7 +62,7 @@ def test_half_squared_lengths_are_the_einsum_sums(lattices, name):
     bv = lat.bond_vectors()
     ref = K.row_sums(lat.indptr, 0.5 * np.einsum("ij,ij->i", bv, bv))
     for k in (1, 2):
-        assert np.array_equal(_threads(k, K.half_square_row_sums, lat.positions, lat.indptr, lat.neighbours), ref)
+        assert np.array_equal(with_threads(k, K.half_square_row_sums, lat.positions, lat.indptr, lat.neighbours), ref)
 
 
 @pytest.mark.parametrize("name", ["jittered", "rotated"])
@@ -148,7 +138,7 @@ def test_box_bond_weights_are_the_midpoint_cell_fractions(lattices, name):
     ref[edge] = cell_fraction(dom, mid, D, lat.rotation)
     assert edge.size > 0 and np.any(ref[edge] < 1.0)
     for k in (1, 2):
-        got = _threads(k, bond_weights, dom, lat.indptr, lat.neighbours, frac, lat.positions, D, lat.rotation)
+        got = with_threads(k, bond_weights, dom, lat.indptr, lat.neighbours, frac, lat.positions, D, lat.rotation)
         assert np.array_equal(got, ref)
     corners, sub = _cell_samples(D, lat.rotation)
     assert corners.shape == (8, 3) and sub.shape == (64, 3)
@@ -162,4 +152,4 @@ def test_threaded_kernels_give_the_serial_arrays(lattices):
         (K.offset_codes, (lat.grid_index, lat.indptr, lat.neighbours)),
         (K.fit_determinants, (lat.positions, lat.indptr, lat.neighbours, lat.n_owned)),
     ):
-        assert _same(_threads(1, f, *args), _threads(2, f, *args))
+        assert _same(with_threads(1, f, *args), with_threads(2, f, *args))
