@@ -54,6 +54,9 @@ SWEEP_POWER = 2
 #: to this tolerance (the 2.6e5 and 2.05e6 boxes: equal bounds to 7 digits over 9 sweeps, 2-8 %
 #: of the 2.05e6 particles recomputed per sweep)
 SWEEP_TOLERANCE = 1e-6
+#: from this many owned particles on the sweeps are incremental (:data:`SWEEP_TOLERANCE`); below,
+#: every weight moves and every bound is recomputed (a sweep of 2e4 particles takes a few ms)
+SWEEP_INCREMENTAL_FROM = 20000
 #: relative margin on the bound for the rounding of its closed-form 3 x 3 eigenvalues
 ROUNDING_MARGIN = 1e-12
 
@@ -155,9 +158,10 @@ def particle_bounds(region, sweeps: int = 0, target: float = 0.0) -> tuple[np.nd
     moves to where the bound is high) and the bound recomputed, keeping the lowest max; once the
     max falls by less than 0.2 % in a sweep the sweeps go on from the best weights with plain
     steps (power 1), and stop when one of those falls by less than 0.2 %, or the max is at most
-    ``target``. A sweep moves only the weights of particles whose bound is off the bulk's by more
-    than :data:`SWEEP_TOLERANCE` and recomputes the bounds that read them (:func:`_reached`). Each
-    sweep needs the neighbours' new weights (one halo).
+    ``target``. From :data:`SWEEP_INCREMENTAL_FROM` particles on, a sweep moves only the weights of
+    particles whose bound is off the bulk's by more than :data:`SWEEP_TOLERANCE` and recomputes
+    the bounds that read them (:func:`_reached`). Each sweep needs the neighbours' new weights
+    (one halo).
     """
     from dlsm_plugin.regions import kernels
 
@@ -214,18 +218,21 @@ def particle_bounds(region, sweeps: int = 0, target: float = 0.0) -> tuple[np.nd
     live = inv_m[:no] > 0
     bulk = float(np.median(out[live])) if live.any() else 0.0
     bulk = bulk if bulk > 0 else top
-    full = False
+    incremental = no >= SWEEP_INCREMENTAL_FROM
+    full = not incremental
     for k in range(1, sweeps + 1):
         if top <= target:
             break
-        # relative to the bulk's bound, not the max (the bound does not depend on the weights'
-        # scale): a free particle keeps w > 0, one within SWEEP_TOLERANCE of the bulk keeps its w
-        f = np.maximum(out, 1e-12 * top) / bulk
-        moved = live & (np.abs(f - 1.0) > SWEEP_TOLERANCE)
-        w[:no][moved] *= f[moved] ** power
+        # (scaled: the bound does not depend on the weights' scale; a free particle keeps w > 0)
+        if incremental:  # relative to the bulk's bound: one within SWEEP_TOLERANCE of it keeps its w
+            f = np.maximum(out, 1e-12 * top) / bulk
+            moved = live & (np.abs(f - 1.0) > SWEEP_TOLERANCE)
+            w[:no][moved] *= f[moved] ** power
+        else:
+            w[:no] *= np.where(live, np.maximum(out / top, 1e-12) ** power, 0.0)
         region._halo(w)
         s_idx, b_idx = (every, every) if full else _reached(region, indptr, nbr, moved)
-        full = False
+        full = not incremental
         kernels.piece_sums(X, indptr, nbr, Ainv, w, has, s_idx, S)
         region._halo(S)
         kernels.particle_bounds(*args, b_idx, out)
@@ -445,6 +452,7 @@ __all__ = [
     "SLACK_LIMIT",
     "START_POWER",
     "SWEEP_POWER",
+    "SWEEP_INCREMENTAL_FROM",
     "SWEEP_TOLERANCE",
     "CriticalStep",
     "alternating_modes",

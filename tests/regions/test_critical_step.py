@@ -311,6 +311,7 @@ def test_sweeps_recompute_exactly_the_bounds_that_read_a_moved_weight(periodic, 
         assert lat.ghost_master.size
     else:
         region = cube(n=7, nu=0.3)
+    monkeypatch.setattr(cs, "SWEEP_INCREMENTAL_FROM", 0)  # incremental sweeps on this small model
     b1, k1 = cs.particle_bounds(region, 6)
     every = np.arange(region.n_owned, dtype=np.int64)
     monkeypatch.setattr(cs, "_reached", lambda *a: (every, every))
