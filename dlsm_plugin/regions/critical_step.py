@@ -171,7 +171,7 @@ def particle_bounds(region, sweeps: int = 0, target: float = 0.0) -> tuple[np.nd
     free3 = np.ascontiguousarray(~np.asarray(region.fixed, bool).reshape(-1, 3))
     m = np.asarray(region.mass3, np.float64)
     inv_m = np.zeros(n)
-    live = free3[:no].any(axis=1) & (m[:no] > 0.0)
+    live = (free3[:no, 0] | free3[:no, 1] | free3[:no, 2]) & (m[:no] > 0.0)
     inv_m[:no][live] = 1.0 / m[:no][live]
     region._halo(inv_m)  # a ghost is its master (another rank's particle under MPI)
     X = np.ascontiguousarray(region.X, np.float64)
