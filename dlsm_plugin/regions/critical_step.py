@@ -220,14 +220,17 @@ def particle_bounds(region, sweeps: int = 0, target: float = 0.0) -> tuple[np.nd
     bulk = bulk if bulk > 0 else top
     incremental = no >= SWEEP_INCREMENTAL_FROM
     full = not incremental
+    off = np.zeros(no, bool)  # incremental: a bound off the bulk's (a function of the bound alone)
+    b_idx = every
     for k in range(1, sweeps + 1):
         if top <= target:
             break
         # (scaled: the bound does not depend on the weights' scale; a free particle keeps w > 0)
         if incremental:  # relative to the bulk's bound: one within SWEEP_TOLERANCE of it keeps its w
-            f = np.maximum(out, 1e-12 * top) / bulk
-            moved = live & (np.abs(f - 1.0) > SWEEP_TOLERANCE)
-            w[:no][moved] *= f[moved] ** power
+            b = out[b_idx]  # the bounds recomputed last (all at first): where off can change
+            off[b_idx] = live[b_idx] & (np.abs(np.maximum(b, 1e-12 * top) / bulk - 1.0) > SWEEP_TOLERANCE)
+            moved = np.flatnonzero(off)
+            w[moved] *= (np.maximum(out[moved], 1e-12 * top) / bulk) ** power
         else:
             w[:no] *= np.where(live, np.maximum(out / top, 1e-12) ** power, 0.0)
         region._halo(w)
@@ -248,19 +251,20 @@ def particle_bounds(region, sweeps: int = 0, target: float = 0.0) -> tuple[np.nd
             # weight sums S are recomputed with the next bounds, everywhere)
             power, top, full = 1, best_max, True
             w[:], out[:] = best_w, best
+            b_idx = every
     return best, done
 
 
 def _reached(region, indptr, nbr, moved: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(owned particles whose weight sum S reads a moved weight, owned particles whose bound reads
-    a moved weight or such an S): where a sweep recomputes S and the bound; every other value is
-    that of the weights before it, exactly."""
+    a moved weight or such an S; ``moved``: indices of owned particles): where a sweep recomputes
+    S and the bound; every other value is that of the weights before it, exactly."""
     from dlsm_plugin.regions.kernels import spread
 
     nl = int(region.n_local)
     gm = np.asarray(region.ghost_master, np.int64)
     reads_w = np.zeros(nl, np.bool_)
-    spread(indptr, nbr, gm, nl, np.flatnonzero(moved), reads_w)
+    spread(indptr, nbr, gm, nl, np.asarray(moved, np.int64), reads_w)
     reads_s = np.zeros(nl, np.bool_)
     spread(indptr, nbr, gm, nl, np.flatnonzero(reads_w), reads_s)
     no = region.n_owned

@@ -341,7 +341,7 @@ def test_reached_particles_are_those_whose_rows_read_a_moved_weight():
     master = np.concatenate([np.arange(no), lat.ghost_master])
     rows = np.repeat(np.arange(no), np.diff(region.indptr[: no + 1]))
     moved = np.random.default_rng(3).random(no) < 0.01
-    reads_w, reads_s = cs._reached(region, region.indptr, region.nbr, moved)
+    reads_w, reads_s = cs._reached(region, region.indptr, region.nbr, np.flatnonzero(moved))
 
     def reads(flag):
         out = flag.copy()
