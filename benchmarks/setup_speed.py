@@ -64,6 +64,7 @@ def timed_build(scene) -> tuple[dict, object]:
     from dlsm_plugin.solver.build import build_particles, scene_geometry
 
     t: dict = {}
+    cpu = time.process_time()
     region = build_particles(scene, scene_geometry(scene), timings=t)
     t0 = time.perf_counter()
     region.rebuild_plan()
@@ -71,6 +72,7 @@ def timed_build(scene) -> tuple[dict, object]:
     t0 = time.perf_counter()
     region.stable_dt()
     t["dt (bound)"] = time.perf_counter() - t0
+    t["cpu"] = time.process_time() - cpu  # of the set-up (build, plan, dt (bound)), all threads
     t["step"] = region.critical_step
     t0 = time.perf_counter()
     lam, its = cs.power_iteration(region)
@@ -95,6 +97,8 @@ def speed(d: float, repeat: int, shear: str) -> dict:
     return {
         "particles": n,
         "seconds": {s: float(np.median([r[s] for r in runs])) for s in STAGES + DT_STAGES},
+        "cpu_seconds": float(np.median([r["cpu"] for r in runs])),
+        "threads": int(__import__("numba").get_num_threads()),
         "critical_step": step.summary() | {"dt": step.dt},
         "lanczos": {"iterations": its, "lambda": lam},
     }
@@ -191,6 +195,9 @@ def print_speed(r: dict, label: str = "") -> None:
     for s in STAGES + DT_STAGES:
         print(f"  {s:12s} {1e6 * sec[s] / n:7.2f} us/particle  ({sec[s]:.2f} s)")
     print(f"  {'total':12s} {1e6 * total / n:7.2f} us/particle  ({total:.2f} s; build, plan and dt (bound))")
+    print(
+        f"  {'cpu':12s} {1e6 * r['cpu_seconds'] / n:7.2f} us/particle  (process time of the total, {r['threads']} thread(s))"
+    )
     c = r["critical_step"]
     print(
         f"  stable_dt: method {c['method']}, slack {c['slack']:.4f}, sweeps {c['sweeps']}, "
@@ -245,9 +252,14 @@ def main(argv=None) -> int:
             else:
                 n = runs[0]["particles"]
                 med = {s: float(np.median([r["seconds"][s] for r in runs])) for s in STAGES + DT_STAGES}
-                print_speed({**runs[-1], "seconds": med}, f"  medians of {len(runs)}: ")
+                cpu_med = float(np.median([r["cpu_seconds"] for r in runs]))
+                print_speed({**runs[-1], "seconds": med, "cpu_seconds": cpu_med}, f"  medians of {len(runs)}: ")
                 total = [sum(r["seconds"][s] for s in STAGES + ("dt (bound)",)) for r in runs]
+                cpu = [r["cpu_seconds"] for r in runs]
                 print(f"  totals: {', '.join(f'{1e6 * x / n:.2f}' for x in total)} us/particle")
+                print(
+                    f"  cpu: {', '.join(f'{1e6 * x / n:.2f}' for x in cpu)} us/particle (median {1e6 * np.median(cpu) / n:.2f})"
+                )
         if args.json:
             print(json.dumps(res))
         return 0
