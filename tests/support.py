@@ -11,16 +11,7 @@ import numpy as np
 from dlsm_plugin.cli import main
 from dlsm_plugin.material import PAPER_ROCK
 
-__all__ = [
-    "ROOT",
-    "TESTS",
-    "VALID_SCENE",
-    "column_scene",
-    "run_refused",
-    "stiffness_matrix",
-    "with_threads",
-    "write_toml",
-]
+__all__ = ["ROOT", "TESTS", "VALID_SCENE", "column_scene", "run_refused", "stiffness_matrix", "write_toml"]
 
 #: tests/ (bad_scenes/, gmsh_models.py) and the repository root above it (examples/).
 TESTS = Path(__file__).resolve().parent
