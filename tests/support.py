@@ -166,3 +166,15 @@ def run_refused(text: str, tmp_path, capsys) -> str:
     assert err.startswith("error: ") and err.count("\n") == 1 and "Traceback" not in err, err
     assert not (tmp_path / "out" / "probes.h5").exists()
     return err
+
+
+def with_threads(k: int, f, *args):
+    """f(*args) with k kernel threads (Numba's setting, which dlsm_plugin.workers follows)."""
+    import numba
+
+    old = numba.get_num_threads()
+    numba.set_num_threads(min(k, numba.config.NUMBA_NUM_THREADS))
+    try:
+        return f(*args)
+    finally:
+        numba.set_num_threads(old)

@@ -46,6 +46,18 @@ START_POWER = 8
 WINDOW = 10
 #: at most this many reweighting sweeps of the bound (each one pass over the particles)
 MAX_SWEEPS = 16
+#: a sweep multiplies each weight by (R_p / max R)^SWEEP_POWER: 2 is about two plain
+#: (Collatz-Wielandt) steps in one, 3 oscillates (docs/theory.md, "Weights")
+SWEEP_POWER = 2
+#: a sweep leaves the weight of a particle whose bound is within this of the bulk's (the median)
+#: as it is, and recomputes the bounds only where a weight moved: the bulk's reweighting is a
+#: common factor (the bound does not depend on the weights' scale), so this is the full sweep up
+#: to this tolerance (the 2.6e5 and 2.05e6 boxes: equal bounds to 7 digits over 9 sweeps, 2-8 %
+#: of the 2.05e6 particles recomputed per sweep)
+SWEEP_TOLERANCE = 1e-6
+#: from this many owned particles on the sweeps are incremental (:data:`SWEEP_TOLERANCE`); below,
+#: every weight moves and every bound is recomputed (a sweep of 2e4 particles takes a few ms)
+SWEEP_INCREMENTAL_FROM = 20000
 #: relative margin on the bound for the rounding of its closed-form 3 x 3 eigenvalues
 ROUNDING_MARGIN = 1e-12
 
@@ -130,7 +142,7 @@ def initial_weights(region, inv_m: np.ndarray) -> np.ndarray:
     of a box with the boundary weights, so its bound there is the bulk's 12 kn / m."""
     from dlsm_plugin.lattice.kernels import row_sums
 
-    rho = row_sums(np.asarray(region.indptr, np.int64), np.asarray(region.kn, np.float64))
+    rho = row_sums(np.asarray(region.indptr, np.int64), np.asarray(region.kn))  # (float32 kn: exact in the f64 sum)
     if region.pairs.i.size:
         np.add.at(rho, region.pairs.i, np.asarray(region.pairs.kn) + 2.0 * np.asarray(region.pairs.ks))
     w = np.where(inv_m > 0, np.maximum(rho, 1e-300) * inv_m, 0.0)
@@ -143,9 +155,14 @@ def particle_bounds(region, sweeps: int = 0, target: float = 0.0) -> tuple[np.nd
     the array bounds lambda_max(M^-1 K) on the free dofs from above (docs/theory.md).
 
     Any positive weights give a valid bound; up to ``sweeps`` times the weights are multiplied by
-    each particle's bound (a Collatz-Wielandt step: weight moves to where the bound is high) and
-    the bound recomputed, keeping the lowest max; it stops once the max is at most ``target`` or
-    falls by less than 0.2 % in a sweep. Each sweep needs the neighbours' new weights (one halo).
+    (each particle's bound / the max)^:data:`SWEEP_POWER` (a Collatz-Wielandt step, squared: weight
+    moves to where the bound is high) and the bound recomputed, keeping the lowest max; once the
+    max falls by less than 0.2 % in a sweep the sweeps go on from the best weights with plain
+    steps (power 1), and stop when one of those falls by less than 0.2 %, or the max is at most
+    ``target``. From :data:`SWEEP_INCREMENTAL_FROM` particles on, a sweep moves only the weights of
+    particles whose bound is off the bulk's by more than :data:`SWEEP_TOLERANCE` and recomputes
+    the bounds that read them (:func:`_reached`). Each sweep needs the neighbours' new weights
+    (one halo).
     """
     from dlsm_plugin.regions import kernels
 
@@ -155,7 +172,7 @@ def particle_bounds(region, sweeps: int = 0, target: float = 0.0) -> tuple[np.nd
     free3 = np.ascontiguousarray(~np.asarray(region.fixed, bool).reshape(-1, 3))
     m = np.asarray(region.mass3, np.float64)
     inv_m = np.zeros(n)
-    live = free3[:no].any(axis=1) & (m[:no] > 0.0)
+    live = (free3[:no, 0] | free3[:no, 1] | free3[:no, 2]) & (m[:no] > 0.0)
     inv_m[:no][live] = 1.0 / m[:no][live]
     region._halo(inv_m)  # a ghost is its master (another rank's particle under MPI)
     X = np.ascontiguousarray(region.X, np.float64)
@@ -170,13 +187,13 @@ def particle_bounds(region, sweeps: int = 0, target: float = 0.0) -> tuple[np.nd
     pn = pn.reshape(-1, 3)
     Ainv = np.empty((n, 6))
     from dlsm_plugin.bonds.dlsm.kernels import inverse_fit_matrices
-    from dlsm_plugin.lattice.kernels import row_sums
+    from dlsm_plugin.lattice.kernels import row_counts
 
     inverse_fit_matrices(X, indptr, nbr, Ainv)  # the force's fits (ghost rows: nan, then the halo)
     region._halo(Ainv)
     # a row of C (36 floats) only for the owned particles with a positive strain term (the
     # hybrid's paper bulk at nu > 0.25 has none); a ghost reads its master's row
-    pos = (cv[:no] > 0) | (row_sums(indptr, (np.asarray(region.ks) > 0).astype(np.float64))[:no] > 0)
+    pos = (cv[:no] > 0) | (row_counts(indptr, np.asarray(region.ks) > 0)[:no] > 0)
     pos |= np.diff(_grouped(np.asarray(one_i)[np.asarray(one_kappa) > 0], n)[0])[:no] > 0
     crow = np.full(n, -1, np.int64)
     crow[:no][pos] = np.arange(int(pos.sum()))
@@ -195,23 +212,64 @@ def particle_bounds(region, sweeps: int = 0, target: float = 0.0) -> tuple[np.nd
     kernels.particle_bounds(*args, every, out)
     top = global_max(float(out.max()) if no else 0.0)
     best, best_max, done = out.copy(), top, 0
+    if not sweeps or not no:
+        return best, done
+    best_w = w.copy()
+    power = SWEEP_POWER
+    live = inv_m[:no] > 0
+    bulk = float(np.median(out[live])) if live.any() else 0.0
+    bulk = bulk if bulk > 0 else top
+    incremental = no >= SWEEP_INCREMENTAL_FROM
+    full = not incremental
+    off = np.zeros(no, bool)  # incremental: a bound off the bulk's (a function of the bound alone)
+    b_idx = every
     for k in range(1, sweeps + 1):
         if top <= target:
             break
         # (scaled: the bound does not depend on the weights' scale; a free particle keeps w > 0)
-        w[:no] *= np.where(inv_m[:no] > 0, np.maximum(out / top, 1e-12), 0.0)
+        if incremental:  # relative to the bulk's bound: one within SWEEP_TOLERANCE of it keeps its w
+            b = out[b_idx]  # the bounds recomputed last (all at first): where off can change
+            off[b_idx] = live[b_idx] & (np.abs(np.maximum(b, 1e-12 * top) / bulk - 1.0) > SWEEP_TOLERANCE)
+            moved = np.flatnonzero(off)
+            w[moved] *= (np.maximum(out[moved], 1e-12 * top) / bulk) ** power
+        else:
+            w[:no] *= np.where(live, np.maximum(out / top, 1e-12) ** power, 0.0)
         region._halo(w)
-        kernels.piece_sums(X, indptr, nbr, Ainv, w, has, every, S)
+        s_idx, b_idx = (every, every) if full else _reached(region, indptr, nbr, moved)
+        full = not incremental
+        kernels.piece_sums(X, indptr, nbr, Ainv, w, has, s_idx, S)
         region._halo(S)
-        kernels.particle_bounds(*args, every, out)
-        top = global_max(float(out.max()) if no else 0.0)
+        kernels.particle_bounds(*args, b_idx, out)
+        top = global_max(float(out.max()))
         done = k
         improved = top < best_max * (1.0 - 2e-3)
         if top < best_max:
-            best[:], best_max = out, top
+            best[:], best_max, best_w[:] = out, top, w
         if not improved:
-            break
+            if power == 1:
+                break
+            # the squared step overshot (or stalled): plain steps on from the best weights (whose
+            # weight sums S are recomputed with the next bounds, everywhere)
+            power, top, full = 1, best_max, True
+            w[:], out[:] = best_w, best
+            b_idx = every
     return best, done
+
+
+def _reached(region, indptr, nbr, moved: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(owned particles whose weight sum S reads a moved weight, owned particles whose bound reads
+    a moved weight or such an S; ``moved``: indices of owned particles): where a sweep recomputes
+    S and the bound; every other value is that of the weights before it, exactly."""
+    from dlsm_plugin.regions.kernels import spread
+
+    nl = int(region.n_local)
+    gm = np.asarray(region.ghost_master, np.int64)
+    reads_w = np.zeros(nl, np.bool_)
+    spread(indptr, nbr, gm, nl, np.asarray(moved, np.int64), reads_w)
+    reads_s = np.zeros(nl, np.bool_)
+    spread(indptr, nbr, gm, nl, np.flatnonzero(reads_w), reads_s)
+    no = region.n_owned
+    return np.flatnonzero(reads_w[:no]), np.flatnonzero(reads_s[:no])
 
 
 def lambda_bound(region, sweeps: int = 0, target: float = 0.0) -> float:
@@ -236,18 +294,16 @@ def rayleigh(region, u: np.ndarray) -> float:
     return -dot(region, x, f) / den if den > 0 else 0.0
 
 
-def alternating_modes(region) -> list[np.ndarray]:
+def alternating_modes(region):
     """The lattice's alternating modes u_p = (-1)^(g_a) r_a (g the grid index, r_a the lattice axis
-    a in global axes), a = 0, 1, 2: the top of the regular lattice's spectrum (12 kn / m for the
-    paper's springs). Deterministic per particle."""
+    a in global axes), a = 0, 1, 2, one at a time: the top of the regular lattice's spectrum
+    (12 kn / m for the paper's springs). Deterministic per particle."""
     lat = region.lattice
     g = np.asarray(lat.grid_index, np.int64)
     rot = np.asarray(lat.rotation, np.float64)
-    modes = []
     for a in range(3):
-        s = 1.0 - 2.0 * (g[:, a] & 1)
-        modes.append((s[:, None] * rot[:, a][None, :]).ravel())
-    return modes
+        odd = (g[:, a] & 1).astype(bool)[:, None]
+        yield np.where(odd, -rot[:, a][None, :], rot[:, a][None, :]).ravel()  # (+-1) r_a, exactly
 
 
 def lower_bound(region) -> tuple[float, np.ndarray | None]:
@@ -408,6 +464,9 @@ __all__ = [
     "ROUNDING_MARGIN",
     "SLACK_LIMIT",
     "START_POWER",
+    "SWEEP_POWER",
+    "SWEEP_INCREMENTAL_FROM",
+    "SWEEP_TOLERANCE",
     "CriticalStep",
     "alternating_modes",
     "critical_step",
