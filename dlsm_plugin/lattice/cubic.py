@@ -105,15 +105,19 @@ class Lattice:
         bulk springs; for a box-aligned lattice it equals the global weighted value 15/d.
         """
         n = self.n_owned
-        bv = self.bond_vectors()
-        l2 = np.einsum("ij,ij->i", bv, bv)
         count = np.diff(self.indptr)[:n]
         full = (count == count.max()) & (self.volume[:n] >= self.diameter**3 * (1 - 1e-12))
         if not full.any():
+            bv = self.bond_vectors()
+            l2 = np.einsum("ij,ij->i", bv, bv)
             return float(0.5 * np.sum(self.bond_weight * l2) / np.sum(self.volume[:n]))
-        from dlsm_plugin.lattice.kernels import row_sums
+        from dlsm_plugin.lattice.kernels import half_square_row_sums
 
-        per_particle = row_sums(np.asarray(self.indptr, np.int64), 0.5 * l2)[:n]
+        per_particle = half_square_row_sums(
+            np.ascontiguousarray(self.positions, np.float64),
+            np.asarray(self.indptr, np.int64),
+            np.asarray(self.neighbours, np.int64),
+        )[:n]
         return float(per_particle[full].sum() / (full.sum() * self.diameter**3))
 
 
@@ -133,18 +137,41 @@ def rotation_z(deg: float) -> np.ndarray:
 
 
 def morton_order(ijk: np.ndarray) -> np.ndarray:
-    """Permutation sorting integer coordinates along a Z-order curve (21 bits per axis)."""
-    return np.argsort(morton_keys(ijk, ijk.min(axis=0)), kind="stable")
+    """Permutation sorting distinct integer coordinates along a Z-order curve (21 bits per axis).
+    Nodes less than 2^21 apart along every axis have distinct keys: then any sort gives the stable
+    sort's permutation (the faster one runs); else the stable one (equal keys in input order)."""
+    from dlsm_plugin.lattice.kernels import index_bounds
+
+    if ijk.shape[0] == 0:
+        return np.zeros(0, np.int64)
+    base, top = index_bounds(ijk)
+    unique = bool(np.all(top - base < 2**21))
+    return np.argsort(morton_keys(ijk, base), kind=None if unique else "stable")
 
 
 def morton_keys(ijk: np.ndarray, base: np.ndarray) -> np.ndarray:
     """(n,) uint64 Z-order keys of integer coordinates ``ijk`` counted from ``base`` (21 bits per axis)."""
-    key = np.zeros(ijk.shape[0], dtype=np.uint64)
-    shifted = (np.asarray(ijk) - base).astype(np.uint64)
-    for bit in range(21):
-        for axis in range(3):
-            key |= ((shifted[:, axis] >> np.uint64(bit)) & np.uint64(1)) << np.uint64(3 * bit + axis)
-    return key
+    from dlsm_plugin.lattice.kernels import morton_key_loop
+
+    return morton_key_loop(np.ascontiguousarray(ijk, np.int64), np.ascontiguousarray(base, np.int64))
+
+
+def grid_positions(ijk: np.ndarray, d: float, rotation: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """(n, 3) origin + (ijk d) R^T [m]: the nodes of lattice indices ``ijk``. Unrotated (R = I
+    exactly) the product is skipped: x 1 + y 0 + z 0 is x to the bit, whatever the order."""
+    x = ijk * d
+    if not np.array_equal(rotation, np.eye(3)):
+        x = x @ rotation.T
+    return origin + x
+
+
+def _cell_samples(d: float, rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(corners (8, 3), sub-cell centres (4^3, 3)) of the cube of side d (lattice axes) around
+    the origin, in global axes."""
+    corners = np.array(list(itertools.product((-0.5, 0.5), repeat=3))) * d @ rotation.T
+    s = (np.arange(_SUBSAMPLES) + 0.5) / _SUBSAMPLES - 0.5
+    sub = np.array(list(itertools.product(s, s, s))) * d @ rotation.T
+    return np.ascontiguousarray(corners), np.ascontiguousarray(sub)
 
 
 def cell_fraction(domain, centres: np.ndarray, d: float, rotation: np.ndarray) -> np.ndarray:
@@ -153,23 +180,21 @@ def cell_fraction(domain, centres: np.ndarray, d: float, rotation: np.ndarray) -
     Cells whose 8 corners are inside count as full (exact for convex domains); the others are
     sampled at 4^3 sub-cell centres, which is exact for faces on lattice planes.
     """
-    corners = np.array(list(itertools.product((-0.5, 0.5), repeat=3))) * d @ rotation.T
+    corners, sub = _cell_samples(d, rotation)
     box = _as_box(domain)
     if box is not None:  # the same tests, compiled
         from dlsm_plugin.lattice.kernels import box_cell_fraction
 
-        s = (np.arange(_SUBSAMPLES) + 0.5) / _SUBSAMPLES - 0.5
-        sub = np.array(list(itertools.product(s, s, s))) * d @ rotation.T
-        c = np.ascontiguousarray(centres, np.float64)
-        return box_cell_fraction(c, *box, np.ascontiguousarray(corners), np.ascontiguousarray(sub), 1e-9 * d)
+        lo, hi, fixed, value = box
+        return box_cell_fraction(
+            np.ascontiguousarray(centres, np.float64), lo, hi, fixed, value, corners, sub, 1e-9 * d
+        )
     frac = np.ones(len(centres))
     inside = np.ones(len(centres), dtype=bool)
     for c in corners:
         inside &= domain.contains(centres + c)
     todo = np.flatnonzero(~inside)
     if todo.size:
-        s = (np.arange(_SUBSAMPLES) + 0.5) / _SUBSAMPLES - 0.5
-        sub = np.array(list(itertools.product(s, s, s))) * d @ rotation.T
         for start in range(0, todo.size, 65536):
             idx = todo[start : start + 65536]
             pts = (centres[idx, None, :] + sub[None, :, :]).reshape(-1, 3)
@@ -178,6 +203,25 @@ def cell_fraction(domain, centres: np.ndarray, d: float, rotation: np.ndarray) -
             hit = domain.contains(pts, tol=1e-9 * d) if _accepts_tol(domain) else domain.contains(pts)
             frac[idx] = hit.reshape(len(idx), -1).mean(axis=1)
     return frac
+
+
+def bond_weights(domain, indptr, neighbours, frac, positions, d: float, rotation: np.ndarray) -> np.ndarray:
+    """(nnz,) fraction of each bond's midpoint cell in ``domain``: 1 unless an end's cell is partial
+    (``frac`` < 1; a bond's midpoint cell lies in the hull of its end cells: exact for convex
+    domains). A box in one threaded pass (no list of the partial entries, no midpoints array)."""
+    from dlsm_plugin.lattice.kernels import box_bond_weights, partial_entries
+
+    box = _as_box(domain)
+    if box is not None:
+        corners, sub = _cell_samples(d, rotation)
+        pos = np.ascontiguousarray(positions, np.float64)
+        return box_bond_weights(indptr, neighbours, frac, pos, box, corners, sub, 1e-9 * d)
+    weight = np.ones(neighbours.shape[0])
+    edge, edge_row = partial_entries(indptr, neighbours, frac)
+    if edge.size:
+        mid = 0.5 * (positions[edge_row] + positions[neighbours[edge]])
+        weight[edge] = cell_fraction(domain, mid, d, rotation)
+    return weight
 
 
 def _as_box(domain):
@@ -276,7 +320,7 @@ def cubic_lattice(
             (:mod:`dlsm_plugin.parallel.partition`). Everything else (weights, volumes, periodic
             images) is that of the whole domain's lattice.
     """
-    from dlsm_plugin.lattice.kernels import neighbour_table, partial_entries
+    from dlsm_plugin.lattice.kernels import csr_neighbours, index_bounds, neighbour_table
 
     d = require_range("lattice.diameter", diameter, 0.0, None)
     rot = rotation_z(require_range("lattice.rotation_deg", rotation_deg, -360.0, 360.0))
@@ -300,7 +344,7 @@ def cubic_lattice(
     gi, gj = np.meshgrid(np.arange(imin[0], imax[0] + 1), np.arange(imin[1], imax[1] + 1), indexing="ij")
     for k in range(imin[2], imax[2] + 1):
         ijk = np.stack([gi.ravel(), gj.ravel(), np.full(gi.size, k)], axis=1)
-        x = origin + (ijk * d) @ rot.T
+        x = grid_positions(ijk, d, rot, origin)
         keep = domain.contains(x, tol=tol) if _accepts_tol(domain) else domain.contains(x)
         for a in np.flatnonzero(periodic):  # half-open [lo, hi) along periodic axes
             keep &= x[:, a] < hi[a] - tol
@@ -316,12 +360,12 @@ def cubic_lattice(
         core = (ijk[:, window[0]] >= window[3]) & (ijk[:, window[0]] < window[4])
         ijk = np.concatenate([ijk[core], ijk[~core]])
         n_core = int(np.count_nonzero(core))
-    positions = origin + (ijk * d) @ rot.T
+    positions = grid_positions(ijk, d, rot, origin)
     n = ijk.shape[0]
 
     # Dense lookup grid from lattice index to particle index.
-    base = ijk.min(axis=0)
-    ext = ijk.max(axis=0) - base + 1
+    base, top = index_bounds(ijk)
+    ext = top - base + 1
     lookup = np.full(tuple(ext), -1, dtype=np.int64)
     rel = ijk - base
     lookup[rel[:, 0], rel[:, 1], rel[:, 2]] = np.arange(n)
@@ -333,10 +377,12 @@ def cubic_lattice(
         out[ok] = lookup[cc[:, 0], cc[:, 1], cc[:, 2]]
         return out
 
-    nb = neighbour_table(lookup, rel, CUBIC_OFFSETS)
     ghost_master = np.zeros(0, dtype=np.int64)
     ghost_ijk = np.zeros((0, 3), dtype=np.int64)
-    if periods:
+    if not periods:  # the CSR rows straight from the grid (the (n, 18) table's entries >= 0)
+        indptr, neighbours = csr_neighbours(lookup, rel, CUBIC_OFFSETS)
+    else:
+        nb = neighbour_table(lookup, rel, CUBIC_OFFSETS)
         shifts = [np.zeros(3, np.int64)]
         for p in periods:
             shifts = [s + m * p for s in shifts for m in (-1, 0, 1)]
@@ -354,27 +400,23 @@ def cubic_lattice(
         ghost_ijk = keys + base
         ghost_master = master[first]
         nb[miss[:, 0], miss[:, 1]] = n + inverse.ravel()
-    has = nb >= 0
-    counts = has.sum(axis=1)
-    n_total = n + ghost_master.size
-    indptr = np.zeros(n_total + 1, dtype=np.int64)
-    np.cumsum(counts, out=indptr[1 : n + 1])
-    indptr[n + 1 :] = indptr[n]
-    neighbours = nb[has]
-    all_ijk = np.concatenate([ijk, ghost_ijk])
-    all_pos = origin + (all_ijk * d) @ rot.T
+        has = nb >= 0
+        counts = has.sum(axis=1)
+        indptr = np.zeros(n + ghost_master.size + 1, dtype=np.int64)
+        np.cumsum(counts, out=indptr[1 : n + 1])
+        indptr[n + 1 :] = indptr[n]
+        neighbours = nb[has]
+    if ghost_master.size:
+        all_ijk = np.concatenate([ijk, ghost_ijk])
+        all_pos = grid_positions(all_ijk, d, rot, origin)
+    else:  # the same product of the same rows
+        all_ijk, all_pos = ijk, positions
 
     frac_domain = _Periodic(domain, periodic) if periods else domain
     frac = cell_fraction(frac_domain, positions, d, rot)
     volume = np.concatenate([d**3 * frac, np.zeros(ghost_master.size)])
-    # A bond's midpoint cell lies in the hull of its end cells: only bonds touching a partial
-    # cell can be partial (exact for convex domains).
     frac_all = np.concatenate([frac, frac[ghost_master]])
-    bond_weight = np.ones(neighbours.shape[0])
-    edge, edge_row = partial_entries(indptr, neighbours, frac_all)
-    if edge.size:
-        mid = 0.5 * (all_pos[edge_row] + all_pos[neighbours[edge]])
-        bond_weight[edge] = cell_fraction(frac_domain, mid, d, rot)
+    bond_weight = bond_weights(frac_domain, indptr, neighbours, frac_all, all_pos, d, rot)
     if jitter:
         jitter = require_range("lattice.jitter", jitter, 0.0, 0.3, lo_open=False, hi_open=False)
         rng = np.random.default_rng(seed)
@@ -470,6 +512,7 @@ __all__ = [
     "rotation_z",
     "morton_keys",
     "morton_order",
+    "bond_weights",
     "cell_fraction",
     "lattice_period",
     "periodic_width",

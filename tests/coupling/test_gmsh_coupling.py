@@ -73,14 +73,17 @@ def test_interface_is_a_lattice_grid_and_its_particles_are_tied():
     assert total == pytest.approx(2650.0 * 8 * 24 * 8 * D**3, rel=1e-12)
 
 
-@pytest.mark.parametrize("params, h", [({}, 1), ({"hexahedra": True}, 1), ({"mesh_size": 2 * D}, 2)])
+@pytest.mark.parametrize(
+    "params, h", [({}, 1), ({"hexahedra": True}, 1), ({"mesh_size": 2 * D}, 2), ({"rotation_deg": 30.0}, 1)]
+)
 def test_uniform_strain_leaves_no_interface_force(params, h):
     # The patch test of docs/theory-coupling.md through gmsh's own mesh: on a uniform lattice grid
     # of side h the lattice points carry exactly the consistent nodal forces of a uniform stress,
     # so interface nodes away from the free edges (where the lattice itself leaves a residual)
-    # are in equilibrium to the float32 bond stiffnesses (~1e-8).
+    # are in equilibrium to the float32 bond stiffnesses (~1e-8), on a rotated lattice too.
     sc = block(**params)
     sc["fem"]["interface_h"] = h * D
+    sc["lattice"]["rotation_deg"] = params.get("rotation_deg", 0.0)  # the column and its lattice turned alike
     residual, checked = patch_test_residual(_model(sc), 2.5 * D, 5.5 * D)
     assert checked > 0
     assert residual < 1e-7
@@ -251,3 +254,22 @@ def test_dlsm_run_of_a_gmsh_coupled_scene_writes_both_regions(tmp_path):
     assert summary["n_interface_particles"] == 50
     for f in ("fields.xdmf", "fem_fields.xdmf", "probes.h5"):
         assert (tmp_path / "out" / f).is_file(), f
+
+
+def test_each_volume_keeps_its_material_on_both_sides():
+    # [materials.<volume>] on a finite-element volume and on the particle volume: the lumped masses
+    # add up to sum rho_v V_v exactly (row-sum lumping and the lattice's tributary volumes)
+    s = block()
+    s["materials"] = {
+        "fem_low": {"density": 2000.0, "youngs_modulus": 30e9, "poisson_ratio": 0.25},
+        "rock": {"density": 2400.0, "youngs_modulus": 40e9, "poisson_ratio": 0.25},
+    }
+    m = _model(s)
+    V = 8 * 8 * 8 * D**3  # each layer
+    fem_mass = m.fem.mass.sum() / 3
+    particle_mass = m.particles.mass.sum() / 3
+    # the interface particles carry half cells: the particles' own mass is the rock's, the FE's
+    # its two layers' (the coupled region adds them on the interface nodes)
+    assert particle_mass == pytest.approx(2400.0 * V, rel=1e-12)
+    assert fem_mass == pytest.approx((2000.0 + 2650.0) * V, rel=1e-12)
+    assert set(m.fem.materials) == {"fem_low", "fem_high"}

@@ -45,11 +45,9 @@ def complete_neighbourhoods(lattice, keep: np.ndarray) -> np.ndarray:
     """(n,) bool: the particle has its 18 lattice bonds as rock bonds, at full weight, on exact
     lattice vectors (an irregular packing has none); ghosts take their master's value."""
     from dlsm_plugin.lattice.cubic import CUBIC_OFFSETS
-    from dlsm_plugin.lattice.kernels import bond_deviations, row_counts
+    from dlsm_plugin.lattice.kernels import bond_counts
 
-    d = lattice.diameter
-    good = keep & (lattice.bond_weight == 1.0) & (bond_deviations(lattice) <= 1e-9 * d)
-    ok = row_counts(lattice.indptr, good) == len(CUBIC_OFFSETS)
+    ok = bond_counts(lattice, keep)[:, 0] == len(CUBIC_OFFSETS)
     if lattice.ghost_master.size:
         ok[lattice.n_owned :] = ok[lattice.ghost_master]
     return ok
@@ -120,8 +118,15 @@ def bond_constants(
     kn_i = np.where(paper, kn_p[material_of], kn_v[material_of])  # per particle
     ks_i = np.where(paper, ks_p[material_of], 0.0)
     w_all = np.ascontiguousarray(lattice.bond_weight, np.float64)
+    keep = np.asarray(keep, np.bool_)
+    ip = np.asarray(lattice.indptr, np.int64)
+    if not keep.all():  # the rock entries' row pointers
+        from dlsm_plugin.lattice.kernels import row_counts
+
+        ip = np.zeros_like(ip)
+        np.cumsum(row_counts(lattice.indptr, keep), out=ip[1:])
     kn, ks, one_flag = entry_constants(
-        lattice.indptr, lattice.neighbours, np.asarray(keep, np.bool_), w_all, material_of, kn_i, ks_i, paper
+        lattice.indptr, ip, lattice.neighbours, keep, w_all, material_of, kn_i, ks_i, paper
     )
     one = np.flatnonzero(one_flag)  # CSR entries (in order) with a one-sided share
     one_i = np.searchsorted(lattice.indptr, one, side="right") - 1
