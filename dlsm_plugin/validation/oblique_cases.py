@@ -50,6 +50,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dlsm_plugin.errors import require_range
 from dlsm_plugin.material import PAPER_ROCK, Material
 from dlsm_plugin.validation.cases import F_PAPER, material_table
 
@@ -210,6 +211,8 @@ def oblique_slab(
     The incident probe sits before the joint, far enough that the whole incident half-sine passes
     it before the reflected P arrives (2 q_P X_i = 1.2 pulse durations).
     """
+    theta_deg = require_range("oblique.theta_deg", theta_deg, 0.0, 90.0, lo_open=False)
+    d = require_range("oblique.d", d, 0.0, None)
     _, qP, _, _ = slownesses(theta_deg, material)
     targets = [("incident", -1, 0.6 * PULSE / qP, 0.0)]
     targets += [("transmitted", k, k * d, y * d) for k in distances_d for y in range(-half_span_d, half_span_d + 1)]

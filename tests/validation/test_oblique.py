@@ -10,6 +10,7 @@ import math
 import numpy as np
 import pytest
 
+from dlsm_plugin.errors import SceneError
 from dlsm_plugin.material import PAPER_ROCK
 from dlsm_plugin.scene.parse import parse_scene
 from dlsm_plugin.solver.simulation import Simulation
@@ -70,6 +71,12 @@ def test_side_bound_at_normal_incidence():
     e = oc.edge_arrival(slab, [p.point])[0]
     assert e[3] == pytest.approx((H + p.point[1]) / Cp, rel=1e-12)
     assert e[2] == pytest.approx((3 * H - 2 * yj - p.point[1]) / Cp, rel=1e-12)
+
+
+@pytest.mark.parametrize("theta", [-1.0, 90.0, float("nan")])
+def test_slab_refuses_angles_outside_0_to_90(theta):
+    with pytest.raises(SceneError, match="oblique.theta_deg"):
+        oc.oblique_slab(theta, D_COARSE)
 
 
 def _run(scene):
