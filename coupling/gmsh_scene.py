@@ -304,13 +304,8 @@ def parse_gmsh_fem(table: dict, scene, key: str = "fem") -> GmshFEMSpec:
                 )
     cells = fem_cells(model, volumes, f"{key}.mesh" if mesh else f"{key}.volumes")
     if mesh is not None:  # the file's cells must fill the geometry's FEM volumes
-        x = cells.nodes
-        sub = x[cells.cells[:, :4]] if cells.kind == "tetrahedron" else None
-        vol = (
-            np.abs(np.linalg.det(np.stack([sub[:, k] - sub[:, 0] for k in (1, 2, 3)], axis=2))).sum() / 6.0
-            if sub is not None
-            else GmshDomain(model).volume
-        )
+        in_file = GmshDomain(model)  # its tetrahedra (hexahedra split) give the volumes
+        vol = sum(in_file.volume_of(v) for v in volumes)
         want = sum(geometry.volume_of(v) for v in volumes)
         if abs(vol - want) > 1e-3 * want:
             raise SceneError(
