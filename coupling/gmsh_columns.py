@@ -8,7 +8,8 @@ Physical surfaces: ``ymin``, ``ymax`` (the ends) and ``xmin``, ``xmax``, ``zmin`
 sides, over every layer). ``mesh_size`` is the largest element [m] (Mesh.MeshSizeMax). ``grid``
 > 0: the surfaces between layers are lattice grids of that spacing (lattice nodes at 0, spacing
 ``grid``), as a coupled scene makes its interfaces: so an all-FEM reference has the same mesh. ``hexahedra``: every volume a structured grid of
-hexahedra of about ``mesh_size`` (transfinite, recombined). ``rotation_deg``: the whole column turned
+hexahedra of about ``mesh_size`` (transfinite, recombined). ``layers_along = "x"``: the layers are
+side by side across the column (x from y0 to y1), each the column's whole length. ``rotation_deg``: the whole column turned
 about the z axis through the origin (a lattice rotated the same way keeps its faces on lattice planes).
 """
 
@@ -28,15 +29,20 @@ def column(
     grid: float = 0.0,
     hexahedra: bool = False,
     rotation_deg: float = 0.0,
+    layers_along: str = "y",
 ):
     occ = gmsh.model.occ
-    boxes = [occ.addBox(0.0, y0, 0.0, width, y1 - y0, width) for _, y0, y1 in layers]
+    a = "xyz".index(layers_along)  # y: layers along the column; x: side by side across it
+    if a == 1:
+        boxes = [occ.addBox(0.0, y0, 0.0, width, y1 - y0, width) for _, y0, y1 in layers]
+    else:
+        boxes = [occ.addBox(y0, 0.0, 0.0, y1 - y0, length, width) for _, y0, y1 in layers]
     occ.fragment([(3, b) for b in boxes[:1]], [(3, b) for b in boxes[1:]])
     occ.synchronize()
     tol = 1e-9 * length
     named: dict[str, list[int]] = {}
     for _, vol in gmsh.model.getEntities(3):
-        y = occ.getCenterOfMass(3, vol)[1]
+        y = occ.getCenterOfMass(3, vol)[a]
         name = next(n for n, y0, y1 in layers if y0 - tol <= y <= y1 + tol)
         named.setdefault(name, []).append(vol)
     sides: dict[str, list[int]] = {k: [] for k in ("xmin", "xmax", "ymin", "ymax", "zmin", "zmax")}
@@ -80,7 +86,7 @@ def column(
             gmsh.model.mesh.setRecombine(2, f)
         for _, v in gmsh.model.getEntities(3):
             gmsh.model.mesh.setTransfiniteVolume(v)
-    if grid > 0 and not hexahedra:
+    if grid > 0 and not hexahedra and a == 1:
         from dlsm_plugin.geometry.gmsh_file import StructuredInterface, structure_surfaces
 
         cuts = {y for _, y0, y1 in layers for y in (y0, y1)} - {0.0, length}

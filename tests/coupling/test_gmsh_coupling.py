@@ -273,3 +273,39 @@ def test_each_volume_keeps_its_material_on_both_sides():
     assert particle_mass == pytest.approx(2400.0 * V, rel=1e-12)
     assert fem_mass == pytest.approx((2000.0 + 2650.0) * V, rel=1e-12)
     assert set(m.fem.materials) == {"fem_low", "fem_high"}
+
+
+def test_a_source_surface_shared_by_both_regions_sends_one_plane_wave():
+    # the column split lengthwise: finite elements for x < 2 d, particles beyond, the source face
+    # ymax across both. Each side carries its own part of the traction 2 Z v_in A, so 12 d below
+    # the face both halves see the incident 1 m/s: within 1 % (a 20 d half-sine after 12 d of
+    # travel, the lattice's and the tetrahedra's dispersion), the two peaks within 0.5 % of each
+    # other, and hardly any motion across the column (< 2 % of the peak)
+    from dlsm_plugin.solver.simulation import Simulation
+
+    L = 24 * D
+    s = {
+        "geometry": {
+            "builder": GMSH_COLUMN_BUILDER,
+            "parameters": {
+                "length": L,
+                "width": 4 * D,
+                "layers": [["fem", 0.0, 2 * D], ["rock", 2 * D, 4 * D]],
+                "mesh_size": D,
+                "layers_along": "x",
+            },
+        },
+        "material": {"density": 2650.0, "youngs_modulus": 50e9, "poisson_ratio": 0.2987},
+        "lattice": {"diameter": D, "origin": [0.0, 0.0, 0.0]},
+        "fem": {"volumes": ["fem"]},
+        "source": {"surface": "ymax", "pulse": "half-sine", "frequency": CP / (40 * D), "amplitude": 1.0},
+        "boundaries": {"ymin": "viscous", "xmin": "roller", "xmax": "roller", "zmin": "roller", "zmax": "roller"},
+        "probes": [{"name": "fem", "point": [D, 12 * D, 2 * D]}, {"name": "rock", "point": [3 * D, 12 * D, 2 * D]}],
+        "time": {"duration": 32 * D / CP},
+    }
+    r = Simulation(parse_scene(s)).run(progress=False)
+    assert r.summary["n_interface_particles"] == 5 * 25  # the plane x = 2 d
+    peaks = {k: float(-r.probes[k]["velocity"][:, 1].min()) for k in ("fem", "rock")}  # along -y
+    assert all(abs(p - 1.0) < 0.01 for p in peaks.values()), peaks
+    assert abs(peaks["fem"] / peaks["rock"] - 1.0) < 0.005, peaks
+    assert np.abs(r.probes["rock"]["velocity"][:, [0, 2]]).max() < 0.02 * peaks["rock"]
