@@ -147,7 +147,7 @@ def load_gmsh_model(
             raise SceneError(key, gmsh_file or builder, "the model has no volume (dimension 3 entity)")
         remesh = False
         if structured is not None:
-            remesh = _structure_interfaces(gmsh, structured, key, gmsh_file or builder)
+            remesh = _structure_interfaces(gmsh, structured)
         if remesh or not _has_elements(gmsh, 3):
             if remesh and _has_elements(gmsh, 3):
                 gmsh.model.mesh.clear()
@@ -199,7 +199,7 @@ def _run_builder(path: Path, func: str, spec: str, key: str, parameters: dict) -
     gmsh.model.geo.synchronize()
 
 
-def _structure_interfaces(gmsh, req: StructuredInterface, key: str, spec) -> bool:
+def _structure_interfaces(gmsh, req: StructuredInterface) -> bool:
     """Transfinite grids of spacing ``req.spacing`` on the surfaces between ``req.volumes`` and the
     other physical volumes (:func:`structure_surfaces`); True when there is such a surface."""
     groups: dict[str, set[int]] = {}
