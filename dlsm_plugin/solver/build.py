@@ -26,6 +26,7 @@ from dlsm_plugin.boundaries.kinds import boundary_kind
 from dlsm_plugin.errors import SceneError
 from dlsm_plugin.geometry.gmsh import GmshDomain
 from dlsm_plugin.joints.cut import cut_bonds
+from dlsm_plugin.joints.shares import balance_shares
 from dlsm_plugin.lattice.volumes import cell_density, prune_lattice
 from dlsm_plugin.ranks import SERIAL, Ranks
 from dlsm_plugin.regions.particles import ParticleRegion, SourceTerm
@@ -116,6 +117,9 @@ def build_particles(scene: Scene, geometry, timings: dict | None = None, ranks: 
     clock.mark("boundaries")
     region.update_formulation()  # held dofs can certify paper particles beside them (hybrid)
     clock.mark("formulation")
+    if scene.joints:  # the cut bonds' shares per particle (held dofs and formulation set)
+        balance_shares(region, scene.joints, ranks)
+        clock.mark("shares")
     if scene.source is not None:
         add_source(region, geometry, scene.source)
     clock.mark("source")

@@ -1,0 +1,392 @@
+"""Per-particle shares of the joint area: the cut bonds balance the plane-wave state exactly.
+
+:func:`dlsm_plugin.joints.cut.cut_bonds` gives cut bond b the share A_b = A w_b / sum(w_b) of its
+joint's area (docs/theory.md "Joints", step 3): right on average, but on a rotated lattice the
+particles beside the joint then carry forces that differ from those of the rock bonds they lost,
+which adds 0.3-0.5 d/M of compliance. :func:`balance_shares` corrects the shares (JS-1 ... JS-4,
+docs/theory.md "Per-particle shares"):
+
+- JS-1, the state: u* = (sigma/M)(x.n) v + (sigma/kn) H(s) v for v = n (uniaxial strain, normal
+  traction sigma) and u* = (tau/G)(x.n) t + (tau/ks) H(s) t for the two tangents t (simple shear),
+  s the signed distance to the joint plane. The strain fits exclude cut bonds, so each sees a
+  linear field and the rock bonds carry their intact forces; a cut bond carries exactly
+  +-A_b sigma v (its series compliance is l*/M + 1/kn).
+- JS-2, the residual: e_i = (f_rock(u*) - f_intact(u_lin)) . v / sigma + sum_b s_ib A_b at the
+  particles near the joint, from the model's own force operator on a small sub-lattice around
+  the cut bonds, with and without them (so faces, where even the intact model is not in
+  equilibrium under a uniform strain, cancel out). A particle without cut bonds (whose force
+  changed through its neighbours' strain fits) hands its residual to its cut neighbours on its
+  side, in equal parts: the net force on each side is kept.
+- JS-3, the shares: sum_b s_ib A_b = sum_b s_ib A0_b - e_i at every particle with cut bonds
+  (s_ib = +1 on the - side, -1 on the + side), the bipartite system particles - cut bonds, solved
+  for A_b = A0_b exp((B^T lam)_b) (positive, the least change from A0 to first order) by Newton
+  steps on the weighted graph Laplacian B diag(A) B^T (one node pinned per connected part).
+- JS-4, what is kept: bonds cut by two joints, bonds at a particle whose state is not u*
+  (within reach of another joint's bonds or of a rock bond across the plane outside a finite
+  joint, a held dof along v, several materials) keep A0 and count as fixed terms.
+
+Normal shares scale kn_b, shear shares ks_b (the mean of the two tangents' targets); a joint law
+with state has one area for both: it takes the normal share. Under MPI every rank sends the rows
+of its own particles to the root, which solves once and sends the shares back: the same shares on
+any number of ranks.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dlsm_plugin.ranks import SERIAL, Ranks
+
+log = logging.getLogger(__name__)
+
+#: hops from a cut particle whose residual is handed to it (JS-2); hops the force reads (three:
+#: partition.HALO_LAYERS) and the constants depend on (four more: partition.BUILD_MARGIN)
+LUMP_HOPS, FORCE_HOPS, CONSTANT_HOPS = 1, 3, 4
+#: Newton steps of JS-3 and their tolerance on the per-particle force, relative to the mean share
+MAX_STEPS, TOLERANCE = 40, 1e-11
+#: |log(A / A0)| at most: shares stay within a factor e^5 = 150 of their provisional value
+LOG_LIMIT = 5.0
+_BASE = 1 << 20  # grid indices within +-2^20 pack into one int64 key
+
+
+@dataclass
+class ShareBalance:
+    """What :func:`balance_shares` did (``region.share_balance``)."""
+
+    joints: int = 0  # joints corrected
+    bonds: int = 0  # bonds whose shares were solved for (every rank)
+    fixed: int = 0  # cut bonds kept at A0 (JS-4)
+    residual_before: float = 0.0  # max |e_i| / mean share at the particles with equations
+    residual_after: float = 0.0
+    scale_range: tuple[float, float] = (1.0, 1.0)  # min, max of A / A0 (normal)
+    notes: list[str] = field(default_factory=list)
+
+
+def _pack(ijk: np.ndarray) -> np.ndarray:
+    g = np.asarray(ijk, np.int64) + _BASE
+    return (g[:, 0] << 42) | (g[:, 1] << 21) | g[:, 2]
+
+
+def _expand(mask: np.ndarray, rows: np.ndarray, cols: np.ndarray, master: np.ndarray, hops: int) -> np.ndarray:
+    """``mask`` grown by ``hops`` bonds (through periodic images: an image and its master go together)."""
+    m = mask.copy()
+    for _ in range(hops):
+        hit = m[rows] | m[cols]
+        m[rows[hit]] = True
+        m[cols[hit]] = True
+        m[master] |= m
+        m |= m[master]
+    return m
+
+
+def _masters(region) -> np.ndarray:
+    """(n,) the particle each index stands for (itself, or a periodic image's master)."""
+    n, nl = region.n_particles, region.n_local
+    out = np.arange(n)
+    if region.ghost_master.size:
+        out[nl:] = region.ghost_master
+    return out
+
+
+def _sub_region(region, keep_rows: np.ndarray, inner: np.ndarray, rock: bool):
+    """The region's model on the particles ``keep_rows`` (bool (n,)): rock bonds only (``rock``:
+    without the cut bonds; else every lattice bond, the intact model), the held dofs, alpha and
+    formulation of the whole; ``inner`` (bool (n,)) first, the particles whose strain fits are
+    checked. Returns (sub-region, old index of each sub particle)."""
+    from dlsm_plugin.lattice.cubic import Lattice
+    from dlsm_plugin.regions.particles import ParticleRegion
+
+    lat = region.lattice
+    nl = region.n_local
+    local = np.flatnonzero(keep_rows[:nl])
+    local = np.concatenate([local[inner[local]], local[~inner[local]]])
+    ghosts = np.flatnonzero(keep_rows[nl:]) + nl
+    old = np.concatenate([local, ghosts])
+    new = np.full(region.n_particles, -1, np.int64)
+    new[old] = np.arange(old.size)
+    rows_all = lat.rows()
+    take = keep_rows[rows_all] & keep_rows[lat.neighbours]
+    entries = np.flatnonzero(take)
+    # rows in the new order: sort the kept entries by their new row (stable: CSR order within a row)
+    order = np.argsort(new[rows_all[entries]], kind="stable")
+    entries = entries[order]
+    indptr = np.zeros(old.size + 1, np.int64)
+    np.cumsum(np.bincount(new[rows_all[entries]], minlength=old.size), out=indptr[1:])
+    sub = Lattice(
+        positions=np.ascontiguousarray(lat.positions[old]),
+        volume=lat.volume[old],
+        grid_index=lat.grid_index[old],
+        indptr=indptr,
+        neighbours=new[lat.neighbours[entries]],
+        bond_weight=lat.bond_weight[entries],
+        diameter=lat.diameter,
+        rotation=lat.rotation,
+        global_id=np.arange(old.size, dtype=np.int64),
+        n_owned=local.size,
+        ghost_master=new[region.ghost_master[ghosts - nl]] if ghosts.size else np.zeros(0, np.int64),
+        n_core=int(np.count_nonzero(inner[local])),
+    )
+    keep = region._keep[entries] if rock else None
+    r = ParticleRegion(
+        sub, region.material_of[old], region.materials, rock_mask=keep, shear=region.shear,
+        defer_formulation=True, bond_law=region.law,
+    )  # fmt: skip
+    r.alpha = region.alpha
+    dofs = (3 * local[:, None] + np.arange(3)).ravel()
+    r.fixed[: 3 * local.size] = region.fixed[dofs]
+    r.update_formulation()
+    return r, old
+
+
+def _force(r, u: np.ndarray) -> np.ndarray:
+    f = np.zeros_like(u)
+    r.internal_force(u.ravel(), f.ravel())
+    return f
+
+
+def balance_shares(region, joints, ranks: Ranks = SERIAL) -> ShareBalance:
+    """Correct the joint pair bonds' shares of ``region`` (JS-1 ... JS-4; in place: ``pairs.kn``,
+    ``pairs.ks``, a state group's ``area`` and its force at rest). Call once the boundaries and the
+    formulation are set (held dofs matter), before the region is distributed over MPI ranks."""
+    report = ShareBalance()
+    pairs = region.pairs
+    if not joints:
+        return report
+    if len(region.materials) > 1:
+        report.notes.append("several materials: shares kept")
+        return report
+    X = region.X
+    lat = region.lattice
+    n, nl = region.n_particles, region.n_local
+    n_core = int(lat.n_core)
+    master = _masters(region)
+    rows_all, cols_all = lat.rows(), lat.neighbours
+    M, G = region.materials[0].p_modulus, region.materials[0].G
+    pi, pj, pn = pairs.i, pairs.j, pairs.normal
+    dxn = np.einsum("ij,ij->i", X[pj] - X[pi], pn)
+    side = np.sign(dxn)
+    lstar = np.abs(dxn)
+    state_area = np.full(pi.size, np.nan)
+    for g in pairs.groups:
+        state_area[g.entries] = g.area
+    # the joint of each entry: the one plane it crosses with that normal (JS-4: else fixed)
+    planes = []
+    for jt in joints:
+        nk = np.asarray(jt.normal, float)
+        nk = nk / np.linalg.norm(nk)
+        planes.append((nk, float(np.asarray(jt.point, float) @ nk)))
+    crossing = np.zeros((len(joints), pi.size), bool)
+    for k, (nk, c) in enumerate(planes):
+        crossing[k] = ((X[pi] @ nk - c >= 0) != (X[pj] @ nk - c >= 0)) & (np.abs(pn @ nk) > 1 - 1e-12)
+    owner = np.where(crossing.sum(axis=0) == 1, np.argmax(crossing, axis=0), -1)
+    # the bond of each entry: its - end's grid index and the offset to its + end (both ends agree)
+    minus = np.where(side > 0, master[pi], master[pj])
+    plus = np.where(side > 0, master[pj], master[pi])
+    off = np.where(side[:, None] > 0, lat.grid_index[pj] - lat.grid_index[pi], lat.grid_index[pi] - lat.grid_index[pj])
+    key_minus, key_plus = _pack(lat.grid_index[minus]), _pack(lat.grid_index[plus])
+    code = (off[:, 0] + 1) * 9 + (off[:, 1] + 1) * 3 + (off[:, 2] + 1)
+    bond_key = key_minus * 27 + code  # unique per bond: the - end and the offset
+    row_key = _pack(lat.grid_index[master])
+    mine = pi < n_core  # the entries this rank reports (its own rows)
+    scale_n = np.ones(pi.size)
+    scale_s = np.ones(pi.size)
+    for k, jt in enumerate(joints):
+        on = owner == k
+        if not ranks.sum(int(np.count_nonzero(on & mine))):
+            continue
+        nk, c = planes[k]
+        s = X @ nk - c
+        # JS-4: particles whose state is not u* for this joint
+        other = np.zeros(n, bool)
+        other[master[pi[~on]]] = True
+        other[master[pj[~on]]] = True
+        across = ((s[rows_all] >= 0) != (s[cols_all] >= 0)) & region._keep
+        bad = np.zeros(n, bool)
+        bad[rows_all[across]] = True
+        bad[master[cols_all[across]]] = True
+        bad = _expand(bad | other, rows_all, cols_all, master, FORCE_HOPS)
+        near = np.zeros(n, bool)
+        near[master[pi[on]]] = True
+        near[master[pj[on]]] = True
+        cut_k = near.copy()
+        near = _expand(near, rows_all, cols_all, master, LUMP_HOPS)
+        inner = _expand(near, rows_all, cols_all, master, FORCE_HOPS)
+        keep_rows = _expand(inner, rows_all, cols_all, master, CONSTANT_HOPS)
+        joint_r, old = _sub_region(region, keep_rows, inner, rock=True)
+        intact_r, old2 = _sub_region(region, keep_rows, inner, rock=False)
+        assert np.array_equal(old, old2)
+        t1 = np.cross(nk, np.eye(3)[np.argmin(np.abs(nk))])
+        t1 /= np.linalg.norm(t1)
+        t2 = np.cross(nk, t1)
+        cases = [("n", nk, M, 1.0 / jt.kn)]
+        linear_entries = on & np.isnan(state_area)
+        if jt.ks > 0 and np.any(linear_entries):
+            cases += [("s", t1, G, 1.0 / jt.ks), ("s", t2, G, 1.0 / jt.ks)]
+        targets: dict[str, list] = {}
+        A0: dict[str, np.ndarray] = {}
+        for name, v, modulus, comp in cases:
+            xo = X[old]
+            u_lin = ((xo @ nk) / modulus)[:, None] * v[None, :]
+            u_star = u_lin + comp * (s[old] >= 0)[:, None] * v[None, :]
+            e_sub = (_force(joint_r, u_star) - _force(intact_r, u_lin)) @ v
+            e = np.zeros(n)
+            e[old] = e_sub
+            if name == "n":
+                a0 = np.where(np.isnan(state_area), pairs.kn * (1.0 / jt.kn + lstar / M), state_area)
+            else:
+                a0 = pairs.ks * (1.0 / jt.ks + lstar / G)
+            A0[name] = a0
+            # the cut bonds' forces under u*: +A0 on the - end, -A0 on the + end (along v)
+            np.add.at(e, pi[on], np.where(side[on] > 0, 1.0, -1.0) * a0[on])
+            held = np.zeros(n, bool)
+            hv = np.abs(v) > 1e-12
+            fx = region.fixed.reshape(-1, 3)
+            held[:nl] = np.any(fx[:nl][:, hv], axis=1)
+            targets.setdefault(name, []).append((e, held))
+        for name in ("n", "s"):
+            if name not in targets:
+                continue
+            e = np.mean([t[0] for t in targets[name]], axis=0)
+            held = np.any([t[1] for t in targets[name]], axis=0)
+            valid = ~(bad | held)
+            valid[nl:] = False
+            # JS-2: hand the residual of a particle without cut bonds to its cut neighbours on its side
+            give = near & ~cut_k & valid & (np.arange(n) < n_core)
+            link = give[rows_all] & cut_k[master[cols_all]] & ((s[rows_all] >= 0) == (s[cols_all] >= 0))
+            link &= valid[master[cols_all]]
+            share = np.bincount(rows_all[link], minlength=n).astype(float)
+            w = np.where(share[rows_all[link]] > 0, 1.0 / np.maximum(share[rows_all[link]], 1), 0.0)
+            lumped = np.where(cut_k & (np.arange(n) < n_core), e, 0.0)
+            dest = master[cols_all[link]]
+            rows_out = np.concatenate([np.flatnonzero(cut_k[:n_core] & valid[:n_core]), dest])
+            vals_out = np.concatenate([lumped[:n_core][cut_k[:n_core] & valid[:n_core]], e[rows_all[link]] * w])
+            sel = on & mine
+            bonds = (bond_key[sel], key_minus[sel], key_plus[sel], A0[name][sel])
+            rows_msg = (row_key[rows_out], vals_out, row_key[:n_core][valid[:n_core] & cut_k[:n_core]])
+            result = _solve_on_root(ranks, bonds, rows_msg, report, name)
+            keys, scale = result
+            pos = np.searchsorted(keys, bond_key[on])
+            hit = (pos < keys.size) & (keys[np.minimum(pos, keys.size - 1)] == bond_key[on])
+            idx = np.flatnonzero(on)
+            if name == "n":
+                scale_n[idx[hit]] = scale[pos[hit]]
+            else:
+                scale_s[idx[hit]] = scale[pos[hit]]
+        report.joints += 1
+    _apply(pairs, scale_n, scale_s, state_area)
+    region.share_balance = report
+    return report
+
+
+def _solve_on_root(ranks: Ranks, bonds, rows_msg, report: ShareBalance, name: str):
+    """Gather every rank's bonds and rows, solve JS-3 on the root, send (bond keys, A / A0) back."""
+    parts_b = ranks.gather(bonds)
+    parts_r = ranks.gather(rows_msg)
+    out = None
+    if parts_b is not None and parts_r is not None:
+        bkey = np.concatenate([p[0] for p in parts_b])
+        km = np.concatenate([p[1] for p in parts_b])
+        kp = np.concatenate([p[2] for p in parts_b])
+        a0 = np.concatenate([p[3] for p in parts_b])
+        bkey, first = np.unique(bkey, return_index=True)
+        km, kp, a0 = km[first], kp[first], a0[first]
+        rk = np.concatenate([p[0] for p in parts_r])
+        rv = np.concatenate([p[1] for p in parts_r])
+        valid = np.unique(np.concatenate([p[2] for p in parts_r]))
+        out = (bkey, _solve(bkey, km, kp, a0, rk, rv, valid, report, name))
+    return ranks.bcast(out)
+
+
+def _solve(bkey, km, kp, a0, rk, rv, valid, report: ShareBalance, name: str) -> np.ndarray:
+    """A / A0 of every bond (JS-3)."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+    from scipy.sparse.linalg import spsolve
+
+    nodes, inv = np.unique(rk, return_inverse=True)
+    e = np.bincount(inv.ravel(), weights=rv, minlength=nodes.size)
+    isvalid = np.isin(nodes, valid)
+
+    def node(keys):
+        p = np.searchsorted(nodes, keys)
+        p = np.minimum(p, nodes.size - 1)
+        ok = nodes[p] == keys
+        return np.where(ok, p, -1)
+
+    im, ip = node(km), node(kp)
+    free = (im >= 0) & (ip >= 0)
+    free &= np.where(im >= 0, isvalid[np.maximum(im, 0)], False) & np.where(ip >= 0, isvalid[np.maximum(ip, 0)], False)
+    report.fixed += int(np.count_nonzero(~free)) if name == "n" else 0
+    scale = np.ones(bkey.size)
+    fb = np.flatnonzero(free)
+    if fb.size == 0:
+        return scale
+    eq = np.unique(np.concatenate([im[fb], ip[fb]]))
+    loc = np.full(nodes.size, -1, np.int64)
+    loc[eq] = np.arange(eq.size)
+    nb = fb.size
+    B = sp.csr_matrix(
+        (
+            np.concatenate([np.ones(nb), -np.ones(nb)]),
+            (np.concatenate([loc[im[fb]], loc[ip[fb]]]), np.tile(np.arange(nb), 2)),
+        ),
+        shape=(eq.size, nb),
+    )
+    A0 = a0[fb]
+    delta = -e[eq]  # the change of sum_b s_ib A_b each particle needs
+    ncomp, comp = connected_components(B @ B.T, directed=False)
+    delta -= (np.bincount(comp, weights=delta) / np.bincount(comp))[comp]  # in the range of B (JS-3)
+    target = B @ A0 + delta
+    mean = float(A0.mean())
+    report.residual_before = max(report.residual_before, float(np.abs(delta).max()) / mean)
+    pin = np.zeros(eq.size)
+    _, first = np.unique(comp, return_index=True)
+    pin[first] = 1.0
+    lam = np.zeros(eq.size)
+    A = A0.copy()
+    g = B @ A - target
+    mu = 0.0  # Levenberg-Marquardt damping: where no positive shares balance a particle, the closest
+    for _ in range(MAX_STEPS):
+        if np.abs(g).max() <= TOLERANCE * mean:
+            break
+        J = (B @ sp.diags(A) @ B.T).tocsc()
+        step = spsolve(J + sp.diags(pin * mean + mu * J.diagonal()), -g)
+        trial = A0 * np.exp(np.clip(B.T @ (lam + step), -LOG_LIMIT, LOG_LIMIT))
+        gt = B @ trial - target
+        if np.linalg.norm(gt) < np.linalg.norm(g):
+            lam, A, g = lam + step, trial, gt
+            mu *= 0.3
+        else:
+            mu = max(1e-3, 10.0 * mu)
+    report.residual_after = max(report.residual_after, float(np.abs(g).max()) / mean)
+    if np.abs(g).max() > 1e3 * TOLERANCE * mean:
+        report.notes.append(
+            f"{name}: no positive shares balance every particle (left {np.abs(g).max() / mean:.2e} "
+            "of the mean share): shares kept"
+        )
+        log.info("joint shares (%s): no positive shares balance every particle; shares kept", name)
+        return scale
+    scale[fb] = A / A0
+    report.bonds += nb if name == "n" else 0
+    if name == "n":
+        report.scale_range = (float(scale[fb].min()), float(scale[fb].max()))
+    return scale
+
+
+def _apply(pairs, scale_n: np.ndarray, scale_s: np.ndarray, state_area: np.ndarray) -> None:
+    """kn_b, ks_b of the linear entries scale with their normal and shear shares; a state group's
+    area (and its stiffest kn_b, ks_b) with the normal share, its force at rest taken again."""
+    stateful = ~np.isnan(state_area)
+    pairs.kn *= scale_n
+    pairs.ks *= np.where(stateful, scale_n, scale_s)
+    for g in pairs.groups:
+        g.area = np.ascontiguousarray(g.area * scale_n[g.entries])
+        g.settle()
+    if pairs.groups:
+        pairs.__post_init__()  # the linear entries' arrays again
+
+
+__all__ = ["ShareBalance", "balance_shares"]
