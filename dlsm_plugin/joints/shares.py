@@ -49,6 +49,12 @@ LUMP_HOPS, FORCE_HOPS, CONSTANT_HOPS = 1, 3, 4
 MAX_STEPS, TOLERANCE = 40, 1e-11
 #: |log(A / A0)| at most: shares stay within a factor e^5 = 150 of their provisional value
 LOG_LIMIT = 5.0
+#: solves again without the particles left unbalanced (JS-4)
+RETRIES = 6
+#: the least share a particle's cut bonds may sum to, relative to their provisional sum
+FLOOR = 0.05
+#: residuals below this fraction of the mean share are the float32 storage of the rock bonds' constants
+ROUNDOFF = 1e-6
 _BASE = 1 << 20  # grid indices within +-2^20 pack into one int64 key
 
 
@@ -97,7 +103,6 @@ def _sub_region(region, keep_rows: np.ndarray, inner: np.ndarray, rock: bool):
     formulation of the whole; ``inner`` (bool (n,)) first, the particles whose strain fits are
     checked. Returns (sub-region, old index of each sub particle)."""
     from dlsm_plugin.lattice.cubic import Lattice
-    from dlsm_plugin.regions.particles import ParticleRegion
 
     lat = region.lattice
     nl = region.n_local
@@ -130,7 +135,7 @@ def _sub_region(region, keep_rows: np.ndarray, inner: np.ndarray, rock: bool):
         n_core=int(np.count_nonzero(inner[local])),
     )
     keep = region._keep[entries] if rock else None
-    r = ParticleRegion(
+    r = type(region)(  # the region's own class (joints sit below regions: no import)
         sub, region.material_of[old], region.materials, rock_mask=keep, shear=region.shear,
         defer_formulation=True, bond_law=region.law,
     )  # fmt: skip
@@ -301,11 +306,29 @@ def _solve_on_root(ranks: Ranks, bonds, rows_msg, report: ShareBalance, name: st
 
 
 def _solve(bkey, km, kp, a0, rk, rv, valid, report: ShareBalance, name: str) -> np.ndarray:
-    """A / A0 of every bond (JS-3)."""
+    """A / A0 of every bond (JS-3). Where no positive shares balance every particle (a particle
+    with one small cut bond on a ragged face, say), the particles left unbalanced keep their bonds'
+    A0 (JS-4) and the rest is solved again, up to :data:`RETRIES` times."""
+    valid = np.asarray(valid)
+    retries = RETRIES if name == "n" else 0  # a shear solve in part moves more than it balances: all or none
+    for attempt in range(retries + 1):
+        scale, left = _solve_once(bkey, km, kp, a0, rk, rv, valid, report, name, last=attempt == retries)
+        if left.size == 0:
+            return scale
+        valid = np.setdiff1d(valid, left)
+    return scale
+
+
+def _solve_once(bkey, km, kp, a0, rk, rv, valid, report: ShareBalance, name: str, last: bool):
+    """(A / A0 of every bond, the keys of the particles left unbalanced: none when solved)."""
     import scipy.sparse as sp
     from scipy.sparse.csgraph import connected_components
     from scipy.sparse.linalg import spsolve
 
+    scale = np.ones(bkey.size)
+    none = np.zeros(0, np.int64)
+    if rk.size == 0 or bkey.size == 0:
+        return scale, none
     nodes, inv = np.unique(rk, return_inverse=True)
     e = np.bincount(inv.ravel(), weights=rv, minlength=nodes.size)
     isvalid = np.isin(nodes, valid)
@@ -319,11 +342,9 @@ def _solve(bkey, km, kp, a0, rk, rv, valid, report: ShareBalance, name: str) -> 
     im, ip = node(km), node(kp)
     free = (im >= 0) & (ip >= 0)
     free &= np.where(im >= 0, isvalid[np.maximum(im, 0)], False) & np.where(ip >= 0, isvalid[np.maximum(ip, 0)], False)
-    report.fixed += int(np.count_nonzero(~free)) if name == "n" else 0
-    scale = np.ones(bkey.size)
     fb = np.flatnonzero(free)
     if fb.size == 0:
-        return scale
+        return scale, none
     eq = np.unique(np.concatenate([im[fb], ip[fb]]))
     loc = np.full(nodes.size, -1, np.int64)
     loc[eq] = np.arange(eq.size)
@@ -339,8 +360,17 @@ def _solve(bkey, km, kp, a0, rk, rv, valid, report: ShareBalance, name: str) -> 
     delta = -e[eq]  # the change of sum_b s_ib A_b each particle needs
     ncomp, comp = connected_components(B @ B.T, directed=False)
     delta -= (np.bincount(comp, weights=delta) / np.bincount(comp))[comp]  # in the range of B (JS-3)
-    target = B @ A0 + delta
     mean = float(A0.mean())
+    if np.abs(delta).max() <= ROUNDOFF * mean:  # balanced already (an aligned lattice): A0 kept to the bit
+        return scale, none
+    target = B @ A0 + delta
+    # a particle whose bonds would need a total share of the wrong sign (or near zero) cannot be
+    # balanced by positive shares: it keeps A0 (JS-4), before any Newton step
+    absB = abs(B)
+    sign = np.sign(B @ np.ones(nb))  # +1 on the - side's particles, -1 on the + side's
+    wrong = target * sign < FLOOR * (absB @ A0)
+    if wrong.any() and not last:
+        return scale, nodes[eq[wrong]]
     report.residual_before = max(report.residual_before, float(np.abs(delta).max()) / mean)
     pin = np.zeros(eq.size)
     _, first = np.unique(comp, return_index=True)
@@ -361,19 +391,22 @@ def _solve(bkey, km, kp, a0, rk, rv, valid, report: ShareBalance, name: str) -> 
             mu *= 0.3
         else:
             mu = max(1e-3, 10.0 * mu)
-    report.residual_after = max(report.residual_after, float(np.abs(g).max()) / mean)
     if np.abs(g).max() > 1e3 * TOLERANCE * mean:
+        if not last:
+            return scale, nodes[eq[np.abs(g) >= 0.5 * np.abs(g).max()]]
         report.notes.append(
             f"{name}: no positive shares balance every particle (left {np.abs(g).max() / mean:.2e} "
             "of the mean share): shares kept"
         )
         log.info("joint shares (%s): no positive shares balance every particle; shares kept", name)
-        return scale
+        return scale, none
+    report.residual_after = max(report.residual_after, float(np.abs(g).max()) / mean)
+    report.fixed += int(np.count_nonzero(~free)) if name == "n" else 0
     scale[fb] = A / A0
     report.bonds += nb if name == "n" else 0
     if name == "n":
         report.scale_range = (float(scale[fb].min()), float(scale[fb].max()))
-    return scale
+    return scale, none
 
 
 def _apply(pairs, scale_n: np.ndarray, scale_s: np.ndarray, state_area: np.ndarray) -> None:

@@ -79,12 +79,14 @@ def test_normal_and_shear_compliance_add_in_series(ratio, shear):
 @pytest.mark.parametrize("rotation", [15.0, 30.0, 45.0])
 @pytest.mark.parametrize("ratio", [0.01, 1.0])
 def test_law_on_rotated_lattices(rotation, ratio):
-    # The plane y = 7.3 d cuts bonds of many lengths l* on a rotated lattice; each bond carries its
-    # own series compliance and an equal share of the area. Particles next to the plane then carry
-    # slightly different forces than the rock bonds they lost, which adds a fixed compliance of
-    # (0.3 ... 0.5) d/M (measured: 0.37 at 15 deg, 0.50 at 45 deg), as if the joint were half a
-    # lattice layer thicker. The bound 0.6 d/M is that measured offset with margin; relative to the
-    # joint it is 0.6 kn d / M: 0.3 % for the paper's Table 1 joint at lr = 1/420 (kn d / M = 5e-3).
+    # The plane y = 7.3 d cuts bonds of many lengths l* on a rotated lattice. With the provisional
+    # shares A w_b / sum(w_b) the particles next to the plane carried forces different from the rock
+    # bonds they lost: +0.29 ... +0.52 d/M of compliance (as if the joint were half a layer thicker).
+    # The per-particle shares (joints/shares.py, JS-1 ... JS-4) balance every particle with cut
+    # bonds in the plane-wave state; what is left comes from the particles without cut bonds whose
+    # force changed through their neighbours' strain fits, handed to their cut neighbours: measured
+    # +0.035 ... +0.058 d/M (hybrid, kn = 0.01 and 1 M/d). Bound 0.08 d/M: that with margin; relative
+    # to the joint 0.08 kn d / M, 0.2 % of the Table 1 joint at lr = 1/100 (kn d / M = 0.024).
     d, n_cells = 1e-3, 16
     kn = ratio * M / d
     joint = {"point": [0, 7.3 * d, 0], "normal": [0, 1, 0], "kn": kn, "ks": kn}
@@ -93,4 +95,44 @@ def test_law_on_rotated_lattices(rotation, ratio):
     comp_j, _ = column_compliance(region, w, d, n_cells * d, 1)
     comp_0, _ = column_compliance(intact, w, d, n_cells * d, 1)
     extra = (comp_j - comp_0 - 1 / kn) / (d / M)
-    assert 0.0 <= extra < 0.6, extra
+    assert 0.0 <= extra < 0.08, extra
+    assert region.share_balance.bonds > 0 and region.share_balance.scale_range[0] > 0.0
+
+
+@pytest.mark.parametrize("rotation", [15.0, 30.0, 45.0])
+def test_shear_law_on_rotated_lattices(rotation):
+    # Shear across the same joint (ks = G/d), along x and z. The shear shares balance every cut
+    # particle at 15 and 30 deg; at 45 deg (a period of sqrt(2) d: one particle with a single cut bond
+    # per layer) no positive shares do, and the provisional ones are kept (ShareBalance.notes).
+    # Measured extra compliance (d/G): 15 deg +0.10 / +0.12, 30 deg +0.03 / +0.04 (before +0.10 / +0.12
+    # and -0.09 / -0.09), 45 deg -0.22 (unchanged). The aligned lattice's +0.155 d/G of the one-sided
+    # strain fits (test above) is not at the cut particles' balance, so shares cannot remove it; the
+    # bounds are the aligned one on either side: |extra| < 0.25 d/G.
+    d, n_cells = 1e-3, 16
+    ks = G / d
+    joint = {"point": [0, 7.3 * d, 0], "normal": [0, 1, 0], "kn": M / d, "ks": ks}
+    region, w = periodic_column(n_cells, d, rotation, [joint])
+    intact, _ = periodic_column(n_cells, d, rotation, [])
+    for component in (0, 2):
+        comp_j, _ = column_compliance(region, w, d, n_cells * d, component)
+        comp_0, _ = column_compliance(intact, w, d, n_cells * d, component)
+        extra = (comp_j - comp_0 - 1 / ks) / (d / G)
+        assert abs(extra) < 0.25, (component, extra)
+    kept = any("s:" in note for note in region.share_balance.notes)
+    assert kept == (rotation == 45.0), region.share_balance.notes
+
+
+def test_aligned_shares_unchanged():
+    # On the aligned lattice every cut particle is already balanced (5 bonds of l* = d per d^2):
+    # its residual (2e-7 of a share, the float32 storage of the rock bonds' constants) is below
+    # shares.ROUNDOFF: the normal and shear shares stay those of cut_bonds to the bit.
+    from dlsm_plugin.joints.cut import cut_bonds
+
+    d = 1e-3
+    joint = {"point": [0, 4.5 * d, 0], "normal": [0, 1, 0], "kn": M / d, "ks": G / d}
+    region, _ = periodic_column(10, d, 0.0, [joint])
+    s = parse_scene(column_scene(length=10 * d, d=d, joints=[joint]))
+    _, provisional = cut_bonds(region.lattice, s.joints, s.material, s.domain)
+    np.testing.assert_array_equal(region.pairs.kn, provisional.kn)
+    np.testing.assert_array_equal(region.pairs.ks, provisional.ks)
+    assert region.share_balance.bonds == 0 and not region.share_balance.notes

@@ -1,0 +1,42 @@
+"""|T1| of the Table 1 joint (kn = 400 GPa/m) at lr = 1/100 on rotated lattices against VWS
+(issue 14): periodic columns, or roller sides at a width in d. The per-particle joint shares
+(dlsm_plugin/joints/shares.py) are on in this checkout; run it with PYTHONPATH at another checkout
+for the figures before.
+
+    PYTHONPATH=. .venv/bin/python benchmarks/rotated_t1.py periodic 0,15,30,45
+    PYTHONPATH=. .venv/bin/python benchmarks/rotated_t1.py roller20 0,15,30,45
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+from dlsm_plugin.validation import cases, suite
+
+
+def main(mode: str, rotations: list[float]) -> None:
+    for rot in rotations:
+        t0 = time.perf_counter()
+        scene, info = cases.jointed_scene(400e9, lr=1 / 100, rotation_deg=rot)
+        if mode.startswith("roller"):
+            width = float(mode[6:]) * info["d"]
+            scene["domain"]["box"][1][0] = width
+            scene["boundaries"].update({"xmin": "roller", "xmax": "roller"})
+            for p in scene["probes"]:
+                p["point"][0] = width / 2
+        r = suite._run(scene)
+        lay = info["layout"]
+        T, _, ref, _, _ = cases.jointed_transmission(r.time, r.probes, lay, 400e9, lay.length)
+        print(
+            f"{mode} rotation {rot:g}: |T1| {T:.6f} VWS {ref.T:.6f} error {100 * (T / ref.T - 1):+.3f} % "
+            f"({r.summary['n_particles']} particles, {time.perf_counter() - t0:.1f} s)",
+            flush=True,
+        )
+
+
+if __name__ == "__main__":
+    main(
+        sys.argv[1] if len(sys.argv) > 1 else "periodic",
+        [float(x) for x in (sys.argv[2] if len(sys.argv) > 2 else "0,15,30,45").split(",")],
+    )
