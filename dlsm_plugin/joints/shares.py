@@ -146,6 +146,28 @@ def _sub_region(region, keep_rows: np.ndarray, inner: np.ndarray, rock: bool):
     return r, old
 
 
+def _fit_rows(region, keep_rows: np.ndarray, inner: np.ndarray) -> np.ndarray:
+    """``keep_rows`` less the edge particles whose rock bonds inside it leave no strain fit (a
+    corner of the sub-lattice), until every kept particle has one (they lie outside ``inner``)."""
+    from dlsm_plugin.lattice.kernels import fit_determinants
+
+    lat = region.lattice
+    rows_all, nl = lat.rows(), region.n_local
+    keep_rows = keep_rows.copy()
+    for _ in range(8):
+        take = keep_rows[rows_all] & keep_rows[lat.neighbours] & region._keep
+        counts = np.bincount(rows_all[take], minlength=region.n_particles)
+        indptr = np.zeros(region.n_particles + 1, np.int64)
+        np.cumsum(counts, out=indptr[1:])
+        det = fit_determinants(region.X, indptr, np.asarray(lat.neighbours[take], np.int64), nl)
+        bad = np.zeros(region.n_particles, bool)
+        bad[:nl] = keep_rows[:nl] & ~(np.abs(det) > 1e-9 * lat.diameter**6) & ~inner[:nl]
+        if not bad.any():
+            break
+        keep_rows &= ~bad
+    return keep_rows
+
+
 def _force(r, u: np.ndarray) -> np.ndarray:
     f = np.zeros_like(u)
     r.internal_force(u.ravel(), f.ravel())
@@ -219,7 +241,7 @@ def balance_shares(region, joints, ranks: Ranks = SERIAL) -> ShareBalance:
         cut_k = near.copy()
         near = _expand(near, rows_all, cols_all, master, LUMP_HOPS)
         inner = _expand(near, rows_all, cols_all, master, FORCE_HOPS)
-        keep_rows = _expand(inner, rows_all, cols_all, master, CONSTANT_HOPS)
+        keep_rows = _fit_rows(region, _expand(inner, rows_all, cols_all, master, CONSTANT_HOPS), inner)
         joint_r, old = _sub_region(region, keep_rows, inner, rock=True)
         intact_r, old2 = _sub_region(region, keep_rows, inner, rock=False)
         assert np.array_equal(old, old2)
