@@ -42,9 +42,10 @@ from dlsm_plugin.ranks import SERIAL, Ranks
 
 log = logging.getLogger(__name__)
 
-#: hops from a cut particle whose residual is handed to it (JS-2); hops the force reads (three:
-#: partition.HALO_LAYERS) and the constants depend on (four more: partition.BUILD_MARGIN)
-LUMP_HOPS, FORCE_HOPS, CONSTANT_HOPS = 1, 3, 4
+#: hops from a cut particle whose residual is handed to it (JS-2); hops of the strains a force
+#: reads (two), of the displacements and constants it reads (three: partition.HALO_LAYERS), and
+#: the further hops those constants depend on (four: partition.BUILD_MARGIN = 3 + 4)
+LUMP_HOPS, STRAIN_HOPS, FORCE_HOPS, CONSTANT_HOPS = 1, 2, 3, 4
 #: Newton steps of JS-3 and their tolerance on the per-particle force, relative to the mean share
 MAX_STEPS, TOLERANCE = 40, 1e-11
 #: |log(A / A0)| at most: shares stay within a factor e^5 = 150 of their provisional value
@@ -97,23 +98,29 @@ def _masters(region) -> np.ndarray:
     return out
 
 
-def _sub_region(region, keep_rows: np.ndarray, inner: np.ndarray, rock: bool):
-    """The region's model on the particles ``keep_rows`` (bool (n,)): rock bonds only (``rock``:
-    without the cut bonds; else every lattice bond, the intact model), the held dofs, alpha and
-    formulation of the whole; ``inner`` (bool (n,)) first, the particles whose strain fits are
-    checked. Returns (sub-region, old index of each sub particle)."""
+def _sub_region(region, rows: np.ndarray, rock: bool):
+    """The region's model on the particles within FORCE_HOPS + CONSTANT_HOPS bonds of ``rows``
+    (bool (n,), the particles whose force is wanted): rock bonds only (``rock``: without the cut
+    bonds; else every lattice bond, the intact model), the held dofs, alpha and formulation of the
+    whole. As on an MPI rank's margin (parallel.partition), the constants are made on the whole
+    sub-lattice and then only the particles within STRAIN_HOPS of ``rows`` keep their bond rows (their
+    strains are what the rows' forces read): the forces at ``rows`` are the whole model's, whatever
+    lies further out. Returns (sub-region, old index of each sub particle; the kept rows first)."""
     from dlsm_plugin.lattice.cubic import Lattice
 
     lat = region.lattice
     nl = region.n_local
+    rows_all, cols_all, master = lat.rows(), lat.neighbours, _masters(region)
+    read = _expand(rows, rows_all, cols_all, master, STRAIN_HOPS)
+    keep_rows = _expand(rows, rows_all, cols_all, master, FORCE_HOPS + CONSTANT_HOPS)
     local = np.flatnonzero(keep_rows[:nl])
-    local = np.concatenate([local[inner[local]], local[~inner[local]]])
+    local = np.concatenate([local[read[local]], local[~read[local]]])
+    n_read = int(np.count_nonzero(read[local]))
     ghosts = np.flatnonzero(keep_rows[nl:]) + nl
     old = np.concatenate([local, ghosts])
     new = np.full(region.n_particles, -1, np.int64)
     new[old] = np.arange(old.size)
-    rows_all = lat.rows()
-    take = keep_rows[rows_all] & keep_rows[lat.neighbours]
+    take = keep_rows[rows_all] & keep_rows[cols_all]
     entries = np.flatnonzero(take)
     # rows in the new order: sort the kept entries by their new row (stable: CSR order within a row)
     order = np.argsort(new[rows_all[entries]], kind="stable")
@@ -125,14 +132,14 @@ def _sub_region(region, keep_rows: np.ndarray, inner: np.ndarray, rock: bool):
         volume=lat.volume[old],
         grid_index=lat.grid_index[old],
         indptr=indptr,
-        neighbours=new[lat.neighbours[entries]],
+        neighbours=new[cols_all[entries]],
         bond_weight=lat.bond_weight[entries],
         diameter=lat.diameter,
         rotation=lat.rotation,
         global_id=np.arange(old.size, dtype=np.int64),
         n_owned=local.size,
         ghost_master=new[region.ghost_master[ghosts - nl]] if ghosts.size else np.zeros(0, np.int64),
-        n_core=int(np.count_nonzero(inner[local])),
+        n_core=n_read,
     )
     keep = region._keep[entries] if rock else None
     r = type(region)(  # the region's own class (joints sit below regions: no import)
@@ -143,29 +150,11 @@ def _sub_region(region, keep_rows: np.ndarray, inner: np.ndarray, rock: bool):
     dofs = (3 * local[:, None] + np.arange(3)).ravel()
     r.fixed[: 3 * local.size] = region.fixed[dofs]
     r.update_formulation()
+    idle = np.zeros(old.size, bool)
+    idle[n_read : local.size] = True
+    r.drop_rows(idle)  # the far particles: constants only (their fits may not exist)
+    r.n_owned = n_read
     return r, old
-
-
-def _fit_rows(region, keep_rows: np.ndarray, inner: np.ndarray) -> np.ndarray:
-    """``keep_rows`` less the edge particles whose rock bonds inside it leave no strain fit (a
-    corner of the sub-lattice), until every kept particle has one (they lie outside ``inner``)."""
-    from dlsm_plugin.lattice.kernels import fit_determinants
-
-    lat = region.lattice
-    rows_all, nl = lat.rows(), region.n_local
-    keep_rows = keep_rows.copy()
-    for _ in range(8):
-        take = keep_rows[rows_all] & keep_rows[lat.neighbours] & region._keep
-        counts = np.bincount(rows_all[take], minlength=region.n_particles)
-        indptr = np.zeros(region.n_particles + 1, np.int64)
-        np.cumsum(counts, out=indptr[1:])
-        det = fit_determinants(region.X, indptr, np.asarray(lat.neighbours[take], np.int64), nl)
-        bad = np.zeros(region.n_particles, bool)
-        bad[:nl] = keep_rows[:nl] & ~(np.abs(det) > 1e-9 * lat.diameter**6) & ~inner[:nl]
-        if not bad.any():
-            break
-        keep_rows &= ~bad
-    return keep_rows
 
 
 def _force(r, u: np.ndarray) -> np.ndarray:
@@ -177,7 +166,12 @@ def _force(r, u: np.ndarray) -> np.ndarray:
 def balance_shares(region, joints, ranks: Ranks = SERIAL) -> ShareBalance:
     """Correct the joint pair bonds' shares of ``region`` (JS-1 ... JS-4; in place: ``pairs.kn``,
     ``pairs.ks``, a state group's ``area`` and its force at rest). Call once the boundaries and the
-    formulation are set (held dofs matter), before the region is distributed over MPI ranks."""
+    formulation are set (held dofs matter), before the region is distributed over MPI ranks.
+
+    Under MPI each rank computes the rows of the particles it owns (``lattice.n_core``: its slab;
+    the margin of BUILD_MARGIN planes holds everything they depend on) and the bonds of its own
+    entries; which rows take part and how residuals are handed over is decided on the root from
+    the gathered rows (:func:`_gather_rows`), so the shares are those of one rank to the bit."""
     report = ShareBalance()
     pairs = region.pairs
     if not joints:
@@ -218,6 +212,7 @@ def balance_shares(region, joints, ranks: Ranks = SERIAL) -> ShareBalance:
     bond_key = key_minus * 27 + code  # unique per bond: the - end and the offset
     row_key = _pack(lat.grid_index[master])
     mine = pi < n_core  # the entries this rank reports (its own rows)
+    core = np.arange(n) < n_core
     scale_n = np.ones(pi.size)
     scale_s = np.ones(pi.size)
     for k, jt in enumerate(joints):
@@ -235,32 +230,32 @@ def balance_shares(region, joints, ranks: Ranks = SERIAL) -> ShareBalance:
         bad[rows_all[across]] = True
         bad[master[cols_all[across]]] = True
         bad = _expand(bad | other, rows_all, cols_all, master, FORCE_HOPS)
-        near = np.zeros(n, bool)
-        near[master[pi[on]]] = True
-        near[master[pj[on]]] = True
-        cut_k = near.copy()
-        near = _expand(near, rows_all, cols_all, master, LUMP_HOPS)
-        inner = _expand(near, rows_all, cols_all, master, FORCE_HOPS)
-        keep_rows = _fit_rows(region, _expand(inner, rows_all, cols_all, master, CONSTANT_HOPS), inner)
-        joint_r, old = _sub_region(region, keep_rows, inner, rock=True)
-        intact_r, old2 = _sub_region(region, keep_rows, inner, rock=False)
-        assert np.array_equal(old, old2)
+        cut_k = np.zeros(n, bool)
+        cut_k[master[pi[on]]] = True
+        cut_k[master[pj[on]]] = True
+        rows = _expand(cut_k, rows_all, cols_all, master, LUMP_HOPS) & core  # this rank's rows
+        if rows.any():
+            joint_r, old = _sub_region(region, rows, rock=True)
+            intact_r, old2 = _sub_region(region, rows, rock=False)
+            assert np.array_equal(old, old2)
         t1 = np.cross(nk, np.eye(3)[np.argmin(np.abs(nk))])
         t1 /= np.linalg.norm(t1)
         t2 = np.cross(nk, t1)
         cases = [("n", nk, M, 1.0 / jt.kn)]
         linear_entries = on & np.isnan(state_area)
-        if jt.ks > 0 and np.any(linear_entries):
+        if ranks.sum(int(jt.ks > 0 and np.any(linear_entries & mine))):
             cases += [("s", t1, G, 1.0 / jt.ks), ("s", t2, G, 1.0 / jt.ks)]
         targets: dict[str, list] = {}
         A0: dict[str, np.ndarray] = {}
+        fx = region.fixed.reshape(-1, 3)
         for name, v, modulus, comp in cases:
-            xo = X[old]
-            u_lin = ((xo @ nk) / modulus)[:, None] * v[None, :]
-            u_star = u_lin + comp * (s[old] >= 0)[:, None] * v[None, :]
-            e_sub = (_force(joint_r, u_star) - _force(intact_r, u_lin)) @ v
             e = np.zeros(n)
-            e[old] = e_sub
+            if rows.any():  # (a rank may own none of this joint's particles)
+                xo = X[old]
+                u_lin = ((xo @ nk) / modulus)[:, None] * v[None, :]
+                u_star = u_lin + comp * (s[old] >= 0)[:, None] * v[None, :]
+                e[old] = (_force(joint_r, u_star) - _force(intact_r, u_lin)) @ v
+                e = np.where(rows, e, 0.0)  # the forces beyond the rows are not the whole model's
             if name == "n":
                 a0 = np.where(np.isnan(state_area), pairs.kn * (1.0 / jt.kn + lstar / M), state_area)
             else:
@@ -269,32 +264,26 @@ def balance_shares(region, joints, ranks: Ranks = SERIAL) -> ShareBalance:
             # the cut bonds' forces under u*: +A0 on the - end, -A0 on the + end (along v)
             np.add.at(e, pi[on], np.where(side[on] > 0, 1.0, -1.0) * a0[on])
             held = np.zeros(n, bool)
-            hv = np.abs(v) > 1e-12
-            fx = region.fixed.reshape(-1, 3)
-            held[:nl] = np.any(fx[:nl][:, hv], axis=1)
+            held[:nl] = np.any(fx[:nl][:, np.abs(v) > 1e-12], axis=1)
             targets.setdefault(name, []).append((e, held))
         for name in ("n", "s"):
             if name not in targets:
                 continue
             e = np.mean([t[0] for t in targets[name]], axis=0)
             held = np.any([t[1] for t in targets[name]], axis=0)
-            valid = ~(bad | held)
-            valid[nl:] = False
-            # JS-2: hand the residual of a particle without cut bonds to its cut neighbours on its side
-            give = near & ~cut_k & valid & (np.arange(n) < n_core)
-            link = give[rows_all] & cut_k[master[cols_all]] & ((s[rows_all] >= 0) == (s[cols_all] >= 0))
-            link &= valid[master[cols_all]]
-            share = np.bincount(rows_all[link], minlength=n).astype(float)
-            w = np.where(share[rows_all[link]] > 0, 1.0 / np.maximum(share[rows_all[link]], 1), 0.0)
-            lumped = np.where(cut_k & (np.arange(n) < n_core), e, 0.0)
-            dest = master[cols_all[link]]
-            rows_out = np.concatenate([np.flatnonzero(cut_k[:n_core] & valid[:n_core]), dest])
-            vals_out = np.concatenate([lumped[:n_core][cut_k[:n_core] & valid[:n_core]], e[rows_all[link]] * w])
+            valid = rows & ~(bad | held)
+            R = np.flatnonzero(rows)
+            # JS-2: a valid particle without cut bonds names its cut neighbours on its side; the
+            # root keeps the valid ones and hands the residual over in equal parts
+            giver = valid & ~cut_k
+            link = giver[rows_all] & cut_k[master[cols_all]] & ((s[rows_all] >= 0) == (s[cols_all] >= 0))
+            rows_msg = (
+                row_key[R], e[R], (cut_k & valid)[R], giver[R],
+                row_key[rows_all[link]], row_key[master[cols_all[link]]],
+            )  # fmt: skip
             sel = on & mine
             bonds = (bond_key[sel], key_minus[sel], key_plus[sel], A0[name][sel])
-            rows_msg = (row_key[rows_out], vals_out, row_key[:n_core][valid[:n_core] & cut_k[:n_core]])
-            result = _solve_on_root(ranks, bonds, rows_msg, report, name)
-            keys, scale = result
+            keys, scale = _solve_on_root(ranks, bonds, rows_msg, report, name)
             pos = np.searchsorted(keys, bond_key[on])
             hit = (pos < keys.size) & (keys[np.minimum(pos, keys.size - 1)] == bond_key[on])
             idx = np.flatnonzero(on)
@@ -308,8 +297,36 @@ def balance_shares(region, joints, ranks: Ranks = SERIAL) -> ShareBalance:
     return report
 
 
+def _gather_rows(parts):
+    """The equations of JS-3 from every rank's rows: (particle keys, terms, keys of the particles
+    with equations). A row (key, e, has an equation, gives) of each particle near the joint, the
+    links (giver, receiver) of the particles that give: a giver's e goes in equal parts to its
+    links whose receiver has an equation (JS-2). The terms come sorted by (receiver, giver): their
+    sums do not depend on how the particles were spread over the ranks."""
+    key = np.concatenate([p[0] for p in parts])
+    e = np.concatenate([p[1] for p in parts])
+    eq = np.concatenate([p[2] for p in parts])
+    gives = np.concatenate([p[3] for p in parts])
+    lg = np.concatenate([p[4] for p in parts])
+    lr = np.concatenate([p[5] for p in parts])
+    valid = np.unique(key[eq])
+    ok = np.isin(lr, valid)
+    lg, lr = lg[ok], lr[ok]
+    givers, count = np.unique(lg, return_counts=True)
+    order = np.argsort(key, kind="stable")
+    e_of = e[order[np.searchsorted(key[order], lg)]]
+    w = 1.0 / count[np.searchsorted(givers, lg)]
+    assert not np.any(gives & eq)
+    rk = np.concatenate([key[eq], lr])
+    gk = np.concatenate([key[eq], lg])
+    rv = np.concatenate([e[eq], e_of * w])
+    order = np.lexsort((gk, rk))
+    return rk[order], rv[order], valid
+
+
 def _solve_on_root(ranks: Ranks, bonds, rows_msg, report: ShareBalance, name: str):
-    """Gather every rank's bonds and rows, solve JS-3 on the root, send (bond keys, A / A0) back."""
+    """Gather every rank's bonds and rows, solve JS-3 on the root, send (bond keys, A / A0) and
+    the report back."""
     parts_b = ranks.gather(bonds)
     parts_r = ranks.gather(rows_msg)
     out = None
@@ -320,11 +337,12 @@ def _solve_on_root(ranks: Ranks, bonds, rows_msg, report: ShareBalance, name: st
         a0 = np.concatenate([p[3] for p in parts_b])
         bkey, first = np.unique(bkey, return_index=True)
         km, kp, a0 = km[first], kp[first], a0[first]
-        rk = np.concatenate([p[0] for p in parts_r])
-        rv = np.concatenate([p[1] for p in parts_r])
-        valid = np.unique(np.concatenate([p[2] for p in parts_r]))
-        out = (bkey, _solve(bkey, km, kp, a0, rk, rv, valid, report, name))
-    return ranks.bcast(out)
+        rk, rv, valid = _gather_rows(parts_r)
+        out = (bkey, _solve(bkey, km, kp, a0, rk, rv, valid, report, name), report)
+    bkey, scale, solved = ranks.bcast(out)
+    if solved is not report:
+        vars(report).update(vars(solved))
+    return bkey, scale
 
 
 def _solve(bkey, km, kp, a0, rk, rv, valid, report: ShareBalance, name: str) -> np.ndarray:

@@ -70,6 +70,40 @@ def test_jointed_block_on_ranks_equals_one_rank(n, tmp_path):
     assert _compare(serial, out) <= RTOL
 
 
+@pytest.mark.parametrize("n", [2, 3])
+def test_joint_shares_on_ranks_equal_one_rank(n, tmp_path):
+    """The per-particle joint shares (joints/shares.py) on a lattice rotated 30 deg (a column with
+    roller sides 20 d apart, periodic along z; the cut planes oblique to the joints), a persistent
+    joint and a finite one with an edge inside: every bond's kn_b, ks_b on n ranks is the one-rank
+    value. The rows near a joint are computed by the ranks that own them and the solve is made once
+    on the gathered rows; what may differ is round-off: the csr plan shares one fit matrix among the
+    particles of a run, computed at one of them, and the runs depend on the rank's window
+    (measured: 5e-15 relative on the aligned jointed block, bitwise here)."""
+    from dlsm_plugin.joints.cut import cut_bonds
+    from dlsm_plugin.solver.build import build_particles, scene_geometry
+
+    scene_path = HERE / "rotated_shares.toml"
+    out = tmp_path / "shares.npz"
+    proc = _mpi(n, str(HERE / "mpi_shares.py"), str(scene_path), str(out))
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    got = np.load(out)
+    scene = load_scene(scene_path)
+    geometry = scene_geometry(scene)
+    region = build_particles(scene, geometry)
+    _, provisional = cut_bonds(region.lattice, scene.joints, scene.material, getattr(geometry, "box", geometry))
+    p, gi = region.pairs, region.lattice.grid_index
+    assert not np.allclose(p.kn, provisional.kn, rtol=1e-3)  # the shares were corrected here
+    serial = {(tuple(a), tuple(b)): (kn, ks) for a, b, kn, ks in zip(gi[p.i].tolist(), gi[p.j].tolist(), p.kn, p.ks)}
+    split = {
+        (tuple(a), tuple(b)): (kn, ks)
+        for a, b, kn, ks in zip(got["gi"].tolist(), got["gj"].tolist(), got["kn"], got["ks"])
+    }
+    assert split.keys() == serial.keys()
+    a, b = np.array([serial[k] for k in serial]), np.array([split[k] for k in serial])
+    assert np.abs(a - b).max() <= 1e-13 * np.abs(a).max()
+    assert np.abs(got["scale"] - 1.0).max() > 0.1  # and on the ranks
+
+
 @pytest.mark.parametrize(
     ("scene", "what"),
     [
