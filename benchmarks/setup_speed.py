@@ -3,9 +3,11 @@
     .venv/bin/python benchmarks/setup_speed.py [--d 2e-3] [--repeat 3] [--shear hybrid]
     .venv/bin/python benchmarks/setup_speed.py --d 1e-3 --memory [--steps 20]
     .venv/bin/python benchmarks/setup_speed.py --d 1e-3 --compare /path/to/other/checkout . [--memory]
+    .venv/bin/python benchmarks/setup_speed.py --d 2e-3 --memory --rotation 45 --joints 3
 
 The box of the issue (0.1 x 0.2 x 0.1 m, the paper's rock, a 100 kHz half-sine from ymax, the other
-five faces viscous; d = 1 mm gives 2.05e6 particles, d = 2 mm 2.6e5).
+five faces viscous; d = 1 mm gives 2.05e6 particles, d = 2 mm 2.6e5); ``--rotation`` turns its
+lattice about z, ``--joints`` crosses it with parallel persistent joints (their cut bonds).
 
 Speed (default): :func:`dlsm_plugin.solver.build.build_particles` with its stage timings (lattice,
 joints, region, boundaries, formulation, source), then the plan of the run's force path; each
@@ -43,18 +45,24 @@ STAGES = ("lattice", "joints", "region", "boundaries", "formulation", "source", 
 DT_STAGES = ("dt (bound)", "dt (power)")
 
 
-def box_scene(d: float, shear: str = "hybrid", path: str = "auto") -> dict:
-    """The issue's box scene at spacing ``d`` (``[solver] path``: the force path)."""
+def box_scene(d: float, shear: str = "hybrid", path: str = "auto", rotation: float = 0.0, joints: int = 0) -> dict:
+    """The issue's box scene at spacing ``d`` (``[solver] path``: the force path), its lattice
+    rotated by ``rotation`` deg about z, crossed by ``joints`` parallel persistent joints (normal
+    (0.1, 1, 0.05), evenly spaced along y, off the lattice planes)."""
     faces = ("xmin", "xmax", "ymin", "zmin", "zmax")
-    return {
+    scene = {
         "solver": {"path": path},
         "material": {"density": 2120.0, "youngs_modulus": 27.878e9, "poisson_ratio": 0.2987},
-        "lattice": {"kind": "cubic", "diameter": d, "shear": shear},
+        "lattice": {"kind": "cubic", "diameter": d, "shear": shear, "rotation_deg": rotation},
         "domain": {"box": [[0, 0, 0], [0.1, 0.2, 0.1]], "reduce": False},
         "boundaries": {f: "viscous" for f in faces},
         "source": {"face": "ymax", "pulse": "half-sine", "frequency": 1e5},
         "time": {"duration": 2e-5},
     }
+    if joints:
+        y = [0.2 * (k + 1) / (joints + 1) + 0.37 * d for k in range(joints)]
+        scene["joints"] = [{"point": [0.05, yk, 0.05], "normal": [0.1, 1.0, 0.05], "kn": 1e12, "ks": 5e11} for yk in y]
+    return scene
 
 
 def timed_build(scene) -> tuple[dict, object]:
@@ -81,11 +89,11 @@ def timed_build(scene) -> tuple[dict, object]:
     return t, region
 
 
-def speed(d: float, repeat: int, shear: str) -> dict:
+def speed(d: float, repeat: int, shear: str, **box) -> dict:
     """Median seconds per stage over ``repeat`` builds, the particle count and the critical step."""
     from dlsm_plugin.scene.parse import parse_scene
 
-    scene = parse_scene(box_scene(d, shear))
+    scene = parse_scene(box_scene(d, shear, **box))
     timed_build(parse_scene(box_scene(0.01, shear)))  # compile / warm the caches
     runs, n = [], 0
     for _ in range(repeat):
@@ -137,7 +145,7 @@ class _Peaks:
         self.t0 = time.perf_counter()
 
 
-def memory(d: float, steps: int, shear: str, path: str = "auto") -> dict:
+def memory(d: float, steps: int, shear: str, path: str = "auto", **box) -> dict:
     """Resident and peak memory per stage of ``Simulation(scene)`` and ``steps`` steps (``dlsm run``)."""
     from dlsm_plugin.regions import critical_step as cs
     from dlsm_plugin.regions.particles import ParticleRegion
@@ -168,7 +176,7 @@ def memory(d: float, steps: int, shear: str, path: str = "auto") -> dict:
     build._Stages, ParticleRegion.rebuild_plan, cs.critical_step = Stages, rebuild_plan, critical_step  # type: ignore[method-assign]
     try:
         peaks.mark("start")
-        sim = Simulation(parse_scene(box_scene(d, shear, path)))
+        sim = Simulation(parse_scene(box_scene(d, shear, path, **box)))
         peaks.mark("probes, integrator")
         result = sim.run(stop_after_steps=steps)
         peaks.mark(f"{steps} steps")
@@ -215,6 +223,8 @@ def print_memory(r: dict, label: str = "") -> None:
             f"({s['peak'] / n:6.0f} B/particle)  {s['seconds']:6.2f} s"
         )
     print(f"  peak of the run {r['peak'] / 1e9:.3f} GB = {r['peak_per_particle'] / 1000:.3f} kB per particle")
+    above = r["peak"] - r["stages"][0]["rss"]
+    print(f"  above the process before the build {above / 1e9:.3f} GB = {above / n / 1000:.3f} kB per particle")
 
 
 def compare(trees: list[str], argv: list[str], repeat: int, mem: bool) -> dict:
@@ -238,11 +248,14 @@ def main(argv=None) -> int:
     ap.add_argument("--memory", action="store_true", help="peak memory per stage of the dlsm run path")
     ap.add_argument("--steps", type=int, default=20, help="--memory: steps run after the build")
     ap.add_argument("--path", default="auto", help="--memory: [solver] path of the run (auto, csr, stencil)")
+    ap.add_argument("--rotation", type=float, default=0.0, help="lattice rotation about z [deg]")
+    ap.add_argument("--joints", type=int, default=0, help="parallel joints across the box")
     ap.add_argument("--compare", nargs="+", metavar="TREE", help="checkouts to measure alternately")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)
     if args.compare:
         own = ["--d", str(args.d), "--shear", args.shear, "--steps", str(args.steps), "--path", args.path]
+        own += ["--rotation", str(args.rotation), "--joints", str(args.joints)]
         res = compare(args.compare, own, args.repeat, args.memory)
         for t, runs in res.items():
             print(f"{t} (loads {', '.join(f'{r["load"]:.1f}' for r in runs)}):")
@@ -263,7 +276,11 @@ def main(argv=None) -> int:
         if args.json:
             print(json.dumps(res))
         return 0
-    r = memory(args.d, args.steps, args.shear, args.path) if args.memory else speed(args.d, args.repeat, args.shear)
+    box = {"rotation": args.rotation, "joints": args.joints}
+    if args.memory:
+        r = memory(args.d, args.steps, args.shear, args.path, **box)
+    else:
+        r = speed(args.d, args.repeat, args.shear, **box)
     if args.json:
         print(json.dumps(r))
     elif args.memory:

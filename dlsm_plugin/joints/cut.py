@@ -123,19 +123,16 @@ def cut_bonds(
     """
     if not joints:
         return None, PairBonds.empty()
-    rows = lattice.rows()
+    from dlsm_plugin.lattice.kernels import sign_change_entries
+
+    indptr = np.asarray(lattice.indptr, np.int64)
     cols = lattice.neighbours
     w = lattice.bond_weight
     X = lattice.positions
-    ne = rows.size
-    comp_n = np.zeros(ne)  # summed joint compliances 1/kn [m/Pa]
-    comp_s = np.zeros(ne)
-    normal = np.zeros((ne, 3))
-    area = np.zeros(ne)
-    cut_any = np.zeros(ne, dtype=bool)
-    joint_of = np.full(ne, -1, np.int64)  # the joint of a cut entry (a state law's bonds have one)
     keeps = [_keeps_state(jt) for jt in joints]
     tol = ON_PLANE * lattice.diameter
+    cut: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # per joint: its entries, their rows, shares
+    seen, seen_joint = np.zeros(0, np.int64), np.zeros(0, np.int64)  # the entries cut so far, their first joint
     for k, jt in enumerate(joints):
         n = np.asarray(jt.normal, float)
         p0 = np.asarray(jt.point, float)
@@ -145,14 +142,16 @@ def cut_bonds(
         if on.any() and not surface:
             _refuse_on_plane(k, jt, X, on, lattice.diameter)
         s[on] = 0.0  # on the plane: the + side, whatever the round-off
-        si, sj = s[rows], s[cols]
-        idx = np.flatnonzero((si >= 0) != (sj >= 0))
+        idx, row = sign_change_entries(indptr, np.asarray(cols, np.int64), s)
         if idx.size and jt.polygon is not None:
-            t = si[idx] / (si[idx] - sj[idx])
-            xs = X[rows[idx]] + t[:, None] * (X[cols[idx]] - X[rows[idx]])
-            idx = idx[_in_polygon(xs, np.array(jt.polygon, float), n)]
+            si, sj = s[row], s[cols[idx]]
+            t = si / (si - sj)
+            xs = X[row] + t[:, None] * (X[cols[idx]] - X[row])
+            inside = _in_polygon(xs, np.array(jt.polygon, float), n)
+            idx, row = idx[inside], row[inside]
         if idx.size and surface:
-            idx = idx[domain.segments_cross(surface, X[rows[idx]], X[cols[idx]], p0, n, tol=tol)]
+            inside = domain.segments_cross(surface, X[row], X[cols[idx]], p0, n, tol=tol)
+            idx, row = idx[inside], row[inside]
 
         if (ranks.sum(int(idx.size)) if ranks.distributed else idx.size) == 0:
             if surface:
@@ -175,38 +174,55 @@ def cut_bonds(
             # bulk density of cut bonds per area on this lattice: sum over bond families |dx.n| / d^3
             A = (
                 0.5
-                * _entry_total(w, idx, rows, lattice.n_core, ranks)
+                * _entry_total(w, idx, row, lattice.n_core, ranks)
                 * lattice.diameter**3
                 / _crossings_per_cell(lattice, n)
             )
-        share = A * w[idx] / (0.5 * _entry_total(w, idx, rows, lattice.n_core, ranks))
-        first = ~cut_any[idx]
-        _refuse_shared(k, jt, keeps, joint_of[idx[~first]], ranks)
-        joint_of[idx[first]] = k
-        normal[idx[first]] = n
-        area[idx[first]] = share[first]
-        comp_n[idx] += 1.0 / jt.kn
-        comp_s[idx] += np.inf if jt.ks == 0 else 1.0 / jt.ks
-        cut_any[idx] = True
-    c = np.flatnonzero(cut_any)
-    lstar = np.abs(np.einsum("ij,ij->i", X[cols[c]] - X[rows[c]], normal[c]))
+        share = A * w[idx] / (0.5 * _entry_total(w, idx, row, lattice.n_core, ranks))
+        pos = np.minimum(np.searchsorted(seen, idx), max(seen.size - 1, 0))
+        again = seen[pos] == idx if seen.size else np.zeros(idx.size, bool)
+        _refuse_shared(k, jt, keeps, seen_joint[pos[again]], ranks)
+        seen = np.concatenate([seen, idx[~again]])
+        seen_joint = np.concatenate([seen_joint, np.full(int(np.count_nonzero(~again)), k, np.int64)])
+        order = np.argsort(seen, kind="stable")
+        seen, seen_joint = seen[order], seen_joint[order]
+        cut.append((idx, row, share))
+    # the cut entries (in CSR order) and, per cut entry, its summed joint compliances 1/kn, 1/ks
+    # [m/Pa], and the normal and area share of the first joint that cuts it (a state law's bonds
+    # have one joint: joint_of)
+    c, joint_of = seen, seen_joint
+    comp_n, comp_s = np.zeros(c.size), np.zeros(c.size)
+    normal, area = np.zeros((c.size, 3)), np.zeros(c.size)
+    rows_c = np.zeros(c.size, np.int64)
+    for k, (jt, (idx, row, share)) in enumerate(zip(joints, cut)):
+        p = np.searchsorted(c, idx)
+        first = joint_of[p] == k
+        normal[p[first]] = np.asarray(jt.normal, float)
+        area[p[first]] = share[first]
+        comp_n[p] += 1.0 / jt.kn
+        comp_s[p] += np.inf if jt.ks == 0 else 1.0 / jt.ks
+        rows_c[p] = row
+    cols_c = cols[c]
+    lstar = np.abs(np.einsum("ij,ij->i", X[cols_c] - X[rows_c], normal))
     if material_of is not None and materials is not None and len(materials) > 1:
         inv_M = np.array([1.0 / m.p_modulus for m in materials])
         inv_G = np.array([1.0 / m.G for m in materials])
-        mi, mj = material_of[rows[c]], material_of[cols[c]]
+        mi, mj = material_of[rows_c], material_of[cols_c]
         rock_n = 0.5 * lstar * (inv_M[mi] + inv_M[mj])
         rock_s = 0.5 * lstar * (inv_G[mi] + inv_G[mj])
     else:
         m0 = material if materials is None or material_of is None else materials[0]
         rock_n, rock_s = lstar / m0.p_modulus, lstar / m0.G
-    kn_b = area[c] / (comp_n[c] + rock_n)
-    ks_b = area[c] / (comp_s[c] + rock_s)
-    i, j, nrm = rows[c].astype(np.int64), cols[c].astype(np.int64), np.ascontiguousarray(normal[c])
+    kn_b = area / (comp_n + rock_n)
+    ks_b = area / (comp_s + rock_s)
+    i, j, nrm = rows_c, cols_c.astype(np.int64), normal
+    rock = np.ones(cols.shape[0], dtype=bool)
+    rock[c] = False
     if not any(keeps):
-        return ~cut_any, PairBonds(i=i, j=j, normal=nrm, kn=kn_b, ks=ks_b)
+        return rock, PairBonds(i=i, j=j, normal=nrm, kn=kn_b, ks=ks_b)
     side = np.sign(np.einsum("ij,ij->i", X[j] - X[i], nrm))
-    groups = state_groups(joints, keeps, joint_of[c], i, j, nrm, side, area[c], rock_n, rock_s, kn_b, ks_b)
-    return ~cut_any, PairBonds(i=i, j=j, normal=nrm, kn=kn_b, ks=ks_b, groups=groups)
+    groups = state_groups(joints, keeps, joint_of, i, j, nrm, side, area, rock_n, rock_s, kn_b, ks_b)
+    return rock, PairBonds(i=i, j=j, normal=nrm, kn=kn_b, ks=ks_b, groups=groups)
 
 
 def _keeps_state(jt) -> bool:
@@ -273,11 +289,12 @@ def state_groups(joints, keeps, joint, i, j, normal, side, area, rock_n, rock_s,
     return tuple(groups)
 
 
-def _entry_total(w: np.ndarray, idx: np.ndarray, rows: np.ndarray, n_core: int, ranks: Ranks) -> float:
-    """sum(w[idx]) over the whole model: under MPI the entries of the rows each rank owns, over ranks."""
+def _entry_total(w: np.ndarray, idx: np.ndarray, row: np.ndarray, n_core: int, ranks: Ranks) -> float:
+    """sum(w[idx]) over the whole model (``row``: the rows of the entries ``idx``): under MPI the
+    entries of the rows each rank owns, over ranks."""
     if not ranks.distributed:
         return float(np.sum(w[idx]))
-    return float(ranks.sum(float(np.sum(w[idx][rows[idx] < n_core]))))
+    return float(ranks.sum(float(np.sum(w[idx][row < n_core]))))
 
 
 def _refuse_on_plane(k: int, jt, X: np.ndarray, on: np.ndarray, d: float) -> None:

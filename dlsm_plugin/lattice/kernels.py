@@ -234,6 +234,28 @@ def partial_entries(indptr, neighbours, frac):  # pragma: no cover - compiled
 
 
 @njit(**_OPT)
+def sign_change_entries(indptr, neighbours, s):  # pragma: no cover - compiled
+    """(entries, their rows) of the CSR entries whose ends lie on opposite sides of a plane,
+    ``(s[i] >= 0) != (s[j] >= 0)`` for the signed distances ``s``, in order (no (nnz,) array)."""
+    k = 0
+    for i in range(indptr.shape[0] - 1):
+        si = s[i] >= 0
+        for e in range(indptr[i], indptr[i + 1]):
+            k += si != (s[neighbours[e]] >= 0)
+    idx = np.empty(k, np.int64)
+    row = np.empty(k, np.int64)
+    k = 0
+    for i in range(indptr.shape[0] - 1):
+        si = s[i] >= 0
+        for e in range(indptr[i], indptr[i + 1]):
+            if si != (s[neighbours[e]] >= 0):
+                idx[k] = e
+                row[k] = i
+                k += 1
+    return idx, row
+
+
+@njit(**_OPT)
 def row_counts(indptr, mask):  # pragma: no cover - compiled
     """(n,) number of entries with ``mask`` in each CSR row."""
     out = np.zeros(indptr.shape[0] - 1, np.int64)

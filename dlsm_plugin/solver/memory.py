@@ -9,7 +9,9 @@
     plans       the CSR run plan (csr_plan.CSRPlan: bond types, slots, fit matrices)  400 B per particle
     build       the peak above the kept arrays while building (planning, the critical step's
                 per-particle arrays): freed before the time loop                   120 B per particle;
-                with joints, their cut-bond work (joints.cut: per-entry arrays)   +750 B per particle
+                with joints, what the particles beside them add (their cut bonds, the hybrid's
+                star certificates, one-sided shares and the csr plan's fallback rows; the cut
+                itself works per cut entry, joints.cut)  16 MiB + 10 kB per d^2 of joint area
     probes      the probe records: (n_steps // record_every + 1) rows of t and u, v (3) and stress (6)
                 per probe, plus the copy of t in the result                    16 + 96 x probes B per row
     fields      [output] fields_every: one snapshot's arrays (60 B per particle + 24 per vector,
@@ -30,8 +32,13 @@ Kept arrays (the sum of ``nbytes`` of the lattice's, the ParticleRegion's, its p
 integrator's arrays): 1 045-1 084 B per particle without joints, 1 240 with three; 17.3-17.7 CSR
 entries per particle. Peak (``VmHWM``, reset before the build, above the resident set before it):
 1 188-1 219 B per particle without joints (any formulation, aligned or rotated; 907 on the stencil
-path, which keeps no CSR plan), 1 326 with one joint, 1 942 with three on the rotated box (the cut
-bonds' per-entry arrays); the figures above give 1 296 B and, with joints, 2 046 B per particle.
+path, which keeps no CSR plan), the figures above give 1 296 B. With joints (parallel joints of
+normal (0.1, 1, 0.05) across the box, 3 385 d^2 each; session 8, the cut per cut entry): 1 283 /
+1 305 B per particle with one / three joints on the aligned box, 1 449 / 1 576 / 1 752 with one /
+two / three on the box rotated 45 deg (1 752 at 30 deg), 1 560 with three on a 79^3 box (4.9e5
+particles, 6 122 d^2 each) rotated 45 deg; the rotated ones 0.91-0.93 of the estimate (the joints'
+extra, above the box without them: 9-15 kB per d^2 of joint area on the rotated lattice, 2-5 on
+the aligned one).
 The 2.05e6-particle box of ``benchmarks/setup_speed.py --memory`` (``dlsm run``'s path: build,
 plan, critical step, 20 steps): 1 149 B per particle above the process before it on the csr
 path, 1 013 on the stencil path. Field buffers: ``tracemalloc`` around one
@@ -69,7 +76,8 @@ ENTRY_BYTES = 28  # per CSR bond entry (lattice + region)
 ENTRIES_PER_PARTICLE = 18  # 6 + 12 bonds, both ends
 PLAN_BYTES = 400  # per particle: the CSR run plan
 BUILD_BYTES = 120  # per particle: the build's peak above the kept arrays
-JOINT_BUILD_BYTES = 750  # per particle, with joints: their cut-bond work on top
+JOINT_BUILD_BYTES = 16 * 2**20  # with joints: the certificates' and the plan's work beside them, on top
+JOINT_AREA_BYTES = 10_000  # per d^2 of joint area: the particles beside a joint (cut bonds, shares, plan)
 RECORD_BYTES = 16  # per probe record: t and its copy in the result
 PROBE_RECORD_BYTES = 96  # per probe and record: u, v (3 each) and stress (6), float64
 FIELD_BASE_BYTES = 60  # per particle: u, v copies of a snapshot step, the mesh arrays
@@ -154,7 +162,7 @@ def estimate_run_memory(scene, n_steps: int | None = None, n_particles: int | No
         "particles": model * n * PARTICLE_BYTES,
         "bonds": model * n * ENTRIES_PER_PARTICLE * ENTRY_BYTES,
         "plans": model * n * PLAN_BYTES,
-        "build": model * n * build_bytes(scene),
+        "build": model * (n * BUILD_BYTES + joint_bytes(scene)),
         "probes": records * (RECORD_BYTES + PROBE_RECORD_BYTES * k),
         "fields": arrays + index,
         "fem": model * sum(float(p.get("bytes", 0.0)) for p in parts),
@@ -177,9 +185,27 @@ def estimate_run_memory(scene, n_steps: int | None = None, n_particles: int | No
     return est
 
 
-def build_bytes(scene) -> float:
-    """The build's peak above the kept arrays, per particle (with the scene's joints' cut-bond work)."""
-    return float(BUILD_BYTES + (JOINT_BUILD_BYTES if getattr(scene, "joints", ()) else 0))
+def joint_bytes(scene) -> float:
+    """What the scene's joints add to the build's peak: a fixed part and the particles beside
+    them, by the joints' area (each clipped to the domain's bounding box, a gmsh surface joint's
+    own area where the domain knows it) in units of d^2."""
+    joints = getattr(scene, "joints", ()) or ()
+    if not joints:
+        return 0.0
+    from dlsm_plugin.geometry.box import Box
+    from dlsm_plugin.joints.cut import joint_polygon_in_box, polygon_area
+
+    domain = scene.domain
+    lo, hi = (np.asarray(v, float) for v in domain.bounds)
+    box = Box((lo[0], lo[1], lo[2]), (hi[0], hi[1], hi[2]))
+    area = 0.0
+    for jt in joints:
+        surface = getattr(jt, "surface", "")
+        if surface and hasattr(domain, "surface_area"):
+            area += float(domain.surface_area(surface))
+        else:
+            area += polygon_area(joint_polygon_in_box(jt, box))
+    return float(JOINT_BUILD_BYTES + JOINT_AREA_BYTES * area / scene.diameter**2)
 
 
 def available_memory() -> tuple[float | None, str]:
@@ -293,4 +319,4 @@ def _per_particle_peak(estimate: dict) -> float:
     return (estimate["particles"] + estimate["bonds"] + estimate["plans"] + estimate["build"]) / n if n else 0.0
 
 
-__all__ = ["available_memory", "build_bytes", "check_fits", "estimate_run_memory", "format_bytes", "section_memory"]
+__all__ = ["available_memory", "check_fits", "estimate_run_memory", "format_bytes", "joint_bytes", "section_memory"]

@@ -68,3 +68,52 @@ def test_joint_through_particle_centres_is_refused_only_inside_its_polygon():
     ]  # holds the particle (1, 5, 1) mm
     with pytest.raises(SceneError, match="through 1 particle centres"):
         build_region(parse_scene(data))
+
+
+def test_cut_works_per_cut_entry_and_finds_every_crossing_bond():
+    # a rotated box crossed by two joints that meet inside it (their line cuts some bonds twice):
+    # the cut bonds are exactly the entries whose ends lie on two sides of a plane, a bond cut by
+    # both has both compliances in series, and cut_bonds allocates per cut entry (here 4.4 % of
+    # the CSR), not per entry: its NumPy peak stays under 16 B per CSR entry (9 here: the rock mask
+    # takes 1, the particles' signed distances and (n, 3) offsets ~1.8, ~150 B per cut entry the
+    # rest; per-entry arrays, as before, took 98)
+    import tracemalloc
+
+    from dlsm_plugin.joints.cut import cut_bonds
+    from dlsm_plugin.lattice.cubic import cubic_lattice
+    from dlsm_plugin.geometry.box import Box
+    from dlsm_plugin.material import PAPER_ROCK
+
+    box = Box((0, 0, 0), (0.03, 0.03, 0.03))
+    lat = cubic_lattice(box, 1e-3, rotation_deg=30.0)
+    joints = parse_scene(
+        {
+            "material": VALID["material"],
+            "lattice": {"diameter": 1e-3},
+            "domain": {"box": [[0, 0, 0], [0.03, 0.03, 0.03]]},
+            "time": {"duration": 1e-6},
+            "joints": [
+                {"point": [0, 0.01537, 0], "normal": [0.1, 1.0, 0.05], "kn": 1e12, "ks": 5e11},
+                {"point": [0.01453, 0, 0], "normal": [1.0, 0.1, 0.05], "kn": 2e12, "ks": 1e12},
+            ],
+        }
+    ).joints
+    tracemalloc.start()
+    rock, pairs = cut_bonds(lat, joints, PAPER_ROCK, box)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    nnz = lat.neighbours.size
+    rows = lat.rows()
+    crossing = []
+    for jt in joints:
+        s = (lat.positions - np.asarray(jt.point)) @ np.asarray(jt.normal)
+        crossing.append((s[rows] >= 0) != (s[lat.neighbours] >= 0))
+    assert np.array_equal(~rock, crossing[0] | crossing[1])
+    assert np.array_equal(pairs.i, rows[~rock]) and np.array_equal(pairs.j, lat.neighbours[~rock])
+    both = (crossing[0] & crossing[1])[~rock]
+    assert 0 < both.sum() < 0.05 * both.size
+    # series: kn_b = A_b / (1/kn_1 + 1/kn_2 + l*/M), with the first joint's normal and share
+    lstar = np.abs(np.einsum("ij,ij->i", lat.positions[pairs.j] - lat.positions[pairs.i], pairs.normal))
+    area = pairs.kn * (1 / 1e12 + np.where(both, 1 / 2e12, 0.0) + lstar / PAPER_ROCK.p_modulus)
+    assert np.allclose(pairs.ks * (1 / 5e11 + np.where(both, 1 / 1e12, 0.0) + lstar / PAPER_ROCK.G), area, rtol=1e-12)
+    assert 0 < (~rock).sum() < 0.1 * nnz and peak < 16 * nnz, (peak / nnz, (~rock).sum() / nnz)
