@@ -325,7 +325,7 @@ def cubic_lattice(
     d = require_range("lattice.diameter", diameter, 0.0, None)
     rot = rotation_z(require_range("lattice.rotation_deg", rotation_deg, -360.0, 360.0))
     periodic = np.asarray(periodic, bool)
-    lo, hi = domain.bounds
+    lo = domain.bounds[0]
     origin = lo if origin is None else np.asarray(origin, float)
     periods = lattice_periods(domain, d, rot, periodic)
     imin, imax = index_range(domain, d, rot, origin)
@@ -338,16 +338,8 @@ def cubic_lattice(
     n_grid = int(np.prod(shape))
     if n_grid > 400_000_000:
         raise SceneError("lattice.diameter", diameter, f"gives {n_grid:.3g} lattice nodes; allowed at most 4e8")
-    tol = 1e-9 * d
     ijk_all = []
-    # Build the candidate nodes slab by slab to keep memory bounded.
-    gi, gj = np.meshgrid(np.arange(imin[0], imax[0] + 1), np.arange(imin[1], imax[1] + 1), indexing="ij")
-    for k in range(imin[2], imax[2] + 1):
-        ijk = np.stack([gi.ravel(), gj.ravel(), np.full(gi.size, k)], axis=1)
-        x = grid_positions(ijk, d, rot, origin)
-        keep = domain.contains(x, tol=tol) if _accepts_tol(domain) else domain.contains(x)
-        for a in np.flatnonzero(periodic):  # half-open [lo, hi) along periodic axes
-            keep &= x[:, a] < hi[a] - tol
+    for ijk, keep in _candidates(domain, d, rot, origin, imin, imax, periodic):
         if window is not None:
             keep &= (ijk[:, window[0]] >= window[1]) & (ijk[:, window[0]] < window[2])
         ijk_all.append(ijk[keep])
@@ -445,6 +437,46 @@ def cubic_lattice(
     )
 
 
+def _candidates(domain, d: float, rot: np.ndarray, origin, imin, imax, periodic, stride=(1, 1, 1)):
+    """The lattice nodes imin..imax (every ``stride``-th along each lattice axis) plane k by plane
+    k, to keep memory bounded: (ijk (m, 3), whether each falls in ``domain``, half-open [lo, hi)
+    along the periodic axes)."""
+    hi = domain.bounds[1]
+    tol = 1e-9 * d
+    gi, gj = np.meshgrid(
+        np.arange(imin[0], imax[0] + 1, stride[0]), np.arange(imin[1], imax[1] + 1, stride[1]), indexing="ij"
+    )
+    for k in range(imin[2], imax[2] + 1, stride[2]):
+        ijk = np.stack([gi.ravel(), gj.ravel(), np.full(gi.size, k)], axis=1)
+        x = grid_positions(ijk, d, rot, origin)
+        keep = domain.contains(x, tol=tol) if _accepts_tol(domain) else domain.contains(x)
+        for a in np.flatnonzero(periodic):
+            keep &= x[:, a] < hi[a] - tol
+        yield ijk, keep
+
+
+def plane_counts(
+    domain, d: float, rotation_deg: float, origin, periodic, axis: int, max_samples: int = 250_000
+) -> np.ndarray:
+    """(planes,) nodes of :func:`cubic_lattice` in each lattice plane index[axis] = imin..imax,
+    counted without building the lattice: the same candidates and ``contains`` test, on every
+    s-th node along each other lattice axis (s = ceil(sqrt(grid nodes / max_samples)), at most
+    1/32 of the axis' planes), the counts times the strides: exact for grids up to ``max_samples``
+    nodes, a domain's point location on about that many points. Nodes a gmsh build prunes
+    afterwards (sharp corners) count."""
+    rot = rotation_z(rotation_deg)
+    lo = domain.bounds[0]
+    origin = lo if origin is None else np.asarray(origin, float)
+    imin, imax = index_range(domain, d, rot, origin)
+    shape = imax - imin + 1
+    s = max(1, math.ceil(math.sqrt(float(np.prod(shape)) / max_samples)))
+    stride = [1 if b == axis else min(s, max(1, int(shape[b]) // 32)) for b in range(3)]
+    counts = np.zeros(int(shape[axis]), np.int64)
+    for ijk, keep in _candidates(domain, d, rot, origin, imin, imax, np.asarray(periodic, bool), stride):
+        counts += np.bincount(ijk[keep, axis] - imin[axis], minlength=counts.size)
+    return counts * int(np.prod(stride))
+
+
 def lattice_periods(domain, d: float, rot: np.ndarray, periodic) -> list[np.ndarray]:
     """The integer lattice vectors of the domain's periodic sides (:func:`lattice_period` of each)."""
     lo, hi = domain.bounds
@@ -516,4 +548,5 @@ __all__ = [
     "cell_fraction",
     "lattice_period",
     "periodic_width",
+    "plane_counts",
 ]

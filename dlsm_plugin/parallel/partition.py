@@ -2,7 +2,10 @@
 
 The lattice is cut along one lattice axis (its index ``i``, ``j`` or ``k``) into contiguous ranges of
 planes, one per rank. Only an axis that no periodic side's lattice period crosses may be cut (a
-periodic image is then always on the rank of its master), and among those the longest.
+periodic image is then always on the rank of its master), and among those the longest. The slabs
+hold about equal numbers of particles (the builder counts the lattice's nodes per plane first,
+``lattice.cubic.plane_counts``): on a rotated lattice or in a gmsh volume the planes hold very
+different numbers.
 
 Two depths, in lattice planes (one bond reaches one plane along a lattice axis):
 
@@ -57,15 +60,8 @@ class SlabPartition:
         return (self.axis, lo - BUILD_MARGIN, hi + BUILD_MARGIN, lo, hi)
 
 
-def slab_partition(
-    imin: np.ndarray, imax: np.ndarray, periods: list[np.ndarray], ranks: int, counts=None
-) -> SlabPartition:
-    """Cut the lattice planes imin[a]..imax[a] of the longest uncut-able axis a into ``ranks`` slabs.
-
-    ``periods``: the integer lattice vectors of the periodic sides (an axis one of them crosses is
-    not cut). ``counts``: optional (imax[a] - imin[a] + 1,) particles per plane of that axis, to
-    balance the slabs by particles (default: by planes).
-    """
+def cut_axis(imin: np.ndarray, imax: np.ndarray, periods: list[np.ndarray]) -> int:
+    """The lattice axis the slabs cut: the longest that no periodic side's lattice period crosses."""
     extent = np.asarray(imax, np.int64) - np.asarray(imin, np.int64) + 1
     allowed = [a for a in range(3) if all(int(p[a]) == 0 for p in periods)]
     if not allowed:
@@ -75,8 +71,21 @@ def slab_partition(
             "every lattice axis is crossed by a periodic side's lattice period; such a model runs on one "
             "MPI rank (a rotated periodic column is small: drop mpiexec)",
         )
-    axis = max(allowed, key=lambda a: (int(extent[a]), -a))
-    n_planes = int(extent[axis])
+    return max(allowed, key=lambda a: (int(extent[a]), -a))
+
+
+def slab_partition(
+    imin: np.ndarray, imax: np.ndarray, periods: list[np.ndarray], ranks: int, counts=None
+) -> SlabPartition:
+    """Cut the lattice planes imin[a]..imax[a] of axis a = :func:`cut_axis` into ``ranks`` slabs.
+
+    ``periods``: the integer lattice vectors of the periodic sides (an axis one of them crosses is
+    not cut). ``counts``: (imax[a] - imin[a] + 1,) particles per plane of that axis, to balance
+    the slabs by particles: cut r is where the planes before it hold the nearest to r / ranks of
+    them (the lower cut on a tie), at least one plane per rank; without counts, by planes.
+    """
+    axis = cut_axis(imin, imax, periods)
+    n_planes = int(imax[axis]) - int(imin[axis]) + 1
     if n_planes < ranks:
         raise SceneError(
             "mpiexec -n",
@@ -86,12 +95,14 @@ def slab_partition(
     if counts is None:
         cuts = np.round(np.linspace(0, n_planes, ranks + 1)).astype(np.int64)
     else:
-        c = np.cumsum(np.asarray(counts, float))
-        cuts = np.concatenate([[0], np.searchsorted(c, c[-1] * np.arange(1, ranks) / ranks) + 1, [n_planes]])
+        before = np.concatenate([[0.0], np.cumsum(np.asarray(counts, float))])  # before[k]: planes < k
+        target = before[-1] * np.arange(1, ranks) / ranks
+        k = np.clip(np.searchsorted(before, target), 1, n_planes)
+        k = np.where(target - before[k - 1] <= before[k] - target, k - 1, k)
+        cuts = np.concatenate([[0], k, [n_planes]]).astype(np.int64)
         for r in range(1, ranks):  # at least one plane per rank
             cuts[r] = min(max(cuts[r], cuts[r - 1] + 1), n_planes - (ranks - r))
-        cuts = cuts.astype(np.int64)
     return SlabPartition(axis, int(imin[axis]) + cuts)
 
 
-__all__ = ["BUILD_MARGIN", "HALO_LAYERS", "SlabPartition", "slab_partition"]
+__all__ = ["BUILD_MARGIN", "HALO_LAYERS", "SlabPartition", "cut_axis", "slab_partition"]

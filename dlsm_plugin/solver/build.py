@@ -140,9 +140,10 @@ def _lattice_origin(scene: Scene, geometry):
 
 
 def lattice_partition(scene: Scene, geometry, ranks: Ranks):
-    """The slabs of lattice planes the ranks own (:func:`dlsm_plugin.parallel.partition.slab_partition`)."""
-    from dlsm_plugin.lattice.cubic import index_range, lattice_periods, rotation_z
-    from dlsm_plugin.parallel.partition import slab_partition
+    """The slabs of lattice planes the ranks own (:func:`dlsm_plugin.parallel.partition.slab_partition`),
+    balanced by the particles per plane (``lattice.cubic.plane_counts``: counted, not built)."""
+    from dlsm_plugin.lattice.cubic import index_range, lattice_periods, plane_counts, rotation_z
+    from dlsm_plugin.parallel.partition import cut_axis, slab_partition
 
     if scene.lattice_kind != "cubic":
         raise SceneError("lattice.kind", scene.lattice_kind, "runs on one MPI rank only (allowed under MPI: cubic)")
@@ -151,7 +152,8 @@ def lattice_partition(scene: Scene, geometry, ranks: Ranks):
     origin = np.asarray(geometry.bounds[0] if origin is None else origin, float)  # cubic_lattice's default
     periods = lattice_periods(geometry, d, rot, _periodic_axes(scene))
     imin, imax = index_range(geometry, d, rot, origin)
-    return slab_partition(imin, imax, periods, ranks.size)
+    counts = plane_counts(geometry, d, scene.rotation_deg, origin, _periodic_axes(scene), cut_axis(imin, imax, periods))
+    return slab_partition(imin, imax, periods, ranks.size, counts=counts)
 
 
 def build_lattice(scene: Scene, geometry, window=None):
