@@ -72,6 +72,8 @@ def _run(args) -> int:
     if not ranks.root:
         if result.failure is None and not result.interrupted:
             rank_path(out / CHECKPOINT_NAME, ranks).unlink(missing_ok=True)
+        if result.interrupted:  # every rank stopped at the same step, on the same signal
+            return 128 + result.signum if result.signum else 1
         return 0 if result.failure is None else 3
     write_run(result, out, scene)
     if result.failure is not None:
@@ -82,7 +84,8 @@ def _run(args) -> int:
 
         print(
             f"interrupted at step {result.summary['steps_done']} of {result.summary['n_steps']}: "
-            f"probes flushed, checkpoint in {out / CHECKPOINT_NAME}; continue with --resume",
+            f"probes flushed, checkpoint in {out / CHECKPOINT_NAME if not ranks.distributed else out / 'checkpoint.rank*.npz'}; "
+            "continue with --resume" + (f" on {ranks.size} ranks" if ranks.distributed else ""),
             file=sys.stderr,
         )
         return 128 + result.signum if result.signum else 1

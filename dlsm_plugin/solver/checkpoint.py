@@ -212,7 +212,14 @@ class StopRequest:
     def __init__(self, enabled: bool = True):
         self.enabled = enabled and threading.current_thread() is threading.main_thread()
         self.signum: int | None = None
+        self.agreed: int | None = None  # MPI: the signal the ranks stop on (see :meth:`agree`)
         self._old: dict = {}
+
+    def agree(self, signum: int) -> None:
+        """Under MPI the ranks stop on ``signum``, received here or on another rank: a rank that
+        has not received it yet will (``mpiexec`` forwards it to every rank), after its handler
+        is gone perhaps, so on exit it swallows that one signal (then the default handler is back)."""
+        self.agreed = signum
 
     def _handler(self, signum, frame):
         if self.signum is not None:
@@ -234,6 +241,14 @@ class StopRequest:
 
     def __exit__(self, *exc):
         self._restore()
+        late = self.agreed if self.enabled and self.signum is None else None
+        if late is not None:
+            old = signal.getsignal(late)
+
+            def once(signum, frame):
+                signal.signal(late, old)
+
+            signal.signal(late, once)
         return False
 
     @property

@@ -31,7 +31,7 @@ from dlsm_plugin.solver.integrator import CentralDifference
 from dlsm_plugin.solver.memory import check_fits, estimate_run_memory
 from dlsm_plugin.solver.model import Model, build_model
 from dlsm_plugin.solver.probes import ProbeRecorder
-from dlsm_plugin.solver.run_guard import RunFailure, RunGuard, finite_records
+from dlsm_plugin.solver.run_guard import CHECK_EVERY, RunFailure, RunGuard, finite_records
 
 log = logging.getLogger(__name__)
 
@@ -78,6 +78,11 @@ class StepLoop:
     With ``dt_critical`` a :class:`~dlsm_plugin.solver.run_guard.RunGuard` watches the run (every
     ``CHECK_EVERY`` steps, on :meth:`sound` and after the last step): on trouble the loop stops at
     that step with ``failure`` set (a :class:`~dlsm_plugin.solver.run_guard.RunFailure`; not ``interrupted``).
+
+    Under MPI (the region's ``ranks``) a signal reaches the ranks at different steps (``mpiexec``
+    forwards SIGINT and SIGTERM to every rank): the ranks agree at the guard's check steps (every
+    ``CHECK_EVERY`` steps, where they synchronise already), one ``max`` of the signal numbers each,
+    and all stop before the same step, each with the same ``signum``.
     """
 
     def __init__(
@@ -102,10 +107,11 @@ class StepLoop:
         self.interrupted = False
         self.t_start = _time.perf_counter()
         self._stop = StopRequest(handle_signals)
+        self.ranks = getattr(integ.region, "ranks", SERIAL)
 
     @property
     def signum(self) -> int | None:
-        return self._stop.signum
+        return self._stop.agreed or self._stop.signum
 
     def __enter__(self) -> StepLoop:
         self._stop.__enter__()
@@ -127,6 +133,18 @@ class StepLoop:
             self.integ.compute_force()
             yield n
 
+    def _signalled(self, n: int, sync: int) -> bool:
+        """Whether a signal stops the run before step ``n``; under MPI decided at the steps
+        n % sync == 0 only, over every rank (each then holds the largest signal number)."""
+        if not self.ranks.distributed:
+            return self._stop.signum is not None
+        if n % sync:
+            return False
+        signum = int(self.ranks.max(int(self._stop.signum or 0)))
+        if signum:
+            self._stop.agree(signum)
+        return signum > 0
+
     def spans(self, end_of, most: int = 64):
         """The steps in spans: yields (n, m) for steps n..m-1 to advance, forces not computed.
 
@@ -136,14 +154,15 @@ class StepLoop:
         """
         last = self.t_start
         every = self.guard.every if self.guard is not None else 0
+        sync = every or (CHECK_EVERY if self.ranks.distributed else 0)  # where the ranks agree to stop
         n = self.first
         while n < self.n_steps:
-            if n >= self.stop_at or self._stop.signum is not None:
+            if n >= self.stop_at or self._signalled(n, sync):
                 self.interrupted = self.sound()  # a failed state is a failure, not a checkpoint
                 return
             limit = min(self.n_steps, self.stop_at, n + most)
-            if every:
-                limit = min(limit, (n // every + 1) * every)
+            if sync:
+                limit = min(limit, (n // sync + 1) * sync)
             m = end_of(n, limit)
             yield n, m
             n = m
@@ -249,8 +268,7 @@ class Simulation:
         integ, rec, probes = self.integrator, self.recorder, self.probes
         every = self.scene.time.record_every
         out = None if out is None else Path(out)
-        if self.ranks.distributed:  # every rank takes every step (a signal on one rank would strand the others)
-            handle_signals = False
+        if self.ranks.distributed:  # signals: the ranks agree on the step to stop at (StepLoop)
             progress = progress if self.ranks.root else False
         begin = getattr(self.model, "begin", None)
         if begin is not None:

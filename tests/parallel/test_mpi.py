@@ -166,3 +166,47 @@ def test_dlsm_run_under_mpiexec_writes_once(tmp_path):
         for field in ("displacement", "velocity"):
             fa, fb = a[field][()][ia], b[field][()][ib]
             assert np.abs(fa - fb).max() <= RTOL * np.abs(fa).max()
+
+
+@pytest.mark.slow
+def test_ctrl_c_under_mpiexec_stops_every_rank_at_one_step_and_resumes(tmp_path):
+    """SIGINT to ``mpiexec`` (what Ctrl-C in a terminal does: the ranks sit in process groups of
+    their own, hydra forwards it to each): the ranks agree at a run-guard check step, each writes
+    checkpoint.rank<r>.npz of that step, exit 130; ``--resume`` on 2 ranks then gives the probes of
+    the uninterrupted run (the one-rank run's within RTOL; bitwise the 2-rank run's, measured)."""
+    import os
+    import signal
+    import time
+
+    import h5py
+
+    from dlsm_plugin.solver.run_guard import CHECK_EVERY
+
+    scene = tmp_path / "block.toml"
+    text = (HERE / "jointed_block.toml").read_text().replace("duration = 3e-5", "duration = 1.2e-4")
+    scene.write_text(text + "\n[output]\ncheckpoint_every = 64\n")
+    dlsm, out = str(Path(sys.executable).parent / "dlsm"), tmp_path / "out"
+    cmd = [str(MPIEXEC), "-n", "2", dlsm, "run", str(scene), "--out", str(out), "--quiet"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    t0 = time.time()
+    while not (out / "checkpoint.rank1.npz").exists() and proc.poll() is None and time.time() - t0 < 200:
+        time.sleep(0.05)  # the first periodic checkpoint: both ranks are in the time loop
+    os.kill(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=200)
+    assert proc.returncode == 130, err[-3000:]
+    assert (out / "summary.json").exists(), (err[-3000:], sorted(p.name for p in out.iterdir()))
+    steps = [int(np.load(out / f"checkpoint.rank{r}.npz")["step_index"]) for r in (0, 1)]
+    summary = json.loads((out / "summary.json").read_text())
+    assert steps[0] == steps[1] == summary["steps_done"] and steps[0] % CHECK_EVERY == 0
+    assert 0 < steps[0] < summary["n_steps"] and "checkpoint.rank*.npz" in err
+    again = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert not list(out.glob("checkpoint*.npz"))
+    serial = _one_rank(scene)
+    with h5py.File(out / "probes.h5") as f:
+        assert np.array_equal(f["time"][()], serial.time)
+        for name, quantities in serial.probes.items():
+            ref = quantities["velocity"]
+            got = f["probes"][name]["velocity"][()]
+            assert got.shape == ref.shape
+            assert np.abs(got - ref).max() <= RTOL * np.abs(ref).max()
