@@ -64,12 +64,15 @@ class Interface:
         N: (k, n_nodes) CSR, row p holds N_i(x_p) for the nodes i of the FE face (rows sum to 1).
         nodes: (m,) FE nodes that carry interface particles (columns of N with an entry).
         coincident: number of interface particles sitting on an FE node (row = one unit entry).
+        ties: under MPI, the :class:`Ties` (N's columns: this rank's nodes, then the ghosts of
+            ``ties.index_map``); None on one rank (N's columns: the FE nodes).
     """
 
     particles: np.ndarray
     N: sp.csr_matrix
     nodes: np.ndarray
     coincident: int
+    ties: "Ties | None" = None
 
     @property
     def n_particles(self) -> int:
@@ -98,6 +101,66 @@ def _clip_reference(X: np.ndarray, cell_type: str) -> np.ndarray:
     return X
 
 
+def _pull_back(fem, pts: np.ndarray, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(reference coordinates (k, 3), signed distance to the cell boundary [~m] (k,)) of points
+    ``pts`` (k, 3) in the local cells ``cells`` (k,) (one pull-back call per cell)."""
+    msh = fem.mesh
+    cell_type = msh.topology.cell_type.name
+    cmap, gdofs, gx = msh.geometry.cmaps[0], msh.geometry.dofmaps[0], msh.geometry.x
+    dist = np.full(cells.size, -np.inf)
+    Xref = np.zeros((cells.size, 3))
+    order = np.argsort(cells, kind="stable")
+    bounds = np.flatnonzero(np.diff(cells[order])) + 1
+    for group in np.split(order, bounds) if cells.size else ():
+        geo = gx[gdofs[int(cells[group[0]])]]
+        X = cmap.pull_back(pts[group], geo)
+        Xref[group] = X
+        dist[group] = _reference_distance(X, cell_type) * float(np.ptp(geo, axis=0).max())  # ~ metres
+    return Xref, dist
+
+
+def _basis(fem, Xref: np.ndarray, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(N_i(x) (k, nb), local node of each (k, nb)) of the FE basis of ``cells`` at their points."""
+    cell_type = fem.mesh.topology.cell_type.name
+    dofs = np.asarray(fem.V.dofmap.list)
+    if cells.size == 0:
+        return np.zeros((0, dofs.shape[1])), np.zeros((0, dofs.shape[1]), np.int32)
+    X = _clip_reference(Xref, cell_type)
+    return fem.V.element.basix_element.tabulate(0, X)[0, :, :, 0], dofs[cells]
+
+
+def _overlap_error(particles, p: int, cell) -> SceneError:
+    return SceneError(
+        "coupling.interface",
+        particles.X[p].tolist(),
+        f"particle {p} lies inside FE cell {int(cell)}: the particle region "
+        "and the FEM mesh overlap (they may only touch on faces)",
+    )
+
+
+def _tied(slaves: np.ndarray, N: sp.csr_matrix, ties=None) -> Interface:
+    """The :class:`Interface` of the ``slaves`` and their rows of N (checked, sorted)."""
+    order = np.argsort(slaves)
+    slaves, N = slaves[order], N[order].tocsr()
+    N.sum_duplicates()
+    rowsum = np.asarray(N.sum(axis=1)).ravel()
+    if np.any(np.abs(rowsum - 1.0) > 1e-8):
+        raise RuntimeError("interface shape functions do not sum to one (bad pull-back)")
+    unit = (np.diff(N.indptr) == 1) & np.isclose(N.max(axis=1).toarray().ravel(), 1.0) if slaves.size else np.zeros(0)
+    nodes = np.unique(N.indices)
+    log.info(
+        "interface: %d particles on %d FE nodes (%d coincide with a node)", slaves.size, nodes.size, int(unit.sum())
+    )
+    return Interface(slaves.astype(np.int64), N, nodes.astype(np.int64), int(unit.sum()), ties)
+
+
+def _rows(phi: np.ndarray, cols: np.ndarray, shape: tuple[int, int]) -> sp.csr_matrix:
+    """CSR of the rows phi (k, nb) at columns cols (k, nb), entries below 1e-10 dropped."""
+    keep = np.abs(phi) > 1e-10
+    r = np.repeat(np.arange(phi.shape[0]), keep.sum(axis=1))
+    return sp.csr_matrix((phi[keep], (r, cols[keep])), shape=shape)
+
+
 def find_interface(particles, fem, tol: float | None = None) -> Interface:
     """Interface particles: the lattice's boundary particles that lie on the FEM mesh.
 
@@ -107,7 +170,9 @@ def find_interface(particles, fem, tol: float | None = None) -> Interface:
         tol: distance [m] within which a particle counts as on the FE mesh (default 1e-6 d).
 
     Returns:
-        The :class:`Interface` (empty when the regions do not touch).
+        The :class:`Interface` (empty when the regions do not touch). Under MPI (the FE mesh on
+        several ranks) each rank's own particles, tied to FE nodes of any rank
+        (:func:`_find_interface_ranks`).
 
     Raises:
         SceneError: a particle lies strictly inside an FE cell (the regions overlap).
@@ -116,6 +181,8 @@ def find_interface(particles, fem, tol: float | None = None) -> Interface:
 
     d = particles.lattice.diameter
     tol = 1e-6 * d if tol is None else float(tol)
+    if fem.mesh.comm.size > 1:
+        return _find_interface_ranks(particles, fem, tol)
     n_nodes = fem.n_nodes
     full = particles.lattice.volume >= d**3 * (1.0 - 1e-9)
     cand = np.flatnonzero(~full)
@@ -125,69 +192,126 @@ def find_interface(particles, fem, tol: float | None = None) -> Interface:
     pts = np.ascontiguousarray(particles.X[cand], dtype=msh.geometry.x.dtype)
     tree = dgeom.bb_tree(msh, msh.topology.dim, padding=tol)
     coll = dgeom.compute_collisions_points(tree, pts)
-    offsets = np.asarray(coll.offsets)
     cells_of = np.asarray(coll.array)
-    counts = np.diff(offsets)
     if cells_of.size == 0:
         return Interface.empty(n_nodes)
-    pt_of = np.repeat(np.arange(pts.shape[0]), counts)
-    cell_type = msh.topology.cell_type.name
-    cmap = msh.geometry.cmaps[0]
-    gdofs = msh.geometry.dofmaps[0]
-    gx = msh.geometry.x
-    # pull every (point, candidate cell) pair back to the reference cell, one call per cell
-    dist = np.full(cells_of.size, -np.inf)
-    Xref = np.zeros((cells_of.size, 3))
-    order = np.argsort(cells_of, kind="stable")
-    bounds = np.flatnonzero(np.diff(cells_of[order])) + 1
-    for group in np.split(order, bounds):
-        c = int(cells_of[group[0]])
-        geo = gx[gdofs[c]]
-        X = cmap.pull_back(pts[pt_of[group]], geo)
-        Xref[group] = X
-        dist[group] = _reference_distance(X, cell_type) * float(np.ptp(geo, axis=0).max())  # ~ metres
-    inside = dist >= -tol
+    pt_of = np.repeat(np.arange(pts.shape[0]), np.diff(np.asarray(coll.offsets)))
+    # pull every (point, candidate cell) pair back to the reference cell
+    Xref, dist = _pull_back(fem, pts[pt_of], cells_of)
     if np.any(dist > tol):
         k = int(np.flatnonzero(dist > tol)[0])
-        p = int(cand[pt_of[k]])
-        raise SceneError(
-            "coupling.interface",
-            particles.X[p].tolist(),
-            f"particle {p} lies inside FE cell {int(cells_of[k])}: the particle region "
-            "and the FEM mesh overlap (they may only touch on faces)",
-        )
+        raise _overlap_error(particles, int(cand[pt_of[k]]), cells_of[k])
     # first containing cell per point
-    hit = np.flatnonzero(inside)
+    hit = np.flatnonzero(dist >= -tol)
     if hit.size == 0:
         return Interface.empty(n_nodes)
-    first = np.unique(pt_of[hit], return_index=True)[1]
-    hit = hit[first]
-    slaves = cand[pt_of[hit]]
-    belem = fem.V.element.basix_element
-    rows, cols, vals = [], [], []
-    X = _clip_reference(Xref[hit], cell_type)
-    for r, c in enumerate(cells_of[hit]):
-        phi = belem.tabulate(0, X[r : r + 1])[0, 0, :, 0]
-        nodes = fem.V.dofmap.cell_dofs(int(c))
-        keep = np.abs(phi) > 1e-10
-        rows.append(np.full(int(keep.sum()), r))
-        cols.append(nodes[keep])
-        vals.append(phi[keep])
-    N = sp.csr_matrix(
-        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(slaves.size, n_nodes)
-    )
-    N.sum_duplicates()
-    order = np.argsort(slaves)
-    slaves, N = slaves[order], N[order].tocsr()
-    rowsum = np.asarray(N.sum(axis=1)).ravel()
-    if np.any(np.abs(rowsum - 1.0) > 1e-8):
-        raise RuntimeError("interface shape functions do not sum to one (bad pull-back)")
-    unit = (np.diff(N.indptr) == 1) & np.isclose(N.max(axis=1).toarray().ravel(), 1.0)
-    nodes = np.unique(N.indices)
-    log.info(
-        "interface: %d particles on %d FE nodes (%d coincide with a node)", slaves.size, nodes.size, int(unit.sum())
-    )
-    return Interface(slaves.astype(np.int64), N, nodes.astype(np.int64), int(unit.sum()))
+    hit = hit[np.unique(pt_of[hit], return_index=True)[1]]
+    phi, nodes = _basis(fem, Xref[hit], cells_of[hit])
+    return _tied(cand[pt_of[hit]], _rows(phi, nodes, (hit.size, n_nodes)))
+
+
+def _find_interface_ranks(particles, fem, tol: float) -> Interface:
+    """:func:`find_interface` with the FE mesh partitioned by dolfinx: this rank's own particles
+    [0, n_owned) are located among every rank's cells (``dolfinx.geometry.determine_point_ownership``);
+    the rank owning a particle's cell answers with N_i(x_p), the cell's nodes' global indices and
+    their owners (one ``alltoall`` of small arrays); the nodes of other ranks become the ghosts of
+    the :class:`Ties` IndexMap."""
+    from dolfinx import geometry as dgeom
+
+    from mpi4py import MPI
+
+    comm, d = fem.mesh.comm, particles.lattice.diameter
+    n_nodes = fem.n_nodes
+    own = int(getattr(particles, "n_owned", particles.n_particles))
+    full = particles.lattice.volume[:own] >= d**3 * (1.0 - 1e-9)
+    cand = np.flatnonzero(~full)
+    pts = np.ascontiguousarray(particles.X[cand], dtype=fem.mesh.geometry.x.dtype)
+    pod = dgeom.determine_point_ownership(fem.mesh, pts, tol)
+    src = np.asarray(pod.src_owner)  # per point of this rank: the rank holding its cell, or -1
+    asked_by = np.asarray(pod.dest_owner)  # the points other ranks ask of this one (sorted by rank)
+    Xref, dist = _pull_back(fem, np.asarray(pod.dest_points).reshape(-1, 3), np.asarray(pod.dest_cells, np.int32))
+    phi, nodes = _basis(fem, Xref, np.asarray(pod.dest_cells, np.int32))
+    imap = fem.V.dofmap.index_map
+    flat = nodes.ravel().astype(np.int32)
+    glob = np.asarray(imap.local_to_global(flat), np.int64).reshape(nodes.shape)
+    owner = np.full(flat.size, comm.rank, np.int32)
+    ghost = flat >= n_nodes
+    owner[ghost] = np.asarray(imap.owners)[flat[ghost] - n_nodes]
+    owner = owner.reshape(nodes.shape)
+    replies = [(dist[m], phi[m], glob[m], owner[m]) for m in (np.flatnonzero(asked_by == q) for q in range(comm.size))]
+    got = comm.alltoall(replies)
+    inside = np.zeros(cand.size, bool)
+    nb = int(np.asarray(fem.V.dofmap.list).shape[1])
+    P = np.zeros((cand.size, nb))
+    G = np.zeros((cand.size, nb), np.int64)
+    R = np.zeros((cand.size, nb), np.int32)
+    bad = -1
+    for q, (dq, pq, gq, oq) in enumerate(got):
+        mine = np.flatnonzero(src == q)  # in this rank's order (the order they were asked in)
+        if mine.size:
+            over = np.flatnonzero(dq > tol)
+            if over.size and bad < 0:
+                bad = int(cand[mine[over[0]]])
+            inside[mine] = dq >= -tol
+            P[mine], G[mine], R[mine] = pq, gq, oq
+    first_bad = comm.allreduce(comm.rank if bad >= 0 else comm.size, op=MPI.MIN)
+    if first_bad < comm.size:  # every rank raises
+        if bad >= 0:
+            raise _overlap_error(particles, bad, -1)
+        raise SceneError("coupling.interface", f"a particle of rank {first_bad}", "lies inside an FE cell (overlap)")
+    hit = np.flatnonzero(inside)
+    P, G, R = P[hit], G[hit], R[hit]
+    lo = int(imap.local_range[0])
+    mine = (G >= lo) & (G < lo + n_nodes)
+    far = ~mine & (np.abs(P) > 1e-10)  # the entries _rows keeps on other ranks' nodes
+    ghosts, pos = np.unique(G[far], return_index=True)
+    cols = np.where(mine, G - lo, 0)
+    cols[far] = n_nodes + np.searchsorted(ghosts, G[far])
+    ties = Ties(comm, n_nodes, ghosts, R[far][pos])
+    N = _rows(P, cols, (hit.size, n_nodes + ghosts.size))
+    return _tied(cand[hit], N, ties)
+
+
+#: MPI tag of the ties' IndexMap set-up messages
+_TAG = 4343
+
+
+class Ties:
+    """The FE node values this rank's interface particles read and the forces they give back.
+
+    A dolfinx ``IndexMap`` over the FE nodes: owned entries this rank's owned nodes (the FE
+    dofmap's numbering), ghosts the nodes of other ranks that the FE cells holding this rank's
+    interface particles have; a ``dolfinx.la.Vector`` of block size 3 over it. ``forward``:
+    u_nodes with the ghosts filled (``scatter_forward``, for u_p = N u); ``add_back``: N^T f added
+    into the owners' entries (``scatter_reverse``, add).
+    """
+
+    def __init__(self, comm, n_nodes: int, ghosts: np.ndarray, owners: np.ndarray):
+        from dolfinx import common, la
+
+        self.index_map = common.IndexMap(
+            comm, int(n_nodes), np.ascontiguousarray(ghosts, np.int64), np.ascontiguousarray(owners, np.int32), _TAG
+        )
+        self.vector = la.vector(self.index_map, 3, dtype=np.float64)
+        self.n3 = 3 * int(n_nodes)
+        self.n_ghosts = int(ghosts.size)
+
+    def forward(self, u_nodes: np.ndarray) -> np.ndarray:
+        """u over the owned nodes and the ghosts (3 (n_nodes + n_ghosts),); a collective call."""
+        a = self.vector.array
+        a[: self.n3] = u_nodes
+        self.vector.scatter_forward()
+        return a
+
+    def add_back(self, dofs: np.ndarray, values: np.ndarray, f_nodes: np.ndarray) -> None:
+        """f_nodes (owned, 3 n_nodes) += the ``values`` at tie dofs ``dofs`` of every rank; collective."""
+        from dolfinx import la
+
+        a = self.vector.array
+        a[:] = 0.0
+        a[dofs] = values
+        self.vector.scatter_reverse(la.InsertMode.add)
+        f_nodes += a[: self.n3]
 
 
 # --------------------------------------------------------------------------------------------
@@ -213,6 +337,8 @@ class CoupledRegion:
     """
 
     def __init__(self, particles, fem, interface: Interface | None = None):
+        from dlsm_plugin.ranks import SERIAL, Ranks
+
         self.particles = particles
         self.fem = fem
         n_p = 0 if particles is None else particles.n_particles
@@ -220,17 +346,27 @@ class CoupledRegion:
         self.n_nodes = fem.n_nodes
         self.n_p3 = 3 * n_p
         self.n_dof = self.n_p3 + fem.n_dof
+        comm = getattr(fem, "comm", None)
+        distributed = comm is not None and comm.size > 1
+        #: where the model lives: the particles' ranks (slabs) and the FE mesh's, one communicator
+        self.ranks = (
+            particles.ranks if particles is not None and distributed else (Ranks(comm) if distributed else SERIAL)
+        )
         if interface is None:
             interface = Interface.empty(fem.n_nodes) if particles is None else find_interface(particles, fem)
         self.interface = interface
+        self._ties = interface.ties if distributed else None
+        if distributed and particles is not None and self._ties is None:
+            raise ValueError("an interface under MPI needs its Ties (find_interface)")
         s = interface.particles
         self._slave_dofs = (3 * s[:, None] + np.arange(3)[None, :]).ravel()
         self._N3 = sp.kron(interface.N, sp.identity(3, format="csr"), format="csr")
         sl, n3 = self._slave_dofs, self.n_p3
-        # the interface nodes' dofs and N restricted to them: dense when small (a numpy product
-        # costs microseconds where a scipy call costs tens)
-        self._itf_dofs = n3 + (3 * interface.nodes[:, None] + np.arange(3)[None, :]).ravel()
-        Nc = self._N3[:, self._itf_dofs - n3]
+        # the interface nodes' dofs (of the Ties' numbering under MPI) and N restricted to them:
+        # dense when small (a numpy product costs microseconds where a scipy call costs tens)
+        self._itf3 = (3 * interface.nodes[:, None] + np.arange(3)[None, :]).ravel()
+        self._itf_dofs = n3 + self._itf3
+        Nc = self._N3[:, self._itf3]
         small = Nc.shape[0] * Nc.shape[1] <= 20_000
         self._Nc = Nc.toarray() if small else Nc.tocsr()
         self._NcT = self._Nc.T.copy() if small else Nc.T.tocsr()
@@ -249,15 +385,17 @@ class CoupledRegion:
         self.fixed[n3:] = fem.fixed
         if n_p:
             self.fixed[:n3] = particles.fixed
-            held = particles.fixed[sl].astype(float)  # a held interface particle holds its nodes
-            self.fixed[self._itf_dofs] |= (abs(self._NcT) @ held) > 0.0
+            held = np.zeros(self.n_dof)  # a held interface particle holds its nodes
+            held[sl] = particles.fixed[sl]
+            self._add_back(abs(self._NcT) @ held[sl], held)
+            self.fixed[n3:] |= held[n3:] > 0.0
             self.fixed[sl] = True
         bad = (~self.fixed) & (self.mass <= 0.0)
-        if np.any(bad):
-            k = int(np.flatnonzero(bad)[0])
+        if self.ranks.max(int(np.any(bad))):
+            k = int(np.flatnonzero(bad)[0]) if np.any(bad) else -1
             raise SceneError(
                 "coupling.mass",
-                float(self.mass[k]),
+                float(self.mass[k]) if k >= 0 else "<= 0 on another rank",
                 f"dof {k} has non-positive lumped mass: the FE face shape functions give "
                 "negative interface weights; use degree 1 or h = d at the interface",
             )
@@ -273,7 +411,11 @@ class CoupledRegion:
         """Displacement of every particle (interface ones from N u_nodes), (3 n_p,)."""
         out = np.empty(self.n_p3) if out is None else out
         out[:] = z[: self.n_p3]
-        if self._slave_dofs.size:
+        if self._ties is not None:  # every rank fills the ghosts (a collective call)
+            nodes = self._ties.forward(z[self.n_p3 :])
+            if self._slave_dofs.size:
+                out[self._slave_dofs] = self._Nc @ nodes[self._itf3]
+        elif self._slave_dofs.size:
             out[self._slave_dofs] = self._Nc @ z[self._itf_dofs]
         return out
 
@@ -282,13 +424,23 @@ class CoupledRegion:
         return z[self.n_p3 :]
 
     def fold(self, f: np.ndarray) -> None:
-        """Move the force on interface particles onto the FE nodes (N^T) and clear it there."""
-        if self._slave_dofs.size:
-            f[self._itf_dofs] += self._NcT @ f[self._slave_dofs]
+        """Move the force on interface particles onto the FE nodes (N^T) and clear it there
+        (under MPI onto nodes of any rank: a collective call)."""
+        if self._slave_dofs.size or self._ties is not None:
+            self._add_back(self._NcT @ f[self._slave_dofs], f)
             f[self._slave_dofs] = 0.0
+
+    def _add_back(self, g: np.ndarray, f: np.ndarray) -> None:
+        """f's FE block += ``g`` (values on the interface nodes' dofs), summed on their owners."""
+        if self._ties is not None:
+            self._ties.add_back(self._itf3, g, f[self.n_p3 :])
+        elif g.size:
+            f[self._itf_dofs] += g
 
     def particle_operator(self) -> sp.csr_matrix:
         """T_p (3 n_p, n_dof): z -> displacement of every particle (see particle_displacement)."""
+        if self._ties is not None:
+            raise NotImplementedError("particle_operator is one-rank only (probes read particle_displacement)")
         if self._Tp is None:
             n3, sl = self.n_p3, self._slave_dofs
             keep = np.ones(n3)
@@ -390,7 +542,15 @@ class CoupledRegion:
             # settles that without an eigenvalue solve when the lattice is finer than the mesh
             dt_g = self.fem.stable_dt("gershgorin") if self.n_p3 and hasattr(self.fem, "K") else 0.0
             dts.append(dt_g if dt_g >= dt_p else self.fem.stable_dt())
-        negative = self.interface.N.nnz and self.interface.N.data.min() < 0.0
+        N = self.interface.N
+        negative = self.ranks.max(int(N.nnz > 0 and N.data.min() < 0.0))
+        if self.ranks.distributed and (method == "power" or negative):
+            raise SceneError(
+                "fem.degree",
+                getattr(self.fem, "degree", 2),
+                "negative interface weights (degree 2 on an FE face coarser than the lattice) need the "
+                "power iteration on the coupled operator, one MPI rank only; use degree 1 or h = d",
+            )
         if method == "power" or (method == "auto" and negative):
             lam = max_eigenvalue(self)  # the particle region's power iteration, on M_z, K_z
             dts.append(2.0 / math.sqrt(lam) if lam > 0 else math.inf)
@@ -401,29 +561,61 @@ class CoupledRegion:
 
     # ---------------------------------------------------------------- energy
     def kinetic_energy(self, v: np.ndarray) -> float:
-        return 0.5 * float(np.dot(self.mass * v, v))
+        """1/2 v.M_z v [J], summed over the ranks (an MPI margin's velocities are zero)."""
+        return 0.5 * float(self.ranks.sum(float(np.dot(self.mass * v, v))))
 
     def potential_energy(self, u: np.ndarray) -> float:
         f = np.empty(self.n_dof)
         self.internal_force(u, f)
-        return -0.5 * float(np.dot(u, f))
+        return -0.5 * float(self.ranks.sum(float(np.dot(u, f))))
+
+    @property
+    def n_owned_particles(self) -> int:
+        """This rank's own particles (all of them on one rank)."""
+        p = self.particles
+        return 0 if p is None else int(getattr(p, "n_owned", p.n_particles))
 
     def summary(self) -> dict:
-        """Sizes of both regions and the interface (for summary.json)."""
-        p = self.particles
+        """Sizes of both regions and the interface (for summary.json), summed over the ranks; under
+        MPI also ``particles_per_rank`` and ``fem_nodes_per_rank`` (owned)."""
+        p, ranks = self.particles, self.ranks
+        own = self.n_owned_particles
+        if p is None:
+            bonds = joints = 0
+        elif ranks.distributed:  # the entries of owned rows, each bond in two rows
+            joints = int(ranks.sum(int(np.count_nonzero(p.pairs.i < own))))
+            bonds = (int(ranks.sum(int(p.indptr[own]))) + joints) // 2
+            joints //= 2
+        else:
+            bonds, joints = int(p.nbr.shape[0] // 2 + p.pairs.n_bonds), int(p.pairs.n_bonds)
+        n_itf_nodes = self.interface.nodes.size
+        if self._ties is not None:  # the owned nodes any rank's interface particles are tied to
+            hit = np.zeros(self.n_dof)
+            self._add_back(np.ones(self._itf3.size), hit)
+            n_itf_nodes = int(np.count_nonzero(hit[self.n_p3 :: 3] > 0.0))
+        cells = self.fem.mesh.topology.index_map(3).size_local if hasattr(self.fem, "mesh") else None
+
+        def total(x):
+            return int(ranks.sum(int(x)))
+
         out = {
-            "n_particles": int(self.n_particles),
-            "n_bonds": int(p.nbr.shape[0] // 2 + p.pairs.n_bonds) if p is not None else 0,
-            "n_joint_bonds": int(p.pairs.n_bonds) if p is not None else 0,
-            "n_fem_nodes": int(self.n_nodes),
-            "n_fem_dofs": int(self.fem.n_dof),
-            "n_fem_cells": int(self.fem.mesh.topology.index_map(3).size_local) if hasattr(self.fem, "mesh") else None,
+            "n_particles": total(own),
+            "n_bonds": bonds,
+            "n_joint_bonds": joints,
+            "n_fem_nodes": total(self.n_nodes),
+            "n_fem_dofs": total(self.fem.n_dof),
+            "n_fem_cells": total(cells) if cells is not None else None,
             "fem_degree": int(getattr(self.fem, "degree", 1)),
-            "n_interface_particles": int(self.interface.n_particles),
-            "n_interface_nodes": int(self.interface.nodes.size),
-            "n_interface_coincident": int(self.interface.coincident),
-            "n_dof": int(self.n_dof),
+            "n_interface_particles": total(self.interface.n_particles),
+            "n_interface_nodes": total(n_itf_nodes),
+            "n_interface_coincident": total(self.interface.coincident),
+            "n_dof": int(self.n_dof) if not ranks.distributed else total(3 * own + self.fem.n_dof),
+            "ranks": ranks.size,
         }
+        if ranks.distributed:
+            out["particles_per_rank"] = ranks.bcast(ranks.gather(own))
+            out["fem_nodes_per_rank"] = ranks.bcast(ranks.gather(int(self.n_nodes)))
+            out["interface_particles_per_rank"] = ranks.bcast(ranks.gather(int(self.interface.n_particles)))
         return out
 
 

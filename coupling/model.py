@@ -18,6 +18,7 @@ from dlsm_plugin.boundaries.kinds import boundary_kind
 from dlsm_plugin.errors import SceneError
 from dlsm_plugin.geometry.box import Box, BoxPart, face_axis_side
 from dlsm_plugin.geometry.gmsh import GmshDomain
+from dlsm_plugin.ranks import world
 from dlsm_plugin.regions.particles import ParticleRegion
 from dlsm_plugin.regions.stability import check_scene_region
 from dlsm_plugin.solver.build import build_particles
@@ -131,8 +132,12 @@ def grid_fem_mesh(domain: Box, spec: FEMSpec, fem_cells: np.ndarray) -> "cf.FEMM
 
 
 def fem_has_face(fmesh: "cf.FEMMesh", face: str) -> bool:
+    """Whether the FE mesh has facets of ``face`` (on any rank: the same answer on every one)."""
+    from mpi4py import MPI
+
     ft = fmesh.facet_tags
-    return ft is not None and ft.find(fmesh.face_ids[face]).size > 0
+    n = 0 if ft is None else int(ft.find(fmesh.face_ids[face]).size)
+    return fmesh.mesh.comm.allreduce(n, op=MPI.SUM) > 0
 
 
 @dataclass(frozen=True)
@@ -166,10 +171,17 @@ def _fem_sources(scene, has_face) -> list:
     return [cf.PlaneWaveSource(name, pulse, "S" if shear else "P", tuple(src.polarization) if shear else None)]
 
 
+def _own_positions(particles) -> np.ndarray:
+    """The positions of the particles an interface is found among: under MPI the rank's own."""
+    return particles.X[: particles.n_owned] if particles.ranks.distributed else particles.X
+
+
 def _checked_interface(particles, fem_region, expected: np.ndarray, hint: str):
-    """The interface :func:`find_interface` finds, refused unless it is the ``expected`` particles."""
+    """The interface :func:`find_interface` finds, refused unless it is the ``expected`` particles
+    (on every rank: under MPI each checks its own)."""
     itf = find_interface(particles, fem_region)
-    if not np.array_equal(np.sort(expected), itf.particles):
+    wrong = not np.array_equal(np.sort(expected), itf.particles)
+    if particles.ranks.max(int(wrong)):
         raise SceneError(
             "fem",
             f"{itf.n_particles} interface particles found, {expected.size} expected",
@@ -192,6 +204,7 @@ def build_gmsh_coupled(scene) -> CoupledModel:
 
     spec = scene.fem
     geometry = scene.geometry
+    ranks = world()
     check_fits(estimate_run_memory(scene))
     times = {}
     t0 = time.perf_counter()
@@ -203,7 +216,7 @@ def build_gmsh_coupled(scene) -> CoupledModel:
             boundaries={k: v for k, v in scene.boundaries.items() if k in pdomain.surface_names},
             source=scene.source if scene.source is None or scene.source.surface in pdomain.surface_names else None,
         )
-        particles = build_particles(pscene, pdomain)
+        particles = build_particles(pscene, pdomain, ranks=ranks)
     times["particles_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -233,7 +246,7 @@ def build_gmsh_coupled(scene) -> CoupledModel:
         d = scene.diameter
         x = cells.nodes[spec.interface]  # the interface faces; their particles lie within 1e-6 d
         tri = x if x.shape[1] == 3 else x[:, [[0, 1, 2], [0, 2, 3]]].reshape(-1, 3, 3)
-        near = _near_triangles(particles.X, tri, 1e-6 * d)
+        near = _near_triangles(_own_positions(particles), tri, 1e-6 * d)
         itf = _checked_interface(particles, fem_region, near, "fragment the volumes so they share their surfaces")
         region = CoupledRegion(particles, fem_region, itf)
     elif particles is not None:
@@ -281,7 +294,7 @@ def build_coupled(scene) -> CoupledModel:
         union = CellUnion(tuple(domain.lo), tuple(spec.h), ~fem_cells)
         pdomain = union.as_box() or union
         # the particle part: the one particle builder, on the box's faces where the part reaches them
-        particles = build_particles(scene, BoxPart(domain, pdomain))
+        particles = build_particles(scene, BoxPart(domain, pdomain), ranks=world())
     times["particles_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -300,7 +313,9 @@ def build_coupled(scene) -> CoupledModel:
     t0 = time.perf_counter()
     if particles is not None:
         expected = np.flatnonzero(
-            CellUnion(tuple(domain.lo), tuple(spec.h), fem_cells).contains(particles.X, tol=1e-6 * scene.diameter)
+            CellUnion(tuple(domain.lo), tuple(spec.h), fem_cells).contains(
+                _own_positions(particles), tol=1e-6 * scene.diameter
+            )
         )
         itf = _checked_interface(particles, fem_region, expected, "the FE grid and the lattice disagree")
         region = CoupledRegion(particles, fem_region, itf)
@@ -338,3 +353,7 @@ def build_coupled_model(scene):
     t0 = time.perf_counter()
     coupled = build_coupled(scene)
     return CoupledRunModel(scene, coupled, time.perf_counter() - t0)
+
+
+#: the model spreads over the ranks of ``mpiexec -n N`` (dlsm_plugin.solver.model.build_model)
+build_coupled_model.distributed = True  # type: ignore[attr-defined]

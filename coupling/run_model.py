@@ -30,34 +30,87 @@ if TYPE_CHECKING:
 
 @dataclass
 class CoupledProbes:
-    """Probe operators on the coupled unknowns (:class:`dlsm_plugin.solver.model.Probes`)."""
+    """Probe operators on the coupled unknowns (:class:`dlsm_plugin.solver.model.Probes`).
+
+    A probe is ``W @ u_particles + F @ u_nodes``: W (3 k, 3 n_p) on every particle's displacement
+    (interface particles from N u_nodes, :meth:`CoupledRegion.particle_displacement`), F (3 k,
+    n_dof_ghosted) on the FE dofs with their ghosts (:meth:`coupling.fem.FEMRegion.ghosted`).
+    Under MPI each rank holds the rows of what it owns (its particles, the cells it reads) and the
+    values are sums over the ranks (one allreduce per sample)."""
 
     names: list[str]
-    P: sp.csr_matrix  # (3 k, n_dof): displacement (or velocity) of each probe
+    W: sp.csr_matrix  # (3 k, 3 n_p): the particle probes (weights of owned particles)
+    F: sp.csr_matrix  # (3 k, n_dof_ghosted): the FE probes
     particle_idx: list[np.ndarray]  # per probe: particles whose stress is averaged (or empty)
     particle_w: list[np.ndarray]
     fem_probes: np.ndarray  # indices of the probes in the FEM region
-    S_fem: sp.csr_matrix | None  # (6 k_fem, 3 n_nodes): their stress operators, stacked
+    S_fem: sp.csr_matrix | None  # (6 k_fem, n_dof_ghosted): their stress operators, stacked
     region: CoupledRegion | None = None
+
+    @property
+    def P(self) -> sp.csr_matrix:
+        """The probes as one operator on z (3 k, n_dof): one rank only."""
+        assert self.region is not None  # build_coupled_probes gives it
+        r = self.region
+        fem = self.region.fem_rows(self.F) if r.n_p3 else sp.csr_matrix(self.F)
+        return (self.W @ r.particle_operator() + fem).tocsr() if r.n_p3 else fem
+
+    def _local(self, z: np.ndarray) -> np.ndarray:
+        """This rank's share of the probes' values of z (3 k,): collective (ghosts are filled)."""
+        assert self.region is not None  # build_coupled_probes gives it
+        r = self.region
+        out = self.F @ r.fem.ghosted(r.fem_part(z))
+        if r.n_p3:
+            out += self.W @ r.particle_displacement(z)
+        return out
 
     def take(self, u: np.ndarray, v: np.ndarray):
         k = len(self.names)
-        return (self.P @ u).reshape(k, 3), self.P @ v, self.stress(u)
+        ranks = self.region.ranks if self.region is not None else None
+        both = np.concatenate([self._local(u), self._local(v), self._stress(u).ravel()])
+        both = ranks.sum(both) if ranks is not None and ranks.distributed else both
+        return both[: 3 * k].reshape(k, 3), both[3 * k : 6 * k], both[6 * k :].reshape(k, 6)
 
     def sample(self, taken, v_after: np.ndarray):
         disp, v_before, stress = taken
-        return disp, (0.5 * (v_before + self.P @ v_after)).reshape(len(self.names), 3), stress
+        v = self._local(v_after)
+        ranks = self.region.ranks if self.region is not None else None
+        v = ranks.sum(v) if ranks is not None and ranks.distributed else v
+        return disp, (0.5 * (v_before + v)).reshape(len(self.names), 3), stress
 
     def stress(self, z: np.ndarray) -> np.ndarray:
-        """(k, 6) stress at u[n]: FE stress operators, particle stress of the last force evaluation."""
+        """(k, 6) stress at u[n]: FE stress operators, particle stress of the last force evaluation
+        (summed over the ranks)."""
+        ranks = self.region.ranks if self.region is not None else None
+        out = self._stress(z)
+        return ranks.sum(out) if ranks is not None and ranks.distributed else out
+
+    def _stress(self, z: np.ndarray) -> np.ndarray:
         out = np.zeros((len(self.names), 6))
         assert self.region is not None  # build_coupled_probes gives it
         if self.S_fem is not None:
-            out[self.fem_probes] = (self.S_fem @ self.region.fem_part(z)).reshape(-1, 6)
+            out[self.fem_probes] = (self.S_fem @ self.region.fem.ghosted(self.region.fem_part(z))).reshape(-1, 6)
         for i, idx in enumerate(self.particle_idx):
             if idx.size:
                 out[i] = self.particle_w[i] @ self.region.particles.stress(idx)
         return out
+
+
+def _plane_points(fem, point: np.ndarray, axis: int) -> np.ndarray:
+    """The nodes of the node plane nearest to ``point`` along ``axis`` (of every rank, in rank
+    order), moved onto the point's plane."""
+    from mpi4py import MPI
+
+    comm = fem.comm
+    x = fem.node_coordinates
+    dist = np.abs(x[:, axis] - point[axis])
+    near = (float(dist.min()), float(x[np.argmin(dist), axis])) if dist.size else (np.inf, np.inf)
+    value = min(comm.allgather(near))[1]  # the nearest plane (ties: the lower one), on every rank
+    span = comm.allreduce(float(np.ptp(x, axis=0).max()) if x.size else 0.0, op=MPI.MAX)
+    pts = x[np.abs(x[:, axis] - value) <= 1e-8 * span].copy()
+    pts = np.concatenate(comm.allgather(pts)) if comm.size > 1 else pts
+    pts[:, axis] = point[axis]
+    return pts
 
 
 def build_coupled_probes(model, probes, axis: int) -> CoupledProbes:
@@ -65,9 +118,10 @@ def build_coupled_probes(model, probes, axis: int) -> CoupledProbes:
     ``model``: the :class:`coupling.model.CoupledModel`."""
     region, fem = model.region, model.fem
     d = model.particles.lattice.diameter if model.particles is not None else None
-    rows, names, pidx, pw = [], [], [], []
+    W, F, names, pidx, pw = [], [], [], [], []
     S: list[sp.csr_matrix | None] = []  # per probe: its FE stress operator (None: in the particles)
-    nodes_axis = fem.node_coordinates[:, axis]
+    no_fem = sp.csr_matrix((3, fem.n_dof_ghosted))
+    no_particles = sp.csr_matrix((3, region.n_p3))
     for k, p in enumerate(probes):
         point = np.asarray(p.point, float)
         in_particles = False
@@ -77,7 +131,10 @@ def build_coupled_probes(model, probes, axis: int) -> CoupledProbes:
         if in_particles:
             ps = build_probes(model.particles, [p], axis=axis)
             idx, w = ps.particles[0], ps.weights[0]
-            rows.append(region.particle_rows(idx, w))
+            rows = np.repeat(np.arange(3), idx.size)
+            cols = np.concatenate([3 * idx + c for c in range(3)])
+            W.append(sp.csr_matrix((np.tile(w, 3), (rows, cols)), shape=(3, region.n_p3)))
+            F.append(no_fem)
             pidx.append(idx)
             pw.append(w)
             S.append(None)
@@ -85,10 +142,7 @@ def build_coupled_probes(model, probes, axis: int) -> CoupledProbes:
             if p.average == "plane":
                 # the mean over the FE field on the plane through the point, sampled at the
                 # in-plane positions of the nearest node plane (interpolated across elements)
-                value = float(nodes_axis[np.argmin(np.abs(nodes_axis - point[axis]))])
-                tol = 1e-8 * np.ptp(fem.node_coordinates, axis=0).max()
-                pts = fem.node_coordinates[np.abs(nodes_axis - value) <= tol].copy()
-                pts[:, axis] = point[axis]
+                pts = _plane_points(fem, point, axis)
                 op = _mean_rows(fem.probe_operator(pts), 3)
                 Sk = _mean_rows(fem.stress_operator(pts), 6)
             else:
@@ -97,15 +151,17 @@ def build_coupled_probes(model, probes, axis: int) -> CoupledProbes:
                 except SceneError:
                     raise SceneError(f"probes[{k}].point", list(point), "lies in no region of the model") from None
                 Sk = fem.stress_operator(point[None, :])
-            rows.append(region.fem_rows(op))
+            W.append(no_particles)
+            F.append(op)
             pidx.append(np.zeros(0, np.int64))
             pw.append(np.zeros(0))
             S.append(Sk)
         names.append(p.name)
-    P = sp.vstack(rows, format="csr") if rows else sp.csr_matrix((0, region.n_dof))
+    Wm = sp.vstack(W, format="csr") if W else sp.csr_matrix((0, region.n_p3))
+    Fm = sp.vstack(F, format="csr") if F else sp.csr_matrix((0, fem.n_dof_ghosted))
     fem_probes = np.array([i for i, Sk in enumerate(S) if Sk is not None], dtype=np.int64)
     S_fem = sp.vstack([S[i] for i in fem_probes], format="csr") if fem_probes.size else None
-    return CoupledProbes(names, P, pidx, pw, fem_probes, S_fem, region)
+    return CoupledProbes(names, Wm, Fm, pidx, pw, fem_probes, S_fem, region)
 
 
 def _mean_rows(A: sp.csr_matrix, block: int) -> sp.csr_matrix:
@@ -131,6 +187,7 @@ class CoupledRunModel:
     def __init__(self, scene, coupled, build_time: float = 0.0):
         self.scene, self.coupled, self.build_time = scene, coupled, float(build_time)
         self.region = coupled.region
+        self.ranks = coupled.region.ranks  # MPI: each rank checkpoints its own part
 
     def __getattr__(self, name: str):
         if name in ("particles", "fem", "spec", "particle_domain", "fem_mesh", "build_times"):
@@ -139,7 +196,8 @@ class CoupledRunModel:
 
     @property
     def n_particles(self) -> int:
-        return int(self.region.n_particles)
+        """Owned particles, over every rank."""
+        return int(self.ranks.sum(self.region.n_owned_particles))
 
     def begin(self) -> None:
         """A run starts: the time spent in each region is counted from here."""
@@ -154,20 +212,21 @@ class CoupledRunModel:
         return CoupledFieldWriter(self.region, out, every, fields, engine=self.spec.engine, state=state)
 
     def summary(self, wall: float, steps_run: int, fields: dict) -> dict:
-        region = self.region
+        region, ranks = self.region, self.ranks
         s = region.summary()
         p = self.particles
+        paper = int(np.count_nonzero(p.paper_particle[: p.n_owned])) if p is not None else 0
         s.update(
             {
                 "coupled": True,
-                "time_particles_s": region.time_particles,
-                "time_fem_s": region.time_fem,
+                "time_particles_s": float(ranks.max(region.time_particles)),  # the slowest rank's
+                "time_fem_s": float(ranks.max(region.time_fem)),
                 "build_times_s": dict(self.build_times),
-                "fem_node_steps_per_s": region.n_nodes * steps_run / wall if wall > 0 else float("nan"),
+                "fem_node_steps_per_s": s["n_fem_nodes"] * steps_run / wall if wall > 0 else float("nan"),
                 **self.spec.summary(),
                 "alpha": p.alpha if p is not None else None,
                 "shear": p.shear if p is not None else None,
-                "paper_particles": int(np.count_nonzero(p.paper_particle[: p.n_owned])) if p is not None else 0,
+                "paper_particles": int(ranks.sum(paper)),
                 "fields": dict(fields),  # the field writer's files, relative to the run folder
             }
         )

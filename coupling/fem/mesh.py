@@ -139,7 +139,8 @@ def mesh_from_cells(
     faces: dict,
     comm: MPI.Comm | None = None,
 ) -> FEMMesh:
-    """A dolfinx mesh from plain gmsh arrays, its cells tagged by volume and its faces by name.
+    """A dolfinx mesh from plain gmsh arrays, its cells tagged by volume and its faces by name
+    (under MPI every rank passes the same arrays; dolfinx partitions the cells over ``comm``).
 
     Args:
         nodes: (N, 3) coordinates [m]; cells: (k, 4) tetrahedra or (k, 8) hexahedra in gmsh corner
@@ -158,7 +159,10 @@ def mesh_from_cells(
     ctype = {"tetrahedron": dmesh.CellType.tetrahedron, "hexahedron": dmesh.CellType.hexahedron}[kind]
     perm = np.asarray(cell_perm_array(ctype, cells.shape[1]))
     element = ufl.Mesh(basix.ufl.element("Lagrange", kind, 1, shape=(3,)))
-    msh = dmesh.create_mesh(comm, local[:, perm].astype(np.int64), element, nodes[used])
+    # every rank has the arrays; rank 0 hands them to dolfinx, which partitions the mesh
+    first = comm.rank == 0
+    topo = local[:, perm].astype(np.int64) if first else np.zeros((0, cells.shape[1]), np.int64)
+    msh = dmesh.create_mesh(comm, topo, element, nodes[used] if first else np.zeros((0, 3)))
     tdim = msh.topology.dim
     fdim = tdim - 1
     msh.topology.create_connectivity(fdim, tdim)
@@ -183,7 +187,7 @@ def mesh_from_cells(
         hit = order[pos[keys[order][pos] == want]]
         hit = hit[value[hit] == 0]
         value[hit] = tag
-        if hit.size:
+        if comm.allreduce(int(hit.size), op=MPI.SUM):  # named where any rank has its facets
             face_ids[name] = tag
     mine = value > 0
     ft = dmesh.meshtags(msh, fdim, boundary[mine], value[mine])

@@ -13,7 +13,8 @@
 
 ``engine`` (``[fem] engine``): ``"xdmf"`` and ``"vtx"`` both write this series now (``"vtx"``, the
 old default, once meant dolfinx's ADIOS2 ``.bp`` writer; it is accepted so older scenes run).
-Serial only (the series holds the whole mesh).
+Under MPI the root rank writes the whole mesh: every rank's owned nodes (in rank order: the
+dofmap's global numbering) and owned cells (their nodes numbered globally), gathered.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ import numpy as np
 from dolfinx import fem
 
 from dlsm_plugin.errors import SceneError
-from dlsm_plugin.io.fields import SeriesWriter
+from dlsm_plugin.io.fields import SeriesWriter, gathered
 
 from ..scene_keys import ENGINES
 
@@ -58,8 +59,9 @@ class FEMFieldWriter:
             raise SceneError("output.fields_every", every, "allowed 1 <= every")
         if engine not in ENGINES:
             raise SceneError("fem.engine", engine, f"allowed: {', '.join(ENGINES)}")
-        if region.comm.size > 1:
-            raise NotImplementedError("FE field output is serial for now")
+        from dlsm_plugin.ranks import SERIAL, Ranks
+
+        self.ranks = ranks = Ranks(region.comm) if region.comm.size > 1 else SERIAL
         self.region, self.every, self.engine = region, int(every), engine
         msh = region.mesh
         cell = msh.topology.cell_type.name
@@ -68,41 +70,51 @@ class FEMFieldWriter:
         cell_type, nv = _CELLS[cell]
         V = region.V
         V1 = V if region.degree == 1 else fem.functionspace(msh, ("Lagrange", 1, (3,)))
-        n1 = V1.dofmap.index_map.size_local
-        cells = V1.dofmap.list
+        imap1 = V1.dofmap.index_map
+        n1 = imap1.size_local
+        self.n1 = n1
+        cells = np.asarray(V1.dofmap.list)
         if region.degree == 1:
             self._take = None
-        else:  # P1 node -> the degree-2 node at the same vertex
-            self._take = np.empty(n1, np.int64)
-            self._take[cells[:, :nv]] = V.dofmap.list[:, :nv]
+        else:  # P1 node -> the degree-2 node at the same vertex (local, with ghosts)
+            self._take = np.empty(n1 + imap1.num_ghosts, np.int64)
+            self._take[cells[:, :nv]] = np.asarray(V.dofmap.list)[:, :nv]
+        if ranks.distributed:  # owned cells, their nodes in the global numbering
+            n_cells = msh.topology.index_map(msh.topology.dim).size_local
+            cells = np.asarray(imap1.local_to_global(cells[:n_cells].ravel().astype(np.int32))).reshape(n_cells, -1)
         if cell == "hexahedron":
             cells = cells[:, HEX_TO_VTK]
-        self.series = SeriesWriter(
-            folder,
-            name,
-            V1.tabulate_dof_coordinates()[:n1],
-            cells,
-            cell_type,
-            {"displacement": 3, "velocity": 3},
-            title="fem",
-            state=state,
-        )
-        self.path: Path = self.series.path
+        points = gathered(ranks, V1.tabulate_dof_coordinates()[:n1])
+        cells = gathered(ranks, cells)
+        self.series = None
+        if ranks.root:
+            assert points is not None and cells is not None  # gathered on the root
+            self.series = SeriesWriter(
+                folder, name, points, cells, cell_type, {"displacement": 3, "velocity": 3}, title="fem", state=state
+            )
+        self.path: Path = Path(folder) / f"{name}.xdmf"
 
     def due(self, step: int) -> bool:
         return step % self.every == 0
 
     def state(self) -> dict:
-        return self.series.state()
+        return self.ranks.bcast(self.series.state() if self.series is not None else None)
 
     def _nodal(self, x: np.ndarray) -> np.ndarray:
-        x = np.asarray(x).reshape(-1, 3)
-        return x if self._take is None else x[self._take]
+        if self._take is None:
+            return np.asarray(x).reshape(-1, 3)
+        return np.array(self.region.ghosted(x)).reshape(-1, 3)[self._take[: self.n1]]
 
-    def write(self, step: int, t: float, u: np.ndarray, v: np.ndarray) -> Path:
-        """The snapshot of step ``step`` at time t [s] from u[n], v[n] (owned-dof vectors)."""
-        return self.series.write(step, t, {"displacement": self._nodal(u), "velocity": self._nodal(v)})
+    def write(self, step: int, t: float, u: np.ndarray, v: np.ndarray) -> Path | None:
+        """The snapshot of step ``step`` at time t [s] from u[n], v[n] (owned-dof vectors); under
+        MPI a collective call, the root rank writes (and returns the path)."""
+        arrays = {
+            "displacement": gathered(self.ranks, self._nodal(u)),
+            "velocity": gathered(self.ranks, self._nodal(v)),
+        }
+        return None if self.series is None else self.series.write(step, t, arrays)
 
     def close(self) -> dict[str, str]:
         """Complete the index; ``{"fem": "<name>.xdmf"}`` (relative to ``folder``)."""
-        return {"fem": self.series.close().name}
+        name = self.series.close().name if self.series is not None else None
+        return {"fem": self.ranks.bcast(name)}

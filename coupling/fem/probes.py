@@ -10,6 +10,7 @@ import dolfinx_solver  # noqa: F401  (must be imported before dolfinx / petsc4py
 import numpy as np
 import scipy.sparse as sp
 from dolfinx import geometry as dgeom
+from dolfinx import mesh as dmesh
 from mpi4py import MPI
 
 from dlsm_plugin.errors import SceneError
@@ -21,41 +22,69 @@ __all__ = ["NodeProbes"]
 
 class NodeProbes:
     """The probe methods of :class:`coupling.fem.region.FEMRegion` (a base class of it: they use its
-    ``mesh``, ``V``, ``n_dof``, ``node_coordinates``, ``comm``, ``_lam``, ``_mu`` and ``_parallel``)."""
+    ``mesh``, ``V``, ``n_dof``, ``n_dof_ghosted``, ``node_coordinates``, ``comm``, ``_lam``, ``_mu``)."""
 
     # what the region provides
     mesh: Any
     V: Any
     comm: Any
     n_dof: int
+    n_dof_ghosted: int
     node_coordinates: np.ndarray
     _lam: Any
     _mu: Any
-    _parallel: bool
 
     def _locate(self, pts: np.ndarray):
-        """Per point: (its index, the first cell found holding it, that cell's geometry nodes, the
-        point's reference coordinates (1, 3)); refuses a point outside the mesh."""
+        """Per point this rank reads: (its index, its cell, that cell's geometry nodes, the point's
+        reference coordinates (1, 3)). A point's cell is, of the owned cells holding it on any
+        rank, the one whose midpoint is first in (x, y, z) order (rounded to 1e-9 of the mesh: the
+        same cell on one rank and on several), read by the rank owning it; refuses a point
+        outside the mesh."""
         msh = self.mesh
-        tree = dgeom.bb_tree(msh, msh.topology.dim)
+        tdim = msh.topology.dim
+        n_cells = msh.topology.index_map(tdim).size_local
+        tree = dgeom.bb_tree(msh, tdim, entities=np.arange(n_cells, dtype=np.int32))
         hits = dgeom.compute_colliding_cells(msh, dgeom.compute_collisions_points(tree, pts), pts)
+        offsets, found = np.asarray(hits.offsets), np.asarray(hits.array, np.int32)
+        span = self.comm.allreduce(
+            float(np.ptp(msh.geometry.x, axis=0).max()) if msh.geometry.x.size else 0.0, op=MPI.MAX
+        )
+        mid = np.round(dmesh.compute_midpoints(msh, tdim, found) / (1e-9 * span)) if found.size else np.zeros((0, 3))
+        key = np.full((len(pts), 3), np.inf)
+        cell = np.full(len(pts), -1, np.int64)
+        for i in range(len(pts)):
+            m = np.arange(offsets[i], offsets[i + 1])
+            if m.size:
+                j = m[np.lexsort(mid[m].T[::-1])[0]]
+                key[i], cell[i] = mid[j], found[j]
+        keys = np.stack(self.comm.allgather(key)) if self.comm.size > 1 else key[None]
+        reader = np.array([np.lexsort(keys[:, i].T[::-1])[0] for i in range(len(pts))], np.int64)
+        outside = np.flatnonzero(~np.isfinite(keys[reader, np.arange(len(pts)), 0]))
+        if outside.size:
+            raise SceneError("probe.points", pts[outside[0]].tolist(), "lies outside the FEM mesh")
         cmap, gdofs = msh.geometry.cmaps[0], msh.geometry.dofmaps[0]
-        for i, p in enumerate(pts):
-            cells = hits.links(i)
-            if len(cells) == 0:
-                raise SceneError("probe.points", p.tolist(), "lies outside the FEM mesh")
-            c = int(cells[0])
+        for i in np.flatnonzero(reader == self.comm.rank):
+            c = int(cell[i])
             geo = msh.geometry.x[gdofs[c]]
-            yield i, c, geo, cmap.pull_back(p.reshape(1, 3), geo)
+            yield int(i), c, geo, cmap.pull_back(pts[i].reshape(1, 3), geo)
+
+    def _matrix(self, rows, cols, vals, n_rows: int) -> sp.csr_matrix:
+        """(n_rows, n_dof_ghosted) CSR of the entries (empty on a rank that reads no point)."""
+        cat = [np.concatenate(a) if a else np.zeros(0) for a in (rows, cols, vals)]
+        A = sp.csr_matrix(
+            (cat[2], (cat[0].astype(np.int64), cat[1].astype(np.int64))), shape=(n_rows, self.n_dof_ghosted)
+        )
+        A.eliminate_zeros()
+        return A
 
     def probe_operator(self, points) -> sp.csr_matrix:
-        """Interpolation matrix P (3 n_points x n_dof): ``(P @ u).reshape(-1, 3)`` is u at points.
+        """Interpolation matrix P (3 n_points x n_dof_ghosted): ``(P @ ghosted(u)).reshape(-1, 3)``
+        is u at the points (under MPI this rank's share: the rows of the points it reads, summed
+        over the ranks).
 
         Built from the FE basis functions at the points (pull-back to the reference cell and
-        basix tabulation), so it works for P1/P2 and for velocities too. Serial only.
+        basix tabulation), so it works for P1/P2 and for velocities too.
         """
-        if self._parallel:
-            raise NotImplementedError("probe_operator is serial for now")
         pts = np.atleast_2d(np.asarray(points, dtype=float))
         if pts.shape[1] != 3:
             raise SceneError("probe.points", points, "must be (n, 3) coordinates in m")
@@ -70,11 +99,7 @@ class NodeProbes:
                 rows.append(np.full(nodes.size, 3 * i + k))
                 cols.append(3 * nodes + k)
                 vals.append(phi)
-        P = sp.csr_matrix(
-            (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(3 * len(pts), self.n_dof)
-        )
-        P.eliminate_zeros()
-        return P
+        return self._matrix(rows, cols, vals, 3 * len(pts))
 
     def plane_probe_operator(self, axis: str | int, value: float, tol: float | None = None) -> sp.csr_matrix:
         """Averaging matrix P (3 x n_dof): the mean of u over all nodes with x_axis = value +- tol."""
@@ -91,12 +116,10 @@ class NodeProbes:
         return sp.csr_matrix((np.full(cols.size, 1.0 / n_all), (rows, cols)), shape=(3, self.n_dof))
 
     def stress_operator(self, points) -> sp.csr_matrix:
-        """Stress matrix S (6 n_points x n_dof): ``(S @ u).reshape(-1, 6)`` is the Cauchy stress
-        (xx, yy, zz, yz, xz, xy) [Pa] at the points (the gradient in the first cell found, so
-        one-sided on element faces). Serial only.
+        """Stress matrix S (6 n_points x n_dof_ghosted): ``(S @ ghosted(u)).reshape(-1, 6)`` is the
+        Cauchy stress (xx, yy, zz, yz, xz, xy) [Pa] at the points (the gradient in the cell
+        :meth:`_locate` takes, so one-sided on element faces; under MPI this rank's rows).
         """
-        if self._parallel:
-            raise NotImplementedError("stress_operator is serial for now")
         pts = np.atleast_2d(np.asarray(points, dtype=float))
         cmap = self.mesh.geometry.cmaps[0]
         belem = self.V.element.basix_element
@@ -125,8 +148,4 @@ class NodeProbes:
                     rows.append(np.full(nodes.size, 6 * i + r))
                     cols.append(3 * nodes + k)
                     vals.append(S[r, k])
-        St = sp.csr_matrix(
-            (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(6 * len(pts), self.n_dof)
-        )
-        St.eliminate_zeros()
-        return St
+        return self._matrix(rows, cols, vals, 6 * len(pts))

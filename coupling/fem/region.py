@@ -24,9 +24,11 @@ Discretisation (linear elasticity, sigma = lambda tr(eps) I + 2 G eps):
   dashpot. The face is also absorbing, so returning waves leave through it. Positive ``v_in`` is a
   particle velocity along the propagation direction (the inward normal) for a P wave.
 
-Serial runs are the tested path. Nothing here precludes MPI: arrays hold owned dofs only, the
-sparse product scatters ghost values first, energies are summed over ranks and stable_dt falls
-back to a Gershgorin bound on several ranks; probes are serial only for now.
+MPI (the mesh partitioned by dolfinx, ``mpiexec -n N``): the arrays hold owned dofs only, the
+sparse product scatters K's column ghosts first (``la.Vector.scatter_forward``), energies are
+summed over ranks, stable_dt falls back to a Gershgorin bound on several ranks, and a probe point is
+read by the rank owning its cell (:mod:`coupling.fem.probes`, values on :meth:`FEMRegion.ghosted`).
+tests/parallel/test_mpi_coupled.py runs it on 2 and 3 ranks against one.
 """
 
 from __future__ import annotations
@@ -133,6 +135,9 @@ class FEMRegion(FaceTerms, NodeProbes):
         # ghosted vector on K's column map (on several ranks the sparsity pattern adds ghosts
         # beyond the dofmap's, so a Function's ghost layout does not fit K's columns)
         self._xcol = la.vector(colmap, bs=3)
+        # the dofmap's own ghosts (what a probe's cell reads): owned dofs, then the ghosts
+        self._xdof = la.vector(imap, bs=3) if self._parallel else None
+        self.n_dof_ghosted = 3 * (imap.size_local + imap.num_ghosts) if self._parallel else self.n_dof
         if not self._parallel:
             K = (0.5 * (K + K.T)).tocsr()  # exact symmetry: the scheme then conserves energy
         K.sort_indices()
@@ -256,6 +261,16 @@ class FEMRegion(FaceTerms, NodeProbes):
             f[:] = self._Kneg @ x.array
         else:
             f[:] = self._Kneg @ u
+
+    def ghosted(self, u: np.ndarray) -> np.ndarray:
+        """``u`` (owned dofs) with the dofmap's ghosts after it (``n_dof_ghosted``; ``u`` itself on
+        one rank); a collective call under MPI."""
+        if self._xdof is None:
+            return u
+        x = self._xdof
+        x.array[: self.n_dof] = u
+        x.scatter_forward()
+        return x.array
 
     def external_force(self, t: float, f: np.ndarray) -> None:
         """Add the plane-wave source forces 2 Z v_in(t) A_node n_in at time ``t`` [N]."""

@@ -60,6 +60,7 @@ __all__ = [
     "ParticleFieldWriter",
     "PARTICLE_FIELDS",
     "SeriesWriter",
+    "gathered",
     "joint_surfaces",
     "read_fields",
     "write_joints_mesh",
@@ -255,7 +256,7 @@ class ParticleFieldWriter:
         # under MPI the root rank writes every rank's owned particles (gathered, in rank order)
         self.ranks = ranks = getattr(region, "ranks", SERIAL)
         X, mat, vol = (
-            _gathered(ranks, a[:n])
+            gathered(ranks, a[:n])
             for a in (region.X, np.asarray(region.material_of, np.int32), np.asarray(region.lattice.volume, float))
         )
         self.series = None
@@ -303,7 +304,7 @@ class ParticleFieldWriter:
         Under MPI a collective call; the root rank writes (and returns the path)."""
         arrays = self.arrays(u2, v2)
         if self.ranks.distributed:
-            arrays = {k: _gathered(self.ranks, a) for k, a in arrays.items()}
+            arrays = {k: gathered(self.ranks, a) for k, a in arrays.items()}
         return None if self.series is None else self.series.write(step, t, arrays)
 
     def close(self) -> dict[str, str]:
@@ -312,7 +313,7 @@ class ParticleFieldWriter:
         return self.ranks.bcast(names)
 
 
-def _gathered(ranks, a: np.ndarray) -> np.ndarray | None:
+def gathered(ranks, a: np.ndarray) -> np.ndarray | None:
     """``a`` of every rank stacked on the root rank (rank order; ``a`` itself on one rank), None elsewhere."""
     if not ranks.distributed:
         return np.asarray(a)

@@ -152,22 +152,23 @@ def model_name(scene) -> str:
 
 
 def build_model(scene, region=None) -> Model:
-    """Build the scene's model with the builder registered under :func:`model_name`.
+    """Build the scene's model with the builder registered under :func:`model_name`; under
+    ``mpiexec -n N`` only a builder with ``distributed = True`` (the particles', the coupled one).
 
     ``region``: a ParticleRegion built already (particle scenes only)."""
     name = model_name(scene)
-    if name != "particles":
-        from dlsm_plugin.ranks import launched_size
-
-        if launched_size() > 1:
-            raise SceneError(
-                "mpiexec -n", launched_size(), f"the {name!r} model runs on one MPI rank for now; allowed: 1"
-            )
     if region is not None:
         if name != "particles":
             raise SceneError("region", type(region).__name__, f"a scene for the {name!r} model builds its own region")
         return build_particle_model(scene, region)
     build = cast(Callable[..., Model], registry.get(registry.REGIONS, name, "model"))  # a builder(scene)
+    if name != "particles" and not getattr(build, "distributed", False):
+        from dlsm_plugin.ranks import launched_size
+
+        if launched_size() > 1:  # a builder that does not say it spreads its model over the ranks
+            raise SceneError(
+                "mpiexec -n", launched_size(), f"the {name!r} model runs on one MPI rank for now; allowed: 1"
+            )
     return build(scene)
 
 

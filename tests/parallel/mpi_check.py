@@ -60,7 +60,8 @@ def main(argv: list[str]) -> None:
     ranks = world()
     sim = Simulation(scene)
     result = sim.run(progress=False)
-    bad = int(ranks.sum(mismatched(sim.region, scene))) if ranks.distributed else 0
+    halo = ranks.distributed and hasattr(sim.region, "halo")  # a particle model (not a coupled one)
+    bad = int(ranks.sum(mismatched(sim.region, scene))) if halo else 0
     if ranks.root:
         arrays = {f"{p}/{q}": v for p, d in result.probes.items() for q, v in d.items()}
         np.savez(argv[1], t=result.time, summary=json.dumps(result.summary, default=str), mismatched=bad, **arrays)
