@@ -237,8 +237,8 @@ def _find_interface_ranks(particles, fem, tol: float) -> Interface:
     owner = np.full(flat.size, comm.rank, np.int32)
     ghost = flat >= n_nodes
     owner[ghost] = np.asarray(imap.owners)[flat[ghost] - n_nodes]
-    owner = owner.reshape(nodes.shape)
-    replies = [(dist[m], phi[m], glob[m], owner[m]) for m in (np.flatnonzero(asked_by == q) for q in range(comm.size))]
+    owners = owner.reshape(nodes.shape)
+    replies = [(dist[m], phi[m], glob[m], owners[m]) for m in (np.flatnonzero(asked_by == q) for q in range(comm.size))]
     got = comm.alltoall(replies)
     inside = np.zeros(cand.size, bool)
     nb = int(np.asarray(fem.V.dofmap.list).shape[1])

@@ -85,12 +85,12 @@ class FEMFieldWriter:
         if cell == "hexahedron":
             cells = cells[:, HEX_TO_VTK]
         points = gathered(ranks, V1.tabulate_dof_coordinates()[:n1])
-        cells = gathered(ranks, cells)
+        topology = gathered(ranks, cells)
         self.series = None
         if ranks.root:
-            assert points is not None and cells is not None  # gathered on the root
+            assert points is not None and topology is not None  # gathered on the root
             self.series = SeriesWriter(
-                folder, name, points, cells, cell_type, {"displacement": 3, "velocity": 3}, title="fem", state=state
+                folder, name, points, topology, cell_type, {"displacement": 3, "velocity": 3}, title="fem", state=state
             )
         self.path: Path = Path(folder) / f"{name}.xdmf"
 

@@ -63,10 +63,10 @@ class NodeProbes:
         if outside.size:
             raise SceneError("probe.points", pts[outside[0]].tolist(), "lies outside the FEM mesh")
         cmap, gdofs = msh.geometry.cmaps[0], msh.geometry.dofmaps[0]
-        for i in np.flatnonzero(reader == self.comm.rank):
-            c = int(cell[i])
+        for j in np.flatnonzero(reader == self.comm.rank):
+            i, c = int(j), int(cell[j])
             geo = msh.geometry.x[gdofs[c]]
-            yield int(i), c, geo, cmap.pull_back(pts[i].reshape(1, 3), geo)
+            yield i, c, geo, cmap.pull_back(pts[i].reshape(1, 3), geo)
 
     def _matrix(self, rows, cols, vals, n_rows: int) -> sp.csr_matrix:
         """(n_rows, n_dof_ghosted) CSR of the entries (empty on a rank that reads no point)."""
