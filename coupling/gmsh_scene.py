@@ -26,15 +26,14 @@ from pathlib import Path
 import numpy as np
 
 from dlsm_plugin.errors import SceneError, require_range
-from dlsm_plugin.geometry.gmsh import GmshDomain, GmshModel, check_name
+from dlsm_plugin.geometry.gmsh import TET_FACES, GmshDomain, GmshModel, check_name, single_faces
 
 from .scene_keys import check_keys, parse_discretisation
 
 GMSH_FEM_KEYS = {"volumes", "degree", "lumping", "interface_h", "mesh", "engine"}
 BOX_ONLY_KEYS = {"h", "cell", "regions"}
 
-#: Faces of a tetrahedron and of a hexahedron (gmsh corner order), as corner positions.
-TET_FACES = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+#: Faces of a hexahedron (gmsh corner order), as corner positions (a tetrahedron's: TET_FACES).
 HEX_FACES = np.array([[0, 3, 2, 1], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7], [4, 5, 6, 7]])
 
 
@@ -60,13 +59,7 @@ class FEMCells:
 
     def boundary_faces(self) -> tuple[np.ndarray, np.ndarray]:
         """(faces, cell): the faces (k, 3 or 4 node indices, outward order) that belong to one cell."""
-        local = TET_FACES if self.kind == "tetrahedron" else HEX_FACES
-        faces = self.cells[:, local].reshape(-1, local.shape[1])
-        owner = np.repeat(np.arange(len(self.cells)), local.shape[0])
-        key = np.sort(faces, axis=1)
-        _, inv, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-        once = counts[inv.ravel()] == 1
-        return faces[once], owner[once]
+        return single_faces(self.cells, TET_FACES if self.kind == "tetrahedron" else HEX_FACES)
 
 
 @dataclass(frozen=True)

@@ -91,6 +91,7 @@ class CoupledModel:
     particle_domain: CellUnion | Box | GmshDomain | None  # GmshDomain: a gmsh scene's particle volumes
     fem_mesh: "cf.FEMMesh"
     build_times: dict
+    initial_stress: np.ndarray | None = None  # (6,) [initial_stress] (xx, yy, zz, yz, xz, xy) Pa, or None
 
 
 # --------------------------------------------------------------------------------------------
@@ -248,7 +249,7 @@ def build_gmsh_coupled(scene) -> CoupledModel:
         region.n_nodes,
         region.interface.n_particles,
     )
-    return CoupledModel(region, particles, fem_region, spec, pdomain, fmesh, times)
+    return CoupledModel(region, particles, fem_region, spec, pdomain, fmesh, times, _initial_stress(scene))
 
 
 def _near_triangles(points: np.ndarray, tri: np.ndarray, tol: float) -> np.ndarray:
@@ -261,6 +262,16 @@ def _near_triangles(points: np.ndarray, tri: np.ndarray, tol: float) -> np.ndarr
     dom = GmshDomain(GmshModel(nodes=nodes, volumes={}, surfaces={"interface": conn}))
     dist, _ = dom.surface_distance("interface", points, radius=tol)
     return np.flatnonzero(dist <= tol)
+
+
+def _initial_stress(scene) -> np.ndarray | None:
+    """``[initial_stress]`` of the scene as a (6,) array (None without it). Both regions are linear,
+    so the run steps the motion from the static state of the uniform stress (docs/theory.md,
+    "Initial stress"): the FE forces, the interface and the faces' dashpots act on the motion alone,
+    the joints of the particles start from their preload (the particle builder), and the stress
+    outputs of both regions add the initial stress."""
+    s = getattr(scene, "initial_stress", None)
+    return None if s is None else np.asarray(s, float)
 
 
 def build_coupled(scene) -> CoupledModel:
@@ -314,7 +325,7 @@ def build_coupled(scene) -> CoupledModel:
         region.n_nodes,
         region.interface.n_particles,
     )
-    return CoupledModel(region, particles, fem_region, spec, pdomain, fmesh, times)
+    return CoupledModel(region, particles, fem_region, spec, pdomain, fmesh, times, _initial_stress(scene))
 
 
 __all__ = [

@@ -39,6 +39,7 @@ class CoupledProbes:
     fem_probes: np.ndarray  # indices of the probes in the FEM region
     S_fem: sp.csr_matrix | None  # (6 k_fem, 3 n_nodes): their stress operators, stacked
     region: CoupledRegion | None = None
+    initial_stress: np.ndarray | None = None  # (6,) [initial_stress]: added to the FE stress (as the particles')
 
     def take(self, u: np.ndarray, v: np.ndarray):
         k = len(self.names)
@@ -54,6 +55,8 @@ class CoupledProbes:
         assert self.region is not None  # build_coupled_probes gives it
         if self.S_fem is not None:
             out[self.fem_probes] = (self.S_fem @ self.region.fem_part(z)).reshape(-1, 6)
+            if self.initial_stress is not None:
+                out[self.fem_probes] += self.initial_stress
         for i, idx in enumerate(self.particle_idx):
             if idx.size:
                 out[i] = self.particle_w[i] @ self.region.particles.stress(idx)
@@ -105,7 +108,7 @@ def build_coupled_probes(model, probes, axis: int) -> CoupledProbes:
     P = sp.vstack(rows, format="csr") if rows else sp.csr_matrix((0, region.n_dof))
     fem_probes = np.array([i for i, Sk in enumerate(S) if Sk is not None], dtype=np.int64)
     S_fem = sp.vstack([S[i] for i in fem_probes], format="csr") if fem_probes.size else None
-    return CoupledProbes(names, P, pidx, pw, fem_probes, S_fem, region)
+    return CoupledProbes(names, P, pidx, pw, fem_probes, S_fem, region, model.initial_stress)
 
 
 def _mean_rows(A: sp.csr_matrix, block: int) -> sp.csr_matrix:

@@ -431,6 +431,89 @@ class GmshDomain:
         return hit
 
 
+#: The faces of a tetrahedron (gmsh corner order), outward for a positively oriented one.
+TET_FACES = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+
+
+def single_faces(cells: np.ndarray, local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(faces, cell): the faces (``local``: each cell's faces as corner positions) that belong to
+    one cell of ``cells`` (k, corners) only, and that cell."""
+    faces = cells[:, local].reshape(-1, local.shape[1])
+    owner = np.repeat(np.arange(len(cells)), local.shape[0])
+    key = np.sort(faces, axis=1)
+    _, inv, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    once = counts[inv.ravel()] == 1
+    return faces[once], owner[once]
+
+
+#: Neighbouring boundary triangles whose normals differ by more than this angle meet at an edge
+#: of the model (not on one smooth curved surface).
+CREASE_DEG = 30.0
+
+
+def outer_faces(domain: GmshDomain) -> dict:
+    """The triangles that bound the union of the physical volumes: the tetrahedron faces of one
+    tetrahedron with no volume just beyond them (a face shared by two volumes meshed apart has a
+    volume on both sides). Keys: ``centroid`` (k, 3), ``normal`` (k, 3, outward, unit), ``area``
+    (k,) and ``facet`` (k,): the largest |n - n_v| over the triangle's corners, n_v the area-weighted
+    mean normal there of the triangles within :data:`CREASE_DEG` of it (0 on a plane; on a curved
+    surface about the angle its facets turn by, the error of n against the surface's own normal)."""
+    if not len(domain._tets):
+        z = np.zeros((0, 3))
+        return {"centroid": z, "normal": z, "area": np.zeros(0), "facet": np.zeros(0)}
+    faces, _ = single_faces(domain._tets, TET_FACES)
+    t = domain.nodes[faces]
+    cen = t.mean(axis=1)
+    nrm = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+    area2 = np.linalg.norm(nrm, axis=1)
+    nrm = nrm / np.maximum(area2, 1e-300)[:, None]
+    delta = (0.05 * np.sqrt(np.maximum(area2, 1e-300)))[:, None]
+    plus, minus = domain.contains(cen + delta * nrm), domain.contains(cen - delta * nrm)
+    nrm[plus & ~minus] *= -1.0
+    outer = plus != minus
+    faces, nrm, area = faces[outer], nrm[outer], 0.5 * area2[outer]
+    return {"centroid": cen[outer], "normal": nrm, "area": area, "facet": _facet_error(faces, nrm, area)}
+
+
+def _facet_error(faces: np.ndarray, nrm: np.ndarray, area: np.ndarray) -> np.ndarray:
+    """The ``facet`` of :func:`outer_faces`: per (triangle, corner, triangle at that corner)
+    triples, no loop over triangles."""
+    k = len(faces)
+    corner = faces.ravel()  # (3 k,) the node of each (triangle, corner)
+    order = np.argsort(corner, kind="stable")
+    at = order // 3  # the triangles at each node, grouped by node
+    start = np.searchsorted(corner[order], corner)  # where each corner's node starts in ``at``
+    count = np.bincount(corner)[corner]
+    pair = np.repeat(np.arange(3 * k), count)  # (triangle, corner) of each triple
+    offset = np.arange(pair.size) - np.repeat(np.cumsum(count) - count, count)
+    other = at[start[pair] + offset]  # a triangle at that corner
+    tri = pair // 3
+    w = np.where(np.einsum("ij,ij->i", nrm[tri], nrm[other]) > np.cos(np.radians(CREASE_DEG)), area[other], 0.0)
+    mean = np.zeros((3 * k, 3))
+    np.add.at(mean, pair, w[:, None] * nrm[other])
+    mean /= np.maximum(np.linalg.norm(mean, axis=1), 1e-300)[:, None]
+    return np.linalg.norm(mean - np.repeat(nrm, 3, axis=0), axis=1).reshape(k, 3).max(axis=1)
+
+
+def volume_interfaces(domain: GmshDomain) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(centroids (k, 3), unit normals (k, 3), a (k,), b (k,)): the tetrahedron faces two
+    tetrahedra of different physical volumes share (``a``, ``b``: their indices into
+    :attr:`GmshDomain.volume_names`; volumes meshed apart, with nodes of their own, share none)."""
+    tets, group = domain._tets, domain._tet_group
+    faces = tets[:, TET_FACES].reshape(-1, 3)
+    owner = np.repeat(group, 4)
+    order = np.lexsort(np.sort(faces, axis=1).T)
+    key = np.sort(faces, axis=1)[order]
+    pair = np.flatnonzero(np.all(key[1:] == key[:-1], axis=1))  # face order[p] == face order[p + 1]
+    a, b = owner[order[pair]], owner[order[pair + 1]]
+    keep = a != b
+    f = faces[order[pair[keep]]]
+    t = domain.nodes[f]
+    nrm = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+    nrm = nrm / np.maximum(np.linalg.norm(nrm, axis=1), 1e-300)[:, None]
+    return t.mean(axis=1), nrm, a[keep], b[keep]
+
+
 def check_name(domain: GmshDomain, key: str, name, kind: str, value=None, as_key: bool = False) -> str:
     """A physical surface/volume name that exists, or a SceneError suggesting the nearest.
 
@@ -489,4 +572,15 @@ def restrict(domain: GmshDomain, volumes: list[str]) -> GmshDomain:
     return GmshDomain(sub)
 
 
-__all__ = ["GmshModel", "GmshDomain", "check_name", "restrict", "triangle_sides"]
+__all__ = [
+    "GmshModel",
+    "GmshDomain",
+    "CREASE_DEG",
+    "TET_FACES",
+    "check_name",
+    "outer_faces",
+    "restrict",
+    "single_faces",
+    "triangle_sides",
+    "volume_interfaces",
+]

@@ -77,4 +77,105 @@ def check_faces(sigma: np.ndarray | None, boundaries: dict, kind_of) -> None:
             )
 
 
-__all__ = ["KEYS", "check_faces", "parse_initial_stress", "plane_stress"]
+def _round(t) -> list[float]:
+    return [float(f"{x:.6g}") for x in t]
+
+
+#: the traction a plane gmsh face may leave uncarried, relative to max |sigma|: the round-off of
+#: an outward normal from meshed node coordinates (a plane face's normal along an axis is exact)
+SURFACE_RTOL = 1e-9
+
+
+def check_surfaces(sigma: np.ndarray | None, domain, boundaries: dict, kind_of) -> None:
+    """Every outer face of a gmsh model can carry its static traction sigma.n (module docstring),
+    checked on each boundary triangle of the mesh with its outward normal (what the face particles
+    get, :mod:`dlsm_plugin.boundaries.faces`; on a curved surface to the error of its facets'
+    normals, :func:`dlsm_plugin.geometry.gmsh.outer_faces`): a viscous triangle carries all of it, a holding one
+    its held components (holding the normal one: along the axis nearest its normal), a triangle on
+    no acting surface of ``boundaries`` none. ``kind_of(name, key)`` gives a surface's BoundaryKind."""
+    if sigma is None:
+        return
+    from dlsm_plugin.geometry.gmsh import outer_faces
+
+    faces = outer_faces(domain)
+    cen, nrm, size = faces["centroid"], faces["normal"], np.sqrt(faces["area"])
+    if not len(cen):
+        return
+    traction = nrm @ sigma  # sigma is symmetric: row k is sigma n_k
+    carried = np.zeros((len(cen), 3), bool)
+    axis = np.argmax(np.abs(nrm), axis=1)
+    kinds = {}
+    for name, kname in boundaries.items():
+        kind = kinds[name] = kind_of(kname, f"boundaries.{name}")
+        if not kind.acts:
+            continue
+        dist, _ = domain.surface_distance(name, cen, radius=1e-6 * float(size.max()))
+        on = np.flatnonzero(dist <= 1e-6 * size)
+        if kind.absorbing:
+            carried[on] = True
+        elif kind.holds == "normal":
+            carried[on, axis[on]] = True
+        else:
+            carried[np.ix_(on, kind.components())] = True
+    # a curved surface's facets turn its normal by up to ``facet`` (|dn|): its traction is known to
+    # |sigma|_2 |dn| (the largest principal stress's magnitude), the uncarried rest must stay below
+    tol = SURFACE_RTOL * float(np.abs(sigma).max()) + float(np.abs(np.linalg.eigvalsh(sigma)).max()) * faces["facet"]
+    bad = ~carried & (np.abs(traction) > tol[:, None])
+    if bad.any():
+        k = int(np.flatnonzero(bad.any(axis=1))[0])
+        _refuse_face(domain, boundaries, kinds, cen[k], size[k], traction[k], int(np.argmax(bad[k])))
+
+
+def _refuse_face(domain, boundaries: dict, kinds: dict, point, size: float, t, c: int) -> None:
+    """The SceneError of an outer face at ``point`` that cannot carry the traction ``t``."""
+    names = list(boundaries) + [n for n in domain.surface_names if n not in boundaries]
+    where = f"at {_round(point)} m"
+    for name in names:
+        dist, _ = domain.surface_distance(name, np.asarray(point)[None, :], radius=1e-6 * size)
+        if dist[0] <= 1e-6 * size:
+            listed = name in boundaries
+            raise SceneError(
+                f"boundaries.{name}",
+                boundaries.get(name),
+                f"{'' if listed else 'is not listed (so free) and '}cannot carry the static traction sigma.n = "
+                f"{_round(t)} Pa of initial_stress.sigma {where} (a {kinds[name].name if listed else 'free'!r} "
+                f"surface carries no {'xyz'[c]} "
+                "traction there); use a viscous surface (it keeps the static traction) or one that holds it",
+            )
+    raise SceneError(
+        "initial_stress.sigma",
+        _round(t),
+        f"is the static traction sigma.n on an outer face {where} that is in no physical surface (so free): "
+        "name that face in a physical surface and make it viscous, or one that holds it",
+    )
+
+
+def check_materials(sigma: np.ndarray | None, domain, materials: dict) -> None:
+    """A uniform stress is the static field of volumes of different materials bonded together only
+    where their strains eps = ((1 + nu) sigma - nu tr(sigma) I) / E agree in the plane of the
+    surfaces they share (compatibility: the same stretch on both sides); refused otherwise."""
+    if sigma is None or len({materials[v] for v in domain.volume_names}) < 2:
+        return
+    from dlsm_plugin.geometry.gmsh import volume_interfaces
+
+    mats = [materials[v] for v in domain.volume_names]
+    eps = np.array([((1 + m.nu) * sigma - m.nu * np.trace(sigma) * np.eye(3)) / m.E for m in mats])
+    cen, nrm, a, b = volume_interfaces(domain)
+    diff = eps[a] - eps[b]
+    P = np.eye(3)[None] - nrm[:, :, None] * nrm[:, None, :]
+    gap = np.abs(P @ diff @ P).max(axis=(1, 2), initial=0.0)
+    scale = float(np.abs(eps).max())
+    bad = np.flatnonzero(gap > 1e-9 * scale)
+    if bad.size:
+        k = int(bad[0])
+        va, vb = domain.volume_names[a[k]], domain.volume_names[b[k]]
+        raise SceneError(
+            "initial_stress.sigma",
+            _round([sigma[0, 0], sigma[1, 1], sigma[2, 2], sigma[1, 2], sigma[0, 2], sigma[0, 1]]),
+            f"is not the static stress of volumes '{va}' and '{vb}' bonded together: their materials strain "
+            f"differently in the plane of the surface they share at {_round(cen[k])} m (by {gap[k]:.3g}), so "
+            "a uniform stress is not compatible there; give them one material or a stress that strains both alike",
+        )
+
+
+__all__ = ["KEYS", "check_faces", "check_materials", "check_surfaces", "parse_initial_stress", "plane_stress"]

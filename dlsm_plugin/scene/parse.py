@@ -18,7 +18,13 @@ import numpy as np
 from dlsm_plugin import registry
 from dlsm_plugin.boundaries.kinds import boundary_kind, kind_names
 from dlsm_plugin.scene.initial_stress import KEYS as INITIAL_STRESS_KEYS
-from dlsm_plugin.scene.initial_stress import check_faces, parse_initial_stress, plane_stress
+from dlsm_plugin.scene.initial_stress import (
+    check_faces,
+    check_materials,
+    check_surfaces,
+    parse_initial_stress,
+    plane_stress,
+)
 from dlsm_plugin.errors import SceneError, check_keys, require_range
 from dlsm_plugin.geometry.box import FACES, Box
 from dlsm_plugin.material import Material
@@ -364,9 +370,8 @@ def _with_sections(scene: Scene, data: dict, names) -> Scene:
         return scene
     sections = {name: _section(name).parse(data[name], scene) for name in names}
     for name in sections:
-        if getattr(_section(name), "model", None) and (scene.initial_stress is not None or _joint_probes(scene)):
-            what = "initial_stress" if scene.initial_stress is not None else "probes"
-            raise SceneError(what, "[...]", f"runs with the particle model only (not with [{name}] for now)")
+        if getattr(_section(name), "model", None) and _joint_probes(scene):
+            raise SceneError("probes", "[...]", f"runs with the particle model only (not with [{name}] for now)")
     return replace(scene, sections=sections)
 
 
@@ -738,12 +743,11 @@ def _parse_gmsh_scene(data: dict, base_dir: Path, path, material, d, rot, kind, 
         if "polygon" in j:
             raise SceneError(f"{key}.polygon", j["polygon"], "with [geometry] give a finite joint as a gmsh surface")
         joints.append(Joint(point, tuple(normal), kn, ks, None, name, law=law))
-    if "initial_stress" in data:
-        raise SceneError(
-            "initial_stress", "[...]", "is for box scenes for now (a gmsh model's free outer faces are not checked)"
-        )
     output = _parse_output(data)
-    joints, probes = _joint_states(joints, probes, output, None)
+    sigma = parse_initial_stress(data, check_keys)
+    check_surfaces(sigma, dom, boundaries, boundary_kind)
+    check_materials(sigma, dom, materials)
+    joints, probes = _joint_states(joints, probes, output, sigma)
 
     return Scene(
         material=material,
@@ -762,6 +766,7 @@ def _parse_gmsh_scene(data: dict, base_dir: Path, path, material, d, rot, kind, 
         lattice_origin=origin,
         path=path,
         raw=data,
+        initial_stress=None if sigma is None else _voigt(sigma),
     )
 
 
