@@ -46,6 +46,7 @@ class CoupledProbes:
     fem_probes: np.ndarray  # indices of the probes in the FEM region
     S_fem: sp.csr_matrix | None  # (6 k_fem, n_dof_ghosted): their stress operators, stacked
     region: CoupledRegion | None = None
+    initial_stress: np.ndarray | None = None  # (6,) [initial_stress]: added to the FE stress (as the particles')
 
     @property
     def P(self) -> sp.csr_matrix:
@@ -64,26 +65,31 @@ class CoupledProbes:
             out += self.W @ r.particle_displacement(z)
         return out
 
+    def _summed(self, x: np.ndarray) -> np.ndarray:
+        """x summed over the ranks (x itself on one rank)."""
+        ranks = self.region.ranks if self.region is not None else None
+        return ranks.sum(x) if ranks is not None and ranks.distributed else x
+
+    def _with_initial(self, stress: np.ndarray) -> np.ndarray:
+        """The FE probes' stress plus [initial_stress] (added once, after the sum over the ranks)."""
+        if self.initial_stress is not None and self.fem_probes.size:
+            stress[self.fem_probes] += self.initial_stress
+        return stress
+
     def take(self, u: np.ndarray, v: np.ndarray):
         k = len(self.names)
-        ranks = self.region.ranks if self.region is not None else None
-        both = np.concatenate([self._local(u), self._local(v), self._stress(u).ravel()])
-        both = ranks.sum(both) if ranks is not None and ranks.distributed else both
-        return both[: 3 * k].reshape(k, 3), both[3 * k : 6 * k], both[6 * k :].reshape(k, 6)
+        both = self._summed(np.concatenate([self._local(u), self._local(v), self._stress(u).ravel()]))
+        return both[: 3 * k].reshape(k, 3), both[3 * k : 6 * k], self._with_initial(both[6 * k :].reshape(k, 6))
 
     def sample(self, taken, v_after: np.ndarray):
         disp, v_before, stress = taken
-        v = self._local(v_after)
-        ranks = self.region.ranks if self.region is not None else None
-        v = ranks.sum(v) if ranks is not None and ranks.distributed else v
+        v = self._summed(self._local(v_after))
         return disp, (0.5 * (v_before + v)).reshape(len(self.names), 3), stress
 
     def stress(self, z: np.ndarray) -> np.ndarray:
-        """(k, 6) stress at u[n]: FE stress operators, particle stress of the last force evaluation
-        (summed over the ranks)."""
-        ranks = self.region.ranks if self.region is not None else None
-        out = self._stress(z)
-        return ranks.sum(out) if ranks is not None and ranks.distributed else out
+        """(k, 6) stress at u[n]: FE stress operators (plus [initial_stress]), particle stress of
+        the last force evaluation (summed over the ranks)."""
+        return self._with_initial(self._summed(self._stress(z)))
 
     def _stress(self, z: np.ndarray) -> np.ndarray:
         out = np.zeros((len(self.names), 6))
@@ -161,7 +167,7 @@ def build_coupled_probes(model, probes, axis: int) -> CoupledProbes:
     Fm = sp.vstack(F, format="csr") if F else sp.csr_matrix((0, fem.n_dof_ghosted))
     fem_probes = np.array([i for i, Sk in enumerate(S) if Sk is not None], dtype=np.int64)
     S_fem = sp.vstack([S[i] for i in fem_probes], format="csr") if fem_probes.size else None
-    return CoupledProbes(names, Wm, Fm, pidx, pw, fem_probes, S_fem, region)
+    return CoupledProbes(names, Wm, Fm, pidx, pw, fem_probes, S_fem, region, model.initial_stress)
 
 
 def _mean_rows(A: sp.csr_matrix, block: int) -> sp.csr_matrix:
