@@ -8,6 +8,10 @@ from __future__ import annotations
 import os
 
 os.environ.setdefault("NUMBA_THREADING_LAYER", "omp")
+# Subprocesses (mpiexec ranks, the dlsm CLI) import this checkout's dlsm_plugin and coupling, not
+# whatever the venv's editable install points at (a git worktree shares the venv of another checkout).
+_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (_ROOT, os.environ.get("PYTHONPATH", "")) if p)
 
 import pytest  # noqa: E402
 
