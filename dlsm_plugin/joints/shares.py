@@ -46,6 +46,11 @@ log = logging.getLogger(__name__)
 #: reads (two), of the displacements and constants it reads (three: partition.HALO_LAYERS), and
 #: the further hops those constants depend on (four: partition.BUILD_MARGIN = 3 + 4)
 LUMP_HOPS, STRAIN_HOPS, FORCE_HOPS, CONSTANT_HOPS = 1, 2, 3, 4
+#: balance the shear shares too (JS-1's simple shear): off. It moves the static shear compliance of
+#: rotated periodic columns by 0.1-0.2 d/G, but at oblique incidence on the aligned lattice (a 30 deg
+#: joint, lr = 1/100) it takes the converted SV's peak from -0.97 % to -1.50 % of the reference
+#: (benchmarks/oblique_study.py), past the suite's 1 % bar; normal incidence does not load ks_b
+SHEAR = False
 #: Newton steps of JS-3 and their tolerance on the per-particle force, relative to the mean share
 MAX_STEPS, TOLERANCE = 40, 1e-11
 #: |log(A / A0)| at most: shares stay within a factor e^5 = 150 of their provisional value
@@ -234,28 +239,29 @@ def balance_shares(region, joints, ranks: Ranks = SERIAL) -> ShareBalance:
         cut_k[master[pi[on]]] = True
         cut_k[master[pj[on]]] = True
         rows = _expand(cut_k, rows_all, cols_all, master, LUMP_HOPS) & core  # this rank's rows
-        if rows.any():
-            joint_r, old = _sub_region(region, rows, rock=True)
-            intact_r, old2 = _sub_region(region, rows, rock=False)
-            assert np.array_equal(old, old2)
         t1 = np.cross(nk, np.eye(3)[np.argmin(np.abs(nk))])
         t1 /= np.linalg.norm(t1)
         t2 = np.cross(nk, t1)
         cases = [("n", nk, M, 1.0 / jt.kn)]
         linear_entries = on & np.isnan(state_area)
-        if ranks.sum(int(jt.ks > 0 and np.any(linear_entries & mine))):
+        if SHEAR and ranks.sum(int(jt.ks > 0 and np.any(linear_entries & mine))):
             cases += [("s", t1, G, 1.0 / jt.ks), ("s", t2, G, 1.0 / jt.ks)]
+        # JS-2's forces, f_rock(u*) - f_intact(u_lin) along v at this rank's rows; one sub-region
+        # at a time (each holds the particles within 7 hops of the rows: a band some 17 layers deep)
+        fv = [np.zeros(n) for _ in cases]
+        for rock in (True, False) if rows.any() else ():  # (a rank may own none of this joint's rows)
+            sub, old = _sub_region(region, rows, rock=rock)
+            for f, (_, v, modulus, comp) in zip(fv, cases):
+                u = ((X[old] @ nk) / modulus)[:, None] * v[None, :]
+                if rock:
+                    u = u + comp * (s[old] >= 0)[:, None] * v[None, :]
+                f[old] += (1.0 if rock else -1.0) * (_force(sub, u) @ v)
+            del sub
         targets: dict[str, list] = {}
         A0: dict[str, np.ndarray] = {}
         fx = region.fixed.reshape(-1, 3)
-        for name, v, modulus, comp in cases:
-            e = np.zeros(n)
-            if rows.any():  # (a rank may own none of this joint's particles)
-                xo = X[old]
-                u_lin = ((xo @ nk) / modulus)[:, None] * v[None, :]
-                u_star = u_lin + comp * (s[old] >= 0)[:, None] * v[None, :]
-                e[old] = (_force(joint_r, u_star) - _force(intact_r, u_lin)) @ v
-                e = np.where(rows, e, 0.0)  # the forces beyond the rows are not the whole model's
+        for f, (name, v, _, _) in zip(fv, cases):
+            e = np.where(rows, f, 0.0)  # the forces beyond the rows are not the whole model's
             if name == "n":
                 a0 = np.where(np.isnan(state_area), pairs.kn * (1.0 / jt.kn + lstar / M), state_area)
             else:

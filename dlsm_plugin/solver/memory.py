@@ -78,6 +78,9 @@ PLAN_BYTES = 400  # per particle: the CSR run plan
 BUILD_BYTES = 120  # per particle: the build's peak above the kept arrays
 JOINT_BUILD_BYTES = 16 * 2**20  # with joints: the certificates' and the plan's work beside them, on top
 JOINT_AREA_BYTES = 10_000  # per d^2 of joint area: the particles beside a joint (cut bonds, shares, plan)
+#: per d^2 of the largest joint's area: joints.shares' sub-region (one at a time: the band of some 17
+#: layers within 7 hops of the joint, its constants and plan; measured 100 MB for a 3500 d^2 joint)
+SHARES_AREA_BYTES = 32_000
 RECORD_BYTES = 16  # per probe record: t and its copy in the result
 PROBE_RECORD_BYTES = 96  # per probe and record: u, v (3 each) and stress (6), float64
 FIELD_BASE_BYTES = 60  # per particle: u, v copies of a snapshot step, the mesh arrays
@@ -188,7 +191,8 @@ def estimate_run_memory(scene, n_steps: int | None = None, n_particles: int | No
 def joint_bytes(scene) -> float:
     """What the scene's joints add to the build's peak: a fixed part and the particles beside
     them, by the joints' area (each clipped to the domain's bounding box, a gmsh surface joint's
-    own area where the domain knows it) in units of d^2."""
+    own area where the domain knows it) in units of d^2, and the largest joint's band that
+    joints.shares builds (one joint at a time)."""
     joints = getattr(scene, "joints", ()) or ()
     if not joints:
         return 0.0
@@ -198,14 +202,15 @@ def joint_bytes(scene) -> float:
     domain = scene.domain
     lo, hi = (np.asarray(v, float) for v in domain.bounds)
     box = Box((lo[0], lo[1], lo[2]), (hi[0], hi[1], hi[2]))
-    area = 0.0
+    areas = []
     for jt in joints:
         surface = getattr(jt, "surface", "")
         if surface and hasattr(domain, "surface_area"):
-            area += float(domain.surface_area(surface))
+            areas.append(float(domain.surface_area(surface)))
         else:
-            area += polygon_area(joint_polygon_in_box(jt, box))
-    return float(JOINT_BUILD_BYTES + JOINT_AREA_BYTES * area / scene.diameter**2)
+            areas.append(polygon_area(joint_polygon_in_box(jt, box)))
+    d2 = scene.diameter**2
+    return float(JOINT_BUILD_BYTES + JOINT_AREA_BYTES * sum(areas) / d2 + SHARES_AREA_BYTES * max(areas) / d2)
 
 
 def available_memory() -> tuple[float | None, str]:

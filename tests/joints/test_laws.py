@@ -13,14 +13,20 @@ from tests.support import column_scene, stiffness_matrix
 M, G = PAPER_ROCK.p_modulus, PAPER_ROCK.G
 
 
-def periodic_column(n_cells, d, rotation, joints, shear="hybrid"):
+def periodic_scene(n_cells, d, rotation, joints, shear="hybrid"):
+    """(the scene of a periodic column n_cells long on a lattice rotated ``rotation`` deg, its width)."""
     w, angle = periodic_width(rotation, d, max_cells=24)
     s = column_scene(length=n_cells * d, d=d, joints=joints, rotation=angle)
     s["lattice"]["shear"] = shear
     s["domain"]["box"] = [[0, 0, 0], [w, n_cells * d, d]]
     s["boundaries"] = {"xmin": "periodic", "xmax": "periodic", "zmin": "periodic", "zmax": "periodic"}
     del s["source"]
-    return build_region(parse_scene(s)), w
+    return parse_scene(s), w
+
+
+def periodic_column(n_cells, d, rotation, joints, shear="hybrid"):
+    s, w = periodic_scene(n_cells, d, rotation, joints, shear)
+    return build_region(s), w
 
 
 def column_compliance(region, w, d, L, component):
@@ -99,15 +105,21 @@ def test_law_on_rotated_lattices(rotation, ratio):
     assert region.share_balance.bonds > 0 and region.share_balance.scale_range[0] > 0.0
 
 
+@pytest.mark.parametrize("balance", [False, True])
 @pytest.mark.parametrize("rotation", [15.0, 30.0, 45.0])
-def test_shear_law_on_rotated_lattices(rotation):
-    # Shear across the same joint (ks = G/d), along x and z. The shear shares balance every cut
-    # particle at 15 and 30 deg; at 45 deg (a period of sqrt(2) d: one particle with a single cut bond
-    # per layer) no positive shares do, and the provisional ones are kept (ShareBalance.notes).
-    # Measured extra compliance (d/G): 15 deg +0.10 / +0.12, 30 deg +0.03 / +0.04 (before +0.10 / +0.12
-    # and -0.09 / -0.09), 45 deg -0.22 (unchanged). The aligned lattice's +0.155 d/G of the one-sided
-    # strain fits (test above) is not at the cut particles' balance, so shares cannot remove it; the
-    # bounds are the aligned one on either side: |extra| < 0.25 d/G.
+def test_shear_law_on_rotated_lattices(rotation, balance, monkeypatch):
+    # Shear across the same joint (ks = G/d), along x and z. By default the shear shares keep their
+    # provisional values (shares.SHEAR: balancing them worsens the converted SV at oblique incidence);
+    # balanced (SHEAR on), every cut particle is at 15 and 30 deg, while at 45 deg (a period of
+    # sqrt(2) d: one particle with a single cut bond per layer) no positive shares do and the
+    # provisional ones are kept (ShareBalance.notes). Measured extra compliance (d/G), provisional:
+    # 15 deg +0.10 / +0.12, 30 deg -0.09 / -0.09, 45 deg -0.22; balanced: 30 deg +0.03 / +0.04, the
+    # rest unchanged. The aligned lattice's +0.155 d/G of the one-sided strain fits (test above) is
+    # not at the cut particles' balance, so shares cannot remove it; the bounds are the aligned one
+    # on either side: |extra| < 0.25 d/G.
+    from dlsm_plugin.joints import shares
+
+    monkeypatch.setattr(shares, "SHEAR", balance)
     d, n_cells = 1e-3, 16
     ks = G / d
     joint = {"point": [0, 7.3 * d, 0], "normal": [0, 1, 0], "kn": M / d, "ks": ks}
@@ -119,7 +131,13 @@ def test_shear_law_on_rotated_lattices(rotation):
         extra = (comp_j - comp_0 - 1 / ks) / (d / G)
         assert abs(extra) < 0.25, (component, extra)
     kept = any("s:" in note for note in region.share_balance.notes)
-    assert kept == (rotation == 45.0), region.share_balance.notes
+    assert kept == (balance and rotation == 45.0), region.share_balance.notes
+    if not balance:  # the provisional shear shares: kn_b / ks_b is the rock's kn / ks ratio per bond
+        from dlsm_plugin.joints.cut import cut_bonds
+
+        s, _ = periodic_scene(n_cells, d, rotation, [joint])
+        _, provisional = cut_bonds(region.lattice, s.joints, s.material, s.domain)
+        np.testing.assert_array_equal(region.pairs.ks, provisional.ks)
 
 
 def test_aligned_shares_unchanged():
