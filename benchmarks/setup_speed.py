@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-STAGES = ("lattice", "joints", "region", "boundaries", "formulation", "source", "plan")
+STAGES = ("lattice", "joints", "region", "boundaries", "formulation", "shares", "source", "plan")
 DT_STAGES = ("dt (bound)", "dt (power)")
 
 
@@ -104,7 +104,7 @@ def speed(d: float, repeat: int, shear: str, **box) -> dict:
     step, (lam, its) = runs[-1]["step"], runs[-1]["power"]
     return {
         "particles": n,
-        "seconds": {s: float(np.median([r[s] for r in runs])) for s in STAGES + DT_STAGES},
+        "seconds": {s: float(np.median([r.get(s, 0.0) for r in runs])) for s in STAGES + DT_STAGES},
         "cpu_seconds": float(np.median([r["cpu"] for r in runs])),
         "threads": int(__import__("numba").get_num_threads()),
         "critical_step": step.summary() | {"dt": step.dt},
@@ -264,10 +264,10 @@ def main(argv=None) -> int:
                     print_memory(r)
             else:
                 n = runs[0]["particles"]
-                med = {s: float(np.median([r["seconds"][s] for r in runs])) for s in STAGES + DT_STAGES}
+                med = {s: float(np.median([r["seconds"].get(s, 0.0) for r in runs])) for s in STAGES + DT_STAGES}
                 cpu_med = float(np.median([r["cpu_seconds"] for r in runs]))
                 print_speed({**runs[-1], "seconds": med, "cpu_seconds": cpu_med}, f"  medians of {len(runs)}: ")
-                total = [sum(r["seconds"][s] for s in STAGES + ("dt (bound)",)) for r in runs]
+                total = [sum(r["seconds"].get(s, 0.0) for s in STAGES + ("dt (bound)",)) for r in runs]
                 cpu = [r["cpu_seconds"] for r in runs]
                 print(f"  totals: {', '.join(f'{1e6 * x / n:.2f}' for x in total)} us/particle")
                 print(

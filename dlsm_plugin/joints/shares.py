@@ -25,10 +25,11 @@ docs/theory.md "Per-particle shares"):
   (within reach of another joint's bonds or of a rock bond across the plane outside a finite
   joint, a held dof along v, several materials) keep A0 and count as fixed terms.
 
-Normal shares scale kn_b, shear shares ks_b (the mean of the two tangents' targets); a joint law
-with state has one area for both: it takes the normal share. Under MPI every rank sends the rows
-of its own particles to the root, which solves once and sends the shares back: the same shares on
-any number of ranks.
+Normal shares scale kn_b; shear shares would scale ks_b (the mean of the two tangents' targets),
+but they are not balanced by default (:data:`SHEAR`); a joint law with state has one area for
+both: it takes the normal share. Under MPI every rank computes the rows of the particles it owns
+and sends them to the root, which decides which take part, solves once and sends the shares back:
+the same shares on any number of ranks (to round-off).
 """
 
 from __future__ import annotations
