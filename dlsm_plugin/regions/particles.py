@@ -84,23 +84,19 @@ class ParticleRegion:
         # the explicit off-diagonal dashpot of an inclined viscous surface (boundaries.dashpot)
         self.force_terms: list = []
         # rock bonds: all lattice bonds except those cut by joints (rock_mask False)
-        from dlsm_plugin.lattice.kernels import kept_int32, row_counts
-
-        keep = np.ones(lattice.neighbours.shape[0], bool) if rock_mask is None else rock_mask
-        counts = row_counts(lattice.indptr, keep)
-        self.indptr = np.zeros(n + 1, dtype=np.int64)
-        np.cumsum(counts, out=self.indptr[1:])
         if n >= 2**31:
             raise ValueError(f"{n} particles: at most 2**31 - 1 (bond neighbours are int32)")
-        self.nbr = kept_int32(
-            np.asarray(lattice.indptr, np.int64),
-            self.indptr,
-            np.asarray(lattice.neighbours, np.int64),
-            np.asarray(keep, np.bool_),
-        )
+        self._rock_mask = rock_mask  # None: every lattice bond is rock (the mask is made on demand)
+        # the rows and constants of the rock bonds (nbr, indptr, kn, ks): released after set-up where
+        # the plan keeps its own (release_rows), then re-made on first use from the lattice
+        self._rows: dict[str, np.ndarray] = {}
+        self._rows_remade = True  # the rows are the lattice's rock bonds (not dropped or set by hand)
+        self._rows_released = False
+        self._constants_fixed: np.ndarray | None = None  # the held dofs the constants saw (packed bits)
+        self._kn_max = 0.0
+        self._set_rows()
         # alpha = sum(l^2)/V (Eq 3) of the intact lattice: joint-cut bonds still count.
         self.alpha = lattice.alpha()
-        self._keep = keep
         # defer_formulation: the builder calls update_formulation() once the boundaries are on, and
         # the bond constants (the hybrid's per-star certificate with them) are made once, there
         self.paper_particle = None
@@ -115,14 +111,87 @@ class ParticleRegion:
         # [initial_stress] (6,) Pa: added to the stress outputs (the run steps the motion from it)
         self.initial_stress: np.ndarray | None = None
 
+    @property
+    def _keep(self) -> np.ndarray:
+        """(nnz,) rock mask of the lattice's CSR entries (False: cut by a joint)."""
+        if self._rock_mask is None:
+            return np.ones(self.lattice.neighbours.shape[0], bool)
+        return self._rock_mask
+
+    def _set_rows(self) -> None:
+        """indptr, nbr (int32) of the rock bonds from the lattice's CSR and the rock mask."""
+        from dlsm_plugin.lattice.kernels import kept_int32, row_counts
+
+        lattice, keep = self.lattice, self._keep
+        indptr = np.zeros(self.n_particles + 1, dtype=np.int64)
+        np.cumsum(row_counts(lattice.indptr, keep), out=indptr[1:])
+        self._rows["indptr"] = indptr
+        self._rows["nbr"] = kept_int32(
+            np.asarray(lattice.indptr, np.int64),
+            indptr,
+            np.asarray(lattice.neighbours, np.int64),
+            np.asarray(keep, np.bool_),
+        )
+
+    def _row_array(self, name: str) -> np.ndarray:
+        if name not in self._rows:
+            self._remake_rows()
+        return self._rows[name]
+
+    def _put_row_array(self, name: str, value: np.ndarray) -> None:
+        if self._rows_released:
+            self._remake_rows()
+        self._rows[name] = value
+        self._rows_remade = False  # set by hand: release_rows keeps them from now on
+
+    nbr = property(lambda self: self._row_array("nbr"), lambda self, v: self._put_row_array("nbr", v))
+    indptr = property(lambda self: self._row_array("indptr"), lambda self, v: self._put_row_array("indptr", v))
+    kn = property(lambda self: self._row_array("kn"), lambda self, v: self._put_row_array("kn", v))
+    ks = property(lambda self: self._row_array("ks"), lambda self, v: self._put_row_array("ks", v))
+
+    def release_rows(self) -> bool:
+        """Drop the rock bonds' neighbours and constants (``nbr``, ``kn``, ``ks``: 12 B per CSR
+        entry) once the plan is built, where the plan keeps its own data (the stencil's grid plan:
+        class constants) and the rows are the lattice's (not dropped, set by hand or an MPI rank's);
+        they are re-made, to the bit, on first use (the same kernels on the same lattice, rock mask
+        and held dofs). Returns whether they were dropped."""
+        from dlsm_plugin.bonds.dlsm.paths import plan_path
+
+        if self._rows_released:
+            return True
+        if self._plan is None or plan_path(self._plan) != "stencil" or not self._rows_remade or self.halo is not None:
+            return False
+        if self.paper_particle is None:
+            return False
+        self._kn_max = self.max_kn()
+        for name in ("nbr", "kn", "ks"):  # indptr stays (8 B per particle: the bond counts)
+            del self._rows[name]
+        self._rows_released = True
+        return True
+
+    def max_kn(self) -> float:
+        """The largest rock-bond kn of this part (0 without bonds; kept when the rows are released)."""
+        if self._rows_released:
+            return self._kn_max
+        kn = self.kn
+        return float(np.max(kn)) if kn.size else 0.0
+
+    def _remake_rows(self) -> None:
+        self._rows_released = False
+        self._set_rows()  # (indptr again, the same)
+        fixed = None if self._constants_fixed is None else np.unpackbits(self._constants_fixed)[: self.n_dof]
+        bc = self._constants(None if fixed is None else fixed.astype(bool))
+        self._rows["kn"], self._rows["ks"] = bc.kn, bc.ks
+
     def _constants(self, fixed: np.ndarray | None = None):
         return self.law.constants(
             self.lattice, self._keep, self.material_of, self.materials, self.alpha, self.shear, fixed=fixed
         )
 
-    def _set_constants(self, bc) -> None:
-        self.kn = bc.kn
-        self.ks = bc.ks
+    def _set_constants(self, bc, fixed: np.ndarray | None = None) -> None:
+        self._rows["kn"] = bc.kn
+        self._rows["ks"] = bc.ks
+        self._constants_fixed = None if fixed is None else np.packbits(fixed)
         # volumetric energy 1/2 lambda_v V_i (tr eps_i)^2 per particle: lambda_v V_i [N m] (float64)
         self.vol_stiffness = bc.vol
         self.paper_particle = bc.paper
@@ -136,10 +205,12 @@ class ParticleRegion:
         anything changed; returns whether it did."""
         if self.paper_particle is not None and not self.law.depends_on_fixed(self.shear):
             return False
+        if self._rows_released:
+            self._remake_rows()
         bc = self._constants(fixed=self.fixed)
         if self.paper_particle is not None and np.array_equal(bc.paper, self.paper_particle):
             return False
-        self._set_constants(bc)
+        self._set_constants(bc, self.fixed)
         self._plan = None
         return True
 
@@ -194,7 +265,7 @@ class ParticleRegion:
         margin, whose strains and forces no owned particle reads (``parallel.partition``)."""
         counts = np.diff(self.indptr)
         keep = np.repeat(~idle, counts)
-        self.nbr, self.kn, self.ks = self.nbr[keep], self.kn[keep], self.ks[keep]
+        self.nbr, self.kn, self.ks = self.nbr[keep], self.kn[keep], self.ks[keep]  # (no longer the lattice's)
         self.indptr = np.zeros_like(self.indptr)
         np.cumsum(np.where(idle, 0, counts), out=self.indptr[1:])
         self._plan = None

@@ -52,8 +52,9 @@ class GridStepper:
         self.st = st
         self.U, self.V = st.field(), st.field()  # the state u, v on the grid
         self.F = plan.F
-        self.A = st.to_grid(integ._a)
-        self.B = st.to_grid(integ._b)
+        a, b = integ.coefficients()
+        self.A, self.B = st.to_grid(a), st.to_grid(b)
+        integ.release_coefficients()  # the grid's copies serve every span (a per-step step re-makes them)
         self.src = [(st.idx[np.asarray(s.particles)], s) for s in region.sources]
         self.cells = st.idx[np.asarray(self.probes.particles, np.int64)]
 
@@ -117,6 +118,7 @@ class GridStepper:
         gather_from_grid(F, st.idx, integ.f.reshape(n, 3))
         integ.t = n1 * dt
         integ.step_index = n1
+        integ.release_coefficients()  # re-made by a per-step step between spans (a field snapshot)
         if r:
             disp, vel, stress = self.probes.sample_rows(u_rec, vb_rec, va_rec, e_rec)
             self.rec.record_many(steps[record] * self.sim.dt, disp, vel, stress)

@@ -34,12 +34,32 @@ class CentralDifference:
         self.t = 0.0
         self.step_index = 0
         self.terms = getattr(region, "force_terms", [])  # regions.base.ForceTerm: term(t, u, v, f)
-        m, c = region.mass, region.damping
-        free = ~region.fixed
-        with np.errstate(divide="ignore", invalid="ignore"):
-            denom = m / self.dt + 0.5 * c
-            self._a = np.where(free, (m / self.dt - 0.5 * c) / denom, 0.0)
-            self._b = np.where(free, 1.0 / denom, 0.0)
+        self._ab: tuple[np.ndarray, np.ndarray] | None = None
+        self._ab = self.coefficients()
+
+    def coefficients(self) -> tuple[np.ndarray, np.ndarray]:
+        """(a, b) of the update v[n+1/2] = a v[n-1/2] + b f, per dof (0 on held dofs), from the
+        region's mass, dashpots and held dofs (re-made from them, to the bit, after
+        :meth:`release_coefficients`: a run does not change them)."""
+        if self._ab is None:
+            m, c = self.region.mass, self.region.damping
+            free = ~self.region.fixed
+            with np.errstate(divide="ignore", invalid="ignore"):
+                denom = m / self.dt + 0.5 * c
+                self._ab = (np.where(free, (m / self.dt - 0.5 * c) / denom, 0.0), np.where(free, 1.0 / denom, 0.0))
+        return self._ab
+
+    def release_coefficients(self) -> None:
+        """Drop a and b (2 x 24 B per particle) while a stepper holds its own copy (the grid's)."""
+        self._ab = None
+
+    @property
+    def _a(self) -> np.ndarray:
+        return self.coefficients()[0]
+
+    @property
+    def _b(self) -> np.ndarray:
+        return self.coefficients()[1]
 
     def compute_force(self) -> np.ndarray:
         """f = f_int(u[n]) + f_ext(t[n]) + the region's force terms at (t[n], u[n], v[n-1/2]);
@@ -52,7 +72,8 @@ class CentralDifference:
 
     def advance(self) -> None:
         """One step from t[n] to t[n+1]: the force at u[n] must be in ``self.f``."""
-        central_difference_update(self.u, self.v, self.f, self._a, self._b, self.dt)
+        a, b = self.coefficients()
+        central_difference_update(self.u, self.v, self.f, a, b, self.dt)
         self.t = (self.step_index + 1) * self.dt
         self.step_index += 1
 

@@ -127,7 +127,7 @@ class ParticleModel:
             "alpha": r.alpha,
             "shear": r.shear,  # the lattice formulation; its paper particles:
             "paper_particles": int(ranks.sum(int(np.count_nonzero(r.paper_particle[:own])))),
-            "kn": float(ranks.max(float(np.max(r.kn)) if r.kn.size else 0.0)),
+            "kn": float(ranks.max(r.max_kn())),
             "ranks": ranks.size,
         }
         if ranks.distributed:

@@ -221,6 +221,9 @@ class Simulation:
             self.probes.names, self.n_steps // every + 1, getattr(self.probes, "joint_names", ())
         )
         self.integrator = CentralDifference(self.region, self.dt)
+        for r in _particle_regions(self.model):  # set-up done: rows that only plans read (stencil path)
+            if hasattr(r, "release_rows"):
+                r.release_rows()
         self._field_state: dict | None = None  # field snapshots already on disk (set by restore)
         self._first_step = 0
 
