@@ -121,13 +121,15 @@ class Lattice:
         return float(per_particle[full].sum() / (full.sum() * self.diameter**3))
 
 
-def fit_matrices(positions: np.ndarray, rows: np.ndarray, neighbours: np.ndarray, n: int) -> np.ndarray:
-    """(n, 3, 3) A_i = sum_j dx_ij (x) dx_ij over the listed entries (the least-squares strain fit)."""
-    from dlsm_plugin.lattice.kernels import fit_sums
+def fit_matrices(
+    positions: np.ndarray, rows: np.ndarray, neighbours: np.ndarray, n: int, slots: np.ndarray | None = None
+) -> np.ndarray:
+    """(n, 3, 3) A_i = sum_j dx_ij (x) dx_ij over the listed entries (the least-squares strain fit);
+    with ``slots`` entry e of particle rows[e] goes into A[slots[e]] (a few particles' fits)."""
+    from dlsm_plugin.lattice.kernels import fit_sums, fit_sums_at
 
-    return fit_sums(
-        np.ascontiguousarray(positions, np.float64), np.asarray(rows, np.int64), np.asarray(neighbours, np.int64), n
-    )
+    X, r, nb = np.ascontiguousarray(positions, np.float64), np.asarray(rows, np.int64), np.asarray(neighbours, np.int64)
+    return fit_sums(X, r, nb, n) if slots is None else fit_sums_at(X, r, np.asarray(slots, np.int64), nb, n)
 
 
 def rotation_z(deg: float) -> np.ndarray:

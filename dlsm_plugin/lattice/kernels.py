@@ -122,9 +122,15 @@ def morton_key_loop(ijk, base) -> np.ndarray:
 @njit(**_OPT)
 def fit_sums(positions, rows, neighbours, n):  # pragma: no cover - compiled
     """(n, 3, 3) A_i = sum_j dx_ij (x) dx_ij over the listed entries, in entry order."""
+    return fit_sums_at(positions, rows, rows, neighbours, n)
+
+
+@njit(**_OPT)
+def fit_sums_at(positions, rows, slots, neighbours, n):  # pragma: no cover - compiled
+    """(n, 3, 3) :func:`fit_sums` with entry e (of particle ``rows[e]``) summed into A[slots[e]]."""
     A = np.zeros((n, 3, 3))
     for e in range(rows.shape[0]):
-        _add_dyad(A, rows[e], positions, rows[e], neighbours[e])
+        _add_dyad(A, slots[e], positions, rows[e], neighbours[e])
     _symmetrize(A)
     return A
 
@@ -461,6 +467,7 @@ __all__ = [
     "exact_bond_counts",
     "fit_determinants",
     "fit_sums",
+    "fit_sums_at",
     "half_square_row_sums",
     "index_bounds",
     "kept_int32",

@@ -16,6 +16,7 @@ from typing import Callable, cast
 import numpy as np
 
 from dlsm_plugin import registry
+from dlsm_plugin.heap import trim
 from dlsm_plugin.bonds.law import BondLaw, BondPlan
 from dlsm_plugin.joints.pairs import PairBonds
 from dlsm_plugin.lattice.cubic import Lattice
@@ -104,6 +105,7 @@ class ParticleRegion:
             self._set_constants(self._constants())
         self.pairs = PairBonds.empty() if pairs is None else pairs
         self._check_fits()
+        trim()  # the lattice's, the joints' and the fits' work
         self._plan: BondPlan | None = None  # built on first use (self.plan)
         # how the last stable_dt() found the step (regions.critical_step.CriticalStep)
         self.critical_step: CriticalStep | None = None
@@ -167,6 +169,7 @@ class ParticleRegion:
         for name in ("nbr", "kn", "ks"):  # indptr stays (8 B per particle: the bond counts)
             del self._rows[name]
         self._rows_released = True
+        trim()
         return True
 
     def max_kn(self) -> float:
@@ -212,6 +215,7 @@ class ParticleRegion:
             return False
         self._set_constants(bc, self.fixed)
         self._plan = None
+        trim()  # the certificates' work
         return True
 
     def _check_fits(self) -> None:
@@ -240,6 +244,7 @@ class ParticleRegion:
         """Compile the rock bonds into the bond law's kernels now (call again after changing
         ``kn``, ``ks``, ``vol_stiffness``, ``one_sided``, ``nbr`` or ``indptr``)."""
         self._plan = self.law.plan(self)
+        trim()  # the planning's work
 
     def use_path(self, path: str) -> None:
         """Run the rock bonds on force path ``path`` (``[solver] path``); drops a plan of another."""
@@ -307,6 +312,7 @@ class ParticleRegion:
         limit = cs.SLACK_LIMIT if slack_limit is None else slack_limit
         step = cs.critical_step(self, limit, iterations=iterations, rtol=rtol, seed=seed)
         self.critical_step = step
+        trim()  # the bound's per-particle work
         return step.dt
 
     # Convenience ----------------------------------------------------------------------------

@@ -157,7 +157,7 @@ def _rock_bonds(lattice, keep: np.ndarray):
     return ip, nb, w, codes
 
 
-def _star_forms_certified(lattice, rock, centres, kn_v, ks, held, chunk: int = 1024) -> np.ndarray:
+def _star_forms_certified(lattice, rock, centres, kn_v, ks, held, chunk: int = 1024, part: int = 128) -> np.ndarray:
     """(k,) bool: is the star form Phi of each particle in ``centres`` positive semi-definite?
 
     Phi_s = sum_{rock bonds b among s and its rock neighbours} (1 / c_b) 1/2 kn_v w_b (du . n)^2
@@ -166,8 +166,10 @@ def _star_forms_certified(lattice, rock, centres, kn_v, ks, held, chunk: int = 1
     stars of the complete lattice that contain b (8 for an edge bond, 10 for a face bond: no more
     stars contain it here, so the shares sum to at most 1), ``kn_v`` (n,) the smallest spring the
     hybrid gives a bond (the volumetric kn) and ``ks`` (n,) the paper's ks of each particle's
-    material. The lattice's real positions are used (rotations, jitter). Equal forms are solved
-    once (hash of the rounded form). ``rock``: :func:`_rock_bonds`.
+    material. The lattice's real positions are used (rotations, jitter). Equal forms within a
+    chunk of ``chunk`` centres are solved once (hash of the rounded form; the first of them); the
+    forms are made ``part`` centres at a time (57 x 57 floats and their work arrays, ~100 kB per
+    centre). ``rock``: :func:`_rock_bonds`.
     """
     import hashlib
 
@@ -191,8 +193,11 @@ def _star_forms_certified(lattice, rock, centres, kn_v, ks, held, chunk: int = 1
     la, lb = np.triu_indices(19, 1)
     out = np.zeros(len(centres), bool)
     d = lattice.diameter
-    for c0 in range(0, len(centres), chunk):
-        cs = np.asarray(centres[c0 : c0 + chunk])
+    verdict: dict[str, bool] = {}  # of the forms seen in this chunk (its first star's)
+    for c0 in range(0, len(centres), part):
+        if c0 % chunk == 0:
+            verdict = {}
+        cs = np.asarray(centres[c0 : min(c0 + part, (c0 // chunk + 1) * chunk)])
         m = cs.size
         deg = ip[cs + 1] - ip[cs]
         nodes = np.full((m, 19), -1, np.int64)
@@ -253,11 +258,14 @@ def _star_forms_certified(lattice, rock, centres, kn_v, ks, held, chunk: int = 1
         Hq = np.round(H / scale[:, None, None], 11) + 0.0
         flat = np.ascontiguousarray(Hq.reshape(m, -1))
         h = np.array([hashlib.blake2b(r.tobytes(), digest_size=16).hexdigest() for r in flat])
-        uh, first, inv = np.unique(h, return_index=True, return_inverse=True)
+        uh, first = np.unique(h, return_index=True)
+        new = np.array([x not in verdict for x in uh], bool)
+        first = first[new]
         wmin = np.linalg.eigvalsh(H[first])[:, 0] / scale[first]
         # PSD up to round-off (rigid modes are exact zeros); a star without a 3D fit is not certified
         ok = (wmin > -1e-10) & (np.abs(np.linalg.det(A[first])) > 1e-12 * d**6)
-        out[c0 : c0 + m] = ok[inv.reshape(-1)]
+        verdict.update(zip(uh[new].tolist(), ok.tolist()))
+        out[c0 : c0 + m] = [verdict[x] for x in h.tolist()]
     return out
 
 

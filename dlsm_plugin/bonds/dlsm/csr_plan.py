@@ -306,29 +306,32 @@ def _own_image_slots_out(s_p, s_m, s_t):
     return xp, xm, xt, (~own).sum(axis=1).astype(np.int64)
 
 
-def _row_fit(ip, et, T, rows):
-    """A = sum dx dx (6) and s = sum dx (3) of each listed internal row."""
+def _row_fit(ip, et, T, rows, chunk: int = 4096):
+    """A = sum dx dx (6) and s = sum dx (3) of each listed internal row (``chunk`` rows at a time:
+    each row's sums in its entries' order, whatever the chunk)."""
     k = rows.shape[0]
     A = np.zeros((k, 6))
     S = np.zeros((k, 3))
-    lens = ip[rows + 1] - ip[rows]
-    off = np.cumsum(lens) - lens
-    idx = np.repeat(ip[rows] - off, lens) + np.arange(int(lens.sum()))
-    x = T[et[idx], :3]
-    prod = np.column_stack(
-        [
-            x[:, 0] * x[:, 0],
-            x[:, 1] * x[:, 1],
-            x[:, 2] * x[:, 2],
-            x[:, 1] * x[:, 2],
-            x[:, 0] * x[:, 2],
-            x[:, 0] * x[:, 1],
-        ]
-    )
-    ne = lens > 0
-    if ne.any():
-        A[ne] = np.add.reduceat(prod, off[ne], axis=0)
-        S[ne] = np.add.reduceat(x, off[ne], axis=0)
+    for r0 in range(0, k, chunk):
+        r = rows[r0 : r0 + chunk]
+        lens = ip[r + 1] - ip[r]
+        off = np.cumsum(lens) - lens
+        idx = np.repeat(ip[r] - off, lens) + np.arange(int(lens.sum()))
+        x = T[et[idx], :3]
+        prod = np.column_stack(
+            [
+                x[:, 0] * x[:, 0],
+                x[:, 1] * x[:, 1],
+                x[:, 2] * x[:, 2],
+                x[:, 1] * x[:, 2],
+                x[:, 0] * x[:, 2],
+                x[:, 0] * x[:, 1],
+            ]
+        )
+        ne = lens > 0
+        if ne.any():
+            A[r0 : r0 + r.size][ne] = np.add.reduceat(prod, off[ne], axis=0)
+            S[r0 : r0 + r.size][ne] = np.add.reduceat(x, off[ne], axis=0)
     return A, S
 
 
@@ -654,48 +657,47 @@ def plan_csr(
     m = soa_stride(n_live)
     CV = np.zeros(m)
     CV[:n_live] = cv[perm[:n_live]]
-    return _with_local(
-        CSRPlan(
-            mode="runs",
-            n=n,
-            perm=perm.astype(np.uint64),
-            pinv=pinv,
-            T=T,
-            run_start=starts,
-            run_stop=stops,
-            sp=sp,
-            sm=sm,
-            st=s_t,
-            mb=mb,
-            sb=sb,
-            ra=ra,
-            rz=rz,
-            slow_rows=slow,
-            slow_ip=sip,
-            slow_nb=nb[sidx].astype(np.int64),
-            slow_et=et[sidx].astype(np.int64),
-            slow_ra=slow_ra,
-            ghost=pinv[ghost_c],
-            master=pinv[master_c],
-            Ainv=Ainv,
-            U=np.zeros((3, m)),
-            E=np.zeros((6, m)),
-            Q=np.zeros((9, m)),
-            F=np.zeros((3, m)),
-            run_chunks=workers.Chunks(stops - starts),
-            slow_chunks=workers.Chunks(int(slow.size)),
-            idle=np.sort(perm[np.diff(ip) == 0]).astype(np.int64),
-            CV=CV,
-            has_shear=bool(np.any(ks != 0)),
-            xp=xp,
-            xm=xm,
-            xt=xt,
-            nx=nx,
-            n_live=n_live,
-            alias=alias if n_live < n else None,
-        ),
-        one_sided,
+    plan = CSRPlan(
+        mode="runs",
+        n=n,
+        perm=perm.astype(np.uint64),
+        pinv=pinv,
+        T=T,
+        run_start=starts,
+        run_stop=stops,
+        sp=sp,
+        sm=sm,
+        st=s_t,
+        mb=mb,
+        sb=sb,
+        ra=ra,
+        rz=rz,
+        slow_rows=slow,
+        slow_ip=sip,
+        slow_nb=nb[sidx].astype(np.int64),
+        slow_et=et[sidx].astype(np.int64),
+        slow_ra=slow_ra,
+        ghost=pinv[ghost_c],
+        master=pinv[master_c],
+        Ainv=Ainv,
+        U=np.zeros((3, m)),
+        E=np.zeros((6, m)),
+        Q=np.zeros((9, m)),
+        F=np.zeros((3, m)),
+        run_chunks=workers.Chunks(stops - starts),
+        slow_chunks=workers.Chunks(int(slow.size)),
+        idle=np.sort(perm[np.diff(ip) == 0]).astype(np.int64),
+        CV=CV,
+        has_shear=bool(np.any(ks != 0)),
+        xp=xp,
+        xm=xm,
+        xt=xt,
+        nx=nx,
+        n_live=n_live,
+        alias=alias if n_live < n else None,
     )
+    del nb, et, sidx, members, Ainv_plan, s_p, s_m, s_t, s_1  # per entry / row work: gone before the shares
+    return _with_local(plan, one_sided)
 
 
 def _with_local(plan: CSRPlan, one_sided) -> CSRPlan:

@@ -159,10 +159,19 @@ def volumetric_fraction(lattice, keep) -> np.ndarray:
         return frac
     from dlsm_plugin.lattice.cubic import fit_matrices
 
-    rows = lattice.rows()
-    has = np.unique(rows[cut])
-    Aa = fit_matrices(lattice.positions, rows, lattice.neighbours, n)[has]
-    Ac = fit_matrices(lattice.positions, rows[cut], lattice.neighbours[cut], n)[has]
+    indptr = np.asarray(lattice.indptr, np.int64)
+    e_cut = np.flatnonzero(cut)
+    rows_cut = np.searchsorted(indptr, e_cut, side="right") - 1
+    has = np.unique(rows_cut)
+    # the entries of the rows in ``has`` (in CSR order), row by row: A_all of those particles only
+    counts = indptr[has + 1] - indptr[has]
+    start = np.repeat(indptr[has] - np.cumsum(counts) + counts, counts)
+    e_has = start + np.arange(start.size)
+    rows_has = np.repeat(has, counts)
+    Aa = fit_matrices(
+        lattice.positions, rows_has, lattice.neighbours[e_has], has.size, np.repeat(np.arange(has.size), counts)
+    )
+    Ac = fit_matrices(lattice.positions, rows_cut, lattice.neighbours[e_cut], has.size, np.searchsorted(has, rows_cut))
     ok = np.abs(np.linalg.det(Aa)) > 0
     lam = np.zeros(has.size)
     if ok.any():
@@ -173,27 +182,30 @@ def volumetric_fraction(lattice, keep) -> np.ndarray:
     return frac
 
 
-def one_sided_matrices(one_i, one_kappa, one_dx) -> tuple[np.ndarray, np.ndarray]:
+def one_sided_matrices(one_i, one_kappa, one_dx, chunk: int = 4096) -> tuple[np.ndarray, np.ndarray]:
     """(particles (k,), C (k, 36)): S_i += C_i eps_i (Voigt xx,yy,zz,yz,xz,xy, tensor components)
-    of the one-sided terms (kappa / 4) |P eps_i dx|^2, whose dU/d eps_i = (kappa / 2) sym((P eps_i dx) (x) dx)."""
+    of the one-sided terms (kappa / 4) |P eps_i dx|^2, whose dU/d eps_i = (kappa / 2) sym((P eps_i dx) (x) dx);
+    made ``chunk`` terms at a time (~2 kB of work each), summed per particle in the terms' order."""
     from dlsm_plugin.bonds.dlsm.reference import VOIGT, to_voigt
 
     if one_i.size == 0:
         return np.zeros(0, np.int64), np.zeros((0, 36))
-    l2 = np.einsum("ij,ij->i", one_dx, one_dx)
-    n = one_dx / np.sqrt(l2)[:, None]
-    P = np.eye(3)[None] - n[:, :, None] * n[:, None, :]
-    C = np.zeros((one_i.size, 6, 6))
-    for k, (p, q) in enumerate(VOIGT):
-        Ek = np.zeros((3, 3))
-        Ek[p, q] = Ek[q, p] = 1.0
-        t = np.einsum("mab,bc,mc->ma", P, Ek, one_dx)  # P E_k dx
-        M = t[:, :, None] * one_dx[:, None, :]
-        C[:, :, k] = to_voigt(0.25 * one_kappa[:, None, None] * (M + np.swapaxes(M, 1, 2)))
-    # sum per particle
     parts, inv = np.unique(one_i, return_inverse=True)
+    inv = inv.reshape(-1)
     out = np.zeros((parts.size, 6, 6))
-    np.add.at(out, inv, C)
+    for c0 in range(0, one_i.size, chunk):
+        dx, kappa = one_dx[c0 : c0 + chunk], one_kappa[c0 : c0 + chunk]
+        l2 = np.einsum("ij,ij->i", dx, dx)
+        n = dx / np.sqrt(l2)[:, None]
+        P = np.eye(3)[None] - n[:, :, None] * n[:, None, :]
+        C = np.zeros((dx.shape[0], 6, 6))
+        for k, (p, q) in enumerate(VOIGT):
+            Ek = np.zeros((3, 3))
+            Ek[p, q] = Ek[q, p] = 1.0
+            t = np.einsum("mab,bc,mc->ma", P, Ek, dx)  # P E_k dx
+            M = t[:, :, None] * dx[:, None, :]
+            C[:, :, k] = to_voigt(0.25 * kappa[:, None, None] * (M + np.swapaxes(M, 1, 2)))
+        np.add.at(out, inv[c0 : c0 + chunk], C)  # sum per particle
     return parts.astype(np.int64), out.reshape(parts.size, 36)
 
 
