@@ -9,9 +9,9 @@
     plans       the CSR run plan (csr_plan.CSRPlan: bond types, slots, fit matrices)  400 B per particle
     build       the peak above the kept arrays while building (planning, the critical step's
                 per-particle arrays): freed before the time loop                   120 B per particle;
-                with joints, what the particles beside them add (their cut bonds, the hybrid's
-                star certificates, one-sided shares and the csr plan's fallback rows; the cut
-                itself works per cut entry, joints.cut)  16 MiB + 10 kB per d^2 of joint area
+                with joints, what the particles beside them add (their cut bonds and pair
+                bonds, one-sided shares and the csr plan's fallback rows; the cut works per cut
+                entry, the certificates 128 stars at a time)  4 MiB + 3 kB per d^2 of joint area
     probes      the probe records: (n_steps // record_every + 1) rows of t and u, v (3) and stress (6)
                 per probe, plus the copy of t in the result                    16 + 96 x probes B per row
     fields      [output] fields_every: one snapshot's arrays (60 B per particle + 24 per vector,
@@ -31,17 +31,17 @@ aligned and rotated 45 deg, with 0, 1 and 3 joints; hybrid, paper and volumetric
 Kept arrays (the sum of ``nbytes`` of the lattice's, the ParticleRegion's, its plan's and the
 integrator's arrays): 1 045-1 084 B per particle without joints, 1 240 with three; 17.3-17.7 CSR
 entries per particle. Peak (``VmHWM``, reset before the build, above the resident set before it):
-1 188-1 219 B per particle without joints (any formulation, aligned or rotated; 907 on the stencil
-path, which keeps no CSR plan), the figures above give 1 296 B. With joints (parallel joints of
-normal (0.1, 1, 0.05) across the box, 3 385 d^2 each; session 8, the cut per cut entry): 1 283 /
-1 305 B per particle with one / three joints on the aligned box, 1 449 / 1 576 / 1 752 with one /
-two / three on the box rotated 45 deg (1 752 at 30 deg), 1 560 with three on a 79^3 box (4.9e5
-particles, 6 122 d^2 each) rotated 45 deg; the rotated ones 0.91-0.93 of the estimate (the joints'
-extra, above the box without them: 9-15 kB per d^2 of joint area on the rotated lattice, 2-5 on
-the aligned one).
-The 2.05e6-particle box of ``benchmarks/setup_speed.py --memory`` (``dlsm run``'s path: build,
-plan, critical step, 20 steps): 1 149 B per particle above the process before it on the csr
-path, 1 013 on the stencil path. Field buffers: ``tracemalloc`` around one
+1 188-1 219 B per particle without joints (any formulation, aligned or rotated; session 9: 1 183
+on the aligned box), the figures above give 1 296 B. With joints (parallel joints of normal (0.1,
+1, 0.05) across the box, 3 385 d^2 each; session 9: the certificates in parts, the plans' work
+chunked, the heap trimmed after each set-up stage, :mod:`dlsm_plugin.heap`): 1 191 B per particle
+with three joints on the aligned box (0.81 of the estimate), 1 205 / 1 320 with one / three on
+the box rotated 45 deg (0.87 / 0.89; 1 447 / 1 736 before): the joints' extra above the box
+without them 1.3-2.7 kB per d^2 of joint area on the rotated lattice (9-15 before), ~0.2 on the
+aligned one. The 2.05e6-particle box of ``benchmarks/setup_speed.py --memory`` (``dlsm run``'s
+path: build, plan, critical step, 20 steps): 927 B per particle above the process before it on
+the stencil path (0.72 of the estimate; its stepping keeps no bond rows, ParticleRegion.release_rows,
+and peaks at 690 above the process), 1 149 on the csr path (session 7). Field buffers: ``tracemalloc`` around one
 :meth:`dlsm_plugin.io.fields.ParticleFieldWriter.write` (80-266 B per particle for one to four fields) and
 around ``write_xdmf`` of 10 000 snapshots (3 565 / 4 836 B per snapshot for two / four fields).
 
@@ -76,8 +76,8 @@ ENTRY_BYTES = 28  # per CSR bond entry (lattice + region)
 ENTRIES_PER_PARTICLE = 18  # 6 + 12 bonds, both ends
 PLAN_BYTES = 400  # per particle: the CSR run plan
 BUILD_BYTES = 120  # per particle: the build's peak above the kept arrays
-JOINT_BUILD_BYTES = 16 * 2**20  # with joints: the certificates' and the plan's work beside them, on top
-JOINT_AREA_BYTES = 10_000  # per d^2 of joint area: the particles beside a joint (cut bonds, shares, plan)
+JOINT_BUILD_BYTES = 4 * 2**20  # with joints: the certificates' and the plan's work beside them, on top
+JOINT_AREA_BYTES = 3_000  # per d^2 of joint area: the particles beside a joint (cut bonds, shares, plan)
 RECORD_BYTES = 16  # per probe record: t and its copy in the result
 PROBE_RECORD_BYTES = 96  # per probe and record: u, v (3 each) and stress (6), float64
 FIELD_BASE_BYTES = 60  # per particle: u, v copies of a snapshot step, the mesh arrays

@@ -111,3 +111,20 @@ def test_stencil_checkpoint_resume_and_fields(tmp_path, csr_run):
     for k, x in fc.items():
         if x.dtype.kind == "f" and np.abs(x).max() > 0:
             assert np.abs(fs[k] - x).max() <= 1e-12 * np.abs(x).max(), k  # round-off, as the probes
+
+
+def test_stencil_run_releases_the_bond_rows_and_remakes_them_to_the_bit(csr_run):
+    # after set-up a stencil model keeps no per-entry bond rows (the grid plan has its own class
+    # constants) and grid stepping no particle-order update coefficients; both come back, the
+    # same bits, when read (here: the csr model built from the same scene holds the originals)
+    sim_c, a = csr_run
+    sim_s, b = _run("stencil")
+    r, rc = sim_s.region, sim_c.region
+    assert r._rows_released and set(r._rows) == {"indptr"} and sim_s.integrator._ab is None
+    assert not rc._rows_released  # the csr plan reads them
+    assert b.summary["kn"] == a.summary["kn"] and b.summary["n_bonds"] == a.summary["n_bonds"]
+    for name in ("nbr", "kn", "ks", "indptr"):
+        x, y = getattr(r, name), getattr(rc, name)
+        assert x.dtype == y.dtype and np.array_equal(x, y), name
+    ab, ab_c = sim_s.integrator.coefficients(), sim_c.integrator.coefficients()
+    assert all(np.array_equal(x, y) for x, y in zip(ab, ab_c))

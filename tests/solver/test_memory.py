@@ -117,8 +117,8 @@ def test_memory_estimate_matches_a_built_model(side, rotation):
     )
     region = build_region(scene)
     seen, kept = set(), 5 * 8 * region.n_dof
-    for obj in (region.lattice, region, region.plan):
-        for v in vars(obj).values():
+    for obj in (region.lattice, region, region.plan, region._rows):  # (_rows: the bond rows and constants)
+        for v in (obj if isinstance(obj, dict) else vars(obj)).values():
             if isinstance(v, np.ndarray) and id(v) not in seen and (v.base is None or id(v.base) not in seen):
                 seen.add(id(v))
                 kept += v.nbytes
@@ -171,7 +171,7 @@ print(json.dumps({"peak": status("VmHWM:") - before, "estimate": est["total"], "
 def test_memory_estimate_is_just_above_the_measured_peak_of_a_build(rotation, joints):
     # a 59^3 box on the csr path (2.05e5 particles) in a fresh process: its peak resident set
     # above the process before the build, against the estimate from the scene. The 2e5-1e6 boxes
-    # of the module docstring peak at 0.92-0.94 of it, the rotated box with three joints at 0.92;
+    # of the module docstring peak at 0.91-0.94 of it, the rotated box with three joints at 0.89;
     # the allocator's reuse of the warm-up's memory moves a 2e5 box's figure by a few MB (~2 %),
     # hence the lower bound 0.85
     import json
