@@ -39,7 +39,9 @@ class Lattice:
         positions: (n, 3) reference positions [m].
         volume: (n,) tributary volumes [m^3].
         grid_index: (n, 3) integer lattice coordinates.
-        indptr, neighbours: CSR neighbour lists (int64), both directions of each bond.
+        indptr, neighbours: CSR neighbour lists (int64), both directions of each bond; once a
+            ParticleRegion without joint cuts is made of the lattice, its int32 rock-bond
+            neighbours (the same list: ``ParticleRegion._share_lattice_rows``).
         bond_weight: (nnz,) fraction of the bond's cell inside the domain (1 in bulk).
         diameter: particle diameter = lattice spacing d [m].
         rotation: (3, 3) rotation from lattice axes to global axes.

@@ -105,6 +105,7 @@ class ParticleRegion:
             self._set_constants(self._constants())
         self.pairs = PairBonds.empty() if pairs is None else pairs
         self._check_fits()
+        self._share_lattice_rows()
         trim()  # the lattice's, the joints' and the fits' work
         self._plan: BondPlan | None = None  # built on first use (self.plan)
         # how the last stable_dt() found the step (regions.critical_step.CriticalStep)
@@ -128,12 +129,23 @@ class ParticleRegion:
         indptr = np.zeros(self.n_particles + 1, dtype=np.int64)
         np.cumsum(row_counts(lattice.indptr, keep), out=indptr[1:])
         self._rows["indptr"] = indptr
+        if self._rock_mask is None and lattice.neighbours.dtype == np.int32:  # the lattice holds them
+            self._rows["nbr"] = lattice.neighbours
+            return
         self._rows["nbr"] = kept_int32(
             np.asarray(lattice.indptr, np.int64),
             indptr,
             np.asarray(lattice.neighbours, np.int64),
             np.asarray(keep, np.bool_),
         )
+
+    def _share_lattice_rows(self) -> None:
+        """Where every lattice bond is rock the lattice's int64 neighbours equal the int32 ``nbr``:
+        the lattice keeps ``nbr`` itself (one copy of 4 B per CSR entry instead of 12; the
+        formulation's kernels get an int64 copy while they run, :meth:`_constants`)."""
+        lat = self.lattice
+        if self._rock_mask is None and lat.neighbours.dtype == np.int64 and lat.neighbours.shape == self.nbr.shape:
+            lat.neighbours = self.nbr
 
     def _row_array(self, name: str) -> np.ndarray:
         if name not in self._rows:
@@ -153,7 +165,7 @@ class ParticleRegion:
 
     def release_rows(self) -> bool:
         """Drop the rock bonds' neighbours and constants (``nbr``, ``kn``, ``ks``: 12 B per CSR
-        entry) once the plan is built, where the plan keeps its own data (the stencil's grid plan:
+        entry; 8 where the lattice keeps ``nbr`` as its own neighbours) once the plan is built, where the plan keeps its own data (the stencil's grid plan:
         class constants) and the rows are the lattice's (not dropped, set by hand or an MPI rank's);
         they are re-made, to the bit, on first use (the same kernels on the same lattice, rock mask
         and held dofs). Returns whether they were dropped."""
@@ -187,9 +199,15 @@ class ParticleRegion:
         self._rows["kn"], self._rows["ks"] = bc.kn, bc.ks
 
     def _constants(self, fixed: np.ndarray | None = None):
-        return self.law.constants(
-            self.lattice, self._keep, self.material_of, self.materials, self.alpha, self.shear, fixed=fixed
-        )
+        lat = self.lattice
+        nb = lat.neighbours
+        lat.neighbours = np.asarray(nb, np.int64)  # the int64 CSR the formulation's kernels read (a copy if shared)
+        try:
+            return self.law.constants(
+                lat, self._keep, self.material_of, self.materials, self.alpha, self.shear, fixed=fixed
+            )
+        finally:
+            lat.neighbours = nb
 
     def _set_constants(self, bc, fixed: np.ndarray | None = None) -> None:
         self._rows["kn"] = bc.kn
