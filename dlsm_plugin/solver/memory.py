@@ -4,14 +4,18 @@
 
     particles   per-particle arrays: positions, volumes, lattice indices, masses, dashpots, fixed
                 flags, the integrator's u, v, f and update coefficients          272 B per particle
-    bonds       CSR bond arrays: neighbour (int64 + int32 copy), boundary weight,
-                float32 kn, ks; 18 entries per particle (both ends of 6 + 12 bonds)  28 B per entry
+    bonds       CSR bond arrays: int32 neighbours (the lattice's and the region's list where no
+                joint cuts a bond), boundary weight, float32 kn, ks; 18 entries per particle
+                (both ends of 6 + 12 bonds)                                      20 B per entry
     plans       the CSR run plan (csr_plan.CSRPlan: bond types, slots, fit matrices)  400 B per particle
     build       the peak above the kept arrays while building (planning, the critical step's
-                per-particle arrays): freed before the time loop                   120 B per particle;
-                with joints, what the particles beside them add (their cut bonds and pair
-                bonds, one-sided shares and the csr plan's fallback rows; the cut works per cut
-                entry, the certificates 128 stars at a time)  4 MiB + 3 kB per d^2 of joint area
+                per-particle arrays, the formulation's int64 copy of the neighbours): freed
+                before the time loop                                              192 B per particle;
+                with joints, the lattice's own int64 neighbours (the region's int32 rows are
+                another list then: 144 B per particle) and what the particles beside the joints
+                add (their cut and pair bonds, one-sided shares and the csr plan's fallback rows;
+                the cut works per cut entry, the certificates 128 stars at a time)
+                                                         4 MiB + 2 kB per d^2 of joint area
     probes      the probe records: (n_steps // record_every + 1) rows of t and u, v (3) and stress (6)
                 per probe, plus the copy of t in the result                    16 + 96 x probes B per row
     fields      [output] fields_every: one snapshot's arrays (60 B per particle + 24 per vector,
@@ -29,19 +33,21 @@ aligned and rotated 45 deg, with 0, 1 and 3 joints; hybrid, paper and volumetric
 (numba compiled), with :func:`dlsm_plugin.solver.build.build_region` followed by a
 :class:`~dlsm_plugin.solver.integrator.CentralDifference` and one force evaluation on the csr path.
 Kept arrays (the sum of ``nbytes`` of the lattice's, the ParticleRegion's, its plan's and the
-integrator's arrays): 1 045-1 084 B per particle without joints, 1 240 with three; 17.3-17.7 CSR
-entries per particle. Peak (``VmHWM``, reset before the build, above the resident set before it):
-1 188-1 219 B per particle without joints (any formulation, aligned or rotated; session 9: 1 183
-on the aligned box), the figures above give 1 296 B. With joints (parallel joints of normal (0.1,
-1, 0.05) across the box, 3 385 d^2 each; session 9: the certificates in parts, the plans' work
-chunked, the heap trimmed after each set-up stage, :mod:`dlsm_plugin.heap`): 1 191 B per particle
-with three joints on the aligned box (0.81 of the estimate), 1 205 / 1 320 with one / three on
-the box rotated 45 deg (0.87 / 0.89; 1 447 / 1 736 before): the joints' extra above the box
-without them 1.3-2.7 kB per d^2 of joint area on the rotated lattice (9-15 before), ~0.2 on the
-aligned one. The 2.05e6-particle box of ``benchmarks/setup_speed.py --memory`` (``dlsm run``'s
-path: build, plan, critical step, 20 steps): 927 B per particle above the process before it on
-the stencil path (0.72 of the estimate; its stepping keeps no bond rows, ParticleRegion.release_rows,
-and peaks at 690 above the process), 1 149 on the csr path (session 7). Field buffers: ``tracemalloc`` around one
+integrator's arrays): 1 045-1 084 B per particle without joints, 1 240 with three (session 8;
+session 9 keeps 8 B per CSR entry less without joints: one int32 neighbour list); 17.3-17.7 CSR
+entries per particle. Peak (``VmHWM``, reset before the build, above the resident set before it;
+session 9: the certificates 128 stars at a time, the plans' work chunked, the heap trimmed after
+each set-up stage, :mod:`dlsm_plugin.heap`): 1 111 / 1 099 B per particle without joints on the
+aligned / 45 deg box (0.91 / 0.89 of the estimate; 1 188-1 219 before), 1 171 with three joints
+on the aligned box (0.79), 1 208 / 1 317 with one / three on the box rotated 45 deg (0.84 / 0.88;
+1 447 / 1 736 before). The joints are parallel, of normal (0.1, 1, 0.05), across the box, 3 385
+d^2 each; what they add above the rotated box without them is 22 / 44 MB for one / three (the
+lattice's own int64 neighbours, up to 144 B per particle, and ~1-4 kB per d^2 of joint area;
+9-15 kB per d^2 before). The 2.05e6-particle box of ``benchmarks/setup_speed.py
+--memory`` (``dlsm run``'s path: build, plan, critical step, 20 steps): 785 B per particle above
+the process before it on the stencil path (0.64 of the estimate; its stepping keeps no bond rows,
+ParticleRegion.release_rows, and peaks at 620), 985 on the csr path (0.80).
+Field buffers: ``tracemalloc`` around one
 :meth:`dlsm_plugin.io.fields.ParticleFieldWriter.write` (80-266 B per particle for one to four fields) and
 around ``write_xdmf`` of 10 000 snapshots (3 565 / 4 836 B per snapshot for two / four fields).
 
@@ -72,12 +78,13 @@ from dlsm_plugin import registry
 from dlsm_plugin.errors import SceneError
 
 PARTICLE_BYTES = 272  # per particle: lattice, region and integrator per-particle arrays
-ENTRY_BYTES = 28  # per CSR bond entry (lattice + region)
+ENTRY_BYTES = 20  # per CSR bond entry (lattice + region)
 ENTRIES_PER_PARTICLE = 18  # 6 + 12 bonds, both ends
 PLAN_BYTES = 400  # per particle: the CSR run plan
-BUILD_BYTES = 120  # per particle: the build's peak above the kept arrays
+BUILD_BYTES = 192  # per particle: the build's peak above the kept arrays
 JOINT_BUILD_BYTES = 4 * 2**20  # with joints: the certificates' and the plan's work beside them, on top
-JOINT_AREA_BYTES = 3_000  # per d^2 of joint area: the particles beside a joint (cut bonds, shares, plan)
+JOINT_PARTICLE_BYTES = 144  # with joints, per particle: the lattice's int64 neighbours
+JOINT_AREA_BYTES = 2_000  # per d^2 of joint area: the particles beside a joint (cut bonds, shares, plan)
 RECORD_BYTES = 16  # per probe record: t and its copy in the result
 PROBE_RECORD_BYTES = 96  # per probe and record: u, v (3 each) and stress (6), float64
 FIELD_BASE_BYTES = 60  # per particle: u, v copies of a snapshot step, the mesh arrays
@@ -162,7 +169,7 @@ def estimate_run_memory(scene, n_steps: int | None = None, n_particles: int | No
         "particles": model * n * PARTICLE_BYTES,
         "bonds": model * n * ENTRIES_PER_PARTICLE * ENTRY_BYTES,
         "plans": model * n * PLAN_BYTES,
-        "build": model * (n * BUILD_BYTES + joint_bytes(scene)),
+        "build": model * (n * BUILD_BYTES + joint_bytes(scene, n)),
         "probes": records * (RECORD_BYTES + PROBE_RECORD_BYTES * k),
         "fields": arrays + index,
         "fem": model * sum(float(p.get("bytes", 0.0)) for p in parts),
@@ -185,9 +192,9 @@ def estimate_run_memory(scene, n_steps: int | None = None, n_particles: int | No
     return est
 
 
-def joint_bytes(scene) -> float:
-    """What the scene's joints add to the build's peak: a fixed part and the particles beside
-    them, by the joints' area (each clipped to the domain's bounding box, a gmsh surface joint's
+def joint_bytes(scene, n: float = 0.0) -> float:
+    """What the scene's joints add to the build's peak of ``n`` particles: a fixed part, the
+    lattice's int64 neighbours and the particles beside the joints, by the joints' area (each clipped to the domain's bounding box, a gmsh surface joint's
     own area where the domain knows it) in units of d^2."""
     joints = getattr(scene, "joints", ()) or ()
     if not joints:
@@ -205,7 +212,7 @@ def joint_bytes(scene) -> float:
             area += float(domain.surface_area(surface))
         else:
             area += polygon_area(joint_polygon_in_box(jt, box))
-    return float(JOINT_BUILD_BYTES + JOINT_AREA_BYTES * area / scene.diameter**2)
+    return float(JOINT_BUILD_BYTES + JOINT_PARTICLE_BYTES * n + JOINT_AREA_BYTES * area / scene.diameter**2)
 
 
 def available_memory() -> tuple[float | None, str]:

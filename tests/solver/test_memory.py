@@ -171,7 +171,7 @@ print(json.dumps({"peak": status("VmHWM:") - before, "estimate": est["total"], "
 def test_memory_estimate_is_just_above_the_measured_peak_of_a_build(rotation, joints):
     # a 59^3 box on the csr path (2.05e5 particles) in a fresh process: its peak resident set
     # above the process before the build, against the estimate from the scene. The 2e5-1e6 boxes
-    # of the module docstring peak at 0.91-0.94 of it, the rotated box with three joints at 0.89;
+    # of the module docstring peak at 0.89-0.91 of it, the rotated box with three joints at 0.88;
     # the allocator's reuse of the warm-up's memory moves a 2e5 box's figure by a few MB (~2 %),
     # hence the lower bound 0.85
     import json
