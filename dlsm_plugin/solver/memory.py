@@ -194,8 +194,9 @@ def estimate_run_memory(scene, n_steps: int | None = None, n_particles: int | No
 
 def joint_bytes(scene, n: float = 0.0) -> float:
     """What the scene's joints add to the build's peak of ``n`` particles: a fixed part, the
-    lattice's int64 neighbours and the particles beside the joints, by the joints' area (each clipped to the domain's bounding box, a gmsh surface joint's
-    own area where the domain knows it) in units of d^2."""
+    lattice's int64 neighbours and the particles beside the joints, by the joints' area (each
+    clipped to the domain's bounding box, a gmsh surface joint's own area where the domain knows
+    it) in units of d^2."""
     joints = getattr(scene, "joints", ()) or ()
     if not joints:
         return 0.0

@@ -167,9 +167,10 @@ def _star_forms_certified(lattice, rock, centres, kn_v, ks, held, chunk: int = 1
     stars contain it here, so the shares sum to at most 1), ``kn_v`` (n,) the smallest spring the
     hybrid gives a bond (the volumetric kn) and ``ks`` (n,) the paper's ks of each particle's
     material. The lattice's real positions are used (rotations, jitter). Equal forms within a
-    chunk of ``chunk`` centres are solved once (hash of the rounded form; the first of them); the
-    forms are made ``part`` centres at a time (57 x 57 floats and their work arrays, ~100 kB per
-    centre). ``rock``: :func:`_rock_bonds`.
+    chunk of ``chunk`` centres are solved once (hash of the rounded form; the first of them: a
+    borderline group's verdict depends on which, so ``chunk`` is part of the result); the forms
+    are made ``part`` centres at a time (57 x 57 floats and their work arrays, ~100 kB per centre;
+    any ``part`` gives the same verdicts). ``rock``: :func:`_rock_bonds`.
     """
     import hashlib
 
