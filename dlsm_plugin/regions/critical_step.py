@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dlsm_plugin.heap import trim
 from dlsm_plugin.joints.pairs import linear_joints
 from dlsm_plugin.ranks import SERIAL, Ranks
 
@@ -240,6 +241,7 @@ def particle_bounds(region, sweeps: int = 0, target: float = 0.0) -> tuple[np.nd
         kernels.piece_sums(X, indptr, nbr, Ainv, w, has, s_idx, S)
         region._halo(S)
         kernels.particle_bounds(*args, b_idx, out)
+        trim()  # this sweep's index lists
         top = global_max(float(out.max()))
         done = k
         improved = top < best_max * (1.0 - 2e-3)
@@ -419,6 +421,7 @@ def critical_step(
 def _critical_step(region, slack_limit: float, iterations: int, rtol: float, seed: int) -> CriticalStep:
     t0 = time.perf_counter()
     lam_l, mode = lower_bound(region)
+    trim()  # the modes' forces (a plan built on the way: its work)
     sweeps = 0
     lam_b = math.inf
     b = None
