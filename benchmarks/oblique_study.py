@@ -65,7 +65,7 @@ def on_rotated_lattice(slab: oc.ObliqueSlab, rotation_deg: float) -> oc.ObliqueS
     return replace(slab, joint_point=tuple(map(float, joint)), probes=tuple(probes))
 
 
-def run(theta: float, lr: float, rotated: bool):
+def run(theta: float, lr: float, rotated: bool, shares: str = "area"):
     d = lr * PAPER_ROCK.Cp / 20e3
     slab = oc.oblique_slab(theta, d)
     scene_rot = 0.0
@@ -74,6 +74,7 @@ def run(theta: float, lr: float, rotated: bool):
         slab = on_rotated_lattice(slab, scene_rot)
     scene = oc.oblique_scene(slab, KN, KS)
     scene["lattice"]["rotation_deg"] = scene_rot
+    scene["solver"] = {"joint_shares": shares}
     sim = Simulation(parse_scene(scene))
     t0 = time.perf_counter()
     r = sim.run(progress=False)
@@ -107,6 +108,7 @@ def main() -> None:
     ap.add_argument("--lr", type=float, nargs="+", default=[40.0, 100.0, 200.0], help="wavelength / d")
     ap.add_argument("--rotated", action="store_true")
     ap.add_argument("--fit", action="store_true")
+    ap.add_argument("--shares", default="area", choices=["area", "balanced"], help="[solver] joint_shares")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     rows = []
@@ -114,7 +116,7 @@ def main() -> None:
         for inv in args.lr:
             for rotated in (False, True) if args.rotated else (False,):
                 try:
-                    slab, r, wall = run(theta, 1.0 / inv, rotated)
+                    slab, r, wall = run(theta, 1.0 / inv, rotated, args.shares)
                 except SceneError as exc:  # e.g. a rotated lattice leaving a corner particle unfit
                     print(f"{theta:4g} deg lr=1/{inv:g} {'rotated' if rotated else 'aligned'}: refused: {exc}")
                     continue

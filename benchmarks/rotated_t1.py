@@ -1,11 +1,12 @@
 """|T1| of the Table 1 joint (kn = 400 GPa/m) at lr = 1/100 on rotated lattices against VWS
-(issue 14): periodic columns, or roller sides at a width in d. The per-particle joint shares
-(dlsm_plugin/joints/shares.py) are on in this checkout; run it with PYTHONPATH at another checkout
-for the figures before.
+(issue 14): periodic columns, or roller sides at a width in d, with ``[solver] joint_shares`` =
+"balanced" (the per-particle shares of dlsm_plugin/joints/shares.py) or, with a fourth argument
+"area", the default provisional shares.
 
     PYTHONPATH=. .venv/bin/python benchmarks/rotated_t1.py periodic 0,15,30,45
     PYTHONPATH=. .venv/bin/python benchmarks/rotated_t1.py roller20 0,15,30,45
     PYTHONPATH=. .venv/bin/python benchmarks/rotated_t1.py periodic 30 200    # lr = 1/200
+    PYTHONPATH=. .venv/bin/python benchmarks/rotated_t1.py periodic 0,15,30,45 100 area
 """
 
 from __future__ import annotations
@@ -16,10 +17,14 @@ import time
 from dlsm_plugin.validation import cases, suite
 
 
+SHARES = sys.argv[4] if len(sys.argv) > 4 else "balanced"
+
+
 def main(mode: str, rotations: list[float], inv_lr: float = 100.0) -> None:
     for rot in rotations:
         t0 = time.perf_counter()
         scene, info = cases.jointed_scene(400e9, lr=1 / inv_lr, rotation_deg=rot)
+        scene["solver"] = {"joint_shares": SHARES}
         if mode.startswith("roller"):
             width = float(mode[6:]) * info["d"]
             scene["domain"]["box"][1][0] = width

@@ -56,7 +56,7 @@ SECTIONS = {
     "joints": {"point", "normal", "kn", "ks", "polygon", "name", "surface"},
     "initial_stress": INITIAL_STRESS_KEYS,  # scene.initial_stress
     "output": {"fields_every", "fields", "checkpoint_every"},
-    "solver": {"path"},  # the force path (bonds.dlsm.paths)
+    "solver": {"path", "joint_shares"},  # the force path (bonds.dlsm.paths); the cut bonds' shares
     # gmsh geometry (see dlsm_plugin.geometry.gmsh): physical volumes / surfaces by name
     "geometry": {"gmsh", "builder", "mesh_size", "parameters"},
     "materials": set(),  # [materials.<physical volume>]: keys as [material]
@@ -161,6 +161,7 @@ class Scene:
     jitter_seed: int = 0  # [lattice] seed of the jitter
     bond_law: str = "dlsm"  # [lattice] bond_law: the rock bonds' law (registry.BOND_LAWS)
     solver_path: str = "auto"  # [solver] path: the force path (auto, csr, stencil; bonds.dlsm.paths)
+    joint_shares: str = "area"  # [solver] joint_shares: "area" (A w_b / sum w_b) or "balanced" (joints.shares)
     initial_stress: tuple | None = None  # [initial_stress] sigma (xx, yy, zz, yz, xz, xy) Pa, tension positive
 
     def with_(self, **changes) -> "Scene":
@@ -239,6 +240,7 @@ def parse_scene(data: dict, base_dir: Path | None = None, path: str | None = Non
                 _parse_gmsh_scene(data, base_dir, path, material, d, rot, kind, origin),
                 **lattice_opts,
                 solver_path=_parse_solver(data, "the geometry is a gmsh model, not a box"),
+                joint_shares=_parse_joint_shares(data),
             ),
             data,
             extra,
@@ -328,6 +330,7 @@ def parse_scene(data: dict, base_dir: Path | None = None, path: str | None = Non
             initial_stress=None if sigma is None else _voigt(sigma),
             **lattice_opts,
             solver_path=_parse_solver(data, _stencil_refusal(rot, lattice_opts, boundaries, joints)),
+            joint_shares=_parse_joint_shares(data),
         ),
         data,
         extra,
@@ -361,6 +364,20 @@ def _parse_solver(data: dict, refusal: str | None) -> str:
         raise SceneError(
             "solver.path", value, f"the stencil path cannot run this model: {refusal} (use 'auto' or 'csr')"
         )
+    return value
+
+
+#: ``[solver] joint_shares``: how a joint's area is shared over its cut bonds (docs/theory.md, "Joints")
+JOINT_SHARES = ("area", "balanced")
+
+
+def _parse_joint_shares(data: dict) -> str:
+    """``[solver] joint_shares``: "area" (each cut bond A w_b / sum w_b, exact on aligned lattices)
+    or "balanced" (joints.shares: every particle beside the joint balanced in the static plane wave;
+    for rotated lattices, at a set-up cost of seconds per 1e4 particles beside the joint)."""
+    value = data.get("solver", {}).get("joint_shares", "area")
+    if not isinstance(value, str) or value not in JOINT_SHARES:
+        raise SceneError("solver.joint_shares", value, f"allowed: {', '.join(JOINT_SHARES)}")
     return value
 
 

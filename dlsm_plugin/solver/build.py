@@ -117,7 +117,7 @@ def build_particles(scene: Scene, geometry, timings: dict | None = None, ranks: 
     clock.mark("boundaries")
     region.update_formulation()  # held dofs can certify paper particles beside them (hybrid)
     clock.mark("formulation")
-    if scene.joints:  # the cut bonds' shares per particle (held dofs and formulation set)
+    if scene.joints and scene.joint_shares == "balanced":  # the cut bonds' shares per particle (docs/theory.md)
         balance_shares(region, scene.joints, ranks)
         clock.mark("shares")
     if scene.source is not None:

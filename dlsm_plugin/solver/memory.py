@@ -199,8 +199,8 @@ def joint_bytes(scene, n: float = 0.0) -> float:
     """What the scene's joints add to the build's peak of ``n`` particles: a fixed part, the
     lattice's int64 neighbours and the particles beside the joints, by the joints' area (each
     clipped to the domain's bounding box, a gmsh surface joint's own area where the domain knows
-    it) in units of d^2, and the largest joint's band that joints.shares builds (one joint at a
-    time)."""
+    it) in units of d^2, and (``[solver] joint_shares = "balanced"``) the largest joint's band that
+    joints.shares builds (one joint at a time)."""
     joints = getattr(scene, "joints", ()) or ()
     if not joints:
         return 0.0
@@ -222,7 +222,7 @@ def joint_bytes(scene, n: float = 0.0) -> float:
         JOINT_BUILD_BYTES
         + JOINT_PARTICLE_BYTES * n
         + JOINT_AREA_BYTES * sum(areas) / d2
-        + SHARES_AREA_BYTES * max(areas) / d2
+        + (SHARES_AREA_BYTES * max(areas) / d2 if getattr(scene, "joint_shares", "area") == "balanced" else 0.0)
     )
 
 

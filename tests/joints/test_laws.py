@@ -13,19 +13,21 @@ from tests.support import column_scene, stiffness_matrix
 M, G = PAPER_ROCK.p_modulus, PAPER_ROCK.G
 
 
-def periodic_scene(n_cells, d, rotation, joints, shear="hybrid"):
-    """(the scene of a periodic column n_cells long on a lattice rotated ``rotation`` deg, its width)."""
+def periodic_scene(n_cells, d, rotation, joints, shear="hybrid", shares="balanced"):
+    """(the scene of a periodic column n_cells long on a lattice rotated ``rotation`` deg, its width);
+    ``shares``: ``[solver] joint_shares``."""
     w, angle = periodic_width(rotation, d, max_cells=24)
     s = column_scene(length=n_cells * d, d=d, joints=joints, rotation=angle)
     s["lattice"]["shear"] = shear
+    s["solver"] = {"joint_shares": shares}
     s["domain"]["box"] = [[0, 0, 0], [w, n_cells * d, d]]
     s["boundaries"] = {"xmin": "periodic", "xmax": "periodic", "zmin": "periodic", "zmax": "periodic"}
     del s["source"]
     return parse_scene(s), w
 
 
-def periodic_column(n_cells, d, rotation, joints, shear="hybrid"):
-    s, w = periodic_scene(n_cells, d, rotation, joints, shear)
+def periodic_column(n_cells, d, rotation, joints, shear="hybrid", shares="balanced"):
+    s, w = periodic_scene(n_cells, d, rotation, joints, shear, shares)
     return build_region(s), w
 
 
@@ -103,6 +105,24 @@ def test_law_on_rotated_lattices(rotation, ratio):
     extra = (comp_j - comp_0 - 1 / kn) / (d / M)
     assert 0.0 <= extra < 0.08, extra
     assert region.share_balance.bonds > 0 and region.share_balance.scale_range[0] > 0.0
+
+
+@pytest.mark.parametrize("rotation", [15.0, 45.0])
+def test_area_shares_on_rotated_lattices(rotation):
+    # The default [solver] joint_shares = "area" (no set-up cost): the provisional shares A w_b /
+    # sum(w_b), whose particles beside the plane carry forces different from the rock bonds they
+    # lost: measured +0.37 d/M at 15 deg, +0.50 at 45 deg (kn = M/d); bounds 0.2 ... 0.6 d/M so the
+    # test fails if the default silently changes to the balanced shares (< 0.08, test above).
+    d, n_cells = 1e-3, 16
+    kn = M / d
+    joint = {"point": [0, 7.3 * d, 0], "normal": [0, 1, 0], "kn": kn, "ks": kn}
+    region, w = periodic_column(n_cells, d, rotation, [joint], shares="area")
+    intact, _ = periodic_column(n_cells, d, rotation, [], shares="area")
+    comp_j, _ = column_compliance(region, w, d, n_cells * d, 1)
+    comp_0, _ = column_compliance(intact, w, d, n_cells * d, 1)
+    extra = (comp_j - comp_0 - 1 / kn) / (d / M)
+    assert 0.2 < extra < 0.6, extra
+    assert getattr(region, "share_balance", None) is None
 
 
 @pytest.mark.parametrize("balance", [False, True])
