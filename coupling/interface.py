@@ -24,7 +24,8 @@ force (exactly for Q1 faces and aligned lattices; see the theory note for P1 tri
 
 Stable step: with N >= 0 (degree-1 faces) the row-sum lumped M_z dominates T^T M_q T, so
 lambda_max(M_z^-1 K_z) <= max(lambda_max of each region) and min(dt_dlsm, dt_fem) is a safe step;
-degree 2 (negative N) uses power iteration on the coupled operator.
+degree 2 (negative N) uses Lanczos on the coupled operator. Both are the same on any number of MPI
+ranks (:meth:`CoupledRegion.stable_dt`).
 
 Example::
 
@@ -522,13 +523,17 @@ class CoupledRegion:
                 f[dofs] += a * values
 
     def stable_dt(self, method: str = "auto") -> float:
-        """Critical step of the coupled system [s] (no safety factor).
+        """Critical step of the coupled system [s] (no safety factor), the same on any number of
+        MPI ranks (to round-off: the sums over the ranks).
 
         Args:
             method: ``"bound"``: min(dt_dlsm, dt_fem), a safe step when every interface weight
-                N_i(x_p) >= 0 (degree 1; see the module docstring); ``"power"``: power iteration
-                on the coupled M^-1 K (2 % margin); ``"auto"``: bound when N >= 0, else the
-                smaller of both.
+                N_i(x_p) >= 0 (degree 1; see the module docstring); dt_dlsm is the particle part's
+                bound of its initial weights or Lanczos (``any_ranks``: what every rank's window
+                gives), dt_fem the FE part's eigenvalue (one rank) or converged Lanczos (several);
+                ``"power"``: Lanczos on the coupled M^-1 K (2 % margin; its dot products summed over
+                the ranks, its start a hash of the particles' lattice indices and the FE nodes'
+                positions); ``"auto"``: bound when N >= 0, else the smaller of both.
         """
         if method not in ("auto", "bound", "power"):
             raise SceneError("coupling.stable_dt.method", method, "allowed 'auto', 'bound', 'power'")
@@ -536,7 +541,7 @@ class CoupledRegion:
             return self._dt
         dts = []
         if method in ("auto", "bound"):
-            dt_p = self.particles.stable_dt() if self.n_p3 else math.inf
+            dt_p = self.particles.stable_dt(any_ranks=True) if self.n_p3 else math.inf
             dts.append(dt_p)
             # the FE step matters only when it is the smaller one: a Gershgorin bound (cheap, safe)
             # settles that without an eigenvalue solve when the lattice is finer than the mesh
@@ -544,20 +549,30 @@ class CoupledRegion:
             dts.append(dt_g if dt_g >= dt_p else self.fem.stable_dt())
         N = self.interface.N
         negative = self.ranks.max(int(N.nnz > 0 and N.data.min() < 0.0))
-        if self.ranks.distributed and (method == "power" or negative):
-            raise SceneError(
-                "fem.degree",
-                getattr(self.fem, "degree", 2),
-                "negative interface weights (degree 2 on an FE face coarser than the lattice) need the "
-                "power iteration on the coupled operator, one MPI rank only; use degree 1 or h = d",
-            )
         if method == "power" or (method == "auto" and negative):
-            lam = max_eigenvalue(self)  # the particle region's power iteration, on M_z, K_z
+            lam = max_eigenvalue(self)  # the particle region's Lanczos, on M_z, K_z
             dts.append(2.0 / math.sqrt(lam) if lam > 0 else math.inf)
         dt = min(dts)
         if method == "auto":
             self._dt = dt
         return dt
+
+    def dof_keys(self) -> np.ndarray:
+        """(n_dof,) uint64 keys of z's dofs that no partition changes (the start of the coupled
+        Lanczos iteration, :func:`dlsm_plugin.regions.critical_step.hashed_noise`): the particles'
+        lattice indices (:func:`~dlsm_plugin.regions.critical_step.grid_keys`) and the FE nodes'
+        positions (:meth:`coupling.fem.FEMRegion.dof_keys`), the two kept apart by their top bit."""
+        from dlsm_plugin.regions.critical_step import grid_keys
+
+        parts = []
+        if self.n_p3:
+            gk = grid_keys(self.particles.lattice)[: self.n_particles]
+            with np.errstate(over="ignore"):
+                gk = np.repeat(gk, 3) * np.uint64(3) + np.tile(np.arange(3, dtype=np.uint64), gk.size)
+            parts.append(gk >> np.uint64(1))
+        fem_keys = self.fem.dof_keys() if hasattr(self.fem, "dof_keys") else np.arange(self.fem.n_dof, dtype=np.uint64)
+        parts.append((fem_keys >> np.uint64(1)) | np.uint64(1 << 63))
+        return np.concatenate(parts)
 
     # ---------------------------------------------------------------- energy
     def kinetic_energy(self, v: np.ndarray) -> float:

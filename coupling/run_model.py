@@ -10,6 +10,9 @@ Probes: a point in the particle region (its closure, so also on the interface) r
 particle or, for ``average = "plane"``, the volume-weighted particle plane (as in the particle
 model); a point inside the FEM region reads the FE interpolant at the point or the mean over the
 nearest node plane. Velocities are recorded at whole steps, v[n] = (v[n-1/2] + v[n+1/2]) / 2.
+A joint probe (``joint = "<name>"``) reads the joint's cut bonds in the particle region as in the
+particle model (:func:`dlsm_plugin.solver.probes.build_joint_probes`: area-weighted means of the
+state of the last force evaluation, at u[n]; under MPI a sum over the ranks).
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from dlsm_plugin.errors import SceneError
-from dlsm_plugin.solver.probes import build_probes
+from dlsm_plugin.solver.probes import ParticleProbes, ProbeSet, build_joint_probes, build_probes
 
 if TYPE_CHECKING:
     from .interface import CoupledRegion
@@ -47,6 +50,12 @@ class CoupledProbes:
     S_fem: sp.csr_matrix | None  # (6 k_fem, n_dof_ghosted): their stress operators, stacked
     region: CoupledRegion | None = None
     initial_stress: np.ndarray | None = None  # (6,) [initial_stress]: added to the FE stress (as the particles')
+    joints: ParticleProbes | None = None  # the joint probes, on the particle region (recorded after the others)
+
+    @property
+    def joint_names(self) -> list[str]:
+        """The joint probes' names (the ``joint`` group of probes.h5)."""
+        return [] if self.joints is None else self.joints.joint_names
 
     @property
     def P(self) -> sp.csr_matrix:
@@ -79,12 +88,13 @@ class CoupledProbes:
     def take(self, u: np.ndarray, v: np.ndarray):
         k = len(self.names)
         both = self._summed(np.concatenate([self._local(u), self._local(v), self._stress(u).ravel()]))
-        return both[: 3 * k].reshape(k, 3), both[3 * k : 6 * k], self._with_initial(both[6 * k :].reshape(k, 6))
+        taken = both[: 3 * k].reshape(k, 3), both[3 * k : 6 * k], self._with_initial(both[6 * k :].reshape(k, 6))
+        return taken if self.joints is None else (*taken, self.joints.joint_values())
 
     def sample(self, taken, v_after: np.ndarray):
-        disp, v_before, stress = taken
+        disp, v_before, stress = taken[:3]
         v = self._summed(self._local(v_after))
-        return disp, (0.5 * (v_before + v)).reshape(len(self.names), 3), stress
+        return (disp, (0.5 * (v_before + v)).reshape(len(self.names), 3), stress, *taken[3:])
 
     def stress(self, z: np.ndarray) -> np.ndarray:
         """(k, 6) stress at u[n]: FE stress operators (plus [initial_stress]), particle stress of
@@ -119,9 +129,22 @@ def _plane_points(fem, point: np.ndarray, axis: int) -> np.ndarray:
     return pts
 
 
-def build_coupled_probes(model, probes, axis: int) -> CoupledProbes:
+def _joint_probes(model, probes, joint_names) -> ParticleProbes | None:
+    """The joint probes (``probe.joint``) on the particle region, or None without any."""
+    if not probes:
+        return None
+    if model.particles is None:
+        raise SceneError("probes.joint", probes[0].joint, "the model has no particle region (its joints cut no bond)")
+    js = build_joint_probes(model.particles, probes, joint_names)
+    return ParticleProbes(model.particles, ProbeSet([], [], []), js)
+
+
+def build_coupled_probes(model, probes, axis: int, joint_names=()) -> CoupledProbes:
     """Resolve scene probes to operators on z (see the module docstring for the rules);
-    ``model``: the :class:`coupling.model.CoupledModel`."""
+    ``model``: the :class:`coupling.model.CoupledModel`; ``joint_names``: the scene's joints in
+    order (what a joint probe names)."""
+    joints = _joint_probes(model, [p for p in probes if getattr(p, "joint", "")], joint_names)
+    probes = [p for p in probes if not getattr(p, "joint", "")]
     region, fem = model.region, model.fem
     d = model.particles.lattice.diameter if model.particles is not None else None
     W, F, names, pidx, pw = [], [], [], [], []
@@ -167,7 +190,7 @@ def build_coupled_probes(model, probes, axis: int) -> CoupledProbes:
     Fm = sp.vstack(F, format="csr") if F else sp.csr_matrix((0, fem.n_dof_ghosted))
     fem_probes = np.array([i for i, Sk in enumerate(S) if Sk is not None], dtype=np.int64)
     S_fem = sp.vstack([S[i] for i in fem_probes], format="csr") if fem_probes.size else None
-    return CoupledProbes(names, Wm, Fm, pidx, pw, fem_probes, S_fem, region, model.initial_stress)
+    return CoupledProbes(names, Wm, Fm, pidx, pw, fem_probes, S_fem, region, model.initial_stress, joints)
 
 
 def _mean_rows(A: sp.csr_matrix, block: int) -> sp.csr_matrix:
@@ -210,7 +233,7 @@ class CoupledRunModel:
         self.region.time_particles = self.region.time_fem = 0.0
 
     def probes(self, probes, axis: int) -> CoupledProbes:
-        return build_coupled_probes(self.coupled, probes, axis)
+        return build_coupled_probes(self.coupled, probes, axis, [jt.name for jt in self.scene.joints])
 
     def field_writer(self, out: Path, fields, every: int, state: dict | None = None):
         from .output import CoupledFieldWriter

@@ -26,7 +26,9 @@ Discretisation (linear elasticity, sigma = lambda tr(eps) I + 2 G eps):
 
 MPI (the mesh partitioned by dolfinx, ``mpiexec -n N``): the arrays hold owned dofs only, the
 sparse product scatters K's column ghosts first (``la.Vector.scatter_forward``), energies are
-summed over ranks, stable_dt falls back to a Gershgorin bound on several ranks, and a probe point is
+summed over ranks, stable_dt is a Lanczos iteration converged to round-off on several ranks (its
+dot products summed over the ranks, its start a hash of the node positions: the same on any number
+of ranks; one rank: the eigenvalue solver), and a probe point is
 read by the rank owning its cell (:mod:`coupling.fem.probes`, values on :meth:`FEMRegion.ghosted`).
 tests/parallel/test_mpi_coupled.py runs it on 2 and 3 ranks against one.
 """
@@ -51,6 +53,7 @@ from mpi4py import MPI
 
 from dlsm_plugin.errors import SceneError
 from dlsm_plugin.material import Material
+from dlsm_plugin.ranks import Ranks
 
 from .boundaries import FaceTerms, PlaneWaveSource
 from .mesh import FEMMesh
@@ -59,6 +62,13 @@ from .probes import NodeProbes
 log = logging.getLogger(__name__)
 
 __all__ = ["FEMRegion"]
+
+#: the distributed Lanczos estimate of lambda_max(M^-1 K) stops when its Ritz residual is below
+#: this times the Ritz value: the eigenvalue is then within that of the Ritz value (symmetric B),
+#: in practice to round-off (the error is ~ residual^2 / gap), so several ranks give one rank's step
+LANCZOS_RTOL = 1e-12
+#: at most this many Lanczos iterations (one sparse product each) for the FE step
+LANCZOS_ITERATIONS = 2000
 
 
 class FEMRegion(FaceTerms, NodeProbes):
@@ -126,6 +136,7 @@ class FEMRegion(FaceTerms, NodeProbes):
         self.n_dof = 3 * self.n_nodes
         self.node_coordinates = self.V.tabulate_dof_coordinates()[: self.n_nodes].copy()
         self._parallel = self.comm.size > 1
+        self.ranks = Ranks(self.comm)  # the sums of the critical step's Lanczos iteration
 
         self._set_materials(material)
         u, w = ufl.TrialFunction(self.V), ufl.TestFunction(self.V)
@@ -157,6 +168,7 @@ class FEMRegion(FaceTerms, NodeProbes):
         self._sources: list[tuple[Callable, np.ndarray]] = []
         self.boundaries = self._apply_boundaries(dict(boundaries or {}), list(sources))
         self._dt_crit: float | None = None
+        self._dt_method = ""
         log.info(
             "FEM region: P%d, %d nodes, %d dofs, %s lumping, K nnz %d, built in %.2f s",
             self.degree,
@@ -284,19 +296,27 @@ class FEMRegion(FaceTerms, NodeProbes):
 
         Args:
             method: ``"eig"`` (dense for small models, else ``scipy.sparse.linalg.eigsh`` on
-                M^-1/2 K M^-1/2), ``"gershgorin"`` (a guaranteed upper bound on lambda_max, so a
-                smaller, safe step) or ``"auto"`` (eig on one rank, gershgorin on several).
+                M^-1/2 K M^-1/2; one rank), ``"lanczos"`` (the Lanczos iteration of
+                :func:`dlsm_plugin.regions.critical_step.power_iteration` on any number of ranks,
+                to :data:`LANCZOS_RTOL`), ``"gershgorin"`` (a guaranteed upper bound on
+                lambda_max, so a smaller, safe step) or ``"auto"`` (eig on one rank, lanczos on
+                several: the same step to round-off).
         """
         if method == "auto":
-            method = "gershgorin" if self._parallel else "eig"
-        if method == "eig" and self._dt_crit is not None:
+            method = "lanczos" if self._parallel else "eig"
+        if method not in ("eig", "lanczos", "gershgorin"):
+            raise SceneError("fem.stable_dt.method", method, "allowed 'auto', 'eig', 'lanczos', 'gershgorin'")
+        exact = method != "gershgorin"
+        if exact and self._dt_crit is not None and self._dt_method == method:
             return self._dt_crit
-        if method not in ("eig", "gershgorin"):
-            raise SceneError("fem.stable_dt.method", method, "allowed 'auto', 'eig', 'gershgorin'")
-        lam = self._lambda_max_gershgorin() if method == "gershgorin" else self._lambda_max_eig()
+        lam = {
+            "gershgorin": self._lambda_max_gershgorin,
+            "eig": self._lambda_max_eig,
+            "lanczos": self._lambda_max_lanczos,
+        }[method]()
         dt = 2.0 / math.sqrt(lam) if lam > 0 else math.inf
-        if method == "eig":
-            self._dt_crit = dt
+        if exact:
+            self._dt_crit, self._dt_method = dt, method
         log.info("FEM stable dt (%s): %.6g s", method, dt)
         return dt
 
@@ -312,6 +332,35 @@ class FEMRegion(FaceTerms, NodeProbes):
             return float(np.linalg.eigvalsh(A.toarray())[-1])
         v0 = np.random.default_rng(0).standard_normal(free.size)
         return float(spla.eigsh(A, k=1, which="LA", tol=1e-10, v0=v0, return_eigenvectors=False)[0])
+
+    def _lambda_max_lanczos(self) -> float:
+        """lambda_max(M^-1 K) on the free dofs by Lanczos (no margin: converged to
+        :data:`LANCZOS_RTOL`, it is the eigenvalue to round-off); the start is
+        :func:`~dlsm_plugin.regions.critical_step.hashed_noise` of :meth:`dof_keys`."""
+        from dlsm_plugin.regions import critical_step as cs
+
+        lam, its = cs.power_iteration(self, iterations=LANCZOS_ITERATIONS, rtol=LANCZOS_RTOL)
+        if its >= LANCZOS_ITERATIONS:
+            log.warning("FEM stable dt: Lanczos not converged to %g in %d iterations", LANCZOS_RTOL, its)
+        log.info("FEM lambda_max by Lanczos: %.17g (%d iterations)", lam, its)
+        return lam
+
+    def dof_keys(self) -> np.ndarray:
+        """(n_dof,) uint64 keys of the owned dofs that no partition changes: a hash of the node's
+        position (on a grid of 2^-32 of the mesh's extent; the dofmap's numbering depends on the
+        ranks) and the component. The start vector of :meth:`_lambda_max_lanczos`."""
+        from dlsm_plugin.bonds.dlsm.hashing import mix64
+
+        x = self.node_coordinates
+        lo = np.asarray(self.ranks.min(x.min(axis=0) if x.size else np.full(3, np.inf)), float)
+        hi = np.asarray(self.ranks.max(x.max(axis=0) if x.size else np.full(3, -np.inf)), float)
+        step = max(float(np.max(hi - lo)), 1e-300) * 2.0**-32
+        q = np.rint((x - lo) / step).astype(np.uint64)
+        with np.errstate(over="ignore"):
+            h = mix64(q[:, 0], np.uint64(0xFE0001))
+            h = mix64(h ^ q[:, 1], np.uint64(0xFE0002))
+            h = mix64(h ^ q[:, 2], np.uint64(0xFE0003))
+            return (np.repeat(h, 3) * np.uint64(3) + np.tile(np.arange(3, dtype=np.uint64), h.size)).astype(np.uint64)
 
     def _lambda_max_gershgorin(self) -> float:
         x = self._xcol

@@ -319,12 +319,32 @@ def lower_bound(region) -> tuple[float, np.ndarray | None]:
     return best, mode
 
 
-def hashed_noise(region, seed: int = 0) -> np.ndarray:
-    """(n_dof,) deterministic values in [-1, 1) per dof: a hash of the particle's global id (a
-    lattice region) or of the dof index, so every rank makes the same start vector."""
+def grid_keys(lattice) -> np.ndarray:
+    """(n,) uint64 keys of the particles that no partition changes: a hash of the lattice index
+    (i, j, k) (the global ids are numbered rank by rank under MPI, in the build's order on one)."""
     from dlsm_plugin.bonds.dlsm.hashing import mix64
 
-    if hasattr(region, "lattice"):
+    g = np.asarray(lattice.grid_index, np.int64).astype(np.uint64)  # (wrapping: negative indices too)
+    with np.errstate(over="ignore"):
+        h = mix64(g[:, 0], np.uint64(0x6A1D0001))
+        h = mix64(h ^ g[:, 1], np.uint64(0x6A1D0002))
+        return mix64(h ^ g[:, 2], np.uint64(0x6A1D0003))
+
+
+def hashed_noise(region, seed: int = 0, any_ranks: bool = False) -> np.ndarray:
+    """(n_dof,) deterministic values in [-1, 1) per dof: a hash of the region's ``dof_keys()``
+    where it has them (an FE region: its nodes' positions; a coupled one: both parts' keys), else
+    of the particle's global id (a lattice region; ``any_ranks``: of its lattice index,
+    :func:`grid_keys`, the same on any number of ranks) or of the dof index."""
+    from dlsm_plugin.bonds.dlsm.hashing import mix64
+
+    if hasattr(region, "dof_keys"):
+        key = np.asarray(region.dof_keys(), np.uint64)
+    elif any_ranks and hasattr(region, "lattice"):
+        gk = grid_keys(region.lattice)
+        with np.errstate(over="ignore"):
+            key = np.repeat(gk, 3) * np.uint64(3) + np.tile(np.arange(3, dtype=np.uint64), gk.size)
+    elif hasattr(region, "lattice"):
         gid = np.asarray(region.lattice.global_id, np.int64)
         key = (np.repeat(gid, 3) * 3 + np.tile(np.arange(3), gid.size)).astype(np.uint64)
     else:
@@ -388,42 +408,59 @@ def power_iteration(
     return lam, k
 
 
-def power_start(region, mode: np.ndarray | None, bounds: np.ndarray | None, seed: int = 0) -> np.ndarray:
+def power_start(
+    region, mode: np.ndarray | None, bounds: np.ndarray | None, seed: int = 0, any_ranks: bool = False
+) -> np.ndarray:
     """The start of power iteration: (the best alternating mode + :func:`hashed_noise`) times
     (R_p / max R)^:data:`START_POWER` per particle, R_p the bound's per-particle values. The top
     mode of a finite model is often localized (edges, corners, a face layer) a few per cent above
     the bulk band; from the bulk mode alone its quotient rises too slowly to be seen (a 2.6e5
     particle box stopped 5 % low); weighted, it starts where the bound says the high frequencies
-    are. Deterministic per particle."""
-    x = hashed_noise(region, seed) + (0.0 if mode is None else mode)
-    if bounds is not None and bounds.size and bounds.max() > 0:
-        r = np.zeros(region.n_dof // 3)
-        r[: bounds.size] = (bounds / bounds.max()) ** START_POWER
-        x *= np.repeat(r, 3)
+    are. Deterministic per particle (``any_ranks``: by lattice index, :func:`hashed_noise`)."""
+    x = hashed_noise(region, seed, any_ranks) + (0.0 if mode is None else mode)
+    if bounds is not None:
+        # the max over every rank's particles (under MPI a rank's own max would scale its part alone)
+        top = global_max(float(bounds.max()) if bounds.size else 0.0, getattr(region, "ranks", SERIAL))
+        if top > 0:
+            r = np.zeros(region.n_dof // 3)
+            r[: bounds.size] = (bounds / top) ** START_POWER
+            x *= np.repeat(r, 3)
     return x
 
 
 def critical_step(
-    region, slack_limit: float = SLACK_LIMIT, iterations: int = 200, rtol: float = 1e-4, seed: int = 0
+    region,
+    slack_limit: float = SLACK_LIMIT,
+    iterations: int = 200,
+    rtol: float = 1e-4,
+    seed: int = 0,
+    any_ranks: bool = False,
 ) -> CriticalStep:
     """The region's critical step and how it was found (module docstring): the bound where it is
     within ``slack_limit`` of the alternating modes' Rayleigh quotient (the bound reweighted up to
     :data:`MAX_SWEEPS` times until it is); else power iteration from the best mode, which stops
     as soon as its quotient certifies the bound (method "bound") or at convergence (method
     "power": ``POWER_MARGIN`` x its estimate, never above the bound). Joints with state count at
-    their stiffest tangents (:func:`dlsm_plugin.joints.pairs.linear_joints`)."""
+    their stiffest tangents (:func:`dlsm_plugin.joints.pairs.linear_joints`).
+
+    ``any_ranks``: the step that any number of MPI ranks finds, to round-off: the bound of the
+    initial weights alone (no sweeps: what every rank's window makes, :func:`particle_bounds`) and
+    Lanczos from a start keyed by lattice index (:func:`grid_keys`), its dot products summed over
+    the ranks. The coupled model's particle part uses it."""
     with linear_joints(region):
-        return _critical_step(region, slack_limit, iterations, rtol, seed)
+        return _critical_step(region, slack_limit, iterations, rtol, seed, any_ranks)
 
 
-def _critical_step(region, slack_limit: float, iterations: int, rtol: float, seed: int) -> CriticalStep:
+def _critical_step(
+    region, slack_limit: float, iterations: int, rtol: float, seed: int, any_ranks: bool
+) -> CriticalStep:
     t0 = time.perf_counter()
     lam_l, mode = lower_bound(region)
     sweeps = 0
     lam_b = math.inf
     b = None
     if supports_bound(region):
-        b, sweeps = particle_bounds(region, MAX_SWEEPS, (1.0 + slack_limit) * lam_l)
+        b, sweeps = particle_bounds(region, 0 if any_ranks else MAX_SWEEPS, (1.0 + slack_limit) * lam_l)
         lam_b = global_max(float(b.max()) if b.size else 0.0, getattr(region, "ranks", SERIAL)) * (
             1.0 + ROUNDING_MARGIN
         )
@@ -434,7 +471,12 @@ def _critical_step(region, slack_limit: float, iterations: int, rtol: float, see
     method, lam = "bound", lam_b
     if not lam_b <= (1.0 + slack_limit) * lam_l:
         lam_p, its = power_iteration(
-            region, power_start(region, mode, b, seed), iterations, rtol, seed, stop_at=lam_b / (1.0 + slack_limit)
+            region,
+            power_start(region, mode, b, seed, any_ranks),
+            iterations,
+            rtol,
+            seed,
+            stop_at=lam_b / (1.0 + slack_limit),
         )
         lam_l = max(lam_l, lam_p)
         if not lam_b <= (1.0 + slack_limit) * lam_l:
@@ -474,6 +516,7 @@ __all__ = [
     "free_mask",
     "global_max",
     "global_sum",
+    "grid_keys",
     "hashed_noise",
     "initial_weights",
     "lambda_bound",

@@ -224,17 +224,24 @@ class ParticleRegion:
                 f2[s.particles] += (s.weights * value)[:, None] * s.direction[None, :]
 
     def stable_dt(
-        self, iterations: int = 200, rtol: float = 1e-4, seed: int = 0, slack_limit: float | None = None
+        self,
+        iterations: int = 200,
+        rtol: float = 1e-4,
+        seed: int = 0,
+        slack_limit: float | None = None,
+        any_ranks: bool = False,
     ) -> float:
         """2/omega_max [s] (includes joint bonds): from the rigorous bound where it is within
         ``slack_limit`` (default :data:`~dlsm_plugin.regions.critical_step.SLACK_LIMIT`) of the
         alternating modes' Rayleigh quotient, else Lanczos, power iteration's Krylov form
         (``iterations``, ``rtol``), x 1.02, never above the bound. How it was found: ``self.critical_step``
-        (:class:`~dlsm_plugin.regions.critical_step.CriticalStep`)."""
+        (:class:`~dlsm_plugin.regions.critical_step.CriticalStep`). ``any_ranks``: the step any
+        number of MPI ranks finds (no reweighting sweeps, a start keyed by lattice index; see
+        :func:`~dlsm_plugin.regions.critical_step.critical_step`)."""
         from dlsm_plugin.regions import critical_step as cs
 
         limit = cs.SLACK_LIMIT if slack_limit is None else slack_limit
-        step = cs.critical_step(self, limit, iterations=iterations, rtol=rtol, seed=seed)
+        step = cs.critical_step(self, limit, iterations=iterations, rtol=rtol, seed=seed, any_ranks=any_ranks)
         self.critical_step = step
         return step.dt
 

@@ -369,19 +369,12 @@ def _with_sections(scene: Scene, data: dict, names) -> Scene:
     if not names:
         return scene
     sections = {name: _section(name).parse(data[name], scene) for name in names}
-    for name in sections:
-        if getattr(_section(name), "model", None) and _joint_probes(scene):
-            raise SceneError("probes", "[...]", f"runs with the particle model only (not with [{name}] for now)")
     return replace(scene, sections=sections)
 
 
 def _voigt(sigma: np.ndarray) -> tuple:
     """(xx, yy, zz, yz, xz, xy) of a symmetric 3 x 3 tensor."""
     return tuple(float(sigma[a, b]) for a, b in ((0, 0), (1, 1), (2, 2), (1, 2), (0, 2), (0, 1)))
-
-
-def _joint_probes(scene: Scene) -> list:
-    return [p for p in scene.probes if p.joint]
 
 
 def _joint_states(joints: list, probes, output: Output, sigma) -> tuple[list, tuple]:
