@@ -110,3 +110,33 @@ def test_barton_bandis_joint_on_a_gmsh_surface_meets_its_reference(coupled, tol,
     assert bool(r.summary.get("coupled")) == coupled
     assert abs(r.T_error) < tol, (r.T, r.T_ref)
     assert r.waveform_l2 < tol_l2
+
+
+@pytest.mark.parametrize("law", ["linear", "coulomb"])
+def test_joint_probe_in_a_coupled_column_reads_the_particle_only_joint(law):
+    # a joint probe on a [fem] scene reads the joint's cut bonds in the particle core as the
+    # particle model does: FE (Q1, h = d) above and below a 20 d particle core with the joint, and
+    # the same column of particles alone. The FE regions carry the incident and transmitted pulse
+    # with their own dispersion (lumped Q1 against the lattice, 20 d per wavelength) and the 45
+    # records sample the peak coarsely: measured, the peaks differ by 0.13 %, the histories by
+    # 0.75 % of the peak, the FE probe's transmitted peak by 1.3 %; the bars are 1 %, 2 %, 2 %
+    kn = 5e11
+    runs = {}
+    for coupling in ("core", None):
+        scene, info = jointed_scene(kn, lr=1 / 20, coupling=coupling, tail_pulses=0.5)
+        joint = scene["joints"][0]
+        joint.setdefault("name", "j")
+        if law == "coulomb":
+            joint.update(law="coulomb", ks=kn, friction_angle_deg=30.0)
+        scene["probes"].append({"name": "state", "joint": joint["name"]})
+        runs[coupling] = Simulation(parse_scene(scene)).run(progress=False)
+    coupled, alone = runs["core"], runs[None]
+    assert coupled.summary["coupled"] and not alone.summary.get("coupled")
+    a = coupled.probes["state"]["normal_stress"]
+    b = np.interp(coupled.time, alone.time, alone.probes["state"]["normal_stress"])
+    peak = np.abs(b).max()
+    assert peak > 0.3 * abs(alone.probes["incident"]["stress"][:, 1]).max()  # the transmitted pulse
+    assert np.abs(a).max() == pytest.approx(peak, rel=1e-2)
+    assert np.abs(a - b).max() < 2e-2 * peak
+    # the transmitted stress below the joint (an FE probe) is the joint's normal stress, delayed
+    assert np.abs(coupled.probes["transmitted"]["stress"][:, 1]).max() == pytest.approx(peak, rel=2e-2)

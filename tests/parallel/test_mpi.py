@@ -40,9 +40,13 @@ def _one_rank(scene_path: Path, dt: float | None = None):
     return Simulation(scene).run(progress=False)
 
 
-def _compare(serial, npz: Path) -> float:
+def _compare(serial, npz: Path, t_rtol: float = 0.0) -> float:
+    """The largest difference of the probes in ``npz`` from ``serial``'s, relative to each
+    history's peak; their times equal (to ``t_rtol`` relative: automatic steps found on several
+    ranks may differ in the last bits)."""
     got = np.load(npz)
-    assert np.array_equal(got["t"], serial.time)
+    assert got["t"].shape == serial.time.shape
+    assert np.abs(got["t"] - serial.time).max(initial=0.0) <= t_rtol * np.abs(serial.time).max(initial=0.0)
     worst = 0.0
     for name, quantities in serial.probes.items():
         for q, ref in quantities.items():
