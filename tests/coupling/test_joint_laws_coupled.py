@@ -56,6 +56,9 @@ def test_coupled_gmsh_column_under_initial_stress_stays_at_rest():
     # the gmsh surface joint0 closed by its preload sigma_n dm / (kn dm + sigma_n)
     kn = cases.stiffness_for_Kn(0.2)
     scene, _ = gmsh_barton_bandis_scene(kn, 1e-5, 0.3, lr=1 / 50, coupled=True)
+    joint = scene["joints"][0]
+    joint.setdefault("name", "j")
+    scene["probes"].append({"name": "state", "joint": joint["name"]})  # a joint probe on a coupled gmsh scene
     sim, r = _at_rest(scene)
     assert r.summary["coupled"] and r.summary["n_steps"] > 100
     assert not np.any(sim.integrator.u) and not np.any(sim.integrator.v)
@@ -63,6 +66,9 @@ def test_coupled_gmsh_column_under_initial_stress_stays_at_rest():
     g = sim.region.particles.pairs.groups[0]
     closure = 3e6 * 1e-5 / (kn * 1e-5 + 3e6)
     assert g.state[:, 0] == pytest.approx(closure, rel=1e-12)
+    # the joint probe: the area-weighted means of the same state at every record
+    assert r.probes["state"]["closure"] == pytest.approx(closure, rel=1e-12)
+    assert r.probes["state"]["normal_stress"] == pytest.approx(3e6, rel=1e-12)
 
 
 def test_a_linear_joint_transmits_the_same_pulse_under_initial_stress():

@@ -65,8 +65,8 @@ def _on_ranks(n: int, scene_path: Path, out: Path, automatic: bool = False) -> d
 )
 def test_coupled_scene_on_ranks_equals_one_rank(name, n, tmp_path):
     """A [fem] box scene (Q1 twice as coarse as the lattice: ties by shape functions, a joint in
-    the particles with a joint probe, FE on three sides) and a gmsh column (tetrahedra,
-    lattice-grid interfaces), both with the automatic step (the FE part limits the gmsh column's,
+    the particles, FE on three sides) and a gmsh column (tetrahedra, lattice-grid interfaces, a
+    plane joint), both with joint probes and the automatic step (the FE part limits the gmsh column's,
     the particles' Lanczos estimate the block's)."""
     if name == "coupled_gmsh.toml":
         pytest.importorskip("gmsh")
@@ -83,8 +83,7 @@ def test_coupled_scene_on_ranks_equals_one_rank(name, n, tmp_path):
         assert summary[key] == one[key], key
     assert all(p > 0 for p in summary["interface_particles_per_rank"])  # every rank has ties
     assert _compare(serial, out, t_rtol=DT_RTOL) <= RTOL
-    if name == "coupled_block.toml":
-        assert np.abs(serial.probes["joint"]["normal_stress"]).max() > 0  # the pulse crossed the joint
+    assert np.abs(serial.probes["joint"]["normal_stress"]).max() > 0  # the pulse reached the joint
 
 
 def test_degree_two_interface_on_two_ranks_equals_one_rank(tmp_path):
