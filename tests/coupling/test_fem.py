@@ -190,6 +190,9 @@ def test_stable_dt_matches_dense_eigenvalue():
     lam = np.linalg.eigvalsh(A)[-1]
     assert region.stable_dt() == pytest.approx(2.0 / math.sqrt(lam), rel=1e-8)
     assert region.stable_dt("gershgorin") <= region.stable_dt()
+    # the Lanczos step of several MPI ranks (one rank here), converged to a Ritz residual of 1e-12:
+    # the eigenvalue to round-off (its error ~ residual^2 / gap), so the same step as one rank's
+    assert region.stable_dt("lanczos") == pytest.approx(2.0 / math.sqrt(lam), rel=1e-12)
     # formulation.md section 6: about 0.67 h_min / Cp for lumped P1 tets (h_min = edge 0.2)
     assert 0.4 < region.stable_dt() * CP / 0.2 < 0.8
 
