@@ -34,9 +34,9 @@ aligned and rotated 45 deg, with 0, 1 and 3 joints; hybrid, paper and volumetric
 :class:`~dlsm_plugin.solver.integrator.CentralDifference` and one force evaluation on the csr path.
 Kept arrays (the sum of ``nbytes`` of the lattice's, the ParticleRegion's, its plan's and the
 integrator's arrays): 1 045-1 084 B per particle without joints, 1 240 with three (session 8;
-session 9 keeps 8 B per CSR entry less without joints: one int32 neighbour list); 17.3-17.7 CSR
+session 8 keeps 8 B per CSR entry less without joints: one int32 neighbour list); 17.3-17.7 CSR
 entries per particle. Peak (``VmHWM``, reset before the build, above the resident set before it;
-session 9: the certificates 128 stars at a time, the plans' work chunked, the heap trimmed after
+session 8: the certificates 128 stars at a time, the plans' work chunked, the heap trimmed after
 each set-up stage, :mod:`dlsm_plugin.heap`): 1 111 / 1 099 B per particle without joints on the
 aligned / 45 deg box (0.91 / 0.89 of the estimate; 1 188-1 219 before), 1 171 with three joints
 on the aligned box (0.79), 1 208 / 1 317 with one / three on the box rotated 45 deg (0.84 / 0.88;

@@ -1,4 +1,4 @@
-"""Set-up work done in parts (session 9, memory): the results do not depend on the part sizes.
+"""Set-up work done in parts (session 8, memory): the results do not depend on the part sizes.
 
 The star certificates (bonds/dlsm/certificates.py), the one-sided share matrices
 (formulation.one_sided_matrices) and the csr plan's row fits (csr_plan._row_fit) work a bounded
