@@ -45,15 +45,31 @@ class NodeProbes:
         n_cells = msh.topology.index_map(tdim).size_local
         tree = dgeom.bb_tree(msh, tdim, entities=np.arange(n_cells, dtype=np.int32))
         hits = dgeom.compute_colliding_cells(msh, dgeom.compute_collisions_points(tree, pts), pts)
-        offsets, found = np.asarray(hits.offsets), np.asarray(hits.array, np.int32)
+        offsets = np.asarray(hits.offsets)
         span = self.comm.allreduce(
             float(np.ptp(msh.geometry.x, axis=0).max()) if msh.geometry.x.size else 0.0, op=MPI.MAX
         )
+        cells = [np.asarray(hits.array[offsets[i] : offsets[i + 1]], np.int32) for i in range(len(pts))]
+        if n_cells and any(c.size == 0 for c in cells):
+            # a point on the mesh's boundary whose coordinates carry round-off (a node of dolfinx's
+            # geometry 1e-17 m past the face: compute_colliding_cells is exact): the cells within
+            # 1e-9 of the mesh size
+            tol = 1e-9 * span
+            near = dgeom.compute_collisions_points(
+                dgeom.bb_tree(msh, tdim, padding=tol, entities=np.arange(n_cells, dtype=np.int32)), pts
+            )
+            for i in (i for i, c in enumerate(cells) if c.size == 0):
+                cand = np.asarray(near.links(i), np.int32)
+                if cand.size:
+                    d2 = dgeom.squared_distance(msh, tdim, cand, np.repeat(pts[i : i + 1], cand.size, axis=0))
+                    cells[i] = cand[d2 <= tol * tol]
+        found = np.concatenate(cells) if cells else np.zeros(0, np.int32)
+        start = np.concatenate([[0], np.cumsum([c.size for c in cells])])
         mid = np.round(dmesh.compute_midpoints(msh, tdim, found) / (1e-9 * span)) if found.size else np.zeros((0, 3))
         key = np.full((len(pts), 3), np.inf)
         cell = np.full(len(pts), -1, np.int64)
         for i in range(len(pts)):
-            m = np.arange(offsets[i], offsets[i + 1])
+            m = np.arange(start[i], start[i + 1])
             if m.size:
                 j = m[np.lexsort(mid[m].T[::-1])[0]]
                 key[i], cell[i] = mid[j], found[j]

@@ -282,6 +282,13 @@ def test_probe_operator_interpolates(cell, degree):
     assert np.allclose((P @ field(x).ravel()).reshape(-1, 3), field(pts), atol=1e-12)
     with pytest.raises(SceneError):
         r.probe_operator([[2.0, 0.5, 0.5]])
+    # a point past a face by round-off is on the mesh: dolfinx's node coordinates carry 1e-17 m on
+    # finer meshes, and a node plane's points (an FE plane probe) at an edge were refused; within
+    # 1e-9 of the mesh size (here 1e-10 m of 2 m) it is on the face, 1e-6 m past it is not
+    edge = np.array([[0.3, 0.7, 1.0 + 1e-10], [1.0 + 1e-10, 0.0, 0.4]])
+    assert np.allclose((r.probe_operator(edge) @ field(x).ravel()).reshape(-1, 3), field(edge), atol=1e-9)
+    with pytest.raises(SceneError):
+        r.probe_operator([[0.3, 0.7, 1.0 + 1e-6]])
     Q = r.plane_probe_operator("y", 1.0)
     assert np.allclose(Q @ np.tile([1.0, 2.0, 3.0], r.n_nodes), [1.0, 2.0, 3.0])
     with pytest.raises(SceneError):
