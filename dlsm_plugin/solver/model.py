@@ -130,6 +130,11 @@ class ParticleModel:
             "kn": float(ranks.max(r.max_kn())),
             "ranks": ranks.size,
         }
+        if joint:  # how the joints' areas were shared over their cut bonds ([solver] joint_shares)
+            balance = getattr(r, "share_balance", None)
+            out["joint_shares"] = "area" if balance is None else "balanced"
+            if balance is not None:  # bonds solved for, and those kept at A w_b / sum w_b (JS-4)
+                out["joint_shares_solved"], out["joint_shares_kept"] = int(balance.bonds), int(balance.fixed)
         if ranks.distributed:
             out["particles_per_rank"] = ranks.bcast(ranks.gather(int(own)))
             out["partition"] = {"axis": "ijk"[r.halo.axis], "halo_planes": r.halo.depth, "margin_planes": r.halo.margin}

@@ -174,3 +174,18 @@ def test_aligned_shares_unchanged():
     np.testing.assert_array_equal(region.pairs.kn, provisional.kn)
     np.testing.assert_array_equal(region.pairs.ks, provisional.ks)
     assert region.share_balance.bonds == 0 and not region.share_balance.notes
+
+
+def test_summary_reports_how_the_joint_area_is_shared():
+    # summary.json says which share rule ran ([solver] joint_shares) and, balanced, how many cut
+    # bonds were solved for and kept (on this rotated periodic column every cut particle balances)
+    from dlsm_plugin.solver.model import build_particle_model
+
+    d = 1e-3
+    joint = {"point": [0, 7.3 * d, 0], "normal": [0, 1, 0], "kn": M / d, "ks": G / d}
+    for shares in ("area", "balanced"):
+        scene, _ = periodic_scene(16, d, 30.0, [joint], shares=shares)
+        out = build_particle_model(scene).summary(0.0, 0, {})
+        assert out["joint_shares"] == shares
+        if shares == "balanced":
+            assert out["joint_shares_solved"] > 0 and out["joint_shares_kept"] == 0, out
