@@ -453,14 +453,17 @@ class CoupledRegion:
             self._Tp = sp.hstack([sp.diags(keep, format="csr"), E], format="csr")
         return self._Tp
 
-    def particle_rows(self, particles: np.ndarray, weights: np.ndarray) -> sp.csr_matrix:
-        """Operator (3, n_dof): the weighted sum of the displacements of some particles."""
+    def particle_weights(self, particles: np.ndarray, weights: np.ndarray) -> sp.csr_matrix:
+        """(3, 3 n_p) on the particle displacements: the weighted sum over some particles."""
         idx = np.asarray(particles, np.int64)
         w = np.asarray(weights, float)
         rows = np.repeat(np.arange(3), idx.size)
         cols = np.concatenate([3 * idx + k for k in range(3)])
-        W = sp.csr_matrix((np.tile(w, 3), (rows, cols)), shape=(3, self.n_p3))
-        return (W @ self.particle_operator()).tocsr()
+        return sp.csr_matrix((np.tile(w, 3), (rows, cols)), shape=(3, self.n_p3))
+
+    def particle_rows(self, particles: np.ndarray, weights: np.ndarray) -> sp.csr_matrix:
+        """Operator (3, n_dof): the weighted sum of the displacements of some particles (one rank)."""
+        return (self.particle_weights(particles, weights) @ self.particle_operator()).tocsr()
 
     def fem_rows(self, P: sp.spmatrix) -> sp.csr_matrix:
         """Embed an operator on the FE dofs (rows x 3 n_nodes) into z."""

@@ -160,9 +160,7 @@ def build_coupled_probes(model, probes, axis: int, joint_names=()) -> CoupledPro
         if in_particles:
             ps = build_probes(model.particles, [p], axis=axis)
             idx, w = ps.particles[0], ps.weights[0]
-            rows = np.repeat(np.arange(3), idx.size)
-            cols = np.concatenate([3 * idx + c for c in range(3)])
-            W.append(sp.csr_matrix((np.tile(w, 3), (rows, cols)), shape=(3, region.n_p3)))
+            W.append(region.particle_weights(idx, w))
             F.append(no_fem)
             pidx.append(idx)
             pw.append(w)
