@@ -174,6 +174,44 @@ def jointed_transmission(time: np.ndarray, probes: dict, lay: ColumnLayout, kn: 
     return T, inc_peak, ref, v_tr, v_ref
 
 
+def rotated_joint_scene(
+    kn: float, rotation_deg: float, lr: float, roller_width_d: float = 0.0, shares: str = "balanced"
+) -> tuple[dict, dict]:
+    """The Table 1 column (one joint of ``kn``) on a lattice rotated about z, with ``[solver]
+    joint_shares = shares``: periodic in x (one lattice period wide) or, with ``roller_width_d``
+    > 0, that many d wide between roller faces (still periodic along z), whose ragged faces the
+    periodic column does not have."""
+    scene, info = jointed_scene(kn, lr=lr, rotation_deg=rotation_deg)
+    scene["solver"] = {"joint_shares": shares}
+    if roller_width_d > 0:
+        width = roller_width_d * info["d"]
+        scene["domain"]["box"][1][0] = width
+        scene["boundaries"].update({"xmin": "roller", "xmax": "roller"})
+        for p in scene["probes"]:
+            p["point"][0] = width / 2
+    return scene, info
+
+
+def intact_twin(scene: dict) -> dict:
+    """The same scene without its joints (the reference run of :func:`joint_filtered`)."""
+    twin = {k: v for k, v in scene.items() if k != "joints"}
+    twin["solver"] = {k: v for k, v in scene.get("solver", {}).items() if k != "joint_shares"}
+    return twin
+
+
+def joint_filtered(time: np.ndarray, v_intact: np.ndarray, kn: float, material=PAPER_ROCK) -> np.ndarray:
+    """The intact model's transmitted record passed through one linear joint of ``kn``: the
+    exact transmitted wave T(omega) = 2 kn / (2 kn - i omega Z) (VWS-3) applied to the pulse the
+    lattice itself carried to the probe. A normally incident plane wave's transfer through the
+    joint commutes with its propagation, so the lattice's own dispersion over the column's travel
+    cancels and what is left against a jointed run is the joint's error alone."""
+    from dlsm_plugin.analytic import vws
+
+    dt = float(time[1] - time[0])
+    ref = vws.transmitted_transient(v_intact, dt, kn, [0.0], material, t_end=float(time[-1] - time[0]) + 1e-12)
+    return np.interp(time - time[0], ref.time, ref.transmitted)
+
+
 def stiffness_for_Kn(Kn: float, frequency: float = F_PAPER) -> float:
     """kn (Pa/m) for a normalised stiffness Kn = kn / (omega Z)."""
     return Kn * 2.0 * np.pi * frequency * PAPER_ROCK.Z
@@ -277,10 +315,13 @@ __all__ = [
     "ColumnLayout",
     "column_scene",
     "intact_scene",
+    "intact_twin",
+    "joint_filtered",
     "jointed_layout",
     "jointed_scene",
     "jointed_transmission",
     "material_table",
+    "rotated_joint_scene",
     "snap",
     "stiffness_for_Kn",
 ]

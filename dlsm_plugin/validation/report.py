@@ -117,6 +117,8 @@ def plot_all(results: dict, out: Path) -> list[str]:
         files += _plot_coulomb(plt, st["coulomb"], out)
     if "oblique" in st:
         files += _plot_oblique(plt, st["oblique"], out)
+    if "rotated_shares" in st:
+        files += _plot_rotated_shares(plt, st["rotated_shares"], out)
     return files
 
 
@@ -215,6 +217,36 @@ def _plot_oblique(plt, ob: dict, out: Path) -> list[str]:
     return ["oblique_T_vs_angle.png", "oblique_waveforms.png"]
 
 
+def _rotated_groups(rs: dict) -> dict:
+    """{(column, width in d, shares): rows by rotation} of the rotated_shares study."""
+    groups: dict = {}
+    for r in rs["rows"]:
+        width = 0 if r["column"] == "periodic" else round(r["width_d"])
+        groups.setdefault((r["column"], width, r["shares"]), []).append(r)
+    return groups
+
+
+def _plot_rotated_shares(plt, rs: dict, out: Path) -> list[str]:
+    """The joint's error (against the intact column through the exact joint) against the lattice rotation."""
+    fig, ax = plt.subplots(figsize=(5.8, 3.8))
+    for (column, width, shares), rows in _rotated_groups(rs).items():
+        label = f"{column}{'' if column == 'periodic' else f' {width} d'}, {shares}"
+        style = "-o" if shares == "balanced" else ":s"
+        ax.plot(
+            [r["rotation_deg"] for r in rows], [100 * r["joint_error"] for r in rows], style, mfc="none", label=label
+        )
+    for bar, ls in ((0.1, "--"), (0.5, "-.")):
+        for sgn in (-1, 1):
+            ax.axhline(sgn * bar, color="k", lw=0.8, ls=ls)
+    ax.set_xlabel("lattice rotation (deg)")
+    ax.set_ylabel("|T1| error of the joint (%)")
+    ax.set_title(f"Rotated lattices, kn = {rs['kn_Pa_per_m'] / 1e9:g} GPa/m, lr = 1/{round(1 / rs['lr'])}")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    _save(fig, out / "rotated_shares.png")
+    return ["rotated_shares.png"]
+
+
 def _pct(x) -> str:
     return f"{100 * x:+.3f} %"
 
@@ -311,6 +343,25 @@ def criteria(results: dict) -> list[tuple[str, bool, str]]:
                     abs(worst[f"{wave}_error"]) < 1e-2,
                     f"worst {_pct(worst[f'{wave}_error'])} ({worst['theta_deg']:g} deg, {worst['line_d']} d behind); "
                     f"{wall:.1f} s per angle",
+                )
+            )
+    if "rotated_shares" in st:
+        rs = st["rotated_shares"]
+        lr = f"lr = 1/{round(1 / rs['lr'])}"
+        for (column, width, shares), rows in _rotated_groups(rs).items():
+            if shares != "balanced":
+                continue
+            bar = 1e-3 if column == "periodic" else 5e-3
+            worst = max(rows, key=lambda r: abs(r["joint_error"]))
+            where = "periodic columns" if column == "periodic" else f"roller sides {width} d apart"
+            angles = "/".join(f"{r['rotation_deg']:g}" for r in rows)
+            out.append(
+                (
+                    f"Rotated lattices ({angles} deg), {where}, per-particle shares: |T1| of the joint within "
+                    f"{100 * bar:g} % at {lr}",
+                    abs(worst["joint_error"]) < bar,
+                    f"worst {_pct(worst['joint_error'])} ({worst['rotation_deg']:g} deg; against VWS "
+                    f"{_pct(worst['T_error'])})",
                 )
             )
     return out
@@ -437,6 +488,8 @@ def write_report(results: dict, out: Path) -> Path:
     lines += _joint_law_sections(st, results["wall_s"])
     if "oblique" in st:
         lines += _oblique_section(st["oblique"], results["wall_s"].get("oblique"))
+    if "rotated_shares" in st:
+        lines += _rotated_section(st["rotated_shares"], results["wall_s"].get("rotated_shares"))
     lines += ["Files: " + ", ".join(files + ["results.json"]), ""]
     with atomic_path(out / "report.md") as tmp:
         tmp.write_text("\n".join(lines))
@@ -531,6 +584,37 @@ def _oblique_section(ob: dict, wall) -> list[str]:
         )
     if wall is not None:
         lines += ["", f"Section wall time {wall:.0f} s (every run, the references and the curve)."]
+    return lines + [""]
+
+
+def _rotated_section(rs: dict, wall) -> list[str]:
+    lines = [
+        f"## Rotated lattices: per-particle joint shares (kn = {rs['kn_Pa_per_m'] / 1e9:g} GPa/m, "
+        f"lr = 1/{round(1 / rs['lr'])})",
+        "",
+        "![](rotated_shares.png)",
+        "",
+        "The Table 1 column on a lattice rotated about z, periodic (one lattice period wide) or between "
+        'roller faces, with the per-particle shares (`[solver] joint_shares = "balanced"`) and the '
+        'provisional ones ("area"). *vs VWS*: the peak ratio against VWS as in Table 1, the lattice\'s '
+        "dispersion over the column included. *Joint error* (criterion): the transmitted peak against "
+        "the same column run without the joint, its transmitted record passed through the exact joint, "
+        "so that only the joint's own error is left; L2 the waveform's against it.",
+        "",
+        "| rotation | column | shares | T DLSM | T VWS | vs VWS | joint error | joint L2 | cut bonds solved / kept "
+        "| particles | steps | wall (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rs["rows"]:
+        col = "periodic" if r["column"] == "periodic" else f"roller {r['width_d']:g} d"
+        solved = "" if r["shares_solved"] is None else f"{r['shares_solved']} / {r['shares_kept']}"
+        lines.append(
+            f"| {r['rotation_exact_deg']:.3f} deg | {col} | {r['shares']} | {r['T_dlsm']:.5f} | {r['T_vws']:.5f} | "
+            f"{_pct(r['T_error'])} | {_pct(r['joint_error'])} | {100 * r['joint_l2']:.2f} % | {solved} | "
+            f"{r['n_particles']} | {r['n_steps']} | {r['total_wall_s']:.1f} |"
+        )
+    if wall is not None:
+        lines += ["", f"Section wall time {wall:.0f} s (every run and its intact twin)."]
     return lines + [""]
 
 

@@ -18,6 +18,8 @@ references of :mod:`dlsm_plugin.analytic`:
 and oblique incidence, beyond the paper:
     oblique        a P wave at 0/30/60 deg on one joint (kn = ks = 400 GPa/m), the transmitted P and
                    converted SV against Schoenberg's reference (:mod:`~dlsm_plugin.validation.oblique_cases`)
+    rotated_shares |T1| on rotated lattices with per-particle joint shares, periodic and roller
+                   columns, against VWS and against the intact column through the exact joint
 """
 
 from __future__ import annotations
@@ -69,6 +71,11 @@ class SuiteConfig:
     oblique_fine: tuple = ((30.0, 1 / 200),)  # (angle, lr): the convergence check beside the bar
     oblique_kn: float = 400e9
     oblique_ks: float = 400e9
+    # rotated lattices with per-particle joint shares (the Table 1 joint at a coarse lr)
+    rotated_angles: tuple = (0.0, 15.0, 30.0, 45.0)
+    rotated_lr: float = 1 / 100
+    rotated_columns: tuple = (0.0, 20.0, 40.0)  # 0: periodic; else roller sides that many d apart
+    rotated_shares: tuple = ("balanced", "area")
 
     @classmethod
     def quick_config(cls) -> "SuiteConfig":
@@ -85,6 +92,8 @@ class SuiteConfig:
             joint_set_lr=1 / 100,
             oblique_angles=(0.0, 30.0),  # 60 deg is a 5.7e5-particle slab: the full suite only
             oblique_fine=(),
+            rotated_columns=(0.0, 40.0),
+            rotated_shares=("balanced",),
         )  # the joint laws with state run as in the full suite (lr = 1/100 already, < 1 s a run)
 
 
@@ -191,6 +200,52 @@ def study_rotation(cfg: SuiteConfig) -> dict:
         "spread": float((Ts.max() - Ts.min()) / Ts.mean()),
         "paper": {"0": 0.6558, "15": 0.6518, "30": 0.6522, "45": 0.6552},
     }
+
+
+def study_rotated_shares(cfg: SuiteConfig) -> dict:
+    """|T1| of the Table 1 joint on rotated lattices at ``rotated_lr``, per-particle shares
+    (``[solver] joint_shares = "balanced"``) and the provisional ones ("area"), on periodic columns
+    and between roller faces. Two errors: the peak ratio against VWS as in Table 1 (lattice
+    dispersion over the column included), and the joint's alone, against the same column without
+    the joint whose transmitted record went through the exact joint (:func:`cases.joint_filtered`)."""
+    kn = 400e9
+    rows = []
+    for width in cfg.rotated_columns:
+        for rot in cfg.rotated_angles:
+            intact = None
+            for shares in cfg.rotated_shares:
+                scene, info = cases.rotated_joint_scene(kn, rot, cfg.rotated_lr, width, shares)
+                lay = info["layout"]
+                if intact is None:
+                    ri = _run(cases.intact_twin(scene))
+                    intact = -ri.probes["transmitted"]["velocity"][:, 1]
+                r = _run(scene)
+                T, _, ref, v_tr, _ = cases.jointed_transmission(r.time, r.probes, lay, kn, lay.length)
+                v_ref = cases.joint_filtered(r.time, intact, kn)
+                summ = r.summary
+                rows.append(
+                    {
+                        "rotation_deg": rot,
+                        "rotation_exact_deg": scene["lattice"]["rotation_deg"],
+                        "column": "periodic" if width == 0 else "roller",
+                        "width_d": width if width else scene["domain"]["box"][1][0] / info["d"],
+                        "shares": shares,
+                        "lr": cfg.rotated_lr,
+                        "T_dlsm": T,
+                        "T_vws": ref.T,
+                        "T_error": T / ref.T - 1.0,
+                        "joint_error": float(np.abs(v_tr).max() / np.abs(v_ref).max() - 1.0),
+                        "joint_l2": _rel_l2(v_tr, v_ref),
+                        "shares_solved": summ.get("joint_shares_solved"),
+                        "shares_kept": summ.get("joint_shares_kept"),
+                        "n_particles": summ["n_particles"],
+                        "n_steps": summ["n_steps"],
+                        "total_wall_s": summ["total_wall_s"],
+                    }
+                )
+                log.info("rotated %g deg, %s %s: joint error %+.3f %%", rot, rows[-1]["column"], shares,
+                         100 * rows[-1]["joint_error"])  # fmt: skip
+    return {"rows": rows, "kn_Pa_per_m": kn, "lr": cfg.rotated_lr}
 
 
 def study_joint_set(cfg: SuiteConfig) -> dict:
@@ -417,6 +472,7 @@ STUDIES = {
     "barton_bandis": study_barton_bandis,
     "coulomb": study_coulomb,
     "oblique": study_oblique,
+    "rotated_shares": study_rotated_shares,
 }
 
 
@@ -445,6 +501,7 @@ __all__ = [
     "study_intact_lr",
     "study_joint_set",
     "study_oblique",
+    "study_rotated_shares",
     "study_rotation",
     "study_single_joint",
     "study_waveforms",

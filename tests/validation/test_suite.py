@@ -123,3 +123,31 @@ def test_oblique_incidence_meets_the_bar(quick_results, tmp_path):
     assert "## Oblique incidence" in report and report.count("| 30 deg |") == 2
     for png in ("oblique_T_vs_angle.png", "oblique_waveforms.png"):
         assert (tmp_path / png).stat().st_size > 10_000
+
+
+@pytest.mark.slow
+def test_rotated_lattice_joint_is_as_exact_as_the_aligned_one(quick_results, tmp_path):
+    # The Table 1 joint (kn = 400 GPa/m) at lr = 1/100 with the per-particle shares. The joint's own
+    # error (against the same column without the joint, passed through the exact joint: the
+    # lattice's dispersion over the travel cancels): periodic columns measured -0.017 % aligned and
+    # -0.019 / -0.032 / -0.053 % at 15 / 30 / 45 deg, the bar 0.1 % (what is left is the
+    # static extra compliance of 0.02-0.06 d/M, tests/joints/test_laws.py, with kn d / M = 0.024
+    # at this lr); roller sides 40 d apart measured
+    # -0.37 / -0.26 / -0.11 %, bar 0.5 %. Against VWS the aligned column reads +0.10 %: the
+    # dispersion of the 100 d pulse over the column, which the joint error leaves out.
+    rs = quick_results["studies"]["rotated_shares"]
+    periodic = [r for r in rs["rows"] if r["column"] == "periodic"]
+    roller = [r for r in rs["rows"] if r["column"] == "roller"]
+    assert {r["rotation_deg"] for r in periodic} == {0.0, 15.0, 30.0, 45.0} and roller
+    for r in periodic:
+        assert abs(r["joint_error"]) < 1e-3, r
+        assert r["rotation_deg"] == 0.0 or r["shares_solved"] > 0 and r["shares_kept"] == 0, r
+    for r in roller:
+        assert abs(r["joint_error"]) < 5e-3, r
+    aligned = next(r for r in periodic if r["rotation_deg"] == 0.0)
+    assert abs(aligned["joint_error"]) < abs(aligned["T_error"])  # the dispersion is what it leaves out
+    from dlsm_plugin.validation.report import write_report
+
+    report = write_report({**quick_results, "studies": {"rotated_shares": rs}}, tmp_path).read_text()
+    assert "## Rotated lattices" in report and report.count("| balanced |") == len(rs["rows"])
+    assert (tmp_path / "rotated_shares.png").stat().st_size > 10_000
