@@ -36,8 +36,8 @@ def main(mode: str, rotations: list[float], inv_lr: float = 100.0) -> None:
         print(
             f"{mode} rotation {rot:g} lr 1/{inv_lr:g} {SHARES}: |T1| {T:.6f} VWS {ref.T:.6f} "
             f"vs VWS {100 * (T / ref.T - 1):+.3f} %, joint {100 * joint:+.3f} % "
-            f"(cut bonds solved {s.get('joint_shares_solved')} kept {s.get('joint_shares_kept')} "
-            f"unbalanced {s.get('joint_shares_unbalanced')}; {s['n_particles']} particles, {s['total_wall_s']:.1f} s)",
+            f"(cut bonds solved {s.get('joint_shares_solved')} kept {s.get('joint_shares_kept')}; "
+            f"{s['n_particles']} particles, {s['total_wall_s']:.1f} s)",
             flush=True,
         )
 

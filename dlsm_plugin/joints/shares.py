@@ -20,10 +20,7 @@ docs/theory.md "Per-particle shares"):
 - JS-3, the shares: sum_b s_ib A_b = sum_b s_ib A0_b - e_i at every particle with cut bonds
   (s_ib = +1 on the - side, -1 on the + side), the bipartite system particles - cut bonds, solved
   for A_b = A0_b exp((B^T lam)_b) (positive, the least change from A0 to first order) by Newton
-  steps with a line search on a convex function whose stationary point this is.
-- JS-3b, where no positive shares balance every particle (beside a roller face of a rotated
-  lattice, say): the shares A_b >= FLOOR A0_b closest to a balance (bounded least squares, pulled
-  weakly towards A0); the particles left unbalanced are counted (``ShareBalance.unbalanced``).
+  steps on the weighted graph Laplacian B diag(A) B^T (one node pinned per connected part).
 - JS-4, what is kept: bonds cut by two joints, bonds at a particle whose state is not u*
   (within reach of another joint's bonds or of a rock bond across the plane outside a finite
   joint, a held dof along v, several materials) keep A0 and count as fixed terms.
@@ -55,14 +52,14 @@ LUMP_HOPS, STRAIN_HOPS, FORCE_HOPS, CONSTANT_HOPS = 1, 2, 3, 4
 #: joint, lr = 1/100) it takes the converted SV's peak from -0.97 % to -1.50 % of the reference
 #: (benchmarks/oblique_study.py), past the suite's 1 % bar; normal incidence does not load ks_b
 SHEAR = False
-#: Newton steps of JS-3 (6-10 where positive shares exist) and their tolerance on the per-particle
-#: force, relative to the mean share
-MAX_STEPS, TOLERANCE = 60, 1e-11
+#: Newton steps of JS-3 and their tolerance on the per-particle force, relative to the mean share
+MAX_STEPS, TOLERANCE = 40, 1e-11
 #: |log(A / A0)| at most: shares stay within a factor e^5 = 150 of their provisional value
 LOG_LIMIT = 5.0
-#: where no positive shares balance every particle (JS-3b): the least A / A0, and the weight of
-#: the pull towards A0 in the bounded least squares
-FLOOR, PULL = 0.05, 1e-3
+#: solves again without the particles left unbalanced (JS-4)
+RETRIES = 6
+#: the least share a particle's cut bonds may sum to, relative to their provisional sum
+FLOOR = 0.05
 #: residuals below this fraction of the mean share are the float32 storage of the rock bonds' constants
 ROUNDOFF = 1e-6
 _BASE = 1 << 20  # grid indices within +-2^20 pack into one int64 key
@@ -78,7 +75,6 @@ class ShareBalance:
     residual_before: float = 0.0  # max |e_i| / mean share at the particles with equations
     residual_after: float = 0.0
     scale_range: tuple[float, float] = (1.0, 1.0)  # min, max of A / A0 (normal)
-    unbalanced: int = 0  # particles left unbalanced by the closest shares (JS-3b)
     notes: list[str] = field(default_factory=list)
 
 
@@ -357,27 +353,45 @@ def _solve_on_root(ranks: Ranks, bonds, rows_msg, report: ShareBalance, name: st
 
 
 def _solve(bkey, km, kp, a0, rk, rv, valid, report: ShareBalance, name: str) -> np.ndarray:
-    """A / A0 of every bond (JS-3)."""
+    """A / A0 of every bond (JS-3). Where no positive shares balance every particle (a particle
+    with one small cut bond on a ragged face, say), the particles left unbalanced keep their bonds'
+    A0 (JS-4) and the rest is solved again, up to :data:`RETRIES` times."""
+    valid = np.asarray(valid)
+    retries = RETRIES if name == "n" else 0  # a shear solve in part moves more than it balances: all or none
+    for attempt in range(retries + 1):
+        scale, left = _solve_once(bkey, km, kp, a0, rk, rv, valid, report, name, last=attempt == retries)
+        if left.size == 0:
+            return scale
+        valid = np.setdiff1d(valid, left)
+    return scale
+
+
+def _solve_once(bkey, km, kp, a0, rk, rv, valid, report: ShareBalance, name: str, last: bool):
+    """(A / A0 of every bond, the keys of the particles left unbalanced: none when solved)."""
     import scipy.sparse as sp
     from scipy.sparse.csgraph import connected_components
+    from scipy.sparse.linalg import spsolve
 
     scale = np.ones(bkey.size)
+    none = np.zeros(0, np.int64)
     if rk.size == 0 or bkey.size == 0:
-        return scale
+        return scale, none
     nodes, inv = np.unique(rk, return_inverse=True)
     e = np.bincount(inv.ravel(), weights=rv, minlength=nodes.size)
-    isvalid = np.isin(nodes, np.asarray(valid))
+    isvalid = np.isin(nodes, valid)
 
     def node(keys):
-        p = np.minimum(np.searchsorted(nodes, keys), nodes.size - 1)
-        return np.where(nodes[p] == keys, p, -1)
+        p = np.searchsorted(nodes, keys)
+        p = np.minimum(p, nodes.size - 1)
+        ok = nodes[p] == keys
+        return np.where(ok, p, -1)
 
     im, ip = node(km), node(kp)
     free = (im >= 0) & (ip >= 0)
     free &= np.where(im >= 0, isvalid[np.maximum(im, 0)], False) & np.where(ip >= 0, isvalid[np.maximum(ip, 0)], False)
     fb = np.flatnonzero(free)
     if fb.size == 0:
-        return scale
+        return scale, none
     eq = np.unique(np.concatenate([im[fb], ip[fb]]))
     loc = np.full(nodes.size, -1, np.int64)
     loc[eq] = np.arange(eq.size)
@@ -391,79 +405,55 @@ def _solve(bkey, km, kp, a0, rk, rv, valid, report: ShareBalance, name: str) -> 
     )
     A0 = a0[fb]
     delta = -e[eq]  # the change of sum_b s_ib A_b each particle needs
-    _, comp = connected_components(B @ B.T, directed=False)
+    ncomp, comp = connected_components(B @ B.T, directed=False)
     delta -= (np.bincount(comp, weights=delta) / np.bincount(comp))[comp]  # in the range of B (JS-3)
     mean = float(A0.mean())
     if np.abs(delta).max() <= ROUNDOFF * mean:  # balanced already (an aligned lattice): A0 kept to the bit
-        return scale
+        return scale, none
     target = B @ A0 + delta
+    # a particle whose bonds would need a total share of the wrong sign (or near zero) cannot be
+    # balanced by positive shares: it keeps A0 (JS-4), before any Newton step
+    absB = abs(B)
+    sign = np.sign(B @ np.ones(nb))  # +1 on the - side's particles, -1 on the + side's
+    wrong = target * sign < FLOOR * (absB @ A0)
+    if wrong.any() and not last:
+        return scale, nodes[eq[wrong]]
     report.residual_before = max(report.residual_before, float(np.abs(delta).max()) / mean)
-    A = _exact_shares(B, A0, target, comp, mean)
-    if A is None:  # no positive shares balance every particle (beside a roller face, say): JS-3b
-        if name != "n":  # a shear solve in part moves more than it balances: all or none
-            report.notes.append(f"{name}: no positive shares balance every particle: shares kept")
-            return scale
-        A = _closest_shares(B, A0, target, mean)
-        report.unbalanced = max(report.unbalanced, int(np.count_nonzero(np.abs(B @ A - target) > 1e-6 * mean)))
-    g = B @ A - target
-    report.residual_after = max(report.residual_after, float(np.abs(g).max()) / mean)
-    scale[fb] = A / A0
-    if name == "n":
-        report.fixed += int(np.count_nonzero(~free))
-        report.bonds += nb
-        report.scale_range = (float(scale[fb].min()), float(scale[fb].max()))
-    return scale
-
-
-def _exact_shares(B, A0: np.ndarray, target: np.ndarray, comp: np.ndarray, mean: float):
-    """Positive shares A = A0 exp(B^T lam) with B A = target (JS-3), or None where there are none
-    within a factor e^LOG_LIMIT of A0. They make the convex f(lam) = sum_b A_b - target . lam
-    (gradient B A - target, Hessian B diag(A) B^T) stationary: Newton steps with a backtracking
-    (Armijo) line search on f, one node pinned per connected part (f is flat along it)."""
-    import scipy.sparse as sp
-    from scipy.sparse.linalg import spsolve
-
-    pin = np.zeros(B.shape[0])
+    pin = np.zeros(eq.size)
     _, first = np.unique(comp, return_index=True)
-    pin[first] = mean
-    lam = np.zeros(B.shape[0])
+    pin[first] = 1.0
+    lam = np.zeros(eq.size)
     A = A0.copy()
     g = B @ A - target
-    f = float(A.sum()) / mean
+    mu = 0.0  # Levenberg-Marquardt damping: where no positive shares balance a particle, the closest
     for _ in range(MAX_STEPS):
         if np.abs(g).max() <= TOLERANCE * mean:
-            return A
+            break
         J = (B @ sp.diags(A) @ B.T).tocsc()
-        step = spsolve(J + sp.diags(pin), -g)
-        slope = float(g @ step) / mean
-        t = 1.0
-        while t > 1e-12:
-            trial_lam = lam + t * step
-            z = B.T @ trial_lam
-            if np.abs(z).max() <= LOG_LIMIT:
-                trial = A0 * np.exp(z)
-                ft = (float(trial.sum()) - float(target @ trial_lam)) / mean
-                gt = B @ trial - target  # near the solution f's decrease is below its round-off
-                if ft <= f + 0.25 * t * slope or np.linalg.norm(gt) < 0.5 * np.linalg.norm(g):
-                    break
-            t *= 0.5
+        step = spsolve(J + sp.diags(pin * mean + mu * J.diagonal()), -g)
+        trial = A0 * np.exp(np.clip(B.T @ (lam + step), -LOG_LIMIT, LOG_LIMIT))
+        gt = B @ trial - target
+        if np.linalg.norm(gt) < np.linalg.norm(g):
+            lam, A, g = lam + step, trial, gt
+            mu *= 0.3
         else:
-            return None  # no descent within LOG_LIMIT: f unbounded below, no positive shares
-        lam, A, f, g = trial_lam, trial, ft, gt
-    return A if np.abs(g).max() <= 1e3 * TOLERANCE * mean else None
-
-
-def _closest_shares(B, A0: np.ndarray, target: np.ndarray, mean: float) -> np.ndarray:
-    """JS-3b: the shares A >= FLOOR A0 closest to a balance, min |B A - target|^2 + PULL^2 |A / A0 - 1|^2
-    (in units of the mean share), where no positive shares balance every particle."""
-    import scipy.sparse as sp
-    from scipy.optimize import lsq_linear
-
-    nb = A0.size
-    system = sp.vstack([B @ sp.diags(A0 / mean), PULL * sp.eye(nb)]).tocsr()
-    rhs = np.concatenate([target / mean, np.full(nb, PULL)])
-    fit = lsq_linear(system, rhs, bounds=(FLOOR, np.inf), tol=1e-12, lsmr_tol="auto", max_iter=5000)
-    return A0 * fit.x
+            mu = max(1e-3, 10.0 * mu)
+    if np.abs(g).max() > 1e3 * TOLERANCE * mean:
+        if not last:
+            return scale, nodes[eq[np.abs(g) >= 0.5 * np.abs(g).max()]]
+        report.notes.append(
+            f"{name}: no positive shares balance every particle (left {np.abs(g).max() / mean:.2e} "
+            "of the mean share): shares kept"
+        )
+        log.info("joint shares (%s): no positive shares balance every particle; shares kept", name)
+        return scale, none
+    report.residual_after = max(report.residual_after, float(np.abs(g).max()) / mean)
+    report.fixed += int(np.count_nonzero(~free)) if name == "n" else 0
+    scale[fb] = A / A0
+    report.bonds += nb if name == "n" else 0
+    if name == "n":
+        report.scale_range = (float(scale[fb].min()), float(scale[fb].max()))
+    return scale, none
 
 
 def _apply(pairs, scale_n: np.ndarray, scale_s: np.ndarray, state_area: np.ndarray) -> None:

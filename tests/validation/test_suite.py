@@ -132,8 +132,8 @@ def test_rotated_lattice_joint_is_as_exact_as_the_aligned_one(quick_results, tmp
     # lattice's dispersion over the travel cancels): periodic columns measured -0.017 % aligned and
     # -0.019 / -0.032 / -0.053 % at 15 / 30 / 45 deg, the bar 0.1 % (what is left is the
     # static extra compliance of 0.02-0.06 d/M, tests/joints/test_laws.py, with kn d / M = 0.024
-    # at this lr); roller sides 40 d apart measured
-    # -0.37 / -0.26 / -0.11 %, bar 0.5 %. Against VWS the aligned column reads +0.10 %: the
+    # at this lr); roller sides 40 d apart measured -0.37 / -0.01 / -0.11 %, bar 0.5 % (20 d misses
+    # it: -0.65 % at 30 deg, docs/validation.md). Against VWS the aligned column reads +0.10 %: the
     # dispersion of the 100 d pulse over the column, which the joint error leaves out.
     rs = quick_results["studies"]["rotated_shares"]
     periodic = [r for r in rs["rows"] if r["column"] == "periodic"]
