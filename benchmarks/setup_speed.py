@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/setup_speed.py [--d 2e-3] [--repeat 3] [--shear hybrid]
     .venv/bin/python benchmarks/setup_speed.py --d 1e-3 --memory [--steps 20]
     .venv/bin/python benchmarks/setup_speed.py --d 1e-3 --compare /path/to/other/checkout . [--memory]
-    .venv/bin/python benchmarks/setup_speed.py --d 2e-3 --memory --rotation 45 --joints 3
+    .venv/bin/python benchmarks/setup_speed.py --d 2e-3 --memory --rotation 45 --joints 3 [--shares balanced]
 
 The box of the issue (0.1 x 0.2 x 0.1 m, the paper's rock, a 100 kHz half-sine from ymax, the other
 five faces viscous; d = 1 mm gives 2.05e6 particles, d = 2 mm 2.6e5); ``--rotation`` turns its
@@ -45,13 +45,16 @@ STAGES = ("lattice", "joints", "region", "boundaries", "formulation", "shares", 
 DT_STAGES = ("dt (bound)", "dt (power)")
 
 
-def box_scene(d: float, shear: str = "hybrid", path: str = "auto", rotation: float = 0.0, joints: int = 0) -> dict:
+def box_scene(
+    d: float, shear: str = "hybrid", path: str = "auto", rotation: float = 0.0, joints: int = 0, shares: str = "area"
+) -> dict:
     """The issue's box scene at spacing ``d`` (``[solver] path``: the force path), its lattice
     rotated by ``rotation`` deg about z, crossed by ``joints`` parallel persistent joints (normal
-    (0.1, 1, 0.05), evenly spaced along y, off the lattice planes)."""
+    (0.1, 1, 0.05), evenly spaced along y, off the lattice planes), their areas shared over the cut
+    bonds as ``shares`` says (``[solver] joint_shares``: "area" or "balanced", joints/shares.py)."""
     faces = ("xmin", "xmax", "ymin", "zmin", "zmax")
     scene = {
-        "solver": {"path": path},
+        "solver": {"path": path, "joint_shares": shares},
         "material": {"density": 2120.0, "youngs_modulus": 27.878e9, "poisson_ratio": 0.2987},
         "lattice": {"kind": "cubic", "diameter": d, "shear": shear, "rotation_deg": rotation},
         "domain": {"box": [[0, 0, 0], [0.1, 0.2, 0.1]], "reduce": False},
@@ -250,12 +253,13 @@ def main(argv=None) -> int:
     ap.add_argument("--path", default="auto", help="--memory: [solver] path of the run (auto, csr, stencil)")
     ap.add_argument("--rotation", type=float, default=0.0, help="lattice rotation about z [deg]")
     ap.add_argument("--joints", type=int, default=0, help="parallel joints across the box")
+    ap.add_argument("--shares", default="area", choices=["area", "balanced"], help="[solver] joint_shares")
     ap.add_argument("--compare", nargs="+", metavar="TREE", help="checkouts to measure alternately")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)
     if args.compare:
         own = ["--d", str(args.d), "--shear", args.shear, "--steps", str(args.steps), "--path", args.path]
-        own += ["--rotation", str(args.rotation), "--joints", str(args.joints)]
+        own += ["--rotation", str(args.rotation), "--joints", str(args.joints), "--shares", args.shares]
         res = compare(args.compare, own, args.repeat, args.memory)
         for t, runs in res.items():
             print(f"{t} (loads {', '.join(f'{r["load"]:.1f}' for r in runs)}):")
@@ -276,7 +280,7 @@ def main(argv=None) -> int:
         if args.json:
             print(json.dumps(res))
         return 0
-    box = {"rotation": args.rotation, "joints": args.joints}
+    box = {"rotation": args.rotation, "joints": args.joints, "shares": args.shares}
     if args.memory:
         r = memory(args.d, args.steps, args.shear, args.path, **box)
     else:

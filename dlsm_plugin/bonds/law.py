@@ -63,9 +63,12 @@ class BondLaw(Protocol):
         alpha: float,
         formulation: str,
         fixed: np.ndarray | None = None,
+        needed: np.ndarray | None = None,
     ) -> BondConstants:
         """The rock bonds' constants (``keep``: the lattice's CSR entries that are rock bonds;
-        ``alpha``: Eq 3 of the intact lattice; ``fixed``: (3n,) held dofs, if the law uses them)."""
+        ``alpha``: Eq 3 of the intact lattice; ``fixed``: (3n,) held dofs, if the law uses them;
+        ``needed``: (n,) bool, the particles whose own constants must be right, None: all; a law
+        may give the others cheaper ones, e.g. on a sub-lattice whose far rows are dropped)."""
 
     def depends_on_fixed(self, formulation: str) -> bool:
         """Whether :meth:`constants` changes with the held dofs (then the region re-makes them)."""

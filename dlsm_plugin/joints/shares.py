@@ -108,21 +108,31 @@ def _masters(region) -> np.ndarray:
     return out
 
 
-def _sub_region(region, rows: np.ndarray, rock: bool):
-    """The region's model on the particles within FORCE_HOPS + CONSTANT_HOPS bonds of ``rows``
-    (bool (n,), the particles whose force is wanted): rock bonds only (``rock``: without the cut
-    bonds; else every lattice bond, the intact model), the held dofs, alpha and formulation of the
-    whole. As on an MPI rank's margin (parallel.partition), the constants are made on the whole
-    sub-lattice and then only the particles within STRAIN_HOPS of ``rows`` keep their bond rows (their
-    strains are what the rows' forces read): the forces at ``rows`` are the whole model's, whatever
-    lies further out. Returns (sub-region, old index of each sub particle; the kept rows first)."""
-    from dlsm_plugin.lattice.cubic import Lattice
+@dataclass
+class _Band:
+    """The particles within FORCE_HOPS + CONSTANT_HOPS bonds of a joint's rows and the lattice
+    entries among them: the sub-lattice of both sub-regions (:func:`_sub_region`), made once."""
 
+    old: np.ndarray  # (m,) region index of each sub particle: the read rows, the other local ones, ghosts
+    n_read: int  # the particles within STRAIN_HOPS of the rows (their rows are kept)
+    n_local: int  # the sub particles with rows of their own (the rest are periodic images)
+    ghosts: np.ndarray  # region indices of the images among them
+    needed: np.ndarray  # (m,) bool: within FORCE_HOPS of the rows (the constants the kept rows read)
+    entries: np.ndarray  # lattice CSR entries between band particles, in the sub's row order
+    indptr: np.ndarray  # (m + 1,) the sub-lattice's row pointers
+    new: np.ndarray  # (n,) sub index of each region particle (-1: outside)
+
+
+def _band(region, rows: np.ndarray) -> _Band:
+    """The band of ``rows`` (bool (n,), the particles whose force is wanted); the hops grow one
+    after the other (STRAIN_HOPS, then to FORCE_HOPS, then to FORCE_HOPS + CONSTANT_HOPS: the same
+    sets as growing each from ``rows``)."""
     lat = region.lattice
     nl = region.n_local
     rows_all, cols_all, master = lat.rows(), lat.neighbours, _masters(region)
     read = _expand(rows, rows_all, cols_all, master, STRAIN_HOPS)
-    keep_rows = _expand(rows, rows_all, cols_all, master, FORCE_HOPS + CONSTANT_HOPS)
+    needed = _expand(read, rows_all, cols_all, master, FORCE_HOPS - STRAIN_HOPS)
+    keep_rows = _expand(needed, rows_all, cols_all, master, CONSTANT_HOPS)
     local = np.flatnonzero(keep_rows[:nl])
     local = np.concatenate([local[read[local]], local[~read[local]]])
     n_read = int(np.count_nonzero(read[local]))
@@ -137,19 +147,41 @@ def _sub_region(region, rows: np.ndarray, rock: bool):
     entries = entries[order]
     indptr = np.zeros(old.size + 1, np.int64)
     np.cumsum(np.bincount(new[rows_all[entries]], minlength=old.size), out=indptr[1:])
+    return _Band(old, n_read, local.size, ghosts, needed[old], entries, indptr, new)
+
+
+def _sub_region(region, band: _Band, rock: bool):
+    """The region's model on the particles of ``band`` (within FORCE_HOPS + CONSTANT_HOPS bonds of
+    the rows whose force is wanted): rock bonds only (``rock``: without the cut bonds; else every
+    lattice bond, the intact model), the held dofs, alpha and formulation of the whole. As on an MPI
+    rank's margin (parallel.partition), only the particles within STRAIN_HOPS of the rows keep their
+    bond rows (their strains are what the rows' forces read), and those rows' constants are the whole
+    model's: the forces at the rows are the whole model's, whatever lies further out.
+
+    The constants: the rock sub-region takes the region's own (its kept rows' bonds and particles
+    are the region's, and the region's constants are those of the whole model); the intact one makes
+    them on the sub-lattice, certifying (hybrid) only the stars of the particles within FORCE_HOPS
+    of the rows, whose constants the kept rows read (:func:`_band`'s ``needed``; the constants of a
+    particle depend on the CONSTANT_HOPS around it, all in the band). Returns the sub-region."""
+    from dlsm_plugin.lattice.cubic import Lattice
+
+    lat = region.lattice
+    nl = region.n_local
+    old, entries, new, ghosts = band.old, band.entries, band.new, band.ghosts
+    cols_all = lat.neighbours
     sub = Lattice(
         positions=np.ascontiguousarray(lat.positions[old]),
         volume=lat.volume[old],
         grid_index=lat.grid_index[old],
-        indptr=indptr,
+        indptr=band.indptr,
         neighbours=new[cols_all[entries]],
         bond_weight=lat.bond_weight[entries],
         diameter=lat.diameter,
         rotation=lat.rotation,
         global_id=np.arange(old.size, dtype=np.int64),
-        n_owned=local.size,
+        n_owned=band.n_local,
         ghost_master=new[region.ghost_master[ghosts - nl]] if ghosts.size else np.zeros(0, np.int64),
-        n_core=n_read,
+        n_core=band.n_read,
     )
     keep = region._keep[entries] if rock else None
     r = type(region)(  # the region's own class (joints sit below regions: no import)
@@ -157,14 +189,42 @@ def _sub_region(region, rows: np.ndarray, rock: bool):
         defer_formulation=True, bond_law=region.law,
     )  # fmt: skip
     r.alpha = region.alpha
+    local = old[: band.n_local]
     dofs = (3 * local[:, None] + np.arange(3)).ravel()
     r.fixed[: 3 * local.size] = region.fixed[dofs]
-    r.update_formulation()
+    if rock:
+        r._set_constants(_own_constants(region, band), r.fixed)
+    else:
+        r.update_formulation(needed=band.needed)
     idle = np.zeros(old.size, bool)
-    idle[n_read : local.size] = True
+    idle[band.n_read : band.n_local] = True
     r.drop_rows(idle)  # the far particles: constants only (their fits may not exist)
-    r.n_owned = n_read
-    return r, old
+    r.n_owned = band.n_read
+    return r
+
+
+def _own_constants(region, band: _Band):
+    """The region's constants on the rock sub-region of ``band`` (its rock entries in the sub's
+    order, its particles' volumetric stiffness and formulation, the one-sided terms of the band's
+    rows in the sub's row order: what the sub-lattice's own formulation makes for its kept rows)."""
+    from dlsm_plugin.bonds.law import BondConstants
+
+    keep = region._keep
+    rock_entry = np.cumsum(keep) - 1  # lattice entry -> the region's rock entry
+    mine = band.entries[keep[band.entries]]
+    one_i, one_kappa, one_dx = region.one_sided
+    at = band.new[one_i]
+    sel = np.flatnonzero((at >= 0) & (at < band.n_local))
+    sel = sel[np.argsort(at[sel], kind="stable")]  # by sub row; within a row the CSR order
+    return BondConstants(
+        kn=region.kn[rock_entry[mine]],
+        ks=region.ks[rock_entry[mine]],
+        vol=region.vol_stiffness[band.old],
+        paper=region.paper_particle[band.old],
+        one_i=at[sel],
+        one_kappa=one_kappa[sel],
+        one_dx=one_dx[sel],
+    )
 
 
 def _force(r, u: np.ndarray) -> np.ndarray:
@@ -254,8 +314,9 @@ def balance_shares(region, joints, ranks: Ranks = SERIAL) -> ShareBalance:
         # JS-2's forces, f_rock(u*) - f_intact(u_lin) along v at this rank's rows; one sub-region
         # at a time (each holds the particles within 7 hops of the rows: a band some 17 layers deep)
         fv = [np.zeros(n) for _ in cases]
-        for rock in (True, False) if rows.any() else ():  # (a rank may own none of this joint's rows)
-            sub, old = _sub_region(region, rows, rock=rock)
+        band = _band(region, rows) if rows.any() else None  # (a rank may own none of this joint's rows)
+        for rock in (True, False) if band is not None else ():
+            sub, old = _sub_region(region, band, rock=rock), band.old
             for f, (_, v, modulus, comp) in zip(fv, cases):
                 u = ((X[old] @ nk) / modulus)[:, None] * v[None, :]
                 if rock:

@@ -198,13 +198,14 @@ class ParticleRegion:
         bc = self._constants(None if fixed is None else fixed.astype(bool))
         self._rows["kn"], self._rows["ks"] = bc.kn, bc.ks
 
-    def _constants(self, fixed: np.ndarray | None = None):
+    def _constants(self, fixed: np.ndarray | None = None, needed: np.ndarray | None = None):
         lat = self.lattice
         nb = lat.neighbours
         lat.neighbours = np.asarray(nb, np.int64)  # the int64 CSR the formulation's kernels read (a copy if shared)
+        extra = {} if needed is None else {"needed": needed}
         try:
             return self.law.constants(
-                lat, self._keep, self.material_of, self.materials, self.alpha, self.shear, fixed=fixed
+                lat, self._keep, self.material_of, self.materials, self.alpha, self.shear, fixed=fixed, **extra
             )
         finally:
             lat.neighbours = nb
@@ -219,16 +220,17 @@ class ParticleRegion:
         # one-sided shear shares (hybrid: paper particles beside volumetric ones), S_i += C_i eps_i
         self.one_sided = (bc.one_i, bc.one_kappa, bc.one_dx)
 
-    def update_formulation(self) -> bool:
+    def update_formulation(self, needed: np.ndarray | None = None) -> bool:
         """Make (or re-decide) the bond constants with the held dofs now in ``fixed``: call after the
         boundaries are applied (a roller face holds dofs, which can certify the hybrid's stars beside
         it; a region built with ``defer_formulation`` has no constants before). Drops the plan if
-        anything changed; returns whether it did."""
+        anything changed; returns whether it did. ``needed`` (n,) bool: only those particles'
+        constants need be right (the law's ``constants``; a sub-region whose other rows are dropped)."""
         if self.paper_particle is not None and not self.law.depends_on_fixed(self.shear):
             return False
         if self._rows_released:
             self._remake_rows()
-        bc = self._constants(fixed=self.fixed)
+        bc = self._constants(fixed=self.fixed, needed=needed)
         if self.paper_particle is not None and np.array_equal(bc.paper, self.paper_particle):
             return False
         self._set_constants(bc, self.fixed)

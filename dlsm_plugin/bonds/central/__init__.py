@@ -44,8 +44,9 @@ class CentralLaw:
                     "lattice.bond_law = 'dlsm' for any other nu",
                 )
 
-    def constants(self, lattice, keep, material_of, materials, alpha, formulation_name="", fixed=None):
-        """kn per rock entry (Eq 1, boundary weight w; series between materials), ks = 0, no volumetric energy."""
+    def constants(self, lattice, keep, material_of, materials, alpha, formulation_name="", fixed=None, needed=None):
+        """kn per rock entry (Eq 1, boundary weight w; series between materials), ks = 0, no volumetric
+        energy (local: every particle's are right, ``needed`` or not)."""
         self.check_materials(materials)
         kn_m = np.array([3.0 * m.E / (alpha * (1.0 - 2.0 * m.nu)) for m in materials])
         rows = lattice.rows()[keep]

@@ -31,10 +31,12 @@ class DLSMLaw:
     def check_materials(self, materials, key: str = "material") -> None:
         """Every isotropic material (-1 < nu < 0.5) is allowed."""
 
-    def constants(self, lattice, keep, material_of, materials, alpha, formulation_name, fixed=None):
+    def constants(self, lattice, keep, material_of, materials, alpha, formulation_name, fixed=None, needed=None):
         """kn, ks per rock entry, the volumetric stiffness per particle and the one-sided terms
-        (:func:`.formulation.bond_constants`)."""
-        return formulation.bond_constants(lattice, keep, material_of, materials, alpha, formulation_name, fixed=fixed)
+        (:func:`.formulation.bond_constants`; ``needed``: the particles whose stars are certified)."""
+        return formulation.bond_constants(
+            lattice, keep, material_of, materials, alpha, formulation_name, fixed=fixed, needed=needed
+        )
 
     def depends_on_fixed(self, formulation_name: str) -> bool:
         """The hybrid's star certificates see the held dofs."""

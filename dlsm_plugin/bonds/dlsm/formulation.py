@@ -62,6 +62,7 @@ def paper_particles(
     fixed: np.ndarray | None = None,
     alpha: float | None = None,
     max_stars: int = 200_000,
+    needed: np.ndarray | None = None,
 ) -> np.ndarray:
     """(n,) bool: which particles carry the paper's form (see the module docstring).
 
@@ -70,7 +71,8 @@ def paper_particles(
     at the volumetric kn. Particles complete two bonds deep have the bulk star (certified once per
     material, ``certificates.bulk_star_certified``); the others are certified one by one (equal star
     forms once), up to ``max_stars`` of them (beyond that, e.g. a large irregular packing, they stay
-    volumetric).
+    volumetric). ``needed`` (n,) bool: only those particles are certified, the others stay
+    volumetric unless deep (a sub-lattice whose far rows are dropped: joints.shares).
     """
     n = lattice.n_particles
     low_nu = np.array([m.nu <= 0.25 for m in materials])[material_of]
@@ -89,6 +91,8 @@ def paper_particles(
     paper = low_nu | (certified & deep)
     cand = np.flatnonzero(certified & ~deep & ~mixed & ~low_nu)
     cand = cand[cand < lattice.n_owned]
+    if needed is not None:
+        cand = cand[np.asarray(needed, bool)[cand]]
     if 0 < cand.size <= max_stars:
         a = 15.0 / lattice.diameter if alpha is None else alpha
         kn_v = np.array([lattice_constants(m, a, "volumetric")[0] for m in materials])
@@ -103,9 +107,17 @@ def paper_particles(
 
 
 def bond_constants(
-    lattice, keep, material_of, materials: list[Material], alpha: float, shear: str, fixed: np.ndarray | None = None
+    lattice,
+    keep,
+    material_of,
+    materials: list[Material],
+    alpha: float,
+    shear: str,
+    fixed: np.ndarray | None = None,
+    needed: np.ndarray | None = None,
 ) -> BondConstants:
-    """kn, ks per rock entry, the volumetric stiffness per particle and the one-sided terms."""
+    """kn, ks per rock entry, the volumetric stiffness per particle and the one-sided terms
+    (``needed``: the particles whose stars are certified, :func:`paper_particles`)."""
     check_shear(shear)
     m = len(materials)
     kn_p, ks_p, kn_v, lv = (np.zeros(m) for _ in range(4))
@@ -114,7 +126,7 @@ def bond_constants(
         kn_v[k], _, lv[k] = lattice_constants(mat, alpha, "volumetric")
     from dlsm_plugin.bonds.dlsm.setup_kernels import entry_constants
 
-    paper = paper_particles(lattice, keep, material_of, materials, shear, fixed, alpha)
+    paper = paper_particles(lattice, keep, material_of, materials, shear, fixed, alpha, needed=needed)
     kn_i = np.where(paper, kn_p[material_of], kn_v[material_of])  # per particle
     ks_i = np.where(paper, ks_p[material_of], 0.0)
     w_all = np.ascontiguousarray(lattice.bond_weight, np.float64)
