@@ -14,9 +14,10 @@ docs/theory.md "Per-particle shares"):
 - JS-2, the residual: e_i = (f_rock(u*) - f_intact(u_lin)) . v / sigma + sum_b s_ib A_b at the
   particles near the joint, from the model's own force operator on a small sub-lattice around
   the cut bonds, with and without them (so faces, where even the intact model is not in
-  equilibrium under a uniform strain, cancel out). A particle without cut bonds (whose force
-  changed through its neighbours' strain fits) hands its residual to its cut neighbours on its
-  side, in equal parts: the net force on each side is kept.
+  equilibrium under a uniform strain, cancel out; the sub-lattice with the cut bonds takes the
+  region's own constants, the intact one certifies only the stars its kept rows read). A
+  particle without cut bonds (whose force changed through its neighbours' strain fits) hands its
+  residual to its cut neighbours on its side, in equal parts: the net force on each side is kept.
 - JS-3, the shares: sum_b s_ib A_b = sum_b s_ib A0_b - e_i at every particle with cut bonds
   (s_ib = +1 on the - side, -1 on the + side), the bipartite system particles - cut bonds, solved
   for A_b = A0_b exp((B^T lam)_b) (positive, the least change from A0 to first order) by Newton
@@ -299,7 +300,9 @@ def balance_shares(region, joints, ranks: Ranks = SERIAL) -> ShareBalance:
         bad = np.zeros(n, bool)
         bad[rows_all[across]] = True
         bad[master[cols_all[across]]] = True
-        bad = _expand(bad | other, rows_all, cols_all, master, FORCE_HOPS)
+        bad |= other
+        if bad.any():  # (none: one persistent joint)
+            bad = _expand(bad, rows_all, cols_all, master, FORCE_HOPS)
         cut_k = np.zeros(n, bool)
         cut_k[master[pi[on]]] = True
         cut_k[master[pj[on]]] = True
@@ -314,15 +317,16 @@ def balance_shares(region, joints, ranks: Ranks = SERIAL) -> ShareBalance:
         # JS-2's forces, f_rock(u*) - f_intact(u_lin) along v at this rank's rows; one sub-region
         # at a time (each holds the particles within 7 hops of the rows: a band some 17 layers deep)
         fv = [np.zeros(n) for _ in cases]
-        band = _band(region, rows) if rows.any() else None  # (a rank may own none of this joint's rows)
-        for rock in (True, False) if band is not None else ():
-            sub, old = _sub_region(region, band, rock=rock), band.old
-            for f, (_, v, modulus, comp) in zip(fv, cases):
-                u = ((X[old] @ nk) / modulus)[:, None] * v[None, :]
-                if rock:
-                    u = u + comp * (s[old] >= 0)[:, None] * v[None, :]
-                f[old] += (1.0 if rock else -1.0) * (_force(sub, u) @ v)
-            del sub
+        # (a rank may own none of this joint's rows)
+        for band in [_band(region, rows)] if rows.any() else []:
+            for rock in (True, False):
+                sub, old = _sub_region(region, band, rock=rock), band.old
+                for f, (_, v, modulus, comp) in zip(fv, cases):
+                    u = ((X[old] @ nk) / modulus)[:, None] * v[None, :]
+                    if rock:
+                        u = u + comp * (s[old] >= 0)[:, None] * v[None, :]
+                    f[old] += (1.0 if rock else -1.0) * (_force(sub, u) @ v)
+                del sub
         targets: dict[str, list] = {}
         A0: dict[str, np.ndarray] = {}
         fx = region.fixed.reshape(-1, 3)
