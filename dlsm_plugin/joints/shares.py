@@ -88,16 +88,58 @@ def _pack(ijk: np.ndarray) -> np.ndarray:
     return (g[:, 0] << 42) | (g[:, 1] << 21) | g[:, 2]
 
 
-def _expand(mask: np.ndarray, rows: np.ndarray, cols: np.ndarray, master: np.ndarray, hops: int) -> np.ndarray:
-    """``mask`` grown by ``hops`` bonds (through periodic images: an image and its master go together)."""
+def _expand(mask: np.ndarray, rows: np.ndarray, cols: np.ndarray, master: np.ndarray | None, hops: int) -> np.ndarray:
+    """``mask`` grown by ``hops`` bonds (through periodic images: an image and its master go
+    together; ``master`` None: there are none)."""
     m = mask.copy()
     for _ in range(hops):
         hit = m[rows] | m[cols]
         m[rows[hit]] = True
         m[cols[hit]] = True
-        m[master] |= m
-        m |= m[master]
+        if master is not None:
+            m[master] |= m
+            m |= m[master]
     return m
+
+
+@dataclass
+class _Graph:
+    """The lattice CSR entries a joint's stage reads: their rows and columns (particles) and
+    ``ids``, their lattice entries (ascending: CSR order; None: every entry)."""
+
+    rows: np.ndarray
+    cols: np.ndarray
+    ids: np.ndarray | None
+    master: np.ndarray | None  # for _expand (None: no periodic images)
+
+    def entries(self, at: np.ndarray) -> np.ndarray:
+        """The lattice entries of this graph's entries ``at`` (indices)."""
+        return at if self.ids is None else self.ids[at]
+
+
+#: the slab of a joint's graph (:func:`_graph`), in longest bonds from the plane: the particles
+#: balance_shares reads lie within 2 of it (the rows), their band FORCE_HOPS + CONSTANT_HOPS more
+REACH = 2 + FORCE_HOPS + CONSTANT_HOPS + 1
+
+
+def _graph(region, s: np.ndarray, longest: float | None) -> _Graph:
+    """The entries between particles within REACH longest bonds of a joint's plane (``s``: the
+    signed distance of each particle): a bond changes s by at most its length, so every path of
+    the hops balance_shares grows from the cut particles (within one bond of the plane) stays
+    among them, and so does every entry it reads; all entries where there are periodic images
+    (an image's master may lie anywhere: ``longest`` None)."""
+    lat = region.lattice
+    if longest is None:
+        return _Graph(lat.rows(), lat.neighbours, None, _masters(region))
+    near = np.abs(s) <= REACH * longest
+    ip = np.asarray(lat.indptr, np.int64)
+    p = np.flatnonzero(near[: region.n_local])
+    counts = ip[p + 1] - ip[p]
+    ids = np.repeat(ip[p] - np.cumsum(counts) + counts, counts) + np.arange(int(counts.sum()))
+    rows = np.repeat(p, counts)
+    ok = near[lat.neighbours[ids]]
+    ids, rows = ids[ok], rows[ok]
+    return _Graph(rows, lat.neighbours[ids], ids, None)
 
 
 def _masters(region) -> np.ndarray:
@@ -124,13 +166,12 @@ class _Band:
     new: np.ndarray  # (n,) sub index of each region particle (-1: outside)
 
 
-def _band(region, rows: np.ndarray) -> _Band:
-    """The band of ``rows`` (bool (n,), the particles whose force is wanted); the hops grow one
-    after the other (STRAIN_HOPS, then to FORCE_HOPS, then to FORCE_HOPS + CONSTANT_HOPS: the same
-    sets as growing each from ``rows``)."""
-    lat = region.lattice
+def _band(region, rows: np.ndarray, graph: _Graph) -> _Band:
+    """The band of ``rows`` (bool (n,), the particles whose force is wanted; ``graph``: the joint's
+    entries); the hops grow one after the other (STRAIN_HOPS, then to FORCE_HOPS, then to
+    FORCE_HOPS + CONSTANT_HOPS: the same sets as growing each from ``rows``)."""
     nl = region.n_local
-    rows_all, cols_all, master = lat.rows(), lat.neighbours, _masters(region)
+    rows_all, cols_all, master = graph.rows, graph.cols, graph.master
     read = _expand(rows, rows_all, cols_all, master, STRAIN_HOPS)
     needed = _expand(read, rows_all, cols_all, master, FORCE_HOPS - STRAIN_HOPS)
     keep_rows = _expand(needed, rows_all, cols_all, master, CONSTANT_HOPS)
@@ -141,13 +182,12 @@ def _band(region, rows: np.ndarray) -> _Band:
     old = np.concatenate([local, ghosts])
     new = np.full(region.n_particles, -1, np.int64)
     new[old] = np.arange(old.size)
-    take = keep_rows[rows_all] & keep_rows[cols_all]
-    entries = np.flatnonzero(take)
+    take = np.flatnonzero(keep_rows[rows_all] & keep_rows[cols_all])
     # rows in the new order: sort the kept entries by their new row (stable: CSR order within a row)
-    order = np.argsort(new[rows_all[entries]], kind="stable")
-    entries = entries[order]
+    order = np.argsort(new[rows_all[take]], kind="stable")
+    entries = graph.entries(take)[order]
     indptr = np.zeros(old.size + 1, np.int64)
-    np.cumsum(np.bincount(new[rows_all[entries]], minlength=old.size), out=indptr[1:])
+    np.cumsum(np.bincount(new[rows_all[take]], minlength=old.size), out=indptr[1:])
     return _Band(old, n_read, local.size, ghosts, needed[old], entries, indptr, new)
 
 
@@ -200,6 +240,9 @@ def _sub_region(region, band: _Band, rock: bool):
     idle = np.zeros(old.size, bool)
     idle[band.n_read : band.n_local] = True
     r.drop_rows(idle)  # the far particles: constants only (their fits may not exist)
+    one_i, one_kappa, one_dx = r.one_sided  # and no one-sided terms (a stress without bonds to act on)
+    live = one_i < band.n_read
+    r.one_sided = (one_i[live], one_kappa[live], one_dx[live])
     r.n_owned = band.n_read
     return r
 
@@ -215,7 +258,7 @@ def _own_constants(region, band: _Band):
     mine = band.entries[keep[band.entries]]
     one_i, one_kappa, one_dx = region.one_sided
     at = band.new[one_i]
-    sel = np.flatnonzero((at >= 0) & (at < band.n_local))
+    sel = np.flatnonzero((at >= 0) & (at < band.n_read))  # the kept rows' (_sub_region)
     sel = sel[np.argsort(at[sel], kind="stable")]  # by sub row; within a row the CSR order
     return BondConstants(
         kn=region.kn[rock_entry[mine]],
@@ -255,7 +298,11 @@ def balance_shares(region, joints, ranks: Ranks = SERIAL) -> ShareBalance:
     n, nl = region.n_particles, region.n_local
     n_core = int(lat.n_core)
     master = _masters(region)
-    rows_all, cols_all = lat.rows(), lat.neighbours
+    longest = None
+    if not region.ghost_master.size:  # the longest bond: the reach of one hop across a plane (_graph)
+        from dlsm_plugin.lattice.kernels import longest_bond
+
+        longest = longest_bond(X, np.asarray(lat.indptr, np.int64), lat.neighbours)
     M, G = region.materials[0].p_modulus, region.materials[0].G
     pi, pj, pn = pairs.i, pairs.j, pairs.normal
     dxn = np.einsum("ij,ij->i", X[pj] - X[pi], pn)
@@ -292,21 +339,24 @@ def balance_shares(region, joints, ranks: Ranks = SERIAL) -> ShareBalance:
             continue
         nk, c = planes[k]
         s = X @ nk - c
+        graph = _graph(region, s, longest)
+        rows_all, cols_all = graph.rows, graph.cols
+        keep = region._keep if graph.ids is None else region._keep[graph.ids]
         # JS-4: particles whose state is not u* for this joint
         other = np.zeros(n, bool)
         other[master[pi[~on]]] = True
         other[master[pj[~on]]] = True
-        across = ((s[rows_all] >= 0) != (s[cols_all] >= 0)) & region._keep
+        across = ((s[rows_all] >= 0) != (s[cols_all] >= 0)) & keep
         bad = np.zeros(n, bool)
         bad[rows_all[across]] = True
         bad[master[cols_all[across]]] = True
         bad |= other
         if bad.any():  # (none: one persistent joint)
-            bad = _expand(bad, rows_all, cols_all, master, FORCE_HOPS)
+            bad = _expand(bad, rows_all, cols_all, graph.master, FORCE_HOPS)
         cut_k = np.zeros(n, bool)
         cut_k[master[pi[on]]] = True
         cut_k[master[pj[on]]] = True
-        rows = _expand(cut_k, rows_all, cols_all, master, LUMP_HOPS) & core  # this rank's rows
+        rows = _expand(cut_k, rows_all, cols_all, graph.master, LUMP_HOPS) & core  # this rank's rows
         t1 = np.cross(nk, np.eye(3)[np.argmin(np.abs(nk))])
         t1 /= np.linalg.norm(t1)
         t2 = np.cross(nk, t1)
@@ -318,7 +368,7 @@ def balance_shares(region, joints, ranks: Ranks = SERIAL) -> ShareBalance:
         # at a time (each holds the particles within 7 hops of the rows: a band some 17 layers deep)
         fv = [np.zeros(n) for _ in cases]
         # (a rank may own none of this joint's rows)
-        for band in [_band(region, rows)] if rows.any() else []:
+        for band in [_band(region, rows, graph)] if rows.any() else []:
             for rock in (True, False):
                 sub, old = _sub_region(region, band, rock=rock), band.old
                 for f, (_, v, modulus, comp) in zip(fv, cases):

@@ -180,6 +180,26 @@ def half_square_row_sums(positions, indptr, neighbours) -> np.ndarray:
 
 
 @njit(**_OPT)
+def _longest_row_bonds(positions, indptr, neighbours, out, lo, hi):  # pragma: no cover - compiled
+    for i in range(lo, hi):
+        m = 0.0
+        for e in range(indptr[i], indptr[i + 1]):
+            j = neighbours[e]
+            d0 = positions[j, 0] - positions[i, 0]
+            d1 = positions[j, 1] - positions[i, 1]
+            d2 = positions[j, 2] - positions[i, 2]
+            m = max(m, d0 * d0 + d1 * d1 + d2 * d2)
+        out[i] = m
+
+
+def longest_bond(positions, indptr, neighbours) -> float:
+    """The longest bond |x_j - x_i| of a CSR lattice (0 without bonds), row by row (threads)."""
+    out = np.zeros(indptr.shape[0] - 1)
+    workers.run_items(_longest_row_bonds, out.shape[0], positions, indptr, neighbours, out)
+    return float(np.sqrt(out.max())) if out.size else 0.0
+
+
+@njit(**_OPT)
 def _fit_determinants(positions, indptr, neighbours, out, lo, hi):  # pragma: no cover - compiled
     A = np.zeros((1, 3, 3))
     for i in range(lo, hi):
@@ -471,6 +491,7 @@ __all__ = [
     "half_square_row_sums",
     "index_bounds",
     "kept_int32",
+    "longest_bond",
     "morton_key_loop",
     "neighbour_table",
     "offset_codes",
