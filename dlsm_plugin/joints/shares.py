@@ -254,15 +254,15 @@ def _own_constants(region, band: _Band):
     from dlsm_plugin.bonds.law import BondConstants
 
     keep = region._keep
-    rock_entry = np.cumsum(keep) - 1  # lattice entry -> the region's rock entry
     mine = band.entries[keep[band.entries]]
+    rock = mine - np.searchsorted(np.flatnonzero(~keep), mine)  # its rock entry: less the cut ones before it
     one_i, one_kappa, one_dx = region.one_sided
     at = band.new[one_i]
     sel = np.flatnonzero((at >= 0) & (at < band.n_read))  # the kept rows' (_sub_region)
     sel = sel[np.argsort(at[sel], kind="stable")]  # by sub row; within a row the CSR order
     return BondConstants(
-        kn=region.kn[rock_entry[mine]],
-        ks=region.ks[rock_entry[mine]],
+        kn=region.kn[rock],
+        ks=region.ks[rock],
         vol=region.vol_stiffness[band.old],
         paper=region.paper_particle[band.old],
         one_i=at[sel],
