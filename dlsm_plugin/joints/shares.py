@@ -161,6 +161,7 @@ class _Band:
     n_local: int  # the sub particles with rows of their own (the rest are periodic images)
     ghosts: np.ndarray  # region indices of the images among them
     needed: np.ndarray  # (m,) bool: within FORCE_HOPS of the rows (the constants the kept rows read)
+    rows: np.ndarray  # (m,) bool: the rows (whose forces are the whole model's)
     entries: np.ndarray  # lattice CSR entries between band particles, in the sub's row order
     indptr: np.ndarray  # (m + 1,) the sub-lattice's row pointers
     new: np.ndarray  # (n,) sub index of each region particle (-1: outside)
@@ -188,7 +189,7 @@ def _band(region, rows: np.ndarray, graph: _Graph) -> _Band:
     entries = graph.entries(take)[order]
     indptr = np.zeros(old.size + 1, np.int64)
     np.cumsum(np.bincount(new[rows_all[take]], minlength=old.size), out=indptr[1:])
-    return _Band(old, n_read, local.size, ghosts, needed[old], entries, indptr, new)
+    return _Band(old, n_read, local.size, ghosts, needed[old], rows[old], entries, indptr, new)
 
 
 def _sub_region(region, band: _Band, rock: bool):

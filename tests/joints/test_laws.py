@@ -189,3 +189,59 @@ def test_summary_reports_how_the_joint_area_is_shared():
         assert out["joint_shares"] == shares
         if shares == "balanced":
             assert out["joint_shares_solved"] > 0 and out["joint_shares_kept"] == 0, out
+
+
+def _derived_sub_region(made, region, band, rock):
+    """(joints.shares' sub-region of ``band``, ``made`` by it, and the same sub-lattice's model as
+    shares made it before it reused constants: its own formulation, every star certified, every
+    one-sided term kept)."""
+    r = made(region, band, rock)  # the sub-lattice, rows and held dofs
+    full = type(region)(
+        r.lattice, r.material_of, region.materials, rock_mask=r._rock_mask, shear=region.shear,
+        defer_formulation=True, bond_law=region.law,
+    )  # fmt: skip
+    full.alpha, full.fixed = region.alpha, r.fixed.copy()
+    full.update_formulation()
+    idle = np.zeros(band.old.size, bool)
+    idle[band.n_read : band.n_local] = True
+    full.drop_rows(idle)
+    full.n_owned = band.n_read
+    return r, full
+
+
+@pytest.mark.parametrize("sides", ["periodic", "roller"])
+def test_share_sub_regions_are_the_sub_lattices_model(sides, monkeypatch):
+    # balance_shares' rock sub-region takes the region's own constants and its intact one certifies
+    # only the stars within FORCE_HOPS of the rows (joints/shares.py): the forces at the rows must be
+    # those of the sub-lattice's own formulation to the bit (the same kernels on the same rows,
+    # constants and order; further out they may differ: the particles beyond STRAIN_HOPS have no
+    # rows, and those that read them see their stress, NaN without a fit, not needed). A lattice
+    # rotated 30 deg: the cut particles' stars are certified one by one; roller sides hold dofs
+    # (they certify stars beside them) and read only the entries near the plane (no images).
+    from dlsm_plugin.joints import shares
+    from dlsm_plugin.validation import cases
+
+    data, info = cases.jointed_scene(400e9, lr=1 / 100, rotation_deg=30)
+    data["solver"] = {"joint_shares": "balanced"}
+    if sides == "roller":
+        data["domain"]["box"][1][0] = 20 * info["d"]
+        data["boundaries"].update({"xmin": "roller", "xmax": "roller"})
+        for p in data["probes"]:
+            p["point"][0] = 10 * info["d"]
+    seen = []
+    made = shares._sub_region
+
+    def checked(region, band, rock):
+        r, full = _derived_sub_region(made, region, band, rock)
+        u = np.random.default_rng(len(seen)).standard_normal((band.old.size, 3)) * 1e-6
+        f, g = np.zeros_like(u), np.zeros_like(u)
+        r.internal_force(u.ravel(), f.ravel())
+        full.internal_force(u.ravel(), g.ravel())
+        assert np.all(np.isfinite(f[band.rows])) and band.rows.any()
+        np.testing.assert_array_equal(f[band.rows], g[band.rows])
+        seen.append(rock)
+        return r
+
+    monkeypatch.setattr(shares, "_sub_region", checked)
+    region = build_region(parse_scene(data))
+    assert sorted(seen) == [False, True] and region.share_balance.bonds > 0
