@@ -14,9 +14,10 @@ docs/theory.md "Per-particle shares"):
 - JS-2, the residual: e_i = (f_rock(u*) - f_intact(u_lin)) . v / sigma + sum_b s_ib A_b at the
   particles near the joint, from the model's own force operator on a small sub-lattice around
   the cut bonds, with and without them (so faces, where even the intact model is not in
-  equilibrium under a uniform strain, cancel out). A particle without cut bonds (whose force
-  changed through its neighbours' strain fits) hands its residual to its cut neighbours on its
-  side, in equal parts: the net force on each side is kept.
+  equilibrium under a uniform strain, cancel out; the sub-lattice with the cut bonds takes the
+  region's own constants, the intact one certifies only the stars its kept rows read). A
+  particle without cut bonds (whose force changed through its neighbours' strain fits) hands its
+  residual to its cut neighbours on its side, in equal parts: the net force on each side is kept.
 - JS-3, the shares: sum_b s_ib A_b = sum_b s_ib A0_b - e_i at every particle with cut bonds
   (s_ib = +1 on the - side, -1 on the + side), the bipartite system particles - cut bonds, solved
   for A_b = A0_b exp((B^T lam)_b) (positive, the least change from A0 to first order) by Newton
@@ -83,16 +84,58 @@ def _pack(ijk: np.ndarray) -> np.ndarray:
     return (g[:, 0] << 42) | (g[:, 1] << 21) | g[:, 2]
 
 
-def _expand(mask: np.ndarray, rows: np.ndarray, cols: np.ndarray, master: np.ndarray, hops: int) -> np.ndarray:
-    """``mask`` grown by ``hops`` bonds (through periodic images: an image and its master go together)."""
+def _expand(mask: np.ndarray, rows: np.ndarray, cols: np.ndarray, master: np.ndarray | None, hops: int) -> np.ndarray:
+    """``mask`` grown by ``hops`` bonds (through periodic images: an image and its master go
+    together; ``master`` None: there are none)."""
     m = mask.copy()
     for _ in range(hops):
         hit = m[rows] | m[cols]
         m[rows[hit]] = True
         m[cols[hit]] = True
-        m[master] |= m
-        m |= m[master]
+        if master is not None:
+            m[master] |= m
+            m |= m[master]
     return m
+
+
+@dataclass
+class _Graph:
+    """The lattice CSR entries a joint's stage reads: their rows and columns (particles) and
+    ``ids``, their lattice entries (ascending: CSR order; None: every entry)."""
+
+    rows: np.ndarray
+    cols: np.ndarray
+    ids: np.ndarray | None
+    master: np.ndarray | None  # for _expand (None: no periodic images)
+
+    def entries(self, at: np.ndarray) -> np.ndarray:
+        """The lattice entries of this graph's entries ``at`` (indices)."""
+        return at if self.ids is None else self.ids[at]
+
+
+#: the slab of a joint's graph (:func:`_graph`), in longest bonds from the plane: the particles
+#: balance_shares reads lie within 2 of it (the rows), their band FORCE_HOPS + CONSTANT_HOPS more
+REACH = 2 + FORCE_HOPS + CONSTANT_HOPS + 1
+
+
+def _graph(region, s: np.ndarray, longest: float | None) -> _Graph:
+    """The entries between particles within REACH longest bonds of a joint's plane (``s``: the
+    signed distance of each particle): a bond changes s by at most its length, so every path of
+    the hops balance_shares grows from the cut particles (within one bond of the plane) stays
+    among them, and so does every entry it reads; all entries where there are periodic images
+    (an image's master may lie anywhere: ``longest`` None)."""
+    lat = region.lattice
+    if longest is None:
+        return _Graph(lat.rows(), lat.neighbours, None, _masters(region))
+    near = np.abs(s) <= REACH * longest
+    ip = np.asarray(lat.indptr, np.int64)
+    p = np.flatnonzero(near[: region.n_local])
+    counts = ip[p + 1] - ip[p]
+    ids = np.repeat(ip[p] - np.cumsum(counts) + counts, counts) + np.arange(int(counts.sum()))
+    rows = np.repeat(p, counts)
+    ok = near[lat.neighbours[ids]]
+    ids, rows = ids[ok], rows[ok]
+    return _Graph(rows, lat.neighbours[ids], ids, None)
 
 
 def _masters(region) -> np.ndarray:
@@ -104,21 +147,31 @@ def _masters(region) -> np.ndarray:
     return out
 
 
-def _sub_region(region, rows: np.ndarray, rock: bool):
-    """The region's model on the particles within FORCE_HOPS + CONSTANT_HOPS bonds of ``rows``
-    (bool (n,), the particles whose force is wanted): rock bonds only (``rock``: without the cut
-    bonds; else every lattice bond, the intact model), the held dofs, alpha and formulation of the
-    whole. As on an MPI rank's margin (parallel.partition), the constants are made on the whole
-    sub-lattice and then only the particles within STRAIN_HOPS of ``rows`` keep their bond rows (their
-    strains are what the rows' forces read): the forces at ``rows`` are the whole model's, whatever
-    lies further out. Returns (sub-region, old index of each sub particle; the kept rows first)."""
-    from dlsm_plugin.lattice.cubic import Lattice
+@dataclass
+class _Band:
+    """The particles within FORCE_HOPS + CONSTANT_HOPS bonds of a joint's rows and the lattice
+    entries among them: the sub-lattice of both sub-regions (:func:`_sub_region`), made once."""
 
-    lat = region.lattice
+    old: np.ndarray  # (m,) region index of each sub particle: the read rows, the other local ones, ghosts
+    n_read: int  # the particles within STRAIN_HOPS of the rows (their rows are kept)
+    n_local: int  # the sub particles with rows of their own (the rest are periodic images)
+    ghosts: np.ndarray  # region indices of the images among them
+    needed: np.ndarray  # (m,) bool: within FORCE_HOPS of the rows (the constants the kept rows read)
+    rows: np.ndarray  # (m,) bool: the rows (whose forces are the whole model's)
+    entries: np.ndarray  # lattice CSR entries between band particles, in the sub's row order
+    indptr: np.ndarray  # (m + 1,) the sub-lattice's row pointers
+    new: np.ndarray  # (n,) sub index of each region particle (-1: outside)
+
+
+def _band(region, rows: np.ndarray, graph: _Graph) -> _Band:
+    """The band of ``rows`` (bool (n,), the particles whose force is wanted; ``graph``: the joint's
+    entries); the hops grow one after the other (STRAIN_HOPS, then to FORCE_HOPS, then to
+    FORCE_HOPS + CONSTANT_HOPS: the same sets as growing each from ``rows``)."""
     nl = region.n_local
-    rows_all, cols_all, master = lat.rows(), lat.neighbours, _masters(region)
+    rows_all, cols_all, master = graph.rows, graph.cols, graph.master
     read = _expand(rows, rows_all, cols_all, master, STRAIN_HOPS)
-    keep_rows = _expand(rows, rows_all, cols_all, master, FORCE_HOPS + CONSTANT_HOPS)
+    needed = _expand(read, rows_all, cols_all, master, FORCE_HOPS - STRAIN_HOPS)
+    keep_rows = _expand(needed, rows_all, cols_all, master, CONSTANT_HOPS)
     local = np.flatnonzero(keep_rows[:nl])
     local = np.concatenate([local[read[local]], local[~read[local]]])
     n_read = int(np.count_nonzero(read[local]))
@@ -126,26 +179,47 @@ def _sub_region(region, rows: np.ndarray, rock: bool):
     old = np.concatenate([local, ghosts])
     new = np.full(region.n_particles, -1, np.int64)
     new[old] = np.arange(old.size)
-    take = keep_rows[rows_all] & keep_rows[cols_all]
-    entries = np.flatnonzero(take)
+    take = np.flatnonzero(keep_rows[rows_all] & keep_rows[cols_all])
     # rows in the new order: sort the kept entries by their new row (stable: CSR order within a row)
-    order = np.argsort(new[rows_all[entries]], kind="stable")
-    entries = entries[order]
+    order = np.argsort(new[rows_all[take]], kind="stable")
+    entries = graph.entries(take)[order]
     indptr = np.zeros(old.size + 1, np.int64)
-    np.cumsum(np.bincount(new[rows_all[entries]], minlength=old.size), out=indptr[1:])
+    np.cumsum(np.bincount(new[rows_all[take]], minlength=old.size), out=indptr[1:])
+    return _Band(old, n_read, local.size, ghosts, needed[old], rows[old], entries, indptr, new)
+
+
+def _sub_region(region, band: _Band, rock: bool):
+    """The region's model on the particles of ``band`` (within FORCE_HOPS + CONSTANT_HOPS bonds of
+    the rows whose force is wanted): rock bonds only (``rock``: without the cut bonds; else every
+    lattice bond, the intact model), the held dofs, alpha and formulation of the whole. As on an MPI
+    rank's margin (parallel.partition), only the particles within STRAIN_HOPS of the rows keep their
+    bond rows (their strains are what the rows' forces read), and those rows' constants are the whole
+    model's: the forces at the rows are the whole model's, whatever lies further out.
+
+    The constants: the rock sub-region takes the region's own (its kept rows' bonds and particles
+    are the region's, and the region's constants are those of the whole model); the intact one makes
+    them on the sub-lattice, certifying (hybrid) only the stars of the particles within FORCE_HOPS
+    of the rows, whose constants the kept rows read (:func:`_band`'s ``needed``; the constants of a
+    particle depend on the CONSTANT_HOPS around it, all in the band). Returns the sub-region."""
+    from dlsm_plugin.lattice.cubic import Lattice
+
+    lat = region.lattice
+    nl = region.n_local
+    old, entries, new, ghosts = band.old, band.entries, band.new, band.ghosts
+    cols_all = lat.neighbours
     sub = Lattice(
         positions=np.ascontiguousarray(lat.positions[old]),
         volume=lat.volume[old],
         grid_index=lat.grid_index[old],
-        indptr=indptr,
+        indptr=band.indptr,
         neighbours=new[cols_all[entries]],
         bond_weight=lat.bond_weight[entries],
         diameter=lat.diameter,
         rotation=lat.rotation,
         global_id=np.arange(old.size, dtype=np.int64),
-        n_owned=local.size,
+        n_owned=band.n_local,
         ghost_master=new[region.ghost_master[ghosts - nl]] if ghosts.size else np.zeros(0, np.int64),
-        n_core=n_read,
+        n_core=band.n_read,
     )
     keep = region._keep[entries] if rock else None
     r = type(region)(  # the region's own class (joints sit below regions: no import)
@@ -153,14 +227,45 @@ def _sub_region(region, rows: np.ndarray, rock: bool):
         defer_formulation=True, bond_law=region.law,
     )  # fmt: skip
     r.alpha = region.alpha
+    local = old[: band.n_local]
     dofs = (3 * local[:, None] + np.arange(3)).ravel()
     r.fixed[: 3 * local.size] = region.fixed[dofs]
-    r.update_formulation()
+    if rock:
+        r._set_constants(_own_constants(region, band), r.fixed)
+    else:
+        r.update_formulation(needed=band.needed)
     idle = np.zeros(old.size, bool)
-    idle[n_read : local.size] = True
+    idle[band.n_read : band.n_local] = True
     r.drop_rows(idle)  # the far particles: constants only (their fits may not exist)
-    r.n_owned = n_read
-    return r, old
+    one_i, one_kappa, one_dx = r.one_sided  # and no one-sided terms (a stress without bonds to act on)
+    live = one_i < band.n_read
+    r.one_sided = (one_i[live], one_kappa[live], one_dx[live])
+    r.n_owned = band.n_read
+    return r
+
+
+def _own_constants(region, band: _Band):
+    """The region's constants on the rock sub-region of ``band`` (its rock entries in the sub's
+    order, its particles' volumetric stiffness and formulation, the one-sided terms of the band's
+    rows in the sub's row order: what the sub-lattice's own formulation makes for its kept rows)."""
+    from dlsm_plugin.bonds.law import BondConstants
+
+    keep = region._keep
+    mine = band.entries[keep[band.entries]]
+    rock = mine - np.searchsorted(np.flatnonzero(~keep), mine)  # its rock entry: less the cut ones before it
+    one_i, one_kappa, one_dx = region.one_sided
+    at = band.new[one_i]
+    sel = np.flatnonzero((at >= 0) & (at < band.n_read))  # the kept rows' (_sub_region)
+    sel = sel[np.argsort(at[sel], kind="stable")]  # by sub row; within a row the CSR order
+    return BondConstants(
+        kn=region.kn[rock],
+        ks=region.ks[rock],
+        vol=region.vol_stiffness[band.old],
+        paper=region.paper_particle[band.old],
+        one_i=at[sel],
+        one_kappa=one_kappa[sel],
+        one_dx=one_dx[sel],
+    )
 
 
 def _force(r, u: np.ndarray) -> np.ndarray:
@@ -190,7 +295,11 @@ def balance_shares(region, joints, ranks: Ranks = SERIAL) -> ShareBalance:
     n, nl = region.n_particles, region.n_local
     n_core = int(lat.n_core)
     master = _masters(region)
-    rows_all, cols_all = lat.rows(), lat.neighbours
+    longest = None
+    if not region.ghost_master.size:  # the longest bond: the reach of one hop across a plane (_graph)
+        from dlsm_plugin.lattice.kernels import longest_bond
+
+        longest = longest_bond(X, np.asarray(lat.indptr, np.int64), lat.neighbours)
     M, G = region.materials[0].p_modulus, region.materials[0].G
     pi, pj, pn = pairs.i, pairs.j, pairs.normal
     dxn = np.einsum("ij,ij->i", X[pj] - X[pi], pn)
@@ -227,19 +336,24 @@ def balance_shares(region, joints, ranks: Ranks = SERIAL) -> ShareBalance:
             continue
         nk, c = planes[k]
         s = X @ nk - c
+        graph = _graph(region, s, longest)
+        rows_all, cols_all = graph.rows, graph.cols
+        keep = region._keep if graph.ids is None else region._keep[graph.ids]
         # JS-4: particles whose state is not u* for this joint
         other = np.zeros(n, bool)
         other[master[pi[~on]]] = True
         other[master[pj[~on]]] = True
-        across = ((s[rows_all] >= 0) != (s[cols_all] >= 0)) & region._keep
+        across = ((s[rows_all] >= 0) != (s[cols_all] >= 0)) & keep
         bad = np.zeros(n, bool)
         bad[rows_all[across]] = True
         bad[master[cols_all[across]]] = True
-        bad = _expand(bad | other, rows_all, cols_all, master, FORCE_HOPS)
+        bad |= other
+        if bad.any():  # (none: one persistent joint)
+            bad = _expand(bad, rows_all, cols_all, graph.master, FORCE_HOPS)
         cut_k = np.zeros(n, bool)
         cut_k[master[pi[on]]] = True
         cut_k[master[pj[on]]] = True
-        rows = _expand(cut_k, rows_all, cols_all, master, LUMP_HOPS) & core  # this rank's rows
+        rows = _expand(cut_k, rows_all, cols_all, graph.master, LUMP_HOPS) & core  # this rank's rows
         t1 = np.cross(nk, np.eye(3)[np.argmin(np.abs(nk))])
         t1 /= np.linalg.norm(t1)
         t2 = np.cross(nk, t1)
@@ -250,14 +364,16 @@ def balance_shares(region, joints, ranks: Ranks = SERIAL) -> ShareBalance:
         # JS-2's forces, f_rock(u*) - f_intact(u_lin) along v at this rank's rows; one sub-region
         # at a time (each holds the particles within 7 hops of the rows: a band some 17 layers deep)
         fv = [np.zeros(n) for _ in cases]
-        for rock in (True, False) if rows.any() else ():  # (a rank may own none of this joint's rows)
-            sub, old = _sub_region(region, rows, rock=rock)
-            for f, (_, v, modulus, comp) in zip(fv, cases):
-                u = ((X[old] @ nk) / modulus)[:, None] * v[None, :]
-                if rock:
-                    u = u + comp * (s[old] >= 0)[:, None] * v[None, :]
-                f[old] += (1.0 if rock else -1.0) * (_force(sub, u) @ v)
-            del sub
+        # (a rank may own none of this joint's rows)
+        for band in [_band(region, rows, graph)] if rows.any() else []:
+            for rock in (True, False):
+                sub, old = _sub_region(region, band, rock=rock), band.old
+                for f, (_, v, modulus, comp) in zip(fv, cases):
+                    u = ((X[old] @ nk) / modulus)[:, None] * v[None, :]
+                    if rock:
+                        u = u + comp * (s[old] >= 0)[:, None] * v[None, :]
+                    f[old] += (1.0 if rock else -1.0) * (_force(sub, u) @ v)
+                del sub
         targets: dict[str, list] = {}
         A0: dict[str, np.ndarray] = {}
         fx = region.fixed.reshape(-1, 3)
