@@ -33,6 +33,17 @@ def _mpi(n: int, *args: str, timeout: float = 300) -> subprocess.CompletedProces
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=ROOT)
 
 
+def _dlsm_one_and_two_ranks(scene: Path, one: Path, two: Path) -> None:
+    """``dlsm run scene`` on one rank into ``one`` and under ``mpiexec -n 2`` into ``two``; both succeed."""
+    dlsm = str(Path(sys.executable).parent / "dlsm")
+    run = [dlsm, "run", str(scene), "--quiet", "--out"]
+    assert subprocess.run([*run, str(one)], cwd=ROOT, timeout=300).returncode == 0
+    proc = subprocess.run(
+        [str(MPIEXEC), "-n", "2", *run, str(two)], capture_output=True, text=True, timeout=300, cwd=ROOT
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+
+
 def _one_rank(scene_path: Path, dt: float | None = None):
     scene = load_scene(scene_path)
     if dt is not None:
@@ -176,16 +187,8 @@ def test_dlsm_run_under_mpiexec_writes_once(tmp_path):
     scene = tmp_path / "block.toml"
     text = (HERE / "jointed_block.toml").read_text()
     scene.write_text(text + '\n[output]\nfields_every = 100\nfields = ["displacement", "velocity"]\n')
-    dlsm = str(Path(sys.executable).parent / "dlsm")
     one, two = tmp_path / "one", tmp_path / "two"
-    assert subprocess.run([dlsm, "run", str(scene), "--out", str(one), "--quiet"], cwd=ROOT).returncode == 0
-    proc = subprocess.run(
-        [str(MPIEXEC), "-n", "2", dlsm, "run", str(scene), "--out", str(two), "--quiet"],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    _dlsm_one_and_two_ranks(scene, one, two)
     s1, s2 = (json.loads((p / "summary.json").read_text()) for p in (one, two))
     assert s2["ranks"] == 2 and sum(s2["particles_per_rank"]) == s2["n_particles"] == s1["n_particles"]
     with h5py.File(one / "probes.h5") as a, h5py.File(two / "probes.h5") as b:

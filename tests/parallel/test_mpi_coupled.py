@@ -17,7 +17,6 @@ tests give one.
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -27,7 +26,7 @@ import pytest
 
 from dlsm_plugin.scene.parse import load_scene
 from dlsm_plugin.solver.simulation import Simulation
-from tests.parallel.test_mpi import HERE, MPIEXEC, RTOL, _compare, _mpi
+from tests.parallel.test_mpi import HERE, MPIEXEC, RTOL, _compare, _dlsm_one_and_two_ranks, _mpi
 
 pytestmark = [
     pytest.mark.skipif(not MPIEXEC.exists(), reason=f"no mpiexec beside {sys.executable} (the mpich wheel)"),
@@ -125,16 +124,8 @@ def test_dlsm_run_coupled_under_mpiexec_writes_both_regions_once(tmp_path):
     text = (HERE / "coupled_block.toml").read_text().replace("safety = 0.8", f"dt = {DT['coupled_block.toml']!r}")
     fields = '["displacement", "velocity", "joint_closure"]'
     scene.write_text(text + f"\n[output]\nfields_every = 30\nfields = {fields}\n")
-    dlsm = str(Path(sys.executable).parent / "dlsm")
     one, two = tmp_path / "one", tmp_path / "two"
-    assert subprocess.run([dlsm, "run", str(scene), "--out", str(one), "--quiet"], timeout=300).returncode == 0
-    proc = subprocess.run(
-        [str(MPIEXEC), "-n", "2", dlsm, "run", str(scene), "--out", str(two), "--quiet"],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    _dlsm_one_and_two_ranks(scene, one, two)
     s2 = json.loads((two / "summary.json").read_text())
     assert s2["ranks"] == 2 and s2["fields"] == {"particles": "fields.xdmf", "fem": "fem_fields.xdmf"}
     assert (one / "joints.vtu").is_file() and (two / "joints.vtu").is_file()
