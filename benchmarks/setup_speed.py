@@ -230,13 +230,22 @@ def print_memory(r: dict, label: str = "") -> None:
     print(f"  above the process before the build {above / 1e9:.3f} GB = {above / n / 1000:.3f} kB per particle")
 
 
+def checkout_env(tree: str) -> dict:
+    """The environment of a fresh process that imports ``tree``'s dlsm_plugin; a path without one
+    is refused (PYTHONPATH would fall back to the installed package, comparing it with itself)."""
+    path = Path(tree).resolve()
+    if not (path / "dlsm_plugin" / "__init__.py").is_file():
+        raise SystemExit(f"{tree}: not a checkout (no dlsm_plugin/__init__.py there)")
+    return dict(os.environ, PYTHONPATH=str(path))
+
+
 def compare(trees: list[str], argv: list[str], repeat: int, mem: bool) -> dict:
     """This script's measurement (``--json``, one build) per tree in fresh processes, alternating."""
     out: dict = {t: [] for t in trees}
     script = str(Path(__file__).resolve())
     for _ in range(repeat):
         for t in trees:
-            env = dict(os.environ, PYTHONPATH=str(Path(t).resolve()))
+            env = checkout_env(t)
             cmd = [sys.executable, script, *argv, "--repeat", "1", "--json"] + (["--memory"] if mem else [])
             p = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
             out[t].append(json.loads(p.stdout.strip().splitlines()[-1]) | {"load": os.getloadavg()[0]})

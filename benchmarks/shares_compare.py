@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import subprocess
 import sys
 import tempfile
@@ -26,6 +25,8 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from setup_speed import checkout_env  # noqa: E402  (the script beside this one)
 
 
 def _toml(path: str, diameter: float | None = None):
@@ -111,7 +112,7 @@ def compare(trees: list[str], names: list[str], repeat: int) -> int:
             for k in range(repeat):
                 for ti, tree in enumerate(trees):
                     out = f"{tmp}/{name}_{ti}_{k}.npz"
-                    env = dict(os.environ, PYTHONPATH=str(Path(tree).resolve()))
+                    env = checkout_env(tree)
                     cmd = [sys.executable, script, "--one", name, "--out", out]
                     proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
                     if proc.returncode:

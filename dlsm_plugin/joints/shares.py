@@ -364,8 +364,8 @@ def balance_shares(region, joints, ranks: Ranks = SERIAL) -> ShareBalance:
         # JS-2's forces, f_rock(u*) - f_intact(u_lin) along v at this rank's rows; one sub-region
         # at a time (each holds the particles within 7 hops of the rows: a band some 17 layers deep)
         fv = [np.zeros(n) for _ in cases]
-        # (a rank may own none of this joint's rows)
-        for band in [_band(region, rows, graph)] if rows.any() else []:
+        if rows.any():  # (a rank may own none of this joint's rows)
+            band = _band(region, rows, graph)
             for rock in (True, False):
                 sub, old = _sub_region(region, band, rock=rock), band.old
                 for f, (_, v, modulus, comp) in zip(fv, cases):
