@@ -86,8 +86,9 @@ JOINT_BUILD_BYTES = 4 * 2**20  # with joints: the certificates' and the plan's w
 JOINT_PARTICLE_BYTES = 144  # with joints, per particle: the lattice's int64 neighbours
 JOINT_AREA_BYTES = 2_000  # per d^2 of joint area: the particles beside a joint (cut bonds, shares, plan)
 #: per d^2 of the largest joint's area: joints.shares' sub-region (one at a time: the band of some 17
-#: layers within 7 hops of the joint, its constants and plan)
-SHARES_AREA_BYTES = 32_000
+#: layers within 7 hops of the joint, its constants and plan); measured 18.4 kB above the build's
+#: peak with area shares (a 59^3 box rotated 45 deg, three joints: tests/solver/test_memory.py)
+SHARES_AREA_BYTES = 22_000
 RECORD_BYTES = 16  # per probe record: t and its copy in the result
 PROBE_RECORD_BYTES = 96  # per probe and record: u, v (3 each) and stress (6), float64
 FIELD_BASE_BYTES = 60  # per particle: u, v copies of a snapshot step, the mesh arrays

@@ -141,21 +141,21 @@ def status(key):
     with open("/proc/self/status") as f:
         return next(int(line.split()[1]) * 1024 for line in f if line.startswith(key))
 
-def scene(n, rotation=0.0, joints=0):
+def scene(n, rotation=0.0, joints=0, shares="area"):
     L = (n - 1) * 1e-3
     s = {"material": {"density": 2700.0, "youngs_modulus": 50e9, "poisson_ratio": 0.2987},
          "lattice": {"diameter": 1e-3, "rotation_deg": rotation}, "domain": {"box": [[0, 0, 0], [L] * 3], "reduce": False},
-         "solver": {"path": "csr"}, "time": {"duration": 1e-6}}
+         "solver": {"path": "csr", "joint_shares": shares}, "time": {"duration": 1e-6}}
     if joints:  # parallel joints across the box, off the lattice planes
         s["joints"] = [{"point": [L / 2, L * (k + 1) / (joints + 1) + 0.37e-3, L / 2], "normal": [0.1, 1.0, 0.05],
                         "kn": 1e12, "ks": 5e11} for k in range(joints)]
     return parse_scene(s)
 
-rotation, joints = float(sys.argv[2]), int(sys.argv[3])
+rotation, joints, shares = float(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
 CentralDifference(build_region(scene(8)), 1e-9).compute_force()  # compile, warm the allocator
 if joints:
-    CentralDifference(build_region(scene(12, rotation, joints)), 1e-9).compute_force()
-sc = scene(int(sys.argv[1]), rotation, joints)
+    CentralDifference(build_region(scene(12, rotation, joints, shares)), 1e-9).compute_force()
+sc = scene(int(sys.argv[1]), rotation, joints, shares)
 before = status("VmRSS:")
 with open("/proc/self/clear_refs", "w") as f:
     f.write("5")  # VmHWM from here
@@ -167,11 +167,12 @@ print(json.dumps({"peak": status("VmHWM:") - before, "estimate": est["total"], "
 """
 
 
-@pytest.mark.parametrize("rotation,joints", [(0.0, 0), (45.0, 3)])
-def test_memory_estimate_is_just_above_the_measured_peak_of_a_build(rotation, joints):
+@pytest.mark.parametrize("rotation,joints,shares", [(0.0, 0, "area"), (45.0, 3, "area"), (45.0, 3, "balanced")])
+def test_memory_estimate_is_just_above_the_measured_peak_of_a_build(rotation, joints, shares):
     # a 59^3 box on the csr path (2.05e5 particles) in a fresh process: its peak resident set
     # above the process before the build, against the estimate from the scene. The 2e5-1e6 boxes
-    # of the module docstring peak at 0.89-0.91 of it, the rotated box with three joints at 0.88;
+    # of the module docstring peak at 0.89-0.91 of it, the rotated box with three joints at 0.88,
+    # with balanced joint shares (joints/shares.py: its sub-regions, one at a time) at 0.87;
     # the allocator's reuse of the warm-up's memory moves a 2e5 box's figure by a few MB (~2 %),
     # hence the lower bound 0.85
     import json
@@ -182,7 +183,7 @@ def test_memory_estimate_is_just_above_the_measured_peak_of_a_build(rotation, jo
     if not os.access("/proc/self/clear_refs", os.W_OK):
         pytest.skip("needs /proc/self/clear_refs to reset the peak resident set")
     env = dict(os.environ, PYTHONPATH=str(TESTS.parent))
-    args = ["59", str(rotation), str(joints)]
+    args = ["59", str(rotation), str(joints), shares]
     p = subprocess.run([sys.executable, "-c", PEAK_SCRIPT, *args], env=env, capture_output=True, text=True, check=True)
     r = json.loads(p.stdout.strip().splitlines()[-1])
     assert r["n"] == 59**3 if rotation == 0.0 else r["n"] == pytest.approx(59**3, rel=0.05)
