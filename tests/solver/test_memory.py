@@ -172,7 +172,7 @@ def test_memory_estimate_is_just_above_the_measured_peak_of_a_build(rotation, jo
     # a 59^3 box on the csr path (2.05e5 particles) in a fresh process: its peak resident set
     # above the process before the build, against the estimate from the scene. The 2e5-1e6 boxes
     # of the module docstring peak at 0.89-0.91 of it, the rotated box with three joints at 0.88,
-    # with balanced joint shares (joints/shares.py: its sub-regions, one at a time) at 0.87;
+    # with balanced joint shares (joints/shares.py: its sub-regions, one at a time) at 0.88;
     # the allocator's reuse of the warm-up's memory moves a 2e5 box's figure by a few MB (~2 %),
     # hence the lower bound 0.85
     import json
