@@ -3,7 +3,7 @@
 :func:`dlsm_plugin.joints.cut.cut_bonds` gives cut bond b the share A_b = A w_b / sum(w_b) of its
 joint's area (docs/theory.md "Joints", step 3): right on average, but on a rotated lattice the
 particles beside the joint then carry forces that differ from those of the rock bonds they lost,
-which adds 0.3-0.5 d/M of compliance. :func:`balance_shares` corrects the shares (JS-1 ... JS-4,
+which adds 0.3-0.5 d/M of compliance. :func:`balance_shares` corrects the shares (JS-1 ... JS-5,
 docs/theory.md "Per-particle shares"):
 
 - JS-1, the state: u* = (sigma/M)(x.n) v + (sigma/kn) H(s) v for v = n (uniaxial strain, normal
@@ -21,10 +21,18 @@ docs/theory.md "Per-particle shares"):
 - JS-3, the shares: sum_b s_ib A_b = sum_b s_ib A0_b - e_i at every particle with cut bonds
   (s_ib = +1 on the - side, -1 on the + side), the bipartite system particles - cut bonds, solved
   for A_b = A0_b exp((B^T lam)_b) (positive, the least change from A0 to first order) by Newton
-  steps on the weighted graph Laplacian B diag(A) B^T (one node pinned per connected part).
+  steps with a line search on a convex function whose stationary point this is.
+- JS-3b, where no positive shares balance every particle: the shares A_b >= FLOOR A0_b closest
+  to a balance (bounded least squares, pulled weakly towards A0); the particles left unbalanced
+  are counted (``ShareBalance.unbalanced``).
 - JS-4, what is kept: bonds cut by two joints, bonds at a particle whose state is not u*
   (within reach of another joint's bonds or of a rock bond across the plane outside a finite
   joint, a held dof along v, several materials) keep A0 and count as fixed terms.
+- JS-5, the impedance: the balanced shares carry in all r_k A, what the intact lattice's bonds
+  carry across the plane; a normally incident wave sees kn / (omega Z), and the lattice around the
+  joint has the impedance Z A sqrt(r_m r_k) (r_m: its mass per unit length along n over rho A).
+  Beside ragged faces both fall below 1, so the shares are scaled by sqrt(r_m / r_k)
+  (:func:`_impedance_factor`; a plain box domain and a joint plane across it).
 
 Normal shares scale kn_b; shear shares would scale ks_b (the mean of the two tangents' targets),
 but they are not balanced by default (:data:`SHEAR`); a joint law with state has one area for
@@ -53,16 +61,23 @@ LUMP_HOPS, STRAIN_HOPS, FORCE_HOPS, CONSTANT_HOPS = 1, 2, 3, 4
 #: joint, lr = 1/100) it takes the converted SV's peak from -0.97 % to -1.50 % of the reference
 #: (benchmarks/oblique_study.py), past the suite's 1 % bar; normal incidence does not load ks_b
 SHEAR = False
-#: Newton steps of JS-3 and their tolerance on the per-particle force, relative to the mean share
-MAX_STEPS, TOLERANCE = 40, 1e-11
+#: Newton steps of JS-3 (6-10 where positive shares exist) and their tolerance on the per-particle
+#: force, relative to the mean share
+MAX_STEPS, TOLERANCE = 60, 1e-11
 #: |log(A / A0)| at most: shares stay within a factor e^5 = 150 of their provisional value
 LOG_LIMIT = 5.0
-#: solves again without the particles left unbalanced (JS-4)
-RETRIES = 6
-#: the least share a particle's cut bonds may sum to, relative to their provisional sum
-FLOOR = 0.05
+#: where no positive shares balance every particle (JS-3b): the least A / A0, and the weight of
+#: the pull towards A0 in the bounded least squares
+FLOOR, PULL = 0.05, 1e-3
 #: residuals below this fraction of the mean share are the float32 storage of the rock bonds' constants
 ROUNDOFF = 1e-6
+#: JS-5: the half-width, in d, of the Hann window over which the lattice's mass per unit length
+#: along a joint's normal is measured (its sum over a lattice converges fast: exact on aligned
+#: planes d apart), and the quadrature points of the box's sections under it
+WINDOW_D, WINDOW_POINTS = 8.0, 400
+#: the least half-width (in d) that measures it: a joint nearer than that to the box's extent along
+#: its normal keeps its balanced shares as they are
+MIN_WINDOW_D = 3.0
 _BASE = 1 << 20  # grid indices within +-2^20 pack into one int64 key
 
 
@@ -76,6 +91,8 @@ class ShareBalance:
     residual_before: float = 0.0  # max |e_i| / mean share at the particles with equations
     residual_after: float = 0.0
     scale_range: tuple[float, float] = (1.0, 1.0)  # min, max of A / A0 (normal)
+    unbalanced: int = 0  # particles left unbalanced by the closest shares (JS-3b)
+    impedance_factor: float = 1.0  # the last joint's JS-5 factor sqrt(r_m / r_k) (1: none applied)
     notes: list[str] = field(default_factory=list)
 
 
@@ -274,15 +291,17 @@ def _force(r, u: np.ndarray) -> np.ndarray:
     return f
 
 
-def balance_shares(region, joints, ranks: Ranks = SERIAL) -> ShareBalance:
-    """Correct the joint pair bonds' shares of ``region`` (JS-1 ... JS-4; in place: ``pairs.kn``,
+def balance_shares(region, joints, ranks: Ranks = SERIAL, box=None) -> ShareBalance:
+    """Correct the joint pair bonds' shares of ``region`` (JS-1 ... JS-5; in place: ``pairs.kn``,
     ``pairs.ks``, a state group's ``area`` and its force at rest). Call once the boundaries and the
     formulation are set (held dofs matter), before the region is distributed over MPI ranks.
 
     Under MPI each rank computes the rows of the particles it owns (``lattice.n_core``: its slab;
     the margin of BUILD_MARGIN planes holds everything they depend on) and the bonds of its own
     entries; which rows take part and how residuals are handed over is decided on the root from
-    the gathered rows (:func:`_gather_rows`), so the shares are those of one rank to the bit."""
+    the gathered rows (:func:`_gather_rows`), so the shares are those of one rank to the bit.
+
+    ``box``: the box the lattice fills (a plain box domain; None: another domain), for JS-5."""
     report = ShareBalance()
     pairs = region.pairs
     if not joints:
@@ -412,12 +431,64 @@ def balance_shares(region, joints, ranks: Ranks = SERIAL) -> ShareBalance:
             idx = np.flatnonzero(on)
             if name == "n":
                 scale_n[idx[hit]] = scale[pos[hit]]
+                factor = _impedance_factor(region, jt, s, A0[name], scale_n, on & mine, box, ranks)
+                if factor is not None:
+                    scale_n[on] *= factor
+                    report.impedance_factor = factor
             else:
                 scale_s[idx[hit]] = scale[pos[hit]]
         report.joints += 1
     _apply(pairs, scale_n, scale_s, state_area)
     region.share_balance = report
     return report
+
+
+def _impedance_factor(
+    region, jt, s: np.ndarray, a0: np.ndarray, scale: np.ndarray, mine: np.ndarray, box, ranks: Ranks
+):
+    """JS-5: sqrt(r_m / r_k), or None where it is 1 to round-off or cannot be measured (no plain box
+    domain, a finite joint, nothing balanced). The balanced shares carry what the intact lattice's
+    bonds carry across the plane, r_k A in all (A the joint's area; r_k the solved shares' total over
+    the provisional one). A normally incident wave's transmission depends on kn / (omega Z), and the
+    lattice around the joint has the impedance Z A sqrt(r_m r_k) (r_m its mass per unit length along
+    n over rho A): beside a ragged face r_m and r_k fall below 1. So the joint's total stiffness must
+    be kn A sqrt(r_m r_k): the balanced shares times sqrt(r_m / r_k). r_m is the particles' volume
+    under a Hann window of half-width WINDOW_D d across the plane over the box's volume under it
+    (its sections by the planes parallel to the joint, clipped like the joint's area)."""
+    from dlsm_plugin.joints.cut import joint_polygon_in_box, polygon_area
+
+    if box is None or getattr(jt, "polygon", None) is not None:
+        return None
+    total0 = ranks.sum(float(a0[mine].sum()))
+    total = ranks.sum(float((a0 * scale)[mine].sum()))
+    if total0 <= 0.0 or total == total0:  # nothing balanced (an aligned lattice keeps A0 to the bit)
+        return None
+    lat = region.lattice
+    n = np.asarray(jt.normal, float)
+    n = n / np.linalg.norm(n)
+    lo, hi = box.bounds
+    corners = np.array([[(lo, hi)[k >> a & 1][a] for a in range(3)] for k in range(8)])
+    reach = (corners - np.asarray(jt.point, float)) @ n
+    # the window stays off the faces the joint's plane meets last (their particles' volumes are not
+    # what the joint sees)
+    h = min(WINDOW_D * lat.diameter, -float(reach.min()), float(reach.max()))
+    if h < MIN_WINDOW_D * lat.diameter:
+        return None
+    own = s[: int(lat.n_core)]
+    w = np.where(np.abs(own) < h, np.cos(0.5 * np.pi * own / h) ** 2, 0.0)
+    mass = ranks.sum(float((lat.volume[: own.size] * w).sum()))
+    offsets = h * (2.0 * (np.arange(WINDOW_POINTS) + 0.5) / WINDOW_POINTS - 1.0)  # midpoints over (-h, h)
+
+    class _Shifted:  # the joint's plane moved by t along n
+        def __init__(self, t):
+            self.point, self.normal, self.polygon = np.asarray(jt.point, float) + t * n, n, None
+
+    areas = np.array([polygon_area(joint_polygon_in_box(_Shifted(t), box)) for t in offsets])
+    volume = float((areas * np.cos(0.5 * np.pi * offsets / h) ** 2).sum()) * (2.0 * h / WINDOW_POINTS)
+    if volume <= 0.0:
+        return None
+    factor = float(np.sqrt((mass / volume) / (total / total0)))
+    return factor if abs(factor - 1.0) > ROUNDOFF else None
 
 
 def _gather_rows(parts):
@@ -469,45 +540,27 @@ def _solve_on_root(ranks: Ranks, bonds, rows_msg, report: ShareBalance, name: st
 
 
 def _solve(bkey, km, kp, a0, rk, rv, valid, report: ShareBalance, name: str) -> np.ndarray:
-    """A / A0 of every bond (JS-3). Where no positive shares balance every particle (a particle
-    with one small cut bond on a ragged face, say), the particles left unbalanced keep their bonds'
-    A0 (JS-4) and the rest is solved again, up to :data:`RETRIES` times."""
-    valid = np.asarray(valid)
-    retries = RETRIES if name == "n" else 0  # a shear solve in part moves more than it balances: all or none
-    for attempt in range(retries + 1):
-        scale, left = _solve_once(bkey, km, kp, a0, rk, rv, valid, report, name, last=attempt == retries)
-        if left.size == 0:
-            return scale
-        valid = np.setdiff1d(valid, left)
-    return scale
-
-
-def _solve_once(bkey, km, kp, a0, rk, rv, valid, report: ShareBalance, name: str, last: bool):
-    """(A / A0 of every bond, the keys of the particles left unbalanced: none when solved)."""
+    """A / A0 of every bond (JS-3)."""
     import scipy.sparse as sp
     from scipy.sparse.csgraph import connected_components
-    from scipy.sparse.linalg import spsolve
 
     scale = np.ones(bkey.size)
-    none = np.zeros(0, np.int64)
     if rk.size == 0 or bkey.size == 0:
-        return scale, none
+        return scale
     nodes, inv = np.unique(rk, return_inverse=True)
     e = np.bincount(inv.ravel(), weights=rv, minlength=nodes.size)
-    isvalid = np.isin(nodes, valid)
+    isvalid = np.isin(nodes, np.asarray(valid))
 
     def node(keys):
-        p = np.searchsorted(nodes, keys)
-        p = np.minimum(p, nodes.size - 1)
-        ok = nodes[p] == keys
-        return np.where(ok, p, -1)
+        p = np.minimum(np.searchsorted(nodes, keys), nodes.size - 1)
+        return np.where(nodes[p] == keys, p, -1)
 
     im, ip = node(km), node(kp)
     free = (im >= 0) & (ip >= 0)
     free &= np.where(im >= 0, isvalid[np.maximum(im, 0)], False) & np.where(ip >= 0, isvalid[np.maximum(ip, 0)], False)
     fb = np.flatnonzero(free)
     if fb.size == 0:
-        return scale, none
+        return scale
     eq = np.unique(np.concatenate([im[fb], ip[fb]]))
     loc = np.full(nodes.size, -1, np.int64)
     loc[eq] = np.arange(eq.size)
@@ -521,55 +574,79 @@ def _solve_once(bkey, km, kp, a0, rk, rv, valid, report: ShareBalance, name: str
     )
     A0 = a0[fb]
     delta = -e[eq]  # the change of sum_b s_ib A_b each particle needs
-    ncomp, comp = connected_components(B @ B.T, directed=False)
+    _, comp = connected_components(B @ B.T, directed=False)
     delta -= (np.bincount(comp, weights=delta) / np.bincount(comp))[comp]  # in the range of B (JS-3)
     mean = float(A0.mean())
     if np.abs(delta).max() <= ROUNDOFF * mean:  # balanced already (an aligned lattice): A0 kept to the bit
-        return scale, none
+        return scale
     target = B @ A0 + delta
-    # a particle whose bonds would need a total share of the wrong sign (or near zero) cannot be
-    # balanced by positive shares: it keeps A0 (JS-4), before any Newton step
-    absB = abs(B)
-    sign = np.sign(B @ np.ones(nb))  # +1 on the - side's particles, -1 on the + side's
-    wrong = target * sign < FLOOR * (absB @ A0)
-    if wrong.any() and not last:
-        return scale, nodes[eq[wrong]]
     report.residual_before = max(report.residual_before, float(np.abs(delta).max()) / mean)
-    pin = np.zeros(eq.size)
+    A = _exact_shares(B, A0, target, comp, mean)
+    if A is None:  # no positive shares balance every particle (beside a roller face, say): JS-3b
+        if name != "n":  # a shear solve in part moves more than it balances: all or none
+            report.notes.append(f"{name}: no positive shares balance every particle: shares kept")
+            return scale
+        A = _closest_shares(B, A0, target, mean)
+        report.unbalanced = max(report.unbalanced, int(np.count_nonzero(np.abs(B @ A - target) > 1e-6 * mean)))
+    g = B @ A - target
+    report.residual_after = max(report.residual_after, float(np.abs(g).max()) / mean)
+    scale[fb] = A / A0
+    if name == "n":
+        report.fixed += int(np.count_nonzero(~free))
+        report.bonds += nb
+        report.scale_range = (float(scale[fb].min()), float(scale[fb].max()))
+    return scale
+
+
+def _exact_shares(B, A0: np.ndarray, target: np.ndarray, comp: np.ndarray, mean: float):
+    """Positive shares A = A0 exp(B^T lam) with B A = target (JS-3), or None where there are none
+    within a factor e^LOG_LIMIT of A0. They make the convex f(lam) = sum_b A_b - target . lam
+    (gradient B A - target, Hessian B diag(A) B^T) stationary: Newton steps with a backtracking
+    (Armijo) line search on f, one node pinned per connected part (f is flat along it)."""
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import spsolve
+
+    pin = np.zeros(B.shape[0])
     _, first = np.unique(comp, return_index=True)
-    pin[first] = 1.0
-    lam = np.zeros(eq.size)
+    pin[first] = mean
+    lam = np.zeros(B.shape[0])
     A = A0.copy()
     g = B @ A - target
-    mu = 0.0  # Levenberg-Marquardt damping: where no positive shares balance a particle, the closest
+    f = float(A.sum()) / mean
     for _ in range(MAX_STEPS):
         if np.abs(g).max() <= TOLERANCE * mean:
-            break
+            return A
         J = (B @ sp.diags(A) @ B.T).tocsc()
-        step = spsolve(J + sp.diags(pin * mean + mu * J.diagonal()), -g)
-        trial = A0 * np.exp(np.clip(B.T @ (lam + step), -LOG_LIMIT, LOG_LIMIT))
-        gt = B @ trial - target
-        if np.linalg.norm(gt) < np.linalg.norm(g):
-            lam, A, g = lam + step, trial, gt
-            mu *= 0.3
+        step = spsolve(J + sp.diags(pin), -g)
+        slope = float(g @ step) / mean
+        t = 1.0
+        while t > 1e-12:
+            trial_lam = lam + t * step
+            z = B.T @ trial_lam
+            if np.abs(z).max() <= LOG_LIMIT:
+                trial = A0 * np.exp(z)
+                ft = (float(trial.sum()) - float(target @ trial_lam)) / mean
+                gt = B @ trial - target  # near the solution f's decrease is below its round-off
+                if ft <= f + 0.25 * t * slope or np.linalg.norm(gt) < 0.5 * np.linalg.norm(g):
+                    break
+            t *= 0.5
         else:
-            mu = max(1e-3, 10.0 * mu)
-    if np.abs(g).max() > 1e3 * TOLERANCE * mean:
-        if not last:
-            return scale, nodes[eq[np.abs(g) >= 0.5 * np.abs(g).max()]]
-        report.notes.append(
-            f"{name}: no positive shares balance every particle (left {np.abs(g).max() / mean:.2e} "
-            "of the mean share): shares kept"
-        )
-        log.info("joint shares (%s): no positive shares balance every particle; shares kept", name)
-        return scale, none
-    report.residual_after = max(report.residual_after, float(np.abs(g).max()) / mean)
-    report.fixed += int(np.count_nonzero(~free)) if name == "n" else 0
-    scale[fb] = A / A0
-    report.bonds += nb if name == "n" else 0
-    if name == "n":
-        report.scale_range = (float(scale[fb].min()), float(scale[fb].max()))
-    return scale, none
+            return None  # no descent within LOG_LIMIT: f unbounded below, no positive shares
+        lam, A, f, g = trial_lam, trial, ft, gt
+    return A if np.abs(g).max() <= 1e3 * TOLERANCE * mean else None
+
+
+def _closest_shares(B, A0: np.ndarray, target: np.ndarray, mean: float) -> np.ndarray:
+    """JS-3b: the shares A >= FLOOR A0 closest to a balance, min |B A - target|^2 + PULL^2 |A / A0 - 1|^2
+    (in units of the mean share), where no positive shares balance every particle."""
+    import scipy.sparse as sp
+    from scipy.optimize import lsq_linear
+
+    nb = A0.size
+    system = sp.vstack([B @ sp.diags(A0 / mean), PULL * sp.eye(nb)]).tocsr()
+    rhs = np.concatenate([target / mean, np.full(nb, PULL)])
+    fit = lsq_linear(system, rhs, bounds=(FLOOR, np.inf), tol=1e-12, lsmr_tol="auto", max_iter=5000)
+    return A0 * fit.x
 
 
 def _apply(pairs, scale_n: np.ndarray, scale_s: np.ndarray, state_area: np.ndarray) -> None:

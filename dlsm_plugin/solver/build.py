@@ -24,6 +24,7 @@ from dlsm_plugin.boundaries.apply import apply_boundaries
 from dlsm_plugin.boundaries.faces import add_plane_wave_source, face_layer
 from dlsm_plugin.boundaries.kinds import boundary_kind
 from dlsm_plugin.errors import SceneError
+from dlsm_plugin.geometry.box import Box
 from dlsm_plugin.geometry.gmsh import GmshDomain
 from dlsm_plugin.joints.cut import cut_bonds
 from dlsm_plugin.joints.shares import balance_shares
@@ -118,7 +119,7 @@ def build_particles(scene: Scene, geometry, timings: dict | None = None, ranks: 
     region.update_formulation()  # held dofs can certify paper particles beside them (hybrid)
     clock.mark("formulation")
     if scene.joints and scene.joint_shares == "balanced":  # the cut bonds' shares per particle (docs/theory.md)
-        balance_shares(region, scene.joints, ranks)
+        balance_shares(region, scene.joints, ranks, box=geometry if isinstance(geometry, Box) else None)
         clock.mark("shares")
     if scene.source is not None:
         add_source(region, geometry, scene.source)

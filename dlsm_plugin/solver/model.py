@@ -135,6 +135,8 @@ class ParticleModel:
             out["joint_shares"] = "area" if balance is None else "balanced"
             if balance is not None:  # bonds solved for, and those kept at A w_b / sum w_b (JS-4)
                 out["joint_shares_solved"], out["joint_shares_kept"] = int(balance.bonds), int(balance.fixed)
+                out["joint_shares_unbalanced"] = int(balance.unbalanced)  # left by the closest shares (JS-3b)
+                out["joint_shares_impedance"] = float(balance.impedance_factor)  # JS-5's factor
         if ranks.distributed:
             out["particles_per_rank"] = ranks.bcast(ranks.gather(int(own)))
             out["partition"] = {"axis": "ijk"[r.halo.axis], "halo_planes": r.halo.depth, "margin_planes": r.halo.margin}
