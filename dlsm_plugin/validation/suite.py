@@ -92,7 +92,7 @@ class SuiteConfig:
             joint_set_lr=1 / 100,
             oblique_angles=(0.0, 30.0),  # 60 deg is a 5.7e5-particle slab: the full suite only
             oblique_fine=(),
-            rotated_columns=(0.0, 40.0),
+            rotated_columns=(0.0, 20.0, 40.0),
             rotated_shares=("balanced",),
         )  # the joint laws with state run as in the full suite (lr = 1/100 already, < 1 s a run)
 

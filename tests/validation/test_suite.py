@@ -132,9 +132,11 @@ def test_rotated_lattice_joint_is_as_exact_as_the_aligned_one(quick_results, tmp
     # lattice's dispersion over the travel cancels): periodic columns measured -0.017 % aligned and
     # -0.019 / -0.032 / -0.053 % at 15 / 30 / 45 deg, the bar 0.1 % (what is left is the
     # static extra compliance of 0.02-0.06 d/M, tests/joints/test_laws.py, with kn d / M = 0.024
-    # at this lr); roller sides 40 d apart measured -0.37 / -0.01 / -0.11 %, bar 0.5 % (20 d misses
-    # it: -0.65 % at 30 deg, docs/validation.md). Against VWS the aligned column reads +0.10 %: the
-    # dispersion of the 100 d pulse over the column, which the joint error leaves out.
+    # at this lr); roller sides 20 d apart measured -0.058 / -0.439 / -0.044 %, 40 d apart -0.080 /
+    # -0.066 / -0.041 %, bar 0.5 % (the joint's stiffness follows the lattice's impedance beside the
+    # ragged faces, JS-5 of joints/shares.py: without it 20 d read -0.65 % at 30 deg). Against VWS
+    # the aligned column reads +0.10 %: the dispersion of the 100 d pulse over the column, which the
+    # joint error leaves out.
     rs = quick_results["studies"]["rotated_shares"]
     periodic = [r for r in rs["rows"] if r["column"] == "periodic"]
     roller = [r for r in rs["rows"] if r["column"] == "roller"]
@@ -142,8 +144,10 @@ def test_rotated_lattice_joint_is_as_exact_as_the_aligned_one(quick_results, tmp
     for r in periodic:
         assert abs(r["joint_error"]) < 1e-3, r
         assert r["rotation_deg"] == 0.0 or r["shares_solved"] > 0 and r["shares_kept"] == 0, r
+    assert {r["width_d"] for r in roller} == {20.0, 40.0}
     for r in roller:
         assert abs(r["joint_error"]) < 5e-3, r
+        assert r["rotation_deg"] == 0.0 or r["shares_solved"] > 0 and r["shares_kept"] == 0, r
     aligned = next(r for r in periodic if r["rotation_deg"] == 0.0)
     assert abs(aligned["joint_error"]) < abs(aligned["T_error"])  # the dispersion is what it leaves out
     from dlsm_plugin.validation.report import write_report
