@@ -70,6 +70,8 @@ class ParticleRegion:
         self.n_local = lattice.n_owned
         self.ghost_master = lattice.ghost_master
         self.ranks = SERIAL  # where the model lives (its sums run over every rank)
+        # particles the builder trimmed for want of a strain fit (lattice.trim), over every rank
+        self.trimmed_particles = 0
         self.halo = None  # MPI: fills the margin's displacements from the ranks owning them
         self.window_bounds: np.ndarray | None = None  # MPI: the critical step's bounds of the own particles
         self.n_dof = 3 * n
@@ -240,12 +242,14 @@ class ParticleRegion:
 
     def _check_fits(self) -> None:
         """Every owned particle's rock bonds span 3D (its least-squares strain fit exists: |det A_i|
-        above 1e-9 d^6, a fit of the lattice's bonds has det ~ d^6); an MPI rank checks its own
-        particles (its margin's are its neighbours' own)."""
+        above 1e-9 d^6, a fit of the lattice's bonds has det ~ d^6, :func:`~dlsm_plugin.lattice.trim.has_fit`);
+        an MPI rank checks its own particles (its margin's are its neighbours' own). The scene builder
+        trims the particles without one first (:mod:`dlsm_plugin.lattice.trim`): this is its guard."""
         from dlsm_plugin.lattice.kernels import fit_determinants
+        from dlsm_plugin.lattice.trim import has_fit
 
         det = fit_determinants(self.X, self.indptr, self.nbr, int(self.lattice.n_core))
-        bad = np.flatnonzero(~(np.abs(det) > 1e-9 * self.lattice.diameter**6))
+        bad = np.flatnonzero(~has_fit(det, self.lattice.diameter))
         if bad.size:
             b = int(bad[0])
             raise ValueError(f"particle {b} at {self.X[b]} has too few bonds for a strain fit")

@@ -27,6 +27,7 @@ from dlsm_plugin.errors import SceneError
 from dlsm_plugin.geometry.gmsh import GmshDomain
 from dlsm_plugin.joints.cut import cut_bonds
 from dlsm_plugin.joints.shares import balance_shares
+from dlsm_plugin.lattice.trim import trim_lattice
 from dlsm_plugin.lattice.volumes import cell_density, prune_lattice
 from dlsm_plugin.ranks import SERIAL, Ranks
 from dlsm_plugin.regions.particles import ParticleRegion, SourceTerm
@@ -70,18 +71,33 @@ def build_particles(scene: Scene, geometry, timings: dict | None = None, ranks: 
     (:mod:`dlsm_plugin.parallel`), built as one rank builds the whole, then made the rank's part."""
     clock = _Stages(timings)
     partition = lattice_partition(scene, geometry, ranks) if ranks.distributed else None
-    lattice = build_lattice(scene, geometry, None if partition is None else partition.window(ranks.rank))
+    window = None if partition is None else partition.window(ranks.rank)
+    lattice = build_lattice(scene, geometry, window)
     material_of, materials, rho_of_volume = _materials(scene, geometry, lattice)
     clock.mark("lattice")
-    rock_mask, pairs = cut_bonds(
-        lattice,
-        scene.joints,
-        scene.material,
-        getattr(geometry, "box", geometry),
-        material_of=material_of,
-        materials=materials,
-        ranks=ranks,
-    )
+
+    def cut(lattice, material_of):
+        return cut_bonds(
+            lattice,
+            scene.joints,
+            scene.material,
+            getattr(geometry, "box", geometry),
+            material_of=material_of,
+            materials=materials,
+            ranks=ranks,
+        )
+
+    rock_mask, pairs = cut(lattice, material_of)
+    # corner slivers (a rotated lattice's ragged corner, a joint's wedge at a face): particles whose
+    # rock bonds do not span 3D are trimmed before anything else reads the lattice
+    trimmed, old, n_trimmed = trim_lattice(lattice, rock_mask, ranks, window)
+    if n_trimmed:
+        if int(ranks.sum(int(trimmed.n_core))) == 0:
+            raise _fill_error(scene, geometry, ValueError("no particle has enough bonds for a strain fit"))
+        lattice = trimmed
+        if old is not None:
+            material_of = material_of[old]
+        rock_mask, pairs = cut(lattice, material_of)  # on every rank (a joint's area is shared over them)
     clock.mark("joints")
     try:
         region = ParticleRegion(
@@ -99,6 +115,7 @@ def build_particles(scene: Scene, geometry, timings: dict | None = None, ranks: 
             raise
         raise _fill_error(scene, geometry, exc) from None
     region.ranks = ranks  # face layers share their area over the ranks
+    region.trimmed_particles = n_trimmed  # the whole model's (summary.json "trimmed_particles")
     if getattr(scene, "initial_stress", None) is not None:
         region.initial_stress = np.asarray(scene.initial_stress, float)
     if len(materials) > 1:  # cells across two volumes: their mean density

@@ -130,6 +130,8 @@ class ParticleModel:
             "kn": float(ranks.max(r.max_kn())),
             "ranks": ranks.size,
         }
+        if r.trimmed_particles:  # corner slivers without a strain fit, trimmed at the build (lattice.trim)
+            out["trimmed_particles"] = int(r.trimmed_particles)
         if joint:  # how the joints' areas were shared over their cut bonds ([solver] joint_shares)
             balance = getattr(r, "share_balance", None)
             out["joint_shares"] = "area" if balance is None else "balanced"

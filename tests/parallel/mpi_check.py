@@ -20,15 +20,21 @@ import numpy as np
 from dlsm_plugin.parallel.partition import HALO_LAYERS
 from dlsm_plugin.ranks import SERIAL, world
 from dlsm_plugin.scene.parse import load_scene
-from dlsm_plugin.solver.build import build_particles, scene_geometry
+from dlsm_plugin.solver.build import build_particles, lattice_partition, scene_geometry
 from dlsm_plugin.solver.simulation import Simulation
 
 
 def mismatched(region, scene) -> int:
-    """Own and halo particles of this rank whose constants are not the one-rank build's."""
+    """Own and halo particles of this rank whose constants are not the one-rank build's, plus the
+    particles of its window (slab and build margin) that the one-rank build has not, and those the
+    one-rank build has in the window's planes that the window has not (trimmed slivers, lattice.trim)."""
     ref = build_particles(scene, scene_geometry(scene), ranks=SERIAL)
     gi, gr = region.lattice.grid_index, ref.lattice.grid_index
     key = {tuple(g): k for k, g in enumerate(gr[: ref.n_owned].tolist())}
+    axis, wlo, whi = lattice_partition(scene, scene_geometry(scene), region.ranks).window(region.ranks.rank)[:3]
+    here = {tuple(g) for g in gi[: region.n_local].tolist()}
+    there = {g for g in key if wlo <= g[axis] < whi}
+    window_bad = len(here ^ there)
     h = region.halo
     plane = gi[: region.n_local, h.axis]
     own = plane[: region.n_owned]
@@ -50,7 +56,7 @@ def mismatched(region, scene) -> int:
         same = np.array_equal(gi[region.nbr[ra]], gr[ref.nbr[rb]])
         same = same and np.array_equal(region.kn[ra], ref.kn[rb]) and np.array_equal(region.ks[ra], ref.ks[rb])
         bad[m] |= not same
-    return int(np.count_nonzero(bad))
+    return int(np.count_nonzero(bad)) + window_bad
 
 
 def main(argv: list[str]) -> None:

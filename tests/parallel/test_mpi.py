@@ -124,6 +124,7 @@ def test_joint_shares_on_ranks_equal_one_rank(n, tmp_path):
     [
         (HERE / "rotated_block.toml", "a lattice rotated 30 deg: slabs of lattice planes oblique to the faces"),
         (ROOT / "examples" / "joint_set.toml", "periodic sides (x, z) beside the cut axis, eight joints"),
+        (HERE / "rotated_sliver.toml", "two joint wedges' slivers trimmed, one in a window's outer plane"),
     ],
 )
 def test_more_models_on_two_ranks_equal_one_rank(scene, what, tmp_path):
@@ -132,6 +133,9 @@ def test_more_models_on_two_ranks_equal_one_rank(scene, what, tmp_path):
     proc = _mpi(2, str(HERE / "mpi_check.py"), str(scene), str(out), repr(float(serial.summary["dt"])))
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert int(np.load(out)["mismatched"]) == 0, what
+    split = json.loads(str(np.load(out)["summary"]))
+    assert split.get("trimmed_particles") == serial.summary.get("trimmed_particles"), what
+    assert split["n_particles"] == serial.summary["n_particles"], what
     assert _compare(serial, out) <= RTOL, what
 
 
