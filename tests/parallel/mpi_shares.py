@@ -25,9 +25,9 @@ def main(argv: list[str]) -> None:
     seen = {}
     balance = build.balance_shares
 
-    def balance_and_keep(region, joints, r):  # the shares as solved, before the region is distributed
+    def balance_and_keep(region, joints, r, box=None):  # the shares as solved, before the region is distributed
         kn0 = region.pairs.kn.copy()
-        report = balance(region, joints, r)
+        report = balance(region, joints, r, box=box)
         p, lat = region.pairs, region.lattice
         own = p.i < lat.n_core
         gi = lat.grid_index
