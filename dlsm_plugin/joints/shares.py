@@ -44,7 +44,8 @@ the same shares on any number of ranks (to round-off).
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from itertools import product
 
 import numpy as np
 
@@ -466,25 +467,29 @@ def _impedance_factor(
     lat = region.lattice
     n = np.asarray(jt.normal, float)
     n = n / np.linalg.norm(n)
-    lo, hi = box.bounds
-    corners = np.array([[(lo, hi)[k >> a & 1][a] for a in range(3)] for k in range(8)])
+    corners = np.array(list(product(*zip(*box.bounds))))
     reach = (corners - np.asarray(jt.point, float)) @ n
     # the window stays off the faces the joint's plane meets last (their particles' volumes are not
     # what the joint sees)
     h = min(WINDOW_D * lat.diameter, -float(reach.min()), float(reach.max()))
     if h < MIN_WINDOW_D * lat.diameter:
         return None
+
+    def hann(t: np.ndarray) -> np.ndarray:  # the window's weight at a distance t from the plane
+        return np.where(np.abs(t) < h, np.cos(0.5 * np.pi * t / h) ** 2, 0.0)
+
     own = s[: int(lat.n_core)]
-    w = np.where(np.abs(own) < h, np.cos(0.5 * np.pi * own / h) ** 2, 0.0)
-    mass = ranks.sum(float((lat.volume[: own.size] * w).sum()))
+    mass = ranks.sum(float((lat.volume[: own.size] * hann(own)).sum()))
     offsets = h * (2.0 * (np.arange(WINDOW_POINTS) + 0.5) / WINDOW_POINTS - 1.0)  # midpoints over (-h, h)
-
-    class _Shifted:  # the joint's plane moved by t along n
-        def __init__(self, t):
-            self.point, self.normal, self.polygon = np.asarray(jt.point, float) + t * n, n, None
-
-    areas = np.array([polygon_area(joint_polygon_in_box(_Shifted(t), box)) for t in offsets])
-    volume = float((areas * np.cos(0.5 * np.pi * offsets / h) ** 2).sum()) * (2.0 * h / WINDOW_POINTS)
+    point = np.asarray(jt.point, float)
+    # the box's sections by the joint's plane moved by t along n (clipped as the joint's area)
+    areas = np.array(
+        [
+            polygon_area(joint_polygon_in_box(replace(jt, point=tuple(point + t * n), normal=tuple(n)), box))
+            for t in offsets
+        ]
+    )
+    volume = float((areas * hann(offsets)).sum()) * (2.0 * h / WINDOW_POINTS)
     if volume <= 0.0:
         return None
     factor = float(np.sqrt((mass / volume) / (total / total0)))
